@@ -1,0 +1,56 @@
+//! The library's typed errors. Every variant that concerns a file names it.
+
+use std::path::PathBuf;
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    #[error("{}: cannot read: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}: truncated at byte {offset}: {what}", path.display())]
+    Truncated { path: PathBuf, offset: u64, what: String },
+    #[error("{}: size {len} bytes is not a multiple of the {record}-byte record", path.display())]
+    RecordSize { path: PathBuf, len: u64, record: usize },
+    #[error("{}: non-finite value ({value}) in point {index} at byte {offset}", path.display())]
+    NonFinite { path: PathBuf, index: usize, offset: u64, value: f32 },
+    #[error("{}: the cloud holds no points", path.display())]
+    EmptyCloud { path: PathBuf },
+    #[error("{}: bad header (line {line}): {what}", path.display())]
+    Header { path: PathBuf, line: usize, what: String },
+    #[error("{}: malformed data (line {line}): {what}", path.display())]
+    Malformed { path: PathBuf, line: usize, what: String },
+    #[error("{}: unreadable image: {source}", path.display())]
+    Image {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+    #[error("{}: bad calibration: {what}", path.display())]
+    Calibration { path: PathBuf, what: String },
+    #[error("{}: {what}", path.display())]
+    Layout { path: PathBuf, what: String },
+    #[error("{}: unsupported: {what}", path.display())]
+    Unsupported { path: PathBuf, what: String },
+    #[error("invalid intrinsics: {what}")]
+    InvalidIntrinsics { what: String },
+    #[error("invalid input: {what}")]
+    InvalidInput { what: String },
+}
+
+impl Error {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+    pub(crate) fn calib(path: impl Into<PathBuf>, what: impl Into<String>) -> Self {
+        Error::Calibration { path: path.into(), what: what.into() }
+    }
+    pub(crate) fn layout(path: impl Into<PathBuf>, what: impl Into<String>) -> Self {
+        Error::Layout { path: path.into(), what: what.into() }
+    }
+}
