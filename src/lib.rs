@@ -1,0 +1,1 @@
+//! Workspace-level test and benchmark suite; see `tests/` and `benches/`.
