@@ -1,0 +1,110 @@
+//! PLY files, `format ascii 1.0` and `format binary_little_endian 1.0`, reading the `vertex`
+//! element's x, y, z and optional intensity. The vertex element must come first (as every
+//! point-cloud writer puts it); list properties on it and big-endian files are refused.
+
+use std::path::Path;
+
+use super::scalar::{read_records, Scalar, XyzILayout};
+use super::text::lines_with_offsets;
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+
+pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
+    let header_err = |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
+    let mut ascii = None;
+    let mut vertex_count = None::<usize>;
+    let mut in_vertex = false;
+    let mut seen_element = false;
+    let mut props: Vec<(String, Scalar, usize)> = Vec::new();
+    let mut last_line = 0;
+    for (n, raw, next) in lines_with_offsets(bytes) {
+        last_line = n;
+        let line = std::str::from_utf8(raw).map_err(|_| header_err(n, "header is not text".into()))?.trim();
+        if n == 1 {
+            if line != "ply" {
+                return Err(header_err(1, "does not start with 'ply'".into()));
+            }
+            continue;
+        }
+        let toks: Vec<&str> = line.split_whitespace().collect();
+        match toks.as_slice() {
+            [] | ["comment", ..] | ["obj_info", ..] => {}
+            ["format", "ascii", _] => ascii = Some(true),
+            ["format", "binary_little_endian", _] => ascii = Some(false),
+            ["format", other, ..] => {
+                return Err(Error::Unsupported { path: path.to_path_buf(), what: format!("PLY format {other}") })
+            }
+            ["element", name, count] => {
+                let count: usize = count.parse().map_err(|_| header_err(n, format!("bad element count '{count}'")))?;
+                if *name == "vertex" {
+                    if seen_element {
+                        return Err(Error::Unsupported {
+                            path: path.to_path_buf(),
+                            what: "the vertex element is not the first element".into(),
+                        });
+                    }
+                    vertex_count = Some(count);
+                    in_vertex = true;
+                } else {
+                    in_vertex = false;
+                }
+                seen_element = true;
+            }
+            ["property", "list", ..] if in_vertex => {
+                return Err(Error::Unsupported { path: path.to_path_buf(), what: "list property on vertices".into() })
+            }
+            ["property", ty, name] if in_vertex => {
+                let scalar = Scalar::from_ply(ty).ok_or_else(|| header_err(n, format!("unknown property type '{ty}'")))?;
+                props.push((name.to_string(), scalar, 1));
+            }
+            ["property", ..] => {}
+            ["end_header"] => {
+                let ascii = ascii.ok_or_else(|| header_err(n, "no format line".into()))?;
+                let count = vertex_count.ok_or_else(|| header_err(n, "no vertex element".into()))?;
+                let layout = XyzILayout::from_fields(&props).map_err(|w| header_err(n, w.into()))?;
+                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, ascii);
+            }
+            _ => return Err(header_err(n, format!("unexpected header line '{line}'"))),
+        }
+    }
+    Err(header_err(last_line, "no end_header: not a PLY file, or the header is truncated".into()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEAD: &str = "ply\nformat {F} 1.0\ncomment made by a test\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar intensity\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n";
+
+    #[test]
+    fn ascii_and_binary_agree() {
+        let p = Path::new("t.ply");
+        let a = HEAD.replace("{F}", "ascii") + "1 2 3 10\n4 5 6 20\n";
+        let ca = parse(p, a.as_bytes()).unwrap();
+        let mut b = HEAD.replace("{F}", "binary_little_endian").into_bytes();
+        for (xyz, i) in [([1.0f32, 2.0, 3.0], 10u8), ([4.0, 5.0, 6.0], 20)] {
+            for v in xyz {
+                b.extend(v.to_le_bytes());
+            }
+            b.push(i);
+        }
+        assert_eq!(parse(p, &b).unwrap(), ca);
+        assert_eq!(ca.intensity, vec![10.0, 20.0]);
+    }
+
+    #[test]
+    fn bad_inputs_get_their_errors() {
+        let p = Path::new("t.ply");
+        let mut b = HEAD.replace("{F}", "binary_little_endian").into_bytes();
+        b.extend([0u8; 14]);
+        assert!(matches!(parse(p, &b), Err(Error::Truncated { .. })));
+        assert!(matches!(parse(p, b"plx\n"), Err(Error::Header { line: 1, .. })));
+        let big = HEAD.replace("{F}", "binary_big_endian");
+        assert!(matches!(parse(p, big.as_bytes()), Err(Error::Unsupported { .. })));
+        assert!(matches!(parse(p, b"ply\nformat ascii 1.0\nelement vertex 1\n"), Err(Error::Header { .. })));
+        let a = HEAD.replace("{F}", "ascii") + "1 2 3 10\n4 inf 6 20\n";
+        assert!(matches!(parse(p, a.as_bytes()), Err(Error::NonFinite { index: 1, .. })));
+        let noz = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n";
+        assert!(matches!(parse(p, noz.as_bytes()), Err(Error::Header { .. })));
+    }
+}
