@@ -1,9 +1,10 @@
 //! Core geometric types: pinhole intrinsics and rigid transforms.
 //!
 //! # Frames and axes
-//! - **Camera frame**: x right, y down, z forward (optical axis). Pixels: u right, v down, the
-//!   centre of the top-left pixel at (0.5, 0.5) in continuous coordinates is *not* assumed; we
-//!   follow KITTI/OpenCV, where `u = fx * x / z + cx` and pixel `(i, j)` covers `[i, i+1)`.
+//! - **Camera frame**: x right, y down, z forward (optical axis). Pixels: u right, v down,
+//!   `u = fx * x / z + cx`; pixel (or feature-grid cell) `(col, row)` is the one whose square
+//!   `[col, col+1) x [row, row+1)` holds `(u, v)` (floor), as in the published pair protocol.
+//!   Under this convention resizing an image by `s` scales K exactly by `s`.
 //! - **LiDAR frame** (KITTI Velodyne): x forward, y left, z up.
 //!
 //! Transforms carry their frames in their names: `p_cam = cam_from_lidar * p_lidar`.
@@ -83,12 +84,13 @@ impl Intrinsics {
         Vector3::new((uv.x - self.cx) / self.fx, (uv.y - self.cy) / self.fy, 1.0)
     }
 
-    /// Intrinsics of the image resized by `scale` (both axes) to `width x height`.
-    ///
-    /// As in the published pair protocol, K itself is multiplied by `scale` (`cx' = scale * cx`),
-    /// while the pixel size follows the rounded image size.
-    pub fn scaled(&self, scale: f64, width: u32, height: u32) -> Result<Self> {
-        Self::new(self.fx * scale, self.fy * scale, self.cx * scale, self.cy * scale, width, height)
+    /// Intrinsics of the image resampled to `width x height`: K's rows scaled by the exact size
+    /// ratios (`width / self.width`, `height / self.height`), which is exact for a resampling that
+    /// maps continuous coordinates linearly (see [`crate::pairs::image_ops::resize_bilinear`]).
+    pub fn resized(&self, width: u32, height: u32) -> Result<Self> {
+        let sx = width as f64 / self.width as f64;
+        let sy = height as f64 / self.height as f64;
+        Self::new(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height)
     }
 
     /// Intrinsics of the `width x height` crop whose top-left pixel is `(x0, y0)`.
@@ -174,10 +176,11 @@ mod tests {
     #[test]
     fn scale_crop_downsample_compose() {
         let k = Intrinsics::new(720.0, 720.0, 610.0, 172.0, 1242, 375).unwrap();
-        let s = k.scaled(0.5, 621, 188).unwrap();
+        let s = k.resized(621, 188).unwrap();
         let c = s.cropped(54, 14, 512, 160).unwrap();
         assert_eq!((c.width(), c.height()), (512, 160));
         assert!((c.cx() - (305.0 - 54.0)).abs() < 1e-12);
+        assert!((s.fy() - 720.0 * 188.0 / 375.0).abs() < 1e-12);
         let g = c.downsampled(4).unwrap();
         assert_eq!((g.width(), g.height()), (128, 40));
         assert!((g.fx() - 90.0).abs() < 1e-12);
@@ -186,7 +189,7 @@ mod tests {
         let full = k.project(&p).unwrap();
         let crop = c.project(&p).unwrap();
         assert!((crop.x - (full.x * 0.5 - 54.0)).abs() < 1e-9);
-        assert!((crop.y - (full.y * 0.5 - 14.0)).abs() < 1e-9);
+        assert!((crop.y - (full.y * 188.0 / 375.0 - 14.0)).abs() < 1e-9);
         assert!(s.cropped(200, 0, 512, 160).is_err());
     }
 

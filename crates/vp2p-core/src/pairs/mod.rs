@@ -1,0 +1,314 @@
+//! The published KITTI pair protocol (DeepI2P, CorrI2P, VP2P-Match), seeded.
+//!
+//! From a [`Frame`] (image, cloud in the LiDAR frame, intrinsics, ground-truth
+//! `cam_from_lidar`) to a [`Pair`]:
+//! 1. points into the colour camera's frame, `p_cam = cam_from_lidar * p_lidar` (the whole
+//!    360° scan is kept);
+//! 2. voxel downsampling ([`voxel_downsample`], 0.1 m);
+//! 3. normals ([`normals`], radius 0.6 m, at most 30 neighbours, oriented to the sensor);
+//! 4. exactly `num_points` points (40,960), drawn without repeats when there are enough, with
+//!    repeats otherwise, in shuffled order;
+//! 5. the image resized by 0.5 (bilinear) and cropped to 160x512, centred for evaluation and at
+//!    a random offset for training (which also gets colour jitter); the intrinsics follow, and
+//!    those of the 1/4 feature grid (40x128) are K/4;
+//! 6. ground-truth overlap, before the perturbation: a point is in when it projects into the
+//!    grid with z > 0, a cell is in when at least one point lands on it;
+//! 7. the mis-registration: rotation about the camera y axis, angle uniform in +-2 pi,
+//!    translation x and z uniform in +-10 m (y = 0), applied to points and normals. The pose to
+//!    recover is its inverse, [`Pair::cam_from_perturbed`].
+//!
+//! Every random draw comes from [`crate::rng::Rng`] seeded by (seed, sequence, frame, camera)
+//! and a stream name per step, so a pair is the same in every run and every tool, and changing
+//! one option (say the point count) leaves the other draws alone.
+
+pub mod image_ops;
+pub mod normals;
+pub mod voxel_downsample;
+
+use image::RgbImage;
+use nalgebra::{Point3, Vector3};
+
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::geometry::{yaw_about_y, Intrinsics, Rigid3};
+use crate::io::Frame;
+use crate::rng::Rng;
+
+pub use image_ops::ColorJitter;
+
+/// Evaluation (centred crop, no jitter) or training (random crop, colour jitter).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PairMode {
+    Eval,
+    Train,
+}
+
+/// Options of the protocol; the defaults are the published KITTI values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairOptions {
+    /// Voxel size of the downsampling (0.1 m).
+    pub voxel_size_m: f32,
+    /// Normal estimation: neighbourhood radius (0.6 m) and neighbour cap (30).
+    pub normal_radius_m: f32,
+    pub normal_max_neighbors: usize,
+    /// Points per pair (40,960).
+    pub num_points: usize,
+    /// Image resize factor (0.5) and crop size (160 x 512; nuScenes uses 160 x 320).
+    pub resize_scale: f64,
+    pub crop_height: u32,
+    pub crop_width: u32,
+    /// Stride of the feature grid (4: 40 x 128 cells).
+    pub grid_stride: u32,
+    /// Mis-registration: yaw uniform in +-`max_yaw_rad` (2 pi), x and z in +-`max_translation_m` (10 m).
+    pub max_yaw_rad: f64,
+    pub max_translation_m: f64,
+    /// Colour jitter in training: factors in 1 +- `jitter_spread` (0.2), hue +- `jitter_hue` (0.1).
+    pub jitter_spread: f32,
+    pub jitter_hue: f32,
+}
+
+impl Default for PairOptions {
+    fn default() -> Self {
+        Self {
+            voxel_size_m: 0.1,
+            normal_radius_m: 0.6,
+            normal_max_neighbors: 30,
+            num_points: 40_960,
+            resize_scale: 0.5,
+            crop_height: 160,
+            crop_width: 512,
+            grid_stride: 4,
+            max_yaw_rad: 2.0 * std::f64::consts::PI,
+            max_translation_m: 10.0,
+            jitter_spread: 0.2,
+            jitter_hue: 0.1,
+        }
+    }
+}
+
+/// Identifies a pair: its draws are seeded from these.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PairKey<'a> {
+    pub seed: u64,
+    pub sequence: &'a str,
+    pub frame: &'a str,
+    pub camera: &'a str,
+}
+
+impl PairKey<'_> {
+    /// The generator of one named step of this pair.
+    pub fn rng(&self, stream: &str) -> Rng {
+        Rng::from_parts(&[
+            &self.seed.to_le_bytes(),
+            self.sequence.as_bytes(),
+            self.frame.as_bytes(),
+            self.camera.as_bytes(),
+            stream.as_bytes(),
+        ])
+    }
+}
+
+/// An image-cloud pair ready for the network.
+#[derive(Clone, Debug)]
+pub struct Pair {
+    /// The cropped image, `crop_width x crop_height`.
+    pub image: RgbImage,
+    /// Intrinsics of the cropped image.
+    pub intrinsics: Intrinsics,
+    /// Intrinsics of the feature grid (K/4, last row kept; 128 x 40 cells).
+    pub grid_intrinsics: Intrinsics,
+    /// Top-left corner of the crop in the resized image.
+    pub crop_offset: (u32, u32),
+    /// `num_points` points in the perturbed camera frame (what the network sees).
+    pub points: Vec<[f32; 3]>,
+    pub intensity: Vec<f32>,
+    /// Unit normals, in the perturbed frame.
+    pub normals: Vec<[f32; 3]>,
+    /// Ground-truth grid cell of each point (`row * grid_width + col`), -1 when outside.
+    pub point_cell: Vec<i32>,
+    /// Ground-truth overlap of each grid cell (row-major, `grid_height * grid_width`).
+    pub cell_in_overlap: Vec<bool>,
+    /// The pose to recover: `p_cam = cam_from_perturbed * p_perturbed`.
+    pub cam_from_perturbed: Rigid3,
+}
+
+impl Pair {
+    /// Whether point `i` is in the ground-truth overlap.
+    pub fn point_in_overlap(&self, i: usize) -> bool {
+        self.point_cell[i] >= 0
+    }
+    /// Per-point network input, `[N x 7]` row-major: x, y, z, intensity, nx, ny, nz.
+    pub fn point_features(&self) -> Vec<f32> {
+        let mut f = Vec::with_capacity(self.points.len() * 7);
+        for ((p, i), n) in self.points.iter().zip(&self.intensity).zip(&self.normals) {
+            f.extend_from_slice(&[p[0], p[1], p[2], *i, n[0], n[1], n[2]]);
+        }
+        f
+    }
+}
+
+/// The seeded mis-registration `perturbed_from_cam`: yaw about y, translation in x and z.
+pub fn draw_perturbation(rng: &mut Rng, max_yaw_rad: f64, max_translation_m: f64) -> Rigid3 {
+    let yaw = rng.uniform_in(-max_yaw_rad, max_yaw_rad);
+    let tx = rng.uniform_in(-max_translation_m, max_translation_m);
+    let tz = rng.uniform_in(-max_translation_m, max_translation_m);
+    yaw_about_y(yaw, Vector3::new(tx, 0.0, tz))
+}
+
+/// Indices of exactly `n` of `m` items: without repeats when `m >= n`, otherwise every item once
+/// plus `n - m` drawn with repeats; shuffled.
+pub fn sample_indices(rng: &mut Rng, m: usize, n: usize) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..m).collect();
+    if m >= n {
+        // Partial Fisher-Yates: the first n of a random permutation.
+        for i in 0..n {
+            let j = i + rng.below((m - i) as u64) as usize;
+            idx.swap(i, j);
+        }
+        idx.truncate(n);
+    } else {
+        for _ in m..n {
+            idx.push(rng.below(m as u64) as usize);
+        }
+    }
+    rng.shuffle(&mut idx);
+    idx
+}
+
+/// Builds the pair of `frame` for `key` under `opts`.
+pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMode) -> Result<Pair> {
+    let cam_from_lidar = frame.cam_from_lidar.ok_or_else(|| Error::InvalidInput {
+        what: format!("frame {} has no ground-truth extrinsic: the pair protocol needs one", frame.name),
+    })?;
+    if frame.cloud.is_empty() {
+        return Err(Error::EmptyCloud { path: frame.cloud_path.clone() });
+    }
+
+    // 1-2. Camera frame, voxel downsampling.
+    let cam = PointCloud {
+        xyz: frame.cloud.xyz.iter().map(|p| to_f32(&(cam_from_lidar * to_point(p)))).collect(),
+        intensity: frame.cloud.intensity.clone(),
+    };
+    let down = voxel_downsample::voxel_downsample(&cam, opts.voxel_size_m);
+    // 3. Normals, oriented towards the LiDAR (the sensor origin seen from the camera).
+    let sensor = to_f32(&Point3::from(cam_from_lidar.translation.vector));
+    let normals = normals::estimate_normals(&down.xyz, opts.normal_radius_m, opts.normal_max_neighbors, sensor);
+    // 4. Exactly N points.
+    let pick = sample_indices(&mut key.rng("points"), down.len(), opts.num_points);
+
+    // 5. Image and intrinsics.
+    let (iw, ih) = frame.image.dimensions();
+    let (rw, rh) = ((iw as f64 * opts.resize_scale).round() as u32, (ih as f64 * opts.resize_scale).round() as u32);
+    if rw < opts.crop_width || rh < opts.crop_height {
+        return Err(Error::layout(
+            &frame.image_path,
+            format!(
+                "image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop",
+                opts.resize_scale, opts.crop_width, opts.crop_height
+            ),
+        ));
+    }
+    let resized = image_ops::resize_bilinear(&frame.image, rw, rh);
+    let (x0, y0) = match mode {
+        PairMode::Eval => ((rw - opts.crop_width) / 2, (rh - opts.crop_height) / 2),
+        PairMode::Train => {
+            let mut rng = key.rng("crop");
+            let x0 = rng.below((rw - opts.crop_width + 1) as u64) as u32;
+            let y0 = rng.below((rh - opts.crop_height + 1) as u64) as u32;
+            (x0, y0)
+        }
+    };
+    let mut image = image_ops::crop(&resized, x0, y0, opts.crop_width, opts.crop_height);
+    if mode == PairMode::Train {
+        ColorJitter::draw(&mut key.rng("jitter"), opts.jitter_spread, opts.jitter_hue).apply(&mut image);
+    }
+    let intrinsics = frame.intrinsics.resized(rw, rh)?.cropped(x0, y0, opts.crop_width, opts.crop_height)?;
+    let grid_intrinsics = intrinsics.downsampled(opts.grid_stride)?;
+
+    // 6. Ground-truth overlap on the grid, before the perturbation.
+    let (gw, gh) = (grid_intrinsics.width(), grid_intrinsics.height());
+    let mut cell_in_overlap = vec![false; (gw * gh) as usize];
+    let point_cell: Vec<i32> = pick
+        .iter()
+        .map(|&i| {
+            let p = down.xyz[i];
+            let cell = grid_intrinsics.project(&to_point(&p)).and_then(|uv| grid_intrinsics.pixel_of(&uv));
+            match cell {
+                Some((c, r)) => {
+                    let idx = (r * gw + c) as usize;
+                    cell_in_overlap[idx] = true;
+                    idx as i32
+                }
+                None => -1,
+            }
+        })
+        .collect();
+
+    // 7. Mis-registration.
+    let perturbed_from_cam = draw_perturbation(&mut key.rng("perturbation"), opts.max_yaw_rad, opts.max_translation_m);
+    let rot = perturbed_from_cam.rotation;
+    let points = pick.iter().map(|&i| to_f32(&(perturbed_from_cam * to_point(&down.xyz[i])))).collect();
+    let normals = pick
+        .iter()
+        .map(|&i| {
+            let n = rot * Vector3::new(normals[i][0] as f64, normals[i][1] as f64, normals[i][2] as f64);
+            [n.x as f32, n.y as f32, n.z as f32]
+        })
+        .collect();
+    Ok(Pair {
+        image,
+        intrinsics,
+        grid_intrinsics,
+        crop_offset: (x0, y0),
+        points,
+        intensity: pick.iter().map(|&i| down.intensity[i]).collect(),
+        normals,
+        point_cell,
+        cell_in_overlap,
+        cam_from_perturbed: perturbed_from_cam.inverse(),
+    })
+}
+
+fn to_point(p: &[f32; 3]) -> Point3<f64> {
+    Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+fn to_f32(p: &Point3<f64>) -> [f32; 3] {
+    [p.x as f32, p.y as f32, p.z as f32]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sample_indices_counts() {
+        let mut rng = Rng::new(3);
+        let a = sample_indices(&mut rng, 100, 40);
+        let mut s = a.clone();
+        s.sort();
+        s.dedup();
+        assert_eq!((a.len(), s.len()), (40, 40));
+        let b = sample_indices(&mut rng, 10, 25);
+        assert_eq!(b.len(), 25);
+        for i in 0..10 {
+            assert!(b.contains(&i));
+        }
+    }
+
+    #[test]
+    fn perturbations_follow_the_published_ranges() {
+        let mut rng = Rng::new(11);
+        let (mut max_t, mut max_yaw) = (0.0f64, 0.0f64);
+        for _ in 0..2000 {
+            let t = draw_perturbation(&mut rng, 2.0 * std::f64::consts::PI, 10.0);
+            let v = t.translation.vector;
+            assert!(v.x.abs() <= 10.0 && v.z.abs() <= 10.0 && v.y == 0.0);
+            // Rotation about y only: the y axis is fixed.
+            assert!((t.rotation * Vector3::y() - Vector3::y()).norm() < 1e-12);
+            max_t = max_t.max(v.x.abs()).max(v.z.abs());
+            max_yaw = max_yaw.max(t.rotation.angle());
+        }
+        assert!(max_t > 9.5 && max_yaw > 3.0);
+    }
+}
