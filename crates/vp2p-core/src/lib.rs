@@ -17,6 +17,8 @@ pub mod cloud;
 pub mod error;
 pub mod geometry;
 pub mod io;
+pub mod metrics;
+pub mod pairs;
 pub mod rng;
 
 pub use cloud::PointCloud;
