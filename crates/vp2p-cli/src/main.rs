@@ -1,1 +1,49 @@
-fn main() {}
+//! `vp2p`: register camera images to LiDAR scans (VP2P-Match). Glue over `vp2p-core`.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd_inspect;
+mod output;
+
+/// Register camera images to LiDAR point clouds (VP2P-Match).
+#[derive(Parser)]
+#[command(name = "vp2p", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Show what a cloud, image, calibration or dataset folder holds.
+    Inspect(cmd_inspect::InspectArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Inspect(args) => cmd_inspect::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            // One clear line: the error and its causes.
+            let chain: Vec<String> = err.chain().map(|e| e.to_string()).collect();
+            eprintln!("error: {}", dedup_chain(&chain).join(": "));
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Drops causes whose text the previous message already contains.
+fn dedup_chain(chain: &[String]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for msg in chain {
+        if !out.last().is_some_and(|prev| prev.contains(msg.as_str())) {
+            out.push(msg.clone());
+        }
+    }
+    out
+}
