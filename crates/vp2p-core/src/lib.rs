@@ -16,6 +16,7 @@
 pub mod cloud;
 pub mod error;
 pub mod geometry;
+pub mod pose;
 pub mod io;
 pub mod metrics;
 pub mod pairs;
