@@ -26,3 +26,16 @@ demo: build
 
 clean:
 	$(CARGO) clean
+
+# PnP side by side: vp2p (release build) against OpenCV solvePnPRansac and PoseLib on the very
+# same correspondence sets, one thread each; writes target/bench/pnp.json and pnp.md.
+PNP_VENV := target/bench/venv
+PNP_PROBLEMS ?= 300
+PNP_PIP := numpy==2.2.6 opencv-python-headless==4.12.0.88 poselib==2.0.5
+
+.PHONY: bench-pnp
+bench-pnp:
+	@test -x $(PNP_VENV)/bin/python || python3 -m venv $(PNP_VENV)
+	@test -f $(PNP_VENV)/.pnp-pinned || { $(PNP_VENV)/bin/pip install -q $(PNP_PIP) && touch $(PNP_VENV)/.pnp-pinned; }
+	$(CARGO) run --release --example pnp_bench -- --out target/bench/pnp --problems $(PNP_PROBLEMS)
+	OMP_NUM_THREADS=1 $(PNP_VENV)/bin/python benches/pnp_compare.py --dir target/bench/pnp --out target/bench
