@@ -20,6 +20,7 @@ pub mod pose;
 pub mod io;
 pub mod metrics;
 pub mod pairs;
+pub mod plan;
 pub mod rng;
 
 pub use cloud::PointCloud;

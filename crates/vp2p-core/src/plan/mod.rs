@@ -1,0 +1,365 @@
+//! The geometry plan: every index structure the network needs, built once in Rust and handed,
+//! as the same named flat arrays, to the ONNX model and to the trainer.
+//!
+//! [`build_plan`] takes the pair's points (the `[N x 3]` the network sees) and [`PlanOptions`]
+//! (defaults: PROTOCOL.md's network sizes) and returns a [`GeometryPlan`]. Its
+//! [`GeometryPlan::arrays`] lists every array by name, shape and type; the ONNX model's plan
+//! inputs carry exactly these names. Indices are i64, weights f32, everything row-major.
+//!
+//! # Spec (plan version 1)
+//!
+//! `N` points; `V_l` voxels at level `l` (`l = 0..levels`, voxel size `voxel_size_m * 2^l`);
+//! `M1`, `M2` set-abstraction centres; `K1`, `K2` group sizes; `A` attention neighbours.
+//! "sentinel `X`" means the index `X` (one past the end) stands for "none": the graph appends
+//! one zero row to the gathered features.
+//!
+//! | name | shape | type | meaning |
+//! |---|---|---|---|
+//! | `v{l}_point_index` | `[N]` | i64 | voxel of each point at level `l` |
+//! | `v{l}_point_order` | `[N]` | i64 | points sorted by voxel (stable) |
+//! | `v{l}_segment_offsets` | `[V_l + 1]` | i64 | voxel `v`'s points are `point_order[offsets[v]..offsets[v+1]]`; a scatter-mean is a gather, a cumulative sum and a difference |
+//! | `v{l}_neighbors` | `[V_l x 27]` | i64 | the 3x3x3 submanifold neighbours, offset `k = (dx+1)*9 + (dy+1)*3 + (dz+1)`, sentinel `V_l` |
+//! | `v{l}_kmap_in`, `v{l}_kmap_out` | `[P_l]` | i64 | kernel map: the existing `(in, out)` neighbour pairs, sorted by offset then `out` |
+//! | `v{l}_kmap_offsets` | `[28]` | i64 | offset `k`'s pairs are `kmap_offsets[k]..kmap_offsets[k+1]` |
+//! | `down{l}_parent` | `[V_l]` | i64 | voxel of level `l+1` holding each voxel of level `l` (down and up steps) |
+//! | `down{l}_slot` | `[V_l]` | i64 | child slot `(x&1)*4 + (y&1)*2 + (z&1)` of each voxel of level `l` |
+//! | `down{l}_children` | `[V_{l+1} x 8]` | i64 | the level-`l` voxel in each slot, sentinel `V_l` |
+//! | `v{l}_trilinear_index` | `[N x 8]` | i64 | the 8 voxel corners around each point (levels in `trilinear_levels`), sentinel `V_l` |
+//! | `v{l}_trilinear_weight` | `[N x 8]` | f32 | their trilinear weights, missing corners 0, rows summing to 1 |
+//! | `sa1_centers` | `[M1]` | i64 | farthest-point samples of the `N` points |
+//! | `sa1_groups` | `[M1 x K1]` | i64 | each centre's `K1` nearest points within `sa1_radius_m` (padded with the nearest) |
+//! | `attn1_knn` | `[M1 x A]` | i64 | each centre's `A` nearest centres (itself first) |
+//! | `sa2_centers` | `[M2]` | i64 | farthest-point samples of the `M1` centres (indices into `sa1_centers`' order) |
+//! | `sa2_groups` | `[M2 x K2]` | i64 | each SA2 centre's `K2` nearest SA1 centres within `sa2_radius_m` |
+//! | `attn2_knn` | `[M2 x A]` | i64 | each SA2 centre's `A` nearest SA2 centres |
+//! | `fp2_index`, `fp2_weight` | `[M1 x 3]` | i64, f32 | 3 nearest SA2 centres of each SA1 centre, inverse-distance weights |
+//! | `fp1_index`, `fp1_weight` | `[N x 3]` | i64, f32 | 3 nearest SA1 centres of each point, inverse-distance weights |
+//!
+//! Set abstraction 3 groups all `M2` centres and needs no index. The coordinates themselves are
+//! not plan arrays: the network takes the points (`[N x 3]`) as an input of its own.
+
+pub mod fps;
+pub mod grouping;
+pub mod sparse_levels;
+mod trilinear;
+pub mod voxel_hash;
+
+use std::borrow::Cow;
+
+use rayon::prelude::*;
+
+pub use sparse_levels::{neighbor_offset, DownStep, SparseLevel};
+
+use crate::error::{Error, Result};
+
+/// The version of the plan's layout; models record the version they were exported with.
+pub const PLAN_VERSION: u32 = 1;
+
+/// Sizes of the plan. Defaults: the published network (PROTOCOL.md).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlanOptions {
+    /// Finest voxel size (5 cm).
+    pub voxel_size_m: f32,
+    /// Number of levels: the finest plus one per down stage (5: four down stages).
+    pub levels: usize,
+    /// Levels whose trilinear point-voxel weights the network fuses (SPVCNN: 0, 2, 4).
+    pub trilinear_levels: Vec<usize>,
+    /// Set abstraction 1: centres, group size, radius (1024, 64, 20 m).
+    pub sa1_centers: usize,
+    pub sa1_neighbors: usize,
+    pub sa1_radius_m: f32,
+    /// Set abstraction 2 (256, 32, 40 m).
+    pub sa2_centers: usize,
+    pub sa2_neighbors: usize,
+    pub sa2_radius_m: f32,
+    /// Neighbours of the self-attention blocks (16).
+    pub attention_neighbors: usize,
+}
+
+impl Default for PlanOptions {
+    fn default() -> Self {
+        Self {
+            voxel_size_m: 0.05,
+            levels: 5,
+            trilinear_levels: vec![0, 2, 4],
+            sa1_centers: 1024,
+            sa1_neighbors: 64,
+            sa1_radius_m: 20.0,
+            sa2_centers: 256,
+            sa2_neighbors: 32,
+            sa2_radius_m: 40.0,
+            attention_neighbors: 16,
+        }
+    }
+}
+
+/// Per-level point assignment and scatter-mean segments.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointVoxels {
+    pub point_index: Vec<i64>,
+    pub point_order: Vec<i64>,
+    pub segment_offsets: Vec<i64>,
+}
+
+/// Trilinear weights of one level.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trilinear {
+    pub level: usize,
+    pub index: Vec<i64>,
+    pub weight: Vec<f32>,
+}
+
+/// The plan of one cloud. See the module docs for the meaning of each array.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeometryPlan {
+    pub version: u32,
+    pub num_points: usize,
+    pub levels: Vec<SparseLevel>,
+    pub point_voxels: Vec<PointVoxels>,
+    pub down: Vec<DownStep>,
+    pub trilinear: Vec<Trilinear>,
+    pub sa1_centers: Vec<i64>,
+    pub sa1_groups: Vec<i64>,
+    pub attn1_knn: Vec<i64>,
+    pub sa2_centers: Vec<i64>,
+    pub sa2_groups: Vec<i64>,
+    pub attn2_knn: Vec<i64>,
+    pub fp2_index: Vec<i64>,
+    pub fp2_weight: Vec<f32>,
+    pub fp1_index: Vec<i64>,
+    pub fp1_weight: Vec<f32>,
+}
+
+/// The data of one named plan array.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ArrayData<'a> {
+    I64(Cow<'a, [i64]>),
+    F32(Cow<'a, [f32]>),
+}
+
+/// One named plan array: what the ONNX model's input of that name receives.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanArray<'a> {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub data: ArrayData<'a>,
+}
+
+fn voxel_key(p: &[f32; 3], size: f32) -> [i32; 3] {
+    [(p[0] / size).floor() as i32, (p[1] / size).floor() as i32, (p[2] / size).floor() as i32]
+}
+
+/// Counting sort of points by voxel: the order and the segment offsets.
+fn segments(point_index: &[i64], num_voxels: usize) -> (Vec<i64>, Vec<i64>) {
+    let mut offsets = vec![0i64; num_voxels + 1];
+    for &v in point_index {
+        offsets[v as usize + 1] += 1;
+    }
+    for v in 0..num_voxels {
+        offsets[v + 1] += offsets[v];
+    }
+    let mut cursor = offsets.clone();
+    let mut order = vec![0i64; point_index.len()];
+    for (i, &v) in point_index.iter().enumerate() {
+        order[cursor[v as usize] as usize] = i as i64;
+        cursor[v as usize] += 1;
+    }
+    (order, offsets)
+}
+
+/// Builds the plan of `points` (finite, in metres).
+pub fn build_plan(points: &[[f32; 3]], opts: &PlanOptions) -> Result<GeometryPlan> {
+    let bad = |what: String| Err(Error::InvalidInput { what });
+    if points.is_empty() {
+        return bad("the plan needs at least one point".into());
+    }
+    if opts.levels == 0 || !(opts.voxel_size_m > 0.0) {
+        return bad(format!("plan options: levels {} and voxel size {} must be positive", opts.levels, opts.voxel_size_m));
+    }
+    if let Some(l) = opts.trilinear_levels.iter().find(|&&l| l >= opts.levels) {
+        return bad(format!("plan options: trilinear level {l} does not exist ({} levels)", opts.levels));
+    }
+    if let Some((i, p)) = points.iter().enumerate().find(|(_, p)| {
+        p.iter().any(|c| !c.is_finite() || (c / opts.voxel_size_m).abs() >= voxel_hash::MAX_COORD as f32)
+    }) {
+        return bad(format!("point {i} {p:?} is not finite or too far for {} m voxels", opts.voxel_size_m));
+    }
+
+    let (voxel_part, point_part) = rayon::join(|| build_voxel_part(points, opts), || build_point_part(points, opts));
+    let (levels, point_voxels, down, trilinear) = voxel_part;
+    let (sa1_centers, sa1_groups, attn1_knn, sa2_centers, sa2_groups, attn2_knn, fp2, fp1) = point_part;
+    Ok(GeometryPlan {
+        version: PLAN_VERSION,
+        num_points: points.len(),
+        levels,
+        point_voxels,
+        down,
+        trilinear,
+        sa1_centers,
+        sa1_groups,
+        attn1_knn,
+        sa2_centers,
+        sa2_groups,
+        attn2_knn,
+        fp2_index: fp2.0,
+        fp2_weight: fp2.1,
+        fp1_index: fp1.0,
+        fp1_weight: fp1.1,
+    })
+}
+
+type VoxelPart = (Vec<SparseLevel>, Vec<PointVoxels>, Vec<DownStep>, Vec<Trilinear>);
+
+fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions) -> VoxelPart {
+    // Level 0: voxels in order of their first point.
+    let mut hash = voxel_hash::VoxelHash::with_capacity(points.len());
+    let mut coords = Vec::new();
+    let mut point_index = Vec::with_capacity(points.len());
+    for p in points {
+        let k = voxel_key(p, opts.voxel_size_m);
+        let before = hash.len();
+        let v = hash.insert(voxel_hash::pack(k).expect("range checked"));
+        if hash.len() > before {
+            coords.push(k);
+        }
+        point_index.push(v as i64);
+    }
+    let mut levels = Vec::with_capacity(opts.levels);
+    let mut hashes = Vec::with_capacity(opts.levels);
+    let mut down = Vec::new();
+    let mut point_indices = vec![point_index];
+    let mut size = opts.voxel_size_m;
+    let (lvl, h) = sparse_levels::build_level(coords, size);
+    levels.push(lvl);
+    hashes.push(h);
+    for _ in 1..opts.levels {
+        let (coarse, step) = sparse_levels::coarsen(levels.last().unwrap());
+        let pi: Vec<i64> = point_indices.last().unwrap().iter().map(|&v| step.parent[v as usize]).collect();
+        point_indices.push(pi);
+        down.push(step);
+        size *= 2.0;
+        let (lvl, h) = sparse_levels::build_level(coarse, size);
+        levels.push(lvl);
+        hashes.push(h);
+    }
+    let point_voxels = point_indices
+        .into_iter()
+        .zip(&levels)
+        .map(|(point_index, lvl)| {
+            let (point_order, segment_offsets) = segments(&point_index, lvl.len());
+            PointVoxels { point_index, point_order, segment_offsets }
+        })
+        .collect();
+    let trilinear = opts
+        .trilinear_levels
+        .iter()
+        .map(|&l| {
+            let (index, weight) = trilinear::trilinear_weights(points, levels[l].voxel_size_m, &hashes[l].hash, levels[l].len());
+            Trilinear { level: l, index, weight }
+        })
+        .collect();
+    (levels, point_voxels, down, trilinear)
+}
+
+type PointPart = (Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, (Vec<i64>, Vec<f32>), (Vec<i64>, Vec<f32>));
+
+fn build_point_part(points: &[[f32; 3]], opts: &PlanOptions) -> PointPart {
+    let c1 = fps::farthest_point_sampling(points, opts.sa1_centers);
+    let p1: Vec<[f32; 3]> = c1.iter().map(|&i| points[i]).collect();
+    let c2 = fps::farthest_point_sampling(&p1, opts.sa2_centers);
+    let p2: Vec<[f32; 3]> = c2.iter().map(|&i| p1[i]).collect();
+    let ((sa1_groups, attn1), (sa2_groups, attn2)) = rayon::join(
+        || {
+            (
+                grouping::knn_groups(points, &p1, opts.sa1_neighbors, opts.sa1_radius_m),
+                grouping::knn_groups(&p1, &p1, opts.attention_neighbors, f32::INFINITY),
+            )
+        },
+        || {
+            (
+                grouping::knn_groups(&p1, &p2, opts.sa2_neighbors, opts.sa2_radius_m),
+                grouping::knn_groups(&p2, &p2, opts.attention_neighbors, f32::INFINITY),
+            )
+        },
+    );
+    let (fp2, fp1) = rayon::join(|| grouping::three_nn(&p2, &p1), || grouping::three_nn(&p1, points));
+    let to_i64 = |v: Vec<usize>| v.into_iter().map(|i| i as i64).collect::<Vec<_>>();
+    (to_i64(c1), sa1_groups, attn1, to_i64(c2), sa2_groups, attn2, fp2, fp1)
+}
+
+impl GeometryPlan {
+    /// Every plan array, by name, in a fixed order (the ONNX model's plan inputs).
+    pub fn arrays(&self) -> Vec<PlanArray<'_>> {
+        fn int<'a>(name: String, shape: Vec<usize>, d: &'a [i64]) -> PlanArray<'a> {
+            PlanArray { name, shape, data: ArrayData::I64(Cow::Borrowed(d)) }
+        }
+        fn float<'a>(name: String, shape: Vec<usize>, d: &'a [f32]) -> PlanArray<'a> {
+            PlanArray { name, shape, data: ArrayData::F32(Cow::Borrowed(d)) }
+        }
+        let n = self.num_points;
+        let mut out = Vec::new();
+        for (l, (lvl, pv)) in self.levels.iter().zip(&self.point_voxels).enumerate() {
+            let v = lvl.len();
+            out.push(int(format!("v{l}_point_index"), vec![n], &pv.point_index));
+            out.push(int(format!("v{l}_point_order"), vec![n], &pv.point_order));
+            out.push(int(format!("v{l}_segment_offsets"), vec![v + 1], &pv.segment_offsets));
+            out.push(int(format!("v{l}_neighbors"), vec![v, 27], &lvl.neighbors));
+            out.push(int(format!("v{l}_kmap_in"), vec![lvl.kmap_in.len()], &lvl.kmap_in));
+            out.push(int(format!("v{l}_kmap_out"), vec![lvl.kmap_out.len()], &lvl.kmap_out));
+            out.push(int(format!("v{l}_kmap_offsets"), vec![28], &lvl.kmap_offsets));
+        }
+        for (l, d) in self.down.iter().enumerate() {
+            out.push(int(format!("down{l}_parent"), vec![d.parent.len()], &d.parent));
+            out.push(int(format!("down{l}_slot"), vec![d.slot.len()], &d.slot));
+            out.push(int(format!("down{l}_children"), vec![d.children.len() / 8, 8], &d.children));
+        }
+        for t in &self.trilinear {
+            out.push(int(format!("v{}_trilinear_index", t.level), vec![n, 8], &t.index));
+            out.push(float(format!("v{}_trilinear_weight", t.level), vec![n, 8], &t.weight));
+        }
+        let (m1, m2) = (self.sa1_centers.len(), self.sa2_centers.len());
+        let cols = |d: &[i64], r: usize| if r == 0 { 0 } else { d.len() / r };
+        out.push(int("sa1_centers".into(), vec![m1], &self.sa1_centers));
+        out.push(int("sa1_groups".into(), vec![m1, cols(&self.sa1_groups, m1)], &self.sa1_groups));
+        out.push(int("attn1_knn".into(), vec![m1, cols(&self.attn1_knn, m1)], &self.attn1_knn));
+        out.push(int("sa2_centers".into(), vec![m2], &self.sa2_centers));
+        out.push(int("sa2_groups".into(), vec![m2, cols(&self.sa2_groups, m2)], &self.sa2_groups));
+        out.push(int("attn2_knn".into(), vec![m2, cols(&self.attn2_knn, m2)], &self.attn2_knn));
+        out.push(int("fp2_index".into(), vec![m1, 3], &self.fp2_index));
+        out.push(float("fp2_weight".into(), vec![m1, 3], &self.fp2_weight));
+        out.push(int("fp1_index".into(), vec![n, 3], &self.fp1_index));
+        out.push(float("fp1_weight".into(), vec![n, 3], &self.fp1_weight));
+        out
+    }
+
+    /// The names of [`GeometryPlan::arrays`] for a plan built with `opts`, without building one.
+    pub fn array_names(opts: &PlanOptions) -> Vec<String> {
+        let mut names = Vec::new();
+        for l in 0..opts.levels {
+            for s in ["point_index", "point_order", "segment_offsets", "neighbors", "kmap_in", "kmap_out", "kmap_offsets"] {
+                names.push(format!("v{l}_{s}"));
+            }
+        }
+        for l in 0..opts.levels.saturating_sub(1) {
+            for s in ["parent", "slot", "children"] {
+                names.push(format!("down{l}_{s}"));
+            }
+        }
+        for l in &opts.trilinear_levels {
+            names.push(format!("v{l}_trilinear_index"));
+            names.push(format!("v{l}_trilinear_weight"));
+        }
+        for s in ["sa1_centers", "sa1_groups", "attn1_knn", "sa2_centers", "sa2_groups", "attn2_knn", "fp2_index", "fp2_weight", "fp1_index", "fp1_weight"] {
+            names.push(s.into());
+        }
+        names
+    }
+}
+
+/// Builds the plans of several clouds in parallel (one per pair of a batch).
+pub fn build_plans(clouds: &[&[[f32; 3]]], opts: &PlanOptions) -> Result<Vec<GeometryPlan>> {
+    clouds.par_iter().map(|c| build_plan(c, opts)).collect()
+}
+
+#[cfg(test)]
+mod tests;
