@@ -142,11 +142,13 @@ fn same_seed_gives_byte_identical_files_on_any_thread_count() {
 fn scenes_of_different_seeds_differ() {
     let p = SceneParams::default();
     let scenes: Vec<_> = (0..6u64).map(|s| Street::new(&p, s, "00", 1)).collect();
-    // Street layouts differ...
+    // Street layouts differ: cross-sections and the course of long streets...
+    let long: Vec<_> = (0..6u64).map(|s| Street::new(&p, s, "00", 2000)).collect();
+    let differ = |a: &Street, b: &Street| (0..a.length().min(b.length()) as usize).step_by(10).any(|s| a.at(s as f64) != b.at(s as f64));
     for i in 0..scenes.len() {
         for j in 0..i {
             assert_ne!(scenes[i].cross, scenes[j].cross);
-            assert_ne!(scenes[i].at(300.0), scenes[j].at(300.0));
+            assert!(differ(&long[i], &long[j]), "seeds {i} and {j} give the same street");
         }
     }
     // ... and so do the objects around frame 0 and the images.
@@ -158,8 +160,9 @@ fn scenes_of_different_seeds_differ() {
     let diff: f64 = a.images[0].1.image.as_raw().iter().zip(b.images[0].1.image.as_raw()).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / a.images[0].1.image.as_raw().len() as f64;
     assert!(diff > 10.0, "mean absolute difference {diff}");
     // Sequences of one seed differ too.
-    let c = Street::new(&p, 0, "01", 1);
-    assert_ne!(c.at(300.0), scenes[0].at(300.0));
+    let c = Street::new(&p, 0, "01", 2000);
+    assert!(differ(&c, &long[0]));
+    assert_ne!(c.cross, scenes[0].cross);
 }
 
 #[test]
