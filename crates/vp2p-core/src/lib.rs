@@ -18,6 +18,7 @@ pub mod error;
 pub mod geometry;
 pub mod pose;
 pub mod io;
+pub mod matcher;
 pub mod metrics;
 pub mod pairs;
 pub mod plan;

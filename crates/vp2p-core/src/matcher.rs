@@ -1,0 +1,240 @@
+//! Pixel-to-point matching: from descriptors and overlap scores to 2D-3D correspondences.
+//!
+//! Contract: given pixel descriptors `[T x C]` (one per feature-grid cell, row-major cells) and
+//! point descriptors `[N x C]`, both L2-normalised, and their overlap scores:
+//! 1. keep pixels and points whose score exceeds `score_threshold` (0.95);
+//! 2. cap them at `max_pixels` (2,800) and `max_points` (8,500): the highest scores by default
+//!    ([`Selection::TopScore`], ties to the lower index), or the published truncation
+//!    ([`Selection::FirstInOrder`]: the first in raster order / in the points' order);
+//! 3. for each kept pixel, the kept point of highest cosine similarity (ties to the lower point
+//!    index), optionally only where that pixel is also the point's best (`mutual`).
+//!
+//! The similarity matrix is never stored: blocks of pixels against blocks of points go through
+//! faer's GEMM into a small buffer whose row maxima are folded in place, the pixel blocks in
+//! parallel (rayon). Cost: `2 * T' * N' * C` flops for `T'` kept pixels and `N'` kept points.
+//!
+//! The pixel coordinate of a match is its cell's centre, `(col + 0.5, row + 0.5)`, on the
+//! feature grid (a point projecting anywhere in the cell belongs to it; see the pair protocol).
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+
+/// How the kept pixels and points are capped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Selection {
+    /// The highest overlap scores.
+    TopScore,
+    /// The published code: the first in raster / point order.
+    FirstInOrder,
+}
+
+/// Matcher settings; the defaults are the published inference settings.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MatchOptions {
+    pub score_threshold: f32,
+    pub max_pixels: usize,
+    pub max_points: usize,
+    pub selection: Selection,
+    /// Keep only mutual best matches.
+    pub mutual: bool,
+}
+
+impl Default for MatchOptions {
+    fn default() -> Self {
+        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false }
+    }
+}
+
+/// Correspondences, one entry per kept pixel (that survived the mutual check).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Matches {
+    /// Feature-grid coordinates of the cell centres.
+    pub pixel_xy: Vec<[f32; 2]>,
+    /// Cell indices (`row * grid_width + col`).
+    pub pixel_index: Vec<u32>,
+    /// Indices of the matched points and their coordinates.
+    pub point_index: Vec<u32>,
+    pub points: Vec<[f32; 3]>,
+    /// Cosine similarity of each match.
+    pub similarity: Vec<f32>,
+}
+
+impl Matches {
+    pub fn len(&self) -> usize {
+        self.pixel_index.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pixel_index.is_empty()
+    }
+}
+
+/// Indices of the kept items.
+pub fn select(scores: &[f32], threshold: f32, cap: usize, selection: Selection) -> Vec<u32> {
+    let mut kept: Vec<u32> = (0..scores.len() as u32).filter(|&i| scores[i as usize] > threshold).collect();
+    if kept.len() > cap {
+        match selection {
+            Selection::FirstInOrder => kept.truncate(cap),
+            Selection::TopScore => {
+                kept.sort_by(|&a, &b| scores[b as usize].total_cmp(&scores[a as usize]).then(a.cmp(&b)));
+                kept.truncate(cap);
+                kept.sort_unstable();
+            }
+        }
+    }
+    kept
+}
+
+fn gather(desc: &[f32], c: usize, idx: &[u32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(idx.len() * c);
+    for &i in idx {
+        out.extend_from_slice(&desc[i as usize * c..(i as usize + 1) * c]);
+    }
+    out
+}
+
+const PIXEL_BLOCK: usize = 64;
+const POINT_BLOCK: usize = 2048;
+
+/// For each row of `a` (`[ta x c]`), the index and value of its largest dot product with the
+/// rows of `b` (`[tb x c]`); ties to the lower index. Blocked GEMM with a fused arg-max.
+pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
+    let ta = if c == 0 { 0 } else { a.len() / c };
+    let tb = if c == 0 { 0 } else { b.len() / c };
+    let mut best_idx = vec![0u32; ta];
+    let mut best_val = vec![f32::NEG_INFINITY; ta];
+    if ta == 0 || tb == 0 {
+        return (best_idx, best_val);
+    }
+    best_idx.par_chunks_mut(PIXEL_BLOCK).zip(best_val.par_chunks_mut(PIXEL_BLOCK)).enumerate().for_each_init(
+        || vec![0f32; PIXEL_BLOCK * POINT_BLOCK],
+        |buf, (blk, (bi, bv))| {
+            let r0 = blk * PIXEL_BLOCK;
+            let rows = bi.len();
+            let lhs = MatRef::from_row_major_slice(&a[r0 * c..(r0 + rows) * c], rows, c);
+            for q0 in (0..tb).step_by(POINT_BLOCK) {
+                let cols = POINT_BLOCK.min(tb - q0);
+                let rhs = MatRef::from_row_major_slice(&b[q0 * c..(q0 + cols) * c], cols, c).transpose();
+                let out = &mut buf[..rows * cols];
+                matmul(MatMut::from_row_major_slice_mut(out, rows, cols), Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
+                for (r, row) in out.chunks_exact(cols).enumerate() {
+                    // Max first (vectorises), then the first position holding it.
+                    let m = row.iter().fold(f32::NEG_INFINITY, |x, &y| x.max(y));
+                    if m > bv[r] {
+                        bv[r] = m;
+                        bi[r] = (q0 + row.iter().position(|&v| v == m).unwrap()) as u32;
+                    }
+                }
+            }
+        },
+    );
+    (best_idx, best_val)
+}
+
+/// Matches pixels to points. `pixel_desc` is `[T x c]`, `point_desc` `[N x c]`, `points` `[N]`.
+#[allow(clippy::too_many_arguments)]
+pub fn match_pixels_to_points(
+    pixel_desc: &[f32],
+    pixel_scores: &[f32],
+    grid_width: usize,
+    point_desc: &[f32],
+    point_scores: &[f32],
+    points: &[[f32; 3]],
+    c: usize,
+    opts: &MatchOptions,
+) -> Result<Matches> {
+    let (t, n) = (pixel_scores.len(), point_scores.len());
+    if c == 0 || pixel_desc.len() != t * c || point_desc.len() != n * c || points.len() != n || grid_width == 0 || t % grid_width != 0 {
+        return Err(Error::InvalidInput {
+            what: format!(
+                "matcher shapes disagree: pixel descriptors {} for {t} x {c}, point descriptors {} for {n} x {c}, {} points, grid width {grid_width}",
+                pixel_desc.len(),
+                point_desc.len(),
+                points.len()
+            ),
+        });
+    }
+    let px = select(pixel_scores, opts.score_threshold, opts.max_pixels, opts.selection);
+    let pt = select(point_scores, opts.score_threshold, opts.max_points, opts.selection);
+    if px.is_empty() || pt.is_empty() {
+        return Ok(Matches::default());
+    }
+    let a = gather(pixel_desc, c, &px);
+    let b = gather(point_desc, c, &pt);
+    let (best, sim) = argmax_dot(&a, &b, c);
+    let back = if opts.mutual { Some(argmax_dot(&b, &a, c).0) } else { None };
+    let mut m = Matches::default();
+    for (i, (&j, &s)) in best.iter().zip(&sim).enumerate() {
+        if let Some(back) = &back {
+            if back[j as usize] as usize != i {
+                continue;
+            }
+        }
+        let cell = px[i];
+        let point = pt[j as usize];
+        m.pixel_xy.push([(cell as usize % grid_width) as f32 + 0.5, (cell as usize / grid_width) as f32 + 0.5]);
+        m.pixel_index.push(cell);
+        m.point_index.push(point);
+        m.points.push(points[point as usize]);
+        m.similarity.push(s);
+    }
+    Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    fn unit_rows(rng: &mut Rng, n: usize, c: usize) -> Vec<f32> {
+        let mut v: Vec<f32> = (0..n * c).map(|_| rng.normal() as f32).collect();
+        for row in v.chunks_exact_mut(c) {
+            let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt();
+            row.iter_mut().for_each(|x| *x /= norm);
+        }
+        v
+    }
+
+    #[test]
+    fn argmax_equals_brute_force() {
+        let mut rng = Rng::new(1);
+        let c = 64;
+        let (ta, tb) = (150, 5000); // several pixel blocks and a partial point block
+        let a = unit_rows(&mut rng, ta, c);
+        let b = unit_rows(&mut rng, tb, c);
+        let (idx, val) = argmax_dot(&a, &b, c);
+        for i in 0..ta {
+            let dots: Vec<f32> = (0..tb).map(|j| (0..c).map(|k| a[i * c + k] * b[j * c + k]).sum()).collect();
+            let (bj, bv) = dots.iter().enumerate().fold((0, f32::NEG_INFINITY), |acc, (j, &d)| if d > acc.1 { (j, d) } else { acc });
+            assert!((val[i] - bv).abs() < 1e-5);
+            if idx[i] as usize != bj {
+                assert!((dots[idx[i] as usize] - bv).abs() < 1e-5, "only a numerical near-tie may differ");
+            }
+        }
+    }
+
+    #[test]
+    fn selection_modes_and_mutual_check() {
+        let scores = [0.99, 0.5, 0.97, 0.999, 0.96];
+        assert_eq!(select(&scores, 0.95, 2, Selection::TopScore), vec![0, 3]);
+        assert_eq!(select(&scores, 0.95, 2, Selection::FirstInOrder), vec![0, 2]);
+        assert_eq!(select(&scores, 0.95, 10, Selection::TopScore), vec![0, 2, 3, 4]);
+        // Two pixels both prefer point 0; with the mutual check only the closer one stays.
+        let pix = vec![1.0, 0.0, 0.8, 0.6];
+        let pts = vec![1.0, 0.0, 0.0, 1.0];
+        let xyz = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
+        let ones = [1.0f32; 2];
+        let opts = MatchOptions { mutual: false, ..Default::default() };
+        let m = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &opts).unwrap();
+        assert_eq!(m.point_index, vec![0, 0]);
+        assert_eq!(m.pixel_xy, vec![[0.5, 0.5], [1.5, 0.5]]);
+        assert_eq!(m.points[1], [1.0, 2.0, 3.0]);
+        let m = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &MatchOptions { mutual: true, ..opts }).unwrap();
+        assert_eq!((m.pixel_index.clone(), m.point_index.clone()), (vec![0], vec![0]));
+        assert!(match_pixels_to_points(&pix, &ones, 3, &pts, &ones, &xyz, 2, &MatchOptions::default()).is_err());
+        let none = match_pixels_to_points(&pix, &[0.1, 0.2], 2, &pts, &ones, &xyz, 2, &MatchOptions::default()).unwrap();
+        assert!(none.is_empty());
+    }
+}
