@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod cmd_inspect;
+mod cmd_synth;
 mod output;
 
 /// Register camera images to LiDAR point clouds (VP2P-Match).
@@ -19,12 +20,15 @@ struct Cli {
 enum Command {
     /// Show what a cloud, image, calibration or dataset folder holds.
     Inspect(cmd_inspect::InspectArgs),
+    /// Write a synthetic KITTI-like sequence (camera images, LiDAR scans, calibration, poses).
+    Synth(cmd_synth::SynthArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Inspect(args) => cmd_inspect::run(args),
+        Command::Synth(args) => cmd_synth::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
