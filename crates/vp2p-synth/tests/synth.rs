@@ -177,3 +177,29 @@ fn bad_arguments_are_typed_errors() {
     assert!(err.to_string().contains("sequences"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_data_layer_reads_the_written_sequence_back_with_the_written_calibration() {
+    use vp2p_core::io::{Dataset, DatasetKind};
+    let dir = temp_dir("readback");
+    let params = SynthParams { image_3: true, ..Default::default() };
+    vp2p_synth::write_sequence_with(&params, &dir, "05", 2, 4, |_| {}).unwrap();
+    let ds = Dataset::open(&dir).unwrap();
+    assert_eq!(ds.kind, DatasetKind::KittiOdometry);
+    let frames = ds.frames();
+    assert_eq!(frames.len(), 2);
+    assert_eq!((frames[1].sequence.as_str(), frames[1].name.as_str()), ("05", "000001"));
+    let street = Street::new(&params.scene, 4, "05", 2);
+    let truth = generate_frame(&street, &params, 1);
+    for (cam, name) in [(2usize, "2"), (3, "3")] {
+        let f = ds.load(&frames[1], name).unwrap();
+        let render = &truth.images.iter().find(|(c, _)| *c == cam).unwrap().1;
+        assert!(f.image == render.image, "camera {cam}: the image read back differs");
+        assert_eq!(f.cloud, truth.cloud);
+        assert_eq!(f.intrinsics, params.rig.intrinsics(cam));
+        let t = f.cam_from_lidar.expect("odometry calibration carries the extrinsic");
+        let err = (t.to_homogeneous() - params.rig.cam_from_velo(cam).to_homogeneous()).abs().max();
+        assert!(err < 1e-9, "camera {cam}: cam_from_lidar off by {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
