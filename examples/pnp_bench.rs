@@ -3,7 +3,7 @@
 //! very same correspondences, one thread, timing each problem.
 //!
 //! ```text
-//! cargo run --release --example pnp_bench -- [--out target/bench/pnp] [--problems 300] [--seed 1]
+//! cargo run --release --example pnp_bench -- [--out target/bench/pnp] [--problems 300] [--seed 1] [--only NAME]
 //! ```
 //! Writes into `--out`:
 //! - `scenarios.json`: per scenario its name, size, intrinsics, threshold, data file and the
@@ -113,6 +113,7 @@ fn main() {
     let mut out = PathBuf::from("target/bench/pnp");
     let mut n_problems = 300usize;
     let mut seed = 1u64;
+    let mut only: Option<String> = None;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -121,6 +122,7 @@ fn main() {
             "--out" => out = PathBuf::from(val),
             "--problems" => n_problems = val.parse().expect("--problems N"),
             "--seed" => seed = val.parse().expect("--seed N"),
+            "--only" => only = Some(val),
             other => panic!("unknown argument {other}"),
         }
         i += 2;
@@ -129,7 +131,7 @@ fn main() {
 
     let mut meta = Vec::new();
     let mut results = serde_json::Map::new();
-    for s in scenarios() {
+    for s in scenarios().into_iter().filter(|s| only.as_ref().is_none_or(|o| s.name.contains(o.as_str()))) {
         let mut rng = Rng::from_parts(&[&seed.to_le_bytes(), s.name.as_bytes()]);
         let mut problems = Vec::with_capacity(n_problems);
         let mut bytes = Vec::with_capacity(n_problems * s.n_points * 40);
@@ -169,6 +171,9 @@ fn main() {
                 let outcome = estimate_pose(&problem, &opts).expect("valid options");
                 ms.push(t0.elapsed().as_secs_f64() * 1e3);
                 iterations.push(outcome.ransac.iterations);
+                if std::env::var_os("PNP_DEBUG").is_some() && k < 3 {
+                    eprintln!("{name} {:?} {:?}", outcome.ransac, outcome.pose.as_ref().map(|p| (p.num_inliers, p.refinement)));
+                }
                 poses.push(outcome.pose.map(|p| rows(&p.cam_from_world)));
             }
             let mut sorted = ms.clone();

@@ -5,7 +5,7 @@
 //! [`MinimalSolver::Epnp`] ([`super::epnp`], `sample_size >= 4` points, one model); MSAC score
 //! `sum_i min(e_i^2, tau^2)` with `e_i` the reprojection error in pixels and
 //! `tau = max_reproj_error_px` (points behind the camera score `tau^2`); local optimisation by
-//! Levenberg-Marquardt with the truncated loss on the model's inliers; then, on the best model's
+//! Levenberg-Marquardt with the truncated loss (the MSAC cost) over all points; then, on the best model's
 //! inliers, an optional EPnP refit and an optional robust refinement ([`super::refine`]) that
 //! also gives the 6x6 covariance.
 //!
@@ -53,7 +53,7 @@ pub struct PnpRansacOptions {
     pub solver: MinimalSolver,
     /// The generic loop's options (iterations, confidence 0.99, LO on, seed).
     pub ransac: RansacOptions,
-    /// Levenberg-Marquardt steps of one local optimisation. Default 4.
+    /// Levenberg-Marquardt steps of one local optimisation. Default 10.
     pub lo_max_iterations: usize,
     /// A best model with fewer inliers is no pose. Default 6.
     pub min_num_inliers: usize,
@@ -70,7 +70,7 @@ impl Default for PnpRansacOptions {
             max_reproj_error_px: 1.0,
             solver: MinimalSolver::P3p,
             ransac: RansacOptions::default(),
-            lo_max_iterations: 4,
+            lo_max_iterations: 10,
             min_num_inliers: 6,
             final_epnp_refit: false,
             final_refinement: Some(RefineOptions { loss: RobustLoss::Cauchy { scale_px: 1.0 }, ..Default::default() }),
@@ -134,7 +134,6 @@ pub struct PnpEstimator<'a> {
     thr_sq: f64,
     thr: f64,
     lo_max_iterations: usize,
-    inliers: Vec<usize>,
     #[cfg(target_arch = "x86_64")]
     avx2: bool,
 }
@@ -147,9 +146,8 @@ impl<'a> PnpEstimator<'a> {
             thr_sq: max_reproj_error_px * max_reproj_error_px,
             thr: max_reproj_error_px,
             lo_max_iterations,
-            inliers: Vec::with_capacity(data.len()),
             #[cfg(target_arch = "x86_64")]
-            avx2: std::arch::is_x86_feature_detected!("avx2"),
+            avx2: std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
         }
     }
 
@@ -158,7 +156,7 @@ impl<'a> PnpEstimator<'a> {
         let p = projection(self.data, pose);
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
-            // SAFETY: the CPU supports AVX2 (checked at construction).
+            // SAFETY: the CPU supports AVX2 and FMA (checked at construction).
             return unsafe { score_avx2(self.data, &p, self.thr_sq, bound) };
         }
         score_generic(self.data, &p, self.thr_sq, bound)
@@ -266,10 +264,68 @@ fn score_generic(d: &PnpData, p: &[f64; 12], thr_sq: f64, bound: f64) -> Option<
     score_kernel(d, p, thr_sq, bound)
 }
 
+/// The AVX2 + FMA kernel: four points per step; the inlier test `num < tau^2 w^2` needs no
+/// division, which runs only for steps with an inlier (rare for the wrong models that dominate
+/// the search). Same blocks and bound as [`score_kernel`].
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn score_avx2(d: &PnpData, p: &[f64; 12], thr_sq: f64, bound: f64) -> Option<Score> {
-    score_kernel(d, p, thr_sq, bound)
+    use std::arch::x86_64::*;
+    let n = d.len();
+    let (xs, ys, zs, us, vs) = (&d.px[..n], &d.py[..n], &d.pz[..n], &d.u[..n], &d.v[..n]);
+    let c: [__m256d; 12] = std::array::from_fn(|k| _mm256_set1_pd(p[k]));
+    let thr = _mm256_set1_pd(thr_sq);
+    let zero = _mm256_setzero_pd();
+    let n4 = n / 4 * 4;
+    let mut msac = 0.0;
+    let mut inl = 0usize;
+    let mut i = 0;
+    while i < n4 {
+        let end = (i + BLOCK).min(n4);
+        let mut acc = zero;
+        while i < end {
+            // SAFETY: i + 4 <= n4 <= n, the length of every slice.
+            let x = _mm256_loadu_pd(xs.as_ptr().add(i));
+            let y = _mm256_loadu_pd(ys.as_ptr().add(i));
+            let z = _mm256_loadu_pd(zs.as_ptr().add(i));
+            let w = _mm256_fmadd_pd(c[8], x, _mm256_fmadd_pd(c[9], y, _mm256_fmadd_pd(c[10], z, c[11])));
+            let pu = _mm256_fmadd_pd(c[0], x, _mm256_fmadd_pd(c[1], y, _mm256_fmadd_pd(c[2], z, c[3])));
+            let pv = _mm256_fmadd_pd(c[4], x, _mm256_fmadd_pd(c[5], y, _mm256_fmadd_pd(c[6], z, c[7])));
+            let du = _mm256_fnmadd_pd(_mm256_loadu_pd(us.as_ptr().add(i)), w, pu);
+            let dv = _mm256_fnmadd_pd(_mm256_loadu_pd(vs.as_ptr().add(i)), w, pv);
+            let num = _mm256_fmadd_pd(du, du, _mm256_mul_pd(dv, dv));
+            let w2 = _mm256_mul_pd(w, w);
+            let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(num, _mm256_mul_pd(thr, w2)), _mm256_cmp_pd::<_CMP_GT_OQ>(w, zero));
+            let mask = _mm256_movemask_pd(ok);
+            if mask == 0 {
+                acc = _mm256_add_pd(acc, thr);
+            } else {
+                let r2 = _mm256_div_pd(num, w2);
+                acc = _mm256_add_pd(acc, _mm256_blendv_pd(thr, r2, ok));
+                inl += mask.count_ones() as usize;
+            }
+            i += 4;
+        }
+        let mut lanes = [0.0f64; 4];
+        _mm256_storeu_pd(lanes.as_mut_ptr(), acc);
+        msac += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+        if msac >= bound {
+            return None;
+        }
+    }
+    for k in n4..n {
+        match sq_error(p, xs[k], ys[k], zs[k], us[k], vs[k]) {
+            Some(r2) if r2 < thr_sq => {
+                msac += r2;
+                inl += 1;
+            }
+            _ => msac += thr_sq,
+        }
+    }
+    if msac >= bound {
+        return None;
+    }
+    Some(Score { msac, num_inliers: inl })
 }
 
 impl Estimator for PnpEstimator<'_> {
@@ -308,29 +364,23 @@ impl Estimator for PnpEstimator<'_> {
         self.score_pose(model, bound)
     }
 
-    fn local_optimize(&mut self, model: &PoseRt, _score: &Score) -> Option<(PoseRt, Score)> {
-        if self.lo_max_iterations == 0 {
+    /// LM on the truncated loss over all points: its cost is the MSAC score itself, so the
+    /// inlier set follows the pose at every step and an accepted step always lowers the score.
+    fn local_optimize(&mut self, model: &PoseRt, score: &Score) -> Option<(PoseRt, Score)> {
+        if self.lo_max_iterations == 0 || score.num_inliers < 4 {
             return None;
         }
-        let mut inliers = std::mem::take(&mut self.inliers);
-        self.collect_inliers(model, &mut inliers);
-        let result = if inliers.len() > 3 {
-            let problem = ReprojectionProblem { data: self.data, indices: Some(&inliers), loss: RobustLoss::Truncated { threshold_px: self.thr } };
-            let opts = RefineOptions {
-                loss: problem.loss,
-                max_iterations: self.lo_max_iterations,
-                gradient_tol: 1e-8,
-                step_tol: 1e-8,
-                cost_rel_tol: 1e-6,
-                ..Default::default()
-            };
-            let (pose, _, _) = levenberg_marquardt(&problem, model, &opts);
-            self.score_pose(&pose, f64::INFINITY).map(|s| (pose, s))
-        } else {
-            None
+        let problem = ReprojectionProblem { data: self.data, indices: None, loss: RobustLoss::Truncated { threshold_px: self.thr } };
+        let opts = RefineOptions {
+            loss: problem.loss,
+            max_iterations: self.lo_max_iterations,
+            gradient_tol: 1e-8,
+            step_tol: 1e-8,
+            cost_rel_tol: 1e-6,
+            ..Default::default()
         };
-        self.inliers = inliers;
-        result
+        let (pose, _, _) = levenberg_marquardt(&problem, model, &opts);
+        self.score_pose(&pose, f64::INFINITY).map(|s| (pose, s))
     }
 }
 

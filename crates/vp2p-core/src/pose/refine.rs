@@ -11,8 +11,8 @@
 //!
 //! The problem ([`PoseProblem`], here [`ReprojectionProblem`]) is separate from the optimiser
 //! ([`levenberg_marquardt`]). Stopping rules: the gradient's max-norm below `gradient_tol`, the
-//! step's norm below `step_tol`, the relative cost decrease of an accepted step below
-//! `cost_rel_tol`, `max_iterations` steps, or the damping beyond `1e12`.
+//! step's norm below `step_tol`, the relative cost change of a step below `cost_rel_tol`,
+//! `max_iterations` steps, or the damping beyond `1e12`.
 //!
 //! **Covariance.** At the returned pose, `Sigma = sigma_px^2 H^-1` (6x6, order
 //! `(omega [rad], nu [m])`, tangent at the left of the pose), the Gauss-Newton approximation of
@@ -97,11 +97,12 @@ pub struct RefineOptions {
     pub damped: bool,
     /// Initial damping `lambda`. Default 1e-3.
     pub initial_lambda: f64,
-    /// Stop when the gradient's max-norm falls below this. Default 1e-10.
+    /// Stop when the gradient's max-norm falls below this. Default 1e-8.
     pub gradient_tol: f64,
-    /// Stop when the step's norm falls below this. Default 1e-10.
+    /// Stop when the step's norm (rad and m) falls below this. Default 1e-8.
     pub step_tol: f64,
-    /// Stop when an accepted step lowers the cost by less than this fraction. Default 1e-10.
+    /// Stop when a step changes the cost by less than this fraction (accepted or not: a
+    /// rejected step that close to the current cost means round-off). Default 1e-8.
     pub cost_rel_tol: f64,
     /// Pixel noise standard deviation scaling the covariance. Default 1 px.
     pub pixel_sigma_px: f64,
@@ -114,9 +115,9 @@ impl Default for RefineOptions {
             max_iterations: 25,
             damped: true,
             initial_lambda: 1e-3,
-            gradient_tol: 1e-10,
-            step_tol: 1e-10,
-            cost_rel_tol: 1e-10,
+            gradient_tol: 1e-8,
+            step_tol: 1e-8,
+            cost_rel_tol: 1e-8,
             pixel_sigma_px: 1.0,
         }
     }
@@ -342,6 +343,10 @@ pub fn levenberg_marquardt<P: PoseProblem>(problem: &P, initial: &PoseRt, opts: 
                 break;
             }
         } else {
+            if c.is_finite() && (c - cost).abs() <= opts.cost_rel_tol * cost {
+                stats.converged = true;
+                break;
+            }
             lambda *= 10.0;
             if lambda > 1e12 {
                 break;
