@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use vp2p_synth::{generate_frame, kitti, Street, SynthParams};
+use vp2p_synth::{frame_seed, generate_frame, kitti, render_camera, scan_lidar, Street, SynthParams};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -22,6 +22,25 @@ fn main() {
         println!("frame {f}: {dt:.3} s, {} points, {} + {} bytes", frame.cloud.len(), png.len(), bin.len());
         secs.push(dt);
     }
+    // One frame's stages.
+    let t0 = Instant::now();
+    let scene = street.scene_with_height(0, params.lidar.mount_height_m);
+    let t1 = Instant::now();
+    let img = render_camera(&scene, &params.rig, 2, &params.camera, frame_seed(&street, 0, "camera 2"));
+    let t2 = Instant::now();
+    let cloud = scan_lidar(&scene, &params.lidar, frame_seed(&street, 0, "lidar"));
+    let t3 = Instant::now();
+    let _ = kitti::png_bytes(&img.image, std::path::Path::new("frame.png"));
+    let t4 = Instant::now();
+    println!(
+        "frame 0 stages: scene {:.3} s ({} shapes), camera {:.3} s, lidar {:.3} s ({} points), png {:.3} s",
+        (t1 - t0).as_secs_f64(),
+        scene.shapes.len(),
+        (t2 - t1).as_secs_f64(),
+        (t3 - t2).as_secs_f64(),
+        cloud.len(),
+        (t4 - t3).as_secs_f64()
+    );
     secs.sort_by(f64::total_cmp);
     let n = secs.len();
     let median = if n % 2 == 1 { secs[n / 2] } else { (secs[n / 2 - 1] + secs[n / 2]) / 2.0 };

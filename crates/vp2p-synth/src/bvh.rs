@@ -42,7 +42,8 @@ impl Bvh {
         }
         let inv = V3::new(1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z);
         let mut best = None;
-        let mut stack = [0u32; 64];
+        // Nodes still to visit with the distance at which the ray enters their bounds.
+        let mut stack = [(0u32, 0.0f64); 64];
         let mut sp = 0usize;
         let mut node = 0u32;
         if self.nodes[0].bounds.hit(&ray.origin, &inv, tmin, tmax).is_none() {
@@ -63,8 +64,8 @@ impl Bvh {
                 let tb = self.nodes[b as usize].bounds.hit(&ray.origin, &inv, tmin, tmax);
                 match (ta, tb) {
                     (Some(x), Some(y)) => {
-                        let (near, far) = if x <= y { (a, b) } else { (b, a) };
-                        stack[sp] = far;
+                        let (near, far, t_far) = if x <= y { (a, b, y) } else { (b, a, x) };
+                        stack[sp] = (far, t_far);
                         sp += 1;
                         node = near;
                         continue;
@@ -86,8 +87,8 @@ impl Bvh {
                     return best;
                 }
                 sp -= 1;
-                let cand = stack[sp];
-                if self.nodes[cand as usize].bounds.hit(&ray.origin, &inv, tmin, tmax).is_some() {
+                let (cand, t_enter) = stack[sp];
+                if t_enter <= tmax {
                     node = cand;
                     break;
                 }

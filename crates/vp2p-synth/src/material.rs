@@ -334,12 +334,14 @@ fn car_body(color: Rgb, tc: &TexCoord) -> Surface {
     let paint = Surface { albedo: color, gloss: 0.25, reflectance: 0.25 + 0.4 * luminance(color).sqrt(), dropout: 0.0 };
     if ln.x.abs() > 0.5 {
         let side = l.y.abs();
-        let band = l.z > half.z * 0.1 && l.z < half.z * 0.6;
+        // Lamps 0.3-0.55 m above the bottom of the body.
+        let above = l.z + half.z;
+        let band = above > 0.3 && above < 0.55;
         if band && side > half.y - 0.45 && side < half.y - 0.08 {
             let light = if ln.x > 0.0 { [0.8, 0.8, 0.75] } else { [0.5, 0.03, 0.02] };
             return Surface { albedo: light, gloss: 0.3, reflectance: 0.9, dropout: 0.0 };
         }
-        if l.z < -half.z * 0.55 {
+        if above < 0.12 {
             return matte([0.03, 0.03, 0.03], 0.1);
         }
     }

@@ -44,9 +44,9 @@ pub fn car(out: &mut Objects, rng: &mut Rng, at: P3, yaw: f64) {
     let body_c = offset(at, yaw, 0.0, 0.0, (body_lo + body_hi) / 2.0);
     out.push((Shape::boxed(body_c, V3::new(length / 2.0, width / 2.0, (body_hi - body_lo) / 2.0), yaw), Material::CarBody { color }));
     if van {
-        // A windscreen band across the front of the tall body.
-        let cab_c = offset(at, yaw, length / 2.0 - 0.55, 0.0, body_hi - 0.45);
-        out.push((Shape::boxed(cab_c, V3::new(0.5, width / 2.0 - 0.04, 0.35), yaw), Material::CarCabin { color }));
+        // Windscreen and front side windows: a glass box standing slightly out of the body.
+        let cab_c = offset(at, yaw, length / 2.0 - 0.47, 0.0, body_hi - 0.45);
+        out.push((Shape::boxed(cab_c, V3::new(0.5, width / 2.0 + 0.02, 0.3), yaw), Material::CarCabin { color }));
     } else {
         let cab_len = length * rng.uniform_in(0.45, 0.58);
         let cab_h = rng.uniform_in(0.45, 0.58);
