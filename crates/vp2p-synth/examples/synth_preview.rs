@@ -1,6 +1,6 @@
 //! Renders frame 0 of a synthetic sequence with its LiDAR points projected through the
 //! written calibration, coloured by depth: `cargo run --release -p vp2p-synth --example
-//! synth_preview -- [OUT.png] [SEED]` (default `docs/synth-frame.png`, seed 1).
+//! synth_preview -- [OUT.png] [SEED] [FRAME]` (default `docs/synth-frame.png`, seed 1, frame 0).
 
 use image::Rgb;
 use nalgebra::Point3;
@@ -24,8 +24,9 @@ fn main() {
     let out = args.get(1).map(String::as_str).unwrap_or("docs/synth-frame.png");
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
     let params = SynthParams::default();
-    let street = Street::new(&params.scene, seed, "00", 1);
-    let frame = generate_frame(&street, &params, 0);
+    let index: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let street = Street::new(&params.scene, seed, "00", index + 1);
+    let frame = generate_frame(&street, &params, index);
     let (_, render) = &frame.images[0];
     let mut img = render.image.clone();
     let k = params.rig.intrinsics(2);

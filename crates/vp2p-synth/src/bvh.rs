@@ -46,9 +46,7 @@ impl Bvh {
         let mut stack = [(0u32, 0.0f64); 64];
         let mut sp = 0usize;
         let mut node = 0u32;
-        if self.nodes[0].bounds.hit(&ray.origin, &inv, tmin, tmax).is_none() {
-            return None;
-        }
+        self.nodes[0].bounds.hit(&ray.origin, &inv, tmin, tmax)?;
         loop {
             let n = &self.nodes[node as usize];
             if n.count > 0 {

@@ -52,11 +52,7 @@ fn sky(l: &crate::street::Lighting, d: &V3) -> Rgb {
     let e = d.z.max(0.0).sqrt();
     let c = d.dot(&l.sun_dir).max(0.0);
     let glow = 0.15 * c.powi(8) + 3.0 * c.powi(512);
-    let mut out = [0.0; 3];
-    for k in 0..3 {
-        out[k] = l.sky_horizon[k] + (l.sky_zenith[k] - l.sky_horizon[k]) * e + glow * l.sun[k] / 3.0;
-    }
-    out
+    std::array::from_fn(|k| l.sky_horizon[k] + (l.sky_zenith[k] - l.sky_horizon[k]) * e + glow * l.sun[k] / 3.0)
 }
 
 /// Tone curve and sRGB encoding from linear radiance (times exposure) to 8-bit levels.

@@ -29,10 +29,19 @@ pub fn is_intersection(street: &Street, block: i64) -> bool {
     raw(block) && !raw(block - 1)
 }
 
-/// A slab of the street between arc lengths `s0` and `s1`, laterally from `d0` to `d1`, from
-/// `z0` to `z1`. Curved ranges become chords, lengthened to close the gaps on the outside.
-/// `flip` turns the slab's frame by 180 degrees (its local -y then faces the centre line).
-fn street_slab(out: &mut Objects, street: &Street, s0: f64, s1: f64, d0: f64, d1: f64, z0: f64, z1: f64, flip: bool, material: impl Fn(f64) -> Material) {
+/// A band of street: arc lengths `s`, lateral offsets `d`, heights `z`.
+#[derive(Clone, Copy, Debug)]
+struct Band {
+    s: (f64, f64),
+    d: (f64, f64),
+    z: (f64, f64),
+}
+
+/// A slab of the street over `band`. Curved ranges become chords, lengthened to close the
+/// gaps on the outside. `flip` turns the slab's frame by 180 degrees (its local -y then faces
+/// the centre line). `material` gets the arc length of each chord's centre.
+fn street_slab(out: &mut Objects, street: &Street, band: Band, flip: bool, material: impl Fn(f64) -> Material) {
+    let Band { s: (s0, s1), d: (d0, d1), z: (z0, z1) } = band;
     let n = ((s1 - s0) / CHORD_M).ceil().max(1.0) as usize;
     let curved = street.max_curvature(s0, s1) > 1e-9;
     let n = if curved { n } else { 1 };
@@ -110,12 +119,12 @@ pub fn block(out: &mut Objects, street: &Street, block: i64) {
         intersection(out, street, &mut rng, s0, s1, &marks);
         return;
     }
-    street_slab(out, street, s0, s1, -w, w, -SLAB_DEPTH, 0.0, false, |s| marks(s, true, None));
+    street_slab(out, street, Band { s: (s0, s1), d: (-w, w), z: (-SLAB_DEPTH, 0.0) }, false, |s| marks(s, true, None));
     let tile_m = [0.3, 0.4, 0.5][block_rng(street, 0, "tiles").below(3) as usize];
     let pave: Rgb = if block_rng(street, 0, "paving").uniform() < 0.7 { [0.26, 0.25, 0.24] } else { [0.3, 0.16, 0.12] };
     let trees_here = block_rng(street, 0, "tree rows").uniform() < 0.55;
     for side in [1.0f64, -1.0] {
-        street_slab(out, street, s0, s1, side * w, side * (w + sw), -SLAB_DEPTH, cs.kerb_h, side < 0.0, |_| Material::Sidewalk { color: pave, tile_m });
+        street_slab(out, street, Band { s: (s0, s1), d: (side * w, side * (w + sw)), z: (-SLAB_DEPTH, cs.kerb_h) }, side < 0.0, |_| Material::Sidewalk { color: pave, tile_m });
         let z = cs.kerb_h;
         // Lots: one to three per block and side.
         let lots = 1 + rng.below(3) as usize;
@@ -200,13 +209,13 @@ fn intersection(out: &mut Objects, street: &Street, rng: &mut Rng, s0: f64, s1: 
     let eb = sm + wc;
     let half_a = (ea - s0) / 2.0;
     let half_b = (s1 - eb) / 2.0;
-    street_slab(out, street, s0, ea, -w, w, -SLAB_DEPTH, 0.0, false, |_| marks(0.0, false, Some((half_a - 3.5, half_a - 0.5))));
-    street_slab(out, street, ea, eb, -w, w, -SLAB_DEPTH, 0.0, false, |_| marks(0.0, false, None));
-    street_slab(out, street, eb, s1, -w, w, -SLAB_DEPTH, 0.0, false, |_| marks(0.0, false, Some((-half_b + 0.5, -half_b + 3.5))));
+    street_slab(out, street, Band { s: (s0, ea), d: (-w, w), z: (-SLAB_DEPTH, 0.0) }, false, |_| marks(0.0, false, Some((half_a - 3.5, half_a - 0.5))));
+    street_slab(out, street, Band { s: (ea, eb), d: (-w, w), z: (-SLAB_DEPTH, 0.0) }, false, |_| marks(0.0, false, None));
+    street_slab(out, street, Band { s: (eb, s1), d: (-w, w), z: (-SLAB_DEPTH, 0.0) }, false, |_| marks(0.0, false, Some((-half_b + 0.5, -half_b + 3.5))));
     let tile = Material::Sidewalk { color: [0.26, 0.25, 0.24], tile_m: 0.4 };
     for side in [1.0f64, -1.0] {
-        street_slab(out, street, s0, ea, side * w, side * (w + sw), -SLAB_DEPTH, cs.kerb_h, side < 0.0, |_| tile);
-        street_slab(out, street, eb, s1, side * w, side * (w + sw), -SLAB_DEPTH, cs.kerb_h, side < 0.0, |_| tile);
+        street_slab(out, street, Band { s: (s0, ea), d: (side * w, side * (w + sw)), z: (-SLAB_DEPTH, cs.kerb_h) }, side < 0.0, |_| tile);
+        street_slab(out, street, Band { s: (eb, s1), d: (side * w, side * (w + sw)), z: (-SLAB_DEPTH, cs.kerb_h) }, side < 0.0, |_| tile);
     }
     // The cross street: road and its sidewalks, out to the scene radius.
     let reach = street.params.radius_m * 0.6;

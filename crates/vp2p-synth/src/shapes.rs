@@ -183,7 +183,7 @@ impl Shape {
                 let op = oc - axis * o_ax;
                 let mut best: Option<(f64, V3, f64, bool)> = None;
                 let mut consider = |t: f64, n: V3, ax: f64, cap: bool| {
-                    if t > tmin && t < tmax && best.map_or(true, |b| t < b.0) {
+                    if t > tmin && t < tmax && best.is_none_or(|b| t < b.0) {
                         best = Some((t, n, ax, cap));
                     }
                 };

@@ -61,7 +61,7 @@ fn every_lidar_point_lies_on_a_scene_surface() {
         // Ranges stay within the sensor's limits.
         for p in &cloud.xyz {
             let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            assert!(r >= 1.0 && r <= 120.0 + 1e-3, "range {r}");
+            assert!((1.0..=120.0 + 1e-3).contains(&r), "range {r}");
         }
     }
 }
