@@ -13,6 +13,13 @@ use vp2p_core::pose::p3p::p3p;
 use vp2p_core::pose::{estimate_pose, refine_pose, PnpData, PnpProblem, PnpRansacOptions, RansacOptions, RefineOptions};
 use vp2p_core::rng::Rng;
 
+/// Three bearings and their world points.
+type P3pInput = ([Vector3<f64>; 3], [Point3<f64>; 3]);
+
+/// A RANSAC scenario: name, intrinsics, points, outlier ratio, noise (px), depth range (m),
+/// threshold (px).
+type Scenario = (String, Intrinsics, usize, f64, f64, (f64, f64), f64);
+
 fn grid_intrinsics() -> Intrinsics {
     let (fx, cx, cy) = (721.5377, 609.5593, 172.854);
     Intrinsics::new(fx / 8.0, fx / 8.0, (cx / 2.0 - 54.0) / 4.0, (cy / 2.0 - 14.0) / 4.0, 128, 40).unwrap()
@@ -51,7 +58,7 @@ fn problem(rng: &mut Rng, k: &Intrinsics, n: usize, outlier_ratio: f64, noise_px
 fn bench_minimal(c: &mut Criterion) {
     let mut rng = Rng::new(1);
     let k = grid_intrinsics();
-    let sets: Vec<([Vector3<f64>; 3], [Point3<f64>; 3])> = (0..64)
+    let sets: Vec<P3pInput> = (0..64)
         .map(|_| {
             let (_, p) = problem(&mut rng, &k, 3, 0.0, 0.0, (2.0, 80.0), false);
             let b = [0, 1, 2].map(|i| k.unproject(&p.pixels()[i]).normalize());
@@ -95,7 +102,7 @@ fn bench_ransac(c: &mut Criterion) {
     let generic = Intrinsics::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap();
     let mut g = c.benchmark_group("ransac");
     g.sample_size(10);
-    let mut scen: Vec<(String, Intrinsics, usize, f64, f64, (f64, f64), f64)> =
+    let mut scen: Vec<Scenario> =
         [30, 50, 70, 90].iter().map(|&o| (format!("grid2800_out{o}"), grid, 2800, o as f64 / 100.0, 0.3, (2.0, 80.0), 1.0)).collect();
     scen.push(("generic200_out20".into(), generic, 200, 0.2, 1.0, (2.0, 30.0), 4.0));
     for (name, k, n, out, noise, depth, thr) in scen {

@@ -171,9 +171,6 @@ fn main() {
                 let outcome = estimate_pose(&problem, &opts).expect("valid options");
                 ms.push(t0.elapsed().as_secs_f64() * 1e3);
                 iterations.push(outcome.ransac.iterations);
-                if std::env::var_os("PNP_DEBUG").is_some() && k < 3 {
-                    eprintln!("{name} {:?} {:?}", outcome.ransac, outcome.pose.as_ref().map(|p| (p.num_inliers, p.refinement)));
-                }
                 poses.push(outcome.pose.map(|p| rows(&p.cam_from_world)));
             }
             let mut sorted = ms.clone();

@@ -37,6 +37,9 @@
 //! assert!((pose.cam_from_world.translation.vector - cam_from_world.translation.vector).norm() < 1e-6);
 //! ```
 
+// `!(x > 0.0)` is meant: it rejects NaN along with the non-positive values.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+
 pub mod epnp;
 pub mod p3p;
 pub mod pnp_estimator;

@@ -59,8 +59,9 @@ pub struct PnpRansacOptions {
     pub min_num_inliers: usize,
     /// Refit EPnP on the final inliers (OpenCV's last step). Default false.
     pub final_epnp_refit: bool,
-    /// Robust refinement on the final inliers, with the covariance. Default: Cauchy loss with a
-    /// scale of `max_reproj_error_px`, 25 steps (set in [`estimate_pose`] when `None` scale).
+    /// Robust refinement on the final inliers (twice, re-selecting the inliers in between),
+    /// with the covariance; `None` skips it. Default: LM, Cauchy loss with a 1 px scale (kept
+    /// equal to the threshold by [`PnpRansacOptions::with_threshold_px`]), 25 steps.
     pub final_refinement: Option<RefineOptions>,
 }
 

@@ -23,7 +23,9 @@
 //! - **Preconditions:** a pose with the points in front of the camera; points that fall behind
 //!   cost `rho(BEHIND_CAMERA_SQ_PX)` and give no gradient.
 //! - **Cost:** O(n) per iteration (one pass computes residuals, cost and normal equations),
-//!   one 6x6 Cholesky; no allocation.
+//!   one 6x6 Cholesky; no allocation. The pass is serial on purpose: a few thousand points take
+//!   tens of microseconds, less than a parallel fold/reduce costs to start, and callers run one
+//!   problem per thread (benchmarks compare single-threaded solvers).
 
 use nalgebra::{Matrix2x6, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
@@ -235,11 +237,29 @@ impl PoseProblem for ReprojectionProblem<'_> {
     }
 
     fn linearize(&self, pose: &PoseRt, h: &mut Matrix6<f64>, g: &mut Vector6<f64>) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (just checked).
+            return unsafe { self.linearize_avx2(pose, h, g) };
+        }
+        self.linearize_impl(pose, h, g)
+    }
+}
+
+impl ReprojectionProblem<'_> {
+    /// [`PoseProblem::linearize`] compiled for AVX2 + FMA (same arithmetic, wider registers).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn linearize_avx2(&self, pose: &PoseRt, h: &mut Matrix6<f64>, g: &mut Vector6<f64>) -> f64 {
+        self.linearize_impl(pose, h, g)
+    }
+
+    #[inline(always)]
+    fn linearize_impl(&self, pose: &PoseRt, h: &mut Matrix6<f64>, g: &mut Vector6<f64>) -> f64 {
         let d = self.data;
         let r = &pose.rot;
         let mut cost = 0.0;
-        // Upper triangle of H and g accumulated in flat arrays.
-        let mut hh = [0.0f64; 21];
+        let mut hh = [[0.0f64; 6]; 6];
         let mut gg = [0.0f64; 6];
         self.for_each(|i| {
             let (x, y, z) = (d.px[i], d.py[i], d.pz[i]);
@@ -263,23 +283,19 @@ impl PoseProblem for ReprojectionProblem<'_> {
             let (a, b) = (d.fx * iz, d.fy * iz);
             let ju = [a * (-xc * py), a * (pz + xc * px), a * (-py), a, 0.0, -a * xc];
             let jv = [b * (-pz - yc * py), b * (yc * px), b * px, 0.0, b, -b * yc];
-            let mut k = 0;
+            // Full 6x6 with constant bounds: unrolled and vectorised by the compiler.
             for p in 0..6 {
                 let (wu, wv) = (w * ju[p], w * jv[p]);
                 gg[p] += wu * eu + wv * ev;
-                for q in p..6 {
-                    hh[k] += wu * ju[q] + wv * jv[q];
-                    k += 1;
+                for q in 0..6 {
+                    hh[p][q] += wu * ju[q] + wv * jv[q];
                 }
             }
         });
-        let mut k = 0;
         for p in 0..6 {
             g[p] = gg[p];
-            for q in p..6 {
-                h[(p, q)] = hh[k];
-                h[(q, p)] = hh[k];
-                k += 1;
+            for q in 0..6 {
+                h[(p, q)] = 0.5 * (hh[p][q] + hh[q][p]);
             }
         }
         cost
