@@ -39,3 +39,15 @@ bench-pnp:
 	@test -f $(PNP_VENV)/.pnp-pinned || { $(PNP_VENV)/bin/pip install -q $(PNP_PIP) && touch $(PNP_VENV)/.pnp-pinned; }
 	$(CARGO) run --release --example pnp_bench -- --out target/bench/pnp --problems $(PNP_PROBLEMS)
 	OMP_NUM_THREADS=1 $(PNP_VENV)/bin/python benches/pnp_compare.py --dir target/bench/pnp --out target/bench
+
+# Geometry stages (pair protocol, GeometryPlan, matcher, plain GEMM) by criterion, NumPy's
+# product + arg-max on the same matrices; writes target/bench/geometry.json.
+GEOM_VENV := target/bench/venv-geometry
+GEOM_PIP := numpy==2.2.6
+
+.PHONY: bench-geometry
+bench-geometry:
+	@test -x $(GEOM_VENV)/bin/python || python3 -m venv $(GEOM_VENV)
+	@test -f $(GEOM_VENV)/.pinned || { $(GEOM_VENV)/bin/pip install -q $(GEOM_PIP) && touch $(GEOM_VENV)/.pinned; }
+	$(CARGO) bench --bench geometry
+	$(GEOM_VENV)/bin/python benches/geometry_report.py --target target

@@ -41,6 +41,20 @@ pub fn knn_groups(points: &[[f32; 3]], queries: &[[f32; 3]], k: usize, radius_m:
     out
 }
 
+/// Indices of `points` sorted by the packed key of their `cell_m` cell (ties by index).
+fn spatial_order(points: &[[f32; 3]], cell_m: f32) -> Vec<u32> {
+    let mut keyed: Vec<(u64, u32)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let k = [(p[0] / cell_m).floor() as i32, (p[1] / cell_m).floor() as i32, (p[2] / cell_m).floor() as i32];
+            (super::voxel_key::pack(k).unwrap_or(u64::MAX), i as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
 /// `[fine x 3]` indices into `coarse` and `[fine x 3]` weights.
 pub fn three_nn(coarse: &[[f32; 3]], fine: &[[f32; 3]]) -> (Vec<i64>, Vec<f32>) {
     let mut index = vec![0i64; fine.len() * 3];
@@ -50,19 +64,30 @@ pub fn three_nn(coarse: &[[f32; 3]], fine: &[[f32; 3]]) -> (Vec<i64>, Vec<f32>) 
     }
     let t = tree(coarse);
     let k3 = NonZero::new(3).unwrap();
-    index.par_chunks_mut(3).zip(weight.par_chunks_mut(3)).zip(fine.par_iter()).for_each(|((idx, w), q)| {
-        let nn = t.query(q).nearest_n::<SquaredEuclidean<f32>>(k3).execute();
-        let mut sum = 0.0f32;
-        for j in 0..3 {
-            let n = nn.get(j).unwrap_or(&nn[0]);
-            idx[j] = n.item as i64;
-            w[j] = 1.0 / (n.distance.sqrt() + 1e-8);
-            sum += w[j];
-        }
-        for wj in w.iter_mut() {
-            *wj /= sum;
-        }
-    });
+    // Queries in a spatially coherent order (by 4 m cells) keep the tree's nodes in cache; the
+    // results are scattered back to the input order, so the order does not change them.
+    let order = spatial_order(fine, 4.0);
+    let rows: Vec<([i64; 3], [f32; 3])> = order
+        .par_iter()
+        .map(|&qi| {
+            let q = &fine[qi as usize];
+            let nn = t.query(q).nearest_n::<SquaredEuclidean<f32>>(k3).execute();
+            let (mut idx, mut w) = ([0i64; 3], [0f32; 3]);
+            let mut sum = 0.0f32;
+            for j in 0..3 {
+                let n = nn.get(j).unwrap_or(&nn[0]);
+                idx[j] = n.item as i64;
+                w[j] = 1.0 / (n.distance.sqrt() + 1e-8);
+                sum += w[j];
+            }
+            w.iter_mut().for_each(|x| *x /= sum);
+            (idx, w)
+        })
+        .collect();
+    for (&qi, (idx, w)) in order.iter().zip(rows) {
+        index[qi as usize * 3..qi as usize * 3 + 3].copy_from_slice(&idx);
+        weight[qi as usize * 3..qi as usize * 3 + 3].copy_from_slice(&w);
+    }
     (index, weight)
 }
 

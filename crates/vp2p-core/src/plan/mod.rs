@@ -42,7 +42,7 @@ pub mod fps;
 pub mod grouping;
 pub mod sparse_levels;
 mod trilinear;
-pub mod voxel_hash;
+pub mod voxel_key;
 
 use std::borrow::Cow;
 
@@ -145,10 +145,6 @@ pub struct PlanArray<'a> {
     pub data: ArrayData<'a>,
 }
 
-fn voxel_key(p: &[f32; 3], size: f32) -> [i32; 3] {
-    [(p[0] / size).floor() as i32, (p[1] / size).floor() as i32, (p[2] / size).floor() as i32]
-}
-
 /// Counting sort of points by voxel: the order and the segment offsets.
 fn segments(point_index: &[i64], num_voxels: usize) -> (Vec<i64>, Vec<i64>) {
     let mut offsets = vec![0i64; num_voxels + 1];
@@ -167,8 +163,30 @@ fn segments(point_index: &[i64], num_voxels: usize) -> (Vec<i64>, Vec<i64>) {
     (order, offsets)
 }
 
+/// Wall-clock milliseconds of the plan's stages. The voxel stages and the point stages run
+/// side by side (two rayon tasks), so `total` is less than the sum.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PlanTimings {
+    pub voxel_levels: f64,
+    pub trilinear: f64,
+    pub fps: f64,
+    pub groups: f64,
+    pub three_nn: f64,
+    pub total: f64,
+}
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
 /// Builds the plan of `points` (finite, in metres).
 pub fn build_plan(points: &[[f32; 3]], opts: &PlanOptions) -> Result<GeometryPlan> {
+    build_plan_timed(points, opts).map(|(plan, _)| plan)
+}
+
+/// [`build_plan`], with the time each stage took.
+pub fn build_plan_timed(points: &[[f32; 3]], opts: &PlanOptions) -> Result<(GeometryPlan, PlanTimings)> {
+    let start = std::time::Instant::now();
     let bad = |what: String| Err(Error::InvalidInput { what });
     if points.is_empty() {
         return bad("the plan needs at least one point".into());
@@ -180,15 +198,18 @@ pub fn build_plan(points: &[[f32; 3]], opts: &PlanOptions) -> Result<GeometryPla
         return bad(format!("plan options: trilinear level {l} does not exist ({} levels)", opts.levels));
     }
     if let Some((i, p)) = points.iter().enumerate().find(|(_, p)| {
-        p.iter().any(|c| !c.is_finite() || (c / opts.voxel_size_m).abs() >= voxel_hash::MAX_COORD as f32)
+        p.iter().any(|c| !c.is_finite() || (c / opts.voxel_size_m).abs() >= (voxel_key::MAX_COORD - 1) as f32)
     }) {
         return bad(format!("point {i} {p:?} is not finite or too far for {} m voxels", opts.voxel_size_m));
     }
 
-    let (voxel_part, point_part) = rayon::join(|| build_voxel_part(points, opts), || build_point_part(points, opts));
+    let mut timings = PlanTimings::default();
+    let (tv, tp) = (&mut timings.clone(), &mut timings.clone());
+    let (voxel_part, point_part) = rayon::join(|| build_voxel_part(points, opts, tv), || build_point_part(points, opts, tp));
     let (levels, point_voxels, down, trilinear) = voxel_part;
     let (sa1_centers, sa1_groups, attn1_knn, sa2_centers, sa2_groups, attn2_knn, fp2, fp1) = point_part;
-    Ok(GeometryPlan {
+    timings = PlanTimings { voxel_levels: tv.voxel_levels, trilinear: tv.trilinear, fps: tp.fps, groups: tp.groups, three_nn: tp.three_nn, total: ms_since(start) };
+    let plan = GeometryPlan {
         version: PLAN_VERSION,
         num_points: points.len(),
         levels,
@@ -205,44 +226,31 @@ pub fn build_plan(points: &[[f32; 3]], opts: &PlanOptions) -> Result<GeometryPla
         fp2_weight: fp2.1,
         fp1_index: fp1.0,
         fp1_weight: fp1.1,
-    })
+    };
+    Ok((plan, timings))
 }
 
 type VoxelPart = (Vec<SparseLevel>, Vec<PointVoxels>, Vec<DownStep>, Vec<Trilinear>);
 
-fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions) -> VoxelPart {
-    // Level 0: voxels in order of their first point.
-    let mut hash = voxel_hash::VoxelHash::with_capacity(points.len());
-    let mut coords = Vec::new();
-    let mut point_index = Vec::with_capacity(points.len());
-    for p in points {
-        let k = voxel_key(p, opts.voxel_size_m);
-        let before = hash.len();
-        let v = hash.insert(voxel_hash::pack(k).expect("range checked"));
-        if hash.len() > before {
-            coords.push(k);
-        }
-        point_index.push(v as i64);
-    }
+fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanTimings) -> VoxelPart {
+    let t = std::time::Instant::now();
+    // Level 0: the points' voxel keys, sorted and made distinct.
+    let keys: Vec<u64> = points.iter().map(|p| voxel_key::pack(voxel_key::voxel_of(p, opts.voxel_size_m)).expect("range checked")).collect();
+    let (keys, point_index) = voxel_key::sorted_unique(&keys);
     let mut levels = Vec::with_capacity(opts.levels);
-    let mut hashes = Vec::with_capacity(opts.levels);
     let mut down = Vec::new();
     let mut point_indices = vec![point_index];
     let mut size = opts.voxel_size_m;
-    let (lvl, h) = sparse_levels::build_level(coords, size);
-    levels.push(lvl);
-    hashes.push(h);
+    levels.push(sparse_levels::build_level(&keys, size));
     for _ in 1..opts.levels {
         let (coarse, step) = sparse_levels::coarsen(levels.last().unwrap());
         let pi: Vec<i64> = point_indices.last().unwrap().iter().map(|&v| step.parent[v as usize]).collect();
         point_indices.push(pi);
         down.push(step);
         size *= 2.0;
-        let (lvl, h) = sparse_levels::build_level(coarse, size);
-        levels.push(lvl);
-        hashes.push(h);
+        levels.push(sparse_levels::build_level(&coarse, size));
     }
-    let point_voxels = point_indices
+    let point_voxels: Vec<PointVoxels> = point_indices
         .into_iter()
         .zip(&levels)
         .map(|(point_index, lvl)| {
@@ -250,24 +258,30 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions) -> VoxelPart {
             PointVoxels { point_index, point_order, segment_offsets }
         })
         .collect();
+    timings.voxel_levels = ms_since(t);
+    let t = std::time::Instant::now();
     let trilinear = opts
         .trilinear_levels
         .iter()
         .map(|&l| {
-            let (index, weight) = trilinear::trilinear_weights(points, levels[l].voxel_size_m, &hashes[l].hash, levels[l].len());
+            let (index, weight) = trilinear::trilinear_weights(points, &levels[l], &point_voxels[l].point_index, &point_voxels[l].point_order);
             Trilinear { level: l, index, weight }
         })
         .collect();
+    timings.trilinear = ms_since(t);
     (levels, point_voxels, down, trilinear)
 }
 
 type PointPart = (Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, (Vec<i64>, Vec<f32>), (Vec<i64>, Vec<f32>));
 
-fn build_point_part(points: &[[f32; 3]], opts: &PlanOptions) -> PointPart {
+fn build_point_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanTimings) -> PointPart {
+    let t = std::time::Instant::now();
     let c1 = fps::farthest_point_sampling(points, opts.sa1_centers);
     let p1: Vec<[f32; 3]> = c1.iter().map(|&i| points[i]).collect();
     let c2 = fps::farthest_point_sampling(&p1, opts.sa2_centers);
     let p2: Vec<[f32; 3]> = c2.iter().map(|&i| p1[i]).collect();
+    timings.fps = ms_since(t);
+    let t = std::time::Instant::now();
     let ((sa1_groups, attn1), (sa2_groups, attn2)) = rayon::join(
         || {
             (
@@ -282,7 +296,10 @@ fn build_point_part(points: &[[f32; 3]], opts: &PlanOptions) -> PointPart {
             )
         },
     );
+    timings.groups = ms_since(t);
+    let t = std::time::Instant::now();
     let (fp2, fp1) = rayon::join(|| grouping::three_nn(&p2, &p1), || grouping::three_nn(&p1, points));
+    timings.three_nn = ms_since(t);
     let to_i64 = |v: Vec<usize>| v.into_iter().map(|i| i as i64).collect::<Vec<_>>();
     (to_i64(c1), sa1_groups, attn1, to_i64(c2), sa2_groups, attn2, fp2, fp1)
 }

@@ -1,11 +1,13 @@
-//! The levels of a sparse voxel U-Net: voxel hashing of the points, coarsening by stride 2,
+//! The levels of a sparse voxel U-Net: voxelisation of the points, coarsening by stride 2,
 //! per level the 3x3x3 submanifold neighbour table and its kernel maps, per down step the
 //! parent and child slot of each fine voxel and the children of each coarse voxel.
 //!
 //! Conventions (the network relies on them):
 //! - voxel of a point at level `l`: `floor(p / (voxel_size * 2^l))`; coarse key = `floor(fine / 2)`;
-//! - voxels are numbered in order of first appearance (points in input order at level 0, fine
-//!   voxels in index order above), so a plan is deterministic;
+//! - voxels are numbered in the order of their packed keys, lexicographic in (x, y, z) (see
+//!   [`super::voxel_key`]), so a plan is deterministic and neighbouring voxels sit close in
+//!   memory. The "hashing" is a sort: keys are sorted once per level and every neighbour is
+//!   found by a linear merge of the sorted keys with themselves shifted by the offset;
 //! - neighbour offset `k = (dx+1)*9 + (dy+1)*3 + (dz+1)` for `dx, dy, dz` in `-1..=1` (`k = 13` is
 //!   the voxel itself); `neighbors[o*27 + k]` is the voxel at `o + (dx, dy, dz)`, or the sentinel
 //!   `V` (the voxel count: the graph appends a zero row) when that voxel is empty. Symmetric:
@@ -19,7 +21,7 @@
 
 use rayon::prelude::*;
 
-use super::voxel_hash::{pack, unpack, VoxelHash};
+use super::voxel_key::{packed_delta, sorted_unique, unpack};
 
 /// One level of the sparse U-Net.
 #[derive(Clone, Debug, PartialEq)]
@@ -61,76 +63,95 @@ pub fn neighbor_offset(k: usize) -> [i32; 3] {
     [(k / 9) as i32 - 1, ((k / 3) % 3) as i32 - 1, (k % 3) as i32 - 1]
 }
 
-/// The hash of a level, kept for trilinear lookups.
-pub(crate) struct LevelHash {
-    pub hash: VoxelHash,
+/// The `(o, j)` pairs with `keys[j] = keys[o] + delta`, by a merge walk (both sides sorted, so
+/// `o` and `j` both increase).
+fn merge_matches(keys: &[u64], delta: u64) -> Vec<(u32, u32)> {
+    let mut out = Vec::new();
+    let mut j = 0usize;
+    for (o, &key) in keys.iter().enumerate() {
+        let target = key.wrapping_add(delta);
+        while j < keys.len() && keys[j] < target {
+            j += 1;
+        }
+        if j == keys.len() {
+            break;
+        }
+        if keys[j] == target {
+            out.push((o as u32, j as u32));
+        }
+    }
+    out
 }
 
-/// Builds one level from its voxel coordinates: neighbour table and kernel maps.
-pub(crate) fn build_level(coords: Vec<[i32; 3]>, voxel_size_m: f32) -> (SparseLevel, LevelHash) {
-    let v = coords.len();
-    let mut hash = VoxelHash::with_capacity(v);
-    for c in &coords {
-        hash.insert(pack(*c).expect("coordinates were range-checked"));
-    }
+/// Builds one level from its sorted, distinct packed keys: neighbour table and kernel maps.
+pub(crate) fn build_level(keys: &[u64], voxel_size_m: f32) -> SparseLevel {
+    let v = keys.len();
     let sentinel = v as i64;
-    let mut neighbors = vec![sentinel; v * 27];
-    neighbors.par_chunks_mut(27).zip(coords.par_iter()).for_each(|(row, c)| {
-        for (k, slot) in row.iter_mut().enumerate() {
-            let d = neighbor_offset(k);
-            let q = [c[0] + d[0], c[1] + d[1], c[2] + d[2]];
-            if let Some(i) = pack(q).and_then(|p| hash.get(p)) {
-                *slot = i as i64;
-            }
+    // Forward offsets k = 14..27 by merge walks, in parallel; offset 26 - k is the same list
+    // with the roles swapped, and k = 13 is every voxel itself.
+    let forward: Vec<Vec<(u32, u32)>> = (14..27usize).into_par_iter().map(|k| merge_matches(keys, packed_delta(neighbor_offset(k)))).collect();
+    let pairs_of = |k: usize| -> usize {
+        match k {
+            13 => v,
+            14.. => forward[k - 14].len(),
+            _ => forward[26 - k - 14].len(),
         }
-    });
-    // Kernel maps: counting sort of the existing (in, out) pairs by offset.
-    let mut counts = [0usize; 27];
-    for row in neighbors.chunks_exact(27) {
-        for (k, &i) in row.iter().enumerate() {
-            counts[k] += (i != sentinel) as usize;
-        }
-    }
+    };
     let mut kmap_offsets = vec![0i64; 28];
     for k in 0..27 {
-        kmap_offsets[k + 1] = kmap_offsets[k] + counts[k] as i64;
+        kmap_offsets[k + 1] = kmap_offsets[k] + pairs_of(k) as i64;
     }
     let total = kmap_offsets[27] as usize;
     let (mut kmap_in, mut kmap_out) = (vec![0i64; total], vec![0i64; total]);
-    let mut cursor: Vec<usize> = kmap_offsets[..27].iter().map(|&o| o as usize).collect();
-    for (o, row) in neighbors.chunks_exact(27).enumerate() {
-        for (k, &i) in row.iter().enumerate() {
-            if i != sentinel {
-                kmap_in[cursor[k]] = i;
-                kmap_out[cursor[k]] = o as i64;
-                cursor[k] += 1;
+    let mut neighbors = vec![sentinel; v * 27];
+    for k in 0..27 {
+        let base = kmap_offsets[k] as usize;
+        let (ins, outs) = (&mut kmap_in[base..base + pairs_of(k)], &mut kmap_out[base..base + pairs_of(k)]);
+        match k {
+            13 => {
+                for o in 0..v {
+                    ins[o] = o as i64;
+                    outs[o] = o as i64;
+                    neighbors[o * 27 + 13] = o as i64;
+                }
+            }
+            // neighbors[o][k] = j: input j, output o (sorted by o).
+            14.. => {
+                for (p, &(o, j)) in forward[k - 14].iter().enumerate() {
+                    ins[p] = j as i64;
+                    outs[p] = o as i64;
+                    neighbors[o as usize * 27 + k] = j as i64;
+                }
+            }
+            // neighbors[j][26 - (k')] = o for the forward pairs (o, j) of k' = 26 - k: input o,
+            // output j (sorted by j, since j increases with o).
+            _ => {
+                for (p, &(o, j)) in forward[26 - k - 14].iter().enumerate() {
+                    ins[p] = o as i64;
+                    outs[p] = j as i64;
+                    neighbors[j as usize * 27 + k] = o as i64;
+                }
             }
         }
     }
-    (SparseLevel { voxel_size_m, coords, neighbors, kmap_in, kmap_out, kmap_offsets }, LevelHash { hash })
+    let coords = keys.iter().map(|&k| unpack(k)).collect();
+    SparseLevel { voxel_size_m, coords, neighbors, kmap_in, kmap_out, kmap_offsets }
 }
 
-/// Coarsens a level by stride 2: the coarse coordinates and the down step.
-pub(crate) fn coarsen(fine: &SparseLevel) -> (Vec<[i32; 3]>, DownStep) {
-    let mut hash = VoxelHash::with_capacity(fine.len());
-    let mut coarse = Vec::new();
-    let mut parent = Vec::with_capacity(fine.len());
-    let mut slot = Vec::with_capacity(fine.len());
-    for c in &fine.coords {
-        let p = [c[0] >> 1, c[1] >> 1, c[2] >> 1]; // arithmetic shift: floor division by 2
-        let before = hash.len();
-        let idx = hash.insert(pack(p).expect("coarse keys are in range"));
-        if hash.len() > before {
-            coarse.push(p);
-        }
-        parent.push(idx as i64);
-        slot.push(((c[0] & 1) * 4 + (c[1] & 1) * 2 + (c[2] & 1)) as i64);
-    }
+/// Coarsens a level by stride 2: the coarse level's sorted keys and the down step.
+pub(crate) fn coarsen(fine: &SparseLevel) -> (Vec<u64>, DownStep) {
+    let parent_keys: Vec<u64> = fine
+        .coords
+        .iter()
+        .map(|c| super::voxel_key::pack([c[0] >> 1, c[1] >> 1, c[2] >> 1]).expect("coarse keys are in range"))
+        .collect();
+    let (coarse, parent) = sorted_unique(&parent_keys);
+    // Arithmetic shift and `& 1` are floor division and its remainder, negatives included.
+    let slot: Vec<i64> = fine.coords.iter().map(|c| ((c[0] & 1) * 4 + (c[1] & 1) * 2 + (c[2] & 1)) as i64).collect();
     let mut children = vec![fine.len() as i64; coarse.len() * 8];
     for (f, (&p, &s)) in parent.iter().zip(&slot).enumerate() {
         children[p as usize * 8 + s as usize] = f as i64;
     }
-    debug_assert!(coarse.iter().all(|c| unpack(pack(*c).unwrap()) == *c));
     (coarse, DownStep { parent, slot, children })
 }
 
@@ -150,10 +171,16 @@ mod tests {
 
     #[test]
     fn negative_coordinates_coarsen_by_floor() {
-        let (lvl, _) = build_level(vec![[-1, -2, 3], [0, -1, 2], [1, 1, 1]], 0.05);
+        use super::super::voxel_key::pack;
+        let keys: Vec<u64> = [[-1, -2, 3], [0, -1, 2], [1, 1, 1]].iter().map(|&k| pack(k).unwrap()).collect();
+        let lvl = build_level(&keys, 0.05);
         let (coarse, down) = coarsen(&lvl);
+        let coarse: Vec<[i32; 3]> = coarse.iter().map(|&k| unpack(k)).collect();
         assert_eq!(coarse, vec![[-1, -1, 1], [0, -1, 1], [0, 0, 0]]);
         assert_eq!(down.parent, vec![0, 1, 2]);
         assert_eq!(down.slot, vec![4 + 0 + 1, 0 + 2 + 0, 4 + 2 + 1]);
+        // [0, -1, 2] and [1, 1, 1] are not neighbours; [-1, -2, 3] and [0, -1, 2] are.
+        assert_eq!(lvl.neighbors[0 * 27 + 24], 1); // offset (1, 1, -1)
+        assert_eq!(lvl.neighbors[1 * 27 + 0 + 0 + 2], 0);
     }
 }
