@@ -20,6 +20,9 @@ test:
 	$(CARGO) test --workspace
 
 demo: build
+	@echo "== a synthetic KITTI-like sequence, written in the KITTI odometry layout =="
+	$(VP2P) synth --out $(DEMO_DIR) --frames 2 --seed 1
+	$(VP2P) inspect $(DEMO_DIR)
 	@echo "== the shared KITTI raw drive, if present =="
 	@if [ -d $(SHARED)/kitti-raw/2011_09_26 ]; then $(VP2P) inspect $(SHARED)/kitti-raw/2011_09_26; \
 	  else echo "($(SHARED) is absent: skipped)"; fi

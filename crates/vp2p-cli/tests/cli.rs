@@ -97,3 +97,18 @@ fn inspect_reports_the_shared_kitti_raw_drive() {
     assert!(out.contains("KITTI raw dataset, 78 frames"), "{out}");
     assert!(out.contains("2011_09_26_drive_unknown_sync: 78 frames"), "{out}");
 }
+
+#[test]
+fn synth_writes_a_sequence_that_inspect_reads() {
+    let d = tmp_dir("synth");
+    let out = d.join("seq");
+    let (code, _, err) = vp2p(&["synth", "--out", out.to_str().unwrap(), "--frames", "2", "--seed", "1"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, text, err) = vp2p(&["inspect", "--json", out.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["layout"], "kitti-odometry");
+    assert_eq!(v["frames"], 2);
+    assert_eq!(v["first_frame"]["image_size"], serde_json::json!([1242, 375]));
+    std::fs::remove_dir_all(&d).ok();
+}
