@@ -259,32 +259,30 @@ fn two_betas(b: &DVector<f64>) -> [f64; 4] {
     beta
 }
 
+/// Residual `L_row . products(beta) - rho_row` of one row and its gradient in the betas.
+fn beta_residual(l: &DMatrix<f64>, rho: &DVector<f64>, products: &[(usize, usize)], row: usize, beta: &[f64; 4]) -> (f64, [f64; 4]) {
+    let mut f = -rho[row];
+    let mut jrow = [0.0; 4];
+    for (c, &(i, j)) in products[..l.ncols()].iter().enumerate() {
+        let lc = l[(row, c)];
+        f += lc * beta[i] * beta[j];
+        jrow[i] += lc * beta[j];
+        jrow[j] += lc * beta[i];
+    }
+    (f, jrow)
+}
+
 /// Gauss-Newton on `sum_rows (L_row . products(beta) - rho_row)^2` over `nv` betas (eq. 15).
 fn gauss_newton_betas(l: &DMatrix<f64>, rho: &DVector<f64>, products: &[(usize, usize)], nv: usize, init: [f64; 4]) -> [f64; 4] {
     let mut beta = init;
     let rows = l.nrows();
-    let nprod = l.ncols();
-    let residual = |beta: &[f64; 4]| -> f64 {
-        (0..rows)
-            .map(|r| {
-                let f: f64 = (0..nprod).map(|c| l[(r, c)] * beta[products[c].0] * beta[products[c].1]).sum::<f64>() - rho[r];
-                f * f
-            })
-            .sum()
-    };
+    let residual = |beta: &[f64; 4]| -> f64 { (0..rows).map(|r| beta_residual(l, rho, products, r, beta).0.powi(2)).sum() };
     let mut cost = residual(&beta);
     for _ in 0..20 {
         let mut jtj = DMatrix::<f64>::zeros(nv, nv);
         let mut jtr = DVector::<f64>::zeros(nv);
         for r in 0..rows {
-            let mut f = -rho[r];
-            let mut jrow = [0.0; 4];
-            for c in 0..nprod {
-                let (i, j) = products[c];
-                f += l[(r, c)] * beta[i] * beta[j];
-                jrow[i] += l[(r, c)] * beta[j];
-                jrow[j] += l[(r, c)] * beta[i];
-            }
+            let (f, jrow) = beta_residual(l, rho, products, r, &beta);
             for a in 0..nv {
                 jtr[a] += jrow[a] * f;
                 for b in 0..nv {
@@ -407,6 +405,27 @@ mod tests {
             }
             rot.sort_by(f64::total_cmp);
             assert!(rot[25] < 0.5, "planar={planar}: median {} deg", rot[25]);
+        }
+    }
+
+    #[test]
+    fn beta_jacobian_matches_finite_differences() {
+        let mut rng = Rng::new(7);
+        let products: &[(usize, usize)] = &[(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2), (0, 3), (1, 3), (2, 3), (3, 3)];
+        let l = DMatrix::<f64>::from_fn(6, 10, |_, _| rng.normal());
+        let rho = DVector::<f64>::from_fn(6, |_, _| rng.uniform_in(0.5, 3.0));
+        for _ in 0..20 {
+            let beta = [rng.normal(), rng.normal(), rng.normal(), rng.normal()];
+            for row in 0..6 {
+                let (_, j) = beta_residual(&l, &rho, products, row, &beta);
+                for k in 0..4 {
+                    let (mut bp, mut bm) = (beta, beta);
+                    bp[k] += 1e-6;
+                    bm[k] -= 1e-6;
+                    let fd = (beta_residual(&l, &rho, products, row, &bp).0 - beta_residual(&l, &rho, products, row, &bm).0) / 2e-6;
+                    assert!((fd - j[k]).abs() < 1e-6 * (1.0 + fd.abs()), "row {row} beta {k}: {fd} vs {}", j[k]);
+                }
+            }
         }
     }
 

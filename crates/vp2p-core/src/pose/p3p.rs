@@ -240,29 +240,31 @@ fn null_vector(m: &Matrix3<f64>) -> Option<Vector3<f64>> {
     (n > 1e-300 && n.is_finite()).then(|| best / n)
 }
 
+/// Residuals of the three depth equations (paper eq. 4) and their Jacobian in the depths.
+fn depth_residuals(lam: &Vector3<f64>, b: [f64; 3], a: [f64; 3]) -> (Vector3<f64>, Matrix3<f64>) {
+    let (l1, l2, l3) = (lam.x, lam.y, lam.z);
+    let [b12, b13, b23] = b;
+    let r = Vector3::new(
+        l1 * l1 + l2 * l2 + b12 * l1 * l2 - a[0],
+        l1 * l1 + l3 * l3 + b13 * l1 * l3 - a[1],
+        l2 * l2 + l3 * l3 + b23 * l2 * l3 - a[2],
+    );
+    #[rustfmt::skip]
+    let j = Matrix3::new(
+        2.0 * l1 + b12 * l2, 2.0 * l2 + b12 * l1, 0.0,
+        2.0 * l1 + b13 * l3, 0.0, 2.0 * l3 + b13 * l1,
+        0.0, 2.0 * l2 + b23 * l3, 2.0 * l3 + b23 * l2,
+    );
+    (r, j)
+}
+
 /// Gauss-Newton on the three depth equations (paper sec. 3.5), at most 5 steps.
 fn refine_depths(lam: &mut Vector3<f64>, b12: f64, b13: f64, b23: f64, a12: f64, a13: f64, a23: f64) {
     for _ in 0..5 {
-        let (l1, l2, l3) = (lam.x, lam.y, lam.z);
-        let r = Vector3::new(
-            l1 * l1 + l2 * l2 + b12 * l1 * l2 - a12,
-            l1 * l1 + l3 * l3 + b13 * l1 * l3 - a13,
-            l2 * l2 + l3 * l3 + b23 * l2 * l3 - a23,
-        );
+        let (r, j) = depth_residuals(lam, [b12, b13, b23], [a12, a13, a23]);
         if r.abs().max() < 1e-14 * (a12 + a13 + a23) {
             return;
         }
-        let j = Matrix3::new(
-            2.0 * l1 + b12 * l2,
-            2.0 * l2 + b12 * l1,
-            0.0,
-            2.0 * l1 + b13 * l3,
-            0.0,
-            2.0 * l3 + b13 * l1,
-            0.0,
-            2.0 * l2 + b23 * l3,
-            2.0 * l3 + b23 * l2,
-        );
         let Some(ji) = j.try_inverse() else { return };
         let step = ji * r;
         if !step.iter().all(|v| v.is_finite()) {
@@ -421,6 +423,23 @@ mod tests {
         let bz = [Vector3::zeros(), b[1], b[2]];
         assert_eq!(p3p(&bz, &x, &mut out), 0);
         assert!(out.is_empty());
+    }
+
+    #[test]
+    fn depth_jacobian_matches_finite_differences() {
+        let mut rng = Rng::new(12);
+        for _ in 0..50 {
+            let lam = Vector3::new(rng.uniform_in(1.0, 20.0), rng.uniform_in(1.0, 20.0), rng.uniform_in(1.0, 20.0));
+            let b = [rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0)];
+            let a = [rng.uniform_in(1.0, 50.0), rng.uniform_in(1.0, 50.0), rng.uniform_in(1.0, 50.0)];
+            let (_, j) = depth_residuals(&lam, b, a);
+            for k in 0..3 {
+                let mut d = Vector3::zeros();
+                d[k] = 1e-6;
+                let fd = (depth_residuals(&(lam + d), b, a).0 - depth_residuals(&(lam - d), b, a).0) / 2e-6;
+                assert!((fd - j.column(k)).norm() < 1e-6 * (1.0 + fd.norm()), "column {k}");
+            }
+        }
     }
 
     #[test]
