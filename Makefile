@@ -54,3 +54,20 @@ bench-geometry:
 	@test -f $(GEOM_VENV)/.pinned || { $(GEOM_VENV)/bin/pip install -q $(GEOM_PIP) && touch $(GEOM_VENV)/.pinned; }
 	$(CARGO) bench --bench geometry
 	$(GEOM_VENV)/bin/python benches/geometry_report.py --target target
+
+# The trainer (crates/vp2p-train-export): a virtual environment at .venv with the pinned
+# requirements and the extension module built by maturin (release), then its pytest suite.
+TRAIN_VENV := .venv
+TRAIN_DIR := crates/vp2p-train-export
+TRAIN_VENV_ABS := $(abspath $(TRAIN_VENV))
+
+.PHONY: train-env test-python
+train-env:
+	@test -x $(TRAIN_VENV)/bin/python || python3 -m venv $(TRAIN_VENV)
+	@cmp -s $(TRAIN_DIR)/requirements.txt $(TRAIN_VENV)/.train-requirements || { \
+	  $(TRAIN_VENV)/bin/pip install -q -r $(TRAIN_DIR)/requirements.txt && \
+	  cp $(TRAIN_DIR)/requirements.txt $(TRAIN_VENV)/.train-requirements; }
+	cd $(TRAIN_DIR) && VIRTUAL_ENV=$(TRAIN_VENV_ABS) PATH=$(TRAIN_VENV_ABS)/bin:$$PATH maturin develop --release -q
+
+test-python: train-env
+	cd $(TRAIN_DIR) && $(TRAIN_VENV_ABS)/bin/python -m pytest -q tests

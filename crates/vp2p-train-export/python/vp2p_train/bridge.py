@@ -1,0 +1,96 @@
+"""Thin, typed wrappers over the Rust extension module ``vp2p_train._native``.
+
+Everything geometric happens in Rust (vp2p-core, vp2p-synth); this module only turns Python
+dicts into the JSON option objects the extension takes. Every call that does real work releases
+the GIL on the Rust side.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import _native
+from ._native import Dataset, Frame, SynthSequence, Vp2pError, load_frame_files  # noqa: F401
+
+PLAN_VERSION: int = _native.PLAN_VERSION
+
+
+def _json(d: Mapping[str, Any] | None) -> str | None:
+    return None if d is None else json.dumps(dict(d))
+
+
+def default_options() -> dict:
+    """The library's defaults: ``{"pair": PairOptions, "plan": PlanOptions}`` (published sizes)."""
+    return json.loads(_native.default_options_json())
+
+
+def resolve_plan_options(plan_options: Mapping[str, Any] | None = None) -> dict:
+    """The plan options after overlaying ``plan_options`` on the defaults."""
+    return json.loads(_native.resolve_plan_options(_json(plan_options)))
+
+
+def make_pair(
+    frame: Frame,
+    seed: int,
+    mode: str = "eval",
+    pair_options: Mapping[str, Any] | None = None,
+    plan_options: Mapping[str, Any] | None = None,
+) -> dict:
+    """The protocol's pair of ``frame`` (dict of numpy arrays).
+
+    Keys: ``image`` uint8 [H x W x 3], ``points`` f32 [N x 3] (perturbed camera frame),
+    ``features`` f32 [N x 7] (xyz, intensity, normal), ``intensity`` f32 [N], ``normals`` f32
+    [N x 3], ``point_cell`` i64 [N] (grid cell or -1), ``cell_in_overlap`` bool [Hg*Wg],
+    ``cam_from_perturbed`` f64 [4 x 4], ``K`` and ``grid_K`` f64 [3 x 3], ``grid_size``
+    (Hg, Wg), ``crop_offset``; with ``plan_options`` (``{}`` = defaults) also ``plan``, the
+    GeometryPlan of ``points`` as ``name -> array``.
+    """
+    return _native.make_pair(frame, int(seed), mode, _json(pair_options), _json(plan_options))
+
+
+def build_plan(points: np.ndarray, plan_options: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
+    """The GeometryPlan of ``points`` (f32 [N x 3]): ``name -> array``, names and shapes of
+    ``GeometryPlan::arrays()``."""
+    return _native.build_plan(np.ascontiguousarray(points, dtype=np.float32), _json(plan_options))
+
+
+def plan_array_names(plan_options: Mapping[str, Any] | None = None) -> list[str]:
+    """The plan's array names for these options, in ``GeometryPlan::arrays()`` order."""
+    return list(_native.plan_array_names(_json(plan_options)))
+
+
+def pose_error(pred: np.ndarray, gt: np.ndarray) -> dict:
+    """RTE (m), RRE (published form, deg), geodesic RRE (deg), success (Acc criterion)."""
+    return _native.pose_error(np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64))
+
+
+def estimate_pose(
+    pixels: np.ndarray,
+    points: np.ndarray,
+    K: np.ndarray,
+    image_size: tuple[int, int],
+    threshold_px: float = 1.0,
+    preset: str = "published_epnp",
+    seed: int = 0,
+) -> dict:
+    """PnP in LO-RANSAC (vp2p-core ``estimate_pose``). ``pixels`` [M x 2] (u, v), ``points``
+    [M x 3]; ``K`` [3 x 3]; ``image_size`` (width, height). Returns found, cam_from_world,
+    num_inliers, inliers, iterations."""
+    K = np.asarray(K, dtype=np.float64)
+    w, h = image_size
+    return _native.estimate_pose(
+        np.ascontiguousarray(pixels, dtype=np.float64),
+        np.ascontiguousarray(points, dtype=np.float64),
+        (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(w), int(h)),
+        float(threshold_px),
+        preset,
+        int(seed),
+    )
+
+
+def init_threads(threads: int) -> bool:
+    """Size the Rust thread pool (first call of a process only)."""
+    return _native.init_threads(int(threads))
