@@ -10,8 +10,9 @@
 //!   propagation. With fewer than 3 coarse points the missing slots repeat the nearest one and
 //!   the weights still sum to 1.
 //!
-//! Equal distances are broken by kiddo's deterministic traversal: the same input gives the
-//! same groups.
+//! Groups come from a kd-tree (kiddo), whose deterministic traversal breaks equal distances;
+//! the 3-NN from an exact grid search ([`super::grid_knn`]), ties to the lower index. The same
+//! input gives the same arrays.
 
 use std::num::NonZero;
 
@@ -31,7 +32,7 @@ pub fn knn_groups(points: &[[f32; 3]], queries: &[[f32; 3]], k: usize, radius_m:
     let kk = NonZero::new(k).unwrap();
     let r_sq = if radius_m.is_finite() { radius_m * radius_m } else { f32::INFINITY };
     let mut out = vec![0i64; queries.len() * k];
-    out.par_chunks_mut(k).zip(queries.par_iter()).for_each(|(row, q)| {
+    out.par_chunks_mut(k).zip(queries.par_iter()).with_min_len(16).for_each(|(row, q)| {
         let nn = t.query(q).nearest_n::<SquaredEuclidean<f32>>(kk).within(r_sq).execute();
         let nn = if nn.is_empty() { t.query(q).nearest_n::<SquaredEuclidean<f32>>(NonZero::new(1).unwrap()).execute() } else { nn };
         for (j, slot) in row.iter_mut().enumerate() {
@@ -47,7 +48,7 @@ fn spatial_order(points: &[[f32; 3]], cell_m: f32) -> Vec<u32> {
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            let k = [(p[0] / cell_m).floor() as i32, (p[1] / cell_m).floor() as i32, (p[2] / cell_m).floor() as i32];
+            let k = super::voxel_key::voxel_of(p, cell_m);
             (super::voxel_key::pack(k).unwrap_or(u64::MAX), i as u32)
         })
         .collect();
@@ -62,22 +63,21 @@ pub fn three_nn(coarse: &[[f32; 3]], fine: &[[f32; 3]]) -> (Vec<i64>, Vec<f32>) 
     if coarse.is_empty() {
         return (index, weight);
     }
-    let t = tree(coarse);
-    let k3 = NonZero::new(3).unwrap();
-    // Queries in a spatially coherent order (by 4 m cells) keep the tree's nodes in cache; the
+    let grid = super::grid_knn::GridKnn::new(coarse, 1.0);
+    // Queries in a spatially coherent order (by 4 m cells) keep the grid's cells in cache; the
     // results are scattered back to the input order, so the order does not change them.
     let order = spatial_order(fine, 4.0);
     let rows: Vec<([i64; 3], [f32; 3])> = order
         .par_iter()
-        .map(|&qi| {
-            let q = &fine[qi as usize];
-            let nn = t.query(q).nearest_n::<SquaredEuclidean<f32>>(k3).execute();
+        .with_min_len(512)
+        .map_init(Vec::new, |nn, &qi| {
+            grid.nearest(&fine[qi as usize], 3, nn);
             let (mut idx, mut w) = ([0i64; 3], [0f32; 3]);
             let mut sum = 0.0f32;
             for j in 0..3 {
-                let n = nn.get(j).unwrap_or(&nn[0]);
-                idx[j] = n.item as i64;
-                w[j] = 1.0 / (n.distance.sqrt() + 1e-8);
+                let (i, d_sq) = *nn.get(j).unwrap_or(&nn[0]);
+                idx[j] = i as i64;
+                w[j] = 1.0 / (d_sq.sqrt() + 1e-8);
                 sum += w[j];
             }
             w.iter_mut().for_each(|x| *x /= sum);

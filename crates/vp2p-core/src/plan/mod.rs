@@ -39,6 +39,7 @@
 //! not plan arrays: the network takes the points (`[N x 3]`) as an input of its own.
 
 pub mod fps;
+pub mod grid_knn;
 pub mod grouping;
 pub mod sparse_levels;
 mod trilinear;
@@ -262,7 +263,7 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
     let t = std::time::Instant::now();
     let trilinear = opts
         .trilinear_levels
-        .iter()
+        .par_iter()
         .map(|&l| {
             let (index, weight) = trilinear::trilinear_weights(points, &levels[l], &point_voxels[l].point_index, &point_voxels[l].point_order);
             Trilinear { level: l, index, weight }

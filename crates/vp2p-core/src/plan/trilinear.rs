@@ -11,8 +11,6 @@
 //! the sum is never zero. Where all 8 corners exist, a field that is linear in space is
 //! reproduced exactly.
 
-use rayon::prelude::*;
-
 use super::sparse_levels::SparseLevel;
 
 /// `[N x 8]` corner indices (sentinel `V`) and `[N x 8]` weights. The corners of a point are its
@@ -27,7 +25,8 @@ pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_
     let n = points.len();
     let mut sorted_index = vec![num_voxels as i64; n * 8];
     let mut sorted_weight = vec![0f32; n * 8];
-    sorted_index.par_chunks_mut(8).zip(sorted_weight.par_chunks_mut(8)).zip(point_order.par_iter()).for_each(
+    // Sequential per level (the plan runs its levels side by side): plain loops compile tight.
+    sorted_index.chunks_exact_mut(8).zip(sorted_weight.chunks_exact_mut(8)).zip(point_order.iter()).for_each(
         |((idx, w), &pi)| {
             let (p, own) = (&points[pi as usize], point_index[pi as usize]);
             let own_key = level.coords[own as usize];
