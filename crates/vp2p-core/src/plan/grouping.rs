@@ -1,4 +1,4 @@
-//! Neighbour groups for the point branch (PointNet++ with self-attention), by kd-tree (kiddo).
+//! Neighbour groups for the point branch (PointNet++ with self-attention).
 //!
 //! - [`knn_groups`]: for each query, the `k` nearest points within `radius_m`, nearest first
 //!   (the query itself first when it belongs to the set); when fewer than `k` lie within the
@@ -10,33 +10,26 @@
 //!   propagation. With fewer than 3 coarse points the missing slots repeat the nearest one and
 //!   the weights still sum to 1.
 //!
-//! Groups come from a kd-tree (kiddo), whose deterministic traversal breaks equal distances;
-//! the 3-NN from an exact grid search ([`super::grid_knn`]), ties to the lower index. The same
-//! input gives the same arrays.
+//! Both come from an exact grid search ([`super::grid_knn`]), equal distances going to the
+//! lower index, so the same input gives the same arrays.
 
-use std::num::NonZero;
-
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
-
-fn tree(points: &[[f32; 3]]) -> ImmutableKdTree<f32, 3> {
-    ImmutableKdTree::new_from_slice(points).expect("a kd-tree over finite points")
-}
 
 /// `[queries x k]` indices into `points`, row-major.
 pub fn knn_groups(points: &[[f32; 3]], queries: &[[f32; 3]], k: usize, radius_m: f32) -> Vec<i64> {
     if points.is_empty() || k == 0 {
         return vec![0; queries.len() * k];
     }
-    let t = tree(points);
-    let kk = NonZero::new(k).unwrap();
+    // About k / 8 points per cell: the k nearest sit within a ring or two of cells.
+    let grid = super::grid_knn::GridKnn::new(points, (k as f32 / 8.0).max(1.0));
     let r_sq = if radius_m.is_finite() { radius_m * radius_m } else { f32::INFINITY };
     let mut out = vec![0i64; queries.len() * k];
-    out.par_chunks_mut(k).zip(queries.par_iter()).with_min_len(16).for_each(|(row, q)| {
-        let nn = t.query(q).nearest_n::<SquaredEuclidean<f32>>(kk).within(r_sq).execute();
-        let nn = if nn.is_empty() { t.query(q).nearest_n::<SquaredEuclidean<f32>>(NonZero::new(1).unwrap()).execute() } else { nn };
+    out.par_chunks_mut(k).zip(queries.par_iter()).with_min_len(16).for_each_init(Vec::new, |nn, (row, q)| {
+        grid.nearest(q, k, nn);
+        // Within the radius, padded with the nearest (which is kept even beyond the radius).
+        let within = nn.iter().take_while(|&&(_, d)| d <= r_sq).count().max(1);
         for (j, slot) in row.iter_mut().enumerate() {
-            *slot = nn.get(j).unwrap_or(&nn[0]).item as i64;
+            *slot = nn[if j < within { j } else { 0 }].0 as i64;
         }
     });
     out
