@@ -1,0 +1,80 @@
+"""``vp2p-train``: fit, export, bench, config.
+
+    vp2p-train config --preset tiny --seed 1 > tiny.json
+    vp2p-train fit --config tiny.json --data synthetic --out runs/tiny
+    vp2p-train fit --config tiny.json --data synthetic --out runs/tiny --resume
+    vp2p-train export runs/tiny --out model.onnx
+    vp2p-train bench --preset tiny small paper
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="vp2p-train", description="Train and export the vp2p registration network.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    f = sub.add_parser("fit", help="train a config into a run folder")
+    f.add_argument("--config", required=True, help="JSON config (needs 'seed'; 'preset' picks the base: tiny, small, paper)")
+    f.add_argument("--data", default="synthetic", help="dataset folder of any layout vp2p reads, or 'synthetic' (default)")
+    f.add_argument("--out", required=True, help="run folder")
+    f.add_argument("--resume", action="store_true", help="go on from the run folder's checkpoint")
+    f.add_argument("--no-progress", action="store_true")
+    e = sub.add_parser("export", help="export a run to ONNX (with checker and parity check)")
+    e.add_argument("run", help="run folder")
+    e.add_argument("--out", required=True, help="ONNX file to write")
+    e.add_argument("--checkpoint", default="checkpoint.pt", help="checkpoint in the run folder (checkpoint.pt or best.pt)")
+    e.add_argument("--data", default=None, help="data for the trace and parity pairs (default: the run's)")
+    b = sub.add_parser("bench", help="seconds per training step and parameter counts of presets")
+    b.add_argument("--preset", nargs="+", default=["tiny", "small", "paper"])
+    b.add_argument("--steps", type=int, default=3)
+    b.add_argument("--threads", type=int, default=0)
+    c = sub.add_parser("config", help="print a preset's resolved config as JSON")
+    c.add_argument("--preset", default="tiny")
+    c.add_argument("--seed", type=int, required=True)
+    a = p.parse_args(argv)
+    try:
+        return _run(a)
+    except (ValueError, FileNotFoundError, RuntimeError) as err:
+        print(f"vp2p-train: {err}", file=sys.stderr)
+        return 2
+
+
+def _run(a) -> int:
+    from .config import load_config, make_config, to_dict
+
+    if a.cmd == "config":
+        print(json.dumps(to_dict(make_config({"seed": a.seed, "preset": a.preset})), indent=2))
+        return 0
+    if a.cmd == "fit":
+        from .train import fit
+
+        cfg = load_config(a.config)
+        data = None if a.data == "synthetic" else a.data
+        fit(cfg, data, Path(a.out), resume=a.resume, progress=not a.no_progress)
+        return 0
+    if a.cmd == "export":
+        from .export import export_run
+
+        rep = export_run(Path(a.run), Path(a.out), a.checkpoint, a.data)
+        print(json.dumps({"path": rep["path"], "inputs": len(rep["inputs"]), "parity": rep.get("parity", {}).get("max_abs_diff")}, indent=2))
+        return 0
+    if a.cmd == "bench":
+        import torch
+
+        from .train import step_time
+
+        if a.threads:
+            torch.set_num_threads(a.threads)
+        for preset in a.preset:
+            print(json.dumps(step_time(preset, a.steps)), flush=True)
+        return 0
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

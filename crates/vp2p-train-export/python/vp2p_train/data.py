@@ -1,0 +1,139 @@
+"""Training and validation pairs: frames from a dataset folder (any layout vp2p-core reads) or
+synthetic scenes generated on the fly (vp2p-synth, in memory), through the pair protocol and
+the GeometryPlan in Rust (one call, the GIL released).
+
+A pair is keyed by (frame, camera, seed): training draws a new seed per epoch (new crop,
+jitter and perturbation of the same frames), validation uses one fixed seed (eval mode), so
+its pairs are the same in every run.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch.utils.data import Dataset as TorchDataset
+
+from . import bridge
+from .config import Config
+from .pnp import pose_from_matrix
+
+
+@dataclass(frozen=True)
+class FrameKey:
+    source: str  # "synth" or "dataset"
+    sequence: str
+    index: int  # synthetic frame index, or position in Dataset.frames()
+    camera: str
+
+
+class FrameSource:
+    """Loads (and caches) frames by key."""
+
+    def __init__(self, cfg: Config, data: str | None):
+        self.cfg = cfg
+        self.data = data
+        self._dataset = None
+        self._synth: dict[str, bridge.SynthSequence] = {}
+        self._cache: OrderedDict[FrameKey, bridge.Frame] = OrderedDict()
+
+    def dataset(self) -> bridge.Dataset:
+        if self._dataset is None:
+            self._dataset = bridge.Dataset(self.data)
+        return self._dataset
+
+    def split(self) -> tuple[list[FrameKey], list[FrameKey]]:
+        """(training frames, validation frames)."""
+        d = self.cfg.data
+        if self.data is None or self.data == "synthetic":
+            train = [FrameKey("synth", f"t{s:02d}", i, "2") for s in range(d.synth_train_sequences) for i in range(d.synth_frames_per_sequence)]
+            val = [FrameKey("synth", f"v{s:02d}", i, "2") for s in range(d.synth_val_sequences) for i in range(d.synth_val_frames)]
+            return train, val
+        ds = self.dataset()
+        frames = ds.frames()
+        cams = d.cameras if ds.kind != "nuScenes sample" else (ds.default_camera,)
+        keys = [(i, f["sequence"]) for i, f in enumerate(frames)]
+        held = [k for k in keys if k[1] in d.val_sequences]
+        if held:
+            train_i = [k for k in keys if k[1] not in d.val_sequences]
+        else:
+            n_val = max(1, int(round(len(keys) * d.val_fraction))) if len(keys) > 1 else 0
+            train_i, held = keys[: len(keys) - n_val], keys[len(keys) - n_val :]
+            if not train_i:
+                train_i = held
+        mk = lambda ks: [FrameKey("dataset", s, i, c) for i, s in ks for c in cams]  # noqa: E731
+        return mk(train_i), mk(held)
+
+    def frame(self, key: FrameKey) -> bridge.Frame:
+        f = self._cache.get(key)
+        if f is not None:
+            self._cache.move_to_end(key)
+            return f
+        if key.source == "synth":
+            seq = self._synth.get(key.sequence)
+            if seq is None:
+                d = self.cfg.data
+                n = d.synth_frames_per_sequence if key.sequence.startswith("t") else d.synth_val_frames
+                seq = self._synth[key.sequence] = bridge.SynthSequence(d.synth_seed, key.sequence, n)
+            f = seq.frame(key.index)
+        else:
+            f = self.dataset().load(key.index, key.camera)
+        self._cache[key] = f
+        while len(self._cache) > max(1, self.cfg.data.frame_cache):
+            self._cache.popitem(last=False)
+        return f
+
+
+def to_tensors(pair: dict) -> dict:
+    """The network's inputs and the loss's targets of one pair, as tensors."""
+    image = torch.from_numpy(pair["image"]).permute(2, 0, 1).unsqueeze(0).float() / 255.0  # [1 x 3 x H x W]
+    gh, gw = pair["grid_size"]
+    return {
+        "image": image,
+        "point_features": torch.from_numpy(pair["features"]),  # [N x 7]
+        "plan": {k: torch.from_numpy(v) for k, v in pair["plan"].items()},
+        "points": torch.from_numpy(pair["points"]),  # [N x 3]
+        "point_cell": torch.from_numpy(pair["point_cell"]),  # [N]
+        "cell_in_overlap": torch.from_numpy(pair["cell_in_overlap"]),  # [T]
+        "grid_K": torch.from_numpy(pair["grid_K"]),
+        "grid_width": gw,
+        "grid_height": gh,
+        "cam_from_perturbed": pair["cam_from_perturbed"],
+        "y_gt": pose_from_matrix(pair["cam_from_perturbed"]),
+    }
+
+
+class PairDataset(TorchDataset):
+    """Item ``i`` of epoch ``e``: the pair of frame ``keys[i % len]``, seeded by the run seed,
+    the epoch and ``i`` (training) or by the run seed alone (validation)."""
+
+    def __init__(self, cfg: Config, data: str | None, keys: list[FrameKey], length: int, mode: str, epoch: int = 0):
+        self.cfg, self.data, self.keys, self.length, self.mode, self.epoch = cfg, data, keys, length, mode, epoch
+        self.source = FrameSource(cfg, data)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, i: int) -> dict:
+        key = self.keys[i % len(self.keys)]
+        frame = self.source.frame(key)
+        if self.mode == "train":
+            seed = (self.cfg.seed * 1_000_003 + self.epoch * 100_003 + i // len(self.keys)) % 2**64
+        else:
+            seed = (self.cfg.seed + i // len(self.keys)) % 2**64
+        pair = bridge.make_pair(frame, seed, self.mode, self.cfg.data.pair, self.cfg.data.plan)
+        t = to_tensors(pair)
+        t["key"] = f"{key.sequence}/{key.index}/{key.camera}"
+        return t
+
+
+def identity_collate(items: list[dict]) -> list[dict]:
+    """Pairs are not stacked: each has its own plan."""
+    return items
+
+
+def check_data(data: str | None) -> None:
+    if data not in (None, "synthetic") and not Path(data).is_dir():
+        raise FileNotFoundError(f"--data {data}: not a folder (or use 'synthetic')")

@@ -1,0 +1,212 @@
+"""ONNX export of a trained run: one graph, image + point features + GeometryPlan in,
+descriptors and overlap scores out.
+
+- inputs: ``image`` float32 [1 x 3 x H x W] (RGB in [0, 1]), ``point_features`` float32
+  [N x 7] (x, y, z, intensity, normal; xyz in the frame the plan was built in), then every
+  GeometryPlan array by its name, in ``GeometryPlan::arrays()`` order (i64 indices, f32
+  weights), with dynamic point, voxel, pair and centre counts;
+- outputs: ``pixel_descriptors`` [T x D], ``pixel_scores`` [T] (T = H/4 * W/4 cells,
+  row-major), ``point_descriptors`` [N x D], ``point_scores`` [N]; descriptors L2-normalised;
+- metadata (``metadata_props``, all strings): ``vp2p.plan_version``, input sizes, grid size,
+  descriptor size, point count, voxel size, the pair and plan options (JSON), the inference
+  thresholds, the full config (JSON), the git revision;
+- checks: ``onnx.checker`` on the file, and a parity run of ONNX Runtime against PyTorch on a
+  pair other than the one traced (other point, voxel and pair counts).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from . import bridge
+from .config import Config, make_config, to_dict
+from .data import FrameKey, FrameSource, to_tensors
+from .model import Vp2pNet
+
+OPSET = 17
+OUTPUTS = ["pixel_descriptors", "pixel_scores", "point_descriptors", "point_scores"]
+
+
+class ExportGraph(nn.Module):
+    """Positional wrapper: forward(image, point_features, *plan arrays in name order)."""
+
+    def __init__(self, net: Vp2pNet, names: list[str]):
+        super().__init__()
+        self.net, self.names = net, names
+
+    def forward(self, image, point_features, *arrays):
+        plan = dict(zip(self.names, arrays))
+        out = self.net(image, point_features, plan)
+        # Every plan input is part of the graph, also those this configuration does not read
+        # (so the model's signature is the plan's, whatever the ablation): a zero-cost term.
+        touch = sum((a.reshape(-1)[:1].sum() * 0).to(out["point_scores"].dtype) for a in arrays)
+        return (out["pixel_descriptors"], out["pixel_scores"], out["point_descriptors"], out["point_scores"] + touch)
+
+
+def dynamic_axes(names: list[str]) -> dict[str, dict[int, str]]:
+    """Symbolic dimensions of every input and output."""
+    axes: dict[str, dict[int, str]] = {"point_features": {0: "num_points"}}
+    for n in names:
+        if n.startswith("v") and "_" in n and n[1].isdigit():
+            lvl, what = n[1 : n.index("_")], n[n.index("_") + 1 :]
+            if what in ("point_index", "point_order"):
+                axes[n] = {0: "num_points"}
+            elif what == "segment_offsets":
+                axes[n] = {0: f"v{lvl}_voxels_plus_one"}
+            elif what == "neighbors":
+                axes[n] = {0: f"v{lvl}_voxels"}
+            elif what in ("kmap_in", "kmap_out"):
+                axes[n] = {0: f"v{lvl}_pairs"}
+            elif what in ("trilinear_index", "trilinear_weight"):
+                axes[n] = {0: "num_points"}
+        elif n.startswith("down"):
+            lvl, what = int(n[4 : n.index("_")]), n[n.index("_") + 1 :]
+            axes[n] = {0: f"v{lvl + 1}_voxels"} if what == "children" else {0: f"v{lvl}_voxels"}
+        elif n in ("sa1_centers", "sa1_groups", "attn1_knn", "fp2_index", "fp2_weight"):
+            axes[n] = {0: "sa1_centers"}
+        elif n in ("sa2_centers", "sa2_groups", "attn2_knn"):
+            axes[n] = {0: "sa2_centers"}
+        elif n in ("fp1_index", "fp1_weight"):
+            axes[n] = {0: "num_points"}
+    axes["pixel_descriptors"] = {}
+    axes["pixel_scores"] = {}
+    axes["point_descriptors"] = {0: "num_points"}
+    axes["point_scores"] = {0: "num_points"}
+    return axes
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def sample_inputs(cfg: Config, data: str | None, which: int) -> dict:
+    """A pair for tracing (``which`` 0) or for the parity check (1): eval mode."""
+    src = FrameSource(cfg, data)
+    train, val = src.split()
+    keys = val or train
+    key = keys[min(which, len(keys) - 1)]
+    if key.source == "synth" and which == 1 and len(keys) == 1:
+        key = FrameKey("synth", key.sequence, key.index, key.camera)
+    pair = bridge.make_pair(src.frame(key), cfg.seed + 7919 * which, "eval", cfg.data.pair, cfg.data.plan)
+    return to_tensors(pair)
+
+
+def inputs_of(t: dict, names: list[str]) -> tuple:
+    return (t["image"], t["point_features"], *[t["plan"][n] for n in names])
+
+
+def metadata(cfg: Config, names: list[str]) -> dict[str, str]:
+    d = bridge.default_options()
+    pair = {**d["pair"], **cfg.data.pair}
+    plan = bridge.resolve_plan_options(cfg.data.plan)
+    return {
+        "vp2p.plan_version": str(bridge.PLAN_VERSION),
+        "vp2p.image_height": str(pair["crop_height"]),
+        "vp2p.image_width": str(pair["crop_width"]),
+        "vp2p.grid_height": str(pair["crop_height"] // pair["grid_stride"]),
+        "vp2p.grid_width": str(pair["crop_width"] // pair["grid_stride"]),
+        "vp2p.grid_stride": str(pair["grid_stride"]),
+        "vp2p.num_points": str(pair["num_points"]),
+        "vp2p.point_features": "x,y,z,intensity,nx,ny,nz",
+        "vp2p.image_format": "float32 [1 x 3 x H x W] RGB in [0, 1]",
+        "vp2p.descriptor_dim": str(cfg.model.head.descriptor_dim),
+        "vp2p.voxel_size_m": str(plan["voxel_size_m"]),
+        "vp2p.pair_voxel_size_m": str(pair["voxel_size_m"]),
+        "vp2p.pair_options": json.dumps(pair, sort_keys=True),
+        "vp2p.plan_options": json.dumps(plan, sort_keys=True),
+        "vp2p.plan_inputs": ",".join(names),
+        "vp2p.score_threshold": str(cfg.eval.score_threshold),
+        "vp2p.max_pixels": str(cfg.eval.max_pixels),
+        "vp2p.max_points": str(cfg.eval.max_points),
+        "vp2p.ransac_threshold_px": str(cfg.eval.ransac_threshold_px),
+        "vp2p.config": json.dumps(to_dict(cfg), sort_keys=True),
+        "vp2p.git_revision": git_revision(),
+    }
+
+
+def export_model(net: Vp2pNet, cfg: Config, out: Path, data: str | None = None, check_parity: bool = True, tol: float = 1e-4) -> dict:
+    """Exports ``net`` to ``out``; returns a report (names, parity figures)."""
+    import onnx
+
+    net = net.eval().cpu()
+    names = bridge.plan_array_names(cfg.data.plan)
+    graph = ExportGraph(net, names).eval()
+    trace = sample_inputs(cfg, data, 0)
+    input_names = ["image", "point_features", *names]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad():
+        torch.onnx.export(
+            graph,
+            inputs_of(trace, names),
+            str(out),
+            input_names=input_names,
+            output_names=OUTPUTS,
+            dynamic_axes=dynamic_axes(names),
+            opset_version=OPSET,
+            do_constant_folding=True,
+            dynamo=False,
+        )
+    model = onnx.load(str(out))
+    for k, v in metadata(cfg, names).items():
+        e = model.metadata_props.add()
+        e.key, e.value = k, v
+    model.producer_name = "vp2p-train"
+    onnx.save(model, str(out))
+    onnx.checker.check_model(str(out), full_check=True)
+    got_inputs = [i.name for i in onnx.load(str(out)).graph.input]
+    report = {"path": str(out), "opset": OPSET, "inputs": got_inputs, "outputs": OUTPUTS, "plan_names": names}
+    if got_inputs != input_names:
+        raise RuntimeError(f"exported inputs {got_inputs} differ from the expected {input_names}")
+    if check_parity:
+        report["parity"] = parity(net, out, cfg, data, names, tol)
+    return report
+
+
+def parity(net: Vp2pNet, path: Path, cfg: Config, data: str | None, names: list[str], tol: float) -> dict:
+    """Max |ONNX Runtime - PyTorch| per output on the pair not traced; raises above ``tol``."""
+    import onnxruntime as ort
+
+    t = sample_inputs(cfg, data, 1)
+    with torch.no_grad():
+        ref = ExportGraph(net, names).eval()(*inputs_of(t, names))
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    feed = {"image": t["image"].numpy(), "point_features": t["point_features"].numpy()}
+    feed.update({n: t["plan"][n].numpy() for n in names})
+    got = sess.run(OUTPUTS, feed)
+    diffs = {n: float(np.max(np.abs(g - r.numpy()))) if g.size else 0.0 for n, g, r in zip(OUTPUTS, got, ref)}
+    shapes = {n: list(g.shape) for n, g in zip(OUTPUTS, got)}
+    rep = {"max_abs_diff": diffs, "shapes": shapes, "num_points": int(t["point_features"].shape[0]),
+           "v0_voxels": int(t["plan"]["v0_segment_offsets"].shape[0] - 1), "tolerance": tol}
+    if max(diffs.values()) > tol:
+        raise RuntimeError(f"ONNX Runtime and PyTorch differ: {diffs} (tolerance {tol})")
+    return rep
+
+
+def export_run(run: Path, out: Path, checkpoint: str = "checkpoint.pt", data: str | None = None) -> dict:
+    """Exports a run folder's checkpoint."""
+    ck = torch.load(run / checkpoint, map_location="cpu", weights_only=False)
+    cfg = make_config(_config_overrides(ck["config"]))
+    net = Vp2pNet(cfg.model, bridge.resolve_plan_options(cfg.data.plan))
+    net.load_state_dict(ck["model"])
+    if data is None:
+        d = (run / "data.txt").read_text().strip() if (run / "data.txt").is_file() else "synthetic"
+        data = None if d == "synthetic" else d
+        if data is not None and not Path(data).is_dir():
+            data = None
+    rep = export_model(net, cfg, out, data)
+    (out.parent / (out.stem + ".export.json")).write_text(json.dumps(rep, indent=2))
+    return rep
+
+
+def _config_overrides(d: dict) -> dict:
+    """A stored (resolved) config as overrides that rebuild the same config."""
+    return d

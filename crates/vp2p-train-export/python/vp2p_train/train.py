@@ -1,0 +1,280 @@
+"""The training loop: AdamW, linear warm-up then cosine decay, gradient accumulation over the
+pairs of a batch, checkpoints and resume, validation with the Rust matcher settings, PnP and
+metrics (through the bridge), a CSV log per epoch and a PNG plot.
+
+Run folder:
+- ``config.json``: the resolved, frozen config;
+- ``checkpoint.pt``: model, optimiser, schedule, epoch, step (the latest; ``--resume`` goes on
+  from it), ``best.pt`` (lowest validation loss);
+- ``log.csv``: one row per epoch; ``loss.png``: the curves.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from . import bridge
+from .config import Config, load_config, make_config, to_dict
+from .data import FrameSource, PairDataset, check_data, identity_collate
+from .losses import pair_loss
+from .model import Vp2pNet, count_parameters
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def build_model(cfg: Config) -> Vp2pNet:
+    torch.manual_seed(cfg.seed)
+    return Vp2pNet(cfg.model, bridge.resolve_plan_options(cfg.data.plan))
+
+
+def lr_factor(step: int, cfg: Config, total_steps: int) -> float:
+    """Linear warm-up, then cosine from lr to min_lr."""
+    o = cfg.optim
+    if step < o.warmup_steps:
+        return (step + 1) / max(1, o.warmup_steps)
+    p = min(1.0, (step - o.warmup_steps) / max(1, total_steps - o.warmup_steps))
+    lo = o.min_lr / o.lr
+    return lo + (1 - lo) * 0.5 * (1 + math.cos(math.pi * p))
+
+
+def to_device(item: dict, device: torch.device) -> dict:
+    out = {}
+    for k, v in item.items():
+        if isinstance(v, torch.Tensor):
+            out[k] = v.to(device)
+        elif k == "plan":
+            out[k] = {n: a.to(device) for n, a in v.items()}
+        else:
+            out[k] = v
+    return out
+
+
+def forward_pair(model: Vp2pNet, item: dict) -> dict:
+    return model(item["image"], item["point_features"], item["plan"])
+
+
+def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator, device) -> dict[str, float]:
+    """One optimiser step over the pairs of a batch (gradients averaged): the losses."""
+    model.train()
+    opt.zero_grad(set_to_none=True)
+    sums: dict[str, float] = {}
+    for item in items:
+        item = to_device(item, device)
+        losses = pair_loss(forward_pair(model, item), item, cfg.loss, gen)
+        (losses["total"] / len(items)).backward()
+        for k, v in losses.items():
+            sums[k] = sums.get(k, 0.0) + float(v.detach()) / len(items)
+    if cfg.optim.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
+    opt.step()
+    return sums
+
+
+def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
+    """Inference on one pair as the Rust pipeline does it: keep scores above the threshold
+    (capped by top score; when fewer than 16 pass, the top 256 of each side), each kept pixel to
+    its most similar kept point, PnP-RANSAC on the grid (vp2p-core), errors by vp2p-core."""
+    e = cfg.eval
+
+    def keep(scores: torch.Tensor, cap: int) -> torch.Tensor:
+        idx = torch.nonzero(scores > e.score_threshold).squeeze(1)
+        if idx.numel() < 16:
+            idx = torch.topk(scores, min(256, scores.numel())).indices
+        if idx.numel() > cap:
+            idx = idx[torch.topk(scores[idx], cap).indices]
+        return torch.sort(idx).values
+
+    pix = keep(out["pixel_scores"], e.max_pixels)
+    pts = keep(out["point_scores"], e.max_points)
+    sim = out["pixel_descriptors"][pix] @ out["point_descriptors"][pts].T
+    best = pts[sim.argmax(dim=1)]
+    gw, gh = item["grid_width"], item["grid_height"]
+    uv = torch.stack([(pix % gw).double() + 0.5, (pix // gw).double() + 0.5], dim=1).cpu().numpy()
+    xyz = item["points"][best].double().cpu().numpy()
+    res = bridge.estimate_pose(uv, xyz, item["grid_K"].cpu().numpy(), (gw, gh), e.ransac_threshold_px, "published_epnp", cfg.seed)
+    if res["found"]:
+        err = bridge.pose_error(res["cam_from_world"], item["cam_from_perturbed"])
+    else:
+        err = bridge.pose_error(np.eye(4), item["cam_from_perturbed"])
+        err["success"] = False
+    err["found"] = res["found"]
+    err["inliers"] = res["num_inliers"]
+    return err
+
+
+@torch.no_grad()
+def validate(model, items, cfg: Config, device) -> dict[str, float]:
+    model.eval()
+    gen = torch.Generator().manual_seed(cfg.seed)
+    rows = []
+    for item in items:
+        item = to_device(item, device)
+        out = forward_pair(model, item)
+        losses = pair_loss(out, item, cfg.loss, gen)
+        r = match_and_register(out, item, cfg)
+        r.update({f"loss_{k}": float(v) for k, v in losses.items()})
+        rows.append(r)
+    if not rows:
+        return {}
+    agg = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k.startswith("loss_")}
+    agg["rte_m"] = float(np.mean([r["rte_m"] for r in rows]))
+    agg["rre_deg"] = float(np.mean([r["rre_deg"] for r in rows]))
+    agg["acc"] = float(np.mean([r["success"] for r in rows]))
+    agg["found"] = float(np.mean([r["found"] for r in rows]))
+    return agg
+
+
+def plot(log_path: Path, png_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(log_path) as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+    ep = [int(r["epoch"]) for r in rows]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for k in ("train_total", "train_descriptor", "train_detection", "val_loss_total"):
+        if k in rows[0] and rows[0][k] != "":
+            ax[0].plot(ep, [float(r[k]) for r in rows], marker="o", label=k)
+    ax[0].set_xlabel("epoch")
+    ax[0].set_ylabel("loss")
+    ax[0].legend()
+    for k in ("val_rte_m", "val_rre_deg"):
+        if k in rows[0] and rows[0][k] != "":
+            ax[1].plot(ep, [float(r[k]) for r in rows], marker="o", label=k)
+    ax[1].set_xlabel("epoch")
+    ax[1].legend()
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+
+
+def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress: bool = True, max_steps: int | None = None) -> dict:
+    """Trains ``cfg`` on ``data`` (a dataset folder, or None / "synthetic" for on-the-fly
+    synthetic scenes) into the run folder; returns the last epoch's log row."""
+    check_data(data)
+    run.mkdir(parents=True, exist_ok=True)
+    cfg_path = run / "config.json"
+    ckpt_path = run / "checkpoint.pt"
+    if resume:
+        if not ckpt_path.is_file():
+            raise FileNotFoundError(f"--resume: {ckpt_path} does not exist")
+        stored, now = json.loads(cfg_path.read_text()), to_dict(cfg)
+        # A run may be extended (more epochs); anything else must be the run's own config.
+        stored["optim"].pop("epochs", None)
+        if stored != {**now, "optim": {k: v for k, v in now["optim"].items() if k != "epochs"}}:
+            raise ValueError(f"--resume: the config differs from the run's {cfg_path} (only optim.epochs may change)")
+    cfg_path.write_text(json.dumps(to_dict(cfg), indent=2))
+    (run / "data.txt").write_text(str(data or "synthetic") + "\n")
+
+    o = cfg.optim
+    if o.threads > 0:
+        torch.set_num_threads(o.threads)
+    device = pick_device(o.device)
+    model = build_model(cfg).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+    steps_per_epoch = math.ceil(o.pairs_per_epoch / o.batch_size)
+    total_steps = steps_per_epoch * o.epochs
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg, total_steps))
+    start_epoch, step, best = 0, 0, float("inf")
+    if resume:
+        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optim"])
+        sched.load_state_dict(ck["sched"])
+        start_epoch, step, best = ck["epoch"] + 1, ck["step"], ck.get("best", best)
+
+    train_keys, val_keys = FrameSource(cfg, data).split()
+    val_items = []
+    if o.val_pairs > 0 and val_keys:
+        vds = PairDataset(cfg, data, val_keys, min(o.val_pairs, max(o.val_pairs, len(val_keys))), "eval")
+        val_items = [vds[i] for i in range(min(o.val_pairs, len(vds)))]
+    log_path = run / "log.csv"
+    gen = torch.Generator().manual_seed(cfg.seed + 17 * start_epoch)
+    row: dict = {}
+    for epoch in range(start_epoch, o.epochs):
+        ds = PairDataset(cfg, data, train_keys, o.pairs_per_epoch, "train", epoch)
+        kw = {"multiprocessing_context": "spawn", "persistent_workers": False} if cfg.data.workers > 0 else {}
+        loader = DataLoader(ds, batch_size=o.batch_size, shuffle=True, collate_fn=identity_collate,
+                            num_workers=cfg.data.workers, generator=torch.Generator().manual_seed(cfg.seed + epoch), **kw)
+        t0 = time.time()
+        sums: dict[str, float] = {}
+        n = 0
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{o.epochs}", disable=not progress, leave=False)
+        for items in bar:
+            losses = train_step(model, opt, items, cfg, gen, device)
+            sched.step()
+            step += 1
+            n += 1
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + v
+            bar.set_postfix(loss=f"{losses['total']:.3f}")
+            if max_steps is not None and n >= max_steps:
+                break
+        row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"], "seconds": round(time.time() - t0, 2)}
+        row.update({f"train_{k}": v / max(1, n) for k, v in sums.items()})
+        if val_items:
+            row.update({f"val_{k}": v for k, v in validate(model, val_items, cfg, device).items()})
+        val_loss = row.get("val_loss_total", row.get("train_total", float("inf")))
+        ck = {"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
+              "step": step, "best": min(best, val_loss), "config": to_dict(cfg)}
+        torch.save(ck, ckpt_path)
+        if val_loss < best:
+            best = val_loss
+            torch.save({"model": model.state_dict(), "epoch": epoch, "config": to_dict(cfg)}, run / "best.pt")
+        _append_csv(log_path, row)
+        plot(log_path, run / "loss.png")
+        if progress:
+            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}))
+    return row
+
+
+def _append_csv(path: Path, row: dict) -> None:
+    rows = []
+    if path.is_file():
+        with open(path) as f:
+            rows = list(csv.DictReader(f))
+    rows.append({k: str(v) for k, v in row.items()})
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def step_time(preset: str, steps: int = 3, seed: int = 0, overrides: dict | None = None) -> dict:
+    """Seconds per training step (forward + backward + AdamW, batch 1) of a preset on one
+    synthetic pair, and the parameter count."""
+    cfg = make_config({"seed": seed, "preset": preset, **(overrides or {})})
+    model = build_model(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    keys, _ = FrameSource(cfg, None).split()
+    item = PairDataset(cfg, None, keys[:1], 1, "train")[0]
+    gen = torch.Generator().manual_seed(seed)
+    train_step(model, opt, [item], cfg, gen, torch.device("cpu"))  # warm-up
+    t = time.time()
+    for _ in range(steps):
+        train_step(model, opt, [item], cfg, gen, torch.device("cpu"))
+    return {"preset": preset, "seconds_per_step": (time.time() - t) / steps, "parameters": count_parameters(model),
+            "points": int(item["point_features"].shape[0]), "voxels_level0": int(item["plan"]["v0_segment_offsets"].shape[0] - 1)}
+
+
+__all__ = ["fit", "load_config", "make_config", "step_time", "build_model"]

@@ -1,0 +1,123 @@
+"""A tiny fit on synthetic scenes (loss goes down, resume), then its ONNX export (names,
+metadata, parity with ONNX Runtime on pairs not traced)."""
+
+import csv
+import json
+import time
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from vp2p_train import bridge
+from vp2p_train.cli import main as cli_main
+from vp2p_train.config import make_config
+from vp2p_train.data import to_tensors
+from vp2p_train.export import OUTPUTS, export_run
+from vp2p_train.train import fit
+
+FIT = {"seed": 2, "preset": "tiny", "optim": {"epochs": 3, "pairs_per_epoch": 6, "batch_size": 1, "lr": 3e-3, "val_pairs": 1}}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("run")
+    t = time.time()
+    fit(make_config(FIT), None, run, progress=False)
+    return run, time.time() - t
+
+
+def _rows(run):
+    with open(run / "log.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_tiny_fit_lowers_its_loss_within_two_minutes(tiny_run):
+    run, seconds = tiny_run
+    assert seconds < 120, seconds
+    rows = _rows(run)
+    assert len(rows) == 3
+    first = float(rows[0]["train_descriptor"]) + float(rows[0]["train_detection"])
+    last = float(rows[-1]["train_descriptor"]) + float(rows[-1]["train_detection"])
+    assert last < first, (first, last)
+    for r in rows:
+        assert np.isfinite(float(r["train_total"])) and np.isfinite(float(r["val_loss_total"]))
+        assert 0 <= float(r["val_acc"]) <= 1 and float(r["val_rte_m"]) >= 0
+    assert (run / "loss.png").stat().st_size > 1000
+    assert json.loads((run / "config.json").read_text())["seed"] == 2
+
+
+def test_resume_extends_the_run(tiny_run, tmp_path):
+    run, _ = tiny_run
+    cfg = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 4}})
+    fit(cfg, None, run, resume=True, progress=False)
+    rows = _rows(run)
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4]
+    assert int(rows[-1]["step"]) == 4 * 6
+    other = make_config({**FIT, "optim": {**FIT["optim"], "lr": 1.0}})
+    with pytest.raises(ValueError, match="differs"):
+        fit(other, None, run, resume=True, progress=False)
+
+
+@pytest.fixture(scope="module")
+def exported(tiny_run, tmp_path_factory):
+    run, _ = tiny_run
+    out = tmp_path_factory.mktemp("onnx") / "model.onnx"
+    rep = export_run(run, out)
+    state = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
+    return out, rep, state
+
+
+def test_export_names_metadata_and_parity(exported):
+    out, rep, _ = exported
+    cfg = make_config(FIT)
+    names = bridge.plan_array_names(cfg.data.plan)
+    m = onnx.load(str(out))
+    onnx.checker.check_model(m)
+    assert [i.name for i in m.graph.input] == ["image", "point_features", *names]
+    assert [o.name for o in m.graph.output] == OUTPUTS
+    assert m.opset_import[0].version == 17
+    meta = {p.key: p.value for p in m.metadata_props}
+    assert meta["vp2p.plan_version"] == str(bridge.PLAN_VERSION)
+    assert json.loads(meta["vp2p.plan_options"]) == bridge.resolve_plan_options(cfg.data.plan)
+    assert meta["vp2p.image_height"] == "160" and meta["vp2p.image_width"] == "512"
+    assert json.loads(meta["vp2p.config"])["preset"] == "tiny"
+    assert float(meta["vp2p.score_threshold"]) == 0.95 and meta["vp2p.git_revision"]
+    assert max(rep["parity"]["max_abs_diff"].values()) < 1e-4
+
+
+def test_export_has_dynamic_point_and_voxel_counts(exported, synth_frame):
+    """Another frame, another point count: ONNX Runtime still agrees with PyTorch."""
+    out, _, state = exported
+    cfg = make_config(FIT)
+    names = bridge.plan_array_names(cfg.data.plan)
+    pair = bridge.make_pair(synth_frame, 99, "eval", {"num_points": 3000}, cfg.data.plan)
+    t = to_tensors(pair)
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    feed = {"image": t["image"].numpy(), "point_features": t["point_features"].numpy(), **{n: t["plan"][n].numpy() for n in names}}
+    got = dict(zip(OUTPUTS, sess.run(OUTPUTS, feed)))
+    assert got["point_descriptors"].shape == (3000, cfg.model.head.descriptor_dim)
+    assert got["pixel_scores"].shape == (40 * 128,)
+    from vp2p_train.export import ExportGraph
+    from vp2p_train.model import Vp2pNet
+
+    net = Vp2pNet(cfg.model, bridge.resolve_plan_options(cfg.data.plan))
+    net.load_state_dict(state)
+    with torch.no_grad():
+        ref = ExportGraph(net.eval(), names)(t["image"], t["point_features"], *[t["plan"][n] for n in names])
+    for name, r in zip(OUTPUTS, ref):
+        assert np.max(np.abs(got[name] - r.numpy())) < 1e-4, name
+    np.testing.assert_allclose(np.linalg.norm(got["point_descriptors"], axis=1), 1.0, atol=1e-5)
+
+
+def test_cli_config_and_errors(tmp_path, capsys):
+    assert cli_main(["config", "--preset", "tiny", "--seed", "4"]) == 0
+    cfg = json.loads(capsys.readouterr().out)
+    assert cfg["seed"] == 4 and cfg["preset"] == "tiny"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"preset": "tiny"}))
+    assert cli_main(["fit", "--config", str(bad), "--out", str(tmp_path / "r")]) == 2
+    bad.write_text(json.dumps({"seed": 1, "preset": "tiny", "optim": {"epoch": 3}}))
+    assert cli_main(["fit", "--config", str(bad), "--out", str(tmp_path / "r")]) == 2
