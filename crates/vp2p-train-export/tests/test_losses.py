@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -111,3 +112,21 @@ def test_pair_loss_on_the_network(tiny_cfg, tiny_pair):
     g = [p.grad for p in net.point_desc.parameters() if p.grad is not None]
     assert g and sum(float(x.abs().sum()) for x in g) > 0
     assert np.isfinite(float(losses["total"].detach()))
+
+
+@pytest.mark.parametrize(
+    "ablation",
+    [{"model": {"use_voxel_branch": False}}, {"model": {"use_point_branch": False}},
+     {"loss": {"descriptor_loss": "contrastive"}}, {"loss": {"use_pnp": False}}],
+)
+def test_ablations_train(ablation, tiny_pair):
+    from vp2p_train.config import make_config
+    from vp2p_train.data import to_tensors
+    from vp2p_train.train import build_model, train_step
+
+    cfg = make_config({"seed": 1, "preset": "tiny", **ablation})
+    net = build_model(cfg)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+    losses = train_step(net, opt, [to_tensors(tiny_pair)], cfg, torch.Generator().manual_seed(0), torch.device("cpu"))
+    assert np.isfinite(losses["total"])
+    assert ("pnp_kl" in losses) == cfg.loss.use_pnp
