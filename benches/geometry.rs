@@ -88,7 +88,40 @@ fn bench_geometry(c: &mut Criterion) {
         })
     });
     g.finish();
+
+    // The ratios the targets are stated in, measured interleaved (plan, match, gemm, plan, ...)
+    // so that the machine's load hits all three alike; medians over the rounds.
+    let rounds = 15;
+    let (mut tp, mut tm, mut tg) = (Vec::new(), Vec::new(), Vec::new());
+    let ms = |t: std::time::Instant| t.elapsed().as_secs_f64() * 1e3;
+    for _ in 0..rounds {
+        let start = std::time::Instant::now();
+        black_box(build_plan(&points, &popts).unwrap());
+        tp.push(ms(start));
+        let start = std::time::Instant::now();
+        black_box(argmax_dot(&a, &bm, ch));
+        tm.push(ms(start));
+        let start = std::time::Instant::now();
+        let lhs = MatRef::from_row_major_slice(&a, t, ch);
+        let rhs = MatRef::from_row_major_slice(&bm, n, ch).transpose();
+        matmul(MatMut::from_row_major_slice_mut(&mut out, t, n), Accum::Replace, lhs, rhs, 1.0f32, Par::rayon(0));
+        black_box(&out);
+        tg.push(ms(start));
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(|x, y| x.total_cmp(y));
+        v[v.len() / 2]
+    };
+    let json = format!(
+        "{{\"rounds\": {rounds}, \"plan_ms\": {:.3}, \"match_ms\": {:.3}, \"gemm_ms\": {:.3}}}\n",
+        median(&mut tp),
+        median(&mut tm),
+        median(&mut tg)
+    );
+    std::fs::write(dir.join("interleaved.json"), &json).unwrap();
+    eprintln!("interleaved medians: {json}");
 }
+
 
 criterion_group!(benches, bench_geometry);
 criterion_main!(benches);

@@ -1,6 +1,7 @@
 """Collects the geometry benchmark into target/bench/geometry.json.
 
-Reads criterion's medians for geometry/{pair,plan,match,match_full,gemm} and times NumPy's
+Reads criterion's medians for geometry/{pair,plan,match,match_full,gemm}, the interleaved
+medians of plan / match / gemm the bench also writes (the ratios come from those), and times NumPy's
 `a @ b.T` followed by `argmax(1)` on the very matrices the Rust bench wrote (same run, same
 machine). Usage: python benches/geometry_report.py --target target
 """
@@ -47,9 +48,13 @@ def main():
         "gemm_ms": criterion_median_ms(args.target, "gemm"),
         "numpy_ms": numpy_ms,
     }
-    if res["match_ms"] and res["gemm_ms"]:
-        res["match_over_gemm"] = res["match_ms"] / res["gemm_ms"]
-        res["match_over_numpy"] = res["match_ms"] / numpy_ms
+    inter_path = os.path.join(d, "interleaved.json")
+    if os.path.exists(inter_path):
+        with open(inter_path) as f:
+            inter = json.load(f)
+        res["interleaved"] = inter
+        res["match_over_gemm"] = inter["match_ms"] / inter["gemm_ms"]
+        res["match_over_numpy"] = inter["match_ms"] / numpy_ms
     out = os.path.join(args.target, "bench", "geometry.json")
     with open(out, "w") as f:
         json.dump(res, f, indent=2)

@@ -95,8 +95,8 @@ fn gather(desc: &[f32], c: usize, idx: &[u32]) -> Vec<f32> {
     out
 }
 
-const PIXEL_BLOCK: usize = 64;
-const POINT_BLOCK: usize = 2048;
+const PIXEL_BLOCK: usize = 256;
+const POINT_BLOCK: usize = 512;
 
 /// For each row of `a` (`[ta x c]`), the index and value of its largest dot product with the
 /// rows of `b` (`[tb x c]`); ties to the lower index. Blocked GEMM with a fused arg-max.
@@ -120,17 +120,70 @@ pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
                 let out = &mut buf[..rows * cols];
                 matmul(MatMut::from_row_major_slice_mut(out, rows, cols), Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
                 for (r, row) in out.chunks_exact(cols).enumerate() {
-                    // Max first (vectorises), then the first position holding it.
-                    let m = row.iter().fold(f32::NEG_INFINITY, |x, &y| x.max(y));
+                    let (m, j) = row_argmax(row);
                     if m > bv[r] {
                         bv[r] = m;
-                        bi[r] = (q0 + row.iter().position(|&v| v == m).unwrap()) as u32;
+                        bi[r] = (q0 + j) as u32;
                     }
                 }
             }
         },
     );
     (best_idx, best_val)
+}
+
+const LANES: usize = 16;
+
+/// The largest value of `row` and its first position, in one pass; AVX2 where the CPU has it.
+fn row_argmax(row: &[f32]) -> (f32, usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { row_argmax_avx2(row) };
+        }
+    }
+    row_argmax_portable(row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn row_argmax_avx2(row: &[f32]) -> (f32, usize) {
+    row_argmax_portable(row)
+}
+
+/// Per lane the running maximum and the first chunk holding it (compare-and-select on
+/// fixed-size arrays, so the loop vectorises), then across lanes, ties to the first position.
+#[inline(always)]
+fn row_argmax_portable(row: &[f32]) -> (f32, usize) {
+    let mut val = [f32::NEG_INFINITY; LANES];
+    let mut chunk = [0u32; LANES];
+    let chunks = row.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for (ci, c) in chunks.enumerate() {
+        for l in 0..LANES {
+            let better = c[l] > val[l];
+            val[l] = if better { c[l] } else { val[l] };
+            chunk[l] = if better { ci as u32 } else { chunk[l] };
+        }
+    }
+    let mut best = (f32::NEG_INFINITY, usize::MAX);
+    for l in 0..LANES {
+        let pos = chunk[l] as usize * LANES + l;
+        if val[l] > best.0 || (val[l] == best.0 && pos < best.1) {
+            best = (val[l], pos);
+        }
+    }
+    let base = row.len() - tail.len();
+    for (j, &v) in tail.iter().enumerate() {
+        if v > best.0 {
+            best = (v, base + j);
+        }
+    }
+    if best.1 == usize::MAX {
+        best.1 = 0;
+    }
+    best
 }
 
 /// Matches pixels to points. `pixel_desc` is `[T x c]`, `point_desc` `[N x c]`, `points` `[N]`.
@@ -211,6 +264,21 @@ mod tests {
             assert!((val[i] - bv).abs() < 1e-5);
             if idx[i] as usize != bj {
                 assert!((dots[idx[i] as usize] - bv).abs() < 1e-5, "only a numerical near-tie may differ");
+            }
+        }
+    }
+
+    #[test]
+    fn row_argmax_takes_the_first_maximum() {
+        let mut rng = Rng::new(3);
+        for n in [1usize, 5, 16, 17, 100, 512] {
+            let mut row: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();
+            let want = row.iter().enumerate().fold((f32::NEG_INFINITY, 0), |b, (j, &v)| if v > b.0 { (v, j) } else { b });
+            assert_eq!(row_argmax(&row), want, "n = {n}");
+            // A tie: the first position wins.
+            if n > 3 {
+                row[n - 1] = want.0;
+                assert_eq!(row_argmax(&row).1, want.1.min(n - 1));
             }
         }
     }
