@@ -101,8 +101,8 @@ const POINT_BLOCK: usize = 512;
 /// For each row of `a` (`[ta x c]`), the index and value of its largest dot product with the
 /// rows of `b` (`[tb x c]`); ties to the lower index. Blocked GEMM with a fused arg-max.
 pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
-    let ta = if c == 0 { 0 } else { a.len() / c };
-    let tb = if c == 0 { 0 } else { b.len() / c };
+    let ta = a.len().checked_div(c).unwrap_or(0);
+    let tb = b.len().checked_div(c).unwrap_or(0);
     let mut best_idx = vec![0u32; ta];
     let mut best_val = vec![f32::NEG_INFINITY; ta];
     if ta == 0 || tb == 0 {

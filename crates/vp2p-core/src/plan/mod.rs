@@ -336,7 +336,7 @@ impl GeometryPlan {
             out.push(float(format!("v{}_trilinear_weight", t.level), vec![n, 8], &t.weight));
         }
         let (m1, m2) = (self.sa1_centers.len(), self.sa2_centers.len());
-        let cols = |d: &[i64], r: usize| if r == 0 { 0 } else { d.len() / r };
+        let cols = |d: &[i64], r: usize| d.len().checked_div(r).unwrap_or(0);
         out.push(int("sa1_centers".into(), vec![m1], &self.sa1_centers));
         out.push(int("sa1_groups".into(), vec![m1, cols(&self.sa1_groups, m1)], &self.sa1_groups));
         out.push(int("attn1_knn".into(), vec![m1, cols(&self.attn1_knn, m1)], &self.attn1_knn));

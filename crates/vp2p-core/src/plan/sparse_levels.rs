@@ -178,9 +178,9 @@ mod tests {
         let coarse: Vec<[i32; 3]> = coarse.iter().map(|&k| unpack(k)).collect();
         assert_eq!(coarse, vec![[-1, -1, 1], [0, -1, 1], [0, 0, 0]]);
         assert_eq!(down.parent, vec![0, 1, 2]);
-        assert_eq!(down.slot, vec![4 + 0 + 1, 0 + 2 + 0, 4 + 2 + 1]);
+        assert_eq!(down.slot, vec![4 + 1, 2, 4 + 2 + 1]); // (x&1)*4 + (y&1)*2 + (z&1)
         // [0, -1, 2] and [1, 1, 1] are not neighbours; [-1, -2, 3] and [0, -1, 2] are.
-        assert_eq!(lvl.neighbors[0 * 27 + 24], 1); // offset (1, 1, -1)
-        assert_eq!(lvl.neighbors[1 * 27 + 0 + 0 + 2], 0);
+        assert_eq!(lvl.neighbors[24], 1); // voxel 0, offset (1, 1, -1)
+        assert_eq!(lvl.neighbors[27 + 2], 0); // voxel 1, offset (-1, -1, 1)
     }
 }
