@@ -26,7 +26,7 @@ from torch import nn
 
 from . import bridge
 from .config import Config, make_config, to_dict
-from .data import FrameKey, FrameSource, to_tensors
+from .data import FrameSource, to_tensors
 from .model import Vp2pNet
 
 OPSET = 17
@@ -94,8 +94,6 @@ def sample_inputs(cfg: Config, data: str | None, which: int) -> dict:
     train, val = src.split()
     keys = val or train
     key = keys[min(which, len(keys) - 1)]
-    if key.source == "synth" and which == 1 and len(keys) == 1:
-        key = FrameKey("synth", key.sequence, key.index, key.camera)
     pair = bridge.make_pair(src.frame(key), cfg.seed + 7919 * which, "eval", cfg.data.pair, cfg.data.plan)
     return to_tensors(pair)
 

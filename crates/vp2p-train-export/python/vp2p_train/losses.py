@@ -31,7 +31,7 @@ def sample_pair(point_cell: Tensor, cell_in_overlap: Tensor, num_in: int, num_ou
     def pick(idx: Tensor, n: int) -> Tensor:
         if idx.numel() <= n:
             return idx
-        return idx[torch.randperm(idx.numel(), generator=gen)[:n]]
+        return idx[torch.randperm(idx.numel(), generator=gen)[:n].to(idx.device)]
 
     in_pts = pick(torch.nonzero(point_cell >= 0).squeeze(1), num_in)
     out_pts = pick(torch.nonzero(point_cell < 0).squeeze(1), num_out)
@@ -126,11 +126,16 @@ def pair_loss(out: dict[str, Tensor], pair: dict[str, Tensor], cfg: LossConfig, 
         # Weights normalised to sum to ``pnp_weight_scale`` (EPro-PnP's global weight scale), so
         # the cost's scale does not depend on the number of correspondences.
         w = w / w.sum().clamp(min=1e-9) * cfg.pnp_weight_scale
-        uv = cell_centres(j, gw)
-        K = pair["grid_K"].double()
+        # The 4-DoF PnP is small (J x 4): it runs on the CPU whatever the device (the copies
+        # are differentiable), and its losses come back to the device.
+        dev = pix_d.device
+        x, w = x.cpu(), w.cpu()
+        uv = cell_centres(j.cpu(), gw)
+        K = pair["grid_K"].double().cpu()
+        y_gt = pair["y_gt"].cpu()
         sol = pnp.solve_pose(x, uv, w, K, cfg.huber_cells)
-        losses["pnp_kl"] = pnp.pose_kl_loss(x, uv, w, K, pair["y_gt"], cfg.huber_cells, cfg.is_rounds, cfg.is_samples, gen, sol)
-        losses["pose"] = pnp.gauss_newton_pose_loss(x, uv, w, K, pair["y_gt"], cfg.huber_cells, sol)
+        losses["pnp_kl"] = pnp.pose_kl_loss(x, uv, w, K, y_gt, cfg.huber_cells, cfg.is_rounds, cfg.is_samples, gen, sol).to(dev)
+        losses["pose"] = pnp.gauss_newton_pose_loss(x, uv, w, K, y_gt, cfg.huber_cells, sol).to(dev)
         total = total + cfg.w_pnp_kl * losses["pnp_kl"] + cfg.w_pose * losses["pose"]
     losses["total"] = total
     return losses

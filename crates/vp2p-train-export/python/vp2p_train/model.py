@@ -21,6 +21,7 @@ from .sparse import (
     SubmanifoldConv3d,
     UpConv3d,
     num_voxels,
+    gather_rows,
     scatter_mean,
     trilinear_devoxelize,
 )
@@ -228,9 +229,9 @@ class PointAttention(nn.Module):
     def forward(self, x: Tensor, xyz: Tensor, knn: Tensor) -> Tensor:
         """x [M x C], xyz [M x 3], knn [M x A] -> [M x C]."""
         q, k, v = self.qkv(x).chunk(3, dim=-1)
-        d = self.pos(xyz.unsqueeze(1) - xyz[knn])  # [M x A x C]
-        a = torch.softmax(self.attn(q.unsqueeze(1) - k[knn] + d), dim=1)
-        return F.relu(self.norm(x + (a * (v[knn] + d)).sum(dim=1)))
+        d = self.pos(xyz.unsqueeze(1) - gather_rows(xyz, knn))  # [M x A x C]
+        a = torch.softmax(self.attn(q.unsqueeze(1) - gather_rows(k, knn) + d), dim=1)
+        return F.relu(self.norm(x + (a * (gather_rows(v, knn) + d)).sum(dim=1)))
 
 
 class SetAbstraction(nn.Module):
@@ -243,13 +244,13 @@ class SetAbstraction(nn.Module):
 
     def forward(self, xyz: Tensor, feats: Tensor, centers_xyz: Tensor, groups: Tensor) -> Tensor:
         """xyz [M x 3], feats [M x C], centers_xyz [S x 3], groups [S x K] -> [S x C']."""
-        rel = (xyz[groups] - centers_xyz.unsqueeze(1)) / self.radius  # [S x K x 3]
-        return self.mlp(torch.cat([rel, feats[groups]], dim=-1)).amax(dim=1)
+        rel = (gather_rows(xyz, groups) - centers_xyz.unsqueeze(1)) / self.radius  # [S x K x 3]
+        return self.mlp(torch.cat([rel, gather_rows(feats, groups)], dim=-1)).amax(dim=1)
 
 
 def three_interpolate(feats: Tensor, index: Tensor, weight: Tensor) -> Tensor:
     """feats [S x C], index/weight [M x 3] -> [M x C]."""
-    return (feats[index] * weight.unsqueeze(-1)).sum(dim=1)
+    return (gather_rows(feats, index) * weight.unsqueeze(-1)).sum(dim=1)
 
 
 class PointBranch(nn.Module):
@@ -271,12 +272,12 @@ class PointBranch(nn.Module):
         """feats [N x Cin] (xyz first) -> (per point [N x C], global [1 x G])."""
         xyz = feats[:, :3]
         c1 = plan["sa1_centers"]
-        xyz1 = xyz[c1]  # [M1 x 3]
+        xyz1 = gather_rows(xyz, c1)  # [M1 x 3]
         f1 = self.sa1(xyz, feats, xyz1, plan["sa1_groups"])  # [M1 x C1]
         if self.attn1 is not None:
             f1 = self.attn1(f1, xyz1, plan["attn1_knn"])
         c2 = plan["sa2_centers"]
-        xyz2 = xyz1[c2]  # [M2 x 3]
+        xyz2 = gather_rows(xyz1, c2)  # [M2 x 3]
         f2 = self.sa2(xyz1, f1, xyz2, plan["sa2_groups"])  # [M2 x C2]
         if self.attn2 is not None:
             f2 = self.attn2(f2, xyz2, plan["attn2_knn"])

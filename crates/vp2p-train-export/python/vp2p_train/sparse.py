@@ -17,6 +17,13 @@ import torch
 from torch import Tensor, nn
 
 
+def gather_rows(x: Tensor, index: Tensor) -> Tensor:
+    """``x`` [V x C] at ``index`` (any shape) -> [*index.shape x C]. ``index_select`` rather
+    than advanced indexing: its backward is an index-add, several times faster on a CPU than
+    the accumulate-put of ``x[index]`` (both export as ONNX Gather)."""
+    return x.index_select(0, index.reshape(-1)).reshape(*index.shape, x.shape[-1])
+
+
 def num_voxels(plan: dict[str, Tensor], level: int) -> Tensor:
     """``V_l``: the length of ``v{l}_segment_offsets`` minus one (a traced size when
     exporting, so the voxel count stays dynamic in the graph)."""
@@ -36,7 +43,7 @@ def gather_with_sentinel(feats: Tensor, index: Tensor) -> Tensor:
     """``feats`` [V x C] gathered at ``index`` (any shape, values in ``0..=V``, ``V`` = none)
     -> [*index.shape x C], the sentinel row being zeros."""
     padded = torch.cat([feats, feats.new_zeros((1, feats.shape[1]))], dim=0)
-    return padded[index]
+    return gather_rows(padded, index)
 
 
 def trilinear_devoxelize(feats: Tensor, index: Tensor, weight: Tensor) -> Tensor:
@@ -67,7 +74,7 @@ class SubmanifoldConv3d(nn.Module):
             start, stop = kmap_offsets[k], kmap_offsets[k + 1]
             i_in = kmap_in[start:stop]
             i_out = kmap_out[start:stop]
-            out = out.scatter_add(0, i_out.unsqueeze(1).expand(-1, c), x[i_in] @ self.weight[k])
+            out = out.scatter_add(0, i_out.unsqueeze(1).expand(-1, c), gather_rows(x, i_in) @ self.weight[k])
         if self.bias is not None:
             out = out + self.bias
         return out
@@ -87,7 +94,7 @@ class DownConv3d(nn.Module):
         # One product for all slots, then each voxel's own slot: [V_l x 8*Cout] -> [V_l x Cout].
         y = (x @ self.weight.permute(1, 0, 2).reshape(c_in, 8 * c_out)).reshape(-1, c_out)
         rows = torch.arange(x.shape[0], device=x.device) * 8 + slot
-        y = y[rows]
+        y = gather_rows(y, rows)
         out = torch.zeros((num_coarse, c_out), dtype=x.dtype, device=x.device)
         return out.scatter_add(0, parent.unsqueeze(1).expand(-1, c_out), y)
 
@@ -104,4 +111,4 @@ class UpConv3d(nn.Module):
         """x [V_{l+1} x Cin], parent/slot [V_l] -> [V_l x Cout]."""
         c_in, c_out = self.weight.shape[1], self.weight.shape[2]
         y = (x @ self.weight.permute(1, 0, 2).reshape(c_in, 8 * c_out)).reshape(-1, c_out)
-        return y[parent * 8 + slot]
+        return gather_rows(y, parent * 8 + slot)
