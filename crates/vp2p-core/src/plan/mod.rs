@@ -265,7 +265,7 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
         .trilinear_levels
         .par_iter()
         .map(|&l| {
-            let (index, weight) = trilinear::trilinear_weights(points, &levels[l], &point_voxels[l].point_index, &point_voxels[l].point_order);
+            let (index, weight) = trilinear::trilinear_weights(points, &levels[l], &point_voxels[l].point_index);
             Trilinear { level: l, index, weight }
         })
         .collect();

@@ -17,62 +17,61 @@ use super::sparse_levels::SparseLevel;
 /// own voxel and neighbours of it (each corner differs from the own voxel by -1, 0 or +1 per
 /// axis), so they are read off the level's neighbour table: no hashing.
 ///
-/// Points are visited in `point_order` (sorted by voxel), so the neighbour table is read in
-/// order, and the rows are scattered back to the input order.
-pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_index: &[i64], point_order: &[i64]) -> (Vec<i64>, Vec<f32>) {
+/// Points are visited in input order, so the outputs are written in order (scattering them
+/// instead costs a cache miss per row); the neighbour rows read at the coarse levels stay in
+/// cache. Sequential per level: the plan runs its levels side by side.
+pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_index: &[i64]) -> (Vec<i64>, Vec<f32>) {
     let num_voxels = level.len();
     let size = level.voxel_size_m;
     let n = points.len();
-    let mut sorted_index = vec![num_voxels as i64; n * 8];
-    let mut sorted_weight = vec![0f32; n * 8];
-    // Sequential per level (the plan runs its levels side by side): plain loops compile tight.
-    sorted_index.chunks_exact_mut(8).zip(sorted_weight.chunks_exact_mut(8)).zip(point_order.iter()).for_each(
-        |((idx, w), &pi)| {
-            let (p, own) = (&points[pi as usize], point_index[pi as usize]);
+    let mut index = vec![num_voxels as i64; n * 8];
+    let mut weight = vec![0f32; n * 8];
+    index.chunks_exact_mut(8).zip(weight.chunks_exact_mut(8)).zip(points.iter().zip(point_index)).for_each(
+        |((idx, w), (p, &own))| {
             let own_key = level.coords[own as usize];
-            // Per axis: the lower corner's offset from the own voxel (-1 or 0) and the fraction.
+            // Per axis: the lower corner's offset from the own voxel (-1 or 0) and the weights
+            // of the lower and upper corner.
             let mut lo = [0i32; 3];
-            let mut t = [0f32; 3];
+            let mut wa = [[0f32; 2]; 3];
             for a in 0..3 {
                 let f = p[a] / size - 0.5;
                 let b = super::voxel_key::floor_i32(f);
                 lo[a] = b - own_key[a];
-                t[a] = f - b as f32;
+                let t = f - b as f32;
+                wa[a] = [1.0 - t, t];
+            }
+            if lo.iter().any(|&x| !(-1..=0).contains(&x)) {
+                // Rounding put the corners out of the own voxel's reach (it cannot happen for
+                // a point inside its voxel): take the own voxel's feature.
+                idx[0] = own;
+                w[0] = 1.0;
+                return;
             }
             let row = &level.neighbors[own as usize * 27..own as usize * 27 + 27];
+            let k0 = ((lo[0] + 1) * 9 + (lo[1] + 1) * 3 + (lo[2] + 1)) as usize;
             let mut sum = 0.0f32;
             for j in 0..8 {
-                let o = [(j >> 2) & 1, (j >> 1) & 1, j & 1];
-                let d = [lo[0] + o[0] as i32, lo[1] + o[1] as i32, lo[2] + o[2] as i32];
-                if d.iter().any(|&x| !(-1..=1).contains(&x)) {
-                    continue; // cannot happen for finite input; kept as a guard against rounding
-                }
-                let k = ((d[0] + 1) * 9 + (d[1] + 1) * 3 + (d[2] + 1)) as usize;
-                let i = row[k];
-                if i != num_voxels as i64 {
-                    let wj = (0..3).map(|a| if o[a] == 1 { t[a] } else { 1.0 - t[a] }).product::<f32>();
-                    idx[j] = i;
+                let (i, k, l) = ((j >> 2) & 1, (j >> 1) & 1, j & 1);
+                let v = row[k0 + i * 9 + k * 3 + l];
+                if v != num_voxels as i64 {
+                    let wj = wa[0][i] * wa[1][k] * wa[2][l];
+                    idx[j] = v;
                     w[j] = wj;
                     sum += wj;
                 }
             }
+            // The own voxel is a corner, so the sum is positive (zero only for a point exactly on
+            // a far face, where its own corner's weight vanishes: then the own voxel alone).
             if sum > 0.0 {
-                for wj in w.iter_mut() {
-                    *wj /= sum;
-                }
+                let inv = 1.0 / sum;
+                w.iter_mut().for_each(|x| *x *= inv);
             } else {
-                // Rounding put every corner out of reach: fall back to the own voxel.
+                idx.fill(num_voxels as i64);
+                w.fill(0.0);
                 idx[0] = own;
                 w[0] = 1.0;
             }
         },
     );
-    let mut index = vec![0i64; n * 8];
-    let mut weight = vec![0f32; n * 8];
-    for (j, &pi) in point_order.iter().enumerate() {
-        let (src, dst) = (j * 8..j * 8 + 8, pi as usize * 8..pi as usize * 8 + 8);
-        index[dst.clone()].copy_from_slice(&sorted_index[src.clone()]);
-        weight[dst].copy_from_slice(&sorted_weight[src]);
-    }
     (index, weight)
 }
