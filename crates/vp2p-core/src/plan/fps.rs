@@ -4,9 +4,15 @@
 //! arrive shuffled, so that is a random point), each next one the point farthest (Euclidean)
 //! from those already picked; ties go to the lowest index. Deterministic. When `m >= n` every
 //! index is returned in FPS order, then the sequence repeats from index 0 to reach `m`.
-//! Cost: O(n * m), one vectorised pass over `n` points per pick.
+//!
+//! Method: the points are sorted into spatially compact blocks (by 1 m cells); each block keeps
+//! its bounding box and its largest distance. A pick skips every block whose box is no nearer to
+//! the new centre than that block's largest distance (no distance in it can shrink), which after
+//! the first picks is most of them; the result is exactly that of the plain algorithm.
+//! Cost: at worst O(n * m); in practice a small share of the blocks is visited per pick.
 
 const LANES: usize = 8;
+const BLOCK: usize = 64;
 
 /// Indices of `m` farthest-point samples of `points`.
 pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
@@ -14,27 +20,68 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
     if n == 0 || m == 0 {
         return Vec::new();
     }
-    // Structure of arrays, padded to whole lanes with copies of point 0 (distance 0 once point 0
-    // is picked, which it is first, so the padding is never picked).
-    let padded = n.div_ceil(LANES) * LANES;
-    let col = |a: usize| -> Vec<f32> { (0..padded).map(|i| points[if i < n { i } else { 0 }][a]).collect() };
-    let (xs, ys, zs) = (col(0), col(1), col(2));
-    let mut dist_sq = vec![f32::INFINITY; padded];
+    // Blocks of BLOCK points in spatial order, padded with copies of point 0 (whose original
+    // index u32::MAX loses every tie, and whose distance is 0 once point 0 is picked first).
+    let mut order: Vec<u32> = super::grouping::spatial_order(points, 1.0);
+    let blocks = n.div_ceil(BLOCK);
+    order.resize(blocks * BLOCK, u32::MAX);
+    let coord = |i: u32, a: usize| points[if i == u32::MAX { 0 } else { i as usize }][a];
+    let xs: Vec<f32> = order.iter().map(|&i| coord(i, 0)).collect();
+    let ys: Vec<f32> = order.iter().map(|&i| coord(i, 1)).collect();
+    let zs: Vec<f32> = order.iter().map(|&i| coord(i, 2)).collect();
+    let mut lo = vec![[f32::INFINITY; 3]; blocks];
+    let mut hi = vec![[f32::NEG_INFINITY; 3]; blocks];
+    for (j, _) in order.iter().enumerate() {
+        let b = j / BLOCK;
+        for (a, v) in [xs[j], ys[j], zs[j]].into_iter().enumerate() {
+            lo[b][a] = lo[b][a].min(v);
+            hi[b][a] = hi[b][a].max(v);
+        }
+    }
+    let mut dist_sq = vec![f32::INFINITY; blocks * BLOCK];
+    // Per block: its largest distance and the position (in `order`) holding it.
+    let mut block_max = vec![f32::INFINITY; blocks];
+    let mut block_arg: Vec<usize> = (0..blocks).map(|b| b * BLOCK).collect();
     let mut picked = Vec::with_capacity(m);
-    let mut last = 0usize;
+    let mut last = order.iter().position(|&i| i == 0).unwrap();
     for _ in 0..m.min(n) {
-        picked.push(last);
-        let (px, py, pz) = (xs[last], ys[last], zs[last]);
-        let (best_val, best_chunk) = update_pass(&mut dist_sq, &xs, &ys, &zs, [px, py, pz]);
-        // Across lanes: the largest value, ties to the lowest point index.
-        let mut best = (f32::NEG_INFINITY, usize::MAX);
-        for l in 0..LANES {
-            let idx = best_chunk[l] as usize * LANES + l;
-            if best_val[l] > best.0 || (best_val[l] == best.0 && idx < best.1) {
-                best = (best_val[l], idx);
+        picked.push(order[last] as usize);
+        let c = [xs[last], ys[last], zs[last]];
+        for b in 0..blocks {
+            let mut gap_sq = 0.0f32;
+            for a in 0..3 {
+                let g = (lo[b][a] - c[a]).max(c[a] - hi[b][a]).max(0.0);
+                gap_sq += g * g;
+            }
+            if gap_sq >= block_max[b] {
+                continue; // no distance in this block can shrink
+            }
+            let r = b * BLOCK..(b + 1) * BLOCK;
+            let (vals, chunks) = update_pass(&mut dist_sq[r.clone()], &xs[r.clone()], &ys[r.clone()], &zs[r], c);
+            let m = vals.iter().fold(f32::NEG_INFINITY, |x, &y| if y > x { y } else { x });
+            // The lowest original index among the block's positions holding the maximum.
+            let mut arg = usize::MAX;
+            for l in 0..LANES {
+                if vals[l] == m {
+                    for ci in chunks[l] as usize..BLOCK / LANES {
+                        let pos = b * BLOCK + ci * LANES + l;
+                        if dist_sq[pos] == m && (arg == usize::MAX || order[pos] < order[arg]) {
+                            arg = pos;
+                        }
+                    }
+                }
+            }
+            block_max[b] = m;
+            block_arg[b] = arg;
+        }
+        let mut best = 0usize;
+        for b in 1..blocks {
+            let (v, bv) = (block_max[b], block_max[best]);
+            if v > bv || (v == bv && order[block_arg[b]] < order[block_arg[best]]) {
+                best = b;
             }
         }
-        last = best.1.min(n - 1);
+        last = block_arg[best];
     }
     let k = picked.len();
     for i in k..m {
@@ -110,6 +157,14 @@ mod tests {
         let mut rng = crate::rng::Rng::new(5);
         let pts: Vec<[f32; 3]> = (0..300).map(|_| [rng.uniform() as f32 * 10.0, rng.uniform() as f32 * 10.0, rng.uniform() as f32]).collect();
         assert_eq!(farthest_point_sampling(&pts, 40), brute(&pts, 40));
+        // A larger, clustered cloud: many blocks, most of them skipped per pick.
+        let street: Vec<[f32; 3]> = (0..3000)
+            .map(|i| {
+                let c = (i % 7) as f32 * 9.0;
+                [c + rng.uniform() as f32, rng.uniform() as f32 * 0.2, (i % 3) as f32 * 15.0 + rng.uniform() as f32 * 4.0]
+            })
+            .collect();
+        assert_eq!(farthest_point_sampling(&street, 120), brute(&street, 120));
         let small = farthest_point_sampling(&pts[..5], 8);
         assert_eq!(small.len(), 8);
         assert_eq!(&small[5..], &small[..3]);

@@ -36,7 +36,7 @@ pub fn knn_groups(points: &[[f32; 3]], queries: &[[f32; 3]], k: usize, radius_m:
 }
 
 /// Indices of `points` sorted by the packed key of their `cell_m` cell (ties by index).
-fn spatial_order(points: &[[f32; 3]], cell_m: f32) -> Vec<u32> {
+pub(crate) fn spatial_order(points: &[[f32; 3]], cell_m: f32) -> Vec<u32> {
     let mut keyed: Vec<(u64, u32)> = points
         .iter()
         .enumerate()
