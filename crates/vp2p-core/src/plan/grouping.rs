@@ -45,7 +45,7 @@ pub(crate) fn spatial_order(points: &[[f32; 3]], cell_m: f32) -> Vec<u32> {
             (super::voxel_key::pack(k).unwrap_or(u64::MAX), i as u32)
         })
         .collect();
-    keyed.sort_unstable();
+    super::voxel_key::radix_sort_pairs(&mut keyed);
     keyed.into_iter().map(|(_, i)| i).collect()
 }
 

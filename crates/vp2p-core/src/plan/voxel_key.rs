@@ -48,10 +48,52 @@ pub fn voxel_of(p: &[f32; 3], size: f32) -> [i32; 3] {
     [floor_i32(p[0] / size), floor_i32(p[1] / size), floor_i32(p[2] / size)]
 }
 
+/// Sorts `(key, item)` pairs by key, stably (so pairs whose items ascend come out ordered by
+/// `(key, item)`): a least-significant-digit radix sort on 11-bit digits, skipping the digits
+/// on which every key agrees (most of them for packed voxel keys). O(n) per digit.
+pub fn radix_sort_pairs(v: &mut Vec<(u64, u32)>) {
+    const BITS: u32 = 11;
+    const BUCKETS: usize = 1 << BITS;
+    let n = v.len();
+    if n < 2 {
+        return;
+    }
+    let (mut all_or, mut all_and) = (0u64, u64::MAX);
+    for &(k, _) in v.iter() {
+        all_or |= k;
+        all_and &= k;
+    }
+    let varying = all_or ^ all_and; // bits on which the keys differ
+    let mut tmp = vec![(0u64, 0u32); n];
+    let mut shift = 0;
+    while shift < 64 {
+        let mask = ((BUCKETS as u64) - 1) << shift;
+        if varying & mask != 0 {
+            let mut count = [0usize; BUCKETS];
+            for &(k, _) in v.iter() {
+                count[((k >> shift) as usize) & (BUCKETS - 1)] += 1;
+            }
+            let mut sum = 0;
+            for c in count.iter_mut() {
+                let here = *c;
+                *c = sum;
+                sum += here;
+            }
+            for &e in v.iter() {
+                let d = ((e.0 >> shift) as usize) & (BUCKETS - 1);
+                tmp[count[d]] = e;
+                count[d] += 1;
+            }
+            std::mem::swap(v, &mut tmp);
+        }
+        shift += BITS;
+    }
+}
+
 /// Sorted distinct keys of `keys`, and for each input its position among them.
 pub fn sorted_unique(keys: &[u64]) -> (Vec<u64>, Vec<i64>) {
     let mut order: Vec<(u64, u32)> = keys.iter().enumerate().map(|(i, &k)| (k, i as u32)).collect();
-    rayon::slice::ParallelSliceMut::par_sort_unstable(&mut order[..]);
+    radix_sort_pairs(&mut order);
     let mut unique = Vec::with_capacity(keys.len());
     let mut index = vec![0i64; keys.len()];
     for &(k, i) in &order {
@@ -79,6 +121,26 @@ mod tests {
         for d in [[1, 1, 1], [-1, 0, 1], [0, -1, -1], [1, -1, 0]] {
             assert_eq!(unpack(k.wrapping_add(packed_delta(d))), [3 + d[0], -4 + d[1], 5 + d[2]]);
         }
+    }
+
+    #[test]
+    fn radix_sort_equals_a_comparison_sort() {
+        let mut rng = crate::rng::Rng::new(2);
+        for n in [0usize, 1, 2, 100, 5000] {
+            let mut v: Vec<(u64, u32)> = (0..n)
+                .map(|i| {
+                    let k = [rng.below(300) as i32 - 150, rng.below(20) as i32 - 10, rng.below(300) as i32 - 150];
+                    (pack(k).unwrap(), i as u32)
+                })
+                .collect();
+            let mut want = v.clone();
+            want.sort_unstable();
+            radix_sort_pairs(&mut v);
+            assert_eq!(v, want, "n = {n}");
+        }
+        let mut wide = vec![(u64::MAX, 0), (0, 1), (1 << 63, 2), (7, 3), (0, 4)];
+        radix_sort_pairs(&mut wide);
+        assert_eq!(wide, vec![(0, 1), (0, 4), (7, 3), (1 << 63, 2), (u64::MAX, 0)]);
     }
 
     #[test]
