@@ -121,3 +121,20 @@ def test_cli_config_and_errors(tmp_path, capsys):
     assert cli_main(["fit", "--config", str(bad), "--out", str(tmp_path / "r")]) == 2
     bad.write_text(json.dumps({"seed": 1, "preset": "tiny", "optim": {"epoch": 3}}))
     assert cli_main(["fit", "--config", str(bad), "--out", str(tmp_path / "r")]) == 2
+
+
+def test_dataloader_workers_give_the_same_pairs():
+    """Worker processes (spawned: no Rust thread pool is forked) build the very same pairs."""
+    from torch.utils.data import DataLoader
+
+    from vp2p_train.data import FrameSource, PairDataset, identity_collate
+
+    cfg = make_config({"seed": 8, "preset": "tiny", "data": {"workers": 1}})
+    keys, _ = FrameSource(cfg, None).split()
+    ds = PairDataset(cfg, None, keys[:1], 2, "train")
+    loader = DataLoader(ds, batch_size=1, collate_fn=identity_collate, num_workers=1, multiprocessing_context="spawn")
+    got = [b[0] for b in loader]
+    for i, item in enumerate(got):
+        ref = ds[i]
+        torch.testing.assert_close(item["point_features"], ref["point_features"])
+        torch.testing.assert_close(item["plan"]["v0_kmap_in"], ref["plan"]["v0_kmap_in"])
