@@ -8,20 +8,80 @@
 //! 2. [`pairs`]: the published KITTI pair protocol (camera frame, voxel downsampling, normals,
 //!    exactly N points, resize + crop, feature-grid intrinsics, overlap masks, seeded
 //!    mis-registration).
-//! 3. [`metrics`]: RTE, RRE (published Euler-sum form and geodesic), Acc and summaries.
+//! 3. [`plan`]: the [`plan::GeometryPlan`], every index structure the network needs, as named
+//!    arrays (the ONNX model's inputs and the trainer's, the same).
+//! 4. the network (ONNX, to come), then [`matcher`]: overlap threshold, caps, pixel-to-point
+//!    arg-max of cosine similarity.
+//! 5. [`pose`]: P3P / EPnP inside LO-RANSAC, robust refinement with covariance.
+//! 6. [`metrics`]: RTE, RRE (published Euler-sum form and geodesic), Acc and summaries.
 //!
 //! Geometry types live in [`geometry`]; transforms are named `a_from_b`
-//! (`p_cam = cam_from_lidar * p_lidar`).
+//! (`p_cam = cam_from_lidar * p_lidar`). Random draws come from [`rng`], seeded.
+//!
+//! ## End to end, with the network replaced by the ground truth
+//!
+//! ```
+//! use nalgebra::{Matrix3, Point2, Point3, Vector3};
+//! use vp2p_core::{geometry, io::Frame, metrics, pairs, plan, pose, PointCloud, Intrinsics};
+//!
+//! // A scan in the LiDAR frame (x forward, y left, z up): a ground plane and two walls.
+//! let mut cloud = PointCloud::default();
+//! for i in 0..120 {
+//!     for j in 0..60 {
+//!         let (x, y) = (i as f32 * 0.4 - 4.0, j as f32 * 0.4 - 12.0);
+//!         cloud.xyz.push([x, y, -1.7]);
+//!         cloud.xyz.push([x, 6.0, j as f32 * 0.1 - 1.7]);
+//!         cloud.xyz.push([x, -6.0, j as f32 * 0.1 - 1.7]);
+//!         cloud.intensity.extend([0.3, 0.5, 0.5]);
+//!     }
+//! }
+//! let lidar_to_cam = Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0);
+//! let frame = Frame {
+//!     sequence: "00".into(),
+//!     name: "000000".into(),
+//!     camera: "2".into(),
+//!     image: image::RgbImage::new(1242, 375),
+//!     cloud,
+//!     intrinsics: Intrinsics::new(721.5, 721.5, 609.6, 172.9, 1242, 375)?,
+//!     cam_from_lidar: Some(geometry::rigid_from_parts(&lidar_to_cam, &Vector3::new(0.06, -0.08, -0.27))),
+//!     image_path: "frame.png".into(),
+//!     cloud_path: "frame.bin".into(),
+//! };
+//!
+//! // The seeded pair: the cloud mis-registered by a yaw and a shift, 8,192 points.
+//! let key = pairs::PairKey { seed: 0, sequence: "00", frame: "000000", camera: "2" };
+//! let opts = pairs::PairOptions { num_points: 8192, ..Default::default() };
+//! let pair = pairs::make_pair(&frame, &key, &opts, pairs::PairMode::Eval)?;
+//!
+//! // What the network would be given, besides the image and the point features.
+//! let plan = plan::build_plan(&pair.points, &plan::PlanOptions::default())?;
+//! assert_eq!(plan.arrays().len(), plan::GeometryPlan::array_names(&Default::default()).len());
+//!
+//! // Perfect matches stand in for the network: each overlapping point and its cell's centre.
+//! let g = pair.grid_intrinsics;
+//! let (mut px, mut pts) = (Vec::new(), Vec::new());
+//! for (i, p) in pair.points.iter().enumerate() {
+//!     if let Ok(cell) = u32::try_from(pair.point_cell[i]) {
+//!         px.push(Point2::new((cell % g.width()) as f64 + 0.5, (cell / g.width()) as f64 + 0.5));
+//!         pts.push(Point3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+//!     }
+//! }
+//! let problem = pose::PnpProblem::new(g, px, pts)?;
+//! let found = pose::estimate_pose(&problem, &pose::PnpRansacOptions::default())?.pose.expect("a pose");
+//! let err = metrics::pose_error(&found.cam_from_world, &pair.cam_from_perturbed);
+//! assert!(err.success(), "{err:?}");
+//! # Ok::<(), vp2p_core::Error>(())
+//! ```
 
 pub mod cloud;
 pub mod error;
 pub mod geometry;
-pub mod pose;
 pub mod io;
 pub mod matcher;
 pub mod metrics;
 pub mod pairs;
 pub mod plan;
+pub mod pose;
 pub mod rng;
 
 pub use cloud::PointCloud;
