@@ -24,6 +24,12 @@ import torch
 from torch import Tensor
 
 _MIN_Z = 0.1
+# Residual norms saturate smoothly at this many grid cells in the cost (``R tanh(r / R)``):
+# a point behind the camera at the true pose (wrong match) costs a bounded amount instead of
+# thousands of cells, so early, random correspondences do not drown the other losses.
+SATURATION_CELLS = 64.0
+# The pose loss's translation term is Huber beyond this (metres), for the same reason.
+POSE_HUBER_M = 1.0
 
 
 def rot_y(yaw: Tensor) -> Tensor:
@@ -49,8 +55,9 @@ def residuals(y: Tensor, x: Tensor, uv: Tensor, K: Tensor) -> Tensor:
 
 
 def robust_cost(y: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> Tensor:
-    """Weighted Huber cost of the residual norms: [S]."""
+    """Weighted Huber cost of the (saturated) residual norms: [S]."""
     r = residuals(y, x, uv, K).norm(dim=-1)  # [S x J]
+    r = SATURATION_CELLS * torch.tanh(r / SATURATION_CELLS)
     h = torch.where(r < delta, 0.5 * r * r, delta * (r - 0.5 * delta))
     return (h * w).sum(dim=-1)
 
@@ -215,9 +222,16 @@ def gauss_newton_pose_loss(
 ) -> Tensor:
     """One differentiable Gauss-Newton step from the detached solution, then
     ``2 - 2 <q', q_gt>^2 + ||t' - t_gt||^2`` (for yaw-only rotations
-    ``<q', q_gt> = cos((yaw' - yaw_gt) / 2)``)."""
+    ``<q', q_gt> = cos((yaw' - yaw_gt) / 2)``), the translation term Huber beyond
+    ``POSE_HUBER_M`` (a solution tens of metres off would otherwise dominate every loss)."""
     y_hat, _ = solution if solution is not None else solve_pose(x, uv, w, K, delta)
     H, g = _normal_equations(y_hat, x.double(), uv.double(), w.double(), K.double(), delta)
-    y = y_hat + _solve(H, g, 1e-3)
+    step = _solve(H, g, 1e-3)
+    # A near-singular system (a degenerate early solution) can step kilometres: at most 5 m.
+    step = step * torch.clamp(5.0 / (step[1:].detach().norm() + 1e-9), max=1.0)
+    y = y_hat + step
     dq = torch.cos(0.5 * (y[0] - y_gt[0]))
-    return (2 - 2 * dq * dq + ((y[1:] - y_gt[1:]) ** 2).sum()).float()
+    e2 = ((y[1:] - y_gt[1:]) ** 2).sum()
+    d = POSE_HUBER_M
+    t_term = torch.where(e2 < d * d, e2, 2 * d * torch.sqrt(e2 + 1e-12) - d * d)
+    return (2 - 2 * dq * dq + t_term).float()
