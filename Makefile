@@ -1,5 +1,5 @@
 # vp2p: two commands on a fresh machine.
-#   make test   builds everything and runs every test suite
+#   make test   builds everything and runs every test suite (Rust, then the trainer's pytest)
 #   make demo   runs the main job end to end on a generated frame
 # Everything here bootstraps itself (cargo builds; Python environments where a target needs one).
 
@@ -18,6 +18,7 @@ build:
 test:
 	$(CARGO) build --workspace --all-targets
 	$(CARGO) test --workspace
+	$(MAKE) test-python
 
 demo: build
 	@echo "== a synthetic KITTI-like sequence, written in the KITTI odometry layout =="
