@@ -92,6 +92,10 @@ class DataConfig:
     # is present, the last `val_fraction` of the frames.
     val_sequences: tuple[str, ...] = ("09", "10")
     val_fraction: float = 0.1
+    # Frames dropped between the training frames and that last block (near-repeats at 10 Hz).
+    val_gap: int = 0
+    # With several sources (``--data synthetic,DIR``): draw each equally often.
+    balance_sources: bool = True
     # Cameras used per frame (KITTI: "2" and "3"; synthetic scenes have "2").
     cameras: tuple[str, ...] = ("2",)
     # Frames kept in memory (synthetic ones cost a render).
@@ -119,6 +123,9 @@ class LossConfig:
     w_pose: float = 0.01
     # Differentiable PnP (EPro-PnP-style KL + Gauss-Newton pose loss); False: ablation.
     use_pnp: bool = True
+    # Degrees of freedom of the PnP losses: 4 (yaw about y + translation, the protocol's
+    # perturbation family) or 6 (any rotation; for rigs whose mis-registration is general).
+    pnp_dof: int = 4
     # Correspondences into the PnP losses (straight-through Gumbel-softmax over similarities).
     gumbel_tau: float = 0.1
     pnp_correspondences: int = 256
@@ -276,6 +283,8 @@ def validate(cfg: Config) -> None:
         raise ValueError("model.pixel.widths and blocks have four stages")
     if cfg.loss.descriptor_loss not in ("adaptive", "contrastive"):
         raise ValueError("loss.descriptor_loss is 'adaptive' or 'contrastive'")
+    if cfg.loss.pnp_dof not in (4, 6):
+        raise ValueError("loss.pnp_dof is 4 or 6")
     if not (cfg.model.use_voxel_branch or cfg.model.use_point_branch):
         raise ValueError("at least one of the voxel and point branches is needed")
 

@@ -1,6 +1,7 @@
-"""Training and validation pairs: frames from a dataset folder (any layout vp2p-core reads) or
+"""Training and validation pairs: frames from dataset folders (any layout vp2p-core reads) and/or
 synthetic scenes generated on the fly (vp2p-synth, in memory), through the pair protocol and
-the GeometryPlan in Rust (one call, the GIL released).
+the GeometryPlan in Rust (one call, the GIL released). Several sources (``--data
+synthetic,DIR``) are drawn equally often.
 
 A pair is keyed by (frame, camera, seed): training draws a new seed per epoch (new crop,
 jitter and perturbation of the same frames), validation uses one fixed seed (eval mode), so
@@ -23,35 +24,73 @@ from .pnp import pose_from_matrix
 
 @dataclass(frozen=True)
 class FrameKey:
-    source: str  # "synth" or "dataset"
+    source: str  # "synthetic" or a dataset folder
     sequence: str
     index: int  # synthetic frame index, or position in Dataset.frames()
     camera: str
 
+    @property
+    def label(self) -> str:
+        """Short name of the source: ``synthetic`` or the folder's last component."""
+        return "synthetic" if self.source == SYNTHETIC else Path(self.source).name
+
+
+SYNTHETIC = "synthetic"
+
+
+def parse_sources(data: str | None) -> list[str]:
+    """``--data``: ``synthetic`` (default), a dataset folder, or several joined by commas."""
+    if data is None:
+        return [SYNTHETIC]
+    parts = [p.strip() for p in str(data).split(",") if p.strip()]
+    return parts or [SYNTHETIC]
+
+
+def balance(groups: list[list[FrameKey]]) -> list[FrameKey]:
+    """The keys of every group, each group repeated (cyclically) to the longest one's length,
+    interleaved, so every source is drawn equally often."""
+    groups = [g for g in groups if g]
+    if len(groups) <= 1:
+        return groups[0] if groups else []
+    n = max(len(g) for g in groups)
+    return [g[i % len(g)] for i in range(n) for g in groups]
+
 
 class FrameSource:
-    """Loads (and caches) frames by key."""
+    """Loads (and caches) frames by key, from one or several sources."""
 
     def __init__(self, cfg: Config, data: str | None):
         self.cfg = cfg
-        self.data = data
-        self._dataset = None
+        self.sources = parse_sources(data)
+        self._datasets: dict[str, bridge.Dataset] = {}
         self._synth: dict[str, bridge.SynthSequence] = {}
         self._cache: OrderedDict[FrameKey, bridge.Frame] = OrderedDict()
 
-    def dataset(self) -> bridge.Dataset:
-        if self._dataset is None:
-            self._dataset = bridge.Dataset(self.data)
-        return self._dataset
+    def dataset(self, source: str) -> bridge.Dataset:
+        if source not in self._datasets:
+            self._datasets[source] = bridge.Dataset(source)
+        return self._datasets[source]
 
     def split(self) -> tuple[list[FrameKey], list[FrameKey]]:
-        """(training frames, validation frames)."""
+        """(training frames, validation frames) over all sources; with several sources and
+        ``data.balance_sources`` the training keys of each are repeated to the same count."""
+        train, val = [], []
+        for s in self.sources:
+            t, v = self._split_source(s)
+            train.append(t)
+            val.append(v)
+        train_keys = balance(train) if self.cfg.data.balance_sources else [k for g in train for k in g]
+        # Validation: round-robin over the sources, so a few pairs cover all of them.
+        val_keys = [g[i] for i in range(max((len(g) for g in val), default=0)) for g in val if i < len(g)]
+        return train_keys, val_keys
+
+    def _split_source(self, source: str) -> tuple[list[FrameKey], list[FrameKey]]:
         d = self.cfg.data
-        if self.data is None or self.data == "synthetic":
-            train = [FrameKey("synth", f"t{s:02d}", i, "2") for s in range(d.synth_train_sequences) for i in range(d.synth_frames_per_sequence)]
-            val = [FrameKey("synth", f"v{s:02d}", i, "2") for s in range(d.synth_val_sequences) for i in range(d.synth_val_frames)]
+        if source == SYNTHETIC:
+            train = [FrameKey(SYNTHETIC, f"t{s:02d}", i, "2") for s in range(d.synth_train_sequences) for i in range(d.synth_frames_per_sequence)]
+            val = [FrameKey(SYNTHETIC, f"v{s:02d}", i, "2") for s in range(d.synth_val_sequences) for i in range(d.synth_val_frames)]
             return train, val
-        ds = self.dataset()
+        ds = self.dataset(source)
         frames = ds.frames()
         cams = d.cameras if ds.kind != "nuScenes sample" else (ds.default_camera,)
         keys = [(i, f["sequence"]) for i, f in enumerate(frames)]
@@ -59,11 +98,13 @@ class FrameSource:
         if held:
             train_i = [k for k in keys if k[1] not in d.val_sequences]
         else:
+            # The last contiguous block of frames, with `val_gap` frames before it dropped
+            # (consecutive frames at 10 Hz nearly repeat each other).
             n_val = max(1, int(round(len(keys) * d.val_fraction))) if len(keys) > 1 else 0
-            train_i, held = keys[: len(keys) - n_val], keys[len(keys) - n_val :]
+            train_i, held = keys[: max(0, len(keys) - n_val - d.val_gap)], keys[len(keys) - n_val :]
             if not train_i:
                 train_i = held
-        mk = lambda ks: [FrameKey("dataset", s, i, c) for i, s in ks for c in cams]  # noqa: E731
+        mk = lambda ks: [FrameKey(source, s, i, c) for i, s in ks for c in cams]  # noqa: E731
         return mk(train_i), mk(held)
 
     def frame(self, key: FrameKey) -> bridge.Frame:
@@ -71,7 +112,7 @@ class FrameSource:
         if f is not None:
             self._cache.move_to_end(key)
             return f
-        if key.source == "synth":
+        if key.source == SYNTHETIC:
             seq = self._synth.get(key.sequence)
             if seq is None:
                 d = self.cfg.data
@@ -79,7 +120,7 @@ class FrameSource:
                 seq = self._synth[key.sequence] = bridge.SynthSequence(d.synth_seed, key.sequence, n)
             f = seq.frame(key.index)
         else:
-            f = self.dataset().load(key.index, key.camera)
+            f = self.dataset(key.source).load(key.index, key.camera)
         self._cache[key] = f
         while len(self._cache) > max(1, self.cfg.data.frame_cache):
             self._cache.popitem(last=False)
@@ -125,7 +166,8 @@ class PairDataset(TorchDataset):
             seed = (self.cfg.seed + i // len(self.keys)) % 2**64
         pair = bridge.make_pair(frame, seed, self.mode, self.cfg.data.pair, self.cfg.data.plan)
         t = to_tensors(pair)
-        t["key"] = f"{key.sequence}/{key.index}/{key.camera}"
+        t["key"] = f"{key.label}/{key.sequence}/{key.index}/{key.camera}"
+        t["source"] = key.label
         return t
 
 
@@ -135,5 +177,6 @@ def identity_collate(items: list[dict]) -> list[dict]:
 
 
 def check_data(data: str | None) -> None:
-    if data not in (None, "synthetic") and not Path(data).is_dir():
-        raise FileNotFoundError(f"--data {data}: not a folder (or use 'synthetic')")
+    for s in parse_sources(data):
+        if s != SYNTHETIC and not Path(s).is_dir():
+            raise FileNotFoundError(f"--data {s}: not a folder (or use 'synthetic'; several sources are joined by commas)")

@@ -26,7 +26,7 @@ from torch import nn
 
 from . import bridge
 from .config import Config, make_config, to_dict
-from .data import FrameSource, to_tensors
+from .data import SYNTHETIC, FrameSource, parse_sources, to_tensors
 from .model import Vp2pNet
 
 OPSET = 17
@@ -197,9 +197,9 @@ def export_run(run: Path, out: Path, checkpoint: str = "checkpoint.pt", data: st
     net.load_state_dict(ck["model"])
     if data is None:
         d = (run / "data.txt").read_text().strip() if (run / "data.txt").is_file() else "synthetic"
-        data = None if d == "synthetic" else d
-        if data is not None and not Path(data).is_dir():
-            data = None
+        # The run's sources that exist here (a dataset folder may be absent on this machine).
+        kept = [s for s in parse_sources(d) if s == SYNTHETIC or Path(s).is_dir()]
+        data = ",".join(kept) if kept and kept != [SYNTHETIC] else None
     rep = export_model(net, cfg, out, data)
     (out.parent / (out.stem + ".export.json")).write_text(json.dumps(rep, indent=2))
     return rep

@@ -130,11 +130,23 @@ def validate(model, items, cfg: Config, device) -> dict[str, float]:
     if not rows:
         return {}
     agg = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k.startswith("loss_")}
-    agg["rte_m"] = float(np.mean([r["rte_m"] for r in rows]))
-    agg["rre_deg"] = float(np.mean([r["rre_deg"] for r in rows]))
-    agg["acc"] = float(np.mean([r["success"] for r in rows]))
-    agg["found"] = float(np.mean([r["found"] for r in rows]))
+    agg.update(_pose_stats(rows, ""))
+    sources = sorted({item.get("source", "") for item in items})
+    if len(sources) > 1:
+        for src in sources:
+            agg.update(_pose_stats([r for r, it in zip(rows, items) if it.get("source", "") == src], f"{src}_"))
     return agg
+
+
+def _pose_stats(rows: list[dict], prefix: str) -> dict[str, float]:
+    """Mean and median RTE / RRE, Acc and the share of pairs with a pose, of validation rows."""
+    if not rows:
+        return {}
+    rte = [r["rte_m"] for r in rows]
+    rre = [r["rre_deg"] for r in rows]
+    return {f"{prefix}rte_m": float(np.mean(rte)), f"{prefix}rre_deg": float(np.mean(rre)),
+            f"{prefix}rte_median_m": float(np.median(rte)), f"{prefix}rre_median_deg": float(np.median(rre)),
+            f"{prefix}acc": float(np.mean([r["success"] for r in rows])), f"{prefix}found": float(np.mean([r["found"] for r in rows]))}
 
 
 def plot(log_path: Path, png_path: Path) -> None:
@@ -165,9 +177,13 @@ def plot(log_path: Path, png_path: Path) -> None:
     plt.close(fig)
 
 
-def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress: bool = True, max_steps: int | None = None) -> dict:
-    """Trains ``cfg`` on ``data`` (a dataset folder, or None / "synthetic" for on-the-fly
-    synthetic scenes) into the run folder; returns the last epoch's log row."""
+def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
+        max_minutes: float | None = None) -> dict:
+    """Trains ``cfg`` on ``data`` (dataset folders and/or "synthetic" joined by commas; None:
+    synthetic scenes on the fly) into the run folder; returns the last epoch's log row. With
+    ``max_minutes`` it stops after the epoch that passes that time (checkpoint written; go on
+    with ``resume``)."""
+    t_start = time.time()
     check_data(data)
     run.mkdir(parents=True, exist_ok=True)
     cfg_path = run / "config.json"
@@ -241,7 +257,9 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         _append_csv(log_path, row)
         plot(log_path, run / "loss.png")
         if progress:
-            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}))
+            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+        if max_minutes is not None and time.time() - t_start > 60 * max_minutes:
+            break
     return row
 
 

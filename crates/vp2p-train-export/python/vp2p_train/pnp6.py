@@ -1,0 +1,245 @@
+"""Differentiable 6-DoF PnP for the training losses (the general pose; ``pnp`` has the 4-DoF
+form that matches the protocol's yaw + planar perturbation).
+
+A pose is parametrised around a reference ``(R_ref, t_ref)`` by ``y = (w, t)`` [6]:
+``p_cam = exp([w]x) R_ref p + t`` (left perturbation, ``w`` an axis-angle vector, |w| < pi).
+
+- ``solve_pose6``: detached solver. Starts from the 4-DoF solution (``pnp.solve_pose``: yaw
+  grid + closed-form translation + Gauss-Newton), then Levenberg-Marquardt on all six degrees
+  of freedom (IRLS Huber, the reference moved to the solution after every accepted step);
+  returns ``(R, t, H)`` with ``H`` the Gauss-Newton Hessian in the (w, t) coordinates at the
+  solution.
+- ``pose_kl_loss6``: EPro-PnP's KL divergence (Chen et al., CVPR 2022, eq. 7-9) in 6-DoF:
+  ``cost(y_gt) + log int exp(-cost(y)) dy`` over the (w, t) coordinates around the solution,
+  by importance sampling (AMIS rounds, balance-heuristic weights) from a Gaussian with the
+  inflated inverse Hessian as covariance, mixed with a wide proposal (w uniform in the ball of
+  radius pi, translation Gaussian of 5 m). The measure is Lebesgue in (w, t), not the Haar
+  measure of SO(3): they differ by a Jacobian that is ~1 near the solution, where the mass is.
+- ``gauss_newton_pose_loss6``: one differentiable Gauss-Newton step from the detached
+  solution, then ``(1 - cos angle(R' R_gt^T)) + huber(||t' - t_gt||^2)`` (the quaternion form
+  ``2 - 2 <q', q_gt>^2`` of the same quantity).
+
+Shapes: ``x`` [J x 3] points, ``uv`` [J x 2] grid pixels, ``w`` [J] weights, ``K`` [3 x 3].
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from . import pnp
+
+_MIN_Z = 0.1
+
+
+def skew(v: Tensor) -> Tensor:
+    """[... x 3] -> [... x 3 x 3] cross-product matrices."""
+    z = torch.zeros_like(v[..., 0])
+    return torch.stack([z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z], dim=-1).reshape(*v.shape[:-1], 3, 3)
+
+
+def exp_so3(w: Tensor) -> Tensor:
+    """Rodrigues: [S x 3] axis-angle -> [S x 3 x 3] (smooth at 0)."""
+    th2 = (w * w).sum(-1, keepdim=True)[..., None]  # [S x 1 x 1]
+    th = th2.clamp(min=1e-12).sqrt()
+    small = th2 < 1e-8
+    a = torch.where(small, 1 - th2 / 6, torch.sin(th) / th)
+    b = torch.where(small, 0.5 - th2 / 24, (1 - torch.cos(th)) / th2.clamp(min=1e-12))
+    K = skew(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand_as(K)
+    return eye + a * K + b * (K @ K)
+
+
+def log_so3(R: Tensor) -> Tensor:
+    """[3 x 3] rotation -> [3] axis-angle (angle in [0, pi])."""
+    c = ((R.trace() - 1) / 2).clamp(-1.0, 1.0)
+    th = torch.arccos(c)
+    v = torch.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-6:
+        return 0.5 * v
+    if th > math.pi - 1e-4:
+        # Near pi: the axis from the symmetric part.
+        M = (R + R.T) / 2 - c * torch.eye(3, dtype=R.dtype)
+        axis = M[torch.argmax(M.diagonal())]
+        axis = axis / axis.norm().clamp(min=1e-12)
+        if (axis * v).sum() < 0:
+            axis = -axis
+        return th * axis
+    return th / (2 * torch.sin(th)) * v
+
+
+def residuals6(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, K: Tensor) -> Tensor:
+    """y [S x 6] around R_ref [3 x 3], x [J x 3], uv [J x 2] -> [S x J x 2] grid pixels."""
+    R = exp_so3(y[:, :3]) @ R_ref  # [S x 3 x 3]
+    p = torch.einsum("sab,jb->sja", R, x) + y[:, None, 3:6]
+    z = p[..., 2].clamp(min=_MIN_Z)
+    u = K[0, 0] * p[..., 0] / z + K[0, 2]
+    v = K[1, 1] * p[..., 1] / z + K[1, 2]
+    return torch.stack([u, v], dim=-1) - uv
+
+
+def robust_cost6(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> Tensor:
+    """Weighted Huber cost of the saturated residual norms (as ``pnp.robust_cost``): [S]."""
+    r = residuals6(y, R_ref, x, uv, K).norm(dim=-1)
+    r = pnp.SATURATION_CELLS * torch.tanh(r / pnp.SATURATION_CELLS)
+    h = torch.where(r < delta, 0.5 * r * r, delta * (r - 0.5 * delta))
+    return (h * w).sum(dim=-1)
+
+
+def _normal_equations6(R: Tensor, t: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> tuple[Tensor, Tensor]:
+    """IRLS-Huber Gauss-Newton system at (R, t) in the (w, t) coordinates: H [6 x 6], g [6]."""
+    q = x @ R.T  # [J x 3]
+    p = q + t
+    z = p[:, 2].clamp(min=_MIN_Z)
+    fx, fy = K[0, 0], K[1, 1]
+    r = torch.stack([fx * p[:, 0] / z + K[0, 2], fy * p[:, 1] / z + K[1, 2]], dim=-1) - uv
+    n = r.norm(dim=-1).clamp(min=1e-9)
+    irls = w * torch.where(n < delta, torch.ones_like(n), delta / n)
+    zero = torch.zeros_like(z)
+    du = torch.stack([fx / z, zero, -fx * p[:, 0] / (z * z)], dim=-1)
+    dv = torch.stack([zero, fy / z, -fy * p[:, 1] / (z * z)], dim=-1)
+    dr_dp = torch.stack([du, dv], dim=1)  # [J x 2 x 3]
+    dp_dw = -skew(q)  # d(exp(w) q)/dw at 0
+    Jm = torch.cat([dr_dp @ dp_dw, dr_dp], dim=-1)  # [J x 2 x 6]
+    H = torch.einsum("j,jai,jak->ik", irls, Jm, Jm)
+    g = torch.einsum("j,jai,ja->i", irls, Jm, r)
+    return H, g
+
+
+def _step(H: Tensor, g: Tensor, damping: float) -> Tensor:
+    eye = torch.eye(6, dtype=H.dtype, device=H.device)
+    return -torch.linalg.solve(H + damping * (eye * H.diagonal().clamp(min=1e-6) + 1e-9 * eye), g)
+
+
+@torch.no_grad()
+def solve_pose6(x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0, iterations: int = 12) -> tuple[Tensor, Tensor, Tensor]:
+    """Detached 6-DoF pose of weighted correspondences: (R [3 x 3], t [3], H [6 x 6])."""
+    x, uv, w, K = (a.detach().double() for a in (x, uv, w, K))
+    y4, _ = pnp.solve_pose(x, uv, w, K, delta)
+    R, t = pnp.rot_y(y4[:1])[0], y4[1:].clone()
+    zero6 = torch.zeros(1, 6, dtype=torch.float64)
+
+    def cost_at(R_: Tensor, t_: Tensor) -> Tensor:
+        y = zero6.clone()
+        y[0, 3:] = t_
+        return robust_cost6(y, R_, x, uv, w, K, delta)[0]
+
+    cost, damping = cost_at(R, t), 1e-3
+    for _ in range(iterations):
+        H, g = _normal_equations6(R, t, x, uv, w, K, delta)
+        s = _step(H, g, damping)
+        R_new = exp_so3(s[None, :3])[0] @ R
+        t_new = t + s[3:]
+        c_new = cost_at(R_new, t_new)
+        if c_new < cost:
+            R, t, cost, damping = R_new, t_new, c_new, max(damping * 0.3, 1e-6)
+        else:
+            damping *= 10.0
+    H, _ = _normal_equations6(R, t, x, uv, w, K, delta)
+    return R, t, H
+
+
+def _wrap_ball(w: Tensor) -> Tensor:
+    """Axis-angle vectors with |w| > pi mapped to the equivalent rotation with |w| <= pi."""
+    th = w.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+    over = th > math.pi
+    return torch.where(over, w / th * (th - 2 * math.pi), w)
+
+
+class _Proposal6:
+    """Mixture over (w, t): Gaussian N(mean, cov) with weight ``1 - wide``, and a wide
+    component (w uniform in the ball of radius pi, t Gaussian of ``wide_sigma_m``)."""
+
+    def __init__(self, mean: Tensor, cov: Tensor, wide: float, wide_sigma_m: float):
+        self.mean, self.wide, self.sigma = mean, wide, wide_sigma_m
+        self.chol = torch.linalg.cholesky(cov)
+        self.cov_inv = torch.cholesky_inverse(self.chol)
+        self.logdet = 2 * self.chol.diagonal().log().sum()
+
+    def sample(self, n: int, gen: torch.Generator) -> Tensor:
+        n_wide = int(round(n * self.wide))
+        g = self.mean + torch.randn(n - n_wide, 6, dtype=torch.float64, generator=gen) @ self.chol.T
+        d = torch.randn(n_wide, 3, dtype=torch.float64, generator=gen)
+        d = d / d.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+        rad = math.pi * torch.rand(n_wide, 1, dtype=torch.float64, generator=gen) ** (1 / 3)
+        t = self.mean[3:] + self.sigma * torch.randn(n_wide, 3, dtype=torch.float64, generator=gen)
+        s = torch.cat([g, torch.cat([d * rad, t], dim=1)], dim=0)
+        s[:, :3] = _wrap_ball(s[:, :3])
+        return s
+
+    def log_prob(self, y: Tensor) -> Tensor:
+        d = y - self.mean
+        lg = -0.5 * (d @ self.cov_inv * d).sum(-1) - 0.5 * self.logdet - 3 * math.log(2 * math.pi)
+        inside = y[:, :3].norm(dim=-1) <= math.pi + 1e-9
+        log_ball = -math.log(4.0 / 3.0 * math.pi**4)
+        dt = y[:, 3:] - self.mean[3:]
+        lt = -0.5 * (dt * dt).sum(-1) / self.sigma**2 - 3 * math.log(self.sigma) - 1.5 * math.log(2 * math.pi)
+        lw = torch.where(inside, torch.full_like(lt, log_ball), torch.full_like(lt, -1e30)) + lt
+        return torch.logaddexp(lg + math.log(1 - self.wide), lw + math.log(self.wide))
+
+
+def pose_kl_loss6(
+    x: Tensor,
+    uv: Tensor,
+    w: Tensor,
+    K: Tensor,
+    cam_from_perturbed_gt: Tensor,
+    delta: float = 1.0,
+    rounds: int = 2,
+    samples: int = 128,
+    generator: torch.Generator | None = None,
+    solution: tuple[Tensor, Tensor, Tensor] | None = None,
+) -> Tensor:
+    """EPro-PnP KL loss in 6-DoF (differentiable in ``x`` and ``w``); the ground truth as a
+    4x4 ``cam_from_perturbed``: a scalar."""
+    gen = generator if generator is not None else torch.Generator().manual_seed(0)
+    R_hat, t_hat, H = solution if solution is not None else solve_pose6(x, uv, w, K, delta)
+    T = torch.as_tensor(cam_from_perturbed_gt, dtype=torch.float64)
+    y_gt = torch.cat([log_so3(T[:3, :3] @ R_hat.T), T[:3, 3]])
+    cov = torch.linalg.pinv(H + 1e-6 * torch.eye(6, dtype=H.dtype))
+    cov = 0.5 * (cov + cov.T) * 4.0 + torch.diag(torch.tensor([0.03**2] * 3 + [0.2**2] * 3, dtype=torch.float64))
+    mean0 = torch.cat([torch.zeros(3, dtype=torch.float64), t_hat])
+    props = [_Proposal6(mean0, cov, wide=0.25, wide_sigma_m=5.0)]
+    xd, uvd, wd, Kd = x.double(), uv.double(), w.double(), K.double()
+    all_samples = []
+    for r in range(rounds):
+        all_samples.append(props[-1].sample(samples, gen))
+        if r + 1 < rounds:
+            ys = torch.cat(all_samples)
+            with torch.no_grad():
+                logq = torch.logsumexp(torch.stack([p.log_prob(ys) for p in props]), 0) - math.log(len(props))
+                a = torch.softmax(-robust_cost6(ys, R_hat, xd.detach(), uvd, wd.detach(), Kd, delta) - logq, 0)
+                mean = (a[:, None] * ys).sum(0)
+                dc = ys - mean
+                c = (a[:, None, None] * dc[:, :, None] * dc[:, None, :]).sum(0)
+                c = c + torch.diag(torch.tensor([0.01**2] * 3 + [0.1**2] * 3, dtype=torch.float64))
+            props.append(_Proposal6(mean, c, wide=0.25, wide_sigma_m=5.0))
+    ys = torch.cat(all_samples)
+    with torch.no_grad():
+        logq = torch.logsumexp(torch.stack([p.log_prob(ys) for p in props]), 0) - math.log(len(props))
+    cost_s = robust_cost6(ys, R_hat, xd, uvd, wd, Kd, delta)
+    log_z = torch.logsumexp(-cost_s - logq, 0) - math.log(ys.shape[0])
+    cost_gt = robust_cost6(y_gt[None], R_hat, xd, uvd, wd, Kd, delta)[0]
+    return (cost_gt + log_z).float()
+
+
+def gauss_newton_pose_loss6(
+    x: Tensor, uv: Tensor, w: Tensor, K: Tensor, cam_from_perturbed_gt: Tensor, delta: float = 1.0,
+    solution: tuple[Tensor, Tensor, Tensor] | None = None,
+) -> Tensor:
+    """One differentiable Gauss-Newton step from the detached solution, then
+    ``(1 - cos angle) + huber(||t' - t_gt||^2)``."""
+    R_hat, t_hat, _ = solution if solution is not None else solve_pose6(x, uv, w, K, delta)
+    H, g = _normal_equations6(R_hat, t_hat, x.double(), uv.double(), w.double(), K.double(), delta)
+    s = _step(H, g, 1e-3)
+    s = s * torch.clamp(5.0 / (s[3:].detach().norm() + 1e-9), max=1.0)
+    R = exp_so3(s[None, :3])[0] @ R_hat
+    t = t_hat + s[3:]
+    T = torch.as_tensor(cam_from_perturbed_gt, dtype=torch.float64)
+    cos_angle = ((R @ T[:3, :3].T).trace() - 1) / 2
+    e2 = ((t - T[:3, 3]) ** 2).sum()
+    d = pnp.POSE_HUBER_M
+    t_term = torch.where(e2 < d * d, e2, 2 * d * torch.sqrt(e2 + 1e-12) - d * d)
+    return ((1 - cos_angle) + t_term).float()
