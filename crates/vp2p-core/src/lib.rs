@@ -73,6 +73,7 @@
 //! # Ok::<(), vp2p_core::Error>(())
 //! ```
 
+pub mod benchmark;
 pub mod cloud;
 pub mod error;
 pub mod geometry;

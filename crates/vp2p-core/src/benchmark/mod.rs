@@ -1,0 +1,99 @@
+//! Benchmarking a registrar over a dataset under the pair protocol (`vp2p bench`).
+//!
+//! The reusable, testable parts of a benchmark run, in order:
+//! 1. [`select`]: which pairs a run covers: frames of a dataset (or any list of frame ids),
+//!    cameras, sequence and frame filters, a limit; in a fixed order, so a seed names the same
+//!    pairs in every run.
+//! 2. [`evaluate`]: one frame through the pair protocol ([`crate::pairs::make_pair`], eval mode,
+//!    the model's pair options) and each model's registrar, into one [`PairRecord`] per model;
+//!    a frame that fails to load or a pair that fails to register becomes a record with its
+//!    error, never a panic or an abort.
+//! 3. [`csv`]: the per-pair CSV row of a record and back (exact: floats print in their shortest
+//!    round-trip form), so a run streams its records to disk as they come.
+//! 4. [`resume`]: reading a run's CSV back (tolerating a torn last line), the pairs already
+//!    done, and the run's identity (seed, dataset) that a resumed run must share.
+//! 5. [`summary`]: the published table's figures per model over the selected pairs, in
+//!    selection order (so the figures do not depend on which thread finished first).
+//!
+//! A registrar is anything implementing [`PairRegistrar`] (closures included); [`oracle`] is
+//! one that matches by the ground truth, to check the harness and bound what PnP can do.
+
+pub mod csv;
+pub mod evaluate;
+pub mod oracle;
+pub mod record;
+pub mod resume;
+pub mod select;
+pub mod summary;
+
+pub use evaluate::{evaluate_frame, BenchModel};
+pub use record::{PairRecord, RecordKey, Status};
+pub use resume::{ResumeState, RunIdentity};
+pub use select::{select_pairs, FrameId, FrameRange, PairJob, Selection};
+pub use summary::{summarise, MetricStats, ModelSummary, TimeMedians};
+
+use crate::error::Result;
+use crate::geometry::Rigid3;
+use crate::pairs::Pair;
+
+/// Per-stage wall-clock times of one pair, in milliseconds.
+///
+/// `total_ms` is the time from the prepared frame to the pose: preprocess (the pair protocol)
+/// plus the registrar's stages. `load_ms` (reading and decoding the files, or rendering a
+/// synthetic frame) is kept apart and is not in the total.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageTimes {
+    pub load_ms: f64,
+    pub preprocess_ms: f64,
+    pub plan_ms: f64,
+    pub network_ms: f64,
+    pub match_ms: f64,
+    pub pnp_ms: f64,
+    pub refine_ms: f64,
+    pub total_ms: f64,
+}
+
+impl StageTimes {
+    /// Stage names, in pipeline order, as they appear in the CSV (with `_ms`) and the summary.
+    pub const NAMES: [&'static str; 8] = ["load", "preprocess", "plan", "network", "match", "pnp", "refine", "total"];
+
+    /// The stages as an array in [`Self::NAMES`] order.
+    pub fn to_array(&self) -> [f64; 8] {
+        [self.load_ms, self.preprocess_ms, self.plan_ms, self.network_ms, self.match_ms, self.pnp_ms, self.refine_ms, self.total_ms]
+    }
+
+    /// The inverse of [`Self::to_array`].
+    pub fn from_array(a: [f64; 8]) -> Self {
+        let [load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms] = a;
+        Self { load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms }
+    }
+}
+
+/// What a registrar found for one pair.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    /// The estimated `cam_from_perturbed` (the pose that [`Pair::cam_from_perturbed`] holds
+    /// the truth of); `None` when the registrar found no pose (a failed pair, not an error).
+    pub cam_from_perturbed: Option<Rigid3>,
+    /// RANSAC inliers and the correspondences it was given.
+    pub inliers: usize,
+    pub correspondences: usize,
+    /// The registrar's own stage times. `load_ms` is ignored; a zero `preprocess_ms` means
+    /// the registrar did not preprocess and the benchmark charges the pair protocol's time;
+    /// a zero `total_ms` is replaced by the sum of the stages.
+    pub times: StageTimes,
+}
+
+/// Registers a prepared pair (the protocol's image, points and grid intrinsics).
+pub trait PairRegistrar: Send + Sync {
+    fn register(&self, pair: &Pair) -> Result<Estimate>;
+}
+
+impl<F> PairRegistrar for F
+where
+    F: Fn(&Pair) -> Result<Estimate> + Send + Sync,
+{
+    fn register(&self, pair: &Pair) -> Result<Estimate> {
+        self(pair)
+    }
+}

@@ -1,0 +1,219 @@
+//! Resuming a run: the records its CSV already holds, and the identity it must share.
+//!
+//! A run writes each record as one whole line and flushes it, so an interrupted run leaves
+//! complete lines and at most one torn last line (no line break), which is dropped (and cut
+//! off the file before appending). Any other malformed line is an error naming the file and
+//! the line. Pairs already recorded, failed ones included, are not run again.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+use super::csv;
+use super::record::{PairRecord, RecordKey};
+use super::select::PairJob;
+
+/// The records of a run's CSV.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ResumeState {
+    /// In file order; a key recorded twice keeps its last record.
+    pub records: Vec<PairRecord>,
+    /// Bytes of the file up to its last complete line.
+    pub valid_len: u64,
+    /// Whether a torn last line was dropped.
+    pub torn_tail: bool,
+}
+
+impl ResumeState {
+    /// Reads `path`; a missing file is an empty state.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = match std::fs::read(path) {
+            Ok(bytes) => bytes,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Self::default()),
+            Err(e) => return Err(Error::Io { path: path.to_path_buf(), source: e }),
+        };
+        let valid_len = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let torn_tail = valid_len < text.len();
+        let text = std::str::from_utf8(&text[..valid_len])
+            .map_err(|e| Error::Malformed { path: path.to_path_buf(), line: 0, what: format!("not UTF-8: {e}") })?;
+        let mut lines = text.lines();
+        let mut state = Self { records: Vec::new(), valid_len: valid_len as u64, torn_tail };
+        match lines.next() {
+            None => return Ok(state),
+            Some(h) => csv::check_header(path, h)?,
+        }
+        let mut at: HashMap<RecordKey, usize> = HashMap::new();
+        for (i, line) in lines.enumerate() {
+            let line = line.trim_end_matches('\r');
+            if line.is_empty() {
+                continue;
+            }
+            let r = csv::from_line(line).map_err(|what| Error::Malformed { path: path.to_path_buf(), line: i + 2, what })?;
+            match at.get(&r.key()) {
+                Some(&k) => state.records[k] = r,
+                None => {
+                    at.insert(r.key(), state.records.len());
+                    state.records.push(r);
+                }
+            }
+        }
+        Ok(state)
+    }
+
+    /// Cuts a torn last line off the file, so that appending goes on from a complete line.
+    pub fn cut_torn_tail(&self, path: &Path) -> Result<()> {
+        if !self.torn_tail {
+            return Ok(());
+        }
+        let f = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+        f.set_len(self.valid_len).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
+    }
+
+    pub fn done(&self) -> HashSet<RecordKey> {
+        self.records.iter().map(PairRecord::key).collect()
+    }
+
+    /// The jobs still to run, each with the indices (into `models`) of the models that have
+    /// no record of it yet; jobs every model has done are left out.
+    pub fn pending<'a>(&self, jobs: &'a [PairJob], models: &[String]) -> Vec<(&'a PairJob, Vec<usize>)> {
+        let done = self.done();
+        jobs.iter()
+            .filter_map(|j| {
+                let todo: Vec<usize> = (0..models.len()).filter(|&m| !done.contains(&key_of(j, &models[m]))).collect();
+                (!todo.is_empty()).then_some((j, todo))
+            })
+            .collect()
+    }
+}
+
+/// The key of `job` under `model`.
+pub fn key_of(job: &PairJob, model: &str) -> RecordKey {
+    RecordKey { model: model.to_string(), sequence: job.frame.sequence.clone(), frame: job.frame.name.clone(), camera: job.camera.clone() }
+}
+
+/// What a resumed run must share with the run it continues (`run.json` of the output folder).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RunIdentity {
+    /// The dataset kind (`kitti-raw`, `synthetic`...).
+    pub dataset: String,
+    /// Where the frames come from: the dataset root, or the synthetic generator's settings.
+    pub source: String,
+    /// The pair protocol's seed.
+    pub seed: u64,
+    /// Per model label, its pair options (as text); a label already in the run must keep them.
+    pub models: BTreeMap<String, String>,
+}
+
+impl RunIdentity {
+    /// Checks that a run of `self` may continue the run recorded in `path` as `recorded`; the
+    /// error names the file and what differs. New models may join.
+    pub fn check_continues(&self, recorded: &RunIdentity, path: &Path) -> Result<()> {
+        let differ = |what: &str, was: &str, now: &str| {
+            Err(Error::InvalidInput { what: format!("{}: cannot resume: the run was made with {what} {was}, not {now}", path.display()) })
+        };
+        if self.dataset != recorded.dataset {
+            return differ("dataset", &recorded.dataset, &self.dataset);
+        }
+        if self.source != recorded.source {
+            return differ("frames from", &recorded.source, &self.source);
+        }
+        if self.seed != recorded.seed {
+            return differ("seed", &recorded.seed.to_string(), &self.seed.to_string());
+        }
+        for (label, opts) in &self.models {
+            if let Some(was) = recorded.models.get(label) {
+                if was != opts {
+                    return differ(&format!("model '{label}' under pair options"), was, opts);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The identity of the merged run (the recorded models and the new ones).
+    pub fn merged(&self, recorded: &RunIdentity) -> RunIdentity {
+        let mut models = recorded.models.clone();
+        models.extend(self.models.clone());
+        RunIdentity { models, ..self.clone() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::record::Status;
+    use super::super::select::FrameId;
+    use super::super::StageTimes;
+    use super::*;
+
+    fn rec(model: &str, frame: &str) -> PairRecord {
+        PairRecord {
+            model: model.into(),
+            sequence: "b00".into(),
+            frame: frame.into(),
+            camera: "2".into(),
+            status: Status::NoPose,
+            pose_error: None,
+            inliers: 0,
+            correspondences: 3,
+            times: StageTimes::default(),
+            message: String::new(),
+        }
+    }
+
+    fn job(i: usize) -> PairJob {
+        PairJob { pair: i, frame: FrameId { sequence: "b00".into(), name: format!("{i:06}"), index: i, source: i }, camera: "2".into() }
+    }
+
+    #[test]
+    fn resume_skips_done_pairs_and_drops_a_torn_tail() {
+        let dir = std::env::temp_dir().join(format!("vp2p-resume-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("pairs.csv");
+        assert_eq!(ResumeState::read(&path).unwrap(), ResumeState::default());
+        let full = format!("{}{}{}", csv::header(), csv::to_line(&rec("a", "000000")), csv::to_line(&rec("b", "000000")));
+        let torn = csv::to_line(&rec("a", "000001"));
+        std::fs::write(&path, format!("{full}{}", &torn[..torn.len() - 5])).unwrap();
+        let state = ResumeState::read(&path).unwrap();
+        assert!(state.torn_tail);
+        assert_eq!(state.records, vec![rec("a", "000000"), rec("b", "000000")]);
+        state.cut_torn_tail(&path).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), full);
+
+        let jobs: Vec<PairJob> = (0..3).map(job).collect();
+        let models = vec!["a".to_string(), "b".to_string()];
+        let pending = state.pending(&jobs, &models);
+        assert_eq!(pending.len(), 2);
+        assert_eq!((pending[0].0.pair, pending[0].1.clone()), (1, vec![0, 1]));
+        // A model that joins runs every pair.
+        let pending = state.pending(&jobs, &["c".to_string()]);
+        assert_eq!(pending.len(), 3);
+
+        // A malformed line in the middle is an error naming the file and the line.
+        std::fs::write(&path, format!("{full}garbage\n{torn}")).unwrap();
+        let err = ResumeState::read(&path).unwrap_err().to_string();
+        assert!(err.contains("pairs.csv") && err.contains("line 4"), "{err}");
+        std::fs::write(&path, "model,foo\n").unwrap();
+        assert!(ResumeState::read(&path).unwrap_err().to_string().contains("not a vp2p bench CSV"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn identity_checks_name_the_difference() {
+        let id = |seed: u64, opts: &str| RunIdentity {
+            dataset: "synthetic".into(),
+            source: "b00".into(),
+            seed,
+            models: [("m".to_string(), opts.to_string())].into(),
+        };
+        let p = Path::new("out/run.json");
+        assert!(id(0, "x").check_continues(&id(0, "x"), p).is_ok());
+        let e = id(1, "x").check_continues(&id(0, "x"), p).unwrap_err().to_string();
+        assert!(e.contains("out/run.json") && e.contains("seed 0, not 1"), "{e}");
+        assert!(id(0, "y").check_continues(&id(0, "x"), p).is_err());
+        let mut other = id(0, "y");
+        other.models = [("n".to_string(), "y".to_string())].into();
+        assert!(other.check_continues(&id(0, "x"), p).is_ok());
+        assert_eq!(other.merged(&id(0, "x")).models.len(), 2);
+    }
+}
