@@ -138,3 +138,23 @@ def test_dataloader_workers_give_the_same_pairs():
         ref = ds[i]
         torch.testing.assert_close(item["point_features"], ref["point_features"])
         torch.testing.assert_close(item["plan"]["v0_kmap_in"], ref["plan"]["v0_kmap_in"])
+
+
+def test_torchrun_data_parallel_fit(tmp_path):
+    """Two CPU processes under torchrun (DDP, gloo): each takes its share of the epoch's pairs,
+    the run trains, and rank 0 validates and writes the folder."""
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "ddp.json"
+    cfg.write_text(json.dumps({"seed": 4, "preset": "tiny", "optim": {"epochs": 1, "pairs_per_epoch": 4, "batch_size": 1, "val_pairs": 1, "threads": 1}}))
+    run = tmp_path / "run"
+    env = {**__import__("os").environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+                        "-m", "vp2p_train.cli", "fit", "--config", str(cfg), "--data", "synthetic", "--out", str(run), "--no-progress"],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = _rows(run)
+    assert len(rows) == 1 and int(rows[0]["step"]) == 2  # 4 pairs, 2 ranks, batch 1: 2 steps each
+    assert np.isfinite(float(rows[0]["train_total"])) and "val_loss_total" in rows[0]
+    assert (run / "checkpoint.pt").is_file()

@@ -7,6 +7,9 @@ Run folder:
 - ``checkpoint.pt``: model, optimiser, schedule, epoch, step (the latest; ``--resume`` goes on
   from it), ``best.pt`` (lowest validation loss);
 - ``log.csv``: one row per epoch; ``loss.png``: the curves.
+
+Multi-GPU: ``torchrun --nproc_per_node G -m vp2p_train.cli fit ...`` (PyTorch DDP, one process
+per GPU; ``optim.batch_size`` pairs per process and step; rank 0 validates and writes).
 """
 
 from __future__ import annotations
@@ -33,6 +36,82 @@ def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+class Distributed:
+    """Data-parallel training under ``torchrun`` (PyTorch DDP): one process per GPU (or per
+    CPU process with gloo), each on its own share of the epoch's pairs; rank 0 validates and
+    writes the run folder. Without torchrun's environment: one process, nothing changes."""
+
+    def __init__(self, device_name: str):
+        import os
+
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        self.device = pick_device(device_name)
+        if self.world > 1:
+            import torch.distributed as dist
+
+            if self.device.type == "cuda":
+                self.device = torch.device("cuda", self.local_rank)
+                torch.cuda.set_device(self.device)
+            dist.init_process_group(backend="nccl" if self.device.type == "cuda" else "gloo")
+
+    @property
+    def active(self) -> bool:
+        return self.world > 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def wrap(self, model: Vp2pNet):
+        if not self.active:
+            return model
+        from torch.nn.parallel import DistributedDataParallel
+
+        # A pair with few in-points skips the PnP losses: some parameters then get no gradient.
+        ids = [self.device.index] if self.device.type == "cuda" else None
+        return DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
+
+    LOSS_KEYS = ("descriptor", "detection", "pnp_kl", "pose", "total")
+
+    def mean(self, values: dict[str, float]) -> dict[str, float]:
+        """The mean over ranks of the per-rank losses (a loss a rank did not compute counts 0)."""
+        if not self.active:
+            return values
+        import torch.distributed as dist
+
+        t = torch.tensor([values.get(k, 0.0) for k in self.LOSS_KEYS], dtype=torch.float64, device=self.device)
+        dist.all_reduce(t)
+        return {k: float(v) / self.world for k, v in zip(self.LOSS_KEYS, t.tolist())}
+
+    def any(self, flag: bool) -> bool:
+        """Whether ``flag`` holds on any rank (every rank calls it at the same point)."""
+        if not self.active:
+            return flag
+        import torch.distributed as dist
+
+        t = torch.tensor([1.0 if flag else 0.0], device=self.device)
+        dist.all_reduce(t, op=dist.ReduceOp.MAX)
+        return bool(t.item() > 0)
+
+    def barrier(self) -> None:
+        if self.active:
+            import torch.distributed as dist
+
+            dist.barrier()
+
+    def close(self) -> None:
+        if self.active:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+
+
+def unwrap(model) -> Vp2pNet:
+    return model.module if hasattr(model, "module") else model
 
 
 def build_model(cfg: Config) -> Vp2pNet:
@@ -68,13 +147,18 @@ def forward_pair(model: Vp2pNet, item: dict) -> dict:
 
 def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator, device) -> dict[str, float]:
     """One optimiser step over the pairs of a batch (gradients averaged): the losses."""
+    import contextlib
+
     model.train()
     opt.zero_grad(set_to_none=True)
     sums: dict[str, float] = {}
-    for item in items:
+    for n, item in enumerate(items):
         item = to_device(item, device)
-        losses = pair_loss(forward_pair(model, item), item, cfg.loss, gen)
-        (losses["total"] / len(items)).backward()
+        # Under DDP the gradients are all-reduced once per step, on the last pair's backward.
+        sync = n + 1 == len(items) or not hasattr(model, "no_sync")
+        with contextlib.nullcontext() if sync else model.no_sync():
+            losses = pair_loss(forward_pair(model, item), item, cfg.loss, gen)
+            (losses["total"] / len(items)).backward()
         for k, v in losses.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach()) / len(items)
     if cfg.optim.grad_clip > 0:
@@ -196,29 +280,31 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         stored["optim"].pop("epochs", None)
         if stored != {**now, "optim": {k: v for k, v in now["optim"].items() if k != "epochs"}}:
             raise ValueError(f"--resume: the config differs from the run's {cfg_path} (only optim.epochs may change)")
-    cfg_path.write_text(json.dumps(to_dict(cfg), indent=2))
-    (run / "data.txt").write_text(str(data or "synthetic") + "\n")
-
     o = cfg.optim
+    dist = Distributed(o.device)
+    if dist.main:
+        cfg_path.write_text(json.dumps(to_dict(cfg), indent=2))
+        (run / "data.txt").write_text(str(data or "synthetic") + "\n")
     if o.threads > 0:
         torch.set_num_threads(o.threads)
-    device = pick_device(o.device)
-    model = build_model(cfg).to(device)
-    opt = torch.optim.AdamW(model.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+    device = dist.device
+    net = build_model(cfg).to(device)
+    opt = torch.optim.AdamW(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
     steps_per_epoch = math.ceil(o.pairs_per_epoch / o.batch_size)
     total_steps = steps_per_epoch * o.epochs
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg, total_steps))
     start_epoch, step, best = 0, 0, float("inf")
     if resume:
         ck = torch.load(ckpt_path, map_location=device, weights_only=False)
-        model.load_state_dict(ck["model"])
+        net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optim"])
         sched.load_state_dict(ck["sched"])
         start_epoch, step, best = ck["epoch"] + 1, ck["step"], ck.get("best", best)
 
+    model = dist.wrap(net)
     train_keys, val_keys = FrameSource(cfg, data).split()
     val_items = []
-    if o.val_pairs > 0 and val_keys:
+    if o.val_pairs > 0 and val_keys and dist.main:
         vds = PairDataset(cfg, data, val_keys, min(o.val_pairs, max(o.val_pairs, len(val_keys))), "eval")
         val_items = [vds[i] for i in range(min(o.val_pairs, len(vds)))]
     log_path = run / "log.csv"
@@ -227,12 +313,21 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     for epoch in range(start_epoch, o.epochs):
         ds = PairDataset(cfg, data, train_keys, o.pairs_per_epoch, "train", epoch)
         kw = {"multiprocessing_context": "spawn", "persistent_workers": False} if cfg.data.workers > 0 else {}
-        loader = DataLoader(ds, batch_size=o.batch_size, shuffle=True, collate_fn=identity_collate,
-                            num_workers=cfg.data.workers, generator=torch.Generator().manual_seed(cfg.seed + epoch), **kw)
+        if dist.active:
+            from torch.utils.data.distributed import DistributedSampler
+
+            # Each rank its share of the pairs (the batch size is per rank).
+            sampler = DistributedSampler(ds, num_replicas=dist.world, rank=dist.rank, shuffle=True, seed=cfg.seed)
+            sampler.set_epoch(epoch)
+            kw["sampler"] = sampler
+        else:
+            kw["shuffle"] = True
+            kw["generator"] = torch.Generator().manual_seed(cfg.seed + epoch)
+        loader = DataLoader(ds, batch_size=o.batch_size, collate_fn=identity_collate, num_workers=cfg.data.workers, **kw)
         t0 = time.time()
         sums: dict[str, float] = {}
         n = 0
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{o.epochs}", disable=not progress, leave=False)
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{o.epochs}", disable=not (progress and dist.main), leave=False)
         for items in bar:
             losses = train_step(model, opt, items, cfg, gen, device)
             sched.step()
@@ -244,22 +339,30 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
             if max_steps is not None and n >= max_steps:
                 break
         row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"], "seconds": round(time.time() - t0, 2)}
-        row.update({f"train_{k}": v / max(1, n) for k, v in sums.items()})
+        row.update({f"train_{k}": v for k, v in dist.mean({k: v / max(1, n) for k, v in sums.items()}).items()})
+        out_of_time = max_minutes is not None and time.time() - t_start > 60 * max_minutes
+        if not dist.main:
+            dist.barrier()
+            if dist.any(out_of_time):
+                break
+            continue
         if val_items:
-            row.update({f"val_{k}": v for k, v in validate(model, val_items, cfg, device).items()})
+            row.update({f"val_{k}": v for k, v in validate(net, val_items, cfg, device).items()})
         val_loss = row.get("val_loss_total", row.get("train_total", float("inf")))
-        ck = {"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
+        ck = {"model": net.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
               "step": step, "best": min(best, val_loss), "config": to_dict(cfg)}
         torch.save(ck, ckpt_path)
         if val_loss < best:
             best = val_loss
-            torch.save({"model": model.state_dict(), "epoch": epoch, "config": to_dict(cfg)}, run / "best.pt")
+            torch.save({"model": net.state_dict(), "epoch": epoch, "config": to_dict(cfg)}, run / "best.pt")
         _append_csv(log_path, row)
         plot(log_path, run / "loss.png")
         if progress:
             print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
-        if max_minutes is not None and time.time() - t_start > 60 * max_minutes:
+        dist.barrier()
+        if dist.any(out_of_time):
             break
+    dist.close()
     return row
 
 
