@@ -80,6 +80,7 @@ pub mod geometry;
 pub mod io;
 pub mod matcher;
 pub mod metrics;
+pub mod options;
 pub mod pairs;
 pub mod plan;
 pub mod pose;

@@ -55,74 +55,20 @@ fn invalid(msg: impl Into<String>) -> PyErr {
 // ---------------------------------------------------------------------------------------------
 // Options from JSON objects (the Python side passes `json.dumps(dict)`): unknown keys are errors.
 
-fn json_object(text: Option<&str>, what: &str) -> PyResult<serde_json::Map<String, serde_json::Value>> {
-    match text {
-        None => Ok(Default::default()),
-        Some(t) => match serde_json::from_str::<serde_json::Value>(t) {
-            Ok(serde_json::Value::Object(m)) => Ok(m),
-            Ok(_) => Err(invalid(format!("{what} must be a JSON object"))),
-            Err(e) => Err(invalid(format!("{what}: {e}"))),
-        },
-    }
-}
-
-/// [`PlanOptions`] from the defaults overlaid with the given keys.
+/// [`PlanOptions`] from the defaults overlaid with the given keys ([`vp2p_core::options`]).
 fn plan_options(text: Option<&str>) -> PyResult<PlanOptions> {
-    let given = json_object(text, "plan options")?;
-    let mut base = match serde_json::to_value(PlanOptions::default()) {
-        Ok(serde_json::Value::Object(m)) => m,
-        _ => unreachable!("PlanOptions serialises to an object"),
-    };
-    for (k, v) in given {
-        if !base.contains_key(&k) {
-            let known: Vec<&String> = base.keys().collect();
-            return Err(invalid(format!("unknown plan option '{k}' (known: {known:?})")));
-        }
-        base.insert(k, v);
-    }
-    serde_json::from_value(serde_json::Value::Object(base)).map_err(|e| invalid(format!("plan options: {e}")))
+    vp2p_core::options::plan_options_from_json(&vp2p_core::options::json_object(text, "plan options").map_err(err)?).map_err(err)
 }
 
-/// [`PairOptions`] from the defaults overlaid with the given keys.
+/// [`PairOptions`] from the defaults overlaid with the given keys ([`vp2p_core::options`]).
 fn pair_options(text: Option<&str>) -> PyResult<PairOptions> {
-    let given = json_object(text, "pair options")?;
-    let mut o = PairOptions::default();
-    for (k, v) in &given {
-        let num = || v.as_f64().ok_or_else(|| invalid(format!("pair option '{k}' must be a number")));
-        let int = || v.as_u64().ok_or_else(|| invalid(format!("pair option '{k}' must be a non-negative integer")));
-        match k.as_str() {
-            "voxel_size_m" => o.voxel_size_m = num()? as f32,
-            "normal_radius_m" => o.normal_radius_m = num()? as f32,
-            "normal_max_neighbors" => o.normal_max_neighbors = int()? as usize,
-            "num_points" => o.num_points = int()? as usize,
-            "resize_scale" => o.resize_scale = num()?,
-            "crop_height" => o.crop_height = int()? as u32,
-            "crop_width" => o.crop_width = int()? as u32,
-            "grid_stride" => o.grid_stride = int()? as u32,
-            "max_yaw_rad" => o.max_yaw_rad = num()?,
-            "max_translation_m" => o.max_translation_m = num()?,
-            "jitter_spread" => o.jitter_spread = num()? as f32,
-            "jitter_hue" => o.jitter_hue = num()? as f32,
-            _ => return Err(invalid(format!("unknown pair option '{k}'"))),
-        }
-    }
-    if o.num_points == 0 || o.crop_width == 0 || o.crop_height == 0 || o.grid_stride == 0 {
-        return Err(invalid("pair options: num_points, crop sizes and grid_stride must be positive"));
-    }
-    Ok(o)
+    vp2p_core::options::pair_options_from_json(&vp2p_core::options::json_object(text, "pair options").map_err(err)?).map_err(err)
 }
 
 /// The default options as JSON (`{"pair": ..., "plan": ...}`), for configs and model metadata.
 #[pyfunction]
 fn default_options_json() -> String {
-    let p = PairOptions::default();
-    let pair = serde_json::json!({
-        "voxel_size_m": p.voxel_size_m, "normal_radius_m": p.normal_radius_m,
-        "normal_max_neighbors": p.normal_max_neighbors, "num_points": p.num_points,
-        "resize_scale": p.resize_scale, "crop_height": p.crop_height, "crop_width": p.crop_width,
-        "grid_stride": p.grid_stride, "max_yaw_rad": p.max_yaw_rad, "max_translation_m": p.max_translation_m,
-        "jitter_spread": p.jitter_spread, "jitter_hue": p.jitter_hue,
-    });
+    let pair = vp2p_core::options::pair_options_to_json(&PairOptions::default());
     serde_json::json!({ "pair": pair, "plan": PlanOptions::default() }).to_string()
 }
 

@@ -17,6 +17,9 @@
 //!    translation x and z uniform in +-10 m (y = 0), applied to points and normals. The pose to
 //!    recover is its inverse, [`Pair::cam_from_perturbed`].
 //!
+//! Steps 2-4 ([`prepare_cloud`]) and 5 ([`prepare_image`]) are public: registration
+//! ([`crate::register`]) runs the very same code on a user's frame.
+//!
 //! Every random draw comes from [`crate::rng::Rng`] seeded by (seed, sequence, frame, camera)
 //! and a stream name per step, so a pair is the same in every run and every tool, and changing
 //! one option (say the point count) leaves the other draws alone.
@@ -24,6 +27,8 @@
 pub mod image_ops;
 pub mod normals;
 pub mod voxel_downsample;
+
+use std::path::Path;
 
 use image::RgbImage;
 use nalgebra::{Point3, Vector3};
@@ -139,11 +144,7 @@ impl Pair {
     }
     /// Per-point network input, `[N x 7]` row-major: x, y, z, intensity, nx, ny, nz.
     pub fn point_features(&self) -> Vec<f32> {
-        let mut f = Vec::with_capacity(self.points.len() * 7);
-        for ((p, i), n) in self.points.iter().zip(&self.intensity).zip(&self.normals) {
-            f.extend_from_slice(&[p[0], p[1], p[2], *i, n[0], n[1], n[2]]);
-        }
-        f
+        point_features(&self.points, &self.intensity, &self.normals)
     }
 }
 
@@ -175,6 +176,119 @@ pub fn sample_indices(rng: &mut Rng, m: usize, n: usize) -> Vec<usize> {
     idx
 }
 
+/// `num_points` points of a cloud prepared by the protocol's steps 2-4, in the frame the cloud
+/// was given in.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PreparedCloud {
+    pub points: Vec<[f32; 3]>,
+    pub intensity: Vec<f32>,
+    /// Unit normals, oriented towards the sensor.
+    pub normals: Vec<[f32; 3]>,
+}
+
+impl PreparedCloud {
+    /// Per-point network input, `[N x 7]` row-major: x, y, z, intensity, nx, ny, nz.
+    pub fn point_features(&self) -> Vec<f32> {
+        point_features(&self.points, &self.intensity, &self.normals)
+    }
+}
+
+/// `[N x 7]` row-major network input: x, y, z, intensity, nx, ny, nz.
+pub fn point_features(points: &[[f32; 3]], intensity: &[f32], normals: &[[f32; 3]]) -> Vec<f32> {
+    let mut f = Vec::with_capacity(points.len() * 7);
+    for ((p, i), n) in points.iter().zip(intensity).zip(normals) {
+        f.extend_from_slice(&[p[0], p[1], p[2], *i, n[0], n[1], n[2]]);
+    }
+    f
+}
+
+/// Steps 2-4 on a cloud already in the target frame (the camera frame for the protocol, the
+/// nominal camera frame for registration): voxel downsampling, exactly `num_points` points
+/// drawn by `rng`, and their normals, oriented towards `sensor` (the LiDAR origin in that
+/// frame). Normals are estimated for the drawn points only, their neighbours searched in the
+/// whole downsampled cloud (the same normals as estimating all of them, for less work).
+/// `cloud_path` names the cloud in errors.
+pub fn prepare_cloud(cloud: &PointCloud, sensor: [f32; 3], opts: &PairOptions, rng: &mut Rng, cloud_path: &Path) -> Result<PreparedCloud> {
+    if cloud.is_empty() {
+        return Err(Error::EmptyCloud { path: cloud_path.to_path_buf() });
+    }
+    if opts.num_points == 0 || !(opts.voxel_size_m > 0.0) {
+        return Err(Error::InvalidInput {
+            what: format!("pair options: num_points {} and voxel size {} must be positive", opts.num_points, opts.voxel_size_m),
+        });
+    }
+    let down = voxel_downsample::voxel_downsample(cloud, opts.voxel_size_m);
+    let pick = sample_indices(rng, down.len(), opts.num_points);
+    let normals = normals::estimate_normals_at(&down.xyz, &pick, opts.normal_radius_m, opts.normal_max_neighbors, sensor);
+    Ok(PreparedCloud {
+        points: pick.iter().map(|&i| down.xyz[i]).collect(),
+        intensity: pick.iter().map(|&i| down.intensity[i]).collect(),
+        normals,
+    })
+}
+
+/// Where the crop of step 5 sits in the resized image.
+#[derive(Debug)]
+pub enum CropPlacement<'a> {
+    /// Centred (evaluation, registration).
+    Centred,
+    /// At a random offset (training).
+    Random(&'a mut Rng),
+}
+
+/// An image prepared by step 5, with its intrinsics and those of the feature grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PreparedImage {
+    /// `crop_width x crop_height`.
+    pub image: RgbImage,
+    pub intrinsics: Intrinsics,
+    /// The feature grid's (K/`grid_stride`, last row kept).
+    pub grid_intrinsics: Intrinsics,
+    /// Top-left corner of the crop in the resized image.
+    pub crop_offset: (u32, u32),
+}
+
+/// Step 5: the image resized by `resize_scale` (bilinear) and cropped to
+/// `crop_width x crop_height`; the intrinsics follow, the grid's are K/`grid_stride`. An image
+/// too small for the crop is an error naming `image_path`.
+pub fn prepare_image(image: &RgbImage, intrinsics: &Intrinsics, opts: &PairOptions, crop: CropPlacement, image_path: &Path) -> Result<PreparedImage> {
+    let (iw, ih) = image.dimensions();
+    if (iw, ih) != (intrinsics.width(), intrinsics.height()) {
+        return Err(Error::layout(
+            image_path,
+            format!("image is {iw}x{ih} but its intrinsics are for {}x{}", intrinsics.width(), intrinsics.height()),
+        ));
+    }
+    if opts.grid_stride == 0 || !(opts.resize_scale.is_finite() && opts.resize_scale > 0.0) {
+        return Err(Error::InvalidInput {
+            what: format!("pair options: grid stride {} and resize scale {} must be positive", opts.grid_stride, opts.resize_scale),
+        });
+    }
+    let (rw, rh) = ((iw as f64 * opts.resize_scale).round() as u32, (ih as f64 * opts.resize_scale).round() as u32);
+    if rw < opts.crop_width || rh < opts.crop_height || opts.crop_width < opts.grid_stride || opts.crop_height < opts.grid_stride {
+        return Err(Error::layout(
+            image_path,
+            format!(
+                "image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop",
+                opts.resize_scale, opts.crop_width, opts.crop_height
+            ),
+        ));
+    }
+    let resized = image_ops::resize_bilinear(image, rw, rh);
+    let (x0, y0) = match crop {
+        CropPlacement::Centred => ((rw - opts.crop_width) / 2, (rh - opts.crop_height) / 2),
+        CropPlacement::Random(rng) => {
+            let x0 = rng.below((rw - opts.crop_width + 1) as u64) as u32;
+            let y0 = rng.below((rh - opts.crop_height + 1) as u64) as u32;
+            (x0, y0)
+        }
+    };
+    let image = image_ops::crop(&resized, x0, y0, opts.crop_width, opts.crop_height);
+    let intrinsics = intrinsics.resized(rw, rh)?.cropped(x0, y0, opts.crop_width, opts.crop_height)?;
+    let grid_intrinsics = intrinsics.downsampled(opts.grid_stride)?;
+    Ok(PreparedImage { image, intrinsics, grid_intrinsics, crop_offset: (x0, y0) })
+}
+
 /// Builds the pair of `frame` for `key` under `opts`.
 pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMode) -> Result<Pair> {
     let cam_from_lidar = frame.cam_from_lidar.ok_or_else(|| Error::InvalidInput {
@@ -184,55 +298,35 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         return Err(Error::EmptyCloud { path: frame.cloud_path.clone() });
     }
 
-    // 1-2. Camera frame, voxel downsampling.
+    // 1. Camera frame. 2-4. Voxel downsampling, exactly N points, their normals, oriented
+    // towards the LiDAR (the sensor origin seen from the camera).
     let cam = PointCloud {
         xyz: frame.cloud.xyz.iter().map(|p| to_f32(&(cam_from_lidar * to_point(p)))).collect(),
         intensity: frame.cloud.intensity.clone(),
     };
-    let down = voxel_downsample::voxel_downsample(&cam, opts.voxel_size_m);
-    // 3. Normals, oriented towards the LiDAR (the sensor origin seen from the camera).
     let sensor = to_f32(&Point3::from(cam_from_lidar.translation.vector));
-    let normals = normals::estimate_normals(&down.xyz, opts.normal_radius_m, opts.normal_max_neighbors, sensor);
-    // 4. Exactly N points.
-    let pick = sample_indices(&mut key.rng("points"), down.len(), opts.num_points);
+    let cloud = prepare_cloud(&cam, sensor, opts, &mut key.rng("points"), &frame.cloud_path)?;
 
     // 5. Image and intrinsics.
-    let (iw, ih) = frame.image.dimensions();
-    let (rw, rh) = ((iw as f64 * opts.resize_scale).round() as u32, (ih as f64 * opts.resize_scale).round() as u32);
-    if rw < opts.crop_width || rh < opts.crop_height {
-        return Err(Error::layout(
-            &frame.image_path,
-            format!(
-                "image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop",
-                opts.resize_scale, opts.crop_width, opts.crop_height
-            ),
-        ));
-    }
-    let resized = image_ops::resize_bilinear(&frame.image, rw, rh);
-    let (x0, y0) = match mode {
-        PairMode::Eval => ((rw - opts.crop_width) / 2, (rh - opts.crop_height) / 2),
-        PairMode::Train => {
-            let mut rng = key.rng("crop");
-            let x0 = rng.below((rw - opts.crop_width + 1) as u64) as u32;
-            let y0 = rng.below((rh - opts.crop_height + 1) as u64) as u32;
-            (x0, y0)
-        }
+    let mut crop_rng = key.rng("crop");
+    let placement = match mode {
+        PairMode::Eval => CropPlacement::Centred,
+        PairMode::Train => CropPlacement::Random(&mut crop_rng),
     };
-    let mut image = image_ops::crop(&resized, x0, y0, opts.crop_width, opts.crop_height);
+    let PreparedImage { mut image, intrinsics, grid_intrinsics, crop_offset } =
+        prepare_image(&frame.image, &frame.intrinsics, opts, placement, &frame.image_path)?;
     if mode == PairMode::Train {
         ColorJitter::draw(&mut key.rng("jitter"), opts.jitter_spread, opts.jitter_hue).apply(&mut image);
     }
-    let intrinsics = frame.intrinsics.resized(rw, rh)?.cropped(x0, y0, opts.crop_width, opts.crop_height)?;
-    let grid_intrinsics = intrinsics.downsampled(opts.grid_stride)?;
 
     // 6. Ground-truth overlap on the grid, before the perturbation.
     let (gw, gh) = (grid_intrinsics.width(), grid_intrinsics.height());
     let mut cell_in_overlap = vec![false; (gw * gh) as usize];
-    let point_cell: Vec<i32> = pick
+    let point_cell: Vec<i32> = cloud
+        .points
         .iter()
-        .map(|&i| {
-            let p = down.xyz[i];
-            let cell = grid_intrinsics.project(&to_point(&p)).and_then(|uv| grid_intrinsics.pixel_of(&uv));
+        .map(|p| {
+            let cell = grid_intrinsics.project(&to_point(p)).and_then(|uv| grid_intrinsics.pixel_of(&uv));
             match cell {
                 Some((c, r)) => {
                     let idx = (r * gw + c) as usize;
@@ -247,11 +341,12 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
     // 7. Mis-registration.
     let perturbed_from_cam = draw_perturbation(&mut key.rng("perturbation"), opts.max_yaw_rad, opts.max_translation_m);
     let rot = perturbed_from_cam.rotation;
-    let points = pick.iter().map(|&i| to_f32(&(perturbed_from_cam * to_point(&down.xyz[i])))).collect();
-    let normals = pick
+    let points = cloud.points.iter().map(|p| to_f32(&(perturbed_from_cam * to_point(p)))).collect();
+    let normals = cloud
+        .normals
         .iter()
-        .map(|&i| {
-            let n = rot * Vector3::new(normals[i][0] as f64, normals[i][1] as f64, normals[i][2] as f64);
+        .map(|n| {
+            let n = rot * Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64);
             [n.x as f32, n.y as f32, n.z as f32]
         })
         .collect();
@@ -259,9 +354,9 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         image,
         intrinsics,
         grid_intrinsics,
-        crop_offset: (x0, y0),
+        crop_offset,
         points,
-        intensity: pick.iter().map(|&i| down.intensity[i]).collect(),
+        intensity: cloud.intensity,
         normals,
         point_cell,
         cell_in_overlap,

@@ -13,18 +13,26 @@ use rayon::prelude::*;
 
 /// Unit normals, one per point.
 pub fn estimate_normals(points: &[[f32; 3]], radius_m: f32, max_neighbors: usize, viewpoint: [f32; 3]) -> Vec<[f32; 3]> {
-    if points.is_empty() {
+    let all: Vec<usize> = (0..points.len()).collect();
+    estimate_normals_at(points, &all, radius_m, max_neighbors, viewpoint)
+}
+
+/// The unit normals of `points[i]` for each `i` of `at` (repeats allowed), neighbours searched
+/// among all `points`: entry `k` equals `estimate_normals(points, ..)[at[k]]`, for the work of
+/// `at.len()` queries. Indices must be in range.
+pub fn estimate_normals_at(points: &[[f32; 3]], at: &[usize], radius_m: f32, max_neighbors: usize, viewpoint: [f32; 3]) -> Vec<[f32; 3]> {
+    if points.is_empty() || at.is_empty() {
         return Vec::new();
     }
     let tree: ImmutableKdTree<f32, 3> = match ImmutableKdTree::new_from_slice(points) {
         Ok(t) => t,
-        Err(_) => return points.iter().map(|p| towards(p, &viewpoint)).collect(),
+        Err(_) => return at.iter().map(|&i| towards(&points[i], &viewpoint)).collect(),
     };
     let k = NonZero::new(max_neighbors.max(1)).unwrap();
     let r_sq = radius_m * radius_m;
-    points
-        .par_iter()
-        .map(|p| {
+    at.par_iter()
+        .map(|&i| {
+            let p = &points[i];
             let nn = tree.query(p).nearest_n::<SquaredEuclidean<f32>>(k).within(r_sq).unsorted().execute();
             if nn.len() < 3 {
                 return towards(p, &viewpoint);
@@ -89,5 +97,27 @@ mod tests {
         let iso = n[900];
         let len = (iso[0] * iso[0] + iso[1] * iso[1] + iso[2] * iso[2]).sqrt();
         assert!((len - 1.0).abs() < 1e-5 && iso[0] < 0.0);
+    }
+
+    #[test]
+    fn normals_at_a_subset_equal_the_full_estimate() {
+        // A bumpy surface and scattered points: every normal depends on its neighbourhood.
+        let mut rng = crate::rng::Rng::new(5);
+        let mut pts = Vec::new();
+        for i in 0..60 {
+            for j in 0..60 {
+                let (x, z) = (i as f32 * 0.15, j as f32 * 0.15 + 2.0);
+                pts.push([x, 1.5 + 0.2 * (x * 1.3).sin() * (z * 0.7).cos(), z]);
+            }
+        }
+        for _ in 0..500 {
+            pts.push([rng.uniform_in(0.0, 9.0) as f32, rng.uniform_in(-1.0, 2.0) as f32, rng.uniform_in(2.0, 11.0) as f32]);
+        }
+        let full = estimate_normals(&pts, 0.6, 30, [0.0, 0.0, 0.0]);
+        let at: Vec<usize> = (0..900).map(|_| rng.below(pts.len() as u64) as usize).collect();
+        let sub = estimate_normals_at(&pts, &at, 0.6, 30, [0.0, 0.0, 0.0]);
+        for (k, &i) in at.iter().enumerate() {
+            assert_eq!(sub[k].map(f32::to_bits), full[i].map(f32::to_bits), "point {i}");
+        }
     }
 }

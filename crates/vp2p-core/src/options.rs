@@ -1,0 +1,103 @@
+//! Options as JSON objects: the trainer's configs and the ONNX model's metadata carry the pair
+//! protocol's and the geometry plan's options this way (`vp2p.pair_options`,
+//! `vp2p.plan_options`). One conversion for every reader: the defaults overlaid with the given
+//! keys; an unknown key, a value of the wrong type or an invalid size is an error.
+
+use serde_json::{Map, Value};
+
+use crate::error::{Error, Result};
+use crate::pairs::PairOptions;
+use crate::plan::PlanOptions;
+
+fn invalid(what: String) -> Error {
+    Error::InvalidInput { what }
+}
+
+/// Parses `text` as a JSON object (`None`: the empty object).
+pub fn json_object(text: Option<&str>, what: &str) -> Result<Map<String, Value>> {
+    match text {
+        None => Ok(Map::new()),
+        Some(t) => match serde_json::from_str::<Value>(t) {
+            Ok(Value::Object(m)) => Ok(m),
+            Ok(_) => Err(invalid(format!("{what} must be a JSON object"))),
+            Err(e) => Err(invalid(format!("{what}: {e}"))),
+        },
+    }
+}
+
+/// [`PlanOptions`]: the defaults overlaid with the keys of `given`.
+pub fn plan_options_from_json(given: &Map<String, Value>) -> Result<PlanOptions> {
+    let mut base = match serde_json::to_value(PlanOptions::default()) {
+        Ok(Value::Object(m)) => m,
+        _ => unreachable!("PlanOptions serialises to an object"),
+    };
+    for (k, v) in given {
+        if !base.contains_key(k) {
+            let known: Vec<&String> = base.keys().collect();
+            return Err(invalid(format!("unknown plan option '{k}' (known: {known:?})")));
+        }
+        base.insert(k.clone(), v.clone());
+    }
+    serde_json::from_value(Value::Object(base)).map_err(|e| invalid(format!("plan options: {e}")))
+}
+
+/// [`PairOptions`]: the defaults overlaid with the keys of `given`.
+pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions> {
+    let mut o = PairOptions::default();
+    for (k, v) in given {
+        let num = || v.as_f64().ok_or_else(|| invalid(format!("pair option '{k}' must be a number")));
+        let int = || v.as_u64().ok_or_else(|| invalid(format!("pair option '{k}' must be a non-negative integer")));
+        match k.as_str() {
+            "voxel_size_m" => o.voxel_size_m = num()? as f32,
+            "normal_radius_m" => o.normal_radius_m = num()? as f32,
+            "normal_max_neighbors" => o.normal_max_neighbors = int()? as usize,
+            "num_points" => o.num_points = int()? as usize,
+            "resize_scale" => o.resize_scale = num()?,
+            "crop_height" => o.crop_height = int()? as u32,
+            "crop_width" => o.crop_width = int()? as u32,
+            "grid_stride" => o.grid_stride = int()? as u32,
+            "max_yaw_rad" => o.max_yaw_rad = num()?,
+            "max_translation_m" => o.max_translation_m = num()?,
+            "jitter_spread" => o.jitter_spread = num()? as f32,
+            "jitter_hue" => o.jitter_hue = num()? as f32,
+            _ => return Err(invalid(format!("unknown pair option '{k}'"))),
+        }
+    }
+    if o.num_points == 0 || o.crop_width == 0 || o.crop_height == 0 || o.grid_stride == 0 {
+        return Err(invalid("pair options: num_points, crop sizes and grid_stride must be positive".into()));
+    }
+    if !(o.resize_scale.is_finite() && o.resize_scale > 0.0) {
+        return Err(invalid(format!("pair options: resize_scale {} must be finite and positive", o.resize_scale)));
+    }
+    Ok(o)
+}
+
+/// Every field of `o` as a JSON object (f32 fields widened to f64, as the trainer stores them).
+pub fn pair_options_to_json(o: &PairOptions) -> Value {
+    serde_json::json!({
+        "voxel_size_m": o.voxel_size_m, "normal_radius_m": o.normal_radius_m,
+        "normal_max_neighbors": o.normal_max_neighbors, "num_points": o.num_points,
+        "resize_scale": o.resize_scale, "crop_height": o.crop_height, "crop_width": o.crop_width,
+        "grid_stride": o.grid_stride, "max_yaw_rad": o.max_yaw_rad, "max_translation_m": o.max_translation_m,
+        "jitter_spread": o.jitter_spread, "jitter_hue": o.jitter_hue,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roundtrip_and_unknown_keys() {
+        let o = PairOptions { num_points: 4096, crop_width: 320, ..Default::default() };
+        let Value::Object(m) = pair_options_to_json(&o) else { panic!("an object") };
+        assert_eq!(pair_options_from_json(&m).unwrap(), o);
+        let bad = json_object(Some(r#"{"num_pointz": 3}"#), "pair").unwrap();
+        assert!(pair_options_from_json(&bad).unwrap_err().to_string().contains("num_pointz"));
+        let plan = json_object(Some(r#"{"levels": 3, "trilinear_levels": [0, 1, 2]}"#), "plan").unwrap();
+        let p = plan_options_from_json(&plan).unwrap();
+        assert_eq!((p.levels, p.sa1_centers), (3, 1024));
+        assert!(plan_options_from_json(&json_object(Some(r#"{"levelz": 3}"#), "plan").unwrap()).is_err());
+        assert!(json_object(Some("[1]"), "plan").is_err());
+    }
+}
