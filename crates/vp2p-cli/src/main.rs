@@ -4,9 +4,15 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bench_frames;
+mod bench_models;
+mod bench_report;
+mod cmd_bench;
 mod cmd_inspect;
 mod cmd_synth;
+mod font;
 mod output;
+mod plot;
 
 /// Register camera images to LiDAR point clouds (VP2P-Match).
 #[derive(Parser)]
@@ -20,6 +26,8 @@ struct Cli {
 enum Command {
     /// Show what a cloud, image, calibration or dataset folder holds.
     Inspect(cmd_inspect::InspectArgs),
+    /// Benchmark models on a dataset's seeded pairs: the published table, summary.json, plots.
+    Bench(cmd_bench::BenchArgs),
     /// Write a synthetic KITTI-like sequence (camera images, LiDAR scans, calibration, poses).
     Synth(cmd_synth::SynthArgs),
 }
@@ -29,6 +37,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Inspect(args) => cmd_inspect::run(args),
         Command::Synth(args) => cmd_synth::run(args),
+        Command::Bench(args) => cmd_bench::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

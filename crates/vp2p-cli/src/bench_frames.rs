@@ -1,0 +1,137 @@
+//! Where `vp2p bench` gets its frames: a dataset folder of the kind asked for, or synthetic
+//! sequences generated in memory by vp2p-synth (what `vp2p synth` would write, frame for frame).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Result};
+use vp2p_core::benchmark::FrameId;
+use vp2p_core::io::{Dataset, DatasetKind, Frame};
+
+/// The `--dataset` kinds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchDataset {
+    KittiOdometry,
+    KittiRaw,
+    KittiObject,
+    Synthetic,
+}
+
+impl BenchDataset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::KittiOdometry => "kitti-odometry",
+            Self::KittiRaw => "kitti-raw",
+            Self::KittiObject => "kitti-object",
+            Self::Synthetic => "synthetic",
+        }
+    }
+    fn kind(self) -> Option<DatasetKind> {
+        match self {
+            Self::KittiOdometry => Some(DatasetKind::KittiOdometry),
+            Self::KittiRaw => Some(DatasetKind::KittiRaw),
+            Self::KittiObject => Some(DatasetKind::KittiObject),
+            Self::Synthetic => None,
+        }
+    }
+    /// The cameras of a pair when none are chosen: the protocol's two colour cameras for KITTI
+    /// odometry, the left one elsewhere (the shared raw and object data hold camera 2 only;
+    /// synthetic sequences render camera 2 unless asked for 3).
+    pub fn default_cameras(self) -> Vec<String> {
+        match self {
+            Self::KittiOdometry => vec!["2".into(), "3".into()],
+            _ => vec!["2".into()],
+        }
+    }
+}
+
+/// The synthetic benchmark's sequences: `b00`, `b01`, ... (the trainer trains on `t00..` and
+/// validates on `v00..`, so these streets are held out from both), `frames` frames each, from
+/// the generator seed `seed`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SyntheticSpec {
+    pub sequences: usize,
+    pub frames: usize,
+    pub seed: u64,
+}
+
+impl SyntheticSpec {
+    pub fn names(&self) -> Vec<String> {
+        (0..self.sequences).map(|i| format!("b{i:02}")).collect()
+    }
+}
+
+pub enum FrameSource {
+    Dataset(Dataset),
+    Synthetic { spec: SyntheticSpec, streets: Vec<vp2p_synth::Street>, params: vp2p_synth::SynthParams },
+}
+
+impl FrameSource {
+    /// Opens the source; a root that is no dataset of the kind asked for is an error naming it.
+    pub fn open(dataset: BenchDataset, root: Option<&Path>, spec: &SyntheticSpec, cameras: &[String]) -> Result<Self> {
+        let Some(kind) = dataset.kind() else {
+            if spec.sequences == 0 || spec.frames == 0 {
+                bail!("--synthetic-sequences and --synthetic-frames must be positive");
+            }
+            if let Some(c) = cameras.iter().find(|c| !matches!(c.as_str(), "2" | "3")) {
+                bail!("synthetic frames have cameras 2 and 3, not '{c}'");
+            }
+            let params = vp2p_synth::SynthParams { image_3: cameras.iter().any(|c| c == "3"), ..Default::default() };
+            let streets = spec.names().iter().map(|n| vp2p_synth::Street::new(&params.scene, spec.seed, n, spec.frames)).collect();
+            return Ok(Self::Synthetic { spec: spec.clone(), streets, params });
+        };
+        let Some(root) = root else { bail!("--dataset {} needs --root", dataset.name()) };
+        let ds = Dataset::open(root)?;
+        if ds.kind != kind {
+            bail!("{}: a {} folder, not {} (--dataset {})", root.display(), ds.kind.name(), kind.name(), dataset.name());
+        }
+        Ok(Self::Dataset(ds))
+    }
+
+    /// Every frame, in order.
+    pub fn frame_ids(&self) -> Vec<FrameId> {
+        match self {
+            Self::Dataset(ds) => FrameId::of_dataset(ds.frames()),
+            Self::Synthetic { spec, .. } => spec
+                .names()
+                .iter()
+                .flat_map(|s| (0..spec.frames).map(move |i| (s.clone(), i)))
+                .enumerate()
+                .map(|(source, (sequence, index))| FrameId { sequence, name: format!("{index:06}"), index, source })
+                .collect(),
+        }
+    }
+
+    /// What a resumed run must share: the dataset's folder, or the generator's settings.
+    pub fn identity(&self) -> String {
+        match self {
+            Self::Dataset(ds) => std::fs::canonicalize(&ds.root).unwrap_or_else(|_| ds.root.clone()).display().to_string(),
+            Self::Synthetic { spec, .. } => format!("vp2p-synth seed {}, sequences {}, {} frames each", spec.seed, spec.names().join(","), spec.frames),
+        }
+    }
+
+    /// Loads (or renders) frame `id` with the image of `camera`.
+    pub fn load(&self, id: &FrameId, camera: &str) -> vp2p_core::Result<Frame> {
+        match self {
+            Self::Dataset(ds) => ds.load(&ds.frames()[id.source], camera),
+            Self::Synthetic { spec, streets, params } => {
+                let cam: usize = if camera == "3" { 3 } else { 2 };
+                let street = &streets[id.source / spec.frames];
+                let mut data = vp2p_synth::generate_frame(street, params, id.index);
+                let k = data.images.iter().position(|(c, _)| *c == cam).unwrap_or(0);
+                let (_, rendered) = data.images.swap_remove(k);
+                let dir = PathBuf::from(format!("synthetic/sequences/{}", id.sequence));
+                Ok(Frame {
+                    sequence: id.sequence.clone(),
+                    name: id.name.clone(),
+                    camera: cam.to_string(),
+                    image: rendered.image,
+                    cloud: std::mem::take(&mut data.cloud),
+                    intrinsics: params.rig.intrinsics(cam),
+                    cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
+                    image_path: dir.join(format!("image_{cam}/{}.png", id.name)),
+                    cloud_path: dir.join(format!("velodyne/{}.bin", id.name)),
+                })
+            }
+        }
+    }
+}

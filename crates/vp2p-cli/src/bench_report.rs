@@ -1,0 +1,164 @@
+//! What `vp2p bench` reports: the table (printed and `summary.md`), `summary.json`, and the
+//! error-distribution plots.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde_json::{json, Value};
+use vp2p_core::benchmark::{ModelSummary, PairRecord, StageTimes};
+use vp2p_core::metrics::{ACC_MAX_RRE_DEG, ACC_MAX_RTE_M};
+
+use crate::plot::{self, Series};
+
+/// What the run was, for the reports' headings.
+pub struct RunInfo<'a> {
+    pub dataset: &'a str,
+    pub source: &'a str,
+    pub seed: u64,
+    pub cameras: &'a [String],
+    pub selected: usize,
+    pub threads: usize,
+}
+
+fn num(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.digits$}")
+    } else {
+        "-".into()
+    }
+}
+
+fn pm(mean: f64, std: f64) -> String {
+    if mean.is_finite() {
+        format!("{mean:.2} +- {std:.2}")
+    } else {
+        "-".into()
+    }
+}
+
+/// The tables, as Markdown (which also reads well in a terminal).
+pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
+    let mut s = format!(
+        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs; {} threads.\n\n",
+        info.dataset,
+        info.seed,
+        info.source,
+        info.cameras.join(","),
+        info.selected,
+        info.threads
+    );
+    s += "| model | pairs | failed | RTE (m) | RRE (deg) | Acc (%) | RTE median (m) | RRE median (deg) | geodesic RRE (deg) | geodesic median (deg) |\n";
+    s += "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+    for m in summaries {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            m.model,
+            m.pairs,
+            m.failed,
+            pm(m.rte_m.mean, m.rte_m.std),
+            pm(m.rre_deg.mean, m.rre_deg.std),
+            num(100.0 * m.acc, 2),
+            num(m.rte_m.median, 2),
+            num(m.rre_deg.median, 2),
+            pm(m.rre_geodesic_deg.mean, m.rre_geodesic_deg.std),
+            num(m.rre_geodesic_deg.median, 2),
+        );
+    }
+    s += &format!(
+        "\nRTE and RRE (published form: sum of absolute 'xzy' Euler angles) mean +- std over the pairs with a pose; \
+         Acc: share of all pairs with RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg; failed: no pose or an error.\n"
+    );
+    let missing: usize = summaries.iter().map(|m| m.missing).sum();
+    if missing > 0 {
+        s += &format!("\n**Incomplete**: {missing} selected pairs have no record yet (`--resume` goes on).\n");
+    }
+    s += &format!("\nSuccessful pairs only (RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg), as some later papers report; not the published figures:\n\n");
+    s += "| model | pairs | RTE (m) | RRE (deg) | geodesic RRE (deg) |\n|---|---:|---:|---:|---:|\n";
+    for m in summaries {
+        match &m.successful_only {
+            Some(g) => {
+                s += &format!(
+                    "| {} | {} | {} | {} | {} |\n",
+                    m.model,
+                    g.pairs,
+                    pm(g.rte_m.mean, g.rte_m.std),
+                    pm(g.rre_deg.mean, g.rre_deg.std),
+                    pm(g.rre_geodesic_deg.mean, g.rre_geodesic_deg.std)
+                )
+            }
+            None => s += &format!("| {} | 0 | - | - | - |\n", m.model),
+        }
+    }
+    s += "\nMedian time per pair (ms; `total` = preprocess (the pair protocol) + the registrar's stages, without `load`):\n\n";
+    s += &format!("| model | {} |\n|---|{}\n", StageTimes::NAMES.join(" | "), "---:|".repeat(StageTimes::NAMES.len()));
+    for m in summaries {
+        let t = m.time_ms;
+        let cells: Vec<String> = [t.load, t.preprocess, t.plan, t.network, t.match_, t.pnp, t.refine, t.total].iter().map(|v| num(*v, 1)).collect();
+        s += &format!("| {} | {} |\n", m.model, cells.join(" | "));
+    }
+    s
+}
+
+/// `summary.json`: the run, the first model's figures at the top level (so a one-model run
+/// reads as `pairs`, `failed`, `rte_m.mean`...), and every model's under `models`.
+pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value> {
+    let mut top = match summaries.first() {
+        Some(first) => serde_json::to_value(first)?,
+        None => json!({}),
+    };
+    let obj = top.as_object_mut().context("a summary is a JSON object")?;
+    obj.insert("dataset".into(), json!(info.dataset));
+    obj.insert("source".into(), json!(info.source));
+    obj.insert("seed".into(), json!(info.seed));
+    obj.insert("cameras".into(), json!(info.cameras));
+    obj.insert("selected_pairs".into(), json!(info.selected));
+    obj.insert("threads".into(), json!(info.threads));
+    obj.insert(
+        "notes".into(),
+        json!({
+            "rte_m / rre_deg / rre_geodesic_deg": "mean, std (population) and median over the pairs with a pose; acc: share of all pairs under `threshold`",
+            "acc": format!("share of all pairs with RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg (published form)"),
+            "failed": "pairs without a pose: no_pose + errors",
+            "successful_only": "statistics over the successful pairs only; not the published figures",
+            "time_ms": "medians per stage over the pairs the registrar ran on; total = preprocess + registrar stages, without load",
+        }),
+    );
+    obj.insert("models".into(), serde_json::to_value(summaries)?);
+    Ok(top)
+}
+
+fn file_label(label: &str) -> String {
+    label.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
+}
+
+/// Writes `errors_cdf.png` (RTE and RRE, one curve per model) and `errors_hist_<model>.png`
+/// per model into `dir`; returns the paths written.
+pub fn write_plots(dir: &Path, models: &[String], selected: &[Vec<&PairRecord>]) -> Result<Vec<PathBuf>> {
+    let series = |f: fn(&PairRecord) -> Option<f64>| -> Vec<Series> {
+        models
+            .iter()
+            .zip(selected)
+            .map(|(label, recs)| Series { label: label.as_str(), values: recs.iter().filter_map(|r| f(r)).filter(|v| v.is_finite()).collect(), total: recs.len() })
+            .collect()
+    };
+    let rte = series(|r| r.pose_error.map(|e| e.rte_m));
+    let rre = series(|r| r.pose_error.map(|e| e.rre_deg));
+    let (rte_max, rre_max) = (plot::x_range(&rte, ACC_MAX_RTE_M, 20.0), plot::x_range(&rre, ACC_MAX_RRE_DEG, 180.0));
+    let mut written = Vec::new();
+    let mut img = plot::canvas(2);
+    plot::draw_cdf(&mut img, plot::panel(0), &rte, "RTE, CUMULATIVE", "RTE (M)", ACC_MAX_RTE_M, rte_max);
+    plot::draw_cdf(&mut img, plot::panel(1), &rre, "RRE, CUMULATIVE", "RRE (DEG, EULER SUM)", ACC_MAX_RRE_DEG, rre_max);
+    let path = dir.join("errors_cdf.png");
+    img.save(&path).with_context(|| format!("writing {}", path.display()))?;
+    written.push(path);
+    for (i, (a, b)) in rte.iter().zip(&rre).enumerate() {
+        let mut img = plot::canvas(2);
+        let c = plot::model_color(i);
+        plot::draw_histogram(&mut img, plot::panel(0), a, c, &format!("RTE: {}", a.label), "RTE (M)", ACC_MAX_RTE_M, rte_max, 40);
+        plot::draw_histogram(&mut img, plot::panel(1), b, c, &format!("RRE: {}", b.label), "RRE (DEG, EULER SUM)", ACC_MAX_RRE_DEG, rre_max, 40);
+        let path = dir.join(format!("errors_hist_{}.png", file_label(a.label)));
+        img.save(&path).with_context(|| format!("writing {}", path.display()))?;
+        written.push(path);
+    }
+    Ok(written)
+}

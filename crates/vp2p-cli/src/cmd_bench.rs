@@ -1,0 +1,220 @@
+//! `vp2p bench`: the protocol's seeded pairs of a dataset through one or more models, on all
+//! cores, with the published table, `summary.json`, `summary.md`, plots and a per-pair CSV that
+//! grows as pairs finish (`--resume` goes on from it). The work is in
+//! `vp2p_core::benchmark`; this is the glue: arguments, threads, progress, files.
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity, Selection};
+
+use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
+use crate::bench_report::{self, RunInfo};
+use crate::{bench_models, output};
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Dataset layout of `--root` (synthetic: generated frames, no root).
+    #[arg(long, value_enum)]
+    pub dataset: BenchDataset,
+    /// Dataset folder: holding `sequences/` (kitti-odometry), a date folder (kitti-raw),
+    /// holding `training/` (kitti-object).
+    #[arg(long)]
+    pub root: Option<PathBuf>,
+    /// Sequences to keep, e.g. `09,10` (KITTI raw: a drive folder or its number, `0001`).
+    #[arg(long, value_delimiter = ',')]
+    pub sequences: Option<Vec<String>>,
+    /// Frame indices to keep within each sequence: `a..b` (half-open), `a..`, `..b` or `a`.
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Cameras of each frame [default: 2,3 for kitti-odometry (the protocol), 2 otherwise].
+    #[arg(long, value_delimiter = ',')]
+    pub cameras: Option<Vec<String>>,
+    /// Seed of the pair protocol (crop, points, mis-registration).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// At most this many pairs (the first ones, in sequence, frame, camera order).
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Output folder [default: vp2p-bench-<dataset>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Go on from the output folder's `pairs.csv`: pairs already recorded are not run again.
+    #[arg(long)]
+    pub resume: bool,
+    /// Models to evaluate on the very same pairs: ONNX files, `default` (the shipped model)
+    /// or `oracle` (ground-truth matches into PnP: a check of the harness).
+    #[arg(long, value_delimiter = ',', default_value = "default")]
+    pub models: Vec<String>,
+    /// Worker threads, pairs in parallel (default: all cores). Stage times are measured under
+    /// this concurrency; `--threads 1` gives single-pair latencies.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Synthetic: sequences `b00`, `b01`, ... (held out: the trainer uses `t..` and `v..`).
+    #[arg(long, default_value_t = 2)]
+    pub synthetic_sequences: usize,
+    /// Synthetic: frames per sequence.
+    #[arg(long, default_value_t = 10)]
+    pub synthetic_frames: usize,
+    /// Synthetic: the generator's seed (the trainer's synthetic data uses 1, other street names).
+    #[arg(long, default_value_t = 1)]
+    pub synthetic_seed: u64,
+    /// Do not write the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// The CSV of a run, opened for appending one whole line per record.
+struct CsvSink {
+    path: PathBuf,
+    file: File,
+}
+
+impl CsvSink {
+    fn append(&mut self, r: &PairRecord) -> Result<()> {
+        self.file.write_all(csv::to_line(r).as_bytes()).and_then(|_| self.file.flush()).with_context(|| format!("writing {}", self.path.display()))
+    }
+}
+
+/// Prepares the output folder: `run.json` checked (resume) and written, the CSV opened for
+/// appending, the records already there.
+fn open_run(out: &Path, identity: &RunIdentity, resume: bool) -> Result<(CsvSink, ResumeState)> {
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the output folder", out.display()))?;
+    let (csv_path, run_path) = (out.join("pairs.csv"), out.join("run.json"));
+    let mut identity = identity.clone();
+    let state = if resume {
+        if run_path.is_file() {
+            let text = std::fs::read_to_string(&run_path).with_context(|| format!("{}: cannot read", run_path.display()))?;
+            let recorded: RunIdentity = serde_json::from_str(&text).with_context(|| format!("{}: not a vp2p bench run file", run_path.display()))?;
+            identity.check_continues(&recorded, &run_path)?;
+            identity = identity.merged(&recorded);
+        }
+        let state = ResumeState::read(&csv_path)?;
+        state.cut_torn_tail(&csv_path)?;
+        state
+    } else {
+        ResumeState::default()
+    };
+    std::fs::write(&run_path, serde_json::to_string_pretty(&identity)? + "\n").with_context(|| format!("writing {}", run_path.display()))?;
+    let fresh = !resume || state.valid_len == 0;
+    let mut file = if fresh { File::create(&csv_path) } else { OpenOptions::new().append(true).open(&csv_path) }
+        .with_context(|| format!("{}: cannot open", csv_path.display()))?;
+    if fresh {
+        file.write_all(csv::header().as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
+    }
+    Ok((CsvSink { path: csv_path, file }, state))
+}
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let cameras = args.cameras.clone().unwrap_or_else(|| args.dataset.default_cameras());
+    let spec = SyntheticSpec { sequences: args.synthetic_sequences, frames: args.synthetic_frames, seed: args.synthetic_seed };
+    if args.dataset == BenchDataset::Synthetic && args.root.is_some() {
+        bail!("--dataset synthetic generates its frames: drop --root");
+    }
+    let source = FrameSource::open(args.dataset, args.root.as_deref(), &spec, &cameras)?;
+    let frames: Option<FrameRange> = args.frames.as_deref().map(str::parse).transpose().context("--frames")?;
+    let selection = Selection { sequences: args.sequences.clone(), frames, cameras: cameras.clone(), limit: args.limit };
+    let jobs = benchmark::select_pairs(&source.frame_ids(), &selection)?;
+    if jobs.is_empty() {
+        bail!("no pairs selected (check --sequences, --frames, --limit)");
+    }
+    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let models = bench_models::resolve(&args.models, args.threads)?;
+    let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
+    let identity = RunIdentity {
+        dataset: args.dataset.name().into(),
+        source: source.identity(),
+        seed: args.seed,
+        models: models.iter().map(|m| (m.label.clone(), bench_models::options_text(&m.pair_options))).collect::<BTreeMap<_, _>>(),
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", args.dataset.name())));
+    let (mut sink, state) = open_run(&out, &identity, args.resume)?;
+    let pending = state.pending(&jobs, &labels);
+    if args.resume {
+        output::print(&format!("resuming {}: {} records there, {} of {} pairs to run\n", sink.path.display(), state.records.len(), pending.len(), jobs.len()));
+    }
+
+    let start = Instant::now();
+    let new_records = run_pending(&pending, &source, &models, args.seed, threads, &mut sink)?;
+    let elapsed = start.elapsed().as_secs_f64();
+
+    let mut records = state.records;
+    records.extend(new_records);
+    let summaries = benchmark::summarise(&records, &jobs, &labels);
+    let info = RunInfo { dataset: args.dataset.name(), source: &identity.source, seed: args.seed, cameras: &cameras, selected: jobs.len(), threads };
+    let md = bench_report::markdown(&info, &summaries);
+    let summary_path = out.join("summary.json");
+    std::fs::write(&summary_path, serde_json::to_string_pretty(&bench_report::summary_json(&info, &summaries)?)? + "\n")
+        .with_context(|| format!("writing {}", summary_path.display()))?;
+    std::fs::write(out.join("summary.md"), &md).with_context(|| format!("writing {}", out.join("summary.md").display()))?;
+    let mut written = vec![sink.path.clone(), summary_path, out.join("summary.md")];
+    if !args.no_plots {
+        let by_key: std::collections::HashMap<_, &PairRecord> = records.iter().map(|r| (r.key(), r)).collect();
+        let selected: Vec<Vec<&PairRecord>> = labels
+            .iter()
+            .map(|l| jobs.iter().filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied()).collect())
+            .collect();
+        written.extend(bench_report::write_plots(&out, &labels, &selected)?);
+    }
+    let files: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    output::print(&format!("{md}\n{} pairs run in {elapsed:.1} s; wrote {}\n", pending.len(), files.join(", ")));
+    Ok(())
+}
+
+/// Runs the pending pairs on `threads` workers; each record is appended to the CSV (and
+/// flushed) as soon as its pair is done, on this thread.
+fn run_pending(
+    pending: &[(&benchmark::PairJob, Vec<usize>)],
+    source: &FrameSource,
+    models: &[BenchModel],
+    seed: u64,
+    threads: usize,
+    sink: &mut CsvSink,
+) -> Result<Vec<PairRecord>> {
+    let bar = ProgressBar::new(pending.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} bench {bar:30} {pos}/{len} pairs [{elapsed_precise} < {eta_precise}] {msg}").expect("a valid progress template"),
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("starting the worker threads")?;
+    let (tx, rx) = mpsc::channel::<Vec<PairRecord>>();
+    let mut out = Vec::new();
+    let mut write_error = None;
+    std::thread::scope(|s| {
+        s.spawn(move || {
+            pool.install(|| {
+                pending.par_iter().with_max_len(1).for_each_with(tx, |tx, (job, todo)| {
+                    let chosen: Vec<BenchModel> = todo.iter().map(|&m| models[m].clone()).collect();
+                    let t = Instant::now();
+                    let frame = source.load(&job.frame, &job.camera);
+                    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+                    let _ = tx.send(evaluate_frame(job, seed, frame, load_ms, &chosen));
+                })
+            })
+        });
+        let (mut done, mut good) = (0usize, 0usize);
+        for recs in rx {
+            for r in &recs {
+                done += 1;
+                good += r.success() as usize;
+                if write_error.is_none() {
+                    write_error = sink.append(r).err();
+                }
+            }
+            bar.set_message(format!("acc {:.1}%", 100.0 * good as f64 / done.max(1) as f64));
+            bar.inc(1);
+            out.extend(recs);
+        }
+    });
+    bar.finish_and_clear();
+    match write_error {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
+}
