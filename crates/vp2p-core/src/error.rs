@@ -41,6 +41,16 @@ pub enum Error {
     InvalidIntrinsics { what: String },
     #[error("invalid input: {what}")]
     InvalidInput { what: String },
+    /// A model that does not fit the export contract (inputs, outputs, metadata), or that ONNX
+    /// Runtime cannot load or run; `path` is the file (or `<embedded default model>`).
+    #[error("{}: {what}", path.display())]
+    Model { path: PathBuf, what: String },
+    /// ONNX Runtime itself: the shared library is missing or unusable.
+    #[error("ONNX Runtime: {what}")]
+    Runtime { what: String },
+    /// The pipeline ran but found no pose (too few matches or inliers).
+    #[error("no pose found: {what}")]
+    NoPose { what: String },
 }
 
 impl Error {

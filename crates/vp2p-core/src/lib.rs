@@ -80,12 +80,20 @@ pub mod geometry;
 pub mod io;
 pub mod matcher;
 pub mod metrics;
+pub mod network;
 pub mod options;
+pub mod overlay;
 pub mod pairs;
 pub mod plan;
 pub mod pose;
+#[cfg(feature = "onnx")]
+pub mod register;
 pub mod rng;
 
 pub use cloud::PointCloud;
 pub use error::{Error, Result};
 pub use geometry::{Intrinsics, Rigid3};
+#[cfg(feature = "onnx")]
+pub use network::{Model, ModelOptions};
+#[cfg(feature = "onnx")]
+pub use register::{register, Correspondence, LidarAxes, RegisterOptions, Registrar, Registration, StageTimes};

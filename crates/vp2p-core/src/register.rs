@@ -1,0 +1,427 @@
+//! The registration pipeline: one image and one LiDAR scan in, `cam_from_lidar` out.
+//!
+//! **Contract.** Given an image, its intrinsics, a cloud in the LiDAR frame and a [`Model`],
+//! [`register`] returns the estimated `cam_from_lidar` (`p_cam = cam_from_lidar * p_lidar`) with
+//! its correspondences, inliers, overlap scores, the covariance when refined, and the time of
+//! each stage, or [`Error::NoPose`] when too few matches or inliers remain. Stages, in order:
+//! 1. **preprocess**: the nominal axis change `nominal_from_lidar` ([`LidarAxes`]; default
+//!    KITTI's x forward / y left / z up to the camera's x right / y down / z forward), so that the
+//!    unknown `cam_from_nominal` is in the family the network was trained on (yaw about the
+//!    camera's y axis plus a translation); then the pair protocol's own steps
+//!    ([`pairs::prepare_cloud`], [`pairs::prepare_image`], centred crop) with the model's
+//!    [`crate::pairs::PairOptions`], the point draw seeded by [`RegisterOptions::seed`];
+//! 2. **plan**: [`plan::build_plan`] with the model's plan options;
+//! 3. **network**: [`Model::run`];
+//! 4. **match**: [`matcher::match_pixels_to_points`] with the model's threshold and caps;
+//! 5. **PnP**: [`pose::estimate_pose`] (P3P LO-RANSAC on the feature grid, the model's inlier
+//!    threshold, no final refinement);
+//! 6. **refine** (optional): robust Levenberg-Marquardt on the inliers ([`pose::refine`]), with
+//!    the 6x6 covariance; inliers re-selected at the refined pose.
+//!
+//! `cam_from_lidar = cam_from_nominal * nominal_from_lidar`. [`Registrar::register_prepared`]
+//! starts at stage 2 with an already prepared pair (the benchmark's seeded pairs, whose points
+//! are in the perturbed camera frame) and returns the pose of the points' own frame.
+//! Deterministic: the same inputs, model and options give the same pose.
+
+use std::path::Path;
+use std::time::Instant;
+
+use image::RgbImage;
+use nalgebra::{Matrix3, Matrix6, Point2, Point3, Vector3};
+
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::geometry::{rigid_from_parts, Intrinsics, Rigid3};
+use crate::io::Frame;
+use crate::matcher::{self, MatchOptions};
+use crate::network::Model;
+use crate::pairs::{self, CropPlacement, Pair};
+use crate::plan;
+use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, PnpData, PnpProblem, PnpRansacOptions};
+use crate::rng::Rng;
+
+/// The LiDAR's axes, which fix the nominal rotation into the camera frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LidarAxes {
+    /// x forward, y left, z up (KITTI's Velodyne; most driving datasets).
+    ForwardLeftUp,
+    /// x right, y forward, z up (nuScenes' LiDAR).
+    RightForwardUp,
+    /// Already camera-like: x right, y down, z forward (the identity).
+    Camera,
+    /// Any other convention: the nominal `camera_from_lidar` to apply first.
+    Custom(Rigid3),
+}
+
+impl Default for LidarAxes {
+    fn default() -> Self {
+        LidarAxes::ForwardLeftUp
+    }
+}
+
+impl LidarAxes {
+    /// The nominal transform into camera axes (`nominal_from_lidar`).
+    pub fn nominal_from_lidar(&self) -> Rigid3 {
+        // Rows: the camera's x (right), y (down), z (forward) in LiDAR coordinates.
+        let rot = |m: Matrix3<f64>| rigid_from_parts(&m, &Vector3::zeros());
+        match self {
+            LidarAxes::ForwardLeftUp => rot(Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0)),
+            LidarAxes::RightForwardUp => rot(Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0)),
+            LidarAxes::Camera => Rigid3::identity(),
+            LidarAxes::Custom(t) => *t,
+        }
+    }
+}
+
+/// Options of the pipeline; the matcher's and RANSAC's defaults come from the model.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RegisterOptions {
+    /// The LiDAR's axis convention (default x forward, y left, z up).
+    pub lidar_axes: LidarAxes,
+    /// Run stage 6, the robust refinement with covariance.
+    pub refine: bool,
+    /// Seed of the point draw (and of RANSAC).
+    pub seed: u64,
+    /// Replaces the model's matcher settings (threshold, caps).
+    pub matching: Option<MatchOptions>,
+    /// Replaces the PnP-RANSAC settings (default: P3P LO-RANSAC at the model's threshold).
+    pub pnp: Option<PnpRansacOptions>,
+}
+
+/// Milliseconds per stage (wall clock); `total_ms` covers the whole call.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    pub preprocess_ms: f64,
+    pub plan_ms: f64,
+    pub network_ms: f64,
+    pub match_ms: f64,
+    pub pnp_ms: f64,
+    pub refine_ms: f64,
+    pub total_ms: f64,
+}
+
+/// One 2D-3D correspondence.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Correspondence {
+    /// Centre of the matched cell on the feature grid (`col + 0.5`, `row + 0.5`), in the
+    /// grid's pixels ([`Registration::grid_intrinsics`]).
+    pub grid_pixel: [f32; 2],
+    /// The matched point, in the frame of the input cloud (LiDAR for [`register`]).
+    pub point: [f32; 3],
+    /// Its index among the network's points.
+    pub point_index: u32,
+    /// Cosine similarity of the descriptors.
+    pub similarity: f32,
+}
+
+/// What the pipeline found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Registration {
+    /// The estimate: `p_cam = cam_from_lidar * p_lidar` (for [`Registrar::register_prepared`],
+    /// "lidar" is the frame of the points it was given).
+    pub cam_from_lidar: Rigid3,
+    /// The part the network and PnP estimated, after the nominal axis change.
+    pub cam_from_nominal: Rigid3,
+    /// The nominal axis change that was applied first.
+    pub nominal_from_lidar: Rigid3,
+    pub correspondences: Vec<Correspondence>,
+    /// Per correspondence: reprojection error within the RANSAC threshold at the final pose.
+    pub inliers: Vec<bool>,
+    pub num_inliers: usize,
+    /// The network's overlap scores: one per feature-grid cell (row-major), one per point.
+    pub pixel_scores: Vec<f32>,
+    pub point_scores: Vec<f32>,
+    /// Pixels and points that passed the threshold and caps.
+    pub num_pixels_kept: usize,
+    pub num_points_kept: usize,
+    /// 6x6 covariance of the refined pose (order: rotation [rad], translation [m], left
+    /// tangent of `cam_from_nominal`), when refined and well conditioned.
+    pub covariance: Option<Matrix6<f64>>,
+    /// Intrinsics of the feature grid the correspondences live on.
+    pub grid_intrinsics: Intrinsics,
+    pub times: StageTimes,
+}
+
+/// A model and the options to register with it.
+#[derive(Debug)]
+pub struct Registrar {
+    model: Model,
+    opts: RegisterOptions,
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn to_f64(p: &[f32; 3]) -> Point3<f64> {
+    Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+fn to_f32(p: &Point3<f64>) -> [f32; 3] {
+    [p.x as f32, p.y as f32, p.z as f32]
+}
+
+impl Registrar {
+    pub fn new(model: Model, opts: RegisterOptions) -> Self {
+        Self { model, opts }
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    pub fn options(&self) -> &RegisterOptions {
+        &self.opts
+    }
+
+    /// Registers an image to a cloud in the LiDAR frame (module header).
+    pub fn register(&self, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud) -> Result<Registration> {
+        register_named(&self.model, &self.opts, image, intrinsics, cloud, Path::new("<image>"), Path::new("<cloud>"))
+    }
+
+    /// Registers a loaded frame (its ground truth, if any, is not used); errors name its files.
+    pub fn register_frame(&self, frame: &Frame) -> Result<Registration> {
+        register_named(&self.model, &self.opts, &frame.image, &frame.intrinsics, &frame.cloud, &frame.image_path, &frame.cloud_path)
+    }
+
+    /// Stages 2-6 on a prepared pair: the cropped image (the model's crop size), the feature
+    /// grid's intrinsics, and the points with their intensities and normals in any frame the
+    /// network was trained on (the perturbed camera frame of [`pairs::make_pair`]). The result's
+    /// `cam_from_lidar` is `cam_from_points`; no axis change is applied.
+    pub fn register_prepared(
+        &self,
+        image: &RgbImage,
+        grid_intrinsics: &Intrinsics,
+        points: &[[f32; 3]],
+        intensity: &[f32],
+        normals: &[[f32; 3]],
+    ) -> Result<Registration> {
+        register_prepared(&self.model, &self.opts, image, grid_intrinsics, points, intensity, normals)
+    }
+
+    /// [`Registrar::register_prepared`] on a [`Pair`]: estimates `pair.cam_from_perturbed`.
+    pub fn register_pair(&self, pair: &Pair) -> Result<Registration> {
+        self.register_prepared(&pair.image, &pair.grid_intrinsics, &pair.points, &pair.intensity, &pair.normals)
+    }
+}
+
+/// Registers `image` (with `intrinsics`) to `cloud` (LiDAR frame) with `model` (module header).
+pub fn register(model: &Model, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud, opts: &RegisterOptions) -> Result<Registration> {
+    register_named(model, opts, image, intrinsics, cloud, Path::new("<image>"), Path::new("<cloud>"))
+}
+
+fn register_named(
+    model: &Model,
+    opts: &RegisterOptions,
+    image: &RgbImage,
+    intrinsics: &Intrinsics,
+    cloud: &PointCloud,
+    image_path: &Path,
+    cloud_path: &Path,
+) -> Result<Registration> {
+    let start = Instant::now();
+    let (cloud, prepared, nominal_from_lidar) = preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
+    let preprocess_ms = ms_since(start);
+    let mut reg = register_prepared(model, opts, &prepared.image, &prepared.grid_intrinsics, &cloud.points, &cloud.intensity, &cloud.normals)?;
+    // From the nominal frame back to the LiDAR's.
+    let lidar_from_nominal = nominal_from_lidar.inverse();
+    reg.cam_from_nominal = reg.cam_from_lidar;
+    reg.cam_from_lidar = reg.cam_from_nominal * nominal_from_lidar;
+    reg.nominal_from_lidar = nominal_from_lidar;
+    for c in &mut reg.correspondences {
+        c.point = to_f32(&(lidar_from_nominal * to_f64(&c.point)));
+    }
+    reg.times.preprocess_ms = preprocess_ms;
+    reg.times.total_ms = ms_since(start);
+    Ok(reg)
+}
+
+/// Stage 1: the nominal axis change, then the pair protocol's cloud and image steps.
+fn preprocess(
+    model: &Model,
+    opts: &RegisterOptions,
+    image: &RgbImage,
+    intrinsics: &Intrinsics,
+    cloud: &PointCloud,
+    image_path: &Path,
+    cloud_path: &Path,
+) -> Result<(pairs::PreparedCloud, pairs::PreparedImage, Rigid3)> {
+    let pair_opts = &model.contract().pair;
+    let nominal_from_lidar = opts.lidar_axes.nominal_from_lidar();
+    if let Some(i) = cloud.xyz.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(Error::NonFinite { path: cloud_path.to_path_buf(), index: i, offset: 0, value: f32::NAN });
+    }
+    if cloud.intensity.len() != cloud.xyz.len() {
+        return Err(Error::InvalidInput {
+            what: format!("{}: {} points but {} intensities", cloud_path.display(), cloud.xyz.len(), cloud.intensity.len()),
+        });
+    }
+    let nominal = PointCloud {
+        xyz: cloud.xyz.iter().map(|p| to_f32(&(nominal_from_lidar * to_f64(p)))).collect(),
+        intensity: cloud.intensity.clone(),
+    };
+    let sensor = to_f32(&Point3::from(nominal_from_lidar.translation.vector));
+    let mut rng = Rng::from_parts(&[&opts.seed.to_le_bytes(), b"register", b"points"]);
+    let prepared_cloud = pairs::prepare_cloud(&nominal, sensor, pair_opts, &mut rng, cloud_path)?;
+    let prepared_image = pairs::prepare_image(image, intrinsics, pair_opts, CropPlacement::Centred, image_path)?;
+    Ok((prepared_cloud, prepared_image, nominal_from_lidar))
+}
+
+/// The PnP options: the given ones, or P3P LO-RANSAC at the model's threshold without the
+/// final refinement (stage 6 does that, when asked).
+fn pnp_options(model: &Model, opts: &RegisterOptions) -> PnpRansacOptions {
+    opts.pnp.clone().unwrap_or_else(|| {
+        let mut o = PnpRansacOptions::default().with_threshold_px(model.contract().ransac_threshold_px);
+        o.final_refinement = None;
+        o.ransac.seed = opts.seed;
+        o
+    })
+}
+
+/// Stages 2-6 (module header).
+fn register_prepared(
+    model: &Model,
+    opts: &RegisterOptions,
+    image: &RgbImage,
+    grid_intrinsics: &Intrinsics,
+    points: &[[f32; 3]],
+    intensity: &[f32],
+    normals: &[[f32; 3]],
+) -> Result<Registration> {
+    let start = Instant::now();
+    let c = model.contract();
+    let (gw, gh) = c.grid_size();
+    if (grid_intrinsics.width(), grid_intrinsics.height()) != (gw, gh) {
+        return Err(Error::InvalidInput {
+            what: format!("the model's feature grid is {gw}x{gh} cells, the grid intrinsics are for {}x{}", grid_intrinsics.width(), grid_intrinsics.height()),
+        });
+    }
+    if points.is_empty() || intensity.len() != points.len() || normals.len() != points.len() {
+        return Err(Error::InvalidInput {
+            what: format!("{} points, {} intensities and {} normals: expected as many of each, at least one", points.len(), intensity.len(), normals.len()),
+        });
+    }
+    let mut times = StageTimes::default();
+
+    // 2. Plan.
+    let t = Instant::now();
+    let plan = plan::build_plan(points, &c.plan)?;
+    times.plan_ms = ms_since(t);
+
+    // 3. Network.
+    let t = Instant::now();
+    let out = model.run(image, &pairs::point_features(points, intensity, normals), &plan)?;
+    drop(plan);
+    times.network_ms = ms_since(t);
+
+    // 4. Select and match.
+    let t = Instant::now();
+    let m_opts = opts.matching.clone().unwrap_or_else(|| c.matching.clone());
+    let num_pixels_kept = matcher::select(&out.pixel_scores, m_opts.score_threshold, m_opts.max_pixels, m_opts.selection).len();
+    let num_points_kept = matcher::select(&out.point_scores, m_opts.score_threshold, m_opts.max_points, m_opts.selection).len();
+    let matches = matcher::match_pixels_to_points(
+        &out.pixel_descriptors,
+        &out.pixel_scores,
+        gw as usize,
+        &out.point_descriptors,
+        &out.point_scores,
+        points,
+        out.descriptor_dim,
+        &m_opts,
+    )?;
+    times.match_ms = ms_since(t);
+    let pnp_opts = pnp_options(model, opts);
+    let needed = pnp_opts.min_num_inliers.max(4);
+    if matches.len() < needed {
+        return Err(Error::NoPose {
+            what: format!(
+                "{} matches, at least {needed} needed ({num_pixels_kept} of {} cells and {num_points_kept} of {} points scored above {})",
+                matches.len(),
+                out.pixel_scores.len(),
+                out.point_scores.len(),
+                m_opts.score_threshold
+            ),
+        });
+    }
+
+    // 5. PnP-RANSAC on the feature grid.
+    let t = Instant::now();
+    let pixels: Vec<Point2<f64>> = matches.pixel_xy.iter().map(|p| Point2::new(p[0] as f64, p[1] as f64)).collect();
+    let world: Vec<Point3<f64>> = matches.points.iter().map(to_f64).collect();
+    let problem = PnpProblem::new(*grid_intrinsics, pixels, world)?;
+    let outcome = pose::estimate_pose(&problem, &pnp_opts)?;
+    times.pnp_ms = ms_since(t);
+    let Some(found) = outcome.pose else {
+        return Err(Error::NoPose {
+            what: format!("RANSAC found no pose with {} inliers among {} matches ({} iterations)", needed, matches.len(), outcome.ransac.iterations),
+        });
+    };
+    let (mut cam_from_points, mut inliers, mut covariance) = (found.cam_from_world, found.inliers, found.covariance);
+
+    // 6. Optional refinement, with the covariance.
+    if opts.refine {
+        let t = Instant::now();
+        let data = PnpData::new(&problem);
+        let idx: Vec<usize> = inliers.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| i).collect();
+        let thr = pnp_opts.max_reproj_error_px;
+        let r_opts = RefineOptions { loss: RobustLoss::Cauchy { scale_px: thr }, ..Default::default() };
+        let (refined, _, cov) = pose::refine::refine_pose(&data, Some(&idx), &cam_from_points, &r_opts);
+        cam_from_points = refined;
+        covariance = cov;
+        inliers = reprojection_inliers(&problem, &cam_from_points, thr);
+        times.refine_ms = ms_since(t);
+    }
+    let num_inliers = inliers.iter().filter(|&&b| b).count();
+    let correspondences = (0..matches.len())
+        .map(|i| Correspondence {
+            grid_pixel: matches.pixel_xy[i],
+            point: matches.points[i],
+            point_index: matches.point_index[i],
+            similarity: matches.similarity[i],
+        })
+        .collect();
+    times.total_ms = ms_since(start);
+    Ok(Registration {
+        cam_from_lidar: cam_from_points,
+        cam_from_nominal: cam_from_points,
+        nominal_from_lidar: Rigid3::identity(),
+        correspondences,
+        inliers,
+        num_inliers,
+        pixel_scores: out.pixel_scores,
+        point_scores: out.point_scores,
+        num_pixels_kept,
+        num_points_kept,
+        covariance,
+        grid_intrinsics: *grid_intrinsics,
+        times,
+    })
+}
+
+/// Per correspondence: in front of the camera and reprojected within `threshold_px`.
+fn reprojection_inliers(problem: &PnpProblem, cam_from_world: &Rigid3, threshold_px: f64) -> Vec<bool> {
+    let k = problem.intrinsics();
+    problem
+        .pixels()
+        .iter()
+        .zip(problem.points_world())
+        .map(|(uv, p)| k.project(&(cam_from_world * p)).is_some_and(|q| (q - uv).norm() <= threshold_px))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nominal_axes_map_forward_to_the_optical_axis() {
+        let fwd = LidarAxes::ForwardLeftUp.nominal_from_lidar();
+        assert!((fwd * Point3::new(1.0, 0.0, 0.0) - Point3::new(0.0, 0.0, 1.0)).norm() < 1e-12);
+        assert!((fwd * Point3::new(0.0, 1.0, 0.0) - Point3::new(-1.0, 0.0, 0.0)).norm() < 1e-12); // left -> -x
+        assert!((fwd * Point3::new(0.0, 0.0, 1.0) - Point3::new(0.0, -1.0, 0.0)).norm() < 1e-12); // up -> -y
+        let nus = LidarAxes::RightForwardUp.nominal_from_lidar();
+        assert!((nus * Point3::new(0.0, 1.0, 0.0) - Point3::new(0.0, 0.0, 1.0)).norm() < 1e-12);
+        assert!((nus * Point3::new(1.0, 0.0, 0.0) - Point3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+        assert_eq!(LidarAxes::Camera.nominal_from_lidar(), Rigid3::identity());
+    }
+}
