@@ -133,7 +133,7 @@ fn threshold_line(img: &mut RgbImage, ax: &Axes, threshold: f64) {
         line(img, (x, y), (x, (y + 4).min(ax.y0 + ax.h)), RED, 1);
         y += 8;
     }
-    draw_text(img, x + 4, ax.y0 + 4, &format!("ACC < {}", tick_text(threshold)), 1, RED);
+    draw_text(img, x + 4, ax.y0 + ax.h - 12, &format!("ACC < {}", tick_text(threshold)), 1, RED);
 }
 
 /// A cumulative-distribution panel: the share of all pairs (failed ones included, as infinite

@@ -1,0 +1,203 @@
+//! `vp2p bench` end to end: synthetic frames, a generated KITTI odometry folder, resume,
+//! failing pairs, bad roots; the shipped model and the shared KITTI raw frames when present.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+fn vp2p(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).output().expect("run vp2p");
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vp2p-bench-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn summary(out: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The summary without what depends on the machine (times, threads).
+fn without_timings(mut v: Value) -> Value {
+    fn strip(v: &mut Value) {
+        if let Value::Object(m) = v {
+            m.remove("time_ms");
+            m.remove("threads");
+            m.values_mut().for_each(strip);
+        } else if let Value::Array(a) = v {
+            a.iter_mut().for_each(strip);
+        }
+    }
+    strip(&mut v);
+    v
+}
+
+/// A KITTI odometry folder: sequence `00` with `frames` frames of a street (ground plane and two
+/// walls, moved a little per frame) seen by a KITTI-like camera 2 (black images).
+fn write_odometry(root: &Path, frames: usize) {
+    let seq = root.join("sequences/00");
+    std::fs::create_dir_all(seq.join("velodyne")).unwrap();
+    std::fs::create_dir_all(seq.join("image_2")).unwrap();
+    let fx = 721.5377;
+    let p = |tx: f64| format!("{fx} 0 609.5593 {} 0 {fx} 172.854 0 0 0 1 0", fx * tx);
+    let tr = "0 -1 0 0 0 0 -1 -0.08 1 0 0 -0.27";
+    std::fs::write(seq.join("calib.txt"), format!("P0: {}\nP1: {}\nP2: {}\nP3: {}\nTr: {tr}\n", p(0.0), p(-0.54), p(0.06), p(-0.48))).unwrap();
+    for f in 0..frames {
+        let mut bytes = Vec::new();
+        for i in 0..100 {
+            for j in 0..50 {
+                let (x, y) = (i as f32 * 0.4 - 4.0 + f as f32 * 0.3, j as f32 * 0.4 - 10.0);
+                for p in [[x, y, -1.7], [x, 6.0, j as f32 * 0.1 - 1.7], [x, -6.0, j as f32 * 0.1 - 1.7]] {
+                    bytes.extend(p.iter().chain(&[0.5f32]).flat_map(|v| v.to_le_bytes()));
+                }
+            }
+        }
+        std::fs::write(seq.join(format!("velodyne/{f:06}.bin")), bytes).unwrap();
+        image::RgbImage::new(1242, 375).save(seq.join(format!("image_2/{f:06}.png"))).unwrap();
+    }
+}
+
+#[test]
+fn synthetic_bench_writes_the_table_summary_csv_and_plots() {
+    let out = tmp_dir("synthetic");
+    let (code, stdout, err) = vp2p(&["bench", "--dataset", "synthetic", "--synthetic-sequences", "1", "--synthetic-frames", "1", "--models", "oracle", "--out", s(&out)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("| oracle | 1 | 0 |"), "{stdout}");
+    let v = summary(&out);
+    assert_eq!((v["dataset"].as_str(), v["pairs"].as_u64(), v["failed"].as_u64()), (Some("synthetic"), Some(1), Some(0)));
+    for m in ["rte_m", "rre_deg", "rre_geodesic_deg"] {
+        for k in ["mean", "std", "median", "acc"] {
+            assert!(v[m][k].is_number(), "{m}.{k} in {v}");
+        }
+    }
+    assert_eq!(v["acc"].as_f64(), Some(1.0), "ground-truth matches register: {v}");
+    for k in ["preprocess", "plan", "network", "match", "pnp", "refine", "total"] {
+        assert!(v["time_ms"][k].is_number(), "time_ms.{k}");
+    }
+    assert!(v["time_ms"]["total"].as_f64().unwrap() >= v["time_ms"]["preprocess"].as_f64().unwrap());
+    assert_eq!(v["models"][0]["model"], "oracle");
+    assert!(v["source"].as_str().unwrap().contains("b00"), "held-out synthetic streets: {v}");
+    let csv = std::fs::read_to_string(out.join("pairs.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 2, "{csv}");
+    assert!(csv.lines().nth(1).unwrap().starts_with("oracle,b00,000000,2,posed,"));
+    assert!(std::fs::read_to_string(out.join("summary.md")).unwrap().contains("| model | pairs | failed | RTE (m)"));
+    for png in ["errors_cdf.png", "errors_hist_oracle.png"] {
+        let img = image::open(out.join(png)).unwrap();
+        assert!(img.width() > 500 && img.height() > 300, "{png}");
+    }
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn resume_gives_the_same_summary_as_an_uninterrupted_run() {
+    let root = tmp_dir("resume-data");
+    write_odometry(&root, 4);
+    // One frame's image is missing: its pair is recorded with the error and the run goes on.
+    std::fs::remove_file(root.join("sequences/00/image_2/000002.png")).unwrap();
+    let common = ["bench", "--dataset", "kitti-odometry", "--root", s(&root), "--cameras", "2", "--models", "oracle,oracle", "--seed", "5", "--no-plots"];
+    let full = tmp_dir("resume-full");
+    let (code, _, err) = vp2p(&[&common[..], &["--out", s(&full)]].concat());
+    assert_eq!(code, 0, "{err}");
+    let want = summary(&full);
+    assert_eq!((want["pairs"].as_u64(), want["failed"].as_u64(), want["errors"].as_u64()), (Some(4), Some(1), Some(1)), "{want}");
+    assert_eq!(want["models"][1]["model"], "oracle#2");
+    let csv = std::fs::read_to_string(full.join("pairs.csv")).unwrap();
+    assert!(csv.lines().any(|l| l.contains(",000002,2,error,") && l.contains("000002.png")), "{csv}");
+
+    // Interrupted after two pairs (a limit), with a torn last line as a kill would leave.
+    let part = tmp_dir("resume-part");
+    let (code, _, err) = vp2p(&[&common[..], &["--out", s(&part), "--limit", "2"]].concat());
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(summary(&part)["pairs"].as_u64(), Some(2));
+    let mut f = std::fs::OpenOptions::new().append(true).open(part.join("pairs.csv")).unwrap();
+    std::io::Write::write_all(&mut f, b"oracle,00,000003,2,pos").unwrap();
+    drop(f);
+    let (code, stdout, err) = vp2p(&[&common[..], &["--out", s(&part), "--resume"]].concat());
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("4 records there, 2 of 4 pairs to run"), "{stdout}");
+    assert_eq!(without_timings(summary(&part)), without_timings(want));
+    let lines = std::fs::read_to_string(part.join("pairs.csv")).unwrap().lines().count();
+    assert_eq!(lines, 1 + 8, "a header and 4 pairs x 2 models");
+
+    // Resuming once more runs nothing; resuming with another seed is refused.
+    let (code, stdout, _) = vp2p(&[&common[..], &["--out", s(&part), "--resume"]].concat());
+    assert_eq!(code, 0);
+    assert!(stdout.contains("0 of 4 pairs to run"), "{stdout}");
+    let mut other = common.to_vec();
+    other[10] = "6";
+    let (code, _, err) = vp2p(&[&other[..], &["--out", s(&part), "--resume"]].concat());
+    assert_eq!(code, 2);
+    assert!(err.contains("run.json") && err.contains("seed 5, not 6"), "{err}");
+    for d in [root, full, part] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+#[test]
+fn bad_roots_and_arguments_exit_2_with_one_line() {
+    let d = tmp_dir("bad");
+    let missing = d.join("no-such-folder");
+    let empty = d.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let odometry = d.join("odo");
+    write_odometry(&odometry, 1);
+    let cases: Vec<(Vec<&str>, String)> = vec![
+        (vec!["--dataset", "kitti-raw", "--root", s(&missing)], missing.display().to_string()),
+        (vec!["--dataset", "kitti-object", "--root", s(&empty)], empty.display().to_string()),
+        (vec!["--dataset", "kitti-raw", "--root", s(&odometry)], format!("{}: a KITTI odometry folder, not KITTI raw", odometry.display())),
+        (vec!["--dataset", "kitti-odometry"], "needs --root".into()),
+        (vec!["--dataset", "kitti-odometry", "--root", s(&odometry), "--sequences", "09"], "no sequence '09' (there are: 00)".into()),
+        (vec!["--dataset", "kitti-odometry", "--root", s(&odometry), "--frames", "5..2"], "frame range '5..2'".into()),
+        (vec!["--dataset", "kitti-odometry", "--root", s(&odometry), "--models", "nope.onnx"], "nope.onnx: no such model file".into()),
+    ];
+    for (args, what) in cases {
+        let out = d.join("out");
+        let (code, _, err) = vp2p(&[&["bench"][..], &args[..], &["--out", s(&out), "--models", "oracle"][..]].concat());
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "one line expected, got: {err}");
+        assert!(err.contains(&what), "expected '{what}' in: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn kitti_raw_shared_frames_bench() {
+    let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
+    if !data.is_dir() {
+        eprintln!("skipping kitti_raw_shared_frames_bench: {} is absent", data.display());
+        return;
+    }
+    let out = tmp_dir("kitti-raw");
+    let (code, _, err) = vp2p(&["bench", "--dataset", "kitti-raw", "--root", s(&data), "--limit", "2", "--models", "oracle", "--out", s(&out), "--no-plots"]);
+    assert_eq!(code, 0, "{err}");
+    let v = summary(&out);
+    assert_eq!((v["pairs"].as_u64(), v["failed"].as_u64()), (Some(2), Some(0)), "{v}");
+    assert!(v["acc"].as_f64().unwrap() >= 0.5, "ground-truth matches register real frames: {v}");
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn shipped_model_bench() {
+    let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/vp2p-small.onnx");
+    if !model.is_file() {
+        eprintln!("skipping shipped_model_bench: {} is absent", model.display());
+        return;
+    }
+    let out = tmp_dir("model");
+    let (code, _, err) = vp2p(&["bench", "--dataset", "synthetic", "--synthetic-sequences", "1", "--synthetic-frames", "1", "--models", s(&model), "--out", s(&out), "--no-plots"]);
+    assert_eq!(code, 0, "{err}");
+    let v = summary(&out);
+    assert_eq!((v["pairs"].as_u64(), v["errors"].as_u64()), (Some(1), Some(0)), "{v}");
+    assert!(v["time_ms"]["network"].as_f64().unwrap() > 0.0, "{v}");
+    std::fs::remove_dir_all(&out).ok();
+}
