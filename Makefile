@@ -8,28 +8,45 @@ VP2P := target/release/vp2p
 SHARED ?= ../shared/data
 DEMO_DIR := target/demo
 
-.PHONY: all build test demo clean
+.PHONY: all build test demo clean ort
 
 all: build
 
 build:
 	$(CARGO) build --release -p vp2p-cli
 
-test:
+test: ort
 	$(CARGO) build --workspace --all-targets
-	$(CARGO) test --workspace
+	VP2P_REQUIRE_ORT=1 $(CARGO) test --workspace
 	$(MAKE) test-python
 
-demo: build
-	@echo "== a synthetic KITTI-like sequence, written in the KITTI odometry layout =="
-	$(VP2P) synth --out $(DEMO_DIR) --frames 2 --seed 1
-	$(VP2P) inspect $(DEMO_DIR)
-	@echo "== the shared KITTI raw drive, if present =="
-	@if [ -d $(SHARED)/kitti-raw/2011_09_26 ]; then $(VP2P) inspect $(SHARED)/kitti-raw/2011_09_26; \
+demo: ort build
+	@echo "== a synthetic KITTI-like frame, registered with the default model =="
+	$(VP2P) demo --out $(DEMO_DIR)
+	@echo "== frame 0 of the shared KITTI raw drive, if present =="
+	@if [ -d $(SHARED)/kitti-raw/2011_09_26 ]; then d=$(SHARED)/kitti-raw/2011_09_26/2011_09_26_drive_unknown_sync; \
+	  $(VP2P) register --image $$d/image_02/data/0000000000.png --cloud $$d/velodyne_points/data/0000000000.bin \
+	    --calib $(SHARED)/kitti-raw/2011_09_26 --json $(DEMO_DIR)/kitti-raw.json --overlay $(DEMO_DIR)/kitti-raw.png; \
 	  else echo "($(SHARED) is absent: skipped)"; fi
 
 clean:
 	$(CARGO) clean
+
+# ONNX Runtime's shared library for `vp2p` (ort loads it at run time): the onnxruntime wheel's
+# library only (--no-deps; no torch), unpacked under target/ort by a small venv's pip, and
+# copied beside target/release/vp2p and target/debug (test binaries look there too).
+ORT_VERSION := 1.31.1
+ORT_DIR := target/ort
+ORT_LIB := $(ORT_DIR)/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION)
+
+ort: $(ORT_LIB)
+	@mkdir -p target/release target/debug
+	@cp -f $(ORT_LIB) target/release/ && cp -f $(ORT_LIB) target/debug/
+
+$(ORT_LIB):
+	@test -x $(ORT_DIR)/venv/bin/pip || python3 -m venv $(ORT_DIR)/venv
+	$(ORT_DIR)/venv/bin/pip install -q --no-deps --target $(ORT_DIR) onnxruntime==$(ORT_VERSION)
+	@test -f $@
 
 # PnP side by side: vp2p (release build) against OpenCV solvePnPRansac and PoseLib on the very
 # same correspondence sets, one thread each; writes target/bench/pnp.json and pnp.md.

@@ -8,11 +8,16 @@ mod bench_frames;
 mod bench_models;
 mod bench_report;
 mod cmd_bench;
+mod cmd_demo;
 mod cmd_inspect;
+mod cmd_model;
+mod cmd_register;
 mod cmd_synth;
 mod font;
+mod model_source;
 mod output;
 mod plot;
+mod registration_report;
 
 /// Register camera images to LiDAR point clouds (VP2P-Match).
 #[derive(Parser)]
@@ -24,6 +29,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Register a camera image to a LiDAR scan: prints cam_from_lidar (and RTE/RRE when the
+    /// calibration holds the ground truth); JSON and overlay on request.
+    Register(cmd_register::RegisterArgs),
+    /// Inspect the ONNX model (inputs, outputs, metadata).
+    #[command(subcommand)]
+    Model(cmd_model::ModelCommand),
+    /// Register a synthetic frame with the default model; prints the errors, writes the overlay.
+    Demo(cmd_demo::DemoArgs),
     /// Show what a cloud, image, calibration or dataset folder holds.
     Inspect(cmd_inspect::InspectArgs),
     /// Benchmark models on a dataset's seeded pairs: the published table, summary.json, plots.
@@ -35,6 +48,9 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Register(args) => cmd_register::run(args),
+        Command::Model(cmd) => cmd_model::run(cmd),
+        Command::Demo(args) => cmd_demo::run(args),
         Command::Inspect(args) => cmd_inspect::run(args),
         Command::Synth(args) => cmd_synth::run(args),
         Command::Bench(args) => cmd_bench::run(args),

@@ -1,0 +1,62 @@
+//! `vp2p demo [--out DIR]`: one synthetic KITTI-like frame (vp2p-synth), registered with the
+//! default model; prints the errors against the simulator's ground truth and writes the
+//! overlay (estimate above ground truth) and the JSON into DIR.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use vp2p_core::io::Frame;
+
+use crate::cmd_register::PipelineArgs;
+use crate::registration_report as report;
+
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    /// Folder for overlay.png and registration.json.
+    #[arg(long, default_value = "target/demo")]
+    pub out: PathBuf,
+    /// Seed of the synthetic street.
+    #[arg(long, default_value_t = 1)]
+    pub scene_seed: u64,
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
+
+/// Frame 0 of a synthetic street (camera 2), as the KITTI odometry reader would load it.
+fn synthetic_frame(seed: u64) -> Frame {
+    let params = vp2p_synth::SynthParams::default();
+    let street = vp2p_synth::Street::new(&params.scene, seed, "demo", 1);
+    let mut data = vp2p_synth::generate_frame(&street, &params, 0);
+    let (cam, rendered) = data.images.swap_remove(0);
+    Frame {
+        sequence: "demo".into(),
+        name: "000000".into(),
+        camera: cam.to_string(),
+        image: rendered.image,
+        cloud: std::mem::take(&mut data.cloud),
+        intrinsics: params.rig.intrinsics(cam),
+        cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
+        image_path: PathBuf::from(format!("synthetic street {seed}, image_{cam}/000000")),
+        cloud_path: PathBuf::from(format!("synthetic street {seed}, velodyne/000000")),
+    }
+}
+
+pub fn run(args: &DemoArgs) -> Result<()> {
+    let registrar = args.pipeline.registrar()?;
+    let frame = synthetic_frame(args.scene_seed);
+    crate::output::print(&format!(
+        "synthetic frame: {}x{} image, {} LiDAR points (street seed {})\n",
+        frame.image.width(),
+        frame.image.height(),
+        frame.cloud.len(),
+        args.scene_seed
+    ));
+    let reg = registrar.register_frame(&frame)?;
+    crate::output::print(&report::to_text(&reg, &frame));
+    let overlay = args.out.join("overlay.png");
+    let json = args.out.join("registration.json");
+    report::write_overlay(&overlay, &reg, &frame)?;
+    report::write_json(&json, &report::to_json(&reg, &frame, &args.pipeline.model_name()))?;
+    crate::output::print(&format!("wrote {} (estimate above, ground truth below) and {}\n", overlay.display(), json.display()));
+    Ok(())
+}

@@ -1,0 +1,63 @@
+//! `vp2p model info [--model M] [--json]`: a model's inputs, outputs and metadata.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Result;
+use serde_json::json;
+
+use crate::model_source::load_model;
+
+#[derive(clap::Subcommand)]
+pub enum ModelCommand {
+    /// Print a model's inputs (name, shape, type), outputs and metadata.
+    Info(InfoArgs),
+}
+
+#[derive(clap::Args)]
+pub struct InfoArgs {
+    /// ONNX model (default: the model built into the binary).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cmd: &ModelCommand) -> Result<()> {
+    match cmd {
+        ModelCommand::Info(args) => info(args),
+    }
+}
+
+fn info(args: &InfoArgs) -> Result<()> {
+    let model = load_model(args.model.as_deref(), Some(1))?;
+    let i = model.info();
+    let tensors = |ts: &[vp2p_core::network::TensorInfo]| -> Vec<serde_json::Value> {
+        ts.iter().map(|t| json!({ "name": t.name, "dtype": t.dtype.to_string(), "shape": t.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>() })).collect()
+    };
+    let text = if args.json {
+        let v = json!({
+            "source": i.source, "runtime_library": i.runtime_library,
+            "inputs": tensors(&i.inputs), "outputs": tensors(&i.outputs), "metadata": i.metadata,
+        });
+        serde_json::to_string_pretty(&v)? + "\n"
+    } else {
+        let mut out = String::new();
+        let _ = writeln!(out, "{}: vp2p model (plan version {}), run by {}", i.source.display(), model.contract().plan_version, i.runtime_library.display());
+        for (title, ts) in [("inputs", &i.inputs), ("outputs", &i.outputs)] {
+            let _ = writeln!(out, "{title} ({}):", ts.len());
+            for t in ts {
+                let _ = writeln!(out, "  {:<22} {:<8} {}", t.name, t.dtype.to_string(), t.shape_text());
+            }
+        }
+        let _ = writeln!(out, "metadata:");
+        for (k, v) in &i.metadata {
+            let v = if v.chars().count() > 160 { format!("{}... ({} characters; --json prints all)", v.chars().take(160).collect::<String>(), v.len()) } else { v.clone() };
+            let _ = writeln!(out, "  {k}: {v}");
+        }
+        out
+    };
+    crate::output::print(&text);
+    Ok(())
+}

@@ -1,0 +1,117 @@
+//! `vp2p register --image I --cloud C --calib K [--camera 2|3] [--model M] [--json OUT]
+//! [--overlay OUT.png] [--refine] [--threads T]`: registers one image to one scan and prints
+//! the pose (and RTE/RRE when the calibration holds the ground truth).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use vp2p_core::io::dataset::load_frame_files;
+use vp2p_core::{LidarAxes, RegisterOptions, Registrar};
+
+use crate::model_source::{init_threads, load_model};
+use crate::registration_report as report;
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Axes {
+    /// x forward, y left, z up (KITTI, most driving datasets).
+    ForwardLeftUp,
+    /// x right, y forward, z up (nuScenes).
+    RightForwardUp,
+    /// x right, y down, z forward (already camera axes).
+    Camera,
+}
+
+impl From<Axes> for LidarAxes {
+    fn from(a: Axes) -> Self {
+        match a {
+            Axes::ForwardLeftUp => LidarAxes::ForwardLeftUp,
+            Axes::RightForwardUp => LidarAxes::RightForwardUp,
+            Axes::Camera => LidarAxes::Camera,
+        }
+    }
+}
+
+/// Options shared by the commands that register.
+#[derive(clap::Args, Clone, Debug)]
+pub struct PipelineArgs {
+    /// ONNX model (default: the model built into the binary).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Refine the pose on the inliers (robust Levenberg-Marquardt) and report its covariance.
+    #[arg(long)]
+    pub refine: bool,
+    /// Threads for ONNX Runtime and the geometry (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Seed of the point draw and of RANSAC.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Axes of the LiDAR frame.
+    #[arg(long, value_enum, default_value = "forward-left-up")]
+    pub lidar_axes: Axes,
+    /// Overlap score threshold (default: the model's).
+    #[arg(long)]
+    pub score_threshold: Option<f32>,
+}
+
+impl PipelineArgs {
+    /// The registrar these options describe.
+    pub fn registrar(&self) -> Result<Registrar> {
+        init_threads(self.threads)?;
+        let model = load_model(self.model.as_deref(), self.threads)?;
+        let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
+        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, pnp: None };
+        Ok(Registrar::new(model, opts))
+    }
+
+    /// The model's name for reports.
+    pub fn model_name(&self) -> String {
+        self.model.as_ref().map_or_else(|| vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(), |p| p.display().to_string())
+    }
+}
+
+#[derive(clap::Args)]
+pub struct RegisterArgs {
+    /// The camera image (PNG or JPEG).
+    #[arg(long)]
+    pub image: PathBuf,
+    /// The LiDAR scan (.bin, .pcd.bin, .pcd, .ply), in the LiDAR frame.
+    #[arg(long)]
+    pub cloud: PathBuf,
+    /// A calibration: KITTI odometry calib.txt, KITTI object calib, a KITTI raw date folder,
+    /// nuScenes calib.json or a plain intrinsics file.
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// Camera of the calibration (KITTI: 2 or 3; default: the calibration's colour camera).
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// Write the result as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the overlay picture (PNG) here.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
+
+pub fn run(args: &RegisterArgs) -> Result<()> {
+    for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)] {
+        if !p.exists() {
+            anyhow::bail!("{}: no such {what} file", p.display());
+        }
+    }
+    let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
+    let registrar = args.pipeline.registrar()?;
+    let reg = registrar
+        .register_frame(&frame)
+        .with_context(|| format!("registering {} to {}", args.image.display(), args.cloud.display()))?;
+    crate::output::print(&report::to_text(&reg, &frame));
+    if let Some(p) = &args.json {
+        report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name()))?;
+    }
+    if let Some(p) = &args.overlay {
+        report::write_overlay(p, &reg, &frame)?;
+    }
+    Ok(())
+}

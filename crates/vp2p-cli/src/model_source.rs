@@ -1,0 +1,40 @@
+//! Which model a command uses: `--model FILE`, or the default model built into the binary
+//! (`models/vp2p-small.onnx` at build time, see build.rs).
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use vp2p_core::network::{Model, ModelOptions, EMBEDDED_MODEL_NAME};
+
+#[cfg(vp2p_default_model)]
+static DEFAULT_MODEL: Option<&[u8]> = Some(include_bytes!(env!("VP2P_DEFAULT_MODEL")));
+#[cfg(not(vp2p_default_model))]
+static DEFAULT_MODEL: Option<&[u8]> = None;
+
+/// Loads `path`, or the built-in default model when `path` is `None`; `threads` sets ONNX
+/// Runtime's intra-op threads.
+pub fn load_model(path: Option<&Path>, threads: Option<usize>) -> Result<Model> {
+    let opts = ModelOptions { threads };
+    match (path, DEFAULT_MODEL) {
+        (Some(p), _) => {
+            if !p.is_file() {
+                bail!("{}: no such model file", p.display());
+            }
+            Ok(Model::load_with(p, &opts)?)
+        }
+        (None, Some(bytes)) => Ok(Model::from_bytes_with(bytes, Path::new(EMBEDDED_MODEL_NAME), &opts)?),
+        (None, None) => bail!("no default model was built in (models/vp2p-small.onnx was absent at build time); pass --model FILE.onnx"),
+    }
+}
+
+/// Sizes rayon's global pool (plan, matcher, normals) like ONNX Runtime's: `threads` or all
+/// cores. Only the first call of a process takes effect.
+pub fn init_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(t) = threads {
+        if t == 0 {
+            bail!("--threads must be at least 1");
+        }
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(t).build_global();
+    }
+    Ok(())
+}

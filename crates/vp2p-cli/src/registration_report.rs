@@ -1,0 +1,114 @@
+//! What `vp2p register` and `vp2p demo` print and write: the pose, the errors against the
+//! ground truth when known, per-stage times, the JSON and the overlay picture.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde_json::{json, Value};
+use vp2p_core::geometry::rigid_to_rows;
+use vp2p_core::io::Frame;
+use vp2p_core::metrics::{pose_error, PoseError};
+use vp2p_core::overlay::{draw_projection, stack_vertical};
+use vp2p_core::{Registration, Rigid3};
+
+/// The error of the estimate against the frame's ground truth, when it has one.
+pub fn error_of(reg: &Registration, frame: &Frame) -> Option<PoseError> {
+    frame.cam_from_lidar.as_ref().map(|gt| pose_error(&reg.cam_from_lidar, gt))
+}
+
+/// The JSON document (`cam_from_lidar`, `inliers`, `correspondences`, `time_ms`, `error`).
+pub fn to_json(reg: &Registration, frame: &Frame, model: &str) -> Value {
+    let t = &reg.times;
+    let correspondences: Vec<Value> = reg
+        .correspondences
+        .iter()
+        .zip(&reg.inliers)
+        .map(|(c, &inlier)| json!({ "grid_pixel": c.grid_pixel, "point": c.point, "similarity": c.similarity, "inlier": inlier }))
+        .collect();
+    let g = &reg.grid_intrinsics;
+    let mut v = json!({
+        "image": frame.image_path, "cloud": frame.cloud_path, "camera": frame.camera, "model": model,
+        "cam_from_lidar": rigid_to_rows(&reg.cam_from_lidar),
+        "inliers": reg.num_inliers,
+        "num_correspondences": reg.correspondences.len(),
+        "pixels_kept": reg.num_pixels_kept, "points_kept": reg.num_points_kept,
+        "grid_intrinsics": { "fx": g.fx(), "fy": g.fy(), "cx": g.cx(), "cy": g.cy(), "width": g.width(), "height": g.height() },
+        "correspondences": correspondences,
+        "time_ms": {
+            "preprocess": t.preprocess_ms, "plan": t.plan_ms, "network": t.network_ms, "match": t.match_ms,
+            "pnp": t.pnp_ms, "refine": t.refine_ms, "total": t.total_ms,
+        },
+        "covariance": reg.covariance.map(|c| (0..6).map(|r| (0..6).map(|k| c[(r, k)]).collect::<Vec<f64>>()).collect::<Vec<_>>()),
+    });
+    if let Some(gt) = &frame.cam_from_lidar {
+        let e = pose_error(&reg.cam_from_lidar, gt);
+        v["ground_truth"] = json!(rigid_to_rows(gt));
+        v["error"] = json!({ "rte_m": e.rte_m, "rre_deg": e.rre_deg, "rre_geodesic_deg": e.rre_geodesic_deg, "success": e.success() });
+    }
+    v
+}
+
+fn rows_text(t: &Rigid3) -> String {
+    rigid_to_rows(t)
+        .iter()
+        .map(|r| format!("  [{}]", r.iter().map(|x| format!("{x:10.5}")).collect::<Vec<_>>().join(" ")))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// The text report.
+pub fn to_text(reg: &Registration, frame: &Frame) -> String {
+    let mut out = String::new();
+    let t = &reg.times;
+    let _ = writeln!(out, "cam_from_lidar (camera {}):\n{}", frame.camera, rows_text(&reg.cam_from_lidar));
+    let _ = writeln!(
+        out,
+        "inliers: {} of {} correspondences ({} cells and {} points kept)",
+        reg.num_inliers,
+        reg.correspondences.len(),
+        reg.num_pixels_kept,
+        reg.num_points_kept
+    );
+    if let Some(e) = error_of(reg, frame) {
+        let _ = writeln!(
+            out,
+            "error against the calibration: RTE {:.3} m, RRE {:.3} deg (geodesic {:.3} deg): {}",
+            e.rte_m,
+            e.rre_deg,
+            e.rre_geodesic_deg,
+            if e.success() { "success (RTE < 2 m, RRE < 5 deg)" } else { "failure" }
+        );
+    }
+    let _ = writeln!(
+        out,
+        "time: preprocess {:.1} ms, plan {:.1} ms, network {:.1} ms, match {:.1} ms, PnP {:.1} ms, refine {:.1} ms, total {:.1} ms",
+        t.preprocess_ms, t.plan_ms, t.network_ms, t.match_ms, t.pnp_ms, t.refine_ms, t.total_ms
+    );
+    out
+}
+
+/// Writes the overlay: the cloud projected with the estimate, above its projection with the
+/// ground truth when the frame has one.
+pub fn write_overlay(path: &Path, reg: &Registration, frame: &Frame) -> Result<()> {
+    let est = draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, &reg.cam_from_lidar, 80.0);
+    let img = match &frame.cam_from_lidar {
+        Some(gt) => stack_vertical(&[&est, &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0)], 6),
+        None => est,
+    };
+    create_parent(path)?;
+    img.save(path).with_context(|| format!("{}: cannot write the overlay", path.display()))
+}
+
+/// Writes `v` as pretty JSON.
+pub fn write_json(path: &Path, v: &Value) -> Result<()> {
+    create_parent(path)?;
+    std::fs::write(path, serde_json::to_string_pretty(v)? + "\n").with_context(|| format!("{}: cannot write", path.display()))
+}
+
+fn create_parent(path: &Path) -> Result<()> {
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create the folder", d.display()))?;
+    }
+    Ok(())
+}

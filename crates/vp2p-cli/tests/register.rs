@@ -1,0 +1,191 @@
+//! `vp2p register`, `vp2p model info` and `vp2p demo` end to end. Bad inputs (missing files,
+//! malformed clouds, models that are no ONNX file or break the contract) exit with code 2 and
+//! one line naming the file. Cases that load a model need ONNX Runtime (`make ort`; they say so
+//! and pass without it unless `VP2P_REQUIRE_ORT=1`), those that register need the default
+//! model `models/vp2p-small.onnx` built in (they skip when it is absent), and the KITTI raw case
+//! needs `../shared/data`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use vp2p_core::network::contract::DType;
+use vp2p_core::network::onnx_writer::identity_model;
+use vp2p_core::network::{runtime, Dim};
+
+fn vp2p(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).output().expect("run vp2p");
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vp2p-register-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn have_runtime() -> bool {
+    match runtime::locate_library() {
+        Ok(_) => true,
+        Err(e) if std::env::var_os("VP2P_REQUIRE_ORT").is_none() => {
+            eprintln!("skipped: {e}");
+            false
+        }
+        Err(e) => panic!("VP2P_REQUIRE_ORT is set but {e}"),
+    }
+}
+
+/// Whether the binary was built with the default model (the file exists now, so it did).
+fn have_default_model() -> bool {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/vp2p-small.onnx");
+    if !p.is_file() {
+        eprintln!("skipped: no default model at {}", p.display());
+    }
+    p.is_file()
+}
+
+fn kitti_raw() -> Option<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
+    if !root.is_dir() {
+        eprintln!("skipped: ../shared/data is absent");
+    }
+    root.is_dir().then_some(root)
+}
+
+/// Exit code 2 and one stderr line that names `file` and contains `what`.
+fn assert_bad(args: &[&str], file: &str, what: &str) {
+    let (code, _, err) = vp2p(args);
+    assert_eq!(code, 2, "{args:?}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line expected, got: {err}");
+    assert!(err.contains(file), "the message names {file}: {err}");
+    assert!(err.contains(what), "expected '{what}' in: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// A small frame: an image, a plain calibration and a valid cloud.
+fn small_frame(d: &Path) -> (String, String, String) {
+    let img = d.join("image.png");
+    image::RgbImage::from_pixel(1242, 375, image::Rgb([90, 90, 90])).save(&img).unwrap();
+    let calib = d.join("calib.txt");
+    std::fs::write(&calib, "fx: 721.5\nfy: 721.5\ncx: 609.6\ncy: 172.9\nwidth: 1242\nheight: 375\n").unwrap();
+    let cloud = d.join("cloud.bin");
+    let pts: Vec<u8> = (0..2000).flat_map(|i| [10.0 + (i % 40) as f32, (i / 40) as f32 * 0.2 - 5.0, -1.7, 0.5]).flat_map(f32::to_le_bytes).collect();
+    std::fs::write(&cloud, pts).unwrap();
+    let s = |p: PathBuf| p.to_str().unwrap().to_string();
+    (s(img), s(cloud), s(calib))
+}
+
+#[test]
+fn bad_inputs_exit_2_with_one_line_naming_the_file() {
+    let d = tmp_dir("bad");
+    let (img, cloud, calib) = small_frame(&d);
+    let reg = |i: &str, c: &str, k: &str, extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = ["register", "--image", i, "--cloud", c, "--calib", k].iter().map(|s| s.to_string()).collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let run = |v: Vec<String>, file: &str, what: &str| assert_bad(&v.iter().map(String::as_str).collect::<Vec<_>>(), file, what);
+    let missing = d.join("missing.png").to_str().unwrap().to_string();
+    run(reg(&missing, &cloud, &calib, &[]), &missing, "no such image file");
+    let truncated = d.join("truncated.bin");
+    std::fs::write(&truncated, [0u8; 30]).unwrap();
+    let t = truncated.to_str().unwrap();
+    run(reg(&img, t, &calib, &[]), t, "not a multiple of the 16-byte record");
+    let nan = d.join("nan.bin");
+    std::fs::write(&nan, [1.0f32, f32::NAN, 3.0, 0.5].map(f32::to_le_bytes).concat()).unwrap();
+    run(reg(&img, nan.to_str().unwrap(), &calib, &[]), nan.to_str().unwrap(), "non-finite value");
+    let bad_calib = d.join("bad_calib.txt");
+    std::fs::write(&bad_calib, "fx: 1\n").unwrap();
+    run(reg(&img, &cloud, bad_calib.to_str().unwrap(), &[]), bad_calib.to_str().unwrap(), "calibration");
+    let no_model = d.join("none.onnx");
+    run(reg(&img, &cloud, &calib, &["--model", no_model.to_str().unwrap()]), no_model.to_str().unwrap(), "no such model file");
+    run(vec!["model".into(), "info".into(), "--model".into(), no_model.to_str().unwrap().into()], no_model.to_str().unwrap(), "no such model file");
+    if !have_default_model() {
+        run(reg(&img, &cloud, &calib, &[]), "--model", "no default model was built in");
+    }
+    if !have_runtime() {
+        return;
+    }
+    // Not an ONNX file.
+    let garbage = d.join("garbage.onnx");
+    std::fs::write(&garbage, b"this is not a model").unwrap();
+    let g = garbage.to_str().unwrap();
+    run(reg(&img, &cloud, &calib, &["--model", g]), g, "ONNX Runtime cannot load it");
+    // A valid ONNX file with other inputs and no vp2p metadata, then with metadata.
+    let wrong = d.join("wrong.onnx");
+    std::fs::write(&wrong, identity_model(&[("x", DType::F32, vec![Dim::Fixed(1)])], &[("y", 0)], &[])).unwrap();
+    let w = wrong.to_str().unwrap();
+    run(reg(&img, &cloud, &calib, &["--model", w]), w, "not a vp2p model");
+    run(vec!["model".into(), "info".into(), "--model".into(), w.into()], w, "not a vp2p model");
+    let pair = vp2p_core::options::pair_options_to_json(&Default::default()).to_string();
+    let plan = serde_json::to_string(&vp2p_core::plan::PlanOptions::default()).unwrap();
+    let md = [
+        ("vp2p.plan_version", "1"),
+        ("vp2p.pair_options", pair.as_str()),
+        ("vp2p.plan_options", plan.as_str()),
+        ("vp2p.descriptor_dim", "64"),
+        ("vp2p.score_threshold", "0.95"),
+        ("vp2p.max_pixels", "2800"),
+        ("vp2p.max_points", "8500"),
+        ("vp2p.ransac_threshold_px", "1"),
+    ];
+    std::fs::write(&wrong, identity_model(&[("x", DType::F32, vec![Dim::Fixed(1)])], &[("y", 0)], &md)).unwrap();
+    run(reg(&img, &cloud, &calib, &["--model", w]), w, "missing inputs image, point_features");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn model_info_register_and_demo_with_the_default_model() {
+    if !have_runtime() || !have_default_model() {
+        return;
+    }
+    let (code, out, err) = vp2p(&["model", "info"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("<embedded default model>: vp2p model (plan version 1)"), "{out}");
+    assert!(out.contains("point_features") && out.contains("pixel_descriptors") && out.contains("vp2p.pair_options"), "{out}");
+
+    let d = tmp_dir("demo");
+    let (code, out, err) = vp2p(&["demo", "--out", d.to_str().unwrap(), "--threads", "2"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("error against the calibration: RTE"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("registration.json")).unwrap()).unwrap();
+    assert!(v["error"]["rte_m"].is_number() && v["time_ms"]["total"].is_number());
+    let overlay = image::open(d.join("overlay.png")).unwrap();
+    assert!(overlay.height() > 2 * 375, "estimate above ground truth");
+
+    let Some(root) = kitti_raw() else { return };
+    let drive = root.join("2011_09_26_drive_unknown_sync");
+    let (json, png) = (d.join("kitti.json"), d.join("kitti.png"));
+    let args = [
+        "register",
+        "--image",
+        drive.join("image_02/data/0000000000.png").to_str().unwrap(),
+        "--cloud",
+        drive.join("velodyne_points/data/0000000000.bin").to_str().unwrap(),
+        "--calib",
+        root.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--overlay",
+        png.to_str().unwrap(),
+        "--refine",
+    ];
+    let (code, out, err) = vp2p(&args.map(String::from).iter().map(String::as_str).collect::<Vec<_>>());
+    // An untrained or weak model may find no pose: that is exit 2 with one line, not a crash.
+    if code == 2 {
+        assert!(err.contains("no pose found") && err.trim_end().lines().count() == 1, "{err}");
+        return;
+    }
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("cam_from_lidar (camera 2)") && out.contains("RTE"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["cam_from_lidar"].as_array().unwrap().len(), 4);
+    assert_eq!(v["cam_from_lidar"][3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
+    assert!(v["inliers"].as_u64().unwrap() >= 6);
+    assert_eq!(v["correspondences"].as_array().unwrap().len() as u64, v["num_correspondences"].as_u64().unwrap());
+    for k in ["preprocess", "plan", "network", "match", "pnp", "refine", "total"] {
+        assert!(v["time_ms"][k].is_number(), "{k}");
+    }
+    assert!(v["error"]["rte_m"].is_number() && v["error"]["rre_deg"].is_number());
+    assert!(image::open(&png).unwrap().height() > 2 * 375);
+    std::fs::remove_dir_all(&d).ok();
+}
