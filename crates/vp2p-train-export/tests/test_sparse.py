@@ -5,7 +5,7 @@ import torch
 import torch.nn.functional as F
 
 from vp2p_train import bridge
-from vp2p_train.sparse import DownConv3d, SubmanifoldConv3d, UpConv3d, scatter_mean, trilinear_devoxelize
+from vp2p_train.sparse import DownConv3d, SubmanifoldConv3d, UpConv3d, scatter_mean, segment_mean, trilinear_devoxelize
 
 SIZE = 0.5
 
@@ -51,13 +51,23 @@ def test_submanifold_conv_equals_dense_conv3d():
     torch.manual_seed(0)
     x = torch.randn(coords.shape[0], 5, dtype=torch.float64)
     conv = SubmanifoldConv3d(5, 4).double()
-    y = conv(x, plan["v0_kmap_in"], plan["v0_kmap_out"], plan["v0_kmap_offsets"])
+    y = conv(x, plan["v0_neighbors"], (plan["v0_kmap_in"], plan["v0_kmap_out"], plan["v0_kmap_offsets"]))
+    # The export form (one gather of the 27 neighbours, one product) gives the same sums.
+    torch.testing.assert_close(conv(x, plan["v0_neighbors"]).detach(), y.detach(), rtol=1e-10, atol=1e-10)
     # Dense: weight [Cout x Cin x 3 x 3 x 3], kernel index (dx+1, dy+1, dz+1) = offset k.
     w = conv.weight.detach().reshape(3, 3, 3, 5, 4).permute(4, 3, 0, 1, 2)
     dense = F.conv3d(_dense(x, coords, 8), w, padding=1)
     c = torch.from_numpy(coords)
     ref = dense[0, :, c[:, 0], c[:, 1], c[:, 2]].T
     torch.testing.assert_close(y.detach(), ref, rtol=1e-10, atol=1e-10)
+    # The kernel maps list the very same (in, out) pairs per offset.
+    by_kmap = x @ conv.weight.detach()[13]
+    for k in range(27):
+        if k == 13:
+            continue
+        a, b = int(plan["v0_kmap_offsets"][k]), int(plan["v0_kmap_offsets"][k + 1])
+        by_kmap = by_kmap.index_add(0, plan["v0_kmap_out"][a:b], x[plan["v0_kmap_in"][a:b]] @ conv.weight.detach()[k])
+    torch.testing.assert_close(y.detach(), by_kmap, rtol=1e-10, atol=1e-10)
 
 
 def test_down_and_up_conv_equal_dense_strided_convs():
@@ -67,7 +77,7 @@ def test_down_and_up_conv_equal_dense_strided_convs():
     torch.manual_seed(1)
     x = torch.randn(fine.shape[0], 3, dtype=torch.float64)
     down = DownConv3d(3, 2).double()
-    y = down(x, plan["down0_parent"], plan["down0_slot"], coarse.shape[0])
+    y = down(x, plan["down0_children"])
     # Slot (x&1)*4 + (y&1)*2 + (z&1) = kernel index of a 2x2x2 stride-2 convolution.
     w = down.weight.detach().reshape(2, 2, 2, 3, 2).permute(4, 3, 0, 1, 2)
     dense = F.conv3d(_dense(x, fine, 8), w, stride=2)
@@ -85,6 +95,20 @@ def test_scatter_mean():
     src = torch.tensor([[1.0], [3.0], [5.0]])
     out = scatter_mean(src, torch.tensor([0, 0, 2]), 3)
     torch.testing.assert_close(out, torch.tensor([[2.0], [0.0], [5.0]]))
+
+
+def test_segment_mean_equals_scatter_mean_on_a_plan():
+    pts, _ = _grid_points(seed=3)
+    plan = _plan(pts)
+    torch.manual_seed(3)
+    src = (torch.randn(pts.shape[0], 6) * 50).requires_grad_(True)
+    for level in (0, 1):
+        idx = plan[f"v{level}_point_index"]
+        ref = scatter_mean(src, idx, plan[f"v{level}_segment_offsets"].shape[0] - 1)
+        got = segment_mean(src, plan[f"v{level}_point_order"], plan[f"v{level}_segment_offsets"])
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-5)
+    got.sum().backward()
+    assert src.grad is not None and torch.isfinite(src.grad).all()
 
 
 def test_trilinear_reproduces_linear_fields_and_is_differentiable():

@@ -200,17 +200,19 @@ def _tiny() -> dict:
 
 
 def _small() -> dict:
+    # Sized for the 190 ms per-frame budget on a 2-core CPU and for training there: 8,192
+    # points, 0.3 m voxels, narrow voxel channels, one residual block per ResNet stage.
     return {
         "model": {
-            "pixel": {"widths": [32, 64, 128, 256], "blocks": [2, 2, 2, 2], "stem": 32, "out_channels": 64},
-            "voxel": {"stem": 16, "down": [16, 32, 64, 128], "up": [128, 64, 48, 48], "out_channels": 64},
+            "pixel": {"widths": [32, 64, 128, 256], "blocks": [1, 1, 1, 1], "stem": 32, "out_channels": 64},
+            "voxel": {"stem": 16, "down": [16, 32, 48, 64], "up": [64, 48, 32, 32], "out_channels": 64},
             "point": {"sa1": [32, 64], "sa2": [64, 128], "sa3": [128, 256], "fp3": [128], "fp2": [128],
                       "fp1": [64, 64], "attention": True, "out_channels": 64},
             "head": {"descriptor_dim": 64, "overlap_hidden": [64], "pixel_hidden": [64], "point_hidden": [64]},
         },
         "data": {
-            "pair": {"num_points": 16384},
-            "plan": {"voxel_size_m": 0.2, "levels": 5, "trilinear_levels": [0, 2, 4], "sa1_centers": 512,
+            "pair": {"num_points": 8192},
+            "plan": {"voxel_size_m": 0.3, "levels": 5, "trilinear_levels": [0, 2, 4], "sa1_centers": 512,
                      "sa1_neighbors": 32, "sa2_centers": 128, "sa2_neighbors": 16, "attention_neighbors": 16},
         },
         "optim": {"epochs": 10, "batch_size": 4, "pairs_per_epoch": 400, "val_pairs": 20},

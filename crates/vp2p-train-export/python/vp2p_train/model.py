@@ -22,7 +22,7 @@ from .sparse import (
     UpConv3d,
     num_voxels,
     gather_rows,
-    scatter_mean,
+    segment_mean,
     trilinear_devoxelize,
 )
 
@@ -136,10 +136,10 @@ class SparseResBlock(nn.Module):
         self.bn2 = nn.BatchNorm1d(c_out)
         self.short = None if c_in == c_out else nn.Linear(c_in, c_out, bias=False)
 
-    def forward(self, x: Tensor, kmap: tuple[Tensor, Tensor, Tensor]) -> Tensor:
-        """x [V x Cin] -> [V x Cout]."""
-        y = F.relu(self.bn1(self.conv1(x, *kmap)))
-        y = self.bn2(self.conv2(y, *kmap))
+    def forward(self, x: Tensor, level: tuple) -> Tensor:
+        """x [V x Cin], level = (neighbors, kernel maps) -> [V x Cout]."""
+        y = F.relu(self.bn1(self.conv1(x, *level)))
+        y = self.bn2(self.conv2(y, *level))
         return F.relu(y + (x if self.short is None else self.short(x)))
 
 
@@ -182,14 +182,14 @@ class VoxelBranch(nn.Module):
     def forward(self, feats: Tensor, plan: dict[str, Tensor]) -> Tensor:
         """feats [N x Cin] per point -> [N x out_channels] per point (devoxelised)."""
         L = self.levels
-        kmaps = [(plan[f"v{l}_kmap_in"], plan[f"v{l}_kmap_out"], plan[f"v{l}_kmap_offsets"]) for l in range(L)]
+        kmaps = [(plan[f"v{l}_neighbors"], (plan[f"v{l}_kmap_in"], plan[f"v{l}_kmap_out"], plan[f"v{l}_kmap_offsets"])) for l in range(L)]
         nv = [num_voxels(plan, l) for l in range(L)]
-        x = scatter_mean(feats, plan["v0_point_index"], nv[0])  # [V0 x Cin]
+        x = segment_mean(feats, plan["v0_point_order"], plan["v0_segment_offsets"])  # [V0 x Cin]
         x = self.stem(x, kmaps[0])  # [V0 x stem]
         z = trilinear_devoxelize(x, plan["v0_trilinear_index"], plan["v0_trilinear_weight"]) + self.point_in(feats)
         skips = [x]
         for l in range(L - 1):
-            x = self.downs[l](x, plan[f"down{l}_parent"], plan[f"down{l}_slot"], nv[l + 1])
+            x = self.downs[l](x, plan[f"down{l}_children"])
             x = self.enc[l](x, kmaps[l + 1])  # [V_{l+1} x C]
             skips.append(x)
         if L - 1 in self.fusion_levels and L - 1 > 0:
@@ -206,7 +206,7 @@ class VoxelBranch(nn.Module):
         """Point-voxel fusion at ``level``: z = devox(x) + MLP(z); x += voxelise(z) (except at 0)."""
         z = trilinear_devoxelize(x, plan[f"v{level}_trilinear_index"], plan[f"v{level}_trilinear_weight"]) + self.fuse[str(level)](z)
         if level > 0:
-            x = x + scatter_mean(z, plan[f"v{level}_point_index"], x.shape[0])
+            x = x + segment_mean(z, plan[f"v{level}_point_order"], plan[f"v{level}_segment_offsets"])
         return x, z
 
 
