@@ -7,19 +7,21 @@ use std::sync::Arc;
 
 use anyhow::{bail, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
-use vp2p_core::benchmark::BenchModel;
-use vp2p_core::pairs::PairOptions;
+use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar, StageTimes};
+use vp2p_core::network::{Model, ModelOptions};
+use vp2p_core::pairs::{Pair, PairOptions};
+use vp2p_core::register::{Registrar, RegisterOptions};
 
 /// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`);
 /// labels that repeat get `#2`, `#3`...
-pub fn resolve(entries: &[String], threads: Option<usize>) -> Result<Vec<BenchModel>> {
+pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64) -> Result<Vec<BenchModel>> {
     let mut models: Vec<BenchModel> = Vec::new();
     for entry in entries {
         let entry = entry.trim();
         let mut model = match entry {
             "" => bail!("--models: an empty entry"),
             "oracle" => BenchModel { label: "oracle".into(), pair_options: PairOptions::default(), registrar: Arc::new(OracleRegistrar::default()) },
-            _ => onnx_model(entry, threads)?,
+            _ => onnx_model(entry, threads, seed)?,
         };
         let base = model.label.clone();
         let mut k = 1;
@@ -32,12 +34,57 @@ pub fn resolve(entries: &[String], threads: Option<usize>) -> Result<Vec<BenchMo
     Ok(models)
 }
 
-fn onnx_model(entry: &str, _threads: Option<usize>) -> Result<BenchModel> {
+fn onnx_model(entry: &str, threads: Option<usize>, seed: u64) -> Result<BenchModel> {
     let path = Path::new(entry);
-    if entry != "default" && !path.is_file() {
+    if entry == "default" && !path.is_file() {
+        bail!("default: the built-in model is not wired into vp2p bench yet; pass an ONNX file (--models models/vp2p-small.onnx) or 'oracle'");
+    }
+    if !path.is_file() {
         bail!("{}: no such model file (--models takes ONNX files, 'default' or 'oracle')", path.display());
     }
-    bail!("{entry}: registration with an ONNX model is not available in this build yet; use --models oracle")
+    let model = Model::load_with(path, &ModelOptions { threads })?;
+    let pair_options = model.contract().pair.clone();
+    let label = path.file_stem().and_then(|s| s.to_str()).unwrap_or(entry).to_string();
+    let registrar = Registrar::new(model, RegisterOptions { seed, ..Default::default() });
+    Ok(BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) })
+}
+
+/// The registration pipeline from stage 2 on (the benchmark prepares the pair itself, so its
+/// preprocess time is the pair protocol's, charged by the benchmark).
+struct OnnxRegistrar(Registrar);
+
+impl PairRegistrar for OnnxRegistrar {
+    fn register(&self, pair: &Pair) -> vp2p_core::Result<Estimate> {
+        let start = std::time::Instant::now();
+        match self.0.register_pair(pair) {
+            Ok(reg) => {
+                let t = reg.times;
+                Ok(Estimate {
+                    cam_from_perturbed: Some(reg.cam_from_lidar),
+                    inliers: reg.num_inliers,
+                    correspondences: reg.correspondences.len(),
+                    times: StageTimes {
+                        load_ms: 0.0,
+                        preprocess_ms: t.preprocess_ms,
+                        plan_ms: t.plan_ms,
+                        network_ms: t.network_ms,
+                        match_ms: t.match_ms,
+                        pnp_ms: t.pnp_ms,
+                        refine_ms: t.refine_ms,
+                        total_ms: t.total_ms,
+                    },
+                    message: String::new(),
+                })
+            }
+            // Too few matches or inliers: a failed pair, not an error of the run. The pipeline
+            // reports no stage times then: the total is the call's wall clock.
+            Err(e @ vp2p_core::Error::NoPose { .. }) => {
+                let times = StageTimes { total_ms: start.elapsed().as_secs_f64() * 1e3, ..Default::default() };
+                Ok(Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times, message: e.to_string() })
+            }
+            Err(e) => Err(e),
+        }
+    }
 }
 
 /// The pair options of a model, as the text `run.json` records.

@@ -126,7 +126,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         bail!("no pairs selected (check --sequences, --frames, --limit)");
     }
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let models = bench_models::resolve(&args.models, args.threads)?;
+    let models = bench_models::resolve(&args.models, args.threads, args.seed)?;
     let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
     let identity = RunIdentity {
         dataset: args.dataset.name().into(),

@@ -108,6 +108,7 @@ pub fn evaluate_frame(job: &PairJob, seed: u64, frame: Result<Frame>, load_ms: f
             record.times = times;
             record.inliers = est.inliers;
             record.correspondences = est.correspondences;
+            record.message = est.message.replace(['\n', '\r'], " ");
             match est.cam_from_perturbed {
                 Some(pose) => {
                     record.status = Status::Posed;
@@ -187,9 +188,10 @@ mod tests {
                 inliers: 5,
                 correspondences: 9,
                 times: StageTimes { network_ms: 2.0, pnp_ms: 1.0, ..Default::default() },
+                message: String::new(),
             })
         };
-        let nothing = |_: &Pair| -> Result<Estimate> { Ok(Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times: StageTimes::default() }) };
+        let nothing = |_: &Pair| -> Result<Estimate> { Ok(Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times: StageTimes::default(), message: "3 inliers".into() }) };
         let failing = |_: &Pair| -> Result<Estimate> { Err(Error::InvalidInput { what: "no matches".into() }) };
         let panicking = |_: &Pair| -> Result<Estimate> { panic!("index out of bounds") };
         let models = vec![model("shifted", shifted), model("nothing", nothing), model("failing", failing), model("panicking", panicking), model("oracle", OracleRegistrar::default())];
@@ -203,6 +205,7 @@ mod tests {
         assert!((t.total_ms - (t.preprocess_ms + 3.0)).abs() < 1e-9);
         // The pair is made once for models sharing its options.
         assert!(recs.iter().all(|r| r.times.preprocess_ms == t.preprocess_ms));
+        assert_eq!(recs[1].message, "3 inliers");
         assert_eq!(recs[2].message, "invalid input: no matches");
         assert!(recs[3].message.contains("panicked: index out of bounds"), "{}", recs[3].message);
         assert!(recs[4].success(), "{:?}", recs[4]);

@@ -82,6 +82,8 @@ pub struct Estimate {
     /// the registrar did not preprocess and the benchmark charges the pair protocol's time;
     /// a zero `total_ms` is replaced by the sum of the stages.
     pub times: StageTimes,
+    /// Why there is no pose, when there is none (the record's `error` column); empty otherwise.
+    pub message: String,
 }
 
 /// Registers a prepared pair (the protocol's image, points and grid intrinsics).

@@ -49,6 +49,7 @@ impl PairRegistrar for OracleRegistrar {
         let pnp_ms = t1.elapsed().as_secs_f64() * 1e3;
         Ok(Estimate {
             inliers: pose.as_ref().map_or(0, |p| p.num_inliers),
+            message: if pose.is_none() { format!("no pose from {correspondences} ground-truth matches") } else { String::new() },
             cam_from_perturbed: pose.map(|p| p.cam_from_world),
             correspondences,
             times: StageTimes { match_ms, pnp_ms, ..Default::default() },
