@@ -2,7 +2,8 @@
 //!
 //! Contract: given pixel descriptors `[T x C]` (one per feature-grid cell, row-major cells) and
 //! point descriptors `[N x C]`, both L2-normalised, and their overlap scores:
-//! 1. keep pixels and points whose score exceeds `score_threshold` (0.95);
+//! 1. keep pixels and points whose score exceeds `score_threshold` (0.95); when fewer than
+//!    `min_kept` (256) pass on a side, that side keeps its `min_kept` highest scores instead;
 //! 2. cap them at `max_pixels` (2,800) and `max_points` (8,500): the highest scores by default
 //!    ([`Selection::TopScore`], ties to the lower index), or the published truncation
 //!    ([`Selection::FirstInOrder`]: the first in raster order / in the points' order);
@@ -40,11 +41,16 @@ pub struct MatchOptions {
     pub selection: Selection,
     /// Keep only mutual best matches.
     pub mutual: bool,
+    /// When fewer than this many pixels (points) pass the threshold, keep this many of the
+    /// highest scores instead (capped as above), so a frame whose overlap scores are all low
+    /// still gets correspondences for RANSAC to judge; 0 keeps the published behaviour.
+    #[serde(default)]
+    pub min_kept: usize,
 }
 
 impl Default for MatchOptions {
     fn default() -> Self {
-        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false }
+        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false, min_kept: 256 }
     }
 }
 
@@ -209,8 +215,16 @@ pub fn match_pixels_to_points(
             ),
         });
     }
-    let px = select(pixel_scores, opts.score_threshold, opts.max_pixels, opts.selection);
-    let pt = select(point_scores, opts.score_threshold, opts.max_points, opts.selection);
+    let keep = |scores: &[f32], cap: usize| {
+        let kept = select(scores, opts.score_threshold, cap, opts.selection);
+        if kept.len() >= opts.min_kept.min(cap) {
+            kept
+        } else {
+            select(scores, f32::NEG_INFINITY, opts.min_kept.min(cap), Selection::TopScore)
+        }
+    };
+    let px = keep(pixel_scores, opts.max_pixels);
+    let pt = keep(point_scores, opts.max_points);
     if px.is_empty() || pt.is_empty() {
         return Ok(Matches::default());
     }
@@ -302,7 +316,23 @@ mod tests {
         let m = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &MatchOptions { mutual: true, ..opts }).unwrap();
         assert_eq!((m.pixel_index.clone(), m.point_index.clone()), (vec![0], vec![0]));
         assert!(match_pixels_to_points(&pix, &ones, 3, &pts, &ones, &xyz, 2, &MatchOptions::default()).is_err());
-        let none = match_pixels_to_points(&pix, &[0.1, 0.2], 2, &pts, &ones, &xyz, 2, &MatchOptions::default()).unwrap();
+        let published = MatchOptions { min_kept: 0, ..Default::default() };
+        let none = match_pixels_to_points(&pix, &[0.1, 0.2], 2, &pts, &ones, &xyz, 2, &published).unwrap();
         assert!(none.is_empty());
+    }
+
+    #[test]
+    fn low_scores_fall_back_to_the_highest_ones() {
+        // 6 pixels, 1 above the threshold; min_kept 3: the 3 highest pixels are matched.
+        let pix: Vec<f32> = (0..6).flat_map(|i| [1.0f32, i as f32 * 0.1]).collect();
+        let pix_scores = [0.2, 0.96, 0.1, 0.5, 0.4, 0.3];
+        let pts = vec![1.0, 0.0, 0.0, 1.0];
+        let xyz = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
+        let opts = MatchOptions { min_kept: 3, ..Default::default() };
+        let m = match_pixels_to_points(&pix, &pix_scores, 3, &pts, &[0.9, 0.99], &xyz, 2, &opts).unwrap();
+        assert_eq!(m.pixel_index, vec![1, 3, 4]);
+        // Enough above the threshold: the threshold alone decides.
+        let m = match_pixels_to_points(&pix, &pix_scores, 3, &pts, &[0.9, 0.99], &xyz, 2, &MatchOptions { min_kept: 1, ..opts }).unwrap();
+        assert_eq!(m.pixel_index, vec![1]);
     }
 }

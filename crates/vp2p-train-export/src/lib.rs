@@ -14,6 +14,7 @@
 //! | `plan_array_names(plan_options_json)` | [`vp2p_core::plan::GeometryPlan::array_names`] |
 //! | `pose_error(pred, gt)` | [`vp2p_core::metrics::pose_error`] |
 //! | `estimate_pose(pixels, points, intrinsics, ...)` | [`vp2p_core::pose::estimate_pose`] |
+//! | `match_descriptors(pixel_desc, pixel_scores, grid_width, point_desc, point_scores, points, options_json)` | [`vp2p_core::matcher::match_pixels_to_points`] |
 //!
 //! Arrays come back as NumPy arrays (row-major, the dtypes of the Rust data); transforms as
 //! 4x4 float64 matrices. Every call that does real work releases the GIL, so DataLoader
@@ -30,6 +31,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use vp2p_core::geometry::{rigid_from_3x4, rigid_to_rows};
+use vp2p_core::matcher::MatchOptions;
 use vp2p_core::io::{Dataset, Frame};
 use vp2p_core::pairs::{make_pair as core_make_pair, Pair, PairKey, PairMode, PairOptions};
 use vp2p_core::plan::{build_plan as core_build_plan, ArrayData, GeometryPlan, PlanOptions, PLAN_VERSION};
@@ -428,6 +430,63 @@ fn pose_error<'py>(py: Python<'py>, pred: PyReadonlyArray2<'py, f64>, gt: PyRead
     Ok(d)
 }
 
+/// The matcher of the `vp2p` pipeline ([`vp2p_core::matcher::match_pixels_to_points`]):
+/// `pixel_desc` `[T x C]` and `pixel_scores` `[T]` on a grid `grid_width` cells wide,
+/// `point_desc` `[N x C]`, `point_scores` `[N]`, `points` `[N x 3]`; options as JSON
+/// (`score_threshold`, `max_pixels`, `max_points`, `selection` "TopScore"/"FirstInOrder",
+/// `mutual`, `min_kept`; missing keys take the defaults). Returns a dict: pixel_xy `[M x 2]`
+/// (cell centres), pixel_index `[M]`, point_index `[M]`, points `[M x 3]`, similarity `[M]`.
+#[pyfunction]
+#[pyo3(signature = (pixel_desc, pixel_scores, grid_width, point_desc, point_scores, points, options=None))]
+#[allow(clippy::too_many_arguments)]
+fn match_descriptors<'py>(
+    py: Python<'py>,
+    pixel_desc: PyReadonlyArray2<'py, f32>,
+    pixel_scores: numpy::PyReadonlyArray1<'py, f32>,
+    grid_width: usize,
+    point_desc: PyReadonlyArray2<'py, f32>,
+    point_scores: numpy::PyReadonlyArray1<'py, f32>,
+    points: PyReadonlyArray2<'py, f32>,
+    options: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let mut given = serde_json::to_value(MatchOptions::default()).map_err(|e| invalid(e.to_string()))?;
+    if let Some(text) = options {
+        let over: serde_json::Value = serde_json::from_str(text).map_err(|e| invalid(format!("match options: {e}")))?;
+        let (Some(base), Some(over)) = (given.as_object_mut(), over.as_object()) else {
+            return Err(invalid("match options must be a JSON object"));
+        };
+        for (k, v) in over {
+            if !base.contains_key(k) {
+                return Err(invalid(format!("unknown match option {k:?}; known: {:?}", base.keys().collect::<Vec<_>>())));
+            }
+            base.insert(k.clone(), v.clone());
+        }
+    }
+    let opts: MatchOptions = serde_json::from_value(given).map_err(|e| invalid(format!("match options: {e}")))?;
+    let (pd, pdd) = (pixel_desc.as_array(), point_desc.as_array());
+    let c = pd.shape()[1];
+    if pdd.shape()[1] != c || points.as_array().shape()[1] != 3 {
+        return Err(invalid(format!("descriptor widths {} and {} must agree and points be [N x 3]", c, pdd.shape()[1])));
+    }
+    let owned = |a: numpy::ndarray::ArrayView2<f32>| a.iter().copied().collect::<Vec<f32>>();
+    let (pd, pdd) = (owned(pd), owned(pdd));
+    let (ps, qs) = (pixel_scores.as_array().to_vec(), point_scores.as_array().to_vec());
+    let xyz: Vec<[f32; 3]> = points.as_array().outer_iter().map(|r| [r[0], r[1], r[2]]).collect();
+    let m = py
+        .allow_threads(|| vp2p_core::matcher::match_pixels_to_points(&pd, &ps, grid_width, &pdd, &qs, &xyz, c, &opts))
+        .map_err(err)?;
+    let d = PyDict::new(py);
+    let n = m.len();
+    let flat2: Vec<f32> = m.pixel_xy.iter().flatten().copied().collect();
+    let flat3: Vec<f32> = m.points.iter().flatten().copied().collect();
+    d.set_item("pixel_xy", Array2::from_shape_vec((n, 2), flat2).expect("shape").into_pyarray(py))?;
+    d.set_item("pixel_index", Array1::from_vec(m.pixel_index.iter().map(|&i| i as i64).collect()).into_pyarray(py))?;
+    d.set_item("point_index", Array1::from_vec(m.point_index.iter().map(|&i| i as i64).collect()).into_pyarray(py))?;
+    d.set_item("points", Array2::from_shape_vec((n, 3), flat3).expect("shape").into_pyarray(py))?;
+    d.set_item("similarity", Array1::from_vec(m.similarity).into_pyarray(py))?;
+    Ok(d)
+}
+
 /// PnP inside LO-RANSAC: `pixels` `[M x 2]` (u, v) observe `points` `[M x 3]`; `intrinsics` is
 /// `(fx, fy, cx, cy, width, height)`. `preset` is "published_epnp" (OpenCV's solvePnPRansac
 /// setting of the published evaluation) or "default" (P3P, LO, robust refinement).
@@ -507,6 +566,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(default_options_json, m)?)?;
     m.add_function(wrap_pyfunction!(pose_error, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_pose, m)?)?;
+    m.add_function(wrap_pyfunction!(match_descriptors, m)?)?;
     m.add_function(wrap_pyfunction!(init_threads, m)?)?;
     Ok(())
 }

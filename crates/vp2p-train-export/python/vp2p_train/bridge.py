@@ -94,3 +94,21 @@ def estimate_pose(
 def init_threads(threads: int) -> bool:
     """Size the Rust thread pool (first call of a process only)."""
     return _native.init_threads(int(threads))
+
+
+def match_descriptors(
+    pixel_desc: np.ndarray,
+    pixel_scores: np.ndarray,
+    grid_width: int,
+    point_desc: np.ndarray,
+    point_scores: np.ndarray,
+    points: np.ndarray,
+    options: Mapping[str, Any] | None = None,
+) -> dict:
+    """The ``vp2p`` pipeline's matcher (vp2p-core ``match_pixels_to_points``): threshold, caps,
+    the ``min_kept`` floor, each kept pixel to its most similar kept point. Returns pixel_xy
+    [M x 2] (grid cell centres), pixel_index, point_index, points [M x 3], similarity."""
+    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    return _native.match_descriptors(
+        f32(pixel_desc), f32(pixel_scores), int(grid_width), f32(point_desc), f32(point_scores), f32(points), _json(options)
+    )

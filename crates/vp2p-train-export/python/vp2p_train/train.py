@@ -168,34 +168,28 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
 
 
 def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
-    """Inference on one pair as the Rust pipeline does it: keep scores above the threshold
-    (capped by top score; when fewer than 16 pass, the top 256 of each side), each kept pixel to
-    its most similar kept point, PnP-RANSAC on the grid (vp2p-core), errors by vp2p-core."""
+    """Inference on one pair as the ``vp2p`` pipeline does it: the Rust matcher (threshold,
+    caps, at least 256 of each side by score), PnP-RANSAC on the grid and the errors, all
+    vp2p-core through the bridge."""
     e = cfg.eval
-
-    def keep(scores: torch.Tensor, cap: int) -> torch.Tensor:
-        idx = torch.nonzero(scores > e.score_threshold).squeeze(1)
-        if idx.numel() < 16:
-            idx = torch.topk(scores, min(256, scores.numel())).indices
-        if idx.numel() > cap:
-            idx = idx[torch.topk(scores[idx], cap).indices]
-        return torch.sort(idx).values
-
-    pix = keep(out["pixel_scores"], e.max_pixels)
-    pts = keep(out["point_scores"], e.max_points)
-    sim = out["pixel_descriptors"][pix] @ out["point_descriptors"][pts].T
-    best = pts[sim.argmax(dim=1)]
-    gw, gh = item["grid_width"], item["grid_height"]
-    uv = torch.stack([(pix % gw).double() + 0.5, (pix // gw).double() + 0.5], dim=1).cpu().numpy()
-    xyz = item["points"][best].double().cpu().numpy()
-    res = bridge.estimate_pose(uv, xyz, item["grid_K"].cpu().numpy(), (gw, gh), e.ransac_threshold_px, "published_epnp", cfg.seed)
-    if res["found"]:
+    gw = item["grid_width"]
+    m = bridge.match_descriptors(
+        out["pixel_descriptors"].detach().cpu().numpy(), out["pixel_scores"].detach().cpu().numpy(), gw,
+        out["point_descriptors"].detach().cpu().numpy(), out["point_scores"].detach().cpu().numpy(),
+        item["points"].cpu().numpy(), {"score_threshold": e.score_threshold, "max_pixels": e.max_pixels, "max_points": e.max_points},
+    )
+    found = False
+    if m["pixel_xy"].shape[0] >= 4:
+        res = bridge.estimate_pose(m["pixel_xy"].astype(np.float64), m["points"].astype(np.float64), item["grid_K"].cpu().numpy(),
+                                   (gw, item["grid_height"]), e.ransac_threshold_px, "default", cfg.seed)
+        found = bool(res["found"])
+    if found:
         err = bridge.pose_error(res["cam_from_world"], item["cam_from_perturbed"])
     else:
         err = bridge.pose_error(np.eye(4), item["cam_from_perturbed"])
         err["success"] = False
-    err["found"] = res["found"]
-    err["inliers"] = res["num_inliers"]
+    err["found"] = found
+    err["inliers"] = res["num_inliers"] if found else 0
     return err
 
 

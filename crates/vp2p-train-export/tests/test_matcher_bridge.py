@@ -1,0 +1,38 @@
+"""The Rust matcher through the bridge equals a brute-force arg-max over the kept items."""
+
+import numpy as np
+
+from vp2p_train import bridge
+
+
+def _unit(rng, n, c):
+    a = rng.standard_normal((n, c)).astype(np.float32)
+    return a / np.linalg.norm(a, axis=1, keepdims=True)
+
+
+def test_match_descriptors_equals_brute_force():
+    rng = np.random.default_rng(0)
+    gw, gh, n, c = 16, 8, 300, 32
+    pix, pts = _unit(rng, gw * gh, c), _unit(rng, n, c)
+    ps = rng.uniform(0.5, 1.0, gw * gh).astype(np.float32)
+    qs = rng.uniform(0.5, 1.0, n).astype(np.float32)
+    xyz = rng.standard_normal((n, 3)).astype(np.float32)
+    m = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"score_threshold": 0.9, "min_kept": 0})
+    kept_px, kept_pt = np.nonzero(ps > 0.9)[0], np.nonzero(qs > 0.9)[0]
+    assert np.array_equal(m["pixel_index"], kept_px)
+    best = kept_pt[np.argmax(pix[kept_px] @ pts[kept_pt].T, axis=1)]
+    assert np.array_equal(m["point_index"], best)
+    assert np.allclose(m["points"], xyz[best])
+    assert np.allclose(m["pixel_xy"], np.stack([kept_px % gw + 0.5, kept_px // gw + 0.5], 1))
+    assert np.allclose(m["similarity"], np.sum(pix[kept_px] * pts[best], axis=1), atol=1e-5)
+    # The floor: nothing above 0.999, so the 20 highest of each side are kept.
+    f = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"score_threshold": 0.999, "min_kept": 20})
+    assert np.array_equal(np.sort(f["pixel_index"]), np.sort(np.argsort(-ps, kind="stable")[:20]))
+
+
+def test_match_descriptors_rejects_bad_options():
+    import pytest
+
+    z = np.zeros((4, 2), np.float32)
+    with pytest.raises(bridge.Vp2pError, match="unknown match option"):
+        bridge.match_descriptors(z, np.zeros(4, np.float32), 2, z, np.zeros(4, np.float32), np.zeros((4, 3), np.float32), {"treshold": 1})
