@@ -377,7 +377,7 @@ def _append_csv(path: Path, row: dict) -> None:
 
 def step_time(preset: str, steps: int = 3, seed: int = 0, overrides: dict | None = None) -> dict:
     """Seconds per training step (forward + backward + AdamW, batch 1) of a preset on one
-    synthetic pair, and the parameter count."""
+    synthetic pair, wall and CPU (all threads), and the parameter count."""
     cfg = make_config({"seed": seed, "preset": preset, **(overrides or {})})
     model = build_model(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
@@ -385,10 +385,12 @@ def step_time(preset: str, steps: int = 3, seed: int = 0, overrides: dict | None
     item = PairDataset(cfg, None, keys[:1], 1, "train")[0]
     gen = torch.Generator().manual_seed(seed)
     train_step(model, opt, [item], cfg, gen, torch.device("cpu"))  # warm-up
-    t = time.time()
+    t, c = time.time(), time.process_time()
     for _ in range(steps):
         train_step(model, opt, [item], cfg, gen, torch.device("cpu"))
-    return {"preset": preset, "seconds_per_step": (time.time() - t) / steps, "parameters": count_parameters(model),
+    # CPU seconds too: on a shared (virtual) machine the wall time includes others' work.
+    return {"preset": preset, "seconds_per_step": (time.time() - t) / steps, "cpu_seconds_per_step": (time.process_time() - c) / steps,
+            "parameters": count_parameters(model),
             "points": int(item["point_features"].shape[0]), "voxels_level0": int(item["plan"]["v0_segment_offsets"].shape[0] - 1)}
 
 
