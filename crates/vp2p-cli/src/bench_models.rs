@@ -8,7 +8,6 @@ use std::sync::Arc;
 use anyhow::{bail, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
 use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar, StageTimes};
-use vp2p_core::network::{Model, ModelOptions};
 use vp2p_core::pairs::{Pair, PairOptions};
 use vp2p_core::register::{Registrar, RegisterOptions};
 
@@ -35,16 +34,16 @@ pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64) -> Result<
 }
 
 fn onnx_model(entry: &str, threads: Option<usize>, seed: u64) -> Result<BenchModel> {
-    let path = Path::new(entry);
-    if entry == "default" && !path.is_file() {
-        bail!("default: the built-in model is not wired into vp2p bench yet; pass an ONNX file (--models models/vp2p-small.onnx) or 'oracle'");
+    // `default`: the model built into the binary (or `default` as a file name, if one exists).
+    let path = (entry != "default" || Path::new(entry).is_file()).then(|| Path::new(entry));
+    if let Some(p) = path {
+        if !p.is_file() {
+            bail!("{}: no such model file (--models takes ONNX files, 'default' or 'oracle')", p.display());
+        }
     }
-    if !path.is_file() {
-        bail!("{}: no such model file (--models takes ONNX files, 'default' or 'oracle')", path.display());
-    }
-    let model = Model::load_with(path, &ModelOptions { threads })?;
+    let model = crate::model_source::load_model(path, threads)?;
     let pair_options = model.contract().pair.clone();
-    let label = path.file_stem().and_then(|s| s.to_str()).unwrap_or(entry).to_string();
+    let label = path.and_then(|p| p.file_stem()).and_then(|s| s.to_str()).unwrap_or("default").to_string();
     let registrar = Registrar::new(model, RegisterOptions { seed, ..Default::default() });
     Ok(BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) })
 }
