@@ -155,12 +155,13 @@ fn model_info_register_and_demo_with_the_default_model() {
     let Some(root) = kitti_raw() else { return };
     let drive = root.join("2011_09_26_drive_unknown_sync");
     let (json, png) = (d.join("kitti.json"), d.join("kitti.png"));
+    let (image, cloud) = (drive.join("image_02/data/0000000000.png"), drive.join("velodyne_points/data/0000000000.bin"));
     let args = [
         "register",
         "--image",
-        drive.join("image_02/data/0000000000.png").to_str().unwrap(),
+        image.to_str().unwrap(),
         "--cloud",
-        drive.join("velodyne_points/data/0000000000.bin").to_str().unwrap(),
+        cloud.to_str().unwrap(),
         "--calib",
         root.to_str().unwrap(),
         "--json",
@@ -169,7 +170,7 @@ fn model_info_register_and_demo_with_the_default_model() {
         png.to_str().unwrap(),
         "--refine",
     ];
-    let (code, out, err) = vp2p(&args.map(String::from).iter().map(String::as_str).collect::<Vec<_>>());
+    let (code, out, err) = vp2p(&args);
     // An untrained or weak model may find no pose: that is exit 2 with one line, not a crash.
     if code == 2 {
         assert!(err.contains("no pose found") && err.trim_end().lines().count() == 1, "{err}");

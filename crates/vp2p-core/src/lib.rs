@@ -10,10 +10,37 @@
 //!    mis-registration).
 //! 3. [`plan`]: the [`plan::GeometryPlan`], every index structure the network needs, as named
 //!    arrays (the ONNX model's inputs and the trainer's, the same).
-//! 4. the network (ONNX, to come), then [`matcher`]: overlap threshold, caps, pixel-to-point
-//!    arg-max of cosine similarity.
-//! 5. [`pose`]: P3P / EPnP inside LO-RANSAC, robust refinement with covariance.
-//! 6. [`metrics`]: RTE, RRE (published Euler-sum form and geodesic), Acc and summaries.
+//! 4. [`network`]: the ONNX model run by ONNX Runtime (feature `onnx`): [`network::Model`]
+//!    checks a model against the export contract ([`network::ModelContract`]: the pair, plan
+//!    and matcher options it was trained with) and infers pixel and point descriptors and
+//!    overlap scores ([`network::NetworkOutput`]).
+//! 5. [`matcher`]: overlap threshold, caps, pixel-to-point arg-max of cosine similarity.
+//! 6. [`pose`]: P3P / EPnP inside LO-RANSAC, robust refinement with covariance.
+//! 7. [`register`](mod@register): the pipeline of all of these, [`register()`] /
+//!    [`Registrar`] with [`RegisterOptions`] (LiDAR axes, refinement, seed), returning a
+//!    [`Registration`] (`cam_from_lidar`, [`Correspondence`]s, inliers, scores, covariance,
+//!    [`StageTimes`]); [`overlay`] draws the result.
+//! 8. [`metrics`]: RTE, RRE (published Euler-sum form and geodesic), Acc and summaries;
+//!    [`benchmark`] runs the protocol's seeded pairs.
+//!
+//! ## Registering an image to a scan
+//!
+//! ```no_run
+//! use std::path::Path;
+//! use vp2p_core::{io::dataset::load_frame_files, metrics, Model, RegisterOptions, Registrar};
+//!
+//! let registrar = Registrar::new(Model::load(Path::new("models/vp2p-small.onnx"))?, RegisterOptions::default());
+//! let frame = load_frame_files(Path::new("0000000000.png"), Path::new("0000000000.bin"), Path::new("2011_09_26"), None)?;
+//! let reg = registrar.register_frame(&frame)?;
+//! println!("{}", reg.cam_from_lidar.to_homogeneous());
+//! println!("{} inliers, {:.0} ms in all", reg.num_inliers, reg.times.total_ms);
+//! if let Some(gt) = &frame.cam_from_lidar {
+//!     println!("{:?}", metrics::pose_error(&reg.cam_from_lidar, gt));
+//! }
+//! # Ok::<(), vp2p_core::Error>(())
+//! ```
+//!
+//! `examples/register_pair.rs` does this and registers the frame's seeded benchmark pair.
 //!
 //! Geometry types live in [`geometry`]; transforms are named `a_from_b`
 //! (`p_cam = cam_from_lidar * p_lidar`). Random draws come from [`rng`], seeded.

@@ -1,0 +1,92 @@
+//! End to end with the trained model: synthetic KITTI-like frames (vp2p-synth), their seeded
+//! benchmark pairs registered by `Registrar::register_pair`, and the frames themselves by
+//! `Registrar::register_frame` (cloud in the LiDAR frame, nominal axis change first). Skips
+//! without ONNX Runtime (`make ort`; unless `VP2P_REQUIRE_ORT=1`) or without the default model
+//! `models/vp2p-small.onnx` (`VP2P_TEST_MODEL` names another).
+
+use std::path::{Path, PathBuf};
+
+use vp2p_core::io::Frame;
+use vp2p_core::metrics::{median, pose_error};
+use vp2p_core::pairs::{make_pair, PairKey, PairMode};
+use vp2p_core::{Model, ModelOptions, RegisterOptions, Registrar};
+
+fn model_path() -> Option<PathBuf> {
+    if let Err(e) = vp2p_core::network::runtime::locate_library() {
+        if std::env::var_os("VP2P_REQUIRE_ORT").is_some() {
+            panic!("VP2P_REQUIRE_ORT is set but {e}");
+        }
+        eprintln!("skipped: {e}");
+        return None;
+    }
+    let p = std::env::var_os("VP2P_TEST_MODEL").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("models/vp2p-small.onnx"));
+    if !p.is_file() {
+        eprintln!("skipped: no default model at {}", p.display());
+        return None;
+    }
+    Some(p)
+}
+
+fn synthetic_frames(seed: u64, frames: usize) -> Vec<Frame> {
+    let params = vp2p_synth::SynthParams::default();
+    let street = vp2p_synth::Street::new(&params.scene, seed, "e2e", frames);
+    (0..frames)
+        .map(|i| {
+            let mut data = vp2p_synth::generate_frame(&street, &params, i);
+            let (cam, rendered) = data.images.swap_remove(0);
+            Frame {
+                sequence: "e2e".into(),
+                name: format!("{i:06}"),
+                camera: cam.to_string(),
+                image: rendered.image,
+                cloud: std::mem::take(&mut data.cloud),
+                intrinsics: params.rig.intrinsics(cam),
+                cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
+                image_path: format!("synthetic/image_{cam}/{i:06}.png").into(),
+                cloud_path: format!("synthetic/velodyne/{i:06}.bin").into(),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn the_trained_model_recovers_synthetic_poses() {
+    let Some(path) = model_path() else { return };
+    let registrar = Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), RegisterOptions::default());
+    let pair_opts = registrar.model().contract().pair.clone();
+    let frames = synthetic_frames(11, 4);
+    let (mut pair_rte, mut frame_rte, mut successes) = (Vec::new(), Vec::new(), 0);
+    for f in &frames {
+        let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
+        let pair = make_pair(f, &key, &pair_opts, PairMode::Eval).unwrap();
+        match registrar.register_pair(&pair) {
+            Ok(reg) => {
+                let e = pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed);
+                eprintln!("pair {}: {e:?}, {} inliers, {:?}", f.name, reg.num_inliers, reg.times);
+                successes += e.success() as usize;
+                pair_rte.push(e.rte_m);
+            }
+            Err(e) => {
+                eprintln!("pair {}: {e}", f.name);
+                pair_rte.push(f64::INFINITY);
+            }
+        }
+        match registrar.register_frame(f) {
+            Ok(reg) => {
+                let e = pose_error(&reg.cam_from_lidar, f.cam_from_lidar.as_ref().unwrap());
+                eprintln!("frame {}: {e:?}", f.name);
+                successes += e.success() as usize;
+                frame_rte.push(e.rte_m);
+                // Deterministic: the same call gives the same pose.
+                assert_eq!(registrar.register_frame(f).unwrap().cam_from_lidar, reg.cam_from_lidar);
+            }
+            Err(e) => {
+                eprintln!("frame {}: {e}", f.name);
+                frame_rte.push(f64::INFINITY);
+            }
+        }
+    }
+    eprintln!("median RTE: pairs {:.2} m, frames {:.2} m; {successes} of {} successes", median(&pair_rte), median(&frame_rte), 2 * frames.len());
+    assert!(successes * 2 >= 2 * frames.len(), "fewer than half of the registrations succeeded");
+    assert!(median(&pair_rte) < 2.0 && median(&frame_rte) < 2.0);
+}
