@@ -89,7 +89,7 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
             None => s += &format!("| {} | 0 | - | - | - |\n", m.model),
         }
     }
-    s += "\nMedian time per pair (ms; `total` = preprocess (the pair protocol) + the registrar's stages, without `load`):\n\n";
+    s += "\nMedian time per pair (ms, over the pairs with a pose; `total` = preprocess (the pair protocol) + the registrar's stages, without `load`):\n\n";
     s += &format!("| model | {} |\n|---|{}\n", StageTimes::NAMES.join(" | "), "---:|".repeat(StageTimes::NAMES.len()));
     for m in summaries {
         let t = m.time_ms;

@@ -28,8 +28,10 @@ pub struct MetricStats {
     pub threshold: f64,
 }
 
-/// Median time of each stage, milliseconds, over the pairs the registrar ran on (not those
-/// that failed with an error). NaN (null in JSON) when there are none.
+/// Median time of each stage, milliseconds, over the pairs with a pose (a pipeline that finds
+/// no pose may stop early and report no stage times), or, when none has one, over the pairs
+/// the registrar ran on; never over the pairs that failed with an error. NaN (null in JSON)
+/// when there are none.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct TimeMedians {
     pub load: f64,
@@ -91,7 +93,9 @@ pub fn summarise(records: &[PairRecord], jobs: &[PairJob], models: &[String]) ->
             let results: Vec<Option<PoseError>> = recs.iter().map(|r| r.pose_error).collect();
             let summary = Summary::of(&results);
             let posed: Vec<PoseError> = results.iter().flatten().copied().collect();
-            let ran: Vec<&PairRecord> = recs.iter().copied().filter(|r| r.status != Status::Error).collect();
+            let any_posed = recs.iter().any(|r| r.status == Status::Posed);
+            let ran: Vec<&PairRecord> =
+                recs.iter().copied().filter(|r| if any_posed { r.status == Status::Posed } else { r.status != Status::Error }).collect();
             let med = |k: usize| metrics::median(&ran.iter().map(|r| r.times.to_array()[k]).collect::<Vec<_>>());
             ModelSummary {
                 model: model.clone(),
@@ -169,8 +173,8 @@ mod tests {
         let good = s.successful_only.unwrap();
         assert_eq!(good.pairs, 2);
         assert!((good.rte_m.mean - 0.35).abs() < 1e-15);
-        // Times: the error record is left out; medians of 10, 20, 30, 40, 50.
-        assert_eq!((s.time_ms.total, s.time_ms.preprocess), (30.0, 15.0));
+        // Times: over the posed pairs; medians of 10, 20, 30, 40.
+        assert_eq!((s.time_ms.total, s.time_ms.preprocess), (25.0, 12.5));
         // Fewer records than pairs: counted as missing; no model record at all: NaN statistics.
         let s = &summarise(&records, &(0..9).map(job).collect::<Vec<_>>(), &["a".to_string(), "z".to_string()]);
         assert_eq!((s[0].pairs, s[0].missing), (7, 2));
