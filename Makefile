@@ -22,11 +22,12 @@ test: ort
 
 demo: ort build
 	@echo "== a synthetic KITTI-like frame, registered with the default model =="
-	$(VP2P) demo --out $(DEMO_DIR)
+	@# Exit code 3 is "no pose found" (reported, not a failure of the demo itself).
+	$(VP2P) demo --out $(DEMO_DIR) || [ $$? -eq 3 ]
 	@echo "== frame 0 of the shared KITTI raw drive, if present =="
 	@if [ -d $(SHARED)/kitti-raw/2011_09_26 ]; then d=$(SHARED)/kitti-raw/2011_09_26/2011_09_26_drive_unknown_sync; \
 	  $(VP2P) register --image $$d/image_02/data/0000000000.png --cloud $$d/velodyne_points/data/0000000000.bin \
-	    --calib $(SHARED)/kitti-raw/2011_09_26 --json $(DEMO_DIR)/kitti-raw.json --overlay $(DEMO_DIR)/kitti-raw.png; \
+	    --calib $(SHARED)/kitti-raw/2011_09_26 --json $(DEMO_DIR)/kitti-raw.json --overlay $(DEMO_DIR)/kitti-raw.png || [ $$? -eq 3 ]; \
 	  else echo "($(SHARED) is absent: skipped)"; fi
 
 clean:

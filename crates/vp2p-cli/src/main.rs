@@ -1,4 +1,7 @@
 //! `vp2p`: register camera images to LiDAR scans (VP2P-Match). Glue over `vp2p-core`.
+//!
+//! Exit codes: 0 done; 2 bad input or usage (one line naming the file and the problem); 3 the
+//! inputs were read but no pose was found (too few matches or inliers).
 
 use std::process::ExitCode;
 
@@ -60,6 +63,12 @@ fn main() -> ExitCode {
         Err(err) => {
             // One clear line: the error and its causes.
             let chain: Vec<String> = err.chain().map(|e| e.to_string()).collect();
+            // The inputs were fine but no pose was found: exit code 3, not a usage error.
+            let no_pose = err.chain().any(|e| matches!(e.downcast_ref::<vp2p_core::Error>(), Some(vp2p_core::Error::NoPose { .. })));
+            if no_pose {
+                eprintln!("no pose: {}", dedup_chain(&chain).join(": "));
+                return ExitCode::from(3);
+            }
             eprintln!("error: {}", dedup_chain(&chain).join(": "));
             ExitCode::from(2)
         }

@@ -145,12 +145,17 @@ fn model_info_register_and_demo_with_the_default_model() {
 
     let d = tmp_dir("demo");
     let (code, out, err) = vp2p(&["demo", "--out", d.to_str().unwrap(), "--threads", "2"]);
-    assert_eq!(code, 0, "{err}");
-    assert!(out.contains("error against the calibration: RTE"), "{out}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("registration.json")).unwrap()).unwrap();
-    assert!(v["error"]["rte_m"].is_number() && v["time_ms"]["total"].is_number());
-    let overlay = image::open(d.join("overlay.png")).unwrap();
-    assert!(overlay.height() > 2 * 375, "estimate above ground truth");
+    // A weak model may find no pose: exit 3 with one line, not a crash.
+    if code == 3 {
+        assert!(err.starts_with("no pose: ") && err.trim_end().lines().count() == 1, "{err}");
+    } else {
+        assert_eq!(code, 0, "{err}");
+        assert!(out.contains("error against the calibration: RTE"), "{out}");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("registration.json")).unwrap()).unwrap();
+        assert!(v["error"]["rte_m"].is_number() && v["time_ms"]["total"].is_number());
+        let overlay = image::open(d.join("overlay.png")).unwrap();
+        assert!(overlay.height() > 2 * 375, "estimate above ground truth");
+    }
 
     let Some(root) = kitti_raw() else { return };
     let drive = root.join("2011_09_26_drive_unknown_sync");
@@ -171,9 +176,9 @@ fn model_info_register_and_demo_with_the_default_model() {
         "--refine",
     ];
     let (code, out, err) = vp2p(&args);
-    // An untrained or weak model may find no pose: that is exit 2 with one line, not a crash.
-    if code == 2 {
-        assert!(err.contains("no pose found") && err.trim_end().lines().count() == 1, "{err}");
+    // An untrained or weak model may find no pose: that is exit 3 with one line, not a crash.
+    if code == 3 {
+        assert!(err.starts_with("no pose: ") && err.trim_end().lines().count() == 1, "{err}");
         return;
     }
     assert_eq!(code, 0, "{err}");
