@@ -27,11 +27,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use image::RgbImage;
-use nalgebra::{Matrix3, Matrix6, Point2, Point3, Vector3};
+use nalgebra::{Matrix3, Matrix6, Point2, Point3};
 
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
-use crate::geometry::{rigid_from_parts, Intrinsics, Rigid3};
+use crate::geometry::{Intrinsics, Rigid3};
 use crate::io::Frame;
 use crate::matcher::{self, MatchOptions};
 use crate::network::Model;
@@ -63,7 +63,14 @@ impl LidarAxes {
     /// The nominal transform into camera axes (`nominal_from_lidar`).
     pub fn nominal_from_lidar(&self) -> Rigid3 {
         // Rows: the camera's x (right), y (down), z (forward) in LiDAR coordinates.
-        let rot = |m: Matrix3<f64>| rigid_from_parts(&m, &Vector3::zeros());
+        // Exact axis permutations: taken as they are (an iterative projection onto SO(3) from
+        // the identity can stall on a 90 degree rotation).
+        let rot = |m: Matrix3<f64>| {
+            Rigid3::from_parts(
+                nalgebra::Translation3::identity(),
+                nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m)),
+            )
+        };
         match self {
             LidarAxes::ForwardLeftUp => rot(Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0)),
             LidarAxes::RightForwardUp => rot(Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0)),
