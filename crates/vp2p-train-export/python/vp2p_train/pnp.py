@@ -45,21 +45,70 @@ def pose_from_matrix(T) -> Tensor:
     return torch.stack([torch.atan2(T[0, 2], T[0, 0]), T[0, 3], T[1, 3], T[2, 3]])
 
 
+# The pieces below are shared with the 6-DoF form (``pnp6``): projection, its Jacobian, the
+# saturated Huber cost, the IRLS system, the damped solve and the pose loss's terms.
+
+
+def project(p: Tensor, K: Tensor) -> Tensor:
+    """Camera-frame points [... x 3] -> grid pixels [... x 2] (depth clamped at ``_MIN_Z``)."""
+    z = p[..., 2].clamp(min=_MIN_Z)
+    return torch.stack([K[0, 0] * p[..., 0] / z + K[0, 2], K[1, 1] * p[..., 1] / z + K[1, 2]], dim=-1)
+
+
+def projection_jacobian(p: Tensor, K: Tensor) -> Tensor:
+    """d pixel / d p of camera-frame points p [J x 3]: [J x 2 x 3]."""
+    z = p[:, 2].clamp(min=_MIN_Z)
+    fx, fy = K[0, 0], K[1, 1]
+    zero = torch.zeros_like(z)
+    du = torch.stack([fx / z, zero, -fx * p[:, 0] / (z * z)], dim=-1)
+    dv = torch.stack([zero, fy / z, -fy * p[:, 1] / (z * z)], dim=-1)
+    return torch.stack([du, dv], dim=1)
+
+
+def saturated_huber(r: Tensor, w: Tensor, delta: float) -> Tensor:
+    """Weighted Huber cost of residual norms r [S x J], saturated at ``SATURATION_CELLS``: [S]."""
+    r = SATURATION_CELLS * torch.tanh(r / SATURATION_CELLS)
+    h = torch.where(r < delta, 0.5 * r * r, delta * (r - 0.5 * delta))
+    return (h * w).sum(dim=-1)
+
+
+def irls_system(r: Tensor, Jm: Tensor, w: Tensor, delta: float) -> tuple[Tensor, Tensor]:
+    """IRLS-Huber Gauss-Newton system of residuals r [J x 2] with Jacobian Jm [J x 2 x D]:
+    H [D x D], g [D] (H dy = -g)."""
+    n = r.norm(dim=-1).clamp(min=1e-9)
+    irls = w * torch.where(n < delta, torch.ones_like(n), delta / n)  # [J]
+    H = torch.einsum("j,jai,jak->ik", irls, Jm, Jm)
+    g = torch.einsum("j,jai,ja->i", irls, Jm, r)
+    return H, g
+
+
+def damped_step(H: Tensor, g: Tensor, damping: float) -> Tensor:
+    """Levenberg-Marquardt step ``-(H + damping diag(H)) ^-1 g`` (any size)."""
+    eye = torch.eye(H.shape[0], dtype=H.dtype, device=H.device)
+    return -torch.linalg.solve(H + damping * (eye * H.diagonal().clamp(min=1e-6) + 1e-9 * eye), g)
+
+
+def capped_step(step: Tensor, t_slice: slice) -> Tensor:
+    """A near-singular system (a degenerate early solution) can step kilometres: the step
+    scaled so its translation part is at most 5 m."""
+    return step * torch.clamp(5.0 / (step[t_slice].detach().norm() + 1e-9), max=1.0)
+
+
+def translation_term(dt: Tensor) -> Tensor:
+    """``||dt||^2``, Huber beyond ``POSE_HUBER_M`` metres."""
+    e2 = (dt * dt).sum()
+    d = POSE_HUBER_M
+    return torch.where(e2 < d * d, e2, 2 * d * torch.sqrt(e2 + 1e-12) - d * d)
+
+
 def residuals(y: Tensor, x: Tensor, uv: Tensor, K: Tensor) -> Tensor:
     """Reprojection residuals: y [S x 4], x [J x 3], uv [J x 2] -> [S x J x 2] (grid pixels)."""
-    p = torch.einsum("sab,jb->sja", rot_y(y[:, 0]), x) + y[:, None, 1:4]
-    z = p[..., 2].clamp(min=_MIN_Z)
-    u = K[0, 0] * p[..., 0] / z + K[0, 2]
-    v = K[1, 1] * p[..., 1] / z + K[1, 2]
-    return torch.stack([u, v], dim=-1) - uv
+    return project(torch.einsum("sab,jb->sja", rot_y(y[:, 0]), x) + y[:, None, 1:4], K) - uv
 
 
 def robust_cost(y: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> Tensor:
     """Weighted Huber cost of the (saturated) residual norms: [S]."""
-    r = residuals(y, x, uv, K).norm(dim=-1)  # [S x J]
-    r = SATURATION_CELLS * torch.tanh(r / SATURATION_CELLS)
-    h = torch.where(r < delta, 0.5 * r * r, delta * (r - 0.5 * delta))
-    return (h * w).sum(dim=-1)
+    return saturated_huber(residuals(y, x, uv, K).norm(dim=-1), w, delta)
 
 
 def _jacobian(y: Tensor, x: Tensor, K: Tensor) -> Tensor:
@@ -67,31 +116,14 @@ def _jacobian(y: Tensor, x: Tensor, K: Tensor) -> Tensor:
     c, s = torch.cos(y[0]), torch.sin(y[0])
     R = rot_y(y[:1])[0]
     dR = torch.stack([-s, 0 * s, c, 0 * s, 0 * s, 0 * s, -c, 0 * s, -s]).reshape(3, 3)
-    p = x @ R.T + y[1:4]
+    dr_dp = projection_jacobian(x @ R.T + y[1:4], K)  # [J x 2 x 3]
     dp_dyaw = x @ dR.T  # [J x 3]
-    z = p[:, 2].clamp(min=_MIN_Z)
-    fx, fy = K[0, 0], K[1, 1]
-    zero = torch.zeros_like(z)
-    du = torch.stack([fx / z, zero, -fx * p[:, 0] / (z * z)], dim=-1)  # [J x 3]
-    dv = torch.stack([zero, fy / z, -fy * p[:, 1] / (z * z)], dim=-1)
-    dr_dp = torch.stack([du, dv], dim=1)  # [J x 2 x 3]
     return torch.cat([(dr_dp @ dp_dyaw.unsqueeze(-1)), dr_dp], dim=-1)  # [J x 2 x 4]
 
 
 def _normal_equations(y: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> tuple[Tensor, Tensor]:
     """IRLS-Huber Gauss-Newton system at y [4]: H [4 x 4], g [4] (H dy = -g)."""
-    r = residuals(y[None], x, uv, K)[0]  # [J x 2]
-    n = r.norm(dim=-1).clamp(min=1e-9)
-    irls = w * torch.where(n < delta, torch.ones_like(n), delta / n)  # [J]
-    Jm = _jacobian(y, x, K)  # [J x 2 x 4]
-    H = torch.einsum("j,jai,jak->ik", irls, Jm, Jm)
-    g = torch.einsum("j,jai,ja->i", irls, Jm, r)
-    return H, g
-
-
-def _solve(H: Tensor, g: Tensor, damping: float) -> Tensor:
-    eye = torch.eye(4, dtype=H.dtype, device=H.device)
-    return -torch.linalg.solve(H + damping * (eye * H.diagonal().clamp(min=1e-6) + 1e-9 * eye), g)
+    return irls_system(residuals(y[None], x, uv, K)[0], _jacobian(y, x, K), w, delta)
 
 
 @torch.no_grad()
@@ -127,7 +159,7 @@ def solve_pose(x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0, 
     cost = robust_cost(y[None], x, uv, w, K, delta)[0]
     for _ in range(iterations):
         H, g = _normal_equations(y, x, uv, w, K, delta)
-        step = _solve(H, g, damping)
+        step = damped_step(H, g, damping)
         y_new = y + step
         c_new = robust_cost(y_new[None], x, uv, w, K, delta)[0]
         if c_new < cost:
@@ -143,9 +175,11 @@ def _wrap(a: Tensor) -> Tensor:
     return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
-class _Proposal:
-    """Mixture proposal over (yaw, t): Gaussian N(mean, cov) (yaw wrapped) with weight
-    ``1 - wide``, and a wide component (uniform yaw, isotropic Gaussian translation)."""
+class MixtureProposal:
+    """Importance-sampling proposal over pose coordinates: a Gaussian N(mean, cov) with weight
+    ``1 - wide`` mixed with a wide component. Subclasses give the wide component
+    (``_sample_wide``, ``_log_prob_wide``), the offset from the mean (``_offset``) and the map
+    of samples back into the coordinate domain (``_wrap``)."""
 
     def __init__(self, mean: Tensor, cov: Tensor, wide: float, wide_sigma_m: float):
         self.mean, self.wide, self.sigma = mean, wide, wide_sigma_m
@@ -155,20 +189,54 @@ class _Proposal:
 
     def sample(self, n: int, gen: torch.Generator) -> Tensor:
         n_wide = int(round(n * self.wide))
-        g = self.mean + torch.randn(n - n_wide, 4, dtype=torch.float64, generator=gen) @ self.chol.T
-        yaw = (torch.rand(n_wide, 1, dtype=torch.float64, generator=gen) * 2 - 1) * math.pi
-        t = self.mean[1:] + self.sigma * torch.randn(n_wide, 3, dtype=torch.float64, generator=gen)
-        s = torch.cat([g, torch.cat([yaw, t], dim=1)], dim=0)
+        g = self.mean + torch.randn(n - n_wide, self.mean.numel(), dtype=torch.float64, generator=gen) @ self.chol.T
+        return self._wrap(torch.cat([g, self._sample_wide(n_wide, gen)], dim=0))
+
+    def log_prob(self, y: Tensor) -> Tensor:
+        d = self._offset(y)
+        lg = -0.5 * (d @ self.cov_inv * d).sum(-1) - 0.5 * self.logdet - 0.5 * self.mean.numel() * math.log(2 * math.pi)
+        return torch.logaddexp(lg + math.log(1 - self.wide), self._log_prob_wide(y) + math.log(self.wide))
+
+    def _translation_normal(self, n: int, gen: torch.Generator) -> Tensor:
+        """Translations of the wide component: N(mean's translation, sigma^2 I) [n x 3]."""
+        return self.mean[-3:] + self.sigma * torch.randn(n, 3, dtype=torch.float64, generator=gen)
+
+    def _translation_log_prob(self, y: Tensor) -> Tensor:
+        dt = y[:, -3:] - self.mean[-3:]
+        return -0.5 * (dt * dt).sum(-1) / self.sigma**2 - 3 * math.log(self.sigma) - 1.5 * math.log(2 * math.pi)
+
+    def _offset(self, y: Tensor) -> Tensor:
+        return y - self.mean
+
+    def _wrap(self, s: Tensor) -> Tensor:
+        return s
+
+    def _sample_wide(self, n: int, gen: torch.Generator) -> Tensor:
+        raise NotImplementedError
+
+    def _log_prob_wide(self, y: Tensor) -> Tensor:
+        raise NotImplementedError
+
+
+class _Proposal(MixtureProposal):
+    """Over (yaw, t): the Gaussian's yaw wrapped; the wide component has a uniform yaw and an
+    isotropic Gaussian translation."""
+
+    def _offset(self, y: Tensor) -> Tensor:
+        d = y - self.mean
+        d[:, 0] = _wrap(d[:, 0])
+        return d
+
+    def _wrap(self, s: Tensor) -> Tensor:
         s[:, 0] = _wrap(s[:, 0])
         return s
 
-    def log_prob(self, y: Tensor) -> Tensor:
-        d = y - self.mean
-        d[:, 0] = _wrap(d[:, 0])
-        lg = -0.5 * (d @ self.cov_inv * d).sum(-1) - 0.5 * self.logdet - 2 * math.log(2 * math.pi)
-        dt = y[:, 1:] - self.mean[1:]
-        lw = -math.log(2 * math.pi) - 0.5 * (dt * dt).sum(-1) / self.sigma**2 - 3 * math.log(self.sigma) - 1.5 * math.log(2 * math.pi)
-        return torch.logaddexp(lg + math.log(1 - self.wide), lw + math.log(self.wide))
+    def _sample_wide(self, n: int, gen: torch.Generator) -> Tensor:
+        yaw = (torch.rand(n, 1, dtype=torch.float64, generator=gen) * 2 - 1) * math.pi
+        return torch.cat([yaw, self._translation_normal(n, gen)], dim=1)
+
+    def _log_prob_wide(self, y: Tensor) -> Tensor:
+        return -math.log(2 * math.pi) + self._translation_log_prob(y)
 
 
 def pose_kl_loss(
@@ -226,12 +294,6 @@ def gauss_newton_pose_loss(
     ``POSE_HUBER_M`` (a solution tens of metres off would otherwise dominate every loss)."""
     y_hat, _ = solution if solution is not None else solve_pose(x, uv, w, K, delta)
     H, g = _normal_equations(y_hat, x.double(), uv.double(), w.double(), K.double(), delta)
-    step = _solve(H, g, 1e-3)
-    # A near-singular system (a degenerate early solution) can step kilometres: at most 5 m.
-    step = step * torch.clamp(5.0 / (step[1:].detach().norm() + 1e-9), max=1.0)
-    y = y_hat + step
+    y = y_hat + capped_step(damped_step(H, g, 1e-3), slice(1, 4))
     dq = torch.cos(0.5 * (y[0] - y_gt[0]))
-    e2 = ((y[1:] - y_gt[1:]) ** 2).sum()
-    d = POSE_HUBER_M
-    t_term = torch.where(e2 < d * d, e2, 2 * d * torch.sqrt(e2 + 1e-12) - d * d)
-    return (2 - 2 * dq * dq + t_term).float()
+    return (2 - 2 * dq * dq + translation_term(y[1:] - y_gt[1:])).float()

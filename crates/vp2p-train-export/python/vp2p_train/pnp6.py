@@ -31,8 +31,6 @@ from torch import Tensor
 
 from . import pnp
 
-_MIN_Z = 0.1
-
 
 def skew(v: Tensor) -> Tensor:
     """[... x 3] -> [... x 3 x 3] cross-product matrices."""
@@ -73,44 +71,22 @@ def log_so3(R: Tensor) -> Tensor:
 def residuals6(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, K: Tensor) -> Tensor:
     """y [S x 6] around R_ref [3 x 3], x [J x 3], uv [J x 2] -> [S x J x 2] grid pixels."""
     R = exp_so3(y[:, :3]) @ R_ref  # [S x 3 x 3]
-    p = torch.einsum("sab,jb->sja", R, x) + y[:, None, 3:6]
-    z = p[..., 2].clamp(min=_MIN_Z)
-    u = K[0, 0] * p[..., 0] / z + K[0, 2]
-    v = K[1, 1] * p[..., 1] / z + K[1, 2]
-    return torch.stack([u, v], dim=-1) - uv
+    return pnp.project(torch.einsum("sab,jb->sja", R, x) + y[:, None, 3:6], K) - uv
 
 
 def robust_cost6(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> Tensor:
     """Weighted Huber cost of the saturated residual norms (as ``pnp.robust_cost``): [S]."""
-    r = residuals6(y, R_ref, x, uv, K).norm(dim=-1)
-    r = pnp.SATURATION_CELLS * torch.tanh(r / pnp.SATURATION_CELLS)
-    h = torch.where(r < delta, 0.5 * r * r, delta * (r - 0.5 * delta))
-    return (h * w).sum(dim=-1)
+    return pnp.saturated_huber(residuals6(y, R_ref, x, uv, K).norm(dim=-1), w, delta)
 
 
 def _normal_equations6(R: Tensor, t: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> tuple[Tensor, Tensor]:
     """IRLS-Huber Gauss-Newton system at (R, t) in the (w, t) coordinates: H [6 x 6], g [6]."""
     q = x @ R.T  # [J x 3]
     p = q + t
-    z = p[:, 2].clamp(min=_MIN_Z)
-    fx, fy = K[0, 0], K[1, 1]
-    r = torch.stack([fx * p[:, 0] / z + K[0, 2], fy * p[:, 1] / z + K[1, 2]], dim=-1) - uv
-    n = r.norm(dim=-1).clamp(min=1e-9)
-    irls = w * torch.where(n < delta, torch.ones_like(n), delta / n)
-    zero = torch.zeros_like(z)
-    du = torch.stack([fx / z, zero, -fx * p[:, 0] / (z * z)], dim=-1)
-    dv = torch.stack([zero, fy / z, -fy * p[:, 1] / (z * z)], dim=-1)
-    dr_dp = torch.stack([du, dv], dim=1)  # [J x 2 x 3]
+    dr_dp = pnp.projection_jacobian(p, K)  # [J x 2 x 3]
     dp_dw = -skew(q)  # d(exp(w) q)/dw at 0
     Jm = torch.cat([dr_dp @ dp_dw, dr_dp], dim=-1)  # [J x 2 x 6]
-    H = torch.einsum("j,jai,jak->ik", irls, Jm, Jm)
-    g = torch.einsum("j,jai,ja->i", irls, Jm, r)
-    return H, g
-
-
-def _step(H: Tensor, g: Tensor, damping: float) -> Tensor:
-    eye = torch.eye(6, dtype=H.dtype, device=H.device)
-    return -torch.linalg.solve(H + damping * (eye * H.diagonal().clamp(min=1e-6) + 1e-9 * eye), g)
+    return pnp.irls_system(pnp.project(p, K) - uv, Jm, w, delta)
 
 
 @torch.no_grad()
@@ -129,7 +105,7 @@ def solve_pose6(x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0,
     cost, damping = cost_at(R, t), 1e-3
     for _ in range(iterations):
         H, g = _normal_equations6(R, t, x, uv, w, K, delta)
-        s = _step(H, g, damping)
+        s = pnp.damped_step(H, g, damping)
         R_new = exp_so3(s[None, :3])[0] @ R
         t_new = t + s[3:]
         c_new = cost_at(R_new, t_new)
@@ -148,36 +124,25 @@ def _wrap_ball(w: Tensor) -> Tensor:
     return torch.where(over, w / th * (th - 2 * math.pi), w)
 
 
-class _Proposal6:
-    """Mixture over (w, t): Gaussian N(mean, cov) with weight ``1 - wide``, and a wide
-    component (w uniform in the ball of radius pi, t Gaussian of ``wide_sigma_m``)."""
+class _Proposal6(pnp.MixtureProposal):
+    """Over (w, t): the wide component has w uniform in the ball of radius pi and a Gaussian
+    translation of ``wide_sigma_m``."""
 
-    def __init__(self, mean: Tensor, cov: Tensor, wide: float, wide_sigma_m: float):
-        self.mean, self.wide, self.sigma = mean, wide, wide_sigma_m
-        self.chol = torch.linalg.cholesky(cov)
-        self.cov_inv = torch.cholesky_inverse(self.chol)
-        self.logdet = 2 * self.chol.diagonal().log().sum()
-
-    def sample(self, n: int, gen: torch.Generator) -> Tensor:
-        n_wide = int(round(n * self.wide))
-        g = self.mean + torch.randn(n - n_wide, 6, dtype=torch.float64, generator=gen) @ self.chol.T
-        d = torch.randn(n_wide, 3, dtype=torch.float64, generator=gen)
-        d = d / d.norm(dim=-1, keepdim=True).clamp(min=1e-12)
-        rad = math.pi * torch.rand(n_wide, 1, dtype=torch.float64, generator=gen) ** (1 / 3)
-        t = self.mean[3:] + self.sigma * torch.randn(n_wide, 3, dtype=torch.float64, generator=gen)
-        s = torch.cat([g, torch.cat([d * rad, t], dim=1)], dim=0)
+    def _wrap(self, s: Tensor) -> Tensor:
         s[:, :3] = _wrap_ball(s[:, :3])
         return s
 
-    def log_prob(self, y: Tensor) -> Tensor:
-        d = y - self.mean
-        lg = -0.5 * (d @ self.cov_inv * d).sum(-1) - 0.5 * self.logdet - 3 * math.log(2 * math.pi)
+    def _sample_wide(self, n: int, gen: torch.Generator) -> Tensor:
+        d = torch.randn(n, 3, dtype=torch.float64, generator=gen)
+        d = d / d.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+        rad = math.pi * torch.rand(n, 1, dtype=torch.float64, generator=gen) ** (1 / 3)
+        return torch.cat([d * rad, self._translation_normal(n, gen)], dim=1)
+
+    def _log_prob_wide(self, y: Tensor) -> Tensor:
         inside = y[:, :3].norm(dim=-1) <= math.pi + 1e-9
         log_ball = -math.log(4.0 / 3.0 * math.pi**4)
-        dt = y[:, 3:] - self.mean[3:]
-        lt = -0.5 * (dt * dt).sum(-1) / self.sigma**2 - 3 * math.log(self.sigma) - 1.5 * math.log(2 * math.pi)
-        lw = torch.where(inside, torch.full_like(lt, log_ball), torch.full_like(lt, -1e30)) + lt
-        return torch.logaddexp(lg + math.log(1 - self.wide), lw + math.log(self.wide))
+        lt = self._translation_log_prob(y)
+        return torch.where(inside, torch.full_like(lt, log_ball), torch.full_like(lt, -1e30)) + lt
 
 
 def pose_kl_loss6(
@@ -233,13 +198,9 @@ def gauss_newton_pose_loss6(
     ``(1 - cos angle) + huber(||t' - t_gt||^2)``."""
     R_hat, t_hat, _ = solution if solution is not None else solve_pose6(x, uv, w, K, delta)
     H, g = _normal_equations6(R_hat, t_hat, x.double(), uv.double(), w.double(), K.double(), delta)
-    s = _step(H, g, 1e-3)
-    s = s * torch.clamp(5.0 / (s[3:].detach().norm() + 1e-9), max=1.0)
+    s = pnp.capped_step(pnp.damped_step(H, g, 1e-3), slice(3, 6))
     R = exp_so3(s[None, :3])[0] @ R_hat
     t = t_hat + s[3:]
     T = torch.as_tensor(cam_from_perturbed_gt, dtype=torch.float64)
     cos_angle = ((R @ T[:3, :3].T).trace() - 1) / 2
-    e2 = ((t - T[:3, 3]) ** 2).sum()
-    d = pnp.POSE_HUBER_M
-    t_term = torch.where(e2 < d * d, e2, 2 * d * torch.sqrt(e2 + 1e-12) - d * d)
-    return ((1 - cos_angle) + t_term).float()
+    return ((1 - cos_angle) + pnp.translation_term(t - T[:3, 3])).float()
