@@ -284,7 +284,8 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     device = dist.device
     net = build_model(cfg).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
-    steps_per_epoch = math.ceil(o.pairs_per_epoch / o.batch_size)
+    # Under torchrun each rank steps through its share of the epoch's pairs.
+    steps_per_epoch = math.ceil(math.ceil(o.pairs_per_epoch / dist.world) / o.batch_size)
     total_steps = steps_per_epoch * o.epochs
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg, total_steps))
     start_epoch, step, best = 0, 0, float("inf")
