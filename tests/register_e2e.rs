@@ -4,27 +4,21 @@
 //! without ONNX Runtime (`make ort`; unless `VP2P_REQUIRE_ORT=1`) or without the default model
 //! `models/vp2p-small.onnx` (`VP2P_TEST_MODEL` names another).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use vp2p_core::io::Frame;
 use vp2p_core::metrics::{median, pose_error};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode};
 use vp2p_core::{Model, ModelOptions, RegisterOptions, Registrar};
 
+#[path = "common/runtime.rs"]
+mod runtime_check;
+
 fn model_path() -> Option<PathBuf> {
-    if let Err(e) = vp2p_core::network::runtime::locate_library() {
-        if std::env::var_os("VP2P_REQUIRE_ORT").is_some() {
-            panic!("VP2P_REQUIRE_ORT is set but {e}");
-        }
-        eprintln!("skipped: {e}");
+    if !runtime_check::have_runtime() {
         return None;
     }
-    let p = std::env::var_os("VP2P_TEST_MODEL").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("models/vp2p-small.onnx"));
-    if !p.is_file() {
-        eprintln!("skipped: no default model at {}", p.display());
-        return None;
-    }
-    Some(p)
+    runtime_check::test_model(env!("CARGO_MANIFEST_DIR"))
 }
 
 fn synthetic_frames(seed: u64, frames: usize) -> Vec<Frame> {
@@ -50,7 +44,7 @@ fn synthetic_frames(seed: u64, frames: usize) -> Vec<Frame> {
 }
 
 /// The whole chain runs on synthetic pairs and frames with the shipped model: every call ends
-/// in a pose or in `Error::NoPose` (never another error), stage times are positive, and the same
+/// in a pose or in `Error::NoPose` (never another error), stage times are positive (in both), and the same
 /// call gives the same pose.
 #[test]
 fn the_shipped_model_runs_end_to_end_deterministically() {
@@ -66,7 +60,10 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
                     assert!(reg.times.network_ms > 0.0 && reg.times.total_ms >= reg.times.network_ms);
                     assert!(reg.num_inliers >= 4 && reg.correspondences.len() >= reg.num_inliers);
                 }
-                Err(vp2p_core::Error::NoPose { .. }) => {}
+                // No pose: the stages that ran (through the matcher) keep their times.
+                Err(vp2p_core::Error::NoPose { times, .. }) => {
+                    assert!(times.network_ms > 0.0 && times.total_ms >= times.plan_ms + times.network_ms + times.match_ms, "{times:?}");
+                }
                 Err(e) => panic!("frame {}: {e}", f.name),
             }
         }

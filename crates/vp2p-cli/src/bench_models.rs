@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use anyhow::{bail, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
-use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar, StageTimes};
+use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
 use vp2p_core::pairs::{Pair, PairOptions};
 use vp2p_core::register::{Registrar, RegisterOptions};
 
@@ -54,34 +54,22 @@ struct OnnxRegistrar(Registrar);
 
 impl PairRegistrar for OnnxRegistrar {
     fn register(&self, pair: &Pair) -> vp2p_core::Result<Estimate> {
-        let start = std::time::Instant::now();
         match self.0.register_pair(pair) {
-            Ok(reg) => {
-                let t = reg.times;
-                Ok(Estimate {
-                    cam_from_perturbed: Some(reg.cam_from_lidar),
-                    inliers: reg.num_inliers,
-                    correspondences: reg.correspondences.len(),
-                    times: StageTimes {
-                        load_ms: 0.0,
-                        preprocess_ms: t.preprocess_ms,
-                        plan_ms: t.plan_ms,
-                        network_ms: t.network_ms,
-                        match_ms: t.match_ms,
-                        pnp_ms: t.pnp_ms,
-                        refine_ms: t.refine_ms,
-                        total_ms: t.total_ms,
-                    },
-                    message: String::new(),
-                })
-            }
-            // Too few matches or inliers: a failed pair, not an error of the run. The pipeline
-            // reports no stage times then: the total is the call's wall clock.
-            Err(e @ vp2p_core::Error::NoPose { .. }) => {
-                let times = StageTimes { total_ms: start.elapsed().as_secs_f64() * 1e3, ..Default::default() };
-                Ok(Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times, message: e.to_string() })
-            }
-            Err(e) => Err(e),
+            Ok(reg) => Ok(Estimate {
+                cam_from_perturbed: Some(reg.cam_from_lidar),
+                inliers: reg.num_inliers,
+                correspondences: reg.correspondences.len(),
+                times: reg.times,
+                message: String::new(),
+            }),
+            // Too few matches or inliers: a failed pair, not an error of the run; the stages
+            // that ran keep their times.
+            Err(e) => match &e {
+                vp2p_core::Error::NoPose { times, .. } => {
+                    Ok(Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times: *times, message: e.to_string() })
+                }
+                _ => Err(e),
+            },
         }
     }
 }

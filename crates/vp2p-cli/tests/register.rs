@@ -10,7 +10,7 @@ use std::process::Command;
 
 use vp2p_core::network::contract::DType;
 use vp2p_core::network::onnx_writer::identity_model;
-use vp2p_core::network::{runtime, Dim};
+use vp2p_core::network::Dim;
 
 fn vp2p(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).output().expect("run vp2p");
@@ -23,16 +23,10 @@ fn tmp_dir(name: &str) -> PathBuf {
     d
 }
 
-fn have_runtime() -> bool {
-    match runtime::locate_library() {
-        Ok(_) => true,
-        Err(e) if std::env::var_os("VP2P_REQUIRE_ORT").is_none() => {
-            eprintln!("skipped: {e}");
-            false
-        }
-        Err(e) => panic!("VP2P_REQUIRE_ORT is set but {e}"),
-    }
-}
+#[path = "../../../tests/common/runtime.rs"]
+#[allow(dead_code)] // its test_model: this suite tests the model built into the binary
+mod runtime_check;
+use runtime_check::have_runtime;
 
 /// Whether the binary was built with the default model (the file exists now, so it did).
 fn have_default_model() -> bool {

@@ -48,9 +48,10 @@ pub enum Error {
     /// ONNX Runtime itself: the shared library is missing or unusable.
     #[error("ONNX Runtime: {what}")]
     Runtime { what: String },
-    /// The pipeline ran but found no pose (too few matches or inliers).
+    /// The pipeline ran but found no pose (too few matches or inliers); `times` holds the
+    /// stages it ran (the others 0) and the total.
     #[error("no pose found: {what}")]
-    NoPose { what: String },
+    NoPose { what: String, times: crate::register::StageTimes },
 }
 
 impl Error {

@@ -96,8 +96,13 @@ pub struct RegisterOptions {
 }
 
 /// Milliseconds per stage (wall clock); `total_ms` covers the whole call.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+///
+/// `load_ms` (reading and decoding files, or rendering a synthetic frame) is not a pipeline
+/// stage: the pipeline's inputs arrive loaded and it leaves it 0; the benchmark fills it and
+/// keeps it out of the total.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StageTimes {
+    pub load_ms: f64,
     pub preprocess_ms: f64,
     pub plan_ms: f64,
     pub network_ms: f64,
@@ -105,6 +110,22 @@ pub struct StageTimes {
     pub pnp_ms: f64,
     pub refine_ms: f64,
     pub total_ms: f64,
+}
+
+impl StageTimes {
+    /// Stage names, in pipeline order, as they appear in the CSV (with `_ms`) and the summary.
+    pub const NAMES: [&'static str; 8] = ["load", "preprocess", "plan", "network", "match", "pnp", "refine", "total"];
+
+    /// The stages as an array in [`Self::NAMES`] order.
+    pub fn to_array(&self) -> [f64; 8] {
+        [self.load_ms, self.preprocess_ms, self.plan_ms, self.network_ms, self.match_ms, self.pnp_ms, self.refine_ms, self.total_ms]
+    }
+
+    /// The inverse of [`Self::to_array`].
+    pub fn from_array(a: [f64; 8]) -> Self {
+        let [load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms] = a;
+        Self { load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms }
+    }
 }
 
 /// One 2D-3D correspondence.
@@ -229,7 +250,15 @@ fn register_named(
     let start = Instant::now();
     let (cloud, prepared, nominal_from_lidar) = preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
     let preprocess_ms = ms_since(start);
-    let mut reg = register_prepared(model, opts, &prepared.image, &prepared.grid_intrinsics, &cloud.points, &cloud.intensity, &cloud.normals)?;
+    let mut reg = match register_prepared(model, opts, &prepared.image, &prepared.grid_intrinsics, &cloud.points, &cloud.intensity, &cloud.normals) {
+        Ok(reg) => reg,
+        Err(Error::NoPose { what, mut times }) => {
+            times.preprocess_ms = preprocess_ms;
+            times.total_ms = ms_since(start);
+            return Err(Error::NoPose { what, times });
+        }
+        Err(e) => return Err(e),
+    };
     // From the nominal frame back to the LiDAR's.
     let lidar_from_nominal = nominal_from_lidar.inverse();
     reg.cam_from_nominal = reg.cam_from_lidar;
@@ -340,7 +369,9 @@ fn register_prepared(
     let pnp_opts = pnp_options(model, opts);
     let needed = pnp_opts.min_num_inliers.max(4);
     if matches.len() < needed {
+        times.total_ms = ms_since(start);
         return Err(Error::NoPose {
+            times,
             what: format!(
                 "{} matches, at least {needed} needed ({num_pixels_kept} of {} cells and {num_points_kept} of {} points scored above {})",
                 matches.len(),
@@ -359,7 +390,9 @@ fn register_prepared(
     let outcome = pose::estimate_pose(&problem, &pnp_opts)?;
     times.pnp_ms = ms_since(t);
     let Some(found) = outcome.pose else {
+        times.total_ms = ms_since(start);
         return Err(Error::NoPose {
+            times,
             what: format!("RANSAC found no pose with {} inliers among {} matches ({} iterations)", needed, matches.len(), outcome.ransac.iterations),
         });
     };

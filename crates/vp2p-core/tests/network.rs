@@ -8,32 +8,17 @@ use std::path::{Path, PathBuf};
 
 use vp2p_core::network::contract::plan_input_specs;
 use vp2p_core::network::onnx_writer::identity_model;
-use vp2p_core::network::{runtime, DType, Dim, Model, ModelOptions};
+use vp2p_core::network::{DType, Dim, Model, ModelOptions};
 use vp2p_core::options::pair_options_to_json;
 use vp2p_core::pairs::PairOptions;
 use vp2p_core::plan::{build_plan, PlanOptions, PLAN_VERSION};
 
-fn have_runtime() -> bool {
-    match runtime::locate_library() {
-        Ok(_) => true,
-        Err(e) if std::env::var_os("VP2P_REQUIRE_ORT").is_none() => {
-            eprintln!("skipped: {e}");
-            false
-        }
-        Err(e) => panic!("VP2P_REQUIRE_ORT is set but {e}"),
-    }
-}
+#[path = "../../../tests/common/runtime.rs"]
+mod runtime_check;
+use runtime_check::have_runtime;
 
 fn default_model() -> Option<PathBuf> {
-    let p = std::env::var_os("VP2P_TEST_MODEL")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/vp2p-small.onnx"));
-    if p.is_file() {
-        Some(p)
-    } else {
-        eprintln!("skipped: no default model at {} (set VP2P_TEST_MODEL)", p.display());
-        None
-    }
+    runtime_check::test_model(env!("CARGO_MANIFEST_DIR"))
 }
 
 fn metadata(pair: &PairOptions, plan: &PlanOptions, version: u32) -> Vec<(String, String)> {

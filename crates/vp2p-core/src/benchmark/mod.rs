@@ -36,38 +36,11 @@ use crate::error::Result;
 use crate::geometry::Rigid3;
 use crate::pairs::Pair;
 
-/// Per-stage wall-clock times of one pair, in milliseconds.
-///
+/// Stage times of a pair: the pipeline's own ([`crate::register::StageTimes`]). In a record,
 /// `total_ms` is the time from the prepared frame to the pose: preprocess (the pair protocol)
-/// plus the registrar's stages. `load_ms` (reading and decoding the files, or rendering a
+/// plus the registrar's stages; `load_ms` (reading and decoding the files, or rendering a
 /// synthetic frame) is kept apart and is not in the total.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct StageTimes {
-    pub load_ms: f64,
-    pub preprocess_ms: f64,
-    pub plan_ms: f64,
-    pub network_ms: f64,
-    pub match_ms: f64,
-    pub pnp_ms: f64,
-    pub refine_ms: f64,
-    pub total_ms: f64,
-}
-
-impl StageTimes {
-    /// Stage names, in pipeline order, as they appear in the CSV (with `_ms`) and the summary.
-    pub const NAMES: [&'static str; 8] = ["load", "preprocess", "plan", "network", "match", "pnp", "refine", "total"];
-
-    /// The stages as an array in [`Self::NAMES`] order.
-    pub fn to_array(&self) -> [f64; 8] {
-        [self.load_ms, self.preprocess_ms, self.plan_ms, self.network_ms, self.match_ms, self.pnp_ms, self.refine_ms, self.total_ms]
-    }
-
-    /// The inverse of [`Self::to_array`].
-    pub fn from_array(a: [f64; 8]) -> Self {
-        let [load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms] = a;
-        Self { load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms }
-    }
-}
+pub use crate::register::StageTimes;
 
 /// What a registrar found for one pair.
 #[derive(Clone, Debug, PartialEq)]
