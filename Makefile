@@ -15,10 +15,16 @@ all: build
 build:
 	$(CARGO) build --release -p vp2p-cli
 
+# One build profile (release) for the tests, the benches, the tool and the trainer's extension,
+# so each crate compiles once; the trainer's pip downloads run beside the Rust build.
 test: ort
-	$(CARGO) build --workspace --all-targets
-	VP2P_REQUIRE_ORT=1 $(CARGO) test --workspace
+	$(MAKE) -j2 test-rust train-deps
 	$(MAKE) test-python
+
+.PHONY: test-rust
+test-rust:
+	MAKEFLAGS= $(CARGO) build --release --workspace --all-targets
+	MAKEFLAGS= VP2P_REQUIRE_ORT=1 $(CARGO) test --release --workspace
 
 demo: ort build
 	@echo "== a synthetic KITTI-like frame, registered with the default model =="
@@ -33,21 +39,22 @@ demo: ort build
 clean:
 	$(CARGO) clean
 
-# ONNX Runtime's shared library for `vp2p` (ort loads it at run time): the onnxruntime wheel's
-# library only (--no-deps; no torch), unpacked under target/ort by a small venv's pip, and
-# copied beside target/release/vp2p and target/debug (test binaries look there too).
+# ONNX Runtime's shared library for `vp2p` (ort loads it at run time): the onnxruntime wheel,
+# alone (--no-deps), in the project's virtual environment .venv (the trainer's, which pins the
+# same version); its library is copied beside target/release/vp2p (test binaries look there too).
 ORT_VERSION := 1.31.1
-ORT_DIR := target/ort
-ORT_LIB := $(ORT_DIR)/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION)
+TRAIN_VENV := .venv
+ORT_STAMP := $(TRAIN_VENV)/.onnxruntime-$(ORT_VERSION)
 
-ort: $(ORT_LIB)
-	@mkdir -p target/release target/debug
-	@cp -f $(ORT_LIB) target/release/ && cp -f $(ORT_LIB) target/debug/
+ort: $(ORT_STAMP)
+	@mkdir -p target/release
+	@cp -f $(TRAIN_VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) target/release/
 
-$(ORT_LIB):
-	@test -x $(ORT_DIR)/venv/bin/pip || python3 -m venv $(ORT_DIR)/venv
-	$(ORT_DIR)/venv/bin/pip install -q --no-deps --target $(ORT_DIR) onnxruntime==$(ORT_VERSION)
-	@test -f $@
+$(ORT_STAMP):
+	@test -x $(TRAIN_VENV)/bin/pip || python3 -m venv $(TRAIN_VENV)
+	$(TRAIN_VENV)/bin/pip install -q --no-deps onnxruntime==$(ORT_VERSION)
+	@ls $(TRAIN_VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) >/dev/null
+	@touch $@
 
 # PnP side by side: vp2p (release build) against OpenCV solvePnPRansac and PoseLib on the very
 # same correspondence sets, one thread each; writes target/bench/pnp.json and pnp.md.
@@ -76,16 +83,17 @@ bench-geometry:
 
 # The trainer (crates/vp2p-train-export): a virtual environment at .venv with the pinned
 # requirements and the extension module built by maturin (release), then its pytest suite.
-TRAIN_VENV := .venv
 TRAIN_DIR := crates/vp2p-train-export
 TRAIN_VENV_ABS := $(abspath $(TRAIN_VENV))
 
-.PHONY: train-env test-python
-train-env:
+.PHONY: train-env train-deps test-python
+train-deps:
 	@test -x $(TRAIN_VENV)/bin/python || python3 -m venv $(TRAIN_VENV)
 	@cmp -s $(TRAIN_DIR)/requirements.txt $(TRAIN_VENV)/.train-requirements || { \
 	  $(TRAIN_VENV)/bin/pip install -q -r $(TRAIN_DIR)/requirements.txt && \
 	  cp $(TRAIN_DIR)/requirements.txt $(TRAIN_VENV)/.train-requirements; }
+
+train-env: train-deps
 	cd $(TRAIN_DIR) && VIRTUAL_ENV=$(TRAIN_VENV_ABS) PATH=$(TRAIN_VENV_ABS)/bin:$$PATH maturin develop --release -q
 
 test-python: train-env

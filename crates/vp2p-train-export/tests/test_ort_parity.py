@@ -1,6 +1,6 @@
 """The Rust runtime (ort) and Python's ONNX Runtime give the same outputs on the same inputs.
 
-The `network_dump` example (built by `make test`'s `cargo build --all-targets`) runs a model
+The `network_dump` example (built by `make test`'s `cargo build --release --all-targets`) runs a model
 through vp2p-core's `Model::run` and writes the inputs and outputs; this test runs the same
 inputs through `onnxruntime.InferenceSession` and compares. Models: `models/vp2p-small.onnx`
 (skipped when absent) and the tiny model this suite exports, when the export test left one.
@@ -18,11 +18,9 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 def dump_binary() -> Path | None:
-    for profile in ("debug", "release"):
-        p = ROOT / "target" / profile / "examples" / "network_dump"
-        if p.is_file():
-            return p
-    return None
+    """The newest build of the example (``make test`` builds it in release mode)."""
+    found = [p for p in (ROOT / "target" / prof / "examples" / "network_dump" for prof in ("release", "debug")) if p.is_file()]
+    return max(found, key=lambda p: p.stat().st_mtime) if found else None
 
 
 def models() -> list[Path]:
