@@ -6,9 +6,9 @@
 //!    executable's folder, and in its parent when that folder is `deps` or `examples` (test and
 //!    example binaries of a cargo target folder);
 //! 3. the project's environments, in every ancestor of the executable's folder and of the
-//!    working directory: `.venv/lib/python3*/site-packages/onnxruntime/capi/` (the project's
-//!    environment, where `make ort` installs the wheel) and `target/ort/onnxruntime/capi/` (a
-//!    wheel unpacked with `pip install --target target/ort`).
+//!    working directory, in this order: `target/ort/onnxruntime/capi/` (a wheel unpacked with
+//!    `pip install --target target/ort`) and `.venv/lib/python3*/site-packages/onnxruntime/capi/`
+//!    (the project's environment, where `make ort` installs the wheel).
 //!
 //! Otherwise [`Error::Runtime`] says where it looked and how to install the library. The
 //! library must be ONNX Runtime 1.31 or newer (ort 2.0.0-rc.15's API 31).
