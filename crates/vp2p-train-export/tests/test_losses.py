@@ -130,3 +130,22 @@ def test_ablations_train(ablation, tiny_pair):
     losses = train_step(net, opt, [to_tensors(tiny_pair)], cfg, torch.Generator().manual_seed(0), torch.device("cpu"))
     assert np.isfinite(losses["total"])
     assert ("pnp_kl" in losses) == cfg.loss.use_pnp
+
+
+def test_pnp_warm_up_schedule(tiny_pair):
+    from vp2p_train.config import make_config
+    from vp2p_train.data import to_tensors
+    from vp2p_train.losses import pnp_scale
+    from vp2p_train.train import build_model, train_step
+
+    cfg = make_config({"seed": 1, "preset": "tiny", "loss": {"pnp_start_step": 10, "pnp_ramp_steps": 4}})
+    assert [pnp_scale(cfg.loss, s) for s in (0, 9, 10, 11, 13, 100)] == [0.0, 0.0, 0.25, 0.5, 1.0, 1.0]
+    assert pnp_scale(make_config({"seed": 1, "preset": "tiny"}).loss, 0) == 1.0
+    net = build_model(cfg)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+    pair = to_tensors(tiny_pair)
+    # Before the start the PnP losses are not computed; from it on they are.
+    before = train_step(net, opt, [pair], cfg, torch.Generator().manual_seed(0), torch.device("cpu"), step=3)
+    after = train_step(net, opt, [pair], cfg, torch.Generator().manual_seed(0), torch.device("cpu"), step=12)
+    assert "pnp_kl" not in before and "pnp_kl" in after
+    assert np.isfinite(before["total"]) and np.isfinite(after["total"])

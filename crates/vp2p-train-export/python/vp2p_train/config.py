@@ -123,6 +123,12 @@ class LossConfig:
     w_pose: float = 0.01
     # Differentiable PnP (EPro-PnP-style KL + Gauss-Newton pose loss); False: ablation.
     use_pnp: bool = True
+    # The PnP losses join after this many optimiser steps, their weights then ramping linearly
+    # to w_pnp_kl / w_pose over pnp_ramp_steps (0, 0: from the first step, the published
+    # end-to-end form). On random descriptors the PnP terms grew while the descriptor loss
+    # stalled (the shipped model's log), so a run may let the descriptors settle first.
+    pnp_start_step: int = 0
+    pnp_ramp_steps: int = 0
     # Degrees of freedom of the PnP losses: 4 (yaw about y + translation, the protocol's
     # perturbation family) or 6 (any rotation; for rigs whose mis-registration is general).
     pnp_dof: int = 4

@@ -103,10 +103,23 @@ def gumbel_correspondences(
     return x, w
 
 
-def pair_loss(out: dict[str, Tensor], pair: dict[str, Tensor], cfg: LossConfig, gen: torch.Generator) -> dict[str, Tensor]:
+def pnp_scale(cfg: LossConfig, step: int) -> float:
+    """The factor on the PnP losses' weights at optimiser step ``step`` (0 before
+    ``pnp_start_step``, then a linear ramp over ``pnp_ramp_steps`` to 1)."""
+    if step < cfg.pnp_start_step:
+        return 0.0
+    if cfg.pnp_ramp_steps <= 0:
+        return 1.0
+    return min(1.0, (step - cfg.pnp_start_step + 1) / cfg.pnp_ramp_steps)
+
+
+def pair_loss(
+    out: dict[str, Tensor], pair: dict[str, Tensor], cfg: LossConfig, gen: torch.Generator, pnp_weight: float = 1.0
+) -> dict[str, Tensor]:
     """Losses of one pair. ``out``: the network's outputs; ``pair``: point_cell [N],
     cell_in_overlap [T], points [N x 3], grid_K [3 x 3], grid_width, y_gt [4]
-    (yaw, t of cam_from_perturbed)."""
+    (yaw, t of cam_from_perturbed). ``pnp_weight`` scales the PnP losses' weights
+    (``pnp_scale``); at 0 they are not computed."""
     gw = int(pair["grid_width"])
     s = sample_pair(pair["point_cell"], pair["cell_in_overlap"], cfg.num_in, cfg.num_out, gen)
     pix_d, pt_d = out["pixel_descriptors"], out["point_descriptors"]
@@ -120,7 +133,7 @@ def pair_loss(out: dict[str, Tensor], pair: dict[str, Tensor], cfg: LossConfig, 
         losses["descriptor"] = zero
     losses["detection"] = detection_loss(out["pixel_scores"], out["point_scores"], s)
     total = cfg.w_descriptor * losses["descriptor"] + cfg.w_detection * losses["detection"]
-    if cfg.use_pnp and s["in_points"].numel() >= 8:
+    if cfg.use_pnp and pnp_weight > 0 and s["in_points"].numel() >= 8:
         j = s["in_cells"][: cfg.pnp_correspondences]
         cand = torch.cat([s["in_points"], s["out_points"]])
         x, w = gumbel_correspondences(pix_d, out["pixel_scores"], pt_d, out["point_scores"], pair["points"], j, cand, cfg.gumbel_tau, gen)
@@ -143,6 +156,6 @@ def pair_loss(out: dict[str, Tensor], pair: dict[str, Tensor], cfg: LossConfig, 
             sol = pnp.solve_pose(x, uv, w, K, cfg.huber_cells)
             losses["pnp_kl"] = pnp.pose_kl_loss(x, uv, w, K, y_gt, cfg.huber_cells, cfg.is_rounds, cfg.is_samples, gen, sol).to(dev)
             losses["pose"] = pnp.gauss_newton_pose_loss(x, uv, w, K, y_gt, cfg.huber_cells, sol).to(dev)
-        total = total + cfg.w_pnp_kl * losses["pnp_kl"] + cfg.w_pose * losses["pose"]
+        total = total + pnp_weight * (cfg.w_pnp_kl * losses["pnp_kl"] + cfg.w_pose * losses["pose"])
     losses["total"] = total
     return losses

@@ -28,7 +28,7 @@ from tqdm import tqdm
 from . import bridge
 from .config import Config, load_config, make_config, to_dict
 from .data import FrameSource, PairDataset, check_data, identity_collate
-from .losses import pair_loss
+from .losses import pair_loss, pnp_scale
 from .model import Vp2pNet, count_parameters
 
 
@@ -145,19 +145,21 @@ def forward_pair(model: Vp2pNet, item: dict) -> dict:
     return model(item["image"], item["point_features"], item["plan"])
 
 
-def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator, device) -> dict[str, float]:
-    """One optimiser step over the pairs of a batch (gradients averaged): the losses."""
+def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator, device, step: int | None = None) -> dict[str, float]:
+    """One optimiser step over the pairs of a batch (gradients averaged): the losses. ``step``
+    (the optimiser step about to be taken) sets the PnP losses' warm-up; None: full weight."""
     import contextlib
 
     model.train()
     opt.zero_grad(set_to_none=True)
     sums: dict[str, float] = {}
+    pnp_weight = 1.0 if step is None else pnp_scale(cfg.loss, step)
     for n, item in enumerate(items):
         item = to_device(item, device)
         # Under DDP the gradients are all-reduced once per step, on the last pair's backward.
         sync = n + 1 == len(items) or not hasattr(model, "no_sync")
         with contextlib.nullcontext() if sync else model.no_sync():
-            losses = pair_loss(forward_pair(model, item), item, cfg.loss, gen)
+            losses = pair_loss(forward_pair(model, item), item, cfg.loss, gen, pnp_weight)
             (losses["total"] / len(items)).backward()
         for k, v in losses.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach()) / len(items)
@@ -194,14 +196,16 @@ def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
 
 
 @torch.no_grad()
-def validate(model, items, cfg: Config, device) -> dict[str, float]:
+def validate(model, items, cfg: Config, device, step: int | None = None) -> dict[str, float]:
+    """Validation rows' mean losses (the PnP losses weighted as at ``step``) and pose figures."""
     model.eval()
+    pnp_weight = 1.0 if step is None else pnp_scale(cfg.loss, step)
     gen = torch.Generator().manual_seed(cfg.seed)
     rows = []
     for item in items:
         item = to_device(item, device)
         out = forward_pair(model, item)
-        losses = pair_loss(out, item, cfg.loss, gen)
+        losses = pair_loss(out, item, cfg.loss, gen, pnp_weight)
         r = match_and_register(out, item, cfg)
         r.update({f"loss_{k}": float(v) for k, v in losses.items()})
         rows.append(r)
@@ -324,7 +328,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         n = 0
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{o.epochs}", disable=not (progress and dist.main), leave=False)
         for items in bar:
-            losses = train_step(model, opt, items, cfg, gen, device)
+            losses = train_step(model, opt, items, cfg, gen, device, step)
             sched.step()
             step += 1
             n += 1
@@ -342,7 +346,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
                 break
             continue
         if val_items:
-            row.update({f"val_{k}": v for k, v in validate(net, val_items, cfg, device).items()})
+            row.update({f"val_{k}": v for k, v in validate(net, val_items, cfg, device, step).items()})
         val_loss = row.get("val_loss_total", row.get("train_total", float("inf")))
         ck = {"model": net.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
               "step": step, "best": min(best, val_loss), "config": to_dict(cfg)}
