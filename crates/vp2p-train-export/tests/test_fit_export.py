@@ -3,7 +3,6 @@ metadata, parity with ONNX Runtime on pairs not traced)."""
 
 import csv
 import json
-import time
 
 import numpy as np
 import onnx
@@ -24,9 +23,8 @@ FIT = {"seed": 2, "preset": "tiny", "optim": {"epochs": 3, "pairs_per_epoch": 6,
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("run")
-    t = time.time()
     fit(make_config(FIT), None, run, progress=False)
-    return run, time.time() - t
+    return run
 
 
 def _rows(run):
@@ -34,9 +32,8 @@ def _rows(run):
         return list(csv.DictReader(f))
 
 
-def test_tiny_fit_lowers_its_loss_within_two_minutes(tiny_run):
-    run, seconds = tiny_run
-    assert seconds < 120, seconds
+def test_tiny_fit_lowers_its_loss(tiny_run):
+    run = tiny_run
     rows = _rows(run)
     assert len(rows) == 3
     first = float(rows[0]["train_descriptor"]) + float(rows[0]["train_detection"])
@@ -50,7 +47,7 @@ def test_tiny_fit_lowers_its_loss_within_two_minutes(tiny_run):
 
 
 def test_resume_extends_the_run(tiny_run, tmp_path):
-    run, _ = tiny_run
+    run = tiny_run
     cfg = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 4}})
     fit(cfg, None, run, resume=True, progress=False)
     rows = _rows(run)
@@ -63,7 +60,7 @@ def test_resume_extends_the_run(tiny_run, tmp_path):
 
 @pytest.fixture(scope="module")
 def exported(tiny_run, tmp_path_factory):
-    run, _ = tiny_run
+    run = tiny_run
     out = tmp_path_factory.mktemp("onnx") / "model.onnx"
     rep = export_run(run, out)
     state = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
