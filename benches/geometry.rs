@@ -1,7 +1,9 @@
 //! Criterion benchmarks of the geometry stages, at the published sizes:
 //! - `geometry/pair`: the pair protocol on a real KITTI scan (voxels, normals, sampling, image);
 //! - `geometry/plan`: the whole GeometryPlan for the pair's 40,960 points;
-//! - `geometry/match`: the matcher, 2,800 pixels x 8,500 points x 64 channels;
+//! - `geometry/match`: the matcher's arg-max, 2,800 pixels x 8,500 points x 64 channels, as the
+//!   pipeline runs it (on the AMX tile unit where the CPU has one);
+//! - `geometry/match_gemm`: the same by its portable path (faer's GEMM, fused arg-max);
 //! - `geometry/gemm`: faer's plain GEMM of the same shapes (the product alone, stored).
 //!
 //! The real scan is frame 0 of `../shared/data/kitti-raw`; without it a generated street cloud
@@ -15,7 +17,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use vp2p_core::io::Dataset;
-use vp2p_core::matcher::{argmax_dot, match_pixels_to_points, MatchOptions};
+use vp2p_core::matcher::{amx_available, argmax_dot, argmax_dot_gemm, match_pixels_to_points, MatchOptions};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode, PairOptions};
 use vp2p_core::plan::{build_plan, PlanOptions};
 use vp2p_core::rng::Rng;
@@ -69,7 +71,10 @@ fn bench_geometry(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench/geometry");
     write_f32(&dir.join("pixels_2800x64.f32"), &a);
     write_f32(&dir.join("points_8500x64.f32"), &bm);
+    let (best, _) = argmax_dot(&a, &bm, ch);
+    std::fs::write(dir.join("argmax_2800.u32"), best.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
     g.bench_function("match", |b| b.iter(|| black_box(argmax_dot(&a, &bm, ch))));
+    g.bench_function("match_gemm", |b| b.iter(|| black_box(argmax_dot_gemm(&a, &bm, ch))));
     // The full matcher (selection + gather + arg-max) on the same descriptors, all above threshold.
     let ones_t = vec![1.0f32; t];
     let ones_n = vec![1.0f32; n];
@@ -89,10 +94,10 @@ fn bench_geometry(c: &mut Criterion) {
     });
     g.finish();
 
-    // The ratios the targets are stated in, measured interleaved (plan, match, gemm, plan, ...)
+    // The ratios the targets are stated in, measured interleaved (plan, match, match_gemm, gemm, ...)
     // so that the machine's load hits all three alike; medians over the rounds.
     let rounds = 15;
-    let (mut tp, mut tm, mut tg) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut tp, mut tm, mut tmg, mut tg) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let ms = |t: std::time::Instant| t.elapsed().as_secs_f64() * 1e3;
     for _ in 0..rounds {
         let start = std::time::Instant::now();
@@ -101,6 +106,9 @@ fn bench_geometry(c: &mut Criterion) {
         let start = std::time::Instant::now();
         black_box(argmax_dot(&a, &bm, ch));
         tm.push(ms(start));
+        let start = std::time::Instant::now();
+        black_box(argmax_dot_gemm(&a, &bm, ch));
+        tmg.push(ms(start));
         let start = std::time::Instant::now();
         let lhs = MatRef::from_row_major_slice(&a, t, ch);
         let rhs = MatRef::from_row_major_slice(&bm, n, ch).transpose();
@@ -113,9 +121,11 @@ fn bench_geometry(c: &mut Criterion) {
         v[v.len() / 2]
     };
     let json = format!(
-        "{{\"rounds\": {rounds}, \"plan_ms\": {:.3}, \"match_ms\": {:.3}, \"gemm_ms\": {:.3}}}\n",
+        "{{\"rounds\": {rounds}, \"match_path\": \"{}\", \"plan_ms\": {:.3}, \"match_ms\": {:.3}, \"match_gemm_ms\": {:.3}, \"gemm_ms\": {:.3}}}\n",
+        if amx_available() && std::env::var_os("VP2P_NO_AMX").is_none() { "amx" } else { "gemm" },
         median(&mut tp),
         median(&mut tm),
+        median(&mut tmg),
         median(&mut tg)
     );
     std::fs::write(dir.join("interleaved.json"), &json).unwrap();

@@ -1,9 +1,10 @@
 """Collects the geometry benchmark into target/bench/geometry.json.
 
-Reads criterion's medians for geometry/{pair,plan,match,match_full,gemm}, the interleaved
-medians of plan / match / gemm the bench also writes (the ratios come from those), and times NumPy's
+Reads criterion's medians for geometry/{pair,plan,match,match_gemm,match_full,gemm}, the
+interleaved medians of plan / match / match_gemm / gemm the bench also writes (the ratios come from those), and times NumPy's
 `a @ b.T` followed by `argmax(1)` on the very matrices the Rust bench wrote (same run, same
-machine). Usage: python benches/geometry_report.py --target target
+machine), and counts the rows where the Rust arg-max and NumPy's pick the same point.
+Usage: python benches/geometry_report.py --target target
 """
 import argparse
 import json
@@ -44,6 +45,7 @@ def main():
         "pair_ms": criterion_median_ms(args.target, "pair"),
         "plan_ms": criterion_median_ms(args.target, "plan"),
         "match_ms": criterion_median_ms(args.target, "match"),
+        "match_gemm_ms": criterion_median_ms(args.target, "match_gemm"),
         "match_full_ms": criterion_median_ms(args.target, "match_full"),
         "gemm_ms": criterion_median_ms(args.target, "gemm"),
         "numpy_ms": numpy_ms,
@@ -55,6 +57,13 @@ def main():
         res["interleaved"] = inter
         res["match_over_gemm"] = inter["match_ms"] / inter["gemm_ms"]
         res["match_over_numpy"] = inter["match_ms"] / numpy_ms
+        if "match_gemm_ms" in inter:
+            res["match_gemm_over_gemm"] = inter["match_gemm_ms"] / inter["gemm_ms"]
+            res["match_gemm_over_numpy"] = inter["match_gemm_ms"] / numpy_ms
+    rust_path = os.path.join(d, "argmax_2800.u32")
+    if os.path.exists(rust_path):
+        rust = np.fromfile(rust_path, dtype="<u4")
+        res["rows_agreeing_with_numpy"] = f"{int((rust == best).sum())} of {len(best)}"
     out = os.path.join(args.target, "bench", "geometry.json")
     with open(out, "w") as f:
         json.dump(res, f, indent=2)

@@ -10,18 +10,44 @@
 //! 3. for each kept pixel, the kept point of highest cosine similarity (ties to the lower point
 //!    index), optionally only where that pixel is also the point's best (`mutual`).
 //!
-//! The similarity matrix is never stored: blocks of pixels against blocks of points go through
-//! faer's GEMM into a small buffer whose row maxima are folded in place, the pixel blocks in
-//! parallel (rayon). Cost: `2 * T' * N' * C` flops for `T'` kept pixels and `N'` kept points.
+//! Step 3 is [`argmax_dot`]; the similarity matrix is never stored. Two ways to it:
+//! - on CPUs with AMX (Intel Xeon since Sapphire Rapids), [`amx_argmax`]: every similarity
+//!   approximated on the tile unit in bfloat16 (split in high and low parts, error below
+//!   `1e-4 * |a| * |b|`), the candidates within the error bound of each row's best kept, and
+//!   those re-scored by [`exact_dot`]: the result is the exact arg-max of `exact_dot` over all
+//!   points, at a fraction of an f32 GEMM's time;
+//! - elsewhere (or with `VP2P_NO_AMX=1` in the environment), [`gemm_argmax`]: faer's f32 GEMM
+//!   blockwise with a fused row arg-max, the value as the GEMM rounds it.
+//! Both run the pixel blocks in parallel (rayon).
 //!
 //! The pixel coordinate of a match is its cell's centre, `(col + 0.5, row + 0.5)`, on the
 //! feature grid (a point projecting anywhere in the cell belongs to it; see the pair protocol).
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
-use rayon::prelude::*;
+pub mod amx_argmax;
+mod amx_tiles;
+pub mod gemm_argmax;
+
+pub use amx_argmax::{amx_available, argmax_dot_amx, exact_dot};
+pub use gemm_argmax::argmax_dot_gemm;
 
 use crate::error::{Error, Result};
+
+/// For each row of `a` (`[ta x c]`), the index and value of its largest dot product with the
+/// rows of `b` (`[tb x c]`), ties to the lower index: [`argmax_dot_amx`] where the CPU has AMX
+/// and `VP2P_NO_AMX` is not set, else [`argmax_dot_gemm`] (module header).
+pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
+    if amx_wanted() {
+        if let Some(r) = argmax_dot_amx(a, b, c) {
+            return r;
+        }
+    }
+    argmax_dot_gemm(a, b, c)
+}
+
+fn amx_wanted() -> bool {
+    static WANTED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *WANTED.get_or_init(|| std::env::var_os("VP2P_NO_AMX").is_none_or(|v| v.is_empty() || v == "0") && amx_available())
+}
 
 /// How the kept pixels and points are capped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -101,97 +127,6 @@ fn gather(desc: &[f32], c: usize, idx: &[u32]) -> Vec<f32> {
     out
 }
 
-const PIXEL_BLOCK: usize = 256;
-const POINT_BLOCK: usize = 512;
-
-/// For each row of `a` (`[ta x c]`), the index and value of its largest dot product with the
-/// rows of `b` (`[tb x c]`); ties to the lower index. Blocked GEMM with a fused arg-max.
-pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
-    let ta = a.len().checked_div(c).unwrap_or(0);
-    let tb = b.len().checked_div(c).unwrap_or(0);
-    let mut best_idx = vec![0u32; ta];
-    let mut best_val = vec![f32::NEG_INFINITY; ta];
-    if ta == 0 || tb == 0 {
-        return (best_idx, best_val);
-    }
-    best_idx.par_chunks_mut(PIXEL_BLOCK).zip(best_val.par_chunks_mut(PIXEL_BLOCK)).enumerate().for_each_init(
-        || vec![0f32; PIXEL_BLOCK * POINT_BLOCK],
-        |buf, (blk, (bi, bv))| {
-            let r0 = blk * PIXEL_BLOCK;
-            let rows = bi.len();
-            let lhs = MatRef::from_row_major_slice(&a[r0 * c..(r0 + rows) * c], rows, c);
-            for q0 in (0..tb).step_by(POINT_BLOCK) {
-                let cols = POINT_BLOCK.min(tb - q0);
-                let rhs = MatRef::from_row_major_slice(&b[q0 * c..(q0 + cols) * c], cols, c).transpose();
-                let out = &mut buf[..rows * cols];
-                matmul(MatMut::from_row_major_slice_mut(out, rows, cols), Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
-                for (r, row) in out.chunks_exact(cols).enumerate() {
-                    let (m, j) = row_argmax(row);
-                    if m > bv[r] {
-                        bv[r] = m;
-                        bi[r] = (q0 + j) as u32;
-                    }
-                }
-            }
-        },
-    );
-    (best_idx, best_val)
-}
-
-const LANES: usize = 16;
-
-/// The largest value of `row` and its first position, in one pass; AVX2 where the CPU has it.
-fn row_argmax(row: &[f32]) -> (f32, usize) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { row_argmax_avx2(row) };
-        }
-    }
-    row_argmax_portable(row)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn row_argmax_avx2(row: &[f32]) -> (f32, usize) {
-    row_argmax_portable(row)
-}
-
-/// Per lane the running maximum and the first chunk holding it (compare-and-select on
-/// fixed-size arrays, so the loop vectorises), then across lanes, ties to the first position.
-#[inline(always)]
-fn row_argmax_portable(row: &[f32]) -> (f32, usize) {
-    let mut val = [f32::NEG_INFINITY; LANES];
-    let mut chunk = [0u32; LANES];
-    let chunks = row.chunks_exact(LANES);
-    let tail = chunks.remainder();
-    for (ci, c) in chunks.enumerate() {
-        for l in 0..LANES {
-            let better = c[l] > val[l];
-            val[l] = if better { c[l] } else { val[l] };
-            chunk[l] = if better { ci as u32 } else { chunk[l] };
-        }
-    }
-    let mut best = (f32::NEG_INFINITY, usize::MAX);
-    for l in 0..LANES {
-        let pos = chunk[l] as usize * LANES + l;
-        if val[l] > best.0 || (val[l] == best.0 && pos < best.1) {
-            best = (val[l], pos);
-        }
-    }
-    let base = row.len() - tail.len();
-    for (j, &v) in tail.iter().enumerate() {
-        if v > best.0 {
-            best = (v, base + j);
-        }
-    }
-    if best.1 == usize::MAX {
-        best.1 = 0;
-    }
-    best
-}
-
 /// Matches pixels to points. `pixel_desc` is `[T x c]`, `point_desc` `[N x c]`, `points` `[N]`.
 #[allow(clippy::too_many_arguments)]
 pub fn match_pixels_to_points(
@@ -268,31 +203,18 @@ mod tests {
     fn argmax_equals_brute_force() {
         let mut rng = Rng::new(1);
         let c = 64;
-        let (ta, tb) = (150, 5000); // several pixel blocks and a partial point block
+        let (ta, tb) = (300, 5000); // several pixel blocks and a partial point block
         let a = unit_rows(&mut rng, ta, c);
         let b = unit_rows(&mut rng, tb, c);
-        let (idx, val) = argmax_dot(&a, &b, c);
-        for i in 0..ta {
-            let dots: Vec<f32> = (0..tb).map(|j| (0..c).map(|k| a[i * c + k] * b[j * c + k]).sum()).collect();
-            let (bj, bv) = dots.iter().enumerate().fold((0, f32::NEG_INFINITY), |acc, (j, &d)| if d > acc.1 { (j, d) } else { acc });
-            assert!((val[i] - bv).abs() < 1e-5);
-            if idx[i] as usize != bj {
-                assert!((dots[idx[i] as usize] - bv).abs() < 1e-5, "only a numerical near-tie may differ");
-            }
-        }
-    }
-
-    #[test]
-    fn row_argmax_takes_the_first_maximum() {
-        let mut rng = Rng::new(3);
-        for n in [1usize, 5, 16, 17, 100, 512] {
-            let mut row: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();
-            let want = row.iter().enumerate().fold((f32::NEG_INFINITY, 0), |b, (j, &v)| if v > b.0 { (v, j) } else { b });
-            assert_eq!(row_argmax(&row), want, "n = {n}");
-            // A tie: the first position wins.
-            if n > 3 {
-                row[n - 1] = want.0;
-                assert_eq!(row_argmax(&row).1, want.1.min(n - 1));
+        // The GEMM path, and the dispatch (the AMX path where the CPU has it).
+        for (idx, val) in [argmax_dot_gemm(&a, &b, c), argmax_dot(&a, &b, c)] {
+            for i in 0..ta {
+                let dots: Vec<f32> = (0..tb).map(|j| (0..c).map(|k| a[i * c + k] * b[j * c + k]).sum()).collect();
+                let (bj, bv) = dots.iter().enumerate().fold((0, f32::NEG_INFINITY), |acc, (j, &d)| if d > acc.1 { (j, d) } else { acc });
+                assert!((val[i] - bv).abs() < 1e-5);
+                if idx[i] as usize != bj {
+                    assert!((dots[idx[i] as usize] - bv).abs() < 1e-5, "only a numerical near-tie may differ");
+                }
             }
         }
     }
