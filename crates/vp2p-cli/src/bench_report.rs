@@ -18,6 +18,8 @@ pub struct RunInfo<'a> {
     pub cameras: &'a [String],
     pub selected: usize,
     pub threads: usize,
+    /// One pair at a time (`--latency`).
+    pub latency: bool,
 }
 
 fn num(v: f64, digits: usize) -> String {
@@ -39,13 +41,14 @@ fn pm(mean: f64, std: f64) -> String {
 /// The tables, as Markdown (which also reads well in a terminal).
 pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
     let mut s = format!(
-        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs; {} threads.\n\n",
+        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs; {} threads{}.\n\n",
         info.dataset,
         info.seed,
         info.source,
         info.cameras.join(","),
         info.selected,
-        info.threads
+        info.threads,
+        if info.latency { ", one pair at a time (latency)" } else { ", pairs in parallel" }
     );
     s += "| model | pairs | failed | RTE (m) | RRE (deg) | Acc (%) | RTE median (m) | RRE median (deg) | geodesic RRE (deg) | geodesic median (deg) |\n";
     s += "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
@@ -113,6 +116,7 @@ pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value>
     obj.insert("cameras".into(), json!(info.cameras));
     obj.insert("selected_pairs".into(), json!(info.selected));
     obj.insert("threads".into(), json!(info.threads));
+    obj.insert("latency".into(), json!(info.latency));
     obj.insert(
         "notes".into(),
         json!({

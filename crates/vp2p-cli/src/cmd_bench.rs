@@ -54,9 +54,13 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "default")]
     pub models: Vec<String>,
     /// Worker threads, pairs in parallel (default: all cores). Stage times are measured under
-    /// this concurrency; `--threads 1` gives single-pair latencies.
+    /// this concurrency; `--threads 1` gives single-pair latencies on one thread.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// One pair at a time, all the threads on it (ONNX Runtime, plan, matcher): the stage
+    /// times are the latency of a single registration on this machine.
+    #[arg(long)]
+    pub latency: bool,
     /// Synthetic: sequences `b00`, `b01`, ... (held out: the trainer uses `t..` and `v..`).
     #[arg(long, default_value_t = 2)]
     pub synthetic_sequences: usize,
@@ -142,13 +146,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
 
     let start = Instant::now();
-    let new_records = run_pending(&pending, &source, &models, args.seed, threads, &mut sink)?;
+    let new_records = run_pending(&pending, &source, &models, args.seed, threads, args.latency, &mut sink)?;
     let elapsed = start.elapsed().as_secs_f64();
 
     let mut records = state.records;
     records.extend(new_records);
     let summaries = benchmark::summarise(&records, &jobs, &labels);
-    let info = RunInfo { dataset: args.dataset.name(), source: &identity.source, seed: args.seed, cameras: &cameras, selected: jobs.len(), threads };
+    let info = RunInfo { dataset: args.dataset.name(), source: &identity.source, seed: args.seed, cameras: &cameras, selected: jobs.len(), threads, latency: args.latency };
     let md = bench_report::markdown(&info, &summaries);
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&bench_report::summary_json(&info, &summaries)?)? + "\n")
@@ -168,14 +172,16 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs the pending pairs on `threads` workers; each record is appended to the CSV (and
-/// flushed) as soon as its pair is done, on this thread.
+/// Runs the pending pairs on `threads` workers (one pair at a time on all of them when
+/// `latency`); each record is appended to the CSV (and flushed) as soon as its pair is done,
+/// on this thread.
 fn run_pending(
     pending: &[(&benchmark::PairJob, Vec<usize>)],
     source: &FrameSource,
     models: &[BenchModel],
     seed: u64,
     threads: usize,
+    latency: bool,
     sink: &mut CsvSink,
 ) -> Result<Vec<PairRecord>> {
     let bar = ProgressBar::new(pending.len() as u64);
@@ -188,14 +194,20 @@ fn run_pending(
     let mut write_error = None;
     std::thread::scope(|s| {
         s.spawn(move || {
+            let run = |tx: &mut mpsc::Sender<Vec<PairRecord>>, (job, todo): &(&benchmark::PairJob, Vec<usize>)| {
+                let chosen: Vec<BenchModel> = todo.iter().map(|&m| models[m].clone()).collect();
+                let t = Instant::now();
+                let frame = source.load(&job.frame, &job.camera);
+                let load_ms = t.elapsed().as_secs_f64() * 1e3;
+                let _ = tx.send(evaluate_frame(job, seed, frame, load_ms, &chosen));
+            };
             pool.install(|| {
-                pending.par_iter().with_max_len(1).for_each_with(tx, |tx, (job, todo)| {
-                    let chosen: Vec<BenchModel> = todo.iter().map(|&m| models[m].clone()).collect();
-                    let t = Instant::now();
-                    let frame = source.load(&job.frame, &job.camera);
-                    let load_ms = t.elapsed().as_secs_f64() * 1e3;
-                    let _ = tx.send(evaluate_frame(job, seed, frame, load_ms, &chosen));
-                })
+                if latency {
+                    let mut tx = tx;
+                    pending.iter().for_each(|p| run(&mut tx, p));
+                } else {
+                    pending.par_iter().with_max_len(1).for_each_with(tx, run);
+                }
             })
         });
         let (mut done, mut good) = (0usize, 0usize);

@@ -32,6 +32,7 @@ fn without_timings(mut v: Value) -> Value {
         if let Value::Object(m) = v {
             m.remove("time_ms");
             m.remove("threads");
+            m.remove("latency");
             m.values_mut().for_each(strip);
         } else if let Value::Array(a) = v {
             a.iter_mut().for_each(strip);
@@ -112,6 +113,14 @@ fn resume_gives_the_same_summary_as_an_uninterrupted_run() {
     assert_eq!(want["models"][1]["model"], "oracle#2");
     let csv = std::fs::read_to_string(full.join("pairs.csv")).unwrap();
     assert!(csv.lines().any(|l| l.contains(",000002,2,error,") && l.contains("000002.png")), "{csv}");
+
+    // One pair at a time (`--latency`): the same results.
+    let one = tmp_dir("resume-latency");
+    let (code, _, err) = vp2p(&[&common[..], &["--out", s(&one), "--latency"]].concat());
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(summary(&one)["latency"], true);
+    assert_eq!(without_timings(summary(&one)), without_timings(want.clone()));
+    std::fs::remove_dir_all(&one).ok();
 
     // Interrupted after two pairs (a limit), with a torn last line as a kill would leave.
     let part = tmp_dir("resume-part");

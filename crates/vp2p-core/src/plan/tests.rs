@@ -73,7 +73,8 @@ fn every_index_in_range_and_shapes_as_specified() {
 
 #[test]
 fn neighbor_tables_symmetric_and_kernel_maps_match() {
-    let plan = build_plan(&street(4000, 2), &small_opts()).unwrap();
+    // Enough points for several of build_level's parallel chunks at level 0.
+    let plan = build_plan(&street(9000, 2), &small_opts()).unwrap();
     for lvl in &plan.levels {
         let v = lvl.len() as i64;
         for o in 0..lvl.len() {
@@ -87,6 +88,19 @@ fn neighbor_tables_symmetric_and_kernel_maps_match() {
                     assert_eq!([b[0] - a[0], b[1] - a[1], b[2] - a[2]], d);
                 }
             }
+        }
+        // Complete: every occupied neighbour is found (the table against a map of the voxels).
+        let at: std::collections::HashMap<[i32; 3], i64> = lvl.coords.iter().enumerate().map(|(i, &c)| (c, i as i64)).collect();
+        for (o, c) in lvl.coords.iter().enumerate() {
+            for k in 0..27 {
+                let d = neighbor_offset(k);
+                let want = at.get(&[c[0] + d[0], c[1] + d[1], c[2] + d[2]]).copied().unwrap_or(v);
+                assert_eq!(lvl.neighbors[o * 27 + k], want, "voxel {o}, offset {k}");
+            }
+        }
+        for k in 0..27 {
+            let outs = &lvl.kmap_out[lvl.kmap_offsets[k] as usize..lvl.kmap_offsets[k + 1] as usize];
+            assert!(outs.windows(2).all(|w| w[0] < w[1]), "offset {k}: pairs sorted by output voxel");
         }
         // Kernel maps list exactly the existing pairs, grouped by offset.
         let existing = lvl.neighbors.iter().filter(|&&i| i != v).count();
