@@ -57,31 +57,11 @@ impl<'a> GridKnn<'a> {
         Self { points, cell_m, min: lo, dims, starts, items }
     }
 
-    /// The `k` nearest points of `q`: `(index, squared distance)`, nearest first (ties by
-    /// index). Fewer when the set has fewer than `k` points.
+    /// The `k` nearest points of `q`: `(index, squared distance)`, nearest first. Fewer when the
+    /// set has fewer than `k` points.
     pub fn nearest(&self, q: &[f32; 3], k: usize, out: &mut Vec<(u32, f32)>) {
         out.clear();
-        if k == 0 {
-            return;
-        }
-        let mut list = SortedList { k, items: std::mem::take(out) };
-        self.search(q, &mut list);
-        *out = list.items;
-    }
-
-    /// The `K` nearest points of `q` as [`nearest`](Self::nearest) gives them, in a fixed array
-    /// (no allocation; unused slots `(u32::MAX, inf)`), and how many were found.
-    pub fn nearest_fixed<const K: usize>(&self, q: &[f32; 3]) -> ([(u32, f32); K], usize) {
-        let mut top = FixedTop { items: [(u32::MAX, f32::INFINITY); K], len: 0 };
-        if K > 0 {
-            self.search(q, &mut top);
-        }
-        (top.items, top.len)
-    }
-
-    /// Visits the cells in rings around `q`'s cell until no closer point can remain.
-    fn search<C: Collector>(&self, q: &[f32; 3], out: &mut C) {
-        if self.points.is_empty() {
+        if self.points.is_empty() || k == 0 {
             return;
         }
         let fx = (q[0] - self.min[0]) / self.cell_m;
@@ -89,24 +69,26 @@ impl<'a> GridKnn<'a> {
         let cx = (fx.max(0.0) as usize).min(self.dims[0] - 1) as isize;
         let cz = (fz.max(0.0) as usize).min(self.dims[1] - 1) as isize;
         let max_ring = self.dims[0].max(self.dims[1]) as isize;
-        let consider = |c: usize, out: &mut C| {
+        let consider = |c: usize, out: &mut Vec<(u32, f32)>| {
             for &i in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
                 let p = &self.points[i as usize];
                 let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                out.offer(i, d);
+                if out.len() < k || (d, i) < (out[k - 1].1, out[k - 1].0) {
+                    let pos = out.partition_point(|&(j, e)| (e, j) < (d, i));
+                    out.insert(pos, (i, d));
+                    out.truncate(k);
+                }
             }
         };
         for r in 0..=max_ring {
             // The ring's nearest possible point: at least (r - 1) whole cells away horizontally,
             // plus the query's distance to its own cell's border.
-            if r > 0 {
-                if let Some(worst) = out.worst_if_full() {
-                    let inner = [fx - cx as f32, (cx + 1) as f32 - fx, fz - cz as f32, (cz + 1) as f32 - fz];
-                    let gap = (r - 1) as f32 + inner.iter().fold(f32::INFINITY, |a, &b| a.min(b.max(0.0)));
-                    let bound = gap * self.cell_m;
-                    if bound * bound > worst {
-                        break;
-                    }
+            if r > 0 && out.len() == k {
+                let inner = [fx - cx as f32, (cx + 1) as f32 - fx, fz - cz as f32, (cz + 1) as f32 - fz];
+                let gap = (r - 1) as f32 + inner.iter().fold(f32::INFINITY, |a, &b| a.min(b.max(0.0)));
+                let bound = gap * self.cell_m;
+                if bound * bound > out[k - 1].1 {
+                    break;
                 }
             }
             for dz in -r..=r {
@@ -125,60 +107,6 @@ impl<'a> GridKnn<'a> {
                 }
             }
         }
-    }
-}
-
-/// The `k` best `(index, squared distance)` so far, ordered by `(distance, index)`.
-trait Collector {
-    fn offer(&mut self, i: u32, d: f32);
-    /// The `k`-th distance once `k` are held.
-    fn worst_if_full(&self) -> Option<f32>;
-}
-
-struct SortedList {
-    k: usize,
-    items: Vec<(u32, f32)>,
-}
-
-impl Collector for SortedList {
-    #[inline]
-    fn offer(&mut self, i: u32, d: f32) {
-        let k = self.k;
-        let out = &mut self.items;
-        if out.len() < k || (d, i) < (out[k - 1].1, out[k - 1].0) {
-            let pos = out.partition_point(|&(j, e)| (e, j) < (d, i));
-            out.insert(pos, (i, d));
-            out.truncate(k);
-        }
-    }
-    fn worst_if_full(&self) -> Option<f32> {
-        (self.items.len() == self.k).then(|| self.items[self.k - 1].1)
-    }
-}
-
-struct FixedTop<const K: usize> {
-    items: [(u32, f32); K],
-    len: usize,
-}
-
-impl<const K: usize> Collector for FixedTop<K> {
-    #[inline]
-    fn offer(&mut self, i: u32, d: f32) {
-        let last = self.items[K - 1];
-        if self.len == K && (d, i) >= (last.1, last.0) {
-            return;
-        }
-        // Insertion from the back: shift the larger ones one slot down.
-        let mut pos = self.len.min(K - 1);
-        while pos > 0 && (d, i) < (self.items[pos - 1].1, self.items[pos - 1].0) {
-            self.items[pos] = self.items[pos - 1];
-            pos -= 1;
-        }
-        self.items[pos] = (i, d);
-        self.len = (self.len + 1).min(K);
-    }
-    fn worst_if_full(&self) -> Option<f32> {
-        (self.len == K).then(|| self.items[K - 1].1)
     }
 }
 
@@ -203,13 +131,9 @@ mod tests {
             let want: Vec<u32> = all[..5].iter().map(|x| x.1).collect();
             let got: Vec<u32> = out.iter().map(|x| x.0).collect();
             assert_eq!(got, want, "query {qi}");
-            let (fixed, len) = grid.nearest_fixed::<5>(&q);
-            assert_eq!((&fixed[..], len), (&out[..], 5), "query {qi}");
         }
         let few = GridKnn::new(&pts[..2], 2.0);
         few.nearest(&[0.0, 0.0, 0.0], 3, &mut out);
         assert_eq!(out.len(), 2);
-        let (fixed, len) = few.nearest_fixed::<3>(&[0.0, 0.0, 0.0]);
-        assert_eq!((&fixed[..2], len, fixed[2].0), (&out[..], 2, u32::MAX));
     }
 }

@@ -56,20 +56,19 @@ pub fn three_nn(coarse: &[[f32; 3]], fine: &[[f32; 3]]) -> (Vec<i64>, Vec<f32>) 
     if coarse.is_empty() {
         return (index, weight);
     }
-    // About 2 centres per cell: the 3 nearest sit within the first ring or two.
-    let grid = super::grid_knn::GridKnn::new(coarse, 2.0);
+    let grid = super::grid_knn::GridKnn::new(coarse, 1.0);
     // Queries in a spatially coherent order (by 4 m cells) keep the grid's cells in cache; the
     // results are scattered back to the input order, so the order does not change them.
     let order = spatial_order(fine, 4.0);
     let rows: Vec<([i64; 3], [f32; 3])> = order
         .par_iter()
         .with_min_len(512)
-        .map(|&qi| {
-            let (nn, found) = grid.nearest_fixed::<3>(&fine[qi as usize]);
+        .map_init(Vec::new, |nn, &qi| {
+            grid.nearest(&fine[qi as usize], 3, nn);
             let (mut idx, mut w) = ([0i64; 3], [0f32; 3]);
             let mut sum = 0.0f32;
             for j in 0..3 {
-                let (i, d_sq) = nn[if j < found { j } else { 0 }];
+                let (i, d_sq) = *nn.get(j).unwrap_or(&nn[0]);
                 idx[j] = i as i64;
                 w[j] = 1.0 / (d_sq.sqrt() + 1e-8);
                 sum += w[j];

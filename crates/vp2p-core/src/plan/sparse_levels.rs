@@ -63,76 +63,77 @@ pub fn neighbor_offset(k: usize) -> [i32; 3] {
     [(k / 9) as i32 - 1, ((k / 3) % 3) as i32 - 1, (k % 3) as i32 - 1]
 }
 
-/// Voxels per parallel chunk of [`build_level`].
-const CHUNK: usize = 2048;
+/// The `(o, j)` pairs with `keys[j] = keys[o] + delta`, by a merge walk (both sides sorted, so
+/// `o` and `j` both increase).
+fn merge_matches(keys: &[u64], delta: u64) -> Vec<(u32, u32)> {
+    let mut out = Vec::new();
+    let mut j = 0usize;
+    for (o, &key) in keys.iter().enumerate() {
+        let target = key.wrapping_add(delta);
+        while j < keys.len() && keys[j] < target {
+            j += 1;
+        }
+        if j == keys.len() {
+            break;
+        }
+        if keys[j] == target {
+            out.push((o as u32, j as u32));
+        }
+    }
+    out
+}
 
 /// Builds one level from its sorted, distinct packed keys: neighbour table and kernel maps.
-///
-/// Two passes over chunks of voxels, in parallel: (1) each chunk's rows of the neighbour
-/// table, offset by offset, by a merge walk of its keys against all keys shifted by the
-/// offset (both sorted, the walk starting at a binary search), counting the pairs per offset;
-/// (2) the kernel maps, each chunk writing its segment of every offset's list (segment starts
-/// from the counts), so the lists come out sorted by offset, then by output voxel.
 pub(crate) fn build_level(keys: &[u64], voxel_size_m: f32) -> SparseLevel {
     let v = keys.len();
     let sentinel = v as i64;
-    let mut neighbors = vec![0i64; v * 27];
-    let counts: Vec<[usize; 27]> = neighbors
-        .par_chunks_mut(CHUNK * 27)
-        .enumerate()
-        .map(|(ci, rows)| {
-            let o0 = ci * CHUNK;
-            let chunk_keys = &keys[o0..o0 + rows.len() / 27];
-            let mut count = [0usize; 27];
-            for (k, n) in count.iter_mut().enumerate() {
-                let delta = packed_delta(neighbor_offset(k));
-                let mut j = keys.partition_point(|&x| x < chunk_keys[0].wrapping_add(delta));
-                for (r, &key) in chunk_keys.iter().enumerate() {
-                    let target = key.wrapping_add(delta);
-                    while j < v && keys[j] < target {
-                        j += 1;
-                    }
-                    rows[r * 27 + k] = if j < v && keys[j] == target {
-                        *n += 1;
-                        j as i64
-                    } else {
-                        sentinel
-                    };
-                }
-            }
-            count
-        })
-        .collect();
+    // Forward offsets k = 14..27 by merge walks, in parallel; offset 26 - k is the same list
+    // with the roles swapped, and k = 13 is every voxel itself.
+    let forward: Vec<Vec<(u32, u32)>> = (14..27usize).into_par_iter().map(|k| merge_matches(keys, packed_delta(neighbor_offset(k)))).collect();
+    let pairs_of = |k: usize| -> usize {
+        match k {
+            13 => v,
+            14.. => forward[k - 14].len(),
+            _ => forward[26 - k - 14].len(),
+        }
+    };
     let mut kmap_offsets = vec![0i64; 28];
     for k in 0..27 {
-        kmap_offsets[k + 1] = kmap_offsets[k] + counts.iter().map(|c| c[k]).sum::<usize>() as i64;
+        kmap_offsets[k + 1] = kmap_offsets[k] + pairs_of(k) as i64;
     }
     let total = kmap_offsets[27] as usize;
     let (mut kmap_in, mut kmap_out) = (vec![0i64; total], vec![0i64; total]);
-    // Each chunk's segment of each offset's list, split off in list order.
-    let mut segments: Vec<Vec<(&mut [i64], &mut [i64])>> = (0..counts.len()).map(|_| Vec::with_capacity(27)).collect();
-    let (mut rest_in, mut rest_out) = (kmap_in.as_mut_slice(), kmap_out.as_mut_slice());
+    let mut neighbors = vec![sentinel; v * 27];
     for k in 0..27 {
-        for (ci, c) in counts.iter().enumerate() {
-            let (seg_in, tail_in) = std::mem::take(&mut rest_in).split_at_mut(c[k]);
-            let (seg_out, tail_out) = std::mem::take(&mut rest_out).split_at_mut(c[k]);
-            segments[ci].push((seg_in, seg_out));
-            (rest_in, rest_out) = (tail_in, tail_out);
-        }
-    }
-    segments.into_par_iter().zip(neighbors.par_chunks(CHUNK * 27)).enumerate().for_each(|(ci, (mut segs, rows))| {
-        let o0 = ci * CHUNK;
-        for (k, (ins, outs)) in segs.iter_mut().enumerate() {
-            let mut p = 0;
-            for (r, row) in rows.chunks_exact(27).enumerate() {
-                if row[k] != sentinel {
-                    ins[p] = row[k];
-                    outs[p] = (o0 + r) as i64;
-                    p += 1;
+        let base = kmap_offsets[k] as usize;
+        let (ins, outs) = (&mut kmap_in[base..base + pairs_of(k)], &mut kmap_out[base..base + pairs_of(k)]);
+        match k {
+            13 => {
+                for o in 0..v {
+                    ins[o] = o as i64;
+                    outs[o] = o as i64;
+                    neighbors[o * 27 + 13] = o as i64;
+                }
+            }
+            // neighbors[o][k] = j: input j, output o (sorted by o).
+            14.. => {
+                for (p, &(o, j)) in forward[k - 14].iter().enumerate() {
+                    ins[p] = j as i64;
+                    outs[p] = o as i64;
+                    neighbors[o as usize * 27 + k] = j as i64;
+                }
+            }
+            // neighbors[j][26 - (k')] = o for the forward pairs (o, j) of k' = 26 - k: input o,
+            // output j (sorted by j, since j increases with o).
+            _ => {
+                for (p, &(o, j)) in forward[26 - k - 14].iter().enumerate() {
+                    ins[p] = o as i64;
+                    outs[p] = j as i64;
+                    neighbors[j as usize * 27 + k] = o as i64;
                 }
             }
         }
-    });
+    }
     let coords = keys.iter().map(|&k| unpack(k)).collect();
     SparseLevel { voxel_size_m, coords, neighbors, kmap_in, kmap_out, kmap_offsets }
 }

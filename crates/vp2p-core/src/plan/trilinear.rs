@@ -11,24 +11,22 @@
 //! the sum is never zero. Where all 8 corners exist, a field that is linear in space is
 //! reproduced exactly.
 
-use rayon::prelude::*;
-
 use super::sparse_levels::SparseLevel;
 
 /// `[N x 8]` corner indices (sentinel `V`) and `[N x 8]` weights. The corners of a point are its
 /// own voxel and neighbours of it (each corner differs from the own voxel by -1, 0 or +1 per
 /// axis), so they are read off the level's neighbour table: no hashing.
 ///
-/// Points are visited in input order (in parallel runs of at least 2,048), so the outputs are
-/// written in order (scattering them instead costs a cache miss per row); the neighbour rows
-/// read at the coarse levels stay in cache.
+/// Points are visited in input order, so the outputs are written in order (scattering them
+/// instead costs a cache miss per row); the neighbour rows read at the coarse levels stay in
+/// cache. Sequential per level: the plan runs its levels side by side.
 pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_index: &[i64]) -> (Vec<i64>, Vec<f32>) {
     let num_voxels = level.len();
     let size = level.voxel_size_m;
     let n = points.len();
     let mut index = vec![num_voxels as i64; n * 8];
     let mut weight = vec![0f32; n * 8];
-    index.par_chunks_exact_mut(8).zip(weight.par_chunks_exact_mut(8)).zip(points.par_iter().zip(point_index.par_iter())).with_min_len(2048).for_each(
+    index.chunks_exact_mut(8).zip(weight.chunks_exact_mut(8)).zip(points.iter().zip(point_index)).for_each(
         |((idx, w), (p, &own))| {
             let own_key = level.coords[own as usize];
             // Per axis: the lower corner's offset from the own voxel (-1 or 0) and the weights
