@@ -124,6 +124,9 @@ impl Model {
             builder = builder.with_intra_threads(t).map_err(|e| fail(format!("setting {t} threads: {e}")))?;
             builder = builder.with_inter_threads(1).map_err(|e| fail(format!("setting inter-op threads: {e}")))?;
         }
+        // Idle intra-op threads sleep instead of spinning: the plan, matcher and PnP that
+        // follow a run share the same cores.
+        builder = builder.with_intra_op_spinning(false).map_err(|e| fail(format!("disabling thread spinning: {e}")))?;
         #[cfg(feature = "cuda")]
         {
             builder = builder
