@@ -17,7 +17,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use vp2p_core::io::Dataset;
-use vp2p_core::matcher::{amx_available, argmax_dot, argmax_dot_gemm, match_pixels_to_points, MatchOptions};
+use vp2p_core::matcher::{amx_in_use, argmax_dot, argmax_dot_gemm, match_pixels_to_points, MatchOptions};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode, PairOptions};
 use vp2p_core::plan::{build_plan, PlanOptions};
 use vp2p_core::rng::Rng;
@@ -122,7 +122,7 @@ fn bench_geometry(c: &mut Criterion) {
     };
     let json = format!(
         "{{\"rounds\": {rounds}, \"match_path\": \"{}\", \"plan_ms\": {:.3}, \"match_ms\": {:.3}, \"match_gemm_ms\": {:.3}, \"gemm_ms\": {:.3}}}\n",
-        if amx_available() && std::env::var_os("VP2P_NO_AMX").is_none() { "amx" } else { "gemm" },
+        if amx_in_use() { "amx" } else { "gemm" },
         median(&mut tp),
         median(&mut tm),
         median(&mut tmg),

@@ -269,17 +269,9 @@ pub fn argmax_dot_amx(a: &[f32], b: &[f32], c: usize) -> Option<(Vec<u32>, Vec<f
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::unit_rows;
     use super::*;
     use crate::rng::Rng;
-
-    fn unit_rows(rng: &mut Rng, n: usize, c: usize) -> Vec<f32> {
-        let mut v: Vec<f32> = (0..n * c).map(|_| rng.normal() as f32).collect();
-        for row in v.chunks_exact_mut(c) {
-            let s = norm(row);
-            row.iter_mut().for_each(|x| *x /= s);
-        }
-        v
-    }
 
     fn brute_force(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
         a.chunks(c)

@@ -36,7 +36,7 @@ use crate::error::{Error, Result};
 /// rows of `b` (`[tb x c]`), ties to the lower index: [`argmax_dot_amx`] where the CPU has AMX
 /// and `VP2P_NO_AMX` is not set, else [`argmax_dot_gemm`] (module header).
 pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
-    if amx_wanted() {
+    if amx_in_use() {
         if let Some(r) = argmax_dot_amx(a, b, c) {
             return r;
         }
@@ -44,7 +44,9 @@ pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
     argmax_dot_gemm(a, b, c)
 }
 
-fn amx_wanted() -> bool {
+/// Whether [`argmax_dot`] takes the AMX path: the CPU has it ([`amx_available`]) and
+/// `VP2P_NO_AMX` is unset, empty or `0`. Read once per process.
+pub fn amx_in_use() -> bool {
     static WANTED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *WANTED.get_or_init(|| std::env::var_os("VP2P_NO_AMX").is_none_or(|v| v.is_empty() || v == "0") && amx_available())
 }
@@ -190,7 +192,8 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
-    fn unit_rows(rng: &mut Rng, n: usize, c: usize) -> Vec<f32> {
+    /// Random unit rows, `[n x c]` (also the AMX path's tests).
+    pub(super) fn unit_rows(rng: &mut Rng, n: usize, c: usize) -> Vec<f32> {
         let mut v: Vec<f32> = (0..n * c).map(|_| rng.normal() as f32).collect();
         for row in v.chunks_exact_mut(c) {
             let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt();
