@@ -42,6 +42,8 @@ fn write_f32(path: &Path, v: &[f32]) {
 }
 
 fn bench_geometry(c: &mut Criterion) {
+    // As the `vp2p` binary does: freed plan arrays are reused, not faulted in anew.
+    vp2p_core::memory::retain_freed_memory();
     let mut g = c.benchmark_group("geometry");
     let points: Vec<[f32; 3]> = match shared_raw() {
         Some(root) => {

@@ -49,6 +49,8 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Frame after frame, the plan's arrays are reused instead of faulted in anew.
+    vp2p_core::memory::retain_freed_memory();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Register(args) => cmd_register::run(args),

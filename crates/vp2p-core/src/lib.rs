@@ -106,6 +106,7 @@ pub mod error;
 pub mod geometry;
 pub mod io;
 pub mod matcher;
+pub mod memory;
 pub mod metrics;
 pub mod network;
 pub mod options;

@@ -8,7 +8,9 @@
 //! Method: the points are sorted into spatially compact blocks (by 1 m cells); each block keeps
 //! its bounding box and its largest distance. A pick skips every block whose box is no nearer to
 //! the new centre than that block's largest distance (no distance in it can shrink), which after
-//! the first picks is most of them; the result is exactly that of the plain algorithm.
+//! the first picks is most of them; the result is exactly that of the plain algorithm. The
+//! per-pick scans over the blocks (which to update, which holds the farthest point) run on
+//! struct-of-arrays lanes.
 //! Cost: at worst O(n * m); in practice a small share of the blocks is visited per pick.
 
 const LANES: usize = 8;
@@ -29,33 +31,33 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
     let xs: Vec<f32> = order.iter().map(|&i| coord(i, 0)).collect();
     let ys: Vec<f32> = order.iter().map(|&i| coord(i, 1)).collect();
     let zs: Vec<f32> = order.iter().map(|&i| coord(i, 2)).collect();
-    let mut lo = vec![[f32::INFINITY; 3]; blocks];
-    let mut hi = vec![[f32::NEG_INFINITY; 3]; blocks];
-    for (j, _) in order.iter().enumerate() {
+    // Block boxes and largest distances, struct-of-arrays and padded to whole lanes with empty
+    // boxes (infinitely far, so never visited) whose largest distance never wins.
+    let padded = blocks.div_ceil(LANES) * LANES;
+    let mut lo: [Vec<f32>; 3] = std::array::from_fn(|_| vec![f32::INFINITY; padded]);
+    let mut hi: [Vec<f32>; 3] = std::array::from_fn(|_| vec![f32::NEG_INFINITY; padded]);
+    for j in 0..order.len() {
         let b = j / BLOCK;
         for (a, v) in [xs[j], ys[j], zs[j]].into_iter().enumerate() {
-            lo[b][a] = lo[b][a].min(v);
-            hi[b][a] = hi[b][a].max(v);
+            lo[a][b] = lo[a][b].min(v);
+            hi[a][b] = hi[a][b].max(v);
         }
     }
     let mut dist_sq = vec![f32::INFINITY; blocks * BLOCK];
     // Per block: its largest distance and the position (in `order`) holding it.
-    let mut block_max = vec![f32::INFINITY; blocks];
-    let mut block_arg: Vec<usize> = (0..blocks).map(|b| b * BLOCK).collect();
+    let mut block_max = vec![f32::INFINITY; padded];
+    block_max[blocks..].fill(f32::NEG_INFINITY);
+    let mut block_arg: Vec<usize> = (0..padded).map(|b| b.min(blocks - 1) * BLOCK).collect();
+    let mut stale = vec![false; padded];
     let mut picked = Vec::with_capacity(m);
     let mut last = order.iter().position(|&i| i == 0).unwrap();
     for _ in 0..m.min(n) {
         picked.push(order[last] as usize);
         let c = [xs[last], ys[last], zs[last]];
-        for b in 0..blocks {
-            let mut gap_sq = 0.0f32;
-            for a in 0..3 {
-                let g = (lo[b][a] - c[a]).max(c[a] - hi[b][a]).max(0.0);
-                gap_sq += g * g;
-            }
-            if gap_sq >= block_max[b] {
-                continue; // no distance in this block can shrink
-            }
+        // Only a block whose box is nearer to the new centre than its largest distance can
+        // change; the others are skipped.
+        stale_blocks(&lo, &hi, &block_max, c, &mut stale);
+        for b in (0..blocks).filter(|&b| stale[b]) {
             let r = b * BLOCK..(b + 1) * BLOCK;
             let (vals, chunks) = update_pass(&mut dist_sq[r.clone()], &xs[r.clone()], &ys[r.clone()], &zs[r], c);
             let m = vals.iter().fold(f32::NEG_INFINITY, |x, &y| if y > x { y } else { x });
@@ -74,10 +76,11 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
             block_max[b] = m;
             block_arg[b] = arg;
         }
-        let mut best = 0usize;
-        for b in 1..blocks {
-            let (v, bv) = (block_max[b], block_max[best]);
-            if v > bv || (v == bv && order[block_arg[b]] < order[block_arg[best]]) {
+        // The largest distance over the blocks, ties to the lowest original index.
+        let top = lane_max(&block_max);
+        let mut best = usize::MAX;
+        for b in (0..blocks).filter(|&b| block_max[b] == top) {
+            if best == usize::MAX || order[block_arg[b]] < order[block_arg[best]] {
                 best = b;
             }
         }
@@ -88,6 +91,57 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
         picked.push(picked[i % k]);
     }
     picked
+}
+
+/// `stale[b]`: whether block `b`'s box is nearer to `c` than its largest distance (squared
+/// gaps, summed x, y, z). Written on whole lanes with plain comparisons so that it vectorises.
+fn stale_blocks(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f32], c: [f32; 3], stale: &mut [bool]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { stale_blocks_avx2(lo, hi, block_max, c, stale) };
+        }
+    }
+    stale_blocks_portable(lo, hi, block_max, c, stale)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn stale_blocks_avx2(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f32], c: [f32; 3], stale: &mut [bool]) {
+    stale_blocks_portable(lo, hi, block_max, c, stale)
+}
+
+#[inline(always)]
+fn stale_blocks_portable(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f32], c: [f32; 3], stale: &mut [bool]) {
+    let n = stale.len();
+    let (lx, ly, lz) = (&lo[0][..n], &lo[1][..n], &lo[2][..n]);
+    let (hx, hy, hz) = (&hi[0][..n], &hi[1][..n], &hi[2][..n]);
+    let bm = &block_max[..n];
+    let gap = |l: f32, h: f32, c: f32| {
+        let (below, above) = (l - c, c - h);
+        let g = if below > above { below } else { above };
+        if g > 0.0 {
+            g
+        } else {
+            0.0
+        }
+    };
+    for b in 0..n {
+        let (gx, gy, gz) = (gap(lx[b], hx[b], c[0]), gap(ly[b], hy[b], c[1]), gap(lz[b], hz[b], c[2]));
+        stale[b] = gx * gx + gy * gy + gz * gz < bm[b];
+    }
+}
+
+/// The largest of `v` (a whole number of lanes long), lane by lane so that it vectorises.
+fn lane_max(v: &[f32]) -> f32 {
+    let mut lanes = [f32::NEG_INFINITY; LANES];
+    for chunk in v.chunks_exact(LANES) {
+        for l in 0..LANES {
+            lanes[l] = if chunk[l] > lanes[l] { chunk[l] } else { lanes[l] };
+        }
+    }
+    lanes.iter().fold(f32::NEG_INFINITY, |x, &y| if y > x { y } else { x })
 }
 
 /// One pick's pass: folds the distances to `p` into `dist_sq` and returns, per lane, the largest

@@ -61,7 +61,23 @@ impl<'a> GridKnn<'a> {
     /// set has fewer than `k` points.
     pub fn nearest(&self, q: &[f32; 3], k: usize, out: &mut Vec<(u32, f32)>) {
         out.clear();
-        if self.points.is_empty() || k == 0 {
+        if k > 0 {
+            self.search(q, &mut SortedK { k, out });
+        }
+    }
+
+    /// The 3 nearest points of `q` (as [`GridKnn::nearest`] with `k = 3`, in a fixed-size
+    /// buffer) and how many there are (fewer when the set has fewer than 3 points).
+    pub fn nearest3(&self, q: &[f32; 3]) -> ([(u32, f32); 3], usize) {
+        let mut top = Top3 { best: [(u32::MAX, f32::INFINITY); 3], len: 0 };
+        self.search(q, &mut top);
+        (top.best, top.len)
+    }
+
+    /// Visits the cells ring by ring around `q`'s cell, offering every point to `found`, until
+    /// the next ring cannot hold a point nearer than `found`'s current worst.
+    fn search(&self, q: &[f32; 3], found: &mut impl Candidates) {
+        if self.points.is_empty() {
             return;
         }
         let fx = (q[0] - self.min[0]) / self.cell_m;
@@ -69,26 +85,17 @@ impl<'a> GridKnn<'a> {
         let cx = (fx.max(0.0) as usize).min(self.dims[0] - 1) as isize;
         let cz = (fz.max(0.0) as usize).min(self.dims[1] - 1) as isize;
         let max_ring = self.dims[0].max(self.dims[1]) as isize;
-        let consider = |c: usize, out: &mut Vec<(u32, f32)>| {
-            for &i in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
-                let p = &self.points[i as usize];
-                let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                if out.len() < k || (d, i) < (out[k - 1].1, out[k - 1].0) {
-                    let pos = out.partition_point(|&(j, e)| (e, j) < (d, i));
-                    out.insert(pos, (i, d));
-                    out.truncate(k);
-                }
-            }
-        };
         for r in 0..=max_ring {
             // The ring's nearest possible point: at least (r - 1) whole cells away horizontally,
             // plus the query's distance to its own cell's border.
-            if r > 0 && out.len() == k {
-                let inner = [fx - cx as f32, (cx + 1) as f32 - fx, fz - cz as f32, (cz + 1) as f32 - fz];
-                let gap = (r - 1) as f32 + inner.iter().fold(f32::INFINITY, |a, &b| a.min(b.max(0.0)));
-                let bound = gap * self.cell_m;
-                if bound * bound > out[k - 1].1 {
-                    break;
+            if r > 0 {
+                if let Some(worst) = found.worst_if_full() {
+                    let inner = [fx - cx as f32, (cx + 1) as f32 - fx, fz - cz as f32, (cz + 1) as f32 - fz];
+                    let gap = (r - 1) as f32 + inner.iter().fold(f32::INFINITY, |a, &b| a.min(b.max(0.0)));
+                    let bound = gap * self.cell_m;
+                    if bound * bound > worst {
+                        break;
+                    }
                 }
             }
             for dz in -r..=r {
@@ -101,12 +108,78 @@ impl<'a> GridKnn<'a> {
                 while dx <= r {
                     let x = cx + dx;
                     if x >= 0 && x < self.dims[0] as isize {
-                        consider(z as usize * self.dims[0] + x as usize, out);
+                        self.scan_cell(z as usize * self.dims[0] + x as usize, q, found);
                     }
                     dx += step;
                 }
             }
         }
+    }
+}
+
+impl GridKnn<'_> {
+    #[inline(always)]
+    fn scan_cell(&self, c: usize, q: &[f32; 3], found: &mut impl Candidates) {
+        for &i in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
+            let p = &self.points[i as usize];
+            let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+            found.offer(i, d);
+        }
+    }
+}
+
+/// The nearest points found so far, ordered by `(distance, index)`.
+trait Candidates {
+    /// The worst kept distance, once as many points are kept as asked for.
+    fn worst_if_full(&self) -> Option<f32>;
+    fn offer(&mut self, i: u32, d: f32);
+}
+
+/// Any `k`, in a sorted vector.
+struct SortedK<'o> {
+    k: usize,
+    out: &'o mut Vec<(u32, f32)>,
+}
+
+impl Candidates for SortedK<'_> {
+    fn worst_if_full(&self) -> Option<f32> {
+        (self.out.len() == self.k).then(|| self.out[self.k - 1].1)
+    }
+    #[inline]
+    fn offer(&mut self, i: u32, d: f32) {
+        let (k, out) = (self.k, &mut *self.out);
+        if out.len() < k || (d, i) < (out[k - 1].1, out[k - 1].0) {
+            let pos = out.partition_point(|&(j, e)| (e, j) < (d, i));
+            out.insert(pos, (i, d));
+            out.truncate(k);
+        }
+    }
+}
+
+/// `k = 3`, in registers.
+struct Top3 {
+    best: [(u32, f32); 3],
+    len: usize,
+}
+
+impl Candidates for Top3 {
+    fn worst_if_full(&self) -> Option<f32> {
+        (self.len == 3).then_some(self.best[2].1)
+    }
+    #[inline]
+    fn offer(&mut self, i: u32, d: f32) {
+        // (d, i) before (a.1, a.0) lexicographically; distances are never NaN.
+        let before = |a: (u32, f32)| d < a.1 || (d == a.1 && i < a.0);
+        if self.len == 3 && !before(self.best[2]) {
+            return;
+        }
+        let mut pos = self.len.min(2);
+        while pos > 0 && before(self.best[pos - 1]) {
+            self.best[pos] = self.best[pos - 1];
+            pos -= 1;
+        }
+        self.best[pos] = (i, d);
+        self.len = (self.len + 1).min(3);
     }
 }
 
@@ -119,20 +192,36 @@ mod tests {
     fn exact_against_brute_force() {
         let mut rng = Rng::new(4);
         // A flat street-like set plus a tall column (not flat), and queries inside and outside.
-        let mut pts: Vec<[f32; 3]> = (0..800).map(|_| [rng.uniform_in(-40.0, 40.0) as f32, rng.uniform_in(-3.0, 2.0) as f32, rng.uniform_in(-40.0, 40.0) as f32]).collect();
+        let mut pts: Vec<[f32; 3]> =
+            (0..800).map(|_| [rng.uniform_in(-40.0, 40.0) as f32, rng.uniform_in(-3.0, 2.0) as f32, rng.uniform_in(-40.0, 40.0) as f32]).collect();
         pts.extend((0..50).map(|i| [5.0, -(i as f32), 5.0]));
         let grid = GridKnn::new(&pts, 2.0);
         let mut out = Vec::new();
         for qi in 0..300 {
-            let q = if qi < 200 { pts[qi * 4] } else { [rng.uniform_in(-80.0, 80.0) as f32, rng.uniform_in(-30.0, 5.0) as f32, rng.uniform_in(-80.0, 80.0) as f32] };
+            let q = if qi < 200 {
+                pts[qi * 4]
+            } else {
+                [rng.uniform_in(-80.0, 80.0) as f32, rng.uniform_in(-30.0, 5.0) as f32, rng.uniform_in(-80.0, 80.0) as f32]
+            };
             grid.nearest(&q, 5, &mut out);
-            let mut all: Vec<(f32, u32)> = pts.iter().enumerate().map(|(i, p)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2), i as u32)).collect();
+            let mut all: Vec<(f32, u32)> =
+                pts.iter().enumerate().map(|(i, p)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2), i as u32)).collect();
             all.sort_by(|a, b| a.partial_cmp(b).unwrap());
             let want: Vec<u32> = all[..5].iter().map(|x| x.1).collect();
             let got: Vec<u32> = out.iter().map(|x| x.0).collect();
             assert_eq!(got, want, "query {qi}");
         }
+        for qi in 0..300 {
+            let q = pts[(qi * 7) % pts.len()];
+            grid.nearest(&q, 3, &mut out);
+            let (top, len) = grid.nearest3(&q);
+            assert_eq!(&top[..len], &out[..], "query {qi}");
+        }
         let few = GridKnn::new(&pts[..2], 2.0);
+        let (top, len) = few.nearest3(&[0.0, 0.0, 0.0]);
+        assert_eq!(len, 2);
+        few.nearest(&[0.0, 0.0, 0.0], 3, &mut out);
+        assert_eq!(&top[..len], &out[..]);
         few.nearest(&[0.0, 0.0, 0.0], 3, &mut out);
         assert_eq!(out.len(), 2);
     }

@@ -63,12 +63,12 @@ pub fn three_nn(coarse: &[[f32; 3]], fine: &[[f32; 3]]) -> (Vec<i64>, Vec<f32>) 
     let rows: Vec<([i64; 3], [f32; 3])> = order
         .par_iter()
         .with_min_len(512)
-        .map_init(Vec::new, |nn, &qi| {
-            grid.nearest(&fine[qi as usize], 3, nn);
+        .map(|&qi| {
+            let (nn, found) = grid.nearest3(&fine[qi as usize]);
             let (mut idx, mut w) = ([0i64; 3], [0f32; 3]);
             let mut sum = 0.0f32;
             for j in 0..3 {
-                let (i, d_sq) = *nn.get(j).unwrap_or(&nn[0]);
+                let (i, d_sq) = nn[if j < found { j } else { 0 }];
                 idx[j] = i as i64;
                 w[j] = 1.0 / (d_sq.sqrt() + 1e-8);
                 sum += w[j];

@@ -198,9 +198,9 @@ pub fn build_plan_timed(points: &[[f32; 3]], opts: &PlanOptions) -> Result<(Geom
     if let Some(l) = opts.trilinear_levels.iter().find(|&&l| l >= opts.levels) {
         return bad(format!("plan options: trilinear level {l} does not exist ({} levels)", opts.levels));
     }
-    if let Some((i, p)) = points.iter().enumerate().find(|(_, p)| {
-        p.iter().any(|c| !c.is_finite() || (c / opts.voxel_size_m).abs() >= (voxel_key::MAX_COORD - 1) as f32)
-    }) {
+    if let Some((i, p)) =
+        points.iter().enumerate().find(|(_, p)| p.iter().any(|c| !c.is_finite() || (c / opts.voxel_size_m).abs() >= (voxel_key::MAX_COORD - 1) as f32))
+    {
         return bad(format!("point {i} {p:?} is not finite or too far for {} m voxels", opts.voxel_size_m));
     }
 
@@ -209,7 +209,8 @@ pub fn build_plan_timed(points: &[[f32; 3]], opts: &PlanOptions) -> Result<(Geom
     let (voxel_part, point_part) = rayon::join(|| build_voxel_part(points, opts, tv), || build_point_part(points, opts, tp));
     let (levels, point_voxels, down, trilinear) = voxel_part;
     let (sa1_centers, sa1_groups, attn1_knn, sa2_centers, sa2_groups, attn2_knn, fp2, fp1) = point_part;
-    timings = PlanTimings { voxel_levels: tv.voxel_levels, trilinear: tv.trilinear, fps: tp.fps, groups: tp.groups, three_nn: tp.three_nn, total: ms_since(start) };
+    timings =
+        PlanTimings { voxel_levels: tv.voxel_levels, trilinear: tv.trilinear, fps: tp.fps, groups: tp.groups, three_nn: tp.three_nn, total: ms_since(start) };
     let plan = GeometryPlan {
         version: PLAN_VERSION,
         num_points: points.len(),
@@ -238,27 +239,29 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
     // Level 0: the points' voxel keys, sorted and made distinct.
     let keys: Vec<u64> = points.iter().map(|p| voxel_key::pack(voxel_key::voxel_of(p, opts.voxel_size_m)).expect("range checked")).collect();
     let (keys, point_index) = voxel_key::sorted_unique(&keys);
-    let mut levels = Vec::with_capacity(opts.levels);
+    // Every level's keys and down step first (a short chain), then the levels themselves, the
+    // costly part, side by side.
+    let mut level_keys = vec![keys];
     let mut down = Vec::new();
     let mut point_indices = vec![point_index];
-    let mut size = opts.voxel_size_m;
-    levels.push(sparse_levels::build_level(&keys, size));
     for _ in 1..opts.levels {
-        let (coarse, step) = sparse_levels::coarsen(levels.last().unwrap());
+        let (coarse, step) = sparse_levels::coarsen(level_keys.last().unwrap());
         let pi: Vec<i64> = point_indices.last().unwrap().iter().map(|&v| step.parent[v as usize]).collect();
         point_indices.push(pi);
         down.push(step);
-        size *= 2.0;
-        levels.push(sparse_levels::build_level(&coarse, size));
+        level_keys.push(coarse);
     }
-    let point_voxels: Vec<PointVoxels> = point_indices
-        .into_iter()
-        .zip(&levels)
-        .map(|(point_index, lvl)| {
-            let (point_order, segment_offsets) = segments(&point_index, lvl.len());
-            PointVoxels { point_index, point_order, segment_offsets }
+    let built: Vec<(SparseLevel, PointVoxels)> = level_keys
+        .par_iter()
+        .zip(point_indices)
+        .enumerate()
+        .map(|(l, (keys, point_index))| {
+            let level = sparse_levels::build_level(keys, opts.voxel_size_m * (1u32 << l) as f32);
+            let (point_order, segment_offsets) = segments(&point_index, keys.len());
+            (level, PointVoxels { point_index, point_order, segment_offsets })
         })
         .collect();
+    let (levels, point_voxels): (Vec<SparseLevel>, Vec<PointVoxels>) = built.into_iter().unzip();
     timings.voxel_levels = ms_since(t);
     let t = std::time::Instant::now();
     let trilinear = opts
@@ -284,18 +287,8 @@ fn build_point_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
     timings.fps = ms_since(t);
     let t = std::time::Instant::now();
     let ((sa1_groups, attn1), (sa2_groups, attn2)) = rayon::join(
-        || {
-            (
-                grouping::knn_groups(points, &p1, opts.sa1_neighbors, opts.sa1_radius_m),
-                grouping::knn_groups(&p1, &p1, opts.attention_neighbors, f32::INFINITY),
-            )
-        },
-        || {
-            (
-                grouping::knn_groups(&p1, &p2, opts.sa2_neighbors, opts.sa2_radius_m),
-                grouping::knn_groups(&p2, &p2, opts.attention_neighbors, f32::INFINITY),
-            )
-        },
+        || (grouping::knn_groups(points, &p1, opts.sa1_neighbors, opts.sa1_radius_m), grouping::knn_groups(&p1, &p1, opts.attention_neighbors, f32::INFINITY)),
+        || (grouping::knn_groups(&p1, &p2, opts.sa2_neighbors, opts.sa2_radius_m), grouping::knn_groups(&p2, &p2, opts.attention_neighbors, f32::INFINITY)),
     );
     timings.groups = ms_since(t);
     let t = std::time::Instant::now();

@@ -63,21 +63,37 @@ pub fn neighbor_offset(k: usize) -> [i32; 3] {
     [(k / 9) as i32 - 1, ((k / 3) % 3) as i32 - 1, (k % 3) as i32 - 1]
 }
 
-/// The `(o, j)` pairs with `keys[j] = keys[o] + delta`, by a merge walk (both sides sorted, so
-/// `o` and `j` both increase).
-fn merge_matches(keys: &[u64], delta: u64) -> Vec<(u32, u32)> {
-    let mut out = Vec::new();
+/// Forward offsets `k = 14..27` in groups of consecutive `dz` (same `dx`, `dy`): the first
+/// offset of each group and how many it holds. `(0, 0, +1)` alone, then `(0, 1, *)`,
+/// `(1, -1, *)`, `(1, 0, *)`, `(1, 1, *)`.
+const FORWARD_GROUPS: [(usize, usize); 5] = [(14, 1), (15, 3), (18, 3), (21, 3), (24, 3)];
+
+/// For the offsets `first..first + count` (consecutive `dz`), the `(o, j)` pairs with
+/// `keys[j] = keys[o] + delta(k)`, one list per offset, by one merge walk: both sides sorted,
+/// so `o` and `j` both increase, and the keys `key + delta(first) + dz` that exist sit at
+/// consecutive positions.
+fn merge_matches(keys: &[u64], first: usize, count: usize) -> Vec<Vec<(u32, u32)>> {
+    let mut out: Vec<Vec<(u32, u32)>> = (0..count).map(|_| Vec::new()).collect();
+    let delta = packed_delta(neighbor_offset(first));
+    let n = keys.len();
     let mut j = 0usize;
     for (o, &key) in keys.iter().enumerate() {
         let target = key.wrapping_add(delta);
-        while j < keys.len() && keys[j] < target {
+        while j < n && keys[j] < target {
             j += 1;
         }
-        if j == keys.len() {
+        if j == n {
             break;
         }
-        if keys[j] == target {
-            out.push((o as u32, j as u32));
+        if keys[j] - target >= count as u64 {
+            continue; // no key in target..target + count (the common case)
+        }
+        let mut jj = j;
+        for (dz, list) in out.iter_mut().enumerate() {
+            if jj < n && keys[jj] == target + dz as u64 {
+                list.push((o as u32, jj as u32));
+                jj += 1;
+            }
         }
     }
     out
@@ -87,9 +103,9 @@ fn merge_matches(keys: &[u64], delta: u64) -> Vec<(u32, u32)> {
 pub(crate) fn build_level(keys: &[u64], voxel_size_m: f32) -> SparseLevel {
     let v = keys.len();
     let sentinel = v as i64;
-    // Forward offsets k = 14..27 by merge walks, in parallel; offset 26 - k is the same list
-    // with the roles swapped, and k = 13 is every voxel itself.
-    let forward: Vec<Vec<(u32, u32)>> = (14..27usize).into_par_iter().map(|k| merge_matches(keys, packed_delta(neighbor_offset(k)))).collect();
+    // Forward offsets k = 14..27 by merge walks; offset 26 - k is the same list with the roles
+    // swapped, and k = 13 is every voxel itself.
+    let forward: Vec<Vec<(u32, u32)>> = FORWARD_GROUPS.par_iter().flat_map_iter(|&(first, count)| merge_matches(keys, first, count)).collect();
     let pairs_of = |k: usize| -> usize {
         match k {
             13 => v,
@@ -138,16 +154,15 @@ pub(crate) fn build_level(keys: &[u64], voxel_size_m: f32) -> SparseLevel {
     SparseLevel { voxel_size_m, coords, neighbors, kmap_in, kmap_out, kmap_offsets }
 }
 
-/// Coarsens a level by stride 2: the coarse level's sorted keys and the down step.
-pub(crate) fn coarsen(fine: &SparseLevel) -> (Vec<u64>, DownStep) {
-    let parent_keys: Vec<u64> = fine
-        .coords
-        .iter()
-        .map(|c| super::voxel_key::pack([c[0] >> 1, c[1] >> 1, c[2] >> 1]).expect("coarse keys are in range"))
-        .collect();
+/// Coarsens a level (its sorted, distinct packed keys) by stride 2: the coarse level's sorted
+/// keys and the down step. Needs no neighbour table, so every level's keys can be known before
+/// any level is built.
+pub(crate) fn coarsen(fine: &[u64]) -> (Vec<u64>, DownStep) {
+    let coords: Vec<[i32; 3]> = fine.iter().map(|&k| unpack(k)).collect();
+    let parent_keys: Vec<u64> = coords.iter().map(|c| super::voxel_key::pack([c[0] >> 1, c[1] >> 1, c[2] >> 1]).expect("coarse keys are in range")).collect();
     let (coarse, parent) = sorted_unique(&parent_keys);
     // Arithmetic shift and `& 1` are floor division and its remainder, negatives included.
-    let slot: Vec<i64> = fine.coords.iter().map(|c| ((c[0] & 1) * 4 + (c[1] & 1) * 2 + (c[2] & 1)) as i64).collect();
+    let slot: Vec<i64> = coords.iter().map(|c| ((c[0] & 1) * 4 + (c[1] & 1) * 2 + (c[2] & 1)) as i64).collect();
     let mut children = vec![fine.len() as i64; coarse.len() * 8];
     for (f, (&p, &s)) in parent.iter().zip(&slot).enumerate() {
         children[p as usize * 8 + s as usize] = f as i64;
@@ -174,12 +189,12 @@ mod tests {
         use super::super::voxel_key::pack;
         let keys: Vec<u64> = [[-1, -2, 3], [0, -1, 2], [1, 1, 1]].iter().map(|&k| pack(k).unwrap()).collect();
         let lvl = build_level(&keys, 0.05);
-        let (coarse, down) = coarsen(&lvl);
+        let (coarse, down) = coarsen(&keys);
         let coarse: Vec<[i32; 3]> = coarse.iter().map(|&k| unpack(k)).collect();
         assert_eq!(coarse, vec![[-1, -1, 1], [0, -1, 1], [0, 0, 0]]);
         assert_eq!(down.parent, vec![0, 1, 2]);
         assert_eq!(down.slot, vec![4 + 1, 2, 4 + 2 + 1]); // (x&1)*4 + (y&1)*2 + (z&1)
-        // [0, -1, 2] and [1, 1, 1] are not neighbours; [-1, -2, 3] and [0, -1, 2] are.
+                                                          // [0, -1, 2] and [1, 1, 1] are not neighbours; [-1, -2, 3] and [0, -1, 2] are.
         assert_eq!(lvl.neighbors[24], 1); // voxel 0, offset (1, 1, -1)
         assert_eq!(lvl.neighbors[27 + 2], 0); // voxel 1, offset (-1, -1, 1)
     }
