@@ -62,7 +62,9 @@ impl<'a> GridKnn<'a> {
     pub fn nearest(&self, q: &[f32; 3], k: usize, out: &mut Vec<(u32, f32)>) {
         out.clear();
         if k > 0 {
-            self.search(q, &mut SortedK { k, out });
+            let mut found = SelectK { k, kept: std::mem::take(out), worst: None };
+            self.search(q, &mut found);
+            *out = found.finish();
         }
     }
 
@@ -131,27 +133,52 @@ impl GridKnn<'_> {
 /// The nearest points found so far, ordered by `(distance, index)`.
 trait Candidates {
     /// The worst kept distance, once as many points are kept as asked for.
-    fn worst_if_full(&self) -> Option<f32>;
+    fn worst_if_full(&mut self) -> Option<f32>;
     fn offer(&mut self, i: u32, d: f32);
 }
 
-/// Any `k`, in a sorted vector.
-struct SortedK<'o> {
+/// Any `k`: every candidate is kept until a ring ends, when the `k` best are selected (a linear
+/// selection, not an insertion per candidate) and the rest dropped.
+struct SelectK {
     k: usize,
-    out: &'o mut Vec<(u32, f32)>,
+    kept: Vec<(u32, f32)>,
+    /// The `k`-th best distance at the last selection.
+    worst: Option<f32>,
 }
 
-impl Candidates for SortedK<'_> {
-    fn worst_if_full(&self) -> Option<f32> {
-        (self.out.len() == self.k).then(|| self.out[self.k - 1].1)
+fn by_distance(a: &(u32, f32), b: &(u32, f32)) -> std::cmp::Ordering {
+    a.1.total_cmp(&b.1).then(a.0.cmp(&b.0))
+}
+
+impl SelectK {
+    fn select(&mut self) {
+        if self.kept.len() >= self.k {
+            if self.kept.len() > self.k {
+                self.kept.select_nth_unstable_by(self.k - 1, by_distance);
+                self.kept.truncate(self.k);
+            }
+            self.worst = Some(self.kept.iter().fold(f32::NEG_INFINITY, |a, x| a.max(x.1)));
+        }
+    }
+
+    /// The `k` best (fewer when the set is smaller), nearest first, ties to the lower index.
+    fn finish(mut self) -> Vec<(u32, f32)> {
+        self.select();
+        self.kept.sort_unstable_by(by_distance);
+        self.kept
+    }
+}
+
+impl Candidates for SelectK {
+    fn worst_if_full(&mut self) -> Option<f32> {
+        self.select();
+        self.worst
     }
     #[inline]
     fn offer(&mut self, i: u32, d: f32) {
-        let (k, out) = (self.k, &mut *self.out);
-        if out.len() < k || (d, i) < (out[k - 1].1, out[k - 1].0) {
-            let pos = out.partition_point(|&(j, e)| (e, j) < (d, i));
-            out.insert(pos, (i, d));
-            out.truncate(k);
+        // Beyond the k-th best of an earlier selection it can never be kept (a tie may be).
+        if self.worst.is_none_or(|w| d <= w) {
+            self.kept.push((i, d));
         }
     }
 }
@@ -163,7 +190,7 @@ struct Top3 {
 }
 
 impl Candidates for Top3 {
-    fn worst_if_full(&self) -> Option<f32> {
+    fn worst_if_full(&mut self) -> Option<f32> {
         (self.len == 3).then_some(self.best[2].1)
     }
     #[inline]

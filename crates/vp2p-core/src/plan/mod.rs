@@ -165,7 +165,9 @@ fn segments(point_index: &[i64], num_voxels: usize) -> (Vec<i64>, Vec<i64>) {
 }
 
 /// Wall-clock milliseconds of the plan's stages. The voxel stages and the point stages run
-/// side by side (two rayon tasks), so `total` is less than the sum.
+/// side by side (two rayon tasks), so `total` is less than the sum. `voxel_levels` is the whole
+/// voxel part (every level built side by side, trilinear weights included); `trilinear` is the
+/// time spent in trilinear weights, summed over the fused levels.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct PlanTimings {
     pub voxel_levels: f64,
@@ -251,28 +253,39 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
         down.push(step);
         level_keys.push(coarse);
     }
-    let built: Vec<(SparseLevel, PointVoxels)> = level_keys
+    // Per level, one task: its neighbour table and kernel maps, its scatter-mean segments and,
+    // for a fused level, its trilinear weights.
+    type Weights = (Vec<i64>, Vec<f32>);
+    let built: Vec<(SparseLevel, PointVoxels, Option<Weights>, f64)> = level_keys
         .par_iter()
         .zip(point_indices)
         .enumerate()
         .map(|(l, (keys, point_index))| {
             let level = sparse_levels::build_level(keys, opts.voxel_size_m * (1u32 << l) as f32);
             let (point_order, segment_offsets) = segments(&point_index, keys.len());
-            (level, PointVoxels { point_index, point_order, segment_offsets })
+            let t = std::time::Instant::now();
+            let weights = opts.trilinear_levels.contains(&l).then(|| trilinear::trilinear_weights(points, &level, &point_index));
+            let trilinear_ms = if weights.is_some() { ms_since(t) } else { 0.0 };
+            (level, PointVoxels { point_index, point_order, segment_offsets }, weights, trilinear_ms)
         })
         .collect();
-    let (levels, point_voxels): (Vec<SparseLevel>, Vec<PointVoxels>) = built.into_iter().unzip();
+    let (mut levels, mut point_voxels, mut weights) = (Vec::new(), Vec::new(), Vec::new());
+    for (level, pv, w, ms) in built {
+        levels.push(level);
+        point_voxels.push(pv);
+        weights.push(w);
+        timings.trilinear += ms;
+    }
+    // In the order of `trilinear_levels` (a level listed twice gets a copy).
+    let mut trilinear: Vec<Trilinear> = Vec::with_capacity(opts.trilinear_levels.len());
+    for &l in &opts.trilinear_levels {
+        let (index, weight) = match weights[l].take() {
+            Some(w) => w,
+            None => trilinear.iter().find(|t| t.level == l).map(|t| (t.index.clone(), t.weight.clone())).expect("computed once"),
+        };
+        trilinear.push(Trilinear { level: l, index, weight });
+    }
     timings.voxel_levels = ms_since(t);
-    let t = std::time::Instant::now();
-    let trilinear = opts
-        .trilinear_levels
-        .par_iter()
-        .map(|&l| {
-            let (index, weight) = trilinear::trilinear_weights(points, &levels[l], &point_voxels[l].point_index);
-            Trilinear { level: l, index, weight }
-        })
-        .collect();
-    timings.trilinear = ms_since(t);
     (levels, point_voxels, down, trilinear)
 }
 
