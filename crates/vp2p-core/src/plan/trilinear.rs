@@ -26,8 +26,24 @@ pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_
     let n = points.len();
     let mut index = vec![num_voxels as i64; n * 8];
     let mut weight = vec![0f32; n * 8];
-    index.chunks_exact_mut(8).zip(weight.chunks_exact_mut(8)).zip(points.iter().zip(point_index)).for_each(
-        |((idx, w), (p, &own))| {
+    // Points arrive in random voxel order: the neighbour row of the point PREFETCH ahead is
+    // requested early, so its cache misses overlap this point's work.
+    const PREFETCH: usize = 16;
+    index.chunks_exact_mut(8).zip(weight.chunks_exact_mut(8)).zip(points.iter().zip(point_index)).enumerate().for_each(
+        |(n_i, ((idx, w), (p, &own)))| {
+            #[cfg(target_arch = "x86_64")]
+            if let Some(&ahead) = point_index.get(n_i + PREFETCH) {
+                let row = level.neighbors[ahead as usize * 27..].as_ptr() as *const i8;
+                // SAFETY: prefetching has no architectural effect; every address is inside the
+                // row (216 bytes, four cache lines at most) of an existing voxel.
+                unsafe {
+                    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                    _mm_prefetch(row, _MM_HINT_T0);
+                    _mm_prefetch(row.add(64), _MM_HINT_T0);
+                    _mm_prefetch(row.add(128), _MM_HINT_T0);
+                    _mm_prefetch(row.add(208), _MM_HINT_T0);
+                }
+            }
             let own_key = level.coords[own as usize];
             // Per axis: the lower corner's offset from the own voxel (-1 or 0) and the weights
             // of the lower and upper corner.
