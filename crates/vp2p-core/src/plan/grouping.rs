@@ -56,7 +56,9 @@ pub fn three_nn(coarse: &[[f32; 3]], fine: &[[f32; 3]]) -> (Vec<i64>, Vec<f32>) 
     if coarse.is_empty() {
         return (index, weight);
     }
-    let grid = super::grid_knn::GridKnn::new(coarse, 1.0);
+    // About 0.4 points per cell (many cells empty): the fewest distance evaluations per query
+    // (measured against 0.25, 0.6 and 1; single-thread 3-NN of 40,960 points: 12 ms, 14.5 at 1).
+    let grid = super::grid_knn::GridKnn::new(coarse, 0.4);
     // Queries in a spatially coherent order (by 4 m cells) keep the grid's cells in cache; the
     // results are scattered back to the input order, so the order does not change them.
     let order = spatial_order(fine, 4.0);
