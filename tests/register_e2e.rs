@@ -76,11 +76,12 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
     }
 }
 
-/// Accuracy with the trained model. Ignored while the shipped model is an early checkpoint
-/// that does not register yet (see `models/vp2p-small.md`): run it with
+/// Accuracy with the trained model. Ignored while the shipped model falls short of it (it
+/// registers a quarter of held-out synthetic pairs, and frames through the nominal axis change
+/// worse; see `models/vp2p-small.md`): run it with
 /// `cargo test --test register_e2e -- --ignored`.
 #[test]
-#[ignore = "the shipped model is an early checkpoint (models/vp2p-small.md); accuracy not reached yet"]
+#[ignore = "the shipped model registers 25 % of synthetic pairs, 1 of this test's 8 (models/vp2p-small.md); accuracy not reached yet"]
 fn the_trained_model_recovers_synthetic_poses() {
     let Some(path) = model_path() else { return };
     let registrar = Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), RegisterOptions::default());
