@@ -60,6 +60,8 @@ pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions>
             "max_translation_m" => o.max_translation_m = num()?,
             "jitter_spread" => o.jitter_spread = num()? as f32,
             "jitter_hue" => o.jitter_hue = num()? as f32,
+            "train_tilt_rad" => o.train_tilt_rad = num()?,
+            "train_height_m" => o.train_height_m = num()?,
             _ => return Err(invalid(format!("unknown pair option '{k}'"))),
         }
     }
@@ -80,6 +82,7 @@ pub fn pair_options_to_json(o: &PairOptions) -> Value {
         "resize_scale": o.resize_scale, "crop_height": o.crop_height, "crop_width": o.crop_width,
         "grid_stride": o.grid_stride, "max_yaw_rad": o.max_yaw_rad, "max_translation_m": o.max_translation_m,
         "jitter_spread": o.jitter_spread, "jitter_hue": o.jitter_hue,
+        "train_tilt_rad": o.train_tilt_rad, "train_height_m": o.train_height_m,
     })
 }
 

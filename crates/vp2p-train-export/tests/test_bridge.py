@@ -55,6 +55,25 @@ def test_pairs_are_seeded(synth_frame, tiny_cfg):
     assert "plan" not in a
 
 
+def test_training_tilt_reaches_the_pairs(synth_frame, tiny_cfg):
+    tilted = {**tiny_cfg.data.pair, "train_tilt_rad": 0.03, "train_height_m": 0.3}
+    plain_t = bridge.make_pair(synth_frame, 4, "train", tiny_cfg.data.pair)
+    tilted_t = bridge.make_pair(synth_frame, 4, "train", tilted)
+    assert not np.allclose(plain_t["cam_from_perturbed"], tilted_t["cam_from_perturbed"])
+    # Points and truth move together: the camera-frame points are the same.
+    def cam(p):
+        T = p["cam_from_perturbed"]
+        return p["points"].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(cam(plain_t), cam(tilted_t), atol=1e-4)
+    # Evaluation pairs ignore it.
+    np.testing.assert_array_equal(bridge.make_pair(synth_frame, 4, "eval", tilted)["points"],
+                                  bridge.make_pair(synth_frame, 4, "eval", tiny_cfg.data.pair)["points"])
+    from vp2p_train.config import make_config
+    with pytest.raises(ValueError, match="4-DoF"):
+        make_config({"seed": 1, "preset": "tiny", "data": {"pair": {"num_points": 4096, "train_tilt_rad": 0.02}}})
+    make_config({"seed": 1, "preset": "tiny", "data": {"pair": {"num_points": 4096, "train_tilt_rad": 0.02}}, "loss": {"pnp_dof": 6}})
+
+
 def test_bad_inputs_raise(synth_frame):
     with pytest.raises(bridge.Vp2pError, match="mode"):
         bridge.make_pair(synth_frame, 1, "test")

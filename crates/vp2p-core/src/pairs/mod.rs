@@ -70,6 +70,14 @@ pub struct PairOptions {
     /// Colour jitter in training: factors in 1 +- `jitter_spread` (0.2), hue +- `jitter_hue` (0.1).
     pub jitter_spread: f32,
     pub jitter_hue: f32,
+    /// Training only (0, 0: the published protocol): before the mis-registration, the points are
+    /// tilted about the camera's x and z axes, each angle uniform in +-`train_tilt_rad`, and
+    /// shifted along y by up to +-`train_height_m`. A user's cloud arrives through a nominal axis
+    /// change that is off the true extrinsic by about a degree and a few decimetres; a network
+    /// trained on exactly level clouds does not tolerate that. The ground truth includes the tilt,
+    /// so the pose is no longer yaw + shift only (4-DoF PnP losses do not fit it).
+    pub train_tilt_rad: f64,
+    pub train_height_m: f64,
 }
 
 impl Default for PairOptions {
@@ -87,6 +95,8 @@ impl Default for PairOptions {
             max_translation_m: 10.0,
             jitter_spread: 0.2,
             jitter_hue: 0.1,
+            train_tilt_rad: 0.0,
+            train_height_m: 0.0,
         }
     }
 }
@@ -154,6 +164,16 @@ pub fn draw_perturbation(rng: &mut Rng, max_yaw_rad: f64, max_translation_m: f64
     let tx = rng.uniform_in(-max_translation_m, max_translation_m);
     let tz = rng.uniform_in(-max_translation_m, max_translation_m);
     yaw_about_y(yaw, Vector3::new(tx, 0.0, tz))
+}
+
+/// The training tilt of [`PairOptions::train_tilt_rad`]: rotations about x and z, each uniform
+/// in +-`max_tilt_rad`, and a shift along y uniform in +-`max_height_m`.
+pub fn draw_tilt(rng: &mut Rng, max_tilt_rad: f64, max_height_m: f64) -> Rigid3 {
+    let pitch = rng.uniform_in(-max_tilt_rad, max_tilt_rad);
+    let roll = rng.uniform_in(-max_tilt_rad, max_tilt_rad);
+    let dy = rng.uniform_in(-max_height_m, max_height_m);
+    let rotation = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), pitch) * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
+    Rigid3::from_parts(nalgebra::Translation3::new(0.0, dy, 0.0), rotation)
 }
 
 /// Indices of exactly `n` of `m` items: without repeats when `m >= n`, otherwise every item once
@@ -339,7 +359,10 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         .collect();
 
     // 7. Mis-registration.
-    let perturbed_from_cam = draw_perturbation(&mut key.rng("perturbation"), opts.max_yaw_rad, opts.max_translation_m);
+    let mut perturbed_from_cam = draw_perturbation(&mut key.rng("perturbation"), opts.max_yaw_rad, opts.max_translation_m);
+    if mode == PairMode::Train && (opts.train_tilt_rad > 0.0 || opts.train_height_m > 0.0) {
+        perturbed_from_cam = perturbed_from_cam * draw_tilt(&mut key.rng("tilt"), opts.train_tilt_rad, opts.train_height_m);
+    }
     let rot = perturbed_from_cam.rotation;
     let points = cloud.points.iter().map(|p| to_f32(&(perturbed_from_cam * to_point(p)))).collect();
     let normals = cloud
@@ -405,5 +428,65 @@ mod tests {
             max_yaw = max_yaw.max(t.rotation.angle());
         }
         assert!(max_t > 9.5 && max_yaw > 3.0);
+    }
+
+    /// A flat patch of ground and a wall ahead, in the LiDAR frame (x forward, z up).
+    fn wall_frame() -> Frame {
+        let mut rng = Rng::new(5);
+        let mut cloud = PointCloud::default();
+        for _ in 0..6000 {
+            let (x, y) = (rng.uniform_in(3.0, 30.0) as f32, rng.uniform_in(-8.0, 8.0) as f32);
+            cloud.xyz.push([x, y, -1.7]);
+            cloud.xyz.push([20.0, y, rng.uniform_in(-1.7, 3.0) as f32]);
+            cloud.intensity.extend([0.2, 0.6]);
+        }
+        let lidar_to_cam = nalgebra::Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0);
+        Frame {
+            sequence: "s".into(),
+            name: "000000".into(),
+            camera: "2".into(),
+            image: RgbImage::new(1242, 375),
+            cloud,
+            intrinsics: Intrinsics::new(721.5, 721.5, 609.6, 172.9, 1242, 375).unwrap(),
+            cam_from_lidar: Some(crate::geometry::rigid_from_parts(&lidar_to_cam, &Vector3::new(0.06, -0.08, -0.27))),
+            image_path: "frame.png".into(),
+            cloud_path: "frame.bin".into(),
+        }
+    }
+
+    #[test]
+    fn training_tilt_moves_the_points_and_the_truth_together() {
+        let frame = wall_frame();
+        let key = PairKey { seed: 3, sequence: "s", frame: "000000", camera: "2" };
+        let plain = PairOptions { num_points: 2048, ..Default::default() };
+        let tilted = PairOptions { train_tilt_rad: 0.03, train_height_m: 0.3, ..plain.clone() };
+        // Evaluation pairs ignore the training options; training pairs without them are unchanged.
+        let eval = make_pair(&frame, &key, &plain, PairMode::Eval).unwrap();
+        assert_eq!(make_pair(&frame, &key, &tilted, PairMode::Eval).unwrap().points, eval.points);
+        let train = make_pair(&frame, &key, &plain, PairMode::Train).unwrap();
+        let train_tilted = make_pair(&frame, &key, &tilted, PairMode::Train).unwrap();
+        assert_ne!(train_tilted.points, train.points);
+        // The same camera-frame points under both truths; the two differ by the tilt alone.
+        for (a, b) in train.points.iter().zip(&train_tilted.points) {
+            let pa = train.cam_from_perturbed * to_point(a);
+            let pb = train_tilted.cam_from_perturbed * to_point(b);
+            assert!((pa - pb).norm() < 1e-4, "{pa} vs {pb}");
+        }
+        // perturbed (tilted) from perturbed (plain): the tilt, conjugated by the yaw and shift.
+        let between = train_tilted.cam_from_perturbed.inverse() * train.cam_from_perturbed;
+        let angle = between.rotation.angle();
+        assert!(angle > 1e-4 && angle <= 0.03 * 2f64.sqrt() + 1e-9, "tilt {angle} rad");
+        // The normals turn with the points: still unit vectors.
+        for n in &train_tilted.normals {
+            assert!(((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() < 1e-4);
+        }
+        // Tilts stay within their ranges.
+        let mut rng = Rng::new(8);
+        for _ in 0..500 {
+            let t = draw_tilt(&mut rng, 0.02, 0.25);
+            let v = t.translation.vector;
+            assert!(v.x == 0.0 && v.z == 0.0 && v.y.abs() <= 0.25);
+            assert!(t.rotation.angle() <= 0.02 * 2f64.sqrt() + 1e-9);
+        }
     }
 }

@@ -295,6 +295,10 @@ def validate(cfg: Config) -> None:
         raise ValueError("loss.pnp_dof is 4 or 6")
     if not (cfg.model.use_voxel_branch or cfg.model.use_point_branch):
         raise ValueError("at least one of the voxel and point branches is needed")
+    tilted = cfg.data.pair.get("train_tilt_rad", 0) > 0 or cfg.data.pair.get("train_height_m", 0) > 0
+    if tilted and cfg.loss.use_pnp and cfg.loss.pnp_dof == 4:
+        raise ValueError("data.pair.train_tilt_rad / train_height_m tilt the training poses out of the 4-DoF family: "
+                         "set loss.pnp_dof to 6 or loss.use_pnp to false")
 
 
 def to_dict(cfg: Config) -> dict:
