@@ -58,6 +58,27 @@ def test_resume_extends_the_run(tiny_run, tmp_path):
         fit(other, None, run, resume=True, progress=False)
 
 
+def test_init_starts_from_another_runs_weights(tiny_run, tmp_path):
+    from vp2p_train.train import build_model
+
+    src = torch.load(tiny_run / "checkpoint.pt", weights_only=False)["model"]
+    # lr 1e-12: the new run's weights stay those it started from.
+    cfg = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 1, "pairs_per_epoch": 1, "lr": 1e-12, "min_lr": 1e-12, "weight_decay": 0.0}})
+    fit(cfg, None, tmp_path / "b", progress=False, init=tiny_run / "checkpoint.pt")
+    got = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=False)["model"]
+    # The learned weights (batch-norm statistics move with every forward pass in training mode).
+    learned = [k for k in src if not (k.endswith("running_mean") or k.endswith("running_var") or k.endswith("num_batches_tracked"))]
+    assert len(learned) > 10
+    for k in learned:
+        torch.testing.assert_close(got[k], src[k], msg=k)
+    other = make_config({**FIT, "model": {"head": {"descriptor_dim": 16}}})
+    torch.save({"model": build_model(other).state_dict()}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="does not fit"):
+        fit(cfg, None, tmp_path / "c", progress=False, init=tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="--init"):
+        fit(cfg, None, tmp_path / "b", resume=True, progress=False, init=tiny_run / "checkpoint.pt")
+
+
 @pytest.fixture(scope="module")
 def exported(tiny_run, tmp_path_factory):
     run = tiny_run

@@ -24,6 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that passes this time (resume later)")
     f.add_argument("--out", required=True, help="run folder")
     f.add_argument("--resume", action="store_true", help="go on from the run folder's checkpoint")
+    f.add_argument("--init", default=None, help="start from the weights of another run's checkpoint (same architecture; new optimiser and schedule)")
     f.add_argument("--no-progress", action="store_true")
     e = sub.add_parser("export", help="export a run to ONNX (with checker and parity check)")
     e.add_argument("run", help="run folder")
@@ -56,7 +57,8 @@ def _run(a) -> int:
 
         cfg = load_config(a.config)
         data = None if a.data == "synthetic" else a.data
-        fit(cfg, data, Path(a.out), resume=a.resume, progress=not a.no_progress, max_minutes=a.max_minutes)
+        fit(cfg, data, Path(a.out), resume=a.resume, progress=not a.no_progress, max_minutes=a.max_minutes,
+            init=Path(a.init) if a.init else None)
         return 0
     if a.cmd == "export":
         from .export import export_run

@@ -260,12 +260,15 @@ def plot(log_path: Path, png_path: Path) -> None:
 
 
 def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
-        max_minutes: float | None = None) -> dict:
+        max_minutes: float | None = None, init: Path | None = None) -> dict:
     """Trains ``cfg`` on ``data`` (dataset folders and/or "synthetic" joined by commas; None:
     synthetic scenes on the fly) into the run folder; returns the last epoch's log row. With
     ``max_minutes`` it stops after the epoch that passes that time (checkpoint written; go on
-    with ``resume``)."""
+    with ``resume``). ``init``: a checkpoint (``checkpoint.pt`` or ``best.pt`` of another run,
+    same architecture) whose weights the run starts from, with a new optimiser and schedule."""
     t_start = time.time()
+    if init is not None and resume:
+        raise ValueError("--init starts a new run from other weights; --resume goes on with this run's own")
     check_data(data)
     run.mkdir(parents=True, exist_ok=True)
     cfg_path = run / "config.json"
@@ -293,6 +296,16 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     total_steps = steps_per_epoch * o.epochs
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg, total_steps))
     start_epoch, step, best = 0, 0, float("inf")
+    if init is not None:
+        if not Path(init).is_file():
+            raise FileNotFoundError(f"--init: {init} does not exist")
+        ck = torch.load(init, map_location=device, weights_only=False)
+        try:
+            net.load_state_dict(ck["model"] if "model" in ck else ck)
+        except RuntimeError as err:
+            raise ValueError(f"--init: {init} does not fit this config's network: {str(err).splitlines()[0]}") from None
+        if dist.main:
+            (run / "init.txt").write_text(f"{init}\n")
     if resume:
         ck = torch.load(ckpt_path, map_location=device, weights_only=False)
         net.load_state_dict(ck["model"])
