@@ -60,7 +60,7 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
         for b in (0..blocks).filter(|&b| stale[b]) {
             let r = b * BLOCK..(b + 1) * BLOCK;
             let (vals, chunks) = update_pass(&mut dist_sq[r.clone()], &xs[r.clone()], &ys[r.clone()], &zs[r], c);
-            let m = vals.iter().fold(f32::NEG_INFINITY, |x, &y| if y > x { y } else { x });
+            let m = lane_max(&vals);
             // The lowest original index among the block's positions holding the maximum.
             let mut arg = usize::MAX;
             for l in 0..LANES {
