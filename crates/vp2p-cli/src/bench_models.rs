@@ -9,18 +9,22 @@ use anyhow::{bail, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
 use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
 use vp2p_core::pairs::{Pair, PairOptions};
+use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
 use vp2p_core::register::{Registrar, RegisterOptions};
 
 /// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`);
 /// labels that repeat get `#2`, `#3`...
-pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64) -> Result<Vec<BenchModel>> {
+pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64, solver: MinimalSolver) -> Result<Vec<BenchModel>> {
     let mut models: Vec<BenchModel> = Vec::new();
     for entry in entries {
         let entry = entry.trim();
         let mut model = match entry {
             "" => bail!("--models: an empty entry"),
-            "oracle" => BenchModel { label: "oracle".into(), pair_options: PairOptions::default(), registrar: Arc::new(OracleRegistrar::default()) },
-            _ => onnx_model(entry, threads, seed)?,
+            "oracle" => {
+                let oracle = OracleRegistrar { pnp: PnpRansacOptions { solver, ..PnpRansacOptions::default() }, ..OracleRegistrar::default() };
+                BenchModel { label: "oracle".into(), pair_options: PairOptions::default(), registrar: Arc::new(oracle) }
+            }
+            _ => onnx_model(entry, threads, seed, solver)?,
         };
         let base = model.label.clone();
         let mut k = 1;
@@ -33,7 +37,7 @@ pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64) -> Result<
     Ok(models)
 }
 
-fn onnx_model(entry: &str, threads: Option<usize>, seed: u64) -> Result<BenchModel> {
+fn onnx_model(entry: &str, threads: Option<usize>, seed: u64, solver: MinimalSolver) -> Result<BenchModel> {
     // `default`: the model built into the binary (or `default` as a file name, if one exists).
     let path = (entry != "default" || Path::new(entry).is_file()).then(|| Path::new(entry));
     if let Some(p) = path {
@@ -44,7 +48,7 @@ fn onnx_model(entry: &str, threads: Option<usize>, seed: u64) -> Result<BenchMod
     let model = crate::model_source::load_model(path, threads)?;
     let pair_options = model.contract().pair.clone();
     let label = path.and_then(|p| p.file_stem()).and_then(|s| s.to_str()).unwrap_or("default").to_string();
-    let registrar = Registrar::new(model, RegisterOptions { seed, ..Default::default() });
+    let registrar = Registrar::new(model, RegisterOptions { seed, solver, ..Default::default() });
     Ok(BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) })
 }
 

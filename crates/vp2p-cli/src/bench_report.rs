@@ -20,6 +20,8 @@ pub struct RunInfo<'a> {
     pub threads: usize,
     /// One pair at a time (`--latency`).
     pub latency: bool,
+    /// The PnP-RANSAC minimal solver.
+    pub solver: &'a str,
 }
 
 fn num(v: f64, digits: usize) -> String {
@@ -41,14 +43,15 @@ fn pm(mean: f64, std: f64) -> String {
 /// The tables, as Markdown (which also reads well in a terminal).
 pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
     let mut s = format!(
-        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs; {} threads{}.\n\n",
+        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs; {} threads{}; PnP-RANSAC with {}.\n\n",
         info.dataset,
         info.seed,
         info.source,
         info.cameras.join(","),
         info.selected,
         info.threads,
-        if info.latency { ", one pair at a time (latency)" } else { ", pairs in parallel" }
+        if info.latency { ", one pair at a time (latency)" } else { ", pairs in parallel" },
+        info.solver
     );
     s += "| model | pairs | failed | RTE (m) | RRE (deg) | Acc (%) | RTE median (m) | RRE median (deg) | geodesic RRE (deg) | geodesic median (deg) |\n";
     s += "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
@@ -117,6 +120,7 @@ pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value>
     obj.insert("selected_pairs".into(), json!(info.selected));
     obj.insert("threads".into(), json!(info.threads));
     obj.insert("latency".into(), json!(info.latency));
+    obj.insert("solver".into(), json!(info.solver));
     obj.insert(
         "notes".into(),
         json!({

@@ -13,10 +13,12 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use vp2p_core::pose::MinimalSolver;
 use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity, Selection};
 
 use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
 use crate::bench_report::{self, RunInfo};
+use crate::cmd_register::Solver;
 use crate::{bench_models, output};
 
 #[derive(clap::Args)]
@@ -40,6 +42,9 @@ pub struct BenchArgs {
     /// Seed of the pair protocol (crop, points, mis-registration).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Minimal solver of PnP-RANSAC, for every model (the oracle's included).
+    #[arg(long, value_enum, default_value = "upright")]
+    pub solver: Solver,
     /// At most this many pairs (the first ones, in sequence, frame, camera order).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -130,13 +135,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         bail!("no pairs selected (check --sequences, --frames, --limit)");
     }
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let models = bench_models::resolve(&args.models, args.threads, args.seed)?;
+    let solver: MinimalSolver = args.solver.into();
+    let models = bench_models::resolve(&args.models, args.threads, args.seed, solver)?;
     let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
     let identity = RunIdentity {
         dataset: args.dataset.name().into(),
         source: source.identity(),
         seed: args.seed,
         models: models.iter().map(|m| (m.label.clone(), bench_models::options_text(&m.pair_options))).collect::<BTreeMap<_, _>>(),
+        solver: format!("{solver:?}"),
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", args.dataset.name())));
     let (mut sink, state) = open_run(&out, &identity, args.resume)?;
@@ -152,7 +159,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let mut records = state.records;
     records.extend(new_records);
     let summaries = benchmark::summarise(&records, &jobs, &labels);
-    let info = RunInfo { dataset: args.dataset.name(), source: &identity.source, seed: args.seed, cameras: &cameras, selected: jobs.len(), threads, latency: args.latency };
+    let info = RunInfo { dataset: args.dataset.name(), source: &identity.source, seed: args.seed, cameras: &cameras, selected: jobs.len(), threads, latency: args.latency, solver: &identity.solver };
     let md = bench_report::markdown(&info, &summaries);
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&bench_report::summary_json(&info, &summaries)?)? + "\n")

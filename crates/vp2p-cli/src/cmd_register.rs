@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use vp2p_core::io::dataset::load_frame_files;
+use vp2p_core::pose::MinimalSolver;
 use vp2p_core::{LidarAxes, RegisterOptions, Registrar};
 
 use crate::model_source::{init_threads, load_model};
@@ -52,6 +53,26 @@ pub struct PipelineArgs {
     /// Overlap score threshold (default: the model's).
     #[arg(long)]
     pub score_threshold: Option<f32>,
+    /// Minimal solver of PnP-RANSAC: `upright` (2 points, the camera's rotation about its y axis
+    /// in the hypotheses; the refinement is 6-DoF) or `p3p` (no assumption, needs more samples).
+    #[arg(long, value_enum, default_value = "upright")]
+    pub solver: Solver,
+}
+
+/// The PnP-RANSAC minimal solver, on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Solver {
+    Upright,
+    P3p,
+}
+
+impl From<Solver> for MinimalSolver {
+    fn from(s: Solver) -> Self {
+        match s {
+            Solver::Upright => MinimalSolver::UprightP2p,
+            Solver::P3p => MinimalSolver::P3p,
+        }
+    }
 }
 
 impl PipelineArgs {
@@ -60,7 +81,7 @@ impl PipelineArgs {
         init_threads(self.threads)?;
         let model = load_model(self.model.as_deref(), self.threads)?;
         let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
-        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, pnp: None };
+        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), pnp: None };
         Ok(Registrar::new(model, opts))
     }
 

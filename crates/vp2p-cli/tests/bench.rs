@@ -146,6 +146,11 @@ fn resume_gives_the_same_summary_as_an_uninterrupted_run() {
     let (code, _, err) = vp2p(&[&other[..], &["--out", s(&part), "--resume"]].concat());
     assert_eq!(code, 2);
     assert!(err.contains("run.json") && err.contains("seed 5, not 6"), "{err}");
+    // ...and so is resuming with another PnP solver (the summary names the one used).
+    assert_eq!(summary(&part)["solver"], "UprightP2p");
+    let (code, _, err) = vp2p(&[&common[..], &["--out", s(&part), "--resume", "--solver", "p3p"]].concat());
+    assert_eq!(code, 2);
+    assert!(err.contains("run.json") && err.contains("PnP solver UprightP2p, not P3p"), "{err}");
     for d in [root, full, part] {
         std::fs::remove_dir_all(d).ok();
     }

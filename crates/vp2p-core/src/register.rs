@@ -13,8 +13,9 @@
 //! 2. **plan**: [`plan::build_plan`] with the model's plan options;
 //! 3. **network**: [`Model::run`];
 //! 4. **match**: [`matcher::match_pixels_to_points`] with the model's threshold and caps;
-//! 5. **PnP**: [`pose::estimate_pose`] (P3P LO-RANSAC on the feature grid, the model's inlier
-//!    threshold, no final refinement);
+//! 5. **PnP**: [`pose::estimate_pose`] (LO-RANSAC on the feature grid with the upright
+//!    two-point solver by default, [`RegisterOptions::solver`]; the model's inlier threshold,
+//!    no final refinement);
 //! 6. **refine** (optional): robust Levenberg-Marquardt on the inliers ([`pose::refine`]), with
 //!    the 6x6 covariance; inliers re-selected at the refined pose.
 //!
@@ -37,7 +38,7 @@ use crate::matcher::{self, MatchOptions};
 use crate::network::Model;
 use crate::pairs::{self, CropPlacement, Pair};
 use crate::plan;
-use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, PnpData, PnpProblem, PnpRansacOptions};
+use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, MinimalSolver, PnpData, PnpProblem, PnpRansacOptions};
 use crate::rng::Rng;
 
 /// The LiDAR's axes, which fix the nominal rotation into the camera frame.
@@ -81,7 +82,7 @@ impl LidarAxes {
 }
 
 /// Options of the pipeline; the matcher's and RANSAC's defaults come from the model.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RegisterOptions {
     /// The LiDAR's axis convention (default x forward, y left, z up).
     pub lidar_axes: LidarAxes,
@@ -91,8 +92,20 @@ pub struct RegisterOptions {
     pub seed: u64,
     /// Replaces the model's matcher settings (threshold, caps).
     pub matching: Option<MatchOptions>,
-    /// Replaces the PnP-RANSAC settings (default: P3P LO-RANSAC at the model's threshold).
+    /// The minimal solver of PnP-RANSAC (default [`MinimalSolver::UprightP2p`]: the network's
+    /// family is a yaw about the camera's y axis plus a shift, and after the nominal axis change
+    /// a rig's camera is upright up to its small tilt, which the 6-DoF local optimisation
+    /// absorbs; [`MinimalSolver::P3p`] makes no such assumption).
+    pub solver: MinimalSolver,
+    /// Replaces the PnP-RANSAC settings altogether (then `solver` is not used; default: LO-RANSAC
+    /// with `solver` at the model's threshold).
     pub pnp: Option<PnpRansacOptions>,
+}
+
+impl Default for RegisterOptions {
+    fn default() -> Self {
+        Self { lidar_axes: LidarAxes::default(), refine: false, seed: 0, matching: None, solver: MinimalSolver::UprightP2p, pnp: None }
+    }
 }
 
 /// Milliseconds per stage (wall clock); `total_ms` covers the whole call.
@@ -303,11 +316,11 @@ fn preprocess(
     Ok((prepared_cloud, prepared_image, nominal_from_lidar))
 }
 
-/// The PnP options: the given ones, or P3P LO-RANSAC at the model's threshold without the
-/// final refinement (stage 6 does that, when asked).
+/// The PnP options: the given ones, or LO-RANSAC with the chosen solver at the model's threshold
+/// without the final refinement (stage 6 does that, when asked).
 fn pnp_options(model: &Model, opts: &RegisterOptions) -> PnpRansacOptions {
     opts.pnp.clone().unwrap_or_else(|| {
-        let mut o = PnpRansacOptions::default().with_threshold_px(model.contract().ransac_threshold_px);
+        let mut o = PnpRansacOptions { solver: opts.solver, ..PnpRansacOptions::default() }.with_threshold_px(model.contract().ransac_threshold_px);
         o.final_refinement = None;
         o.ransac.seed = opts.seed;
         o

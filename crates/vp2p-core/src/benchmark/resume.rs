@@ -103,6 +103,13 @@ pub struct RunIdentity {
     pub seed: u64,
     /// Per model label, its pair options (as text); a label already in the run must keep them.
     pub models: BTreeMap<String, String>,
+    /// The PnP-RANSAC minimal solver (as text; runs recorded before it was chosen used P3P).
+    #[serde(default = "solver_of_older_runs")]
+    pub solver: String,
+}
+
+fn solver_of_older_runs() -> String {
+    "P3p".into()
 }
 
 impl RunIdentity {
@@ -120,6 +127,9 @@ impl RunIdentity {
         }
         if self.seed != recorded.seed {
             return differ("seed", &recorded.seed.to_string(), &self.seed.to_string());
+        }
+        if self.solver != recorded.solver {
+            return differ("the PnP solver", &recorded.solver, &self.solver);
         }
         for (label, opts) in &self.models {
             if let Some(was) = recorded.models.get(label) {
@@ -205,6 +215,7 @@ mod tests {
             source: "b00".into(),
             seed,
             models: [("m".to_string(), opts.to_string())].into(),
+            solver: "UprightP2p".into(),
         };
         let p = Path::new("out/run.json");
         assert!(id(0, "x").check_continues(&id(0, "x"), p).is_ok());
@@ -215,5 +226,11 @@ mod tests {
         other.models = [("n".to_string(), "y".to_string())].into();
         assert!(other.check_continues(&id(0, "x"), p).is_ok());
         assert_eq!(other.merged(&id(0, "x")).models.len(), 2);
+        let p3p = RunIdentity { solver: "P3p".into(), ..id(0, "x") };
+        let e = id(0, "x").check_continues(&p3p, p).unwrap_err().to_string();
+        assert!(e.contains("PnP solver P3p, not UprightP2p"), "{e}");
+        // A run file from before the solver was recorded: P3P.
+        let old: RunIdentity = serde_json::from_str(r#"{"dataset": "synthetic", "source": "b00", "seed": 0, "models": {}}"#).unwrap();
+        assert_eq!(old.solver, "P3p");
     }
 }

@@ -1,8 +1,9 @@
 //! # Pose solvers: 2D-3D correspondences -> `cam_from_world`
 //!
 //! Three layers, as in PoseLib's `robust/` (see [`ransac`]):
-//! 1. minimal and non-minimal solvers, pure functions: [`p3p::p3p`] (Lambda Twist) and
-//!    [`epnp::epnp`] (EPnP, planar and non-planar);
+//! 1. minimal and non-minimal solvers, pure functions: [`p3p::p3p`] (Lambda Twist),
+//!    [`epnp::epnp`] (EPnP, planar and non-planar) and [`upright_p2p::upright_p2p`] (two
+//!    points, rotation about the camera's y axis);
 //! 2. the PnP estimator ([`pnp_estimator::PnpEstimator`]): sampling into a solver, MSAC
 //!    scoring in pixels, local optimisation;
 //! 3. a generic RANSAC loop ([`ransac::ransac`]) that knows no geometry.
@@ -45,6 +46,7 @@ pub mod p3p;
 pub mod pnp_estimator;
 pub mod ransac;
 pub mod refine;
+pub mod upright_p2p;
 
 pub use pnp_estimator::{estimate_pose, MinimalSolver, PnpEstimator, PnpOutcome, PnpRansacOptions, PoseEstimate};
 pub use ransac::{ransac, Estimator, RansacOptions, RansacStats, Score};

@@ -28,6 +28,7 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 
 use super::epnp::epnp_with_raw;
 use super::p3p::{p3p_raw, MAX_SOLUTIONS};
+use super::upright_p2p;
 use super::ransac::{ransac, Estimator, RansacOptions, RansacStats, Score};
 use super::refine::{levenberg_marquardt, PoseRt, RefineOptions, RefineStats, ReprojectionProblem, RobustLoss};
 use super::{PnpData, PnpProblem};
@@ -41,6 +42,10 @@ pub enum MinimalSolver {
     P3p,
     /// EPnP on samples of `sample_size` (>= 4) points, one model per sample.
     Epnp { sample_size: usize },
+    /// Upright P2P on 2-point samples (up to 2 models): hypotheses rotate about the camera's
+    /// y axis only; the local optimisation and the refinement are 6-DoF. For gravity-aligned
+    /// frames, where it needs far fewer samples than P3P at a low inlier ratio.
+    UprightP2p,
 }
 
 /// Options of [`estimate_pose`].
@@ -336,6 +341,7 @@ impl Estimator for PnpEstimator<'_> {
         match self.solver {
             MinimalSolver::P3p => 3,
             MinimalSolver::Epnp { sample_size } => sample_size,
+            MinimalSolver::UprightP2p => 2,
         }
     }
 
@@ -357,6 +363,13 @@ impl Estimator for PnpEstimator<'_> {
                 if let Some((rot, t)) = epnp_with_raw(sample.len(), |k| (d.normalized(sample[k]), d.point(sample[k]))) {
                     models.push(PoseRt { rot, t });
                 }
+            }
+            MinimalSolver::UprightP2p => {
+                let n = [d.normalized(sample[0]), d.normalized(sample[1])];
+                let x = [d.point(sample[0]), d.point(sample[1])];
+                let mut sols = [(Matrix3::zeros(), Vector3::zeros()); upright_p2p::MAX_SOLUTIONS];
+                let k = upright_p2p::upright_p2p(&n, &x, &mut sols);
+                models.extend(sols[..k].iter().map(|&(rot, t)| PoseRt { rot, t }));
             }
         }
     }
@@ -530,6 +543,43 @@ mod tests {
                 }
             }
             assert!(ok >= trials - 1, "ratio {ratio}: {ok}/{trials}");
+        }
+    }
+
+    /// An upright scene: the pose a yaw about y plus a shift, then tilted by `tilt_deg` about x.
+    fn upright_scene(rng: &mut Rng, n: usize, noise_px: f64, outlier_ratio: f64, tilt_deg: f64) -> Scene {
+        let mut sc = scene(rng, n, noise_px, outlier_ratio);
+        let yaw = crate::geometry::yaw_about_y(rng.uniform_in(-3.1, 3.1), Vector3::new(rng.uniform_in(-5.0, 5.0), rng.uniform_in(-1.0, 1.0), rng.uniform_in(-5.0, 5.0)));
+        let tilt = Rigid3::from_parts(Translation3::identity(), UnitQuaternion::from_scaled_axis(Vector3::x() * tilt_deg.to_radians()));
+        let gt = tilt * yaw;
+        // The same observations, the points moved so that `gt` maps them to the same camera points.
+        let cam: Vec<Point3<f64>> = sc.problem.points_world().iter().map(|p| sc.gt * p).collect();
+        let world = cam.iter().map(|p| gt.inverse() * p).collect();
+        sc.problem = PnpProblem::new(*sc.problem.intrinsics(), sc.problem.pixels().to_vec(), world).unwrap();
+        sc.gt = gt;
+        sc
+    }
+
+    #[test]
+    fn upright_p2p_finds_upright_and_slightly_tilted_poses_among_many_outliers() {
+        let mut rng = Rng::new(104);
+        for tilt_deg in [0.0, 1.0] {
+            let (mut ok, mut iterations) = (0, Vec::new());
+            for s in 0..20 {
+                // 5 % inliers: P3P's stopping rule asks for ~37,000 samples, upright P2P's ~1,800.
+                let sc = upright_scene(&mut rng, 1000, 0.3, 0.95, tilt_deg);
+                let opts = PnpRansacOptions { solver: MinimalSolver::UprightP2p, ransac: RansacOptions { seed: s, ..Default::default() }, ..Default::default() }
+                    .with_threshold_px(2.0);
+                let out = estimate_pose(&sc.problem, &opts).unwrap();
+                iterations.push(out.ransac.iterations);
+                if let Some(p) = out.pose {
+                    let (r, t) = errors(&p.cam_from_world, &sc.gt);
+                    ok += (r < 0.3 && t < 0.1) as usize;
+                }
+            }
+            iterations.sort();
+            assert!(ok >= 19, "tilt {tilt_deg}: {ok}/20");
+            assert!(iterations[10] < 5_000, "tilt {tilt_deg}: median {} iterations", iterations[10]);
         }
     }
 
