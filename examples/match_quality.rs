@@ -48,6 +48,65 @@ fn solve(reg: &vp2p_core::Registration, keep: &[usize], threshold: f64, solver: 
     Ok(pose::estimate_pose(&problem, &PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(threshold) })?.pose.map(|p| p.cam_from_world))
 }
 
+/// Positive: dual-softmax temperatures; negative: `-lambda` of the bias `-lambda * max_i S_ij`.
+const TAUS: [f32; 4] = [0.1, -0.5, -0.35, -0.7];
+
+/// Pixel (grid coordinates) and point of each match.
+type RawMatches = Vec<([f64; 2], [f32; 3])>;
+
+/// The pipeline's selection, then dual-softmax matching, brute force.
+fn dual_softmax_matches(r: &Registrar, pair: &vp2p_core::pairs::Pair, tau: f32) -> Result<RawMatches, Box<dyn std::error::Error>> {
+    let model = r.model();
+    let c = model.contract();
+    let plan = vp2p_core::plan::build_plan(&pair.points, &c.plan)?;
+    let out = model.run(&pair.image, &vp2p_core::pairs::point_features(&pair.points, &pair.intensity, &pair.normals), &plan)?;
+    let m = &c.matching;
+    let keep = |scores: &[f32], cap: usize| {
+        let k = vp2p_core::matcher::select(scores, m.score_threshold, cap, m.selection);
+        if k.len() >= m.min_kept.min(cap) { k } else { vp2p_core::matcher::select(scores, f32::NEG_INFINITY, m.min_kept.min(cap), m.selection) }
+    };
+    let (pix, pts) = (keep(&out.pixel_scores, m.max_pixels), keep(&out.point_scores, m.max_points));
+    let d = out.descriptor_dim;
+    let gw = c.grid_size().0 as usize;
+    let (pd, pts_ref) = (&out.point_descriptors, &pts);
+    let sim: Vec<f32> = pix
+        .iter()
+        .flat_map(|&i| {
+            let a = &out.pixel_descriptors[i as usize * d..(i as usize + 1) * d];
+            pts_ref.iter().map(move |&j| {
+                let b = &pd[j as usize * d..(j as usize + 1) * d];
+                a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>()
+            })
+        })
+        .collect();
+    let n = pts.len();
+    let mut col_lse = vec![0.0f32; n];
+    for (j, v) in col_lse.iter_mut().enumerate() {
+        let mx = (0..pix.len()).map(|i| sim[i * n + j]).fold(f32::NEG_INFINITY, f32::max);
+        *v = if tau > 0.0 { mx + (0..pix.len()).map(|i| ((sim[i * n + j] - mx) / tau).exp()).sum::<f32>().ln() * tau } else { -2.0 * tau * mx };
+    }
+    Ok(pix
+        .iter()
+        .enumerate()
+        .map(|(i, &cell)| {
+            let best = (0..n).max_by(|&a, &b| (sim[i * n + a] - 0.5 * col_lse[a]).total_cmp(&(sim[i * n + b] - 0.5 * col_lse[b]))).unwrap();
+            let (col, row) = (cell as usize % gw, cell as usize / gw);
+            ([col as f64 + 0.5, row as f64 + 0.5], pair.points[pts[best] as usize])
+        })
+        .collect())
+}
+
+fn solve_raw(m: &RawMatches, k: &vp2p_core::geometry::Intrinsics, threshold: f64) -> Result<Option<vp2p_core::geometry::Rigid3>, vp2p_core::Error> {
+    if m.len() < 6 {
+        return Ok(None);
+    }
+    let px = m.iter().map(|(u, _)| Point2::new(u[0], u[1])).collect();
+    let w = m.iter().map(|(_, p)| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+    let problem = PnpProblem::new(*k, px, w)?;
+    let opts = PnpRansacOptions { solver: MinimalSolver::UprightP2p, ..PnpRansacOptions::default().with_threshold_px(threshold) };
+    Ok(pose::estimate_pose(&problem, &opts)?.pose.map(|p| p.cam_from_world))
+}
+
 fn show(e: &Option<PoseError>) -> String {
     match e {
         Some(e) => format!("{:6.2} m {:6.2} deg{}", e.rte_m, e.rre_deg, if e.success() { " ok" } else { "   " }),
@@ -73,7 +132,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         variants.push((name, Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), matching, ..Default::default() })));
     }
     let mut rows: Vec<[f64; 3]> = Vec::new();
-    let mut errs: Vec<Vec<Option<PoseError>>> = vec![Vec::new(); variants.len() + 2];
+    let mut errs: Vec<Vec<Option<PoseError>>> = vec![Vec::new(); variants.len() + 2 + TAUS.len()];
     for s in 0..streets {
         for f in frames(&format!("b{s:02}"), per_street) {
             let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
@@ -96,6 +155,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 })
                 .collect();
             let n = reproj.len() as f64;
+            {
+                // Signed offsets (matched cell centre - true projection) of the matches within 4 px.
+                let (mut du, mut dv, mut dz) = (Vec::new(), Vec::new(), Vec::new());
+                for c in &reg.correspondences {
+                    let p = truth * Point3::new(c.point[0] as f64, c.point[1] as f64, c.point[2] as f64);
+                    if let Some(uv) = k.project(&p) {
+                        let (a, b) = (c.grid_pixel[0] as f64 - uv.x, c.grid_pixel[1] as f64 - uv.y);
+                        if a.hypot(b) <= 4.0 {
+                            du.push(a);
+                            dv.push(b);
+                            dz.push(p.z);
+                        }
+                    }
+                }
+                eprintln!("offsets within 4 px: median du {:+.2} dv {:+.2} (n {}, median depth {:.1} m)", median(&du), median(&dv), du.len(), median(&dz));
+            }
+            let distinct_of = |sel: &dyn Fn(usize) -> bool| {
+                let mut v: Vec<u32> = (0..reproj.len()).filter(|&i| sel(i)).map(|i| reg.correspondences[i].point_index).collect();
+                v.sort_unstable();
+                v.dedup();
+                v.len()
+            };
+            eprintln!("distinct inlier points: found {} of {}, truth {} of {}", distinct_of(&|i| reg.inliers[i]), reg.num_inliers, distinct_of(&|i| reproj[i] <= 1.0), reproj.iter().filter(|&&r| r <= 1.0).count());
             let mut distinct: Vec<u32> = reg.correspondences.iter().map(|c| c.point_index).collect();
             distinct.sort_unstable();
             distinct.dedup();
@@ -107,6 +189,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let reg = r.register_pair(&pair).ok();
                 found_inliers.push(reg.as_ref().map_or(0, |r| r.num_inliers));
                 e.push(reg.map(|r| pose_error(&r.cam_from_lidar, &truth)));
+            }
+            // Dual-softmax matching (argmax_j of S_ij - tau/2 * logsumexp_i(S_ij / tau) * tau): hub
+            // points, similar to many pixels, pay for it.
+            for tau in TAUS {
+                let m = dual_softmax_matches(&variants[0].1, &pair, tau)?;
+                e.push(solve_raw(&m, &reg.grid_intrinsics, threshold)?.map(|p| pose_error(&p, &truth)));
             }
             // PnP on the matches deduplicated by point (the most similar pixel of each point).
             let mut best: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
@@ -153,7 +241,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let col = |j: usize| median(&rows.iter().map(|r| 100.0 * r[j]).collect::<Vec<_>>());
     println!("median share within 1/2/4 px: {:.1} {:.1} {:.1} %", col(0), col(1), col(2));
-    let names: Vec<String> = variants.iter().map(|(n, _)| n.clone()).chain(["dedup upright".to_string(), "true inliers".to_string()]).collect();
+    let names: Vec<String> = variants.iter().map(|(n, _)| n.clone()).chain(TAUS.iter().map(|t| format!("dual-softmax {t}"))).chain(["dedup upright".to_string(), "true inliers".to_string()]).collect();
     for (name, v) in names.iter().zip(&errs) {
         let rte: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rte_m)).collect();
         let rre: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rre_deg)).collect();

@@ -57,6 +57,10 @@ pub struct PipelineArgs {
     /// in the hypotheses; the refinement is 6-DoF) or `p3p` (no assumption, needs more samples).
     #[arg(long, value_enum, default_value = "upright")]
     pub solver: Solver,
+    /// Do not level the cloud's ground onto the model's training ground plane (after the
+    /// nominal axis change; models that record no such plane are never levelled).
+    #[arg(long)]
+    pub no_level_ground: bool,
 }
 
 /// The PnP-RANSAC minimal solver, on the command line.
@@ -81,7 +85,7 @@ impl PipelineArgs {
         init_threads(self.threads)?;
         let model = load_model(self.model.as_deref(), self.threads)?;
         let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
-        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), pnp: None };
+        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, pnp: None };
         Ok(Registrar::new(model, opts))
     }
 

@@ -40,6 +40,10 @@ pub fn to_json(reg: &Registration, frame: &Frame, model: &str) -> Value {
             "pnp": t.pnp_ms, "refine": t.refine_ms, "total": t.total_ms,
         },
         "covariance": reg.covariance.map(|c| (0..6).map(|r| (0..6).map(|k| c[(r, k)]).collect::<Vec<f64>>()).collect::<Vec<_>>()),
+        "ground": reg.ground.map(|g| json!({
+            "fitted_plane": g.fitted.plane, "inliers": g.fitted.inliers, "candidates": g.fitted.candidates,
+            "target_plane": g.target, "tilt_deg": g.tilt_deg(), "height_change_m": g.height_change_m(),
+        })),
     });
     if let Some(gt) = &frame.cam_from_lidar {
         let e = pose_error(&reg.cam_from_lidar, gt);
@@ -70,6 +74,16 @@ pub fn to_text(reg: &Registration, frame: &Frame) -> String {
         reg.num_pixels_kept,
         reg.num_points_kept
     );
+    if let Some(g) = &reg.ground {
+        let _ = writeln!(
+            out,
+            "ground levelled onto the model's training plane: tilt {:.2} deg, height {:+.2} m ({} of {} candidate points on the plane)",
+            g.tilt_deg(),
+            g.height_change_m(),
+            g.fitted.inliers,
+            g.fitted.candidates
+        );
+    }
     if let Some(e) = error_of(reg, frame) {
         let _ = writeln!(
             out,

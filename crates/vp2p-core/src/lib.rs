@@ -104,6 +104,7 @@ pub mod benchmark;
 pub mod cloud;
 pub mod error;
 pub mod geometry;
+pub mod ground;
 pub mod io;
 pub mod matcher;
 pub mod memory;
@@ -124,4 +125,4 @@ pub use geometry::{Intrinsics, Rigid3};
 #[cfg(feature = "onnx")]
 pub use network::{Model, ModelOptions};
 #[cfg(feature = "onnx")]
-pub use register::{register, Correspondence, LidarAxes, RegisterOptions, Registrar, Registration, StageTimes};
+pub use register::{register, Correspondence, GroundLevelling, LidarAxes, RegisterOptions, Registrar, Registration, StageTimes};

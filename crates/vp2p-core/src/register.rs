@@ -5,9 +5,10 @@
 //! its correspondences, inliers, overlap scores, the covariance when refined, and the time of
 //! each stage, or [`Error::NoPose`] when too few matches or inliers remain. Stages, in order:
 //! 1. **preprocess**: the nominal axis change `nominal_from_lidar` ([`LidarAxes`]; default
-//!    KITTI's x forward / y left / z up to the camera's x right / y down / z forward), so that the
-//!    unknown `cam_from_nominal` is in the family the network was trained on (yaw about the
-//!    camera's y axis plus a translation); then the pair protocol's own steps
+//!    KITTI's x forward / y left / z up to the camera's x right / y down / z forward) and, when
+//!    the model records its training ground plane, the ground levelling ([`crate::ground`]:
+//!    the fitted ground moved onto that plane), so that the unknown `cam_from_nominal` is in the
+//!    family the network was trained on (yaw about the camera's y axis plus a translation); then the pair protocol's own steps
 //!    ([`pairs::prepare_cloud`], [`pairs::prepare_image`], centred crop) with the model's
 //!    [`crate::pairs::PairOptions`], the point draw seeded by [`RegisterOptions::seed`];
 //! 2. **plan**: [`plan::build_plan`] with the model's plan options;
@@ -33,6 +34,7 @@ use nalgebra::{Matrix3, Matrix6, Point2, Point3};
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Rigid3};
+use crate::ground::{self, GroundFit, GroundOptions, GroundPlane};
 use crate::io::Frame;
 use crate::matcher::{self, MatchOptions};
 use crate::network::Model;
@@ -97,6 +99,10 @@ pub struct RegisterOptions {
     /// a rig's camera is upright up to its small tilt, which the 6-DoF local optimisation
     /// absorbs; [`MinimalSolver::P3p`] makes no such assumption).
     pub solver: MinimalSolver,
+    /// Level the cloud's ground onto the model's training ground plane after the nominal axis
+    /// change (when the model records one, [`crate::ground`]): the rig's tilt and the sensors'
+    /// height difference, which the network never saw, are removed before it runs. Default on.
+    pub level_ground: bool,
     /// Replaces the PnP-RANSAC settings altogether (then `solver` is not used; default: LO-RANSAC
     /// with `solver` at the model's threshold).
     pub pnp: Option<PnpRansacOptions>,
@@ -104,7 +110,7 @@ pub struct RegisterOptions {
 
 impl Default for RegisterOptions {
     fn default() -> Self {
-        Self { lidar_axes: LidarAxes::default(), refine: false, seed: 0, matching: None, solver: MinimalSolver::UprightP2p, pnp: None }
+        Self { lidar_axes: LidarAxes::default(), refine: false, seed: 0, matching: None, solver: MinimalSolver::UprightP2p, level_ground: true, pnp: None }
     }
 }
 
@@ -163,8 +169,11 @@ pub struct Registration {
     pub cam_from_lidar: Rigid3,
     /// The part the network and PnP estimated, after the nominal axis change.
     pub cam_from_nominal: Rigid3,
-    /// The nominal axis change that was applied first.
+    /// The axis change applied first: the nominal one, followed by the ground levelling when
+    /// there was one (`cam_from_lidar = cam_from_nominal * nominal_from_lidar`).
     pub nominal_from_lidar: Rigid3,
+    /// The ground levelling, when it ran and found a ground.
+    pub ground: Option<GroundLevelling>,
     pub correspondences: Vec<Correspondence>,
     /// Per correspondence: reprojection error within the RANSAC threshold at the final pose.
     pub inliers: Vec<bool>,
@@ -181,6 +190,28 @@ pub struct Registration {
     /// Intrinsics of the feature grid the correspondences live on.
     pub grid_intrinsics: Intrinsics,
     pub times: StageTimes,
+}
+
+/// What the ground levelling of stage 1 did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroundLevelling {
+    /// The ground fitted in the cloud after the nominal axis change.
+    pub fitted: GroundFit,
+    /// The model's training ground plane, where the fitted one was moved.
+    pub target: GroundPlane,
+    /// The levelling (`levelled_from_nominal`).
+    pub transform: Rigid3,
+}
+
+impl GroundLevelling {
+    /// The tilt it removed, degrees.
+    pub fn tilt_deg(&self) -> f64 {
+        self.fitted.plane.normal().angle(&self.target.normal()).to_degrees()
+    }
+    /// The height change, metres.
+    pub fn height_change_m(&self) -> f64 {
+        self.target.offset_m - self.fitted.plane.offset_m
+    }
 }
 
 /// A model and the options to register with it.
@@ -261,7 +292,7 @@ fn register_named(
     cloud_path: &Path,
 ) -> Result<Registration> {
     let start = Instant::now();
-    let (cloud, prepared, nominal_from_lidar) = preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
+    let (cloud, prepared, nominal_from_lidar, ground) = preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
     let preprocess_ms = ms_since(start);
     let mut reg = match register_prepared(model, opts, &prepared.image, &prepared.grid_intrinsics, &cloud.points, &cloud.intensity, &cloud.normals) {
         Ok(reg) => reg,
@@ -277,6 +308,7 @@ fn register_named(
     reg.cam_from_nominal = reg.cam_from_lidar;
     reg.cam_from_lidar = reg.cam_from_nominal * nominal_from_lidar;
     reg.nominal_from_lidar = nominal_from_lidar;
+    reg.ground = ground;
     for c in &mut reg.correspondences {
         c.point = to_f32(&(lidar_from_nominal * to_f64(&c.point)));
     }
@@ -285,7 +317,8 @@ fn register_named(
     Ok(reg)
 }
 
-/// Stage 1: the nominal axis change, then the pair protocol's cloud and image steps.
+/// Stage 1: the nominal axis change, the ground levelling, then the pair protocol's cloud and
+/// image steps.
 fn preprocess(
     model: &Model,
     opts: &RegisterOptions,
@@ -294,9 +327,9 @@ fn preprocess(
     cloud: &PointCloud,
     image_path: &Path,
     cloud_path: &Path,
-) -> Result<(pairs::PreparedCloud, pairs::PreparedImage, Rigid3)> {
+) -> Result<(pairs::PreparedCloud, pairs::PreparedImage, Rigid3, Option<GroundLevelling>)> {
     let pair_opts = &model.contract().pair;
-    let nominal_from_lidar = opts.lidar_axes.nominal_from_lidar();
+    let mut nominal_from_lidar = opts.lidar_axes.nominal_from_lidar();
     if let Some(i) = cloud.xyz.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(Error::NonFinite { path: cloud_path.to_path_buf(), index: i, offset: 0, value: f32::NAN });
     }
@@ -305,15 +338,28 @@ fn preprocess(
             what: format!("{}: {} points but {} intensities", cloud_path.display(), cloud.xyz.len(), cloud.intensity.len()),
         });
     }
-    let nominal = PointCloud {
+    let mut nominal = PointCloud {
         xyz: cloud.xyz.iter().map(|p| to_f32(&(nominal_from_lidar * to_f64(p)))).collect(),
         intensity: cloud.intensity.clone(),
     };
+    let ground = match (opts.level_ground, model.contract().ground_plane) {
+        (true, Some(target)) => ground::fit_ground_plane(&nominal.xyz, &GroundOptions { seed: opts.seed, ..Default::default() }).map(|fitted| {
+            let transform = ground::levelling(&fitted.plane, &target);
+            GroundLevelling { fitted, target, transform }
+        }),
+        _ => None,
+    };
+    if let Some(g) = &ground {
+        for p in &mut nominal.xyz {
+            *p = to_f32(&(g.transform * to_f64(p)));
+        }
+        nominal_from_lidar = g.transform * nominal_from_lidar;
+    }
     let sensor = to_f32(&Point3::from(nominal_from_lidar.translation.vector));
     let mut rng = Rng::from_parts(&[&opts.seed.to_le_bytes(), b"register", b"points"]);
     let prepared_cloud = pairs::prepare_cloud(&nominal, sensor, pair_opts, &mut rng, cloud_path)?;
     let prepared_image = pairs::prepare_image(image, intrinsics, pair_opts, CropPlacement::Centred, image_path)?;
-    Ok((prepared_cloud, prepared_image, nominal_from_lidar))
+    Ok((prepared_cloud, prepared_image, nominal_from_lidar, ground))
 }
 
 /// The PnP options: the given ones, or LO-RANSAC with the chosen solver at the model's threshold
@@ -438,6 +484,7 @@ fn register_prepared(
         cam_from_lidar: cam_from_points,
         cam_from_nominal: cam_from_points,
         nominal_from_lidar: Rigid3::identity(),
+        ground: None,
         correspondences,
         inliers,
         num_inliers,

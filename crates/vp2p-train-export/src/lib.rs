@@ -207,6 +207,29 @@ impl PyFrame {
     fn cam_from_lidar<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyAny>> {
         self.inner.cam_from_lidar.as_ref().map(|t| rigid_to_numpy(py, t))
     }
+    /// The ground plane fitted in the cloud seen from the camera (`cam_from_lidar` applied):
+    /// `[nx, ny, nz, d]` with `n . p = d`, `n` pointing down; None without a ground truth or a
+    /// ground (`vp2p_core::ground`).
+    fn ground_plane(&self) -> Option<[f64; 4]> {
+        let f = &self.inner;
+        let t = f.cam_from_lidar?;
+        let cam: Vec<[f32; 3]> = f
+            .cloud
+            .xyz
+            .iter()
+            .map(|p| {
+                let q = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                [q.x as f32, q.y as f32, q.z as f32]
+            })
+            .collect();
+        // The sensor's origin as the frame's origin, as the registration pipeline fits it.
+        let sensor = t.translation.vector;
+        let centred: Vec<[f32; 3]> = cam.iter().map(|p| [p[0] - sensor.x as f32, p[1] - sensor.y as f32, p[2] - sensor.z as f32]).collect();
+        let fit = vp2p_core::ground::fit_ground_plane(&centred, &Default::default())?;
+        // Back to the camera's origin: the plane's offset grows by n . sensor.
+        let n = fit.plane.normal;
+        Some([n[0], n[1], n[2], fit.plane.offset_m + n[0] * sensor.x + n[1] * sensor.y + n[2] * sensor.z])
+    }
     fn __repr__(&self) -> String {
         let f = &self.inner;
         format!("Frame(sequence={:?}, name={:?}, camera={:?}, image={}x{}, points={})", f.sequence, f.name, f.camera, f.image.width(), f.image.height(), f.cloud.len())

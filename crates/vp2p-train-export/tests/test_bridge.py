@@ -74,6 +74,13 @@ def test_training_tilt_reaches_the_pairs(synth_frame, tiny_cfg):
     make_config({"seed": 1, "preset": "tiny", "data": {"pair": {"num_points": 4096, "train_tilt_rad": 0.02}}, "loss": {"pnp_dof": 6}})
 
 
+def test_ground_plane_of_a_frame_seen_from_the_camera(synth_frame):
+    """The synthetic street's ground, seen from the camera: below it, nearly level."""
+    n0, n1, n2, d = synth_frame.ground_plane()
+    assert abs(n0 * n0 + n1 * n1 + n2 * n2 - 1.0) < 1e-9
+    assert n1 > 0.99 and 1.3 < d < 2.0
+
+
 def test_bad_inputs_raise(synth_frame):
     with pytest.raises(bridge.Vp2pError, match="mode"):
         bridge.make_pair(synth_frame, 1, "test")

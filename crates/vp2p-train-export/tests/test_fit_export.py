@@ -104,6 +104,11 @@ def test_export_names_metadata_and_parity(exported):
     assert json.loads(meta["vp2p.config"])["preset"] == "tiny"
     assert float(meta["vp2p.score_threshold"]) == 0.95 and meta["vp2p.git_revision"]
     assert max(rep["parity"]["max_abs_diff"].values()) < 1e-4
+    # Where the training camera sees the ground: about 1.65 m below it (the synthetic rig),
+    # the normal within a few degrees of the camera's y axis.
+    nx, ny, nz, d = (float(v) for v in meta["vp2p.ground_plane"].split(","))
+    assert abs(nx * nx + ny * ny + nz * nz - 1.0) < 1e-5 and ny > 0.99 and 1.3 < d < 2.0, meta["vp2p.ground_plane"]
+    assert rep["ground_plane"] is not None
 
 
 def test_export_has_dynamic_point_and_voxel_counts(exported, synth_frame):

@@ -8,7 +8,10 @@
 //!    ([`Selection::TopScore`], ties to the lower index), or the published truncation
 //!    ([`Selection::FirstInOrder`]: the first in raster order / in the points' order);
 //! 3. for each kept pixel, the kept point of highest cosine similarity (ties to the lower point
-//!    index), optionally only where that pixel is also the point's best (`mutual`).
+//!    index; the published rule, `dual_softmax: None`) or, by default, of highest dual-softmax
+//!    score at temperature 0.1 ([`dual_softmax`]: similarity less half the temperature times the
+//!    point's log-sum-exp over the kept pixels, which stops points that resemble many pixels from
+//!    drawing them all), optionally only where that pixel is also the point's best (`mutual`).
 //!
 //! Step 3 is [`argmax_dot`]; the similarity matrix is never stored. Two ways to it:
 //! - on CPUs with AMX (Intel Xeon since Sapphire Rapids), [`amx_argmax`]: every similarity
@@ -25,6 +28,7 @@
 
 pub mod amx_argmax;
 mod amx_tiles;
+pub mod dual_softmax;
 pub mod gemm_argmax;
 
 pub use amx_argmax::{amx_available, argmax_dot_amx, exact_dot};
@@ -60,7 +64,8 @@ pub enum Selection {
     FirstInOrder,
 }
 
-/// Matcher settings; the defaults are the published inference settings.
+/// Matcher settings; the defaults are the published inference settings except `min_kept` and
+/// `dual_softmax`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MatchOptions {
     pub score_threshold: f32,
@@ -74,11 +79,15 @@ pub struct MatchOptions {
     /// still gets correspondences for RANSAC to judge; 0 keeps the published behaviour.
     #[serde(default)]
     pub min_kept: usize,
+    /// Dual-softmax matching at this temperature ([`dual_softmax`]); `None`: the plain arg-max of
+    /// the similarity (the published matcher). Default 0.1.
+    #[serde(default)]
+    pub dual_softmax: Option<f32>,
 }
 
 impl Default for MatchOptions {
     fn default() -> Self {
-        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false, min_kept: 256 }
+        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false, min_kept: 256, dual_softmax: Some(0.1) }
     }
 }
 
@@ -167,7 +176,11 @@ pub fn match_pixels_to_points(
     }
     let a = gather(pixel_desc, c, &px);
     let b = gather(point_desc, c, &pt);
-    let (best, sim) = argmax_dot(&a, &b, c);
+    let (best, sim) = match opts.dual_softmax {
+        Some(tau) if tau > 0.0 && tau.is_finite() => dual_softmax::dual_softmax_argmax(&a, &b, c, tau),
+        Some(tau) => return Err(Error::InvalidInput { what: format!("dual-softmax temperature {tau}: must be finite and positive") }),
+        None => argmax_dot(&a, &b, c),
+    };
     let back = if opts.mutual { Some(argmax_dot(&b, &a, c).0) } else { None };
     let mut m = Matches::default();
     for (i, (&j, &s)) in best.iter().zip(&sim).enumerate() {
@@ -233,8 +246,11 @@ mod tests {
         let pts = vec![1.0, 0.0, 0.0, 1.0];
         let xyz = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
         let ones = [1.0f32; 2];
-        let opts = MatchOptions { mutual: false, ..Default::default() };
+        // The plain arg-max (dual softmax would give the second pixel point 1).
+        let opts = MatchOptions { mutual: false, dual_softmax: None, ..Default::default() };
         let m = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &opts).unwrap();
+        let dual = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &MatchOptions { mutual: false, ..Default::default() }).unwrap();
+        assert_eq!(dual.point_index, vec![0, 1]);
         assert_eq!(m.point_index, vec![0, 0]);
         assert_eq!(m.pixel_xy, vec![[0.5, 0.5], [1.5, 0.5]]);
         assert_eq!(m.points[1], [1.0, 2.0, 3.0]);

@@ -12,7 +12,9 @@
 //!   `vp2p.score_threshold`, `vp2p.max_pixels`, `vp2p.max_points`, `vp2p.ransac_threshold_px`,
 //!   and the redundant sizes (`vp2p.image_height`, `vp2p.image_width`, `vp2p.grid_height`,
 //!   `vp2p.grid_width`, `vp2p.grid_stride`, `vp2p.num_points`, `vp2p.voxel_size_m`,
-//!   `vp2p.pair_voxel_size_m`, `vp2p.plan_inputs`), which must agree with the options.
+//!   `vp2p.pair_voxel_size_m`, `vp2p.plan_inputs`), which must agree with the options;
+//!   optionally `vp2p.ground_plane` (`nx,ny,nz,d`: where the training pairs' camera sees the
+//!   ground, [`crate::ground::GroundPlane`]; models exported without it are not levelled).
 //!
 //! [`check_contract`] compares a model's signature and metadata with this and returns the
 //! [`ModelContract`] (the options the model was trained with) or one [`Error::Model`] that names
@@ -23,6 +25,7 @@ use std::fmt;
 use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::ground::GroundPlane;
 use crate::matcher::MatchOptions;
 use crate::options::{json_object, pair_options_from_json, plan_options_from_json};
 use crate::pairs::PairOptions;
@@ -136,6 +139,8 @@ pub struct ModelContract {
     pub matching: MatchOptions,
     /// RANSAC inlier threshold on the feature grid, pixels.
     pub ransac_threshold_px: f64,
+    /// The ground plane of the training pairs in their camera frame, when the export recorded it.
+    pub ground_plane: Option<GroundPlane>,
 }
 
 impl ModelContract {
@@ -183,6 +188,14 @@ fn list_difference(diffs: &mut Vec<String>, kind: &str, got: &[&str], want: &[&s
     }
 }
 
+/// `nx,ny,nz,d` with a unit normal (to 1e-3) pointing down.
+fn parse_ground_plane(text: &str) -> Option<GroundPlane> {
+    let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>().ok()).collect::<Option<_>>()?;
+    let [nx, ny, nz, d] = v.as_slice() else { return None };
+    let norm = (nx * nx + ny * ny + nz * nz).sqrt();
+    ((norm - 1.0).abs() < 1e-3 && *ny > 0.0 && d.is_finite()).then(|| GroundPlane { normal: [nx / norm, ny / norm, nz / norm], offset_m: *d })
+}
+
 /// Checks a model's inputs, outputs and metadata against the contract (module header).
 /// `path` names the model in the error.
 pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo], metadata: &BTreeMap<String, String>) -> Result<ModelContract> {
@@ -219,7 +232,11 @@ pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo]
     if !(ransac_threshold_px.is_finite() && ransac_threshold_px > 0.0) {
         return Err(fail(format!("metadata 'vp2p.ransac_threshold_px' = {ransac_threshold_px} must be positive")));
     }
-    let contract = ModelContract { plan_version, pair, plan, descriptor_dim: descriptor_dim as usize, matching, ransac_threshold_px };
+    let ground_plane = match metadata.get("vp2p.ground_plane") {
+        None => None,
+        Some(v) => Some(parse_ground_plane(v).ok_or_else(|| fail(format!("metadata 'vp2p.ground_plane' = {v:?} is not 'nx,ny,nz,d' with a unit normal pointing down (+y)")))?),
+    };
+    let contract = ModelContract { plan_version, pair, plan, descriptor_dim: descriptor_dim as usize, matching, ransac_threshold_px, ground_plane };
 
     let mut diffs = Vec::new();
     // The redundant sizes must agree with the options they restate.
@@ -374,6 +391,17 @@ mod tests {
         assert_eq!(c.plan, tiny_plan());
         assert_eq!((c.descriptor_dim, c.grid_size()), (32, (128, 40)));
         assert_eq!((c.matching.max_pixels, c.matching.max_points, c.matching.score_threshold), (2800, 8500, 0.95));
+        assert_eq!(c.ground_plane, None);
+        // The optional training ground plane.
+        let mut m2 = m.clone();
+        m2.insert("vp2p.ground_plane".into(), "0.0,0.6,0.8,1.65".into());
+        let c = check_contract(Path::new("m.onnx"), &i, &o, &m2).unwrap();
+        assert_eq!(c.ground_plane, Some(GroundPlane { normal: [0.0, 0.6, 0.8], offset_m: 1.65 }));
+        for bad in ["0,1,0", "0,2,0,1.6", "0,-1,0,1.6", "a,b,c,d"] {
+            m2.insert("vp2p.ground_plane".into(), bad.into());
+            let e = check_contract(Path::new("m.onnx"), &i, &o, &m2).unwrap_err().to_string();
+            assert!(e.starts_with("m.onnx: ") && e.contains("vp2p.ground_plane"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -9,7 +9,9 @@ descriptors and overlap scores out.
   row-major), ``point_descriptors`` [N x D], ``point_scores`` [N]; descriptors L2-normalised;
 - metadata (``metadata_props``, all strings): ``vp2p.plan_version``, input sizes, grid size,
   descriptor size, point count, voxel size, the pair and plan options (JSON), the inference
-  thresholds, the full config (JSON), the git revision;
+  thresholds, the full config (JSON), the git revision, and ``vp2p.ground_plane``
+  (``nx,ny,nz,d``: the median ground plane of the training frames seen from the camera, which
+  the registration levels users' clouds onto);
 - checks: ``onnx.checker`` on the file, and a parity run of ONNX Runtime against PyTorch on a
   pair other than the one traced (other point, voxel and pair counts).
 """
@@ -98,15 +100,30 @@ def sample_inputs(cfg: Config, data: str | None, which: int) -> dict:
     return to_tensors(pair)
 
 
+def training_ground_plane(cfg: Config, data: str | None, frames: int = 16) -> list[float] | None:
+    """Where the training pairs' camera sees the ground: the median over the first ``frames``
+    training frames of the plane fitted in each cloud seen from the camera (``Frame.ground_plane``),
+    the normal renormalised; None when no frame has a ground."""
+    src = FrameSource(cfg, data)
+    train, _ = src.split()
+    planes = [p for p in (src.frame(k).ground_plane() for k in train[:frames]) if p is not None]
+    if not planes:
+        return None
+    m = np.median(np.asarray(planes, dtype=np.float64), axis=0)
+    n = m[:3] / np.linalg.norm(m[:3])
+    return [float(n[0]), float(n[1]), float(n[2]), float(m[3])]
+
+
 def inputs_of(t: dict, names: list[str]) -> tuple:
     return (t["image"], t["point_features"], *[t["plan"][n] for n in names])
 
 
-def metadata(cfg: Config, names: list[str]) -> dict[str, str]:
+def metadata(cfg: Config, names: list[str], ground: list[float] | None = None) -> dict[str, str]:
     d = bridge.default_options()
     pair = {**d["pair"], **cfg.data.pair}
     plan = bridge.resolve_plan_options(cfg.data.plan)
-    return {
+    extra = {"vp2p.ground_plane": ",".join(f"{v:.6f}" for v in ground)} if ground is not None else {}
+    return extra | {
         "vp2p.plan_version": str(bridge.PLAN_VERSION),
         "vp2p.image_height": str(pair["crop_height"]),
         "vp2p.image_width": str(pair["crop_width"]),
@@ -154,14 +171,15 @@ def export_model(net: Vp2pNet, cfg: Config, out: Path, data: str | None = None, 
             dynamo=False,
         )
     model = onnx.load(str(out))
-    for k, v in metadata(cfg, names).items():
+    ground = training_ground_plane(cfg, data)
+    for k, v in metadata(cfg, names, ground).items():
         e = model.metadata_props.add()
         e.key, e.value = k, v
     model.producer_name = "vp2p-train"
     onnx.save(model, str(out))
     onnx.checker.check_model(str(out), full_check=True)
     got_inputs = [i.name for i in onnx.load(str(out)).graph.input]
-    report = {"path": str(out), "opset": OPSET, "inputs": got_inputs, "outputs": OUTPUTS, "plan_names": names}
+    report = {"path": str(out), "opset": OPSET, "inputs": got_inputs, "outputs": OUTPUTS, "plan_names": names, "ground_plane": ground}
     if got_inputs != input_names:
         raise RuntimeError(f"exported inputs {got_inputs} differ from the expected {input_names}")
     if check_parity:
