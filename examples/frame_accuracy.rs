@@ -20,7 +20,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model_path = PathBuf::from(args.get(1).map_or("models/vp2p-small.onnx", String::as_str));
     let every: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(1).max(1);
     let dataset = Dataset::open(&root)?;
-    let camera = dataset.kind().default_camera();
+    let camera = dataset.kind.default_camera();
     let variants = [("levelled", true), ("not levelled", false)];
     let registrars: Vec<Registrar> = variants
         .iter()

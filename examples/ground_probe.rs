@@ -66,7 +66,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model_path = std::path::PathBuf::from(args.first().map_or("models/vp2p-small.onnx", String::as_str));
     let count: usize = args.get(1).map(|s| s.parse()).transpose()?.unwrap_or(4);
     let params = vp2p_synth::SynthParams::default();
-    for (street_seed, name) in [(11u64, "e2e"), (1, "b00"), (1, "b01")] {
+    let mut tally = [0usize; 3];
+    let mut total = 0;
+    for (street_seed, name) in [(11u64, "e2e"), (12, "e2e"), (13, "e2e"), (1, "b00"), (1, "b01"), (1, "b02")] {
         let street = vp2p_synth::Street::new(&params.scene, street_seed, name, count);
         for i in 0..count {
             let mut data = vp2p_synth::generate_frame(&street, &params, i);
@@ -91,18 +93,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             let lev = levelling(&ns, ds, &nt, dt);
             let mut line = format!("{name}/{i}: ground tilt {:.2} deg, height {:.2} m;", ns.angle(&nt).to_degrees(), dt - ds);
-            for (label, axes) in [("nominal", LidarAxes::ForwardLeftUp), ("levelled", LidarAxes::Custom(lev * nominal)), ("exact", LidarAxes::Custom(truth))] {
-                let r = Registrar::new(Model::load(&model_path)?, RegisterOptions { lidar_axes: axes, ..Default::default() });
+            let base = vp2p_core::pose::PnpRansacOptions { solver: vp2p_core::pose::MinimalSolver::UprightP2p, ..Default::default() };
+            let mut no_lo_refined = base.clone();
+            no_lo_refined.ransac.local_optimization = false;
+            let mut no_lo = no_lo_refined.clone();
+            no_lo.final_refinement = None;
+            let _ = lev;
+            for (label, pnp) in [("no LO", Some(no_lo)), ("no LO + refined", Some(no_lo_refined)), ("LO4 + refined", Some(base))] {
+                let r = Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp, ..Default::default() });
                 match r.register(&rendered.image, &k, &cloud) {
                     Ok(reg) => {
                         let e = pose_error(&reg.cam_from_lidar, &truth);
                         line += &format!(" {label} {:.2} m {:.2} deg{} |", e.rte_m, e.rre_deg, if e.success() { " ok" } else { "" });
+                        if e.success() {
+                            tally[["no LO", "no LO + refined", "LO4 + refined"].iter().position(|l| *l == label).unwrap()] += 1;
+                        }
                     }
                     Err(e) => line += &format!(" {label} {e} |"),
                 }
             }
             println!("{line}");
+            total += 1;
         }
     }
+    println!("successes of {total}: no LO {}, no LO + refined {}, LO4 + refined {}", tally[0], tally[1], tally[2]);
     Ok(())
 }

@@ -126,7 +126,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut variants: Vec<(String, Registrar)> = vec![("default".into(), Registrar::new(model, RegisterOptions::default()))];
     let base = variants[0].1.model().contract().matching.clone();
     for (solver, t, mutual) in [(MinimalSolver::P3p, 1.0, false), (MinimalSolver::UprightP2p, 1.0, false), (MinimalSolver::UprightP2p, 1.0, true), (MinimalSolver::UprightP2p, 2.0, true)] {
-        let pnp = PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(t) };
+        let mut pnp = PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(t) };
+        if mutual {
+            // Abused for the probe: upright hypotheses only, no 6-DoF LO or refinement.
+            pnp.ransac.local_optimization = false;
+            pnp.lo_max_iterations = 0;
+            pnp.final_refinement = None;
+        }
+        let mutual = false;
         let matching = Some(MatchOptions { mutual, ..base.clone() });
         let name = format!("{solver:?} {t} px{}", if mutual { " mutual" } else { "" });
         variants.push((name, Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), matching, ..Default::default() })));

@@ -76,49 +76,54 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
     }
 }
 
-/// Accuracy with the trained model. Ignored while the shipped model falls short of it (it
-/// registers a quarter of held-out synthetic pairs, and frames through the nominal axis change
-/// worse; see `models/vp2p-small.md`): run it with
-/// `cargo test --test register_e2e -- --ignored`.
+/// Accuracy with the trained model, on 12 synthetic frames of 3 streets never used in training:
+/// their seeded benchmark pairs (`register_pair`) and the frames as a user gives them
+/// (`register_frame`: the cloud in the LiDAR frame, nominal axis change and ground levelling).
+/// The bar: half of the pairs and half of the frames within 2 m and 5 deg, and the frames'
+/// median RTE under 2 m. Ignored while the shipped model falls short of it (see
+/// `models/vp2p-small.md`); run it with `cargo test --release --test register_e2e -- --ignored`.
+#[ignore = "the shipped model registers 39 % of 100 held-out synthetic pairs and 2 of this test's 12 pairs, 1 of its 12 frames (models/vp2p-small.md); accuracy not reached yet"]
 #[test]
-#[ignore = "the shipped model registers 25 % of synthetic pairs, 1 of this test's 8 (models/vp2p-small.md); accuracy not reached yet"]
 fn the_trained_model_recovers_synthetic_poses() {
     let Some(path) = model_path() else { return };
     let registrar = Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), RegisterOptions::default());
     let pair_opts = registrar.model().contract().pair.clone();
-    let frames = synthetic_frames(11, 4);
-    let (mut pair_rte, mut frame_rte, mut successes) = (Vec::new(), Vec::new(), 0);
-    for f in &frames {
+    let frames: Vec<Frame> = (11..14).flat_map(|seed| synthetic_frames(seed, 4)).collect();
+    let (mut pair_ok, mut frame_ok, mut frame_rte, mut pair_rte) = (0, 0, Vec::new(), Vec::new());
+    for (k, f) in frames.iter().enumerate() {
         let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
         let pair = make_pair(f, &key, &pair_opts, PairMode::Eval).unwrap();
         match registrar.register_pair(&pair) {
             Ok(reg) => {
                 let e = pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed);
-                eprintln!("pair {}: {e:?}, {} inliers, {:?}", f.name, reg.num_inliers, reg.times);
-                successes += e.success() as usize;
+                eprintln!("pair {k}: {:.2} m {:.2} deg, {} inliers", e.rte_m, e.rre_deg, reg.num_inliers);
+                pair_ok += e.success() as usize;
                 pair_rte.push(e.rte_m);
             }
             Err(e) => {
-                eprintln!("pair {}: {e}", f.name);
+                eprintln!("pair {k}: {e}");
                 pair_rte.push(f64::INFINITY);
             }
         }
         match registrar.register_frame(f) {
             Ok(reg) => {
                 let e = pose_error(&reg.cam_from_lidar, f.cam_from_lidar.as_ref().unwrap());
-                eprintln!("frame {}: {e:?}", f.name);
-                successes += e.success() as usize;
+                eprintln!("frame {k}: {:.2} m {:.2} deg, ground {:?}", e.rte_m, e.rre_deg, reg.ground.map(|g| (g.tilt_deg(), g.height_change_m())));
+                assert!(reg.ground.is_some(), "the synthetic street has a ground to level");
+                frame_ok += e.success() as usize;
                 frame_rte.push(e.rte_m);
                 // Deterministic: the same call gives the same pose.
                 assert_eq!(registrar.register_frame(f).unwrap().cam_from_lidar, reg.cam_from_lidar);
             }
             Err(e) => {
-                eprintln!("frame {}: {e}", f.name);
+                eprintln!("frame {k}: {e}");
                 frame_rte.push(f64::INFINITY);
             }
         }
     }
-    eprintln!("median RTE: pairs {:.2} m, frames {:.2} m; {successes} of {} successes", median(&pair_rte), median(&frame_rte), 2 * frames.len());
-    assert!(successes * 2 >= 2 * frames.len(), "fewer than half of the registrations succeeded");
-    assert!(median(&pair_rte) < 2.0 && median(&frame_rte) < 2.0);
+    let n = frames.len();
+    eprintln!("pairs {pair_ok} of {n} (median RTE {:.2} m), frames {frame_ok} of {n} (median RTE {:.2} m)", median(&pair_rte), median(&frame_rte));
+    assert!(pair_ok * 2 >= n, "fewer than half of the pairs registered");
+    assert!(frame_ok * 2 >= n, "fewer than half of the frames registered");
+    assert!(median(&frame_rte) < 2.0);
 }

@@ -14,9 +14,9 @@
 //! 2. **plan**: [`plan::build_plan`] with the model's plan options;
 //! 3. **network**: [`Model::run`];
 //! 4. **match**: [`matcher::match_pixels_to_points`] with the model's threshold and caps;
-//! 5. **PnP**: [`pose::estimate_pose`] (LO-RANSAC on the feature grid with the upright
-//!    two-point solver by default, [`RegisterOptions::solver`]; the model's inlier threshold,
-//!    no final refinement);
+//! 5. **PnP**: [`pose::estimate_pose`] (RANSAC on the feature grid with the upright two-point
+//!    solver and no local optimisation by default, [`RegisterOptions::solver`]; P3P with LO on
+//!    request; the model's inlier threshold, no final refinement);
 //! 6. **refine** (optional): robust Levenberg-Marquardt on the inliers ([`pose::refine`]), with
 //!    the 6x6 covariance; inliers re-selected at the refined pose.
 //!
@@ -362,11 +362,19 @@ fn preprocess(
     Ok((prepared_cloud, prepared_image, nominal_from_lidar, ground))
 }
 
-/// The PnP options: the given ones, or LO-RANSAC with the chosen solver at the model's threshold
-/// without the final refinement (stage 6 does that, when asked).
+/// The PnP options: the given ones, or RANSAC with the chosen solver at the model's threshold
+/// (local optimisation for P3P only) without the final refinement (stage 6 does that, when
+/// asked).
 fn pnp_options(model: &Model, opts: &RegisterOptions) -> PnpRansacOptions {
     opts.pnp.clone().unwrap_or_else(|| {
         let mut o = PnpRansacOptions { solver: opts.solver, ..PnpRansacOptions::default() }.with_threshold_px(model.contract().ransac_threshold_px);
+        if opts.solver == MinimalSolver::UprightP2p {
+            // The best upright hypothesis as it is: the 6-DoF local optimisation over all matches
+            // drifts towards the structure of the wrong ones (40 held-out synthetic pairs,
+            // `examples/match_quality.rs`: 24 within 2 m and 5 deg without it, 21 with it).
+            o.ransac.local_optimization = false;
+            o.lo_max_iterations = 0;
+        }
         o.final_refinement = None;
         o.ransac.seed = opts.seed;
         o

@@ -73,7 +73,7 @@ fn to_bf16(x: f32) -> u16 {
 }
 
 /// `a`'s rows in bfloat16, `[rows_pad x 32 chunks]`, zero-padded.
-fn pack_rows(a: &[f32], c: usize, rows_pad: usize, chunks: usize) -> Vec<u16> {
+pub(super) fn pack_rows(a: &[f32], c: usize, rows_pad: usize, chunks: usize) -> Vec<u16> {
     let k = chunks * 32;
     let mut out = vec![0u16; rows_pad * k];
     out.par_chunks_mut(k).zip(a.par_chunks(c)).for_each(|(dst, row)| {
@@ -86,7 +86,7 @@ fn pack_rows(a: &[f32], c: usize, rows_pad: usize, chunks: usize) -> Vec<u16> {
 
 /// `b`'s rows in bfloat16 as packed tiles, 16 points per group (module header of
 /// `amx_tiles`), `cols_pad / 16` groups, zero-padded.
-fn pack_columns(b: &[f32], c: usize, cols_pad: usize, chunks: usize) -> Vec<u16> {
+pub(super) fn pack_columns(b: &[f32], c: usize, cols_pad: usize, chunks: usize) -> Vec<u16> {
     let group = chunks * 512;
     let mut out = vec![0u16; cols_pad / 16 * group];
     out.par_chunks_mut(group).enumerate().for_each(|(g, dst)| {

@@ -39,39 +39,42 @@ fn exp_nonpositive(x: f32) -> f32 {
     p * f32::from_bits(((k + 127) as u32) << 23)
 }
 
-/// `acc[j] += exp((row[j] - shift) * inv_tau)` for every `j`.
+/// `acc[j] += exp((s_j - shift) * inv_tau)` for every `j` and every row `s` of `rows` (rows of
+/// `acc.len()` values).
 #[inline(always)]
-fn accumulate_exp(acc: &mut [f32], row: &[f32], shift: f32, inv_tau: f32) {
-    for (a, &s) in acc.iter_mut().zip(row) {
-        *a += exp_nonpositive((s - shift) * inv_tau);
+fn accumulate_exp(acc: &mut [f32], rows: &[f32], shift: f32, inv_tau: f32) {
+    for row in rows.chunks_exact(acc.len()) {
+        for (a, &s) in acc.iter_mut().zip(row) {
+            *a += exp_nonpositive((s - shift) * inv_tau);
+        }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn accumulate_exp_avx2(acc: &mut [f32], row: &[f32], shift: f32, inv_tau: f32) {
-    accumulate_exp(acc, row, shift, inv_tau)
+unsafe fn accumulate_exp_avx2(acc: &mut [f32], rows: &[f32], shift: f32, inv_tau: f32) {
+    accumulate_exp(acc, rows, shift, inv_tau)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn accumulate_exp_avx512(acc: &mut [f32], row: &[f32], shift: f32, inv_tau: f32) {
-    accumulate_exp(acc, row, shift, inv_tau)
+unsafe fn accumulate_exp_avx512(acc: &mut [f32], rows: &[f32], shift: f32, inv_tau: f32) {
+    accumulate_exp(acc, rows, shift, inv_tau)
 }
 
-fn accumulate(acc: &mut [f32], row: &[f32], shift: f32, inv_tau: f32) {
+fn accumulate(acc: &mut [f32], rows: &[f32], shift: f32, inv_tau: f32) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F (checked).
-            return unsafe { accumulate_exp_avx512(acc, row, shift, inv_tau) };
+            return unsafe { accumulate_exp_avx512(acc, rows, shift, inv_tau) };
         }
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU has AVX2 and FMA (checked).
-            return unsafe { accumulate_exp_avx2(acc, row, shift, inv_tau) };
+            return unsafe { accumulate_exp_avx2(acc, rows, shift, inv_tau) };
         }
     }
-    accumulate_exp(acc, row, shift, inv_tau)
+    accumulate_exp(acc, rows, shift, inv_tau)
 }
 
 fn norm(v: &[f32]) -> f32 {
@@ -80,13 +83,61 @@ fn norm(v: &[f32]) -> f32 {
 
 /// `L_j = tau log sum_i exp(a_i . b_j / tau)` (in units of similarity) for every row `b_j` of
 /// `b` (`[tb x c]`), over the rows of `a` (`[ta x c]`); minus infinity for every `j` when `a`
-/// is empty.
+/// is empty. On the AMX tile unit where [`super::amx_in_use`] (the similarities from bfloat16
+/// descriptors: `L_j` within about `4e-3 |a| |b|`, which moves the dual-softmax scores by
+/// less than the spread of a point's similarities), else by f32 GEMM.
 pub fn column_logsumexp(a: &[f32], b: &[f32], c: usize, tau: f32) -> Vec<f32> {
     let ta = a.len().checked_div(c).unwrap_or(0);
     let tb = b.len().checked_div(c).unwrap_or(0);
     if ta == 0 {
         return vec![f32::NEG_INFINITY; tb];
     }
+    if super::amx_in_use() && a.iter().chain(b).all(|x| x.is_finite() && x.abs() < 1e30) {
+        if let Some(l) = column_logsumexp_amx(a, b, c, tau) {
+            return l;
+        }
+    }
+    column_logsumexp_gemm(a, b, c, tau)
+}
+
+/// The tile-unit path of [`column_logsumexp`]: column blocks of 32 points in parallel, each
+/// against every 32-row block of pixels.
+fn column_logsumexp_amx(a: &[f32], b: &[f32], c: usize, tau: f32) -> Option<Vec<f32>> {
+    use super::amx_argmax::{pack_columns, pack_rows};
+    let (ta, tb) = (a.len() / c, b.len() / c);
+    let chunks = c.div_ceil(32);
+    let (rows_pad, cols_pad) = (ta.div_ceil(32) * 32, tb.div_ceil(32) * 32);
+    let ap = pack_rows(a, c, rows_pad, chunks);
+    let bp = pack_columns(b, c, cols_pad, chunks);
+    // The bfloat16 products may exceed |a| |b| by a hair: a margin keeps the exponents <= 0.
+    let shift = a.chunks_exact(c).map(norm).fold(0.0, f32::max) * b.chunks_exact(c).map(norm).fold(0.0, f32::max) * 1.02;
+    let inv_tau = 1.0 / tau;
+    let row_stride = chunks * 32;
+    let mut lse = vec![0f32; cols_pad];
+    let ok = lse.par_chunks_mut(32).enumerate().map(|(blk, out)| {
+        let Some(tiles) = super::amx_tiles::Tiles::new() else { return false };
+        let g0 = blk * 32;
+        let mut s = [0f32; 1024];
+        for r0 in (0..rows_pad).step_by(32) {
+            tiles.block_32x32(&ap[r0 * row_stride..(r0 + 32) * row_stride], row_stride * 2, chunks, &bp[g0 / 16 * chunks * 512..], &mut s);
+            accumulate(out, &s[..32 * 32.min(ta - r0)], shift, inv_tau);
+        }
+        for v in out.iter_mut() {
+            *v = shift + tau * v.ln();
+        }
+        true
+    });
+    if !ok.all(|x| x) {
+        return None;
+    }
+    lse.truncate(tb);
+    Some(lse)
+}
+
+/// The f32 GEMM path of [`column_logsumexp`].
+fn column_logsumexp_gemm(a: &[f32], b: &[f32], c: usize, tau: f32) -> Vec<f32> {
+    let ta = a.len() / c;
+    let tb = b.len() / c;
     // Every similarity is at most |a|max |b|max: shifting by it keeps every exponent <= 0.
     let shift = a.chunks_exact(c).map(norm).fold(0.0, f32::max) * b.chunks_exact(c).map(norm).fold(0.0, f32::max);
     let inv_tau = 1.0 / tau;
@@ -103,9 +154,7 @@ pub fn column_logsumexp(a: &[f32], b: &[f32], c: usize, tau: f32) -> Vec<f32> {
                 let lhs = MatRef::from_row_major_slice(&a[r0 * c..(r0 + rows) * c], rows, c);
                 let s = &mut buf[..rows * cols];
                 matmul(MatMut::from_row_major_slice_mut(s, rows, cols), Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
-                for row in s.chunks_exact(cols) {
-                    accumulate(out, row, shift, inv_tau);
-                }
+                accumulate(out, s, shift, inv_tau);
             }
             for v in out.iter_mut() {
                 *v = shift + tau * v.ln();
@@ -163,9 +212,15 @@ mod tests {
         let b = unit_rows(&mut rng, tb, c);
         let dot = |i: usize, j: usize| (0..c).map(|k| a[i * c + k] as f64 * b[j * c + k] as f64).sum::<f64>();
         let lse: Vec<f64> = (0..tb).map(|j| tau as f64 * (0..ta).map(|i| (dot(i, j) / tau as f64).exp()).sum::<f64>().ln()).collect();
-        let got = column_logsumexp(&a, &b, c, tau);
+        let got = column_logsumexp_gemm(&a, &b, c, tau);
         for j in 0..tb {
             assert!((got[j] as f64 - lse[j]).abs() < 2e-5, "lse {j}: {} vs {}", got[j], lse[j]);
+        }
+        // The tile unit's, where the CPU has it: bfloat16 descriptors.
+        if let Some(amx) = column_logsumexp_amx(&a, &b, c, tau) {
+            for j in 0..tb {
+                assert!((amx[j] as f64 - lse[j]).abs() < 4e-3, "AMX lse {j}: {} vs {}", amx[j], lse[j]);
+            }
         }
         let (idx, sim) = dual_softmax_argmax(&a, &b, c, tau);
         let mut differ = 0;

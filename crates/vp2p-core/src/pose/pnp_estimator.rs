@@ -43,8 +43,9 @@ pub enum MinimalSolver {
     /// EPnP on samples of `sample_size` (>= 4) points, one model per sample.
     Epnp { sample_size: usize },
     /// Upright P2P on 2-point samples (up to 2 models): hypotheses rotate about the camera's
-    /// y axis only; the local optimisation and the refinement are 6-DoF. For gravity-aligned
-    /// frames, where it needs far fewer samples than P3P at a low inlier ratio.
+    /// y axis only; the local optimisation and the refinement are 6-DoF (they absorb a small
+    /// tilt). For gravity-aligned frames, where it needs far fewer samples than P3P at a low
+    /// inlier ratio.
     UprightP2p,
 }
 
