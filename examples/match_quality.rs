@@ -1,7 +1,8 @@
 //! How good are a model's correspondences, and what does PnP make of them? On held-out
 //! synthetic pairs (the benchmark's `b..` streets), per pair: the share of correspondences within
 //! 1, 2 and 4 grid pixels of their true projection, the pose error of the default pipeline, of
-//! PnP-RANSAC at wider inlier thresholds, and of PnP on the true inliers only (what a perfect RANSAC
+//! variants of its matcher and PnP-RANSAC, of a brute-force matcher with a column bias, of PnP on
+//! the matches deduplicated by point, and of PnP on the true inliers only (what a perfect RANSAC
 //! could reach with these matches). Prints one line per pair and the medians.
 //!
 //! `cargo run --release --example match_quality -- [MODEL.onnx] [STREETS] [FRAMES]`
@@ -49,7 +50,7 @@ fn solve(reg: &vp2p_core::Registration, keep: &[usize], threshold: f64, solver: 
 }
 
 /// Positive: dual-softmax temperatures; negative: `-lambda` of the bias `-lambda * max_i S_ij`.
-const TAUS: [f32; 4] = [0.1, -0.5, -0.35, -0.7];
+const TAUS: [f32; 1] = [-0.5];
 
 /// Pixel (grid coordinates) and point of each match.
 type RawMatches = Vec<([f64; 2], [f32; 3])>;
@@ -122,21 +123,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = Model::load(&model_path)?;
     let pair_opts = model.contract().pair.clone();
     let threshold = model.contract().ransac_threshold_px;
-    // The pipeline's default, and PnP-RANSAC at wider thresholds with the final refinement.
+    // The pipeline's default, then variants of its matcher and PnP-RANSAC (name, matcher
+    // temperature (None: plain arg-max), solver, threshold, local optimisation).
     let mut variants: Vec<(String, Registrar)> = vec![("default".into(), Registrar::new(model, RegisterOptions::default()))];
     let base = variants[0].1.model().contract().matching.clone();
-    for (solver, t, mutual) in [(MinimalSolver::P3p, 1.0, false), (MinimalSolver::UprightP2p, 1.0, false), (MinimalSolver::UprightP2p, 1.0, true), (MinimalSolver::UprightP2p, 2.0, true)] {
+    for (name, dual, solver, t, lo) in [
+        ("published matcher, P3P LO 1 px", None, MinimalSolver::P3p, 1.0, true),
+        ("dual softmax, P3P LO 1 px", Some(0.1), MinimalSolver::P3p, 1.0, true),
+        ("dual softmax, upright LO 1 px", Some(0.1), MinimalSolver::UprightP2p, 1.0, true),
+        ("dual softmax, upright 1.5 px", Some(0.1), MinimalSolver::UprightP2p, 1.5, false),
+        ("dual 0.07, upright 1 px", Some(0.07), MinimalSolver::UprightP2p, 1.0, false),
+    ] {
         let mut pnp = PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(t) };
-        if mutual {
-            // Abused for the probe: upright hypotheses only, no 6-DoF LO or refinement.
+        pnp.final_refinement = None;
+        if !lo {
             pnp.ransac.local_optimization = false;
             pnp.lo_max_iterations = 0;
-            pnp.final_refinement = None;
         }
-        let mutual = false;
-        let matching = Some(MatchOptions { mutual, ..base.clone() });
-        let name = format!("{solver:?} {t} px{}", if mutual { " mutual" } else { "" });
-        variants.push((name, Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), matching, ..Default::default() })));
+        let matching = Some(MatchOptions { dual_softmax: dual, ..base.clone() });
+        variants.push((name.to_string(), Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), matching, ..Default::default() })));
     }
     let mut rows: Vec<[f64; 3]> = Vec::new();
     let mut errs: Vec<Vec<Option<PoseError>>> = vec![Vec::new(); variants.len() + 2 + TAUS.len()];
@@ -248,7 +253,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let col = |j: usize| median(&rows.iter().map(|r| 100.0 * r[j]).collect::<Vec<_>>());
     println!("median share within 1/2/4 px: {:.1} {:.1} {:.1} %", col(0), col(1), col(2));
-    let names: Vec<String> = variants.iter().map(|(n, _)| n.clone()).chain(TAUS.iter().map(|t| format!("dual-softmax {t}"))).chain(["dedup upright".to_string(), "true inliers".to_string()]).collect();
+    let names: Vec<String> = variants.iter().map(|(n, _)| n.clone()).chain(TAUS.iter().map(|&t| if t > 0.0 { format!("brute-force dual softmax {t}") } else { format!("column-max bias {}", -t) })).chain(["dedup upright".to_string(), "true inliers".to_string()]).collect();
     for (name, v) in names.iter().zip(&errs) {
         let rte: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rte_m)).collect();
         let rre: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rre_deg)).collect();

@@ -17,7 +17,8 @@ def test_match_descriptors_equals_brute_force():
     ps = rng.uniform(0.5, 1.0, gw * gh).astype(np.float32)
     qs = rng.uniform(0.5, 1.0, n).astype(np.float32)
     xyz = rng.standard_normal((n, 3)).astype(np.float32)
-    m = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"score_threshold": 0.9, "min_kept": 0})
+    # The published matcher: the plain arg-max of the similarity.
+    m = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"score_threshold": 0.9, "min_kept": 0, "dual_softmax": None})
     kept_px, kept_pt = np.nonzero(ps > 0.9)[0], np.nonzero(qs > 0.9)[0]
     assert np.array_equal(m["pixel_index"], kept_px)
     best = kept_pt[np.argmax(pix[kept_px] @ pts[kept_pt].T, axis=1)]
@@ -25,6 +26,16 @@ def test_match_descriptors_equals_brute_force():
     assert np.allclose(m["points"], xyz[best])
     assert np.allclose(m["pixel_xy"], np.stack([kept_px % gw + 0.5, kept_px // gw + 0.5], 1))
     assert np.allclose(m["similarity"], np.sum(pix[kept_px] * pts[best], axis=1), atol=1e-5)
+    # The default, dual softmax at temperature 0.1: S_ij - L_j / 2 with L_j the point's
+    # log-sum-exp over the kept pixels (to the bfloat16 log-sum-exp of the AMX path: near-ties).
+    d = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"score_threshold": 0.9, "min_kept": 0})
+    s = (pix[kept_px] @ pts[kept_pt].T).astype(np.float64)
+    lse = 0.1 * np.log(np.sum(np.exp(s / 0.1), axis=0))
+    score = s - 0.5 * lse[None, :]
+    got = np.searchsorted(kept_pt, d["point_index"])
+    assert np.array_equal(kept_pt[got], d["point_index"])
+    gap = score.max(axis=1) - score[np.arange(len(kept_px)), got]
+    assert gap.max() < 5e-3 and np.mean(gap == 0) > 0.9, gap.max()
     # The floor: nothing above 0.999, so the 20 highest of each side are kept.
     f = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"score_threshold": 0.999, "min_kept": 20})
     assert np.array_equal(np.sort(f["pixel_index"]), np.sort(np.argsort(-ps, kind="stable")[:20]))
