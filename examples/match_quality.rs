@@ -1,8 +1,7 @@
 //! How good are a model's correspondences, and what does PnP make of them? On held-out
 //! synthetic pairs (the benchmark's `b..` streets), per pair: the share of correspondences within
 //! 1, 2 and 4 grid pixels of their true projection, the pose error of the default pipeline, of
-//! variants of its matcher and PnP-RANSAC, of a brute-force matcher with a column bias, of PnP on
-//! the matches deduplicated by point, and of PnP on the true inliers only (what a perfect RANSAC
+//! variants of its matcher and PnP-RANSAC, of PnP on the matches deduplicated by point, and of PnP on the true inliers only (what a perfect RANSAC
 //! could reach with these matches). Prints one line per pair and the medians.
 //!
 //! `cargo run --release --example match_quality -- [MODEL.onnx] [STREETS] [FRAMES]`
@@ -18,23 +17,7 @@ use vp2p_core::{Model, RegisterOptions, Registrar};
 fn frames(street: &str, count: usize) -> Vec<Frame> {
     let params = vp2p_synth::SynthParams::default();
     let s = vp2p_synth::Street::new(&params.scene, 1, street, count);
-    (0..count)
-        .map(|i| {
-            let mut data = vp2p_synth::generate_frame(&s, &params, i);
-            let (cam, rendered) = data.images.swap_remove(0);
-            Frame {
-                sequence: street.into(),
-                name: format!("{i:06}"),
-                camera: cam.to_string(),
-                image: rendered.image,
-                cloud: std::mem::take(&mut data.cloud),
-                intrinsics: params.rig.intrinsics(cam),
-                cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
-                image_path: format!("synthetic/{street}/{i:06}.png").into(),
-                cloud_path: format!("synthetic/{street}/{i:06}.bin").into(),
-            }
-        })
-        .collect()
+    (0..count).map(|i| vp2p_synth::generate_core_frame(&s, &params, i, 2)).collect()
 }
 
 /// PnP-RANSAC (with the final refinement) on the correspondences `keep` of `reg`.
@@ -47,65 +30,6 @@ fn solve(reg: &vp2p_core::Registration, keep: &[usize], threshold: f64, solver: 
     let w = keep.iter().map(|&i| Point3::new(c[i].point[0] as f64, c[i].point[1] as f64, c[i].point[2] as f64)).collect();
     let problem = PnpProblem::new(reg.grid_intrinsics, px, w)?;
     Ok(pose::estimate_pose(&problem, &PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(threshold) })?.pose.map(|p| p.cam_from_world))
-}
-
-/// Positive: dual-softmax temperatures; negative: `-lambda` of the bias `-lambda * max_i S_ij`.
-const TAUS: [f32; 1] = [-0.5];
-
-/// Pixel (grid coordinates) and point of each match.
-type RawMatches = Vec<([f64; 2], [f32; 3])>;
-
-/// The pipeline's selection, then dual-softmax matching, brute force.
-fn dual_softmax_matches(r: &Registrar, pair: &vp2p_core::pairs::Pair, tau: f32) -> Result<RawMatches, Box<dyn std::error::Error>> {
-    let model = r.model();
-    let c = model.contract();
-    let plan = vp2p_core::plan::build_plan(&pair.points, &c.plan)?;
-    let out = model.run(&pair.image, &vp2p_core::pairs::point_features(&pair.points, &pair.intensity, &pair.normals), &plan)?;
-    let m = &c.matching;
-    let keep = |scores: &[f32], cap: usize| {
-        let k = vp2p_core::matcher::select(scores, m.score_threshold, cap, m.selection);
-        if k.len() >= m.min_kept.min(cap) { k } else { vp2p_core::matcher::select(scores, f32::NEG_INFINITY, m.min_kept.min(cap), m.selection) }
-    };
-    let (pix, pts) = (keep(&out.pixel_scores, m.max_pixels), keep(&out.point_scores, m.max_points));
-    let d = out.descriptor_dim;
-    let gw = c.grid_size().0 as usize;
-    let (pd, pts_ref) = (&out.point_descriptors, &pts);
-    let sim: Vec<f32> = pix
-        .iter()
-        .flat_map(|&i| {
-            let a = &out.pixel_descriptors[i as usize * d..(i as usize + 1) * d];
-            pts_ref.iter().map(move |&j| {
-                let b = &pd[j as usize * d..(j as usize + 1) * d];
-                a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>()
-            })
-        })
-        .collect();
-    let n = pts.len();
-    let mut col_lse = vec![0.0f32; n];
-    for (j, v) in col_lse.iter_mut().enumerate() {
-        let mx = (0..pix.len()).map(|i| sim[i * n + j]).fold(f32::NEG_INFINITY, f32::max);
-        *v = if tau > 0.0 { mx + (0..pix.len()).map(|i| ((sim[i * n + j] - mx) / tau).exp()).sum::<f32>().ln() * tau } else { -2.0 * tau * mx };
-    }
-    Ok(pix
-        .iter()
-        .enumerate()
-        .map(|(i, &cell)| {
-            let best = (0..n).max_by(|&a, &b| (sim[i * n + a] - 0.5 * col_lse[a]).total_cmp(&(sim[i * n + b] - 0.5 * col_lse[b]))).unwrap();
-            let (col, row) = (cell as usize % gw, cell as usize / gw);
-            ([col as f64 + 0.5, row as f64 + 0.5], pair.points[pts[best] as usize])
-        })
-        .collect())
-}
-
-fn solve_raw(m: &RawMatches, k: &vp2p_core::geometry::Intrinsics, threshold: f64) -> Result<Option<vp2p_core::geometry::Rigid3>, vp2p_core::Error> {
-    if m.len() < 6 {
-        return Ok(None);
-    }
-    let px = m.iter().map(|(u, _)| Point2::new(u[0], u[1])).collect();
-    let w = m.iter().map(|(_, p)| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
-    let problem = PnpProblem::new(*k, px, w)?;
-    let opts = PnpRansacOptions { solver: MinimalSolver::UprightP2p, ..PnpRansacOptions::default().with_threshold_px(threshold) };
-    Ok(pose::estimate_pose(&problem, &opts)?.pose.map(|p| p.cam_from_world))
 }
 
 fn show(e: &Option<PoseError>) -> String {
@@ -144,7 +68,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         variants.push((name.to_string(), Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), matching, ..Default::default() })));
     }
     let mut rows: Vec<[f64; 3]> = Vec::new();
-    let mut errs: Vec<Vec<Option<PoseError>>> = vec![Vec::new(); variants.len() + 2 + TAUS.len()];
+    let mut errs: Vec<Vec<Option<PoseError>>> = vec![Vec::new(); variants.len() + 2];
     for s in 0..streets {
         for f in frames(&format!("b{s:02}"), per_street) {
             let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
@@ -167,22 +91,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 })
                 .collect();
             let n = reproj.len() as f64;
-            {
-                // Signed offsets (matched cell centre - true projection) of the matches within 4 px.
-                let (mut du, mut dv, mut dz) = (Vec::new(), Vec::new(), Vec::new());
-                for c in &reg.correspondences {
-                    let p = truth * Point3::new(c.point[0] as f64, c.point[1] as f64, c.point[2] as f64);
-                    if let Some(uv) = k.project(&p) {
-                        let (a, b) = (c.grid_pixel[0] as f64 - uv.x, c.grid_pixel[1] as f64 - uv.y);
-                        if a.hypot(b) <= 4.0 {
-                            du.push(a);
-                            dv.push(b);
-                            dz.push(p.z);
-                        }
-                    }
-                }
-                eprintln!("offsets within 4 px: median du {:+.2} dv {:+.2} (n {}, median depth {:.1} m)", median(&du), median(&dv), du.len(), median(&dz));
-            }
             let distinct_of = |sel: &dyn Fn(usize) -> bool| {
                 let mut v: Vec<u32> = (0..reproj.len()).filter(|&i| sel(i)).map(|i| reg.correspondences[i].point_index).collect();
                 v.sort_unstable();
@@ -190,9 +98,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 v.len()
             };
             eprintln!("distinct inlier points: found {} of {}, truth {} of {}", distinct_of(&|i| reg.inliers[i]), reg.num_inliers, distinct_of(&|i| reproj[i] <= 1.0), reproj.iter().filter(|&&r| r <= 1.0).count());
-            let mut distinct: Vec<u32> = reg.correspondences.iter().map(|c| c.point_index).collect();
-            distinct.sort_unstable();
-            distinct.dedup();
+            let distinct = distinct_of(&|_| true);
             let share = |t: f64| reproj.iter().filter(|&&r| r <= t).count() as f64 / n;
             let row = [share(1.0), share(2.0), share(4.0)];
             let mut e: Vec<Option<PoseError>> = vec![Some(pose_error(&reg.cam_from_lidar, &truth))];
@@ -201,12 +107,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let reg = r.register_pair(&pair).ok();
                 found_inliers.push(reg.as_ref().map_or(0, |r| r.num_inliers));
                 e.push(reg.map(|r| pose_error(&r.cam_from_lidar, &truth)));
-            }
-            // Dual-softmax matching (argmax_j of S_ij - tau/2 * logsumexp_i(S_ij / tau) * tau): hub
-            // points, similar to many pixels, pay for it.
-            for tau in TAUS {
-                let m = dual_softmax_matches(&variants[0].1, &pair, tau)?;
-                e.push(solve_raw(&m, &reg.grid_intrinsics, threshold)?.map(|p| pose_error(&p, &truth)));
             }
             // PnP on the matches deduplicated by point (the most similar pixel of each point).
             let mut best: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
@@ -221,23 +121,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             e.push(solve(&reg, &keep, threshold, MinimalSolver::UprightP2p)?.map(|p| pose_error(&p, &truth)));
             // PnP on the true inliers only.
             let good: Vec<usize> = (0..reproj.len()).filter(|&i| reproj[i] <= threshold.max(1.0)).collect();
-            e.push(if good.len() >= 6 {
-                let px = good.iter().map(|&i| Point2::new(reg.correspondences[i].grid_pixel[0] as f64, reg.correspondences[i].grid_pixel[1] as f64));
-                let w = good.iter().map(|&i| {
-                    let p = reg.correspondences[i].point;
-                    Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)
-                });
-                let problem = PnpProblem::new(*k, px.collect(), w.collect())?;
-                pose::estimate_pose(&problem, &PnpRansacOptions::default().with_threshold_px(threshold))?.pose.map(|p| pose_error(&p.cam_from_world, &truth))
-            } else {
-                None
-            });
+            e.push(solve(&reg, &good, threshold, MinimalSolver::P3p)?.map(|p| pose_error(&p, &truth)));
             println!(
                 "{}/{}: {:5} matches ({} points), {:4} inliers (others {:?}); true <=1/2/4 px {:4.1} {:4.1} {:4.1} %; {}",
                 f.sequence,
                 f.name,
                 reproj.len(),
-                distinct.len(),
+                distinct,
                 reg.num_inliers,
                 found_inliers,
                 100.0 * row[0],
@@ -253,7 +143,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let col = |j: usize| median(&rows.iter().map(|r| 100.0 * r[j]).collect::<Vec<_>>());
     println!("median share within 1/2/4 px: {:.1} {:.1} {:.1} %", col(0), col(1), col(2));
-    let names: Vec<String> = variants.iter().map(|(n, _)| n.clone()).chain(TAUS.iter().map(|&t| if t > 0.0 { format!("brute-force dual softmax {t}") } else { format!("column-max bias {}", -t) })).chain(["dedup upright".to_string(), "true inliers".to_string()]).collect();
+    let names: Vec<String> = variants.iter().map(|(n, _)| n.clone()).chain(["dedup upright".to_string(), "true inliers".to_string()]).collect();
     for (name, v) in names.iter().zip(&errs) {
         let rte: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rte_m)).collect();
         let rre: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rre_deg)).collect();

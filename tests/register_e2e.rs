@@ -24,23 +24,7 @@ fn model_path() -> Option<PathBuf> {
 fn synthetic_frames(seed: u64, frames: usize) -> Vec<Frame> {
     let params = vp2p_synth::SynthParams::default();
     let street = vp2p_synth::Street::new(&params.scene, seed, "e2e", frames);
-    (0..frames)
-        .map(|i| {
-            let mut data = vp2p_synth::generate_frame(&street, &params, i);
-            let (cam, rendered) = data.images.swap_remove(0);
-            Frame {
-                sequence: "e2e".into(),
-                name: format!("{i:06}"),
-                camera: cam.to_string(),
-                image: rendered.image,
-                cloud: std::mem::take(&mut data.cloud),
-                intrinsics: params.rig.intrinsics(cam),
-                cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
-                image_path: format!("synthetic/image_{cam}/{i:06}.png").into(),
-                cloud_path: format!("synthetic/velodyne/{i:06}.bin").into(),
-            }
-        })
-        .collect()
+    (0..frames).map(|i| vp2p_synth::generate_core_frame(&street, &params, i, 2)).collect()
 }
 
 /// The whole chain runs on synthetic pairs and frames with the shipped model: every call ends

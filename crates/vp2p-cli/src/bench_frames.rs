@@ -1,7 +1,7 @@
 //! Where `vp2p bench` gets its frames: a dataset folder of the kind asked for, or synthetic
 //! sequences generated in memory by vp2p-synth (what `vp2p synth` would write, frame for frame).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{bail, Result};
 use vp2p_core::benchmark::FrameId;
@@ -115,22 +115,7 @@ impl FrameSource {
             Self::Dataset(ds) => ds.load(&ds.frames()[id.source], camera),
             Self::Synthetic { spec, streets, params } => {
                 let cam: usize = if camera == "3" { 3 } else { 2 };
-                let street = &streets[id.source / spec.frames];
-                let mut data = vp2p_synth::generate_frame(street, params, id.index);
-                let k = data.images.iter().position(|(c, _)| *c == cam).unwrap_or(0);
-                let (_, rendered) = data.images.swap_remove(k);
-                let dir = PathBuf::from(format!("synthetic/sequences/{}", id.sequence));
-                Ok(Frame {
-                    sequence: id.sequence.clone(),
-                    name: id.name.clone(),
-                    camera: cam.to_string(),
-                    image: rendered.image,
-                    cloud: std::mem::take(&mut data.cloud),
-                    intrinsics: params.rig.intrinsics(cam),
-                    cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
-                    image_path: dir.join(format!("image_{cam}/{}.png", id.name)),
-                    cloud_path: dir.join(format!("velodyne/{}.bin", id.name)),
-                })
+                Ok(vp2p_synth::generate_core_frame(&streets[id.source / spec.frames], params, id.index, cam))
             }
         }
     }

@@ -26,19 +26,8 @@ pub struct DemoArgs {
 fn synthetic_frame(seed: u64) -> Frame {
     let params = vp2p_synth::SynthParams::default();
     let street = vp2p_synth::Street::new(&params.scene, seed, "demo", 1);
-    let mut data = vp2p_synth::generate_frame(&street, &params, 0);
-    let (cam, rendered) = data.images.swap_remove(0);
-    Frame {
-        sequence: "demo".into(),
-        name: "000000".into(),
-        camera: cam.to_string(),
-        image: rendered.image,
-        cloud: std::mem::take(&mut data.cloud),
-        intrinsics: params.rig.intrinsics(cam),
-        cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
-        image_path: PathBuf::from(format!("synthetic street {seed}, image_{cam}/000000")),
-        cloud_path: PathBuf::from(format!("synthetic street {seed}, velodyne/000000")),
-    }
+    let (image_path, cloud_path) = (format!("synthetic street {seed}, image_2/000000"), format!("synthetic street {seed}, velodyne/000000"));
+    Frame { image_path: PathBuf::from(image_path), cloud_path: PathBuf::from(cloud_path), ..vp2p_synth::generate_core_frame(&street, &params, 0, 2) }
 }
 
 pub fn run(args: &DemoArgs) -> Result<()> {

@@ -34,14 +34,6 @@ impl GroundPlane {
     pub fn normal(&self) -> Vector3<f64> {
         Vector3::from(self.normal)
     }
-
-    /// The plane seen from another frame: `b_from_a` applied to a plane given in frame a.
-    pub fn transformed(&self, b_from_a: &Rigid3) -> GroundPlane {
-        let n = b_from_a.rotation * self.normal();
-        // A point on the plane: offset * normal, moved into b.
-        let p = b_from_a * nalgebra::Point3::from(self.normal() * self.offset_m);
-        GroundPlane { normal: n.into(), offset_m: n.dot(&p.coords) }
-    }
 }
 
 /// Options of [`fit_ground_plane`] (module header).
@@ -148,6 +140,13 @@ mod tests {
     use super::*;
     use nalgebra::Point3;
 
+    /// The plane seen from another frame: `b_from_a` applied to a plane given in frame a.
+    fn transformed(plane: &GroundPlane, b_from_a: &Rigid3) -> GroundPlane {
+        let n = b_from_a.rotation * plane.normal();
+        let p = b_from_a * Point3::from(plane.normal() * plane.offset_m);
+        GroundPlane { normal: n.into(), offset_m: n.dot(&p.coords) }
+    }
+
     /// A ground plane 1.7 m below the origin tilted by `tilt` about x, with walls and noise.
     fn scene(tilt_deg: f64, seed: u64) -> (Vec<[f32; 3]>, Rigid3) {
         let mut rng = Rng::new(seed);
@@ -194,7 +193,7 @@ mod tests {
         let from = GroundPlane { normal: Vector3::new(0.02, 1.0, -0.015).normalize().into(), offset_m: 1.73 };
         let to = GroundPlane { normal: Vector3::new(-0.01, 1.0, 0.012).normalize().into(), offset_m: 1.65 };
         let l = levelling(&from, &to);
-        let moved = from.transformed(&l);
+        let moved = transformed(&from, &l);
         assert!(moved.normal().angle(&to.normal()) < 1e-12 && (moved.offset_m - to.offset_m).abs() < 1e-12, "{moved:?}");
         // No yaw: the image of the forward axis stays in the plane spanned by z and the normals.
         let fwd = l.rotation * Vector3::z();

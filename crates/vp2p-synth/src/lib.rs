@@ -115,6 +115,29 @@ pub fn generate_frame(street: &Street, params: &SynthParams, frame: usize) -> Fr
     FrameData { images, cloud, world_from_velo: scene.world_from_velo }
 }
 
+/// Frame `frame` of a street as the KITTI odometry reader loads it once written: the image of
+/// `camera` (the first rendered one when that camera was not rendered), the scan, the rig's
+/// intrinsics and `cam_from_velo` as the ground truth, and the paths the files would have
+/// (`synthetic/sequences/SEQ/image_C/NNNNNN.png`, `.../velodyne/NNNNNN.bin`), which errors name.
+pub fn generate_core_frame(street: &Street, params: &SynthParams, frame: usize, camera: usize) -> vp2p_core::io::Frame {
+    let mut data = generate_frame(street, params, frame);
+    let k = data.images.iter().position(|(c, _)| *c == camera).unwrap_or(0);
+    let (cam, rendered) = data.images.swap_remove(k);
+    let name = format!("{frame:06}");
+    let dir = Path::new("synthetic/sequences").join(&street.sequence);
+    vp2p_core::io::Frame {
+        sequence: street.sequence.clone(),
+        camera: cam.to_string(),
+        image: rendered.image,
+        cloud: data.cloud,
+        intrinsics: params.rig.intrinsics(cam),
+        cam_from_lidar: Some(params.rig.cam_from_velo(cam)),
+        image_path: dir.join(format!("image_{cam}/{name}.png")),
+        cloud_path: dir.join(format!("velodyne/{name}.bin")),
+        name,
+    }
+}
+
 /// Writes `frames` frames of sequence `sequence` with the default parameters; see
 /// [`write_sequence_with`].
 pub fn write_sequence(out_dir: &Path, sequence: &str, frames: usize, seed: u64, progress: impl Fn(usize) + Sync) -> Result<SequenceSummary> {

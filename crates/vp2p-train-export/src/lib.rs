@@ -213,18 +213,18 @@ impl PyFrame {
     fn ground_plane(&self) -> Option<[f64; 4]> {
         let f = &self.inner;
         let t = f.cam_from_lidar?;
-        let cam: Vec<[f32; 3]> = f
+        // Seen from the camera, with the sensor's origin as the frame's origin, as the
+        // registration pipeline fits it.
+        let sensor = t.translation.vector;
+        let centred: Vec<[f32; 3]> = f
             .cloud
             .xyz
             .iter()
             .map(|p| {
-                let q = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                let q = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64) - sensor;
                 [q.x as f32, q.y as f32, q.z as f32]
             })
             .collect();
-        // The sensor's origin as the frame's origin, as the registration pipeline fits it.
-        let sensor = t.translation.vector;
-        let centred: Vec<[f32; 3]> = cam.iter().map(|p| [p[0] - sensor.x as f32, p[1] - sensor.y as f32, p[2] - sensor.z as f32]).collect();
         let fit = vp2p_core::ground::fit_ground_plane(&centred, &Default::default())?;
         // Back to the camera's origin: the plane's offset grows by n . sensor.
         let n = fit.plane.normal;
@@ -356,22 +356,7 @@ impl PySynthSequence {
         if index >= self.frames {
             return Err(invalid(format!("frame {index} out of range ({} frames)", self.frames)));
         }
-        let inner = py.allow_threads(|| {
-            let mut data = vp2p_synth::generate_frame(&self.street, &self.params, index);
-            let (cam, rendered) = data.images.swap_remove(0);
-            let name = format!("{index:06}");
-            Frame {
-                sequence: self.sequence.clone(),
-                name: name.clone(),
-                camera: cam.to_string(),
-                image: rendered.image,
-                cloud: std::mem::take(&mut data.cloud),
-                intrinsics: self.params.rig.intrinsics(cam),
-                cam_from_lidar: Some(self.params.rig.cam_from_velo(cam)),
-                image_path: PathBuf::from(format!("synthetic/sequences/{}/image_{cam}/{name}.png", self.sequence)),
-                cloud_path: PathBuf::from(format!("synthetic/sequences/{}/velodyne/{name}.bin", self.sequence)),
-            }
-        });
+        let inner = py.allow_threads(|| vp2p_synth::generate_core_frame(&self.street, &self.params, index, 2));
         Ok(PyFrame { inner })
     }
 }
