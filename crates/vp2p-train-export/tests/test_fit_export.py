@@ -163,6 +163,24 @@ def test_dataloader_workers_give_the_same_pairs():
         torch.testing.assert_close(item["plan"]["v0_kmap_in"], ref["plan"]["v0_kmap_in"])
 
 
+def test_training_epochs_walk_through_every_frame():
+    """Epochs shorter than the frame list go on where the last one stopped: every pass over the
+    frames visits each key once (in a seeded shuffled order), and no draw repeats a pair seed."""
+    from vp2p_train.data import FrameKey, PairDataset
+
+    cfg = make_config({"seed": 3, "preset": "tiny"})
+    keys = [FrameKey("synthetic", f"t{s:02d}", i, "2") for s in range(5) for i in range(2)]  # 10 keys
+    draws = [PairDataset(cfg, None, keys, 4, "train", epoch).key_of(i) for epoch in range(5) for i in range(4)]
+    seen = [k for k, _ in draws]
+    assert set(seen[:10]) == set(keys) and set(seen[10:20]) == set(keys)
+    assert seen[:10] != seen[10:20], "each pass gets its own order"
+    assert len({s for _, s in draws}) == len(draws)
+    again = [PairDataset(cfg, None, keys, 4, "train", epoch).key_of(i) for epoch in range(5) for i in range(4)]
+    assert again == draws
+    val = PairDataset(cfg, None, keys, 12, "eval")
+    assert [val.key_of(i)[0] for i in range(12)] == keys + keys[:2]
+
+
 def test_torchrun_data_parallel_fit(tmp_path):
     """Two CPU processes under torchrun (DDP, gloo): each takes its share of the epoch's pairs,
     the run trains, and rank 0 validates and writes the folder."""

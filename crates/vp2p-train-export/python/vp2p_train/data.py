@@ -147,23 +147,35 @@ def to_tensors(pair: dict) -> dict:
 
 
 class PairDataset(TorchDataset):
-    """Item ``i`` of epoch ``e``: the pair of frame ``keys[i % len]``, seeded by the run seed,
-    the epoch and ``i`` (training) or by the run seed alone (validation)."""
+    """Training: item ``i`` of epoch ``e`` is draw ``g = e * length + i`` of the run, so that
+    successive epochs walk on through the frames: pass ``g // len(keys)`` visits every key once,
+    in an order shuffled by the run seed and the pass, and each draw gets its own seeded
+    mis-registration and crop. Validation: item ``i`` is the pair of ``keys[i % len]``, seeded by
+    the run seed alone, the same every epoch."""
 
     def __init__(self, cfg: Config, data: str | None, keys: list[FrameKey], length: int, mode: str, epoch: int = 0):
         self.cfg, self.data, self.keys, self.length, self.mode, self.epoch = cfg, data, keys, length, mode, epoch
         self.source = FrameSource(cfg, data)
+        self._order: tuple[int, list[int]] | None = None
 
     def __len__(self) -> int:
         return self.length
 
+    def key_of(self, i: int) -> tuple[FrameKey, int]:
+        """(frame key, pair seed) of item ``i``."""
+        n = len(self.keys)
+        if self.mode != "train":
+            return self.keys[i % n], (self.cfg.seed + i // n) % 2**64
+        g = self.epoch * self.length + i
+        pass_, j = divmod(g, n)
+        if self._order is None or self._order[0] != pass_:
+            perm = torch.randperm(n, generator=torch.Generator().manual_seed(self.cfg.seed * 7_919 + pass_))
+            self._order = (pass_, perm.tolist())
+        return self.keys[self._order[1][j]], (self.cfg.seed * 1_000_003 + g) % 2**64
+
     def __getitem__(self, i: int) -> dict:
-        key = self.keys[i % len(self.keys)]
+        key, seed = self.key_of(i)
         frame = self.source.frame(key)
-        if self.mode == "train":
-            seed = (self.cfg.seed * 1_000_003 + self.epoch * 100_003 + i // len(self.keys)) % 2**64
-        else:
-            seed = (self.cfg.seed + i // len(self.keys)) % 2**64
         pair = bridge.make_pair(frame, seed, self.mode, self.cfg.data.pair, self.cfg.data.plan)
         t = to_tensors(pair)
         t["key"] = f"{key.label}/{key.sequence}/{key.index}/{key.camera}"
