@@ -64,9 +64,8 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
 /// their seeded benchmark pairs (`register_pair`) and the frames as a user gives them
 /// (`register_frame`: the cloud in the LiDAR frame, nominal axis change and ground levelling).
 /// The bar: half of the pairs and half of the frames within 2 m and 5 deg, and the frames'
-/// median RTE under 2 m. Ignored while the shipped model falls short of it (see
-/// `models/vp2p-small.md`); run it with `cargo test --release --test register_e2e -- --ignored`.
-#[ignore = "the shipped model registers 72 % of 100 held-out synthetic pairs and 9 of this test's 12 pairs, but 5 of its 12 frames, one short of half (models/vp2p-small.md); accuracy not reached yet"]
+/// median RTE under 2 m (the shipped model's figures: `models/vp2p-small.md`; with `--nocapture`
+/// the test prints each error).
 #[test]
 fn the_trained_model_recovers_synthetic_poses() {
     let Some(path) = model_path() else { return };

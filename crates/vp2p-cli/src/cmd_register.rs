@@ -85,7 +85,7 @@ impl PipelineArgs {
         init_threads(self.threads)?;
         let model = load_model(self.model.as_deref(), self.threads)?;
         let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
-        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, pnp: None };
+        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, pnp: None, ..Default::default() };
         Ok(Registrar::new(model, opts))
     }
 

@@ -15,7 +15,12 @@
 //! keeping planes whose normal is within `max_tilt_deg` of +y, scored by the number of candidates
 //! within `inlier_threshold_m`; then a least-squares refit (smallest eigenvector of the inliers'
 //! covariance). `None` when fewer than `min_inliers` candidates support the best plane. Cost:
-//! `iterations x max_candidates` point-plane distances (about 1 ms at the defaults).
+//! `iterations x max_candidates` point-plane distances (a few ms at the defaults).
+//!
+//! The band is thin (3 cm, the LiDAR's noise and a little): in a 10 cm band a plane leaning
+//! across a kerb to take in a sidewalk scores about as well as the road's, and its bias of a few
+//! tenths of a degree is enough to cost the network most of its frames (synthetic streets,
+//! `examples/settings_sweep.rs`).
 
 use nalgebra::{Matrix3, Translation3, UnitQuaternion, Vector3};
 
@@ -55,9 +60,9 @@ impl Default for GroundOptions {
             min_depth_below_m: 0.5,
             max_range_m: 40.0,
             max_candidates: 4000,
-            iterations: 300,
+            iterations: 1000,
             max_tilt_deg: 15.0,
-            inlier_threshold_m: 0.1,
+            inlier_threshold_m: 0.03,
             min_inliers: 100,
             seed: 0,
         }
@@ -174,6 +179,43 @@ mod tests {
             assert!((fit.plane.offset_m - 1.7).abs() < 0.01, "{:?}", fit.plane);
             // Deterministic.
             assert_eq!(fit_ground_plane(&pts, &GroundOptions::default()), Some(fit));
+        }
+    }
+
+    /// A street seen from a sensor 1.7 m above the road, with a LiDAR's falling density (points
+    /// uniform in range and bearing) and range noise (1.5 cm along the ray): the road 8 m wide,
+    /// sidewalks 2.5 m wide raised by kerbs of 0.15 m on one side and 0.12 m on the other,
+    /// facades beyond.
+    fn street(seed: u64) -> Vec<[f32; 3]> {
+        let mut rng = Rng::new(seed);
+        let mut pts = Vec::new();
+        while pts.len() < 30_000 {
+            let (r, a) = (rng.uniform_in(3.0, 40.0), rng.uniform_in(-std::f64::consts::PI, std::f64::consts::PI));
+            let (x, z) = (r * a.sin(), r * a.cos());
+            let y = match x {
+                x if x.abs() > 6.5 => continue,
+                x if x > 4.0 => 1.55,
+                x if x < -4.0 => 1.58,
+                _ => 1.7,
+            };
+            let p = Vector3::new(x, y, z);
+            pts.push(p + p.normalize() * (0.015 * rng.normal()));
+        }
+        for _ in 0..10_000 {
+            let side = if rng.uniform() < 0.5 { -6.5 } else { 6.5 };
+            pts.push(Vector3::new(side, rng.uniform_in(-4.0, 1.55), rng.uniform_in(-35.0, 35.0)));
+        }
+        pts.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect()
+    }
+
+    /// The road's plane, not one that leans across the kerb to take in a sidewalk: a bias of a
+    /// few tenths of a degree is what the network notices (`examples/settings_sweep.rs`).
+    #[test]
+    fn fits_the_road_not_a_plane_across_the_kerb() {
+        for seed in [5, 6, 7] {
+            let fit = fit_ground_plane(&street(seed), &GroundOptions::default()).expect("a ground");
+            let tilt = fit.plane.normal().angle(&Vector3::y()).to_degrees();
+            assert!(tilt < 0.05 && (fit.plane.offset_m - 1.7).abs() < 0.005, "seed {seed}: tilt {tilt:.3} deg, {:?}", fit.plane);
         }
     }
 

@@ -103,6 +103,9 @@ pub struct RegisterOptions {
     /// change (when the model records one, [`crate::ground`]): the rig's tilt and the sensors'
     /// height difference, which the network never saw, are removed before it runs. Default on.
     pub level_ground: bool,
+    /// The ground fit of the levelling (its `seed` is replaced by [`Self::seed`]); widen its
+    /// `inlier_threshold_m` for a LiDAR noisier than a few centimetres.
+    pub ground: GroundOptions,
     /// Replaces the PnP-RANSAC settings altogether (then `solver` is not used; default: LO-RANSAC
     /// with `solver` at the model's threshold).
     pub pnp: Option<PnpRansacOptions>,
@@ -110,7 +113,16 @@ pub struct RegisterOptions {
 
 impl Default for RegisterOptions {
     fn default() -> Self {
-        Self { lidar_axes: LidarAxes::default(), refine: false, seed: 0, matching: None, solver: MinimalSolver::UprightP2p, level_ground: true, pnp: None }
+        Self {
+            lidar_axes: LidarAxes::default(),
+            refine: false,
+            seed: 0,
+            matching: None,
+            solver: MinimalSolver::UprightP2p,
+            level_ground: true,
+            ground: GroundOptions::default(),
+            pnp: None,
+        }
     }
 }
 
@@ -343,7 +355,7 @@ fn preprocess(
         intensity: cloud.intensity.clone(),
     };
     let ground = match (opts.level_ground, model.contract().ground_plane) {
-        (true, Some(target)) => ground::fit_ground_plane(&nominal.xyz, &GroundOptions { seed: opts.seed, ..Default::default() }).map(|fitted| {
+        (true, Some(target)) => ground::fit_ground_plane(&nominal.xyz, &GroundOptions { seed: opts.seed, ..opts.ground.clone() }).map(|fitted| {
             let transform = ground::levelling(&fitted.plane, &target);
             GroundLevelling { fitted, target, transform }
         }),

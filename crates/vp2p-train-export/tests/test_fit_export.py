@@ -135,6 +135,36 @@ def test_export_has_dynamic_point_and_voxel_counts(exported, synth_frame):
     np.testing.assert_allclose(np.linalg.norm(got["point_descriptors"], axis=1), 1.0, atol=1e-5)
 
 
+def test_retune_changes_only_the_inference_settings(exported, tmp_path, capsys):
+    out, _, _ = exported
+    new = tmp_path / "retuned.onnx"
+    assert cli_main(["retune", str(out), "--out", str(new), "--score-threshold", "0.8", "--max-points", "9000"]) == 0
+    assert json.loads(capsys.readouterr().out)["changed"] == {"score_threshold": [0.95, 0.8], "max_points": [8500, 9000]}
+    a, b = onnx.load(str(out)), onnx.load(str(new))
+    assert a.graph == b.graph
+    ma, mb = ({p.key: p.value for p in m.metadata_props} for m in (a, b))
+    assert (mb["vp2p.score_threshold"], mb["vp2p.max_points"]) == ("0.8", "9000")
+    assert json.loads(mb["vp2p.config"])["eval"]["score_threshold"] == 0.8
+    assert {k for k in ma if ma[k] != mb[k]} == {"vp2p.score_threshold", "vp2p.max_points", "vp2p.config"}
+    # The ground plane fitted anew on the recorded config's training frames, as the export does.
+    from vp2p_train.export import training_ground_plane
+
+    assert cli_main(["retune", str(new), "--out", str(new), "--refit-ground", "synthetic"]) == 0
+    want = ",".join(f"{v:.6f}" for v in training_ground_plane(make_config(FIT), None))
+    assert json.loads(capsys.readouterr().out)["changed"] == {"ground_plane": [mb["vp2p.ground_plane"], want]}
+    assert {p.key: p.value for p in onnx.load(str(new)).metadata_props}["vp2p.ground_plane"] == want
+    # Out of range, unknown, or not a vp2p model: exit code 2 and the reason.
+    assert cli_main(["retune", str(out), "--out", str(new), "--score-threshold", "1.5"]) == 2
+    assert "out of range" in capsys.readouterr().err
+    assert cli_main(["retune", str(tmp_path / "none.onnx"), "--out", str(new)]) == 2
+    assert "none.onnx" in capsys.readouterr().err
+    bare = onnx.load(str(out))
+    del bare.metadata_props[:]
+    onnx.save(bare, str(tmp_path / "bare.onnx"))
+    assert cli_main(["retune", str(tmp_path / "bare.onnx"), "--out", str(new), "--max-pixels", "10"]) == 2
+    assert "not a vp2p model" in capsys.readouterr().err
+
+
 def test_cli_config_and_errors(tmp_path, capsys):
     assert cli_main(["config", "--preset", "tiny", "--seed", "4"]) == 0
     cfg = json.loads(capsys.readouterr().out)

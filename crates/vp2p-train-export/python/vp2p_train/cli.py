@@ -1,9 +1,10 @@
-"""``vp2p-train``: fit, export, bench, config.
+"""``vp2p-train``: fit, export, retune, bench, config.
 
     vp2p-train config --preset tiny --seed 1 > tiny.json
     vp2p-train fit --config tiny.json --data synthetic --out runs/tiny
     vp2p-train fit --config tiny.json --data synthetic --out runs/tiny --resume
     vp2p-train export runs/tiny --out model.onnx
+    vp2p-train retune model.onnx --out retuned.onnx --score-threshold 0.8 --refit-ground synthetic
     vp2p-train bench --preset tiny small paper
 """
 
@@ -31,6 +32,15 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--out", required=True, help="ONNX file to write")
     e.add_argument("--checkpoint", default="checkpoint.pt", help="checkpoint in the run folder (checkpoint.pt or best.pt)")
     e.add_argument("--data", default=None, help="data for the trace and parity pairs (default: the run's)")
+    r = sub.add_parser("retune", help="copy an ONNX model with other inference settings in its metadata (the graph unchanged)")
+    r.add_argument("model", help="ONNX model file")
+    r.add_argument("--out", required=True, help="ONNX file to write (may be the same file)")
+    r.add_argument("--score-threshold", type=float, default=None, help="overlap score a pixel or point must exceed to be matched")
+    r.add_argument("--max-pixels", type=int, default=None, help="most pixels kept")
+    r.add_argument("--max-points", type=int, default=None, help="most points kept")
+    r.add_argument("--ransac-threshold-px", type=float, default=None, help="PnP-RANSAC inlier threshold on the feature grid")
+    r.add_argument("--refit-ground", metavar="DATA", default=None,
+                   help="fit the training ground plane anew on the recorded config's frames of DATA (synthetic or the training dataset folder)")
     b = sub.add_parser("bench", help="seconds per training step and parameter counts of presets")
     b.add_argument("--preset", nargs="+", default=["tiny", "small", "paper"])
     b.add_argument("--steps", type=int, default=3)
@@ -65,6 +75,13 @@ def _run(a) -> int:
 
         rep = export_run(Path(a.run), Path(a.out), a.checkpoint, a.data)
         print(json.dumps({"path": rep["path"], "inputs": len(rep["inputs"]), "parity": rep.get("parity", {}).get("max_abs_diff")}, indent=2))
+        return 0
+    if a.cmd == "retune":
+        from .export import retune
+
+        changes = retune(Path(a.model), Path(a.out), refit_ground=a.refit_ground, score_threshold=a.score_threshold,
+                         max_pixels=a.max_pixels, max_points=a.max_points, ransac_threshold_px=a.ransac_threshold_px)
+        print(json.dumps({"path": a.out, "changed": changes}, indent=2))
         return 0
     if a.cmd == "bench":
         import torch

@@ -226,3 +226,65 @@ def export_run(run: Path, out: Path, checkpoint: str = "checkpoint.pt", data: st
 def _config_overrides(d: dict) -> dict:
     """A stored (resolved) config as overrides that rebuild the same config."""
     return d
+
+
+# The inference settings a model's metadata carries (key, type, valid range), which `retune`
+# may change without touching the graph.
+EVAL_KEYS = {
+    "score_threshold": ("vp2p.score_threshold", float, lambda v: 0.0 <= v <= 1.0),
+    "max_pixels": ("vp2p.max_pixels", int, lambda v: v > 0),
+    "max_points": ("vp2p.max_points", int, lambda v: v > 0),
+    "ransac_threshold_px": ("vp2p.ransac_threshold_px", float, lambda v: v > 0.0),
+}
+
+
+def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) -> dict:
+    """Copies the ONNX model ``src`` to ``out`` with new inference settings (``EVAL_KEYS``;
+    ``None`` keeps one) in its metadata and in the ``eval`` section of its recorded config, and
+    with ``refit_ground`` (``synthetic`` or a dataset folder: the model's training data) its
+    ``vp2p.ground_plane`` fitted anew on the recorded config's training frames, as the export
+    fits it (after a change to the ground fit); the graph and its weights are not touched.
+    Returns ``{setting: [old, new]}`` of the changes."""
+    import onnx
+
+    unknown = sorted(set(settings) - set(EVAL_KEYS))
+    if unknown:
+        raise ValueError(f"unknown inference settings {unknown} (known: {sorted(EVAL_KEYS)})")
+    if not src.is_file():
+        raise FileNotFoundError(f"{src}: no such model file")
+    model = onnx.load(str(src))
+    meta = {p.key: p for p in model.metadata_props}
+    if "vp2p.config" not in meta:
+        raise ValueError(f"{src}: not a vp2p model (no 'vp2p.config' metadata)")
+    cfg = json.loads(meta["vp2p.config"].value)
+    changes = {}
+    for name, value in settings.items():
+        if value is None:
+            continue
+        key, kind, valid = EVAL_KEYS[name]
+        value = kind(value)
+        if not valid(value):
+            raise ValueError(f"{name} = {value} is out of range")
+        if key not in meta:
+            raise ValueError(f"{src}: no '{key}' metadata to change")
+        changes[name] = [kind(meta[key].value), value]
+        meta[key].value = str(value)
+        cfg.setdefault("eval", {})[name] = value
+    if refit_ground is not None:
+        data = None if refit_ground == SYNTHETIC else refit_ground
+        plane = training_ground_plane(make_config(_config_overrides(cfg)), data)
+        if plane is None:
+            raise ValueError(f"no ground found in the training frames of {refit_ground}")
+        value = ",".join(f"{v:.6f}" for v in plane)
+        old = meta["vp2p.ground_plane"].value if "vp2p.ground_plane" in meta else None
+        if old is None:
+            e = model.metadata_props.add()
+            e.key = "vp2p.ground_plane"
+            meta["vp2p.ground_plane"] = e
+        changes["ground_plane"] = [old, value]
+        meta["vp2p.ground_plane"].value = value
+    meta["vp2p.config"].value = json.dumps(cfg, sort_keys=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(out))
+    onnx.checker.check_model(str(out), full_check=True)
+    return changes
