@@ -61,6 +61,10 @@ pub struct PipelineArgs {
     /// nominal axis change; models that record no such plane are never levelled).
     #[arg(long)]
     pub no_level_ground: bool,
+    /// Half-width of the band around the ground plane that counts as ground when it is fitted,
+    /// metres (default 0.03: about twice a Velodyne's range noise; widen it for a noisier LiDAR).
+    #[arg(long)]
+    pub ground_band_m: Option<f64>,
 }
 
 /// The PnP-RANSAC minimal solver, on the command line.
@@ -82,10 +86,15 @@ impl From<Solver> for MinimalSolver {
 impl PipelineArgs {
     /// The registrar these options describe.
     pub fn registrar(&self) -> Result<Registrar> {
+        let mut ground = vp2p_core::ground::GroundOptions::default();
+        if let Some(m) = self.ground_band_m {
+            anyhow::ensure!(m.is_finite() && m > 0.0, "--ground-band-m {m}: the band must be a positive number of metres");
+            ground.inlier_threshold_m = m;
+        }
         init_threads(self.threads)?;
         let model = load_model(self.model.as_deref(), self.threads)?;
         let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
-        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, pnp: None, ..Default::default() };
+        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, ground, pnp: None };
         Ok(Registrar::new(model, opts))
     }
 
