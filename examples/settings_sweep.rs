@@ -6,8 +6,8 @@
 //!    the default, also the pairs without their perturbation (the cloud in the true camera frame:
 //!    what a perfect levelling would hand the network);
 //! 2. variants of the ground fit behind the levelling, on the frames, each levelling onto its
-//!    own training plane fitted the trainer's way (`Frame.ground_plane`, median over the first
-//!    TRAIN training frames), with the fit's median time.
+//!    own training plane fitted the trainer's way (`ground::camera_ground_plane`, median over
+//!    the first TRAIN training frames), with the fit's median time.
 //!
 //! Prints Acc (RTE < 2 m and RRE < 5 deg) and the median errors of each variant.
 //!
@@ -88,15 +88,6 @@ fn transformed(t: &vp2p_core::Rigid3, pts: &[[f32; 3]]) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// The trainer's `Frame.ground_plane`: the plane fitted in the cloud seen from the camera
-/// (rotated, the sensor's origin kept), then moved to the camera's origin.
-fn camera_ground(f: &Frame, o: &GroundOptions) -> Option<GroundPlane> {
-    let t = f.cam_from_lidar?;
-    let rotated = transformed(&vp2p_core::Rigid3::from_parts(nalgebra::Translation3::identity(), t.rotation), &f.cloud.xyz);
-    let fit = ground::fit_ground_plane(&rotated, o)?;
-    Some(GroundPlane { normal: fit.plane.normal, offset_m: fit.plane.offset_m + fit.plane.normal().dot(&t.translation.vector) })
-}
-
 fn median_plane(planes: &[GroundPlane]) -> GroundPlane {
     let m = |k: usize| median(&planes.iter().map(|p| if k < 3 { p.normal[k] } else { p.offset_m }).collect::<Vec<_>>());
     GroundPlane { normal: Vector3::new(m(0), m(1), m(2)).normalize().into(), offset_m: m(3) }
@@ -126,7 +117,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let grounds: Vec<(&str, GroundOptions, GroundPlane)> = ground_variants()
         .into_iter()
         .map(|(name, o)| {
-            let target = median_plane(&train.iter().filter_map(|f| camera_ground(f, &o)).collect::<Vec<_>>());
+            let target = median_plane(&train.iter().filter_map(|f| ground::camera_ground_plane(&f.cloud.xyz, f.cam_from_lidar.as_ref()?, &o)).collect::<Vec<_>>());
             (name, o, target)
         })
         .collect();

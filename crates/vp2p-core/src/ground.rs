@@ -131,6 +131,23 @@ pub fn fit_ground_plane(points: &[[f32; 3]], opts: &GroundOptions) -> Option<Gro
     Some(GroundFit { plane, inliers: inl.len(), candidates: cand.len() })
 }
 
+/// The ground plane of a cloud (`lidar_points`, LiDAR frame) seen from the camera: fitted with
+/// `opts` in the cloud rotated into the camera's axes about the sensor's origin (where the
+/// registration fits it, the sensor at the origin), then moved to the camera's origin (the
+/// offset grows by `n . t`). What a model's training plane is the median of.
+pub fn camera_ground_plane(lidar_points: &[[f32; 3]], cam_from_lidar: &Rigid3, opts: &GroundOptions) -> Option<GroundPlane> {
+    let sensor = cam_from_lidar.translation.vector;
+    let centred: Vec<[f32; 3]> = lidar_points
+        .iter()
+        .map(|p| {
+            let q = cam_from_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64) - sensor;
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect();
+    let fit = fit_ground_plane(&centred, opts)?;
+    Some(GroundPlane { normal: fit.plane.normal, offset_m: fit.plane.offset_m + fit.plane.normal().dot(&sensor) })
+}
+
 /// The transform that moves plane `from` onto plane `to` (both in the same frame): the smallest
 /// rotation turning one normal into the other (about a horizontal axis: no yaw), then a shift
 /// along the target normal. `to_from_from`, in the `a_from_b` sense: apply it to the points.

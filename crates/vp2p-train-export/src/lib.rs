@@ -212,23 +212,8 @@ impl PyFrame {
     /// ground (`vp2p_core::ground`).
     fn ground_plane(&self) -> Option<[f64; 4]> {
         let f = &self.inner;
-        let t = f.cam_from_lidar?;
-        // Seen from the camera, with the sensor's origin as the frame's origin, as the
-        // registration pipeline fits it.
-        let sensor = t.translation.vector;
-        let centred: Vec<[f32; 3]> = f
-            .cloud
-            .xyz
-            .iter()
-            .map(|p| {
-                let q = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64) - sensor;
-                [q.x as f32, q.y as f32, q.z as f32]
-            })
-            .collect();
-        let fit = vp2p_core::ground::fit_ground_plane(&centred, &Default::default())?;
-        // Back to the camera's origin: the plane's offset grows by n . sensor.
-        let n = fit.plane.normal;
-        Some([n[0], n[1], n[2], fit.plane.offset_m + n[0] * sensor.x + n[1] * sensor.y + n[2] * sensor.z])
+        let p = vp2p_core::ground::camera_ground_plane(&f.cloud.xyz, f.cam_from_lidar.as_ref()?, &Default::default())?;
+        Some([p.normal[0], p.normal[1], p.normal[2], p.offset_m])
     }
     fn __repr__(&self) -> String {
         let f = &self.inner;

@@ -114,6 +114,11 @@ def training_ground_plane(cfg: Config, data: str | None, frames: int = 16) -> li
     return [float(n[0]), float(n[1]), float(n[2]), float(m[3])]
 
 
+def ground_plane_text(plane: list[float]) -> str:
+    """``vp2p.ground_plane``'s value: ``nx,ny,nz,d`` with six decimals."""
+    return ",".join(f"{v:.6f}" for v in plane)
+
+
 def inputs_of(t: dict, names: list[str]) -> tuple:
     return (t["image"], t["point_features"], *[t["plan"][n] for n in names])
 
@@ -122,7 +127,7 @@ def metadata(cfg: Config, names: list[str], ground: list[float] | None = None) -
     d = bridge.default_options()
     pair = {**d["pair"], **cfg.data.pair}
     plan = bridge.resolve_plan_options(cfg.data.plan)
-    extra = {"vp2p.ground_plane": ",".join(f"{v:.6f}" for v in ground)} if ground is not None else {}
+    extra = {"vp2p.ground_plane": ground_plane_text(ground)} if ground is not None else {}
     return extra | {
         "vp2p.plan_version": str(bridge.PLAN_VERSION),
         "vp2p.image_height": str(pair["crop_height"]),
@@ -275,7 +280,7 @@ def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) ->
         plane = training_ground_plane(make_config(_config_overrides(cfg)), data)
         if plane is None:
             raise ValueError(f"no ground found in the training frames of {refit_ground}")
-        value = ",".join(f"{v:.6f}" for v in plane)
+        value = ground_plane_text(plane)
         old = meta["vp2p.ground_plane"].value if "vp2p.ground_plane" in meta else None
         if old is None:
             e = model.metadata_props.add()
