@@ -6,6 +6,7 @@
 use serde_json::{Map, Value};
 
 use crate::error::{Error, Result};
+use crate::pairs::augment::AUGMENT_KEYS;
 use crate::pairs::PairOptions;
 use crate::plan::PlanOptions;
 
@@ -62,6 +63,11 @@ pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions>
             "jitter_hue" => o.jitter_hue = num()? as f32,
             "train_tilt_rad" => o.train_tilt_rad = num()?,
             "train_height_m" => o.train_height_m = num()?,
+            _ if k.starts_with("aug_") => {
+                if !o.augment.set(k, num()?)? {
+                    return Err(invalid(format!("unknown pair option '{k}' (augmentations: {})", AUGMENT_KEYS.join(", "))));
+                }
+            }
             _ => return Err(invalid(format!("unknown pair option '{k}'"))),
         }
     }
@@ -76,14 +82,25 @@ pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions>
 
 /// Every field of `o` as a JSON object (f32 fields widened to f64, as the trainer stores them).
 pub fn pair_options_to_json(o: &PairOptions) -> Value {
-    serde_json::json!({
+    let mut v = serde_json::json!({
         "voxel_size_m": o.voxel_size_m, "normal_radius_m": o.normal_radius_m,
         "normal_max_neighbors": o.normal_max_neighbors, "num_points": o.num_points,
         "resize_scale": o.resize_scale, "crop_height": o.crop_height, "crop_width": o.crop_width,
         "grid_stride": o.grid_stride, "max_yaw_rad": o.max_yaw_rad, "max_translation_m": o.max_translation_m,
         "jitter_spread": o.jitter_spread, "jitter_hue": o.jitter_hue,
         "train_tilt_rad": o.train_tilt_rad, "train_height_m": o.train_height_m,
-    })
+    });
+    // The augmentations only where one is on: a model trained without any records the
+    // published protocol's keys alone, as before.
+    if let Value::Object(m) = &mut v {
+        for k in AUGMENT_KEYS {
+            let x = o.augment.get(k).unwrap_or(0.0);
+            if x != 0.0 {
+                m.insert(k.to_string(), serde_json::json!(x));
+            }
+        }
+    }
+    v
 }
 
 #[cfg(test)]

@@ -229,3 +229,39 @@ def test_torchrun_data_parallel_fit(tmp_path):
     assert len(rows) == 1 and int(rows[0]["step"]) == 2  # 4 pairs, 2 ranks, batch 1: 2 steps each
     assert np.isfinite(float(rows[0]["train_total"])) and "val_loss_total" in rows[0]
     assert (run / "checkpoint.pt").is_file()
+
+
+def test_init_from_an_exported_model_reproduces_it(exported, tmp_path):
+    """--init MODEL.onnx: the weights read back from the ONNX file (folded convolutions and
+    batch norms undone) give the exported function, and a run starts from them."""
+    from vp2p_train.data import FrameSource, PairDataset
+    from vp2p_train.onnx_weights import load_onnx_weights
+    from vp2p_train.train import build_model
+
+    out, _, state = exported
+    cfg = make_config(FIT)
+    net = build_model(cfg)
+    rep = load_onnx_weights(net, out, cfg)
+    assert rep["folded_batchnorms"] > 0 and max(rep["parity"]["max_abs_diff"].values()) < 1e-3
+    got = net.state_dict()
+    by_name = [k for k in state if ".bn" not in k and "conv" not in k and "stem" not in k and "short" not in k
+               and state[k].dtype.is_floating_point]
+    assert len(by_name) > 10
+    for k in by_name:
+        torch.testing.assert_close(got[k], state[k], msg=k)
+    ref = build_model(cfg)
+    ref.load_state_dict(state)
+    keys, _ = FrameSource(cfg, None).split()
+    item = PairDataset(cfg, None, keys, 1, "eval")[0]
+    net.eval(), ref.eval()
+    with torch.no_grad():
+        a = net(item["image"], item["point_features"], item["plan"])
+        b = ref(item["image"], item["point_features"], item["plan"])
+    for k in ("pixel_descriptors", "pixel_scores", "point_descriptors", "point_scores"):
+        torch.testing.assert_close(a[k], b[k], atol=1e-4, rtol=1e-4, msg=k)
+    cfg1 = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 1, "pairs_per_epoch": 1}})
+    fit(cfg1, None, tmp_path / "from-onnx", progress=False, init=out)
+    assert (tmp_path / "from-onnx" / "checkpoint.pt").is_file()
+    other = make_config({**FIT, "model": {"head": {"descriptor_dim": 16}}})
+    with pytest.raises(ValueError, match="another architecture"):
+        load_onnx_weights(build_model(other), out, other)

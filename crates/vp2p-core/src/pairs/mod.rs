@@ -24,6 +24,7 @@
 //! and a stream name per step, so a pair is the same in every run and every tool, and changing
 //! one option (say the point count) leaves the other draws alone.
 
+pub mod augment;
 pub mod image_ops;
 pub mod normals;
 pub mod voxel_downsample;
@@ -39,6 +40,7 @@ use crate::geometry::{yaw_about_y, Intrinsics, Rigid3};
 use crate::io::Frame;
 use crate::rng::Rng;
 
+pub use augment::Augmentation;
 pub use image_ops::ColorJitter;
 
 /// Evaluation (centred crop, no jitter) or training (random crop, colour jitter).
@@ -78,6 +80,8 @@ pub struct PairOptions {
     /// so the pose is no longer yaw + shift only (4-DoF PnP losses do not fit it).
     pub train_tilt_rad: f64,
     pub train_height_m: f64,
+    /// Training only: photometric and LiDAR augmentation ([`augment`]; none by default).
+    pub augment: Augmentation,
 }
 
 impl Default for PairOptions {
@@ -97,6 +101,7 @@ impl Default for PairOptions {
             jitter_hue: 0.1,
             train_tilt_rad: 0.0,
             train_height_m: 0.0,
+            augment: Augmentation::default(),
         }
     }
 }
@@ -318,11 +323,19 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         return Err(Error::EmptyCloud { path: frame.cloud_path.clone() });
     }
 
+    // Training augmentation of the scan, in the LiDAR frame (none by default).
+    let augmented;
+    let scan = if mode == PairMode::Train && opts.augment.lidar() {
+        augmented = opts.augment.apply_lidar(&frame.cloud, |s| key.rng(s));
+        &augmented
+    } else {
+        &frame.cloud
+    };
     // 1. Camera frame. 2-4. Voxel downsampling, exactly N points, their normals, oriented
     // towards the LiDAR (the sensor origin seen from the camera).
     let cam = PointCloud {
-        xyz: frame.cloud.xyz.iter().map(|p| to_f32(&(cam_from_lidar * to_point(p)))).collect(),
-        intensity: frame.cloud.intensity.clone(),
+        xyz: scan.xyz.iter().map(|p| to_f32(&(cam_from_lidar * to_point(p)))).collect(),
+        intensity: scan.intensity.clone(),
     };
     let sensor = to_f32(&Point3::from(cam_from_lidar.translation.vector));
     let cloud = prepare_cloud(&cam, sensor, opts, &mut key.rng("points"), &frame.cloud_path)?;
@@ -337,6 +350,7 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         prepare_image(&frame.image, &frame.intrinsics, opts, placement, &frame.image_path)?;
     if mode == PairMode::Train {
         ColorJitter::draw(&mut key.rng("jitter"), opts.jitter_spread, opts.jitter_hue).apply(&mut image);
+        opts.augment.apply_photometric(&mut image, |s| key.rng(s));
     }
 
     // 6. Ground-truth overlap on the grid, before the perturbation.

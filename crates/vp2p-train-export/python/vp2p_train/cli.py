@@ -21,11 +21,12 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="cmd", required=True)
     f = sub.add_parser("fit", help="train a config into a run folder")
     f.add_argument("--config", required=True, help="JSON config (needs 'seed'; 'preset' picks the base: tiny, small, paper)")
-    f.add_argument("--data", default="synthetic", help="dataset folder of any layout vp2p reads, 'synthetic' (default), or several joined by commas (drawn equally often)")
+    f.add_argument("--data", default="synthetic", help="dataset folder of any layout vp2p reads, 'synthetic' (default), NAME=FOLDER, or several joined by commas (drawn by data.source_weights, equally by default)")
+    f.add_argument("--val-data", default=None, help="validation sources of their own (a held-out drive; same syntax as --data); every frame of --data then trains")
     f.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that passes this time (resume later)")
     f.add_argument("--out", required=True, help="run folder")
     f.add_argument("--resume", action="store_true", help="go on from the run folder's checkpoint")
-    f.add_argument("--init", default=None, help="start from the weights of another run's checkpoint (same architecture; new optimiser and schedule)")
+    f.add_argument("--init", default=None, help="start from the weights of another run's checkpoint or of an exported .onnx model (same architecture; new optimiser and schedule)")
     f.add_argument("--no-progress", action="store_true")
     e = sub.add_parser("export", help="export a run to ONNX (with checker and parity check)")
     e.add_argument("run", help="run folder")
@@ -68,7 +69,7 @@ def _run(a) -> int:
         cfg = load_config(a.config)
         data = None if a.data == "synthetic" else a.data
         fit(cfg, data, Path(a.out), resume=a.resume, progress=not a.no_progress, max_minutes=a.max_minutes,
-            init=Path(a.init) if a.init else None)
+            init=Path(a.init) if a.init else None, val_data=a.val_data)
         return 0
     if a.cmd == "export":
         from .export import export_run

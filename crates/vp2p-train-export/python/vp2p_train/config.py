@@ -94,8 +94,12 @@ class DataConfig:
     val_fraction: float = 0.1
     # Frames dropped between the training frames and that last block (near-repeats at 10 Hz).
     val_gap: int = 0
-    # With several sources (``--data synthetic,DIR``): draw each equally often.
+    # With several sources (``--data synthetic,DIR``): draw each in proportion to its weight.
     balance_sources: bool = True
+    # Weights of the sources by name (``synthetic``, a folder's last component, or NAME of
+    # ``NAME=DIR``); a source not named weighs 1. {"synthetic": 1, "drive_a": 2}: drive A makes
+    # two thirds of the draws.
+    source_weights: dict = field(default_factory=dict)
     # Cameras used per frame (KITTI: "2" and "3"; synthetic scenes have "2").
     cameras: tuple[str, ...] = ("2",)
     # Frames kept in memory (synthetic ones cost a render).
@@ -158,6 +162,9 @@ class OptimConfig:
     grad_clip: float = 10.0
     # Validation pairs (eval mode, a fixed seed) after each epoch; 0 skips validation.
     val_pairs: int = 50
+    # What best.pt keeps: the epoch of the lowest validation loss ("loss") or of the highest
+    # validation Acc, ties going to the lower loss ("acc").
+    select_by: str = "loss"
     # Torch threads (0: leave torch's default).
     threads: int = 0
     device: str = "auto"
@@ -231,7 +238,7 @@ PRESETS = {"tiny": _tiny, "small": _small, "paper": dict}
 def _merge(base: dict, over: dict, path: str = "") -> dict:
     out = dict(base)
     for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in ("pair", "plan"):
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in ("pair", "plan", "source_weights"):
             out[k] = _merge(out[k], v, f"{path}{k}.")
         else:
             out[k] = v
@@ -291,6 +298,10 @@ def validate(cfg: Config) -> None:
         raise ValueError("model.pixel.widths and blocks have four stages")
     if cfg.loss.descriptor_loss not in ("adaptive", "contrastive"):
         raise ValueError("loss.descriptor_loss is 'adaptive' or 'contrastive'")
+    if cfg.optim.select_by not in ("loss", "acc"):
+        raise ValueError("optim.select_by is 'loss' or 'acc'")
+    if any(not isinstance(w, (int, float)) or w < 0 for w in cfg.data.source_weights.values()):
+        raise ValueError("data.source_weights are non-negative numbers")
     if cfg.loss.pnp_dof not in (4, 6):
         raise ValueError("loss.pnp_dof is 4 or 6")
     if not (cfg.model.use_voxel_branch or cfg.model.use_point_branch):

@@ -153,28 +153,34 @@ def metadata(cfg: Config, names: list[str], ground: list[float] | None = None) -
     }
 
 
-def export_model(net: Vp2pNet, cfg: Config, out: Path, data: str | None = None, check_parity: bool = True, tol: float = 1e-4) -> dict:
-    """Exports ``net`` to ``out``; returns a report (names, parity figures)."""
-    import onnx
-
-    net = net.eval().cpu()
-    names = bridge.plan_array_names(cfg.data.plan)
-    graph = ExportGraph(net, names).eval()
-    trace = sample_inputs(cfg, data, 0)
-    input_names = ["image", "point_features", *names]
-    out.parent.mkdir(parents=True, exist_ok=True)
+def trace_graph(net: Vp2pNet, names: list[str], trace: dict, out: Path) -> None:
+    """The bare graph of ``net`` traced on the pair ``trace`` into ``out`` (no metadata, no
+    checks): the one ``torch.onnx.export`` call of the exporter, which ``onnx_weights`` replays
+    to read a model's weights back."""
+    graph = ExportGraph(net.eval(), names).eval()
     with torch.no_grad():
         torch.onnx.export(
             graph,
             inputs_of(trace, names),
             str(out),
-            input_names=input_names,
+            input_names=["image", "point_features", *names],
             output_names=OUTPUTS,
             dynamic_axes=dynamic_axes(names),
             opset_version=OPSET,
             do_constant_folding=True,
             dynamo=False,
         )
+
+
+def export_model(net: Vp2pNet, cfg: Config, out: Path, data: str | None = None, check_parity: bool = True, tol: float = 1e-4) -> dict:
+    """Exports ``net`` to ``out``; returns a report (names, parity figures)."""
+    import onnx
+
+    net = net.eval().cpu()
+    names = bridge.plan_array_names(cfg.data.plan)
+    input_names = ["image", "point_features", *names]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    trace_graph(net, names, sample_inputs(cfg, data, 0), out)
     model = onnx.load(str(out))
     ground = training_ground_plane(cfg, data)
     for k, v in metadata(cfg, names, ground).items():

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from . import bridge
 from .config import Config, load_config, make_config, to_dict
-from .data import FrameSource, PairDataset, check_data, identity_collate
+from .data import FrameSource, PairDataset, check_data, identity_collate, parse_named_sources
 from .losses import pair_loss, pnp_scale
 from .model import Vp2pNet, count_parameters
 
@@ -87,6 +87,22 @@ class Distributed:
         dist.all_reduce(t)
         return {k: float(v) / self.world for k, v in zip(self.LOSS_KEYS, t.tolist())}
 
+    def per_source_means(self, per_source: dict[str, dict[str, float]], names: list[str]) -> dict[str, float]:
+        """``train_<source>_<loss>``: each source's mean losses over all ranks' pairs of the
+        epoch (``per_source``: this rank's sums and count ``n`` by source; every rank passes the
+        same ``names``)."""
+        keys = [k for k in self.LOSS_KEYS if k != "total"] + ["total", "n"]
+        t = torch.tensor([[per_source.get(s, {}).get(k, 0.0) for k in keys] for s in names], dtype=torch.float64, device=self.device)
+        if self.active:
+            import torch.distributed as dist
+
+            dist.all_reduce(t)
+        out = {}
+        for s, r in zip(names, t.tolist()):
+            if r[-1] > 0:
+                out.update({f"train_{s}_{k}": v / r[-1] for k, v in zip(keys[:-1], r[:-1]) if k in ("descriptor", "detection", "total")})
+        return out
+
     def any(self, flag: bool) -> bool:
         """Whether ``flag`` holds on any rank (every rank calls it at the same point)."""
         if not self.active:
@@ -145,9 +161,11 @@ def forward_pair(model: Vp2pNet, item: dict) -> dict:
     return model(item["image"], item["point_features"], item["plan"])
 
 
-def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator, device, step: int | None = None) -> dict[str, float]:
+def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator, device, step: int | None = None,
+               per_source: dict[str, dict[str, float]] | None = None) -> dict[str, float]:
     """One optimiser step over the pairs of a batch (gradients averaged): the losses. ``step``
-    (the optimiser step about to be taken) sets the PnP losses' warm-up; None: full weight."""
+    (the optimiser step about to be taken) sets the PnP losses' warm-up; None: full weight.
+    ``per_source``: each pair's losses are added to the sums of its source (with a count ``n``)."""
     import contextlib
 
     model.train()
@@ -163,6 +181,11 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
             (losses["total"] / len(items)).backward()
         for k, v in losses.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach()) / len(items)
+        if per_source is not None:
+            src = per_source.setdefault(item.get("source", ""), {})
+            src["n"] = src.get("n", 0.0) + 1.0
+            for k, v in losses.items():
+                src[k] = src.get(k, 0.0) + float(v.detach())
     if cfg.optim.grad_clip > 0:
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
     opt.step()
@@ -260,16 +283,21 @@ def plot(log_path: Path, png_path: Path) -> None:
 
 
 def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
-        max_minutes: float | None = None, init: Path | None = None) -> dict:
+        max_minutes: float | None = None, init: Path | None = None, val_data: str | None = None) -> dict:
     """Trains ``cfg`` on ``data`` (dataset folders and/or "synthetic" joined by commas; None:
     synthetic scenes on the fly) into the run folder; returns the last epoch's log row. With
     ``max_minutes`` it stops after the epoch that passes that time (checkpoint written; go on
     with ``resume``). ``init``: a checkpoint (``checkpoint.pt`` or ``best.pt`` of another run,
-    same architecture) whose weights the run starts from, with a new optimiser and schedule."""
+    same architecture) or an exported ONNX model of the same config, whose weights the run
+    starts from, with a new optimiser and schedule. ``val_data``: validation sources of their
+    own (a held-out drive); every frame of ``data`` then trains."""
     t_start = time.time()
     if init is not None and resume:
         raise ValueError("--init starts a new run from other weights; --resume goes on with this run's own")
     check_data(data)
+    FrameSource(cfg, data).check_weights()
+    if val_data is not None:
+        check_data(val_data)
     run.mkdir(parents=True, exist_ok=True)
     cfg_path = run / "config.json"
     ckpt_path = run / "checkpoint.pt"
@@ -286,6 +314,8 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     if dist.main:
         cfg_path.write_text(json.dumps(to_dict(cfg), indent=2))
         (run / "data.txt").write_text(str(data or "synthetic") + "\n")
+        if val_data is not None:
+            (run / "val_data.txt").write_text(val_data + "\n")
     if o.threads > 0:
         torch.set_num_threads(o.threads)
     device = dist.device
@@ -299,11 +329,16 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     if init is not None:
         if not Path(init).is_file():
             raise FileNotFoundError(f"--init: {init} does not exist")
-        ck = torch.load(init, map_location=device, weights_only=False)
-        try:
-            net.load_state_dict(ck["model"] if "model" in ck else ck)
-        except RuntimeError as err:
-            raise ValueError(f"--init: {init} does not fit this config's network: {str(err).splitlines()[0]}") from None
+        if Path(init).suffix == ".onnx":
+            from .onnx_weights import load_onnx_weights
+
+            load_onnx_weights(net, Path(init), cfg)
+        else:
+            ck = torch.load(init, map_location=device, weights_only=False)
+            try:
+                net.load_state_dict(ck["model"] if "model" in ck else ck)
+            except RuntimeError as err:
+                raise ValueError(f"--init: {init} does not fit this config's network: {str(err).splitlines()[0]}") from None
         if dist.main:
             (run / "init.txt").write_text(f"{init}\n")
     if resume:
@@ -314,10 +349,17 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         start_epoch, step, best = ck["epoch"] + 1, ck["step"], ck.get("best", best)
 
     model = dist.wrap(net)
-    train_keys, val_keys = FrameSource(cfg, data).split()
+    source_names = [n for n, _ in parse_named_sources(data)]
+    train_keys, val_keys = FrameSource(cfg, data).split(hold_out=val_data is None)
+    if val_data is not None:
+        _, val_keys = FrameSource(cfg, val_data).split(hold_out=False)
     val_items = []
+    if val_data is not None and 0 < o.val_pairs < len(val_keys):
+        # A held-out drive: frames spread over the whole drive, not its first ones.
+        val_keys = [val_keys[(i * len(val_keys)) // o.val_pairs] for i in range(o.val_pairs)]
     if o.val_pairs > 0 and val_keys and dist.main:
-        vds = PairDataset(cfg, data, val_keys, min(o.val_pairs, max(o.val_pairs, len(val_keys))), "eval")
+        vds = PairDataset(cfg, val_data if val_data is not None else data, val_keys,
+                          min(o.val_pairs, max(o.val_pairs, len(val_keys))), "eval")
         val_items = [vds[i] for i in range(min(o.val_pairs, len(vds)))]
     log_path = run / "log.csv"
     gen = torch.Generator().manual_seed(cfg.seed + 17 * start_epoch)
@@ -338,10 +380,11 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         loader = DataLoader(ds, batch_size=o.batch_size, collate_fn=identity_collate, num_workers=cfg.data.workers, **kw)
         t0 = time.time()
         sums: dict[str, float] = {}
+        per_source: dict[str, dict[str, float]] = {}
         n = 0
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{o.epochs}", disable=not (progress and dist.main), leave=False)
         for items in bar:
-            losses = train_step(model, opt, items, cfg, gen, device, step)
+            losses = train_step(model, opt, items, cfg, gen, device, step, per_source)
             sched.step()
             step += 1
             n += 1
@@ -352,6 +395,8 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
                 break
         row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"], "seconds": round(time.time() - t0, 2)}
         row.update({f"train_{k}": v for k, v in dist.mean({k: v / max(1, n) for k, v in sums.items()}).items()})
+        if len(source_names) > 1:
+            row.update(dist.per_source_means(per_source, source_names))
         out_of_time = max_minutes is not None and time.time() - t_start > 60 * max_minutes
         if not dist.main:
             dist.barrier()
@@ -360,12 +405,12 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
             continue
         if val_items:
             row.update({f"val_{k}": v for k, v in validate(net, val_items, cfg, device, step).items()})
-        val_loss = row.get("val_loss_total", row.get("train_total", float("inf")))
+        score = selection_score(row, o.select_by)
         ck = {"model": net.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
-              "step": step, "best": min(best, val_loss), "config": to_dict(cfg)}
+              "step": step, "best": min(best, score), "config": to_dict(cfg)}
         torch.save(ck, ckpt_path)
-        if val_loss < best:
-            best = val_loss
+        if score < best:
+            best = score
             torch.save({"model": net.state_dict(), "epoch": epoch, "config": to_dict(cfg)}, run / "best.pt")
         _append_csv(log_path, row)
         plot(log_path, run / "loss.png")
@@ -376,6 +421,15 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
             break
     dist.close()
     return row
+
+
+def selection_score(row: dict, select_by: str) -> float:
+    """The figure best.pt minimises: the validation loss, or for ``acc`` minus the validation
+    Acc with the loss as a tie-break (Acc moves in steps of 1 / pairs, the loss far less)."""
+    loss = row.get("val_loss_total", row.get("train_total", float("inf")))
+    if select_by == "acc" and "val_acc" in row:
+        return -float(row["val_acc"]) + 1e-6 * float(loss)
+    return float(loss)
 
 
 def _append_csv(path: Path, row: dict) -> None:
