@@ -28,7 +28,7 @@ from torch import nn
 
 from . import bridge
 from .config import Config, make_config, to_dict
-from .data import SYNTHETIC, FrameSource, parse_sources, to_tensors
+from .data import SYNTHETIC, FrameSource, parse_named_sources, to_tensors
 from .model import Vp2pNet
 
 OPSET = 17
@@ -227,8 +227,8 @@ def export_run(run: Path, out: Path, checkpoint: str = "checkpoint.pt", data: st
     if data is None:
         d = (run / "data.txt").read_text().strip() if (run / "data.txt").is_file() else "synthetic"
         # The run's sources that exist here (a dataset folder may be absent on this machine).
-        kept = [s for s in parse_sources(d) if s == SYNTHETIC or Path(s).is_dir()]
-        data = ",".join(kept) if kept and kept != [SYNTHETIC] else None
+        kept = [(n, s) for n, s in parse_named_sources(d) if s == SYNTHETIC or Path(s).is_dir()]
+        data = ",".join(s if s == SYNTHETIC else f"{n}={s}" for n, s in kept) if kept and kept != [(SYNTHETIC, SYNTHETIC)] else None
     rep = export_model(net, cfg, out, data)
     (out.parent / (out.stem + ".export.json")).write_text(json.dumps(rep, indent=2))
     return rep
