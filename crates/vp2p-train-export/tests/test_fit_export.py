@@ -265,3 +265,34 @@ def test_init_from_an_exported_model_reproduces_it(exported, tmp_path):
     other = make_config({**FIT, "model": {"head": {"descriptor_dim": 16}}})
     with pytest.raises(ValueError, match="another architecture"):
         load_onnx_weights(build_model(other), out, other)
+
+
+def test_sample_norm_uses_each_pairs_own_statistics(exported, tmp_path):
+    """model.sample_norm: BatchNorm normalises by the pair's own statistics in eval mode as in
+    training (no running statistics), the export computes the same, and a batch-norm model's
+    weights (checkpoint or ONNX) load into it."""
+    from vp2p_train.data import FrameSource, PairDataset
+    from vp2p_train.export import export_model
+    from vp2p_train.model import load_weights
+    from vp2p_train.onnx_weights import load_onnx_weights
+    from vp2p_train.train import build_model
+
+    out, _, state = exported
+    cfg = make_config({**FIT, "model": {"sample_norm": True}})
+    net = build_model(cfg)
+    assert not any("running" in k for k in net.state_dict())
+    load_weights(net, state)
+    keys, _ = FrameSource(cfg, None).split()
+    item = PairDataset(cfg, None, keys, 1, "eval")[0]
+    with torch.no_grad():
+        a = net.train()(item["image"], item["point_features"], item["plan"])
+        b = net.eval()(item["image"], item["point_features"], item["plan"])
+    torch.testing.assert_close(a["point_descriptors"], b["point_descriptors"])
+    torch.testing.assert_close(a["pixel_scores"], b["pixel_scores"])
+    rep = export_model(net, cfg, tmp_path / "sample.onnx")
+    assert max(rep["parity"]["max_abs_diff"].values()) < 1e-4
+    fresh = build_model(cfg)
+    assert load_onnx_weights(fresh, out, cfg)["folded_batchnorms"] > 0
+    assert load_onnx_weights(fresh, tmp_path / "sample.onnx", cfg)["folded_batchnorms"] == 0
+    with pytest.raises(RuntimeError):
+        load_weights(fresh, {**state, "pixel.stem.0.weight": torch.zeros(1)})

@@ -72,6 +72,10 @@ class ModelConfig:
     # Ablations: drop the voxel branch (f3d = f_point) or the point branch (f3d = voxels only).
     use_voxel_branch: bool = True
     use_point_branch: bool = True
+    # BatchNorm by each pair's own statistics at inference too, as in training (one pair per
+    # forward), instead of running averages; needed when the training pairs come from several
+    # domains (synthetic and real), whose mixed averages fit neither.
+    sample_norm: bool = False
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from torch import nn
 from . import bridge
 from .config import Config, make_config, to_dict
 from .data import SYNTHETIC, FrameSource, parse_named_sources, to_tensors
-from .model import Vp2pNet
+from .model import Vp2pNet, load_weights
 
 OPSET = 17
 OUTPUTS = ["pixel_descriptors", "pixel_scores", "point_descriptors", "point_scores"]
@@ -223,7 +223,7 @@ def export_run(run: Path, out: Path, checkpoint: str = "checkpoint.pt", data: st
     ck = torch.load(run / checkpoint, map_location="cpu", weights_only=False)
     cfg = make_config(_config_overrides(ck["config"]))
     net = Vp2pNet(cfg.model, bridge.resolve_plan_options(cfg.data.plan))
-    net.load_state_dict(ck["model"])
+    load_weights(net, ck["model"])
     if data is None:
         d = (run / "data.txt").read_text().strip() if (run / "data.txt").is_file() else "synthetic"
         # The run's sources that exist here (a dataset folder may be absent on this machine).

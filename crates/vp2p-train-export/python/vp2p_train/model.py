@@ -289,6 +289,56 @@ class PointBranch(nn.Module):
 
 
 # ----------------------------------------------------------------------------------------------
+# Normalisation by each pair's own statistics (``model.sample_norm``).
+
+
+class _SampleStatistics:
+    """BatchNorm that normalises by the statistics of its input alone, in training and at
+    inference alike (no running statistics). A forward is one pair, so the statistics are
+    those of one image (per channel over its pixels) or one cloud (over its points, voxels or
+    groups): what BatchNorm used while training anyway. With running statistics instead, the
+    eval-mode network of a model trained on synthetic and real pairs normalised both with a
+    mixture of the two (100 synthetic pairs: 6 % against 81 % of 16 with the pairs' own)."""
+
+    def forward(self, x: Tensor) -> Tensor:  # noqa: D102
+        if not torch.onnx.is_in_onnx_export():
+            return F.batch_norm(x, None, None, self.weight, self.bias, True, 0.0, self.eps)
+        # The exporter's BatchNormalization needs running statistics: the same sums, spelt out.
+        dims = [0] + list(range(2, x.dim()))
+        mean = x.mean(dims, keepdim=True)
+        var = ((x - mean) * (x - mean)).mean(dims, keepdim=True)
+        shape = [1, -1] + [1] * (x.dim() - 2)
+        return (x - mean) * torch.rsqrt(var + self.eps) * self.weight.reshape(shape) + self.bias.reshape(shape)
+
+
+class SampleBatchNorm1d(_SampleStatistics, nn.BatchNorm1d):
+    pass
+
+
+class SampleBatchNorm2d(_SampleStatistics, nn.BatchNorm2d):
+    pass
+
+
+def use_sample_statistics(net: nn.Module) -> None:
+    """Every BatchNorm of ``net`` normalises by its input's own statistics from now on; the
+    affine parameters stay, the running statistics are dropped."""
+    for m in net.modules():
+        if isinstance(m, nn.BatchNorm1d | nn.BatchNorm2d) and not isinstance(m, _SampleStatistics):
+            m.__class__ = SampleBatchNorm2d if isinstance(m, nn.BatchNorm2d) else SampleBatchNorm1d
+            m.track_running_stats = False
+            m.running_mean = m.running_var = m.num_batches_tracked = None
+
+
+def load_weights(net: nn.Module, state: dict) -> None:
+    """``net.load_state_dict(state)``, where running statistics of ``state`` that ``net`` does
+    not keep (``model.sample_norm``) are left out; any other mismatch is an error."""
+    own = net.state_dict()
+    stats = ("running_mean", "running_var", "num_batches_tracked")
+    kept = {k: v for k, v in state.items() if k in own or not k.endswith(stats)}
+    net.load_state_dict(kept)
+
+
+# ----------------------------------------------------------------------------------------------
 # The whole network.
 
 
@@ -314,6 +364,8 @@ class Vp2pNet(nn.Module):
         self.point_desc = mlp([c3d] + list(h.point_hidden) + [h.descriptor_dim], last_act=False)
         self.pixel_overlap = mlp([p.out_channels + g3d] + list(h.overlap_hidden) + [1], last_act=False)
         self.point_overlap = mlp([c3d + g2d] + list(h.overlap_hidden) + [1], last_act=False)
+        if cfg.sample_norm:
+            use_sample_statistics(self)
 
     def forward(self, image: Tensor, point_features: Tensor, plan: dict[str, Tensor]) -> dict[str, Tensor]:
         """image [1 x 3 x H x W], point_features [N x 7], plan: name -> array.

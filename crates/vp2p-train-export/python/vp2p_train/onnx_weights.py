@@ -31,8 +31,8 @@ import torch
 from torch import nn
 
 from . import bridge
-from .config import Config, to_dict
-from .model import Vp2pNet
+from .config import Config, make_config, to_dict
+from .model import Vp2pNet, load_weights
 
 _PREFIX = "net."
 
@@ -56,19 +56,22 @@ def _init_places(model, nodes) -> dict[tuple[int, int], str]:
     return {(n, j): name for n, (_, inputs) in enumerate(nodes) for j, name in enumerate(inputs) if name in inits}
 
 
-def _check_config(model, path: Path, cfg: Config) -> None:
+def _check_config(model, path: Path, cfg: Config) -> Config:
+    """The config the model was exported with; an error unless its network is ``cfg``'s (the
+    normalisation's statistics, ``model.sample_norm``, may differ: the weights are the same)."""
     meta = {p.key: p.value for p in model.metadata_props}
     if "vp2p.config" not in meta:
         raise ValueError(f"--init {path}: not a vp2p model (no 'vp2p.config' metadata)")
     stored = json.loads(meta["vp2p.config"])
     now = to_dict(cfg)
-    for section in ("model",):
-        if stored.get(section) != now.get(section):
-            raise ValueError(f"--init {path}: the model's '{section}' config differs from this run's (another architecture)")
+    arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}  # noqa: E731
+    if arch(stored) != arch(now):
+        raise ValueError(f"--init {path}: the model's 'model' config differs from this run's (another architecture)")
     for key in ("pair", "plan"):
         a, b = stored.get("data", {}).get(key, {}), now.get("data", {}).get(key, {})
         if key == "plan" and a != b or key == "pair" and a.get("num_points") != b.get("num_points"):
             raise ValueError(f"--init {path}: the model's data.{key} config differs from this run's (another input)")
+    return make_config(stored)
 
 
 def _probe_network(cfg: Config) -> tuple[Vp2pNet, dict[str, int]]:
@@ -80,7 +83,7 @@ def _probe_network(cfg: Config) -> tuple[Vp2pNet, dict[str, int]]:
         # Every other parameter and statistic distinct, so that the exporter merges none of
         # them and each value names one parameter.
         for m in net.modules():
-            if isinstance(m, nn.BatchNorm1d):
+            if isinstance(m, nn.BatchNorm1d) and m.running_var is not None:
                 m.weight.uniform_(0.5, 1.5)
                 m.bias.uniform_(-0.5, 0.5)
                 m.running_mean.uniform_(-0.5, 0.5)
@@ -88,7 +91,8 @@ def _probe_network(cfg: Config) -> tuple[Vp2pNet, dict[str, int]]:
         for p in net.parameters():
             if p.ndim == 1 and bool((p == p.flatten()[0]).all()):
                 p.uniform_(-0.1, 0.1)
-        for i, (name, m) in enumerate((n, m) for n, m in net.named_modules() if isinstance(m, nn.BatchNorm2d)):
+        bn2d = ((n, m) for n, m in net.named_modules() if isinstance(m, nn.BatchNorm2d) and m.running_var is not None)
+        for i, (name, m) in enumerate(bn2d):
             m.weight.fill_(1.0)
             m.bias.zero_()
             m.running_mean.zero_()
@@ -118,10 +122,12 @@ def _undo(shipped: np.ndarray, shape: tuple[int, ...], perm: tuple[int, ...]) ->
     return np.transpose(permuted, np.argsort(perm))
 
 
-def load_onnx_weights(net: Vp2pNet, path: Path, cfg: Config, calibration_pairs: int = 4, tol: float = 1e-3) -> dict:
-    """Loads the weights of the exported model ``path`` into ``net`` (built from ``cfg``, the
-    model's own architecture); returns a report (counts, parity). Raises ValueError when the
-    model does not fit ``cfg`` or the result does not reproduce it."""
+def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pairs: int = 4, tol: float = 1e-3) -> dict:
+    """Loads the weights of the exported model ``path`` into ``target`` (built from ``cfg``,
+    the model's own architecture); returns a report (counts, parity). Raises ValueError when
+    the model does not fit ``cfg`` or the weights read back do not reproduce it. The weights
+    are read into a network of the model's own config (its normalisation included), checked,
+    then copied into ``target``."""
     import onnx
     from onnx import numpy_helper
 
@@ -129,7 +135,8 @@ def load_onnx_weights(net: Vp2pNet, path: Path, cfg: Config, calibration_pairs: 
     from .export import parity, sample_inputs, trace_graph
 
     model = onnx.load(str(path))
-    _check_config(model, path, cfg)
+    cfg = _check_config(model, path, cfg)
+    net = Vp2pNet(cfg.model, bridge.resolve_plan_options(cfg.data.plan))
     shipped = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
 
     probe, bn_index = _probe_network(cfg)
@@ -208,7 +215,7 @@ def load_onnx_weights(net: Vp2pNet, path: Path, cfg: Config, calibration_pairs: 
     _calibrate(net, folded, [pairs[i] for i in range(len(pairs))])
     report = {"loaded": len(loaded), "folded_batchnorms": len(folded)}
     report["parity"] = parity(net, path, cfg, None, names, tol)
-    net.train()
+    load_weights(target, net.state_dict())
     return report
 
 

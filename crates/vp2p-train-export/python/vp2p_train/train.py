@@ -29,7 +29,7 @@ from . import bridge
 from .config import Config, load_config, make_config, to_dict
 from .data import FrameSource, PairDataset, check_data, identity_collate, parse_named_sources
 from .losses import pair_loss, pnp_scale
-from .model import Vp2pNet, count_parameters
+from .model import Vp2pNet, count_parameters, load_weights
 
 
 def pick_device(name: str) -> torch.device:
@@ -336,7 +336,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         else:
             ck = torch.load(init, map_location=device, weights_only=False)
             try:
-                net.load_state_dict(ck["model"] if "model" in ck else ck)
+                load_weights(net, ck["model"] if "model" in ck else ck)
             except RuntimeError as err:
                 raise ValueError(f"--init: {init} does not fit this config's network: {str(err).splitlines()[0]}") from None
         if dist.main:
