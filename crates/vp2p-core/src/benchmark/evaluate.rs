@@ -62,7 +62,8 @@ pub fn evaluate_frame(job: &PairJob, seed: u64, frame: Result<Frame>, load_ms: f
                     return record;
                 }
             };
-            let cached = pairs.iter().position(|(o, _, _)| *o == model.pair_options);
+            // Models whose options differ only in training augmentation share their eval pairs.
+            let cached = pairs.iter().position(|(o, _, _)| o.same_eval_pairs(&model.pair_options));
             let slot = match cached {
                 Some(i) => i,
                 None => {

@@ -106,6 +106,15 @@ impl Default for PairOptions {
     }
 }
 
+impl PairOptions {
+    /// Whether `self` and `other` make the same evaluation pairs: every option but the
+    /// training-only ones (tilt, height, augmentation) equal.
+    pub fn same_eval_pairs(&self, other: &PairOptions) -> bool {
+        let eval = |o: &PairOptions| PairOptions { train_tilt_rad: 0.0, train_height_m: 0.0, augment: Augmentation::default(), ..o.clone() };
+        eval(self) == eval(other)
+    }
+}
+
 /// Identifies a pair: its draws are seeded from these.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct PairKey<'a> {
@@ -412,6 +421,15 @@ fn to_f32(p: &Point3<f64>) -> [f32; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn training_only_options_leave_the_eval_pairs_alone() {
+        let a = PairOptions::default();
+        let mut b = PairOptions { train_tilt_rad: 0.02, ..a.clone() };
+        b.augment.point_dropout = 0.3;
+        assert!(a.same_eval_pairs(&b) && b.same_eval_pairs(&a));
+        assert!(!a.same_eval_pairs(&PairOptions { num_points: 8192, ..a.clone() }));
+    }
 
     #[test]
     fn sample_indices_counts() {
