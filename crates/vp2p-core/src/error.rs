@@ -51,7 +51,7 @@ pub enum Error {
     /// The pipeline ran but found no pose (too few matches or inliers); `times` holds the
     /// stages it ran (the others 0) and the total.
     #[error("no pose found: {what}")]
-    NoPose { what: String, times: crate::register::StageTimes },
+    NoPose { what: String, times: crate::times::StageTimes },
 }
 
 impl Error {

@@ -16,12 +16,20 @@
 //!    overlap scores ([`network::NetworkOutput`]).
 //! 5. [`matcher`]: overlap threshold, caps, pixel-to-point arg-max of cosine similarity.
 //! 6. [`pose`]: P3P / EPnP inside LO-RANSAC, robust refinement with covariance.
-//! 7. [`register`](mod@register): the pipeline of all of these, [`register()`] /
+//! 7. [`register`](mod@register) (feature `onnx`): the pipeline of all of these, [`register()`] /
 //!    [`Registrar`] with [`RegisterOptions`] (LiDAR axes, refinement, seed), returning a
 //!    [`Registration`] (`cam_from_lidar`, [`Correspondence`]s, inliers, scores, covariance,
 //!    [`StageTimes`]); [`overlay`] draws the result.
 //! 8. [`metrics`]: RTE, RRE (published Euler-sum form and geodesic), Acc and summaries;
 //!    [`benchmark`] runs the protocol's seeded pairs.
+//!
+//! Each stage imports only the stages before it. Beside them: [`error`] (the [`Error`] of
+//! every `Result` here), [`times`] (the [`StageTimes`]), [`options`] (options as a model's
+//! metadata carries them, the matcher's [`matcher::MatchOptions`] among them), [`ground`],
+//! [`voxel_key`]. Without the default feature `onnx` (no ONNX Runtime: the readers, the pair
+//! protocol, the plan, the matcher and the solvers alone),
+//! `cargo build -p vp2p-core --no-default-features` builds everything but [`network::Model`]
+//! and the [`register`](mod@register) module.
 //!
 //! ## Registering an image to a scan
 //!
@@ -118,6 +126,11 @@ pub mod pose;
 #[cfg(feature = "onnx")]
 pub mod register;
 pub mod rng;
+pub mod times;
+pub mod voxel_key;
+
+#[cfg(test)]
+mod layering;
 
 pub use cloud::PointCloud;
 pub use error::{Error, Result};
@@ -125,4 +138,5 @@ pub use geometry::{Intrinsics, Rigid3};
 #[cfg(feature = "onnx")]
 pub use network::{Model, ModelOptions};
 #[cfg(feature = "onnx")]
-pub use register::{register, Correspondence, GroundLevelling, LidarAxes, RegisterOptions, Registrar, Registration, StageTimes};
+pub use register::{register, Correspondence, GroundLevelling, LidarAxes, RegisterOptions, Registrar, Registration};
+pub use times::StageTimes;

@@ -2,6 +2,11 @@
 //! protocol's and the geometry plan's options this way (`vp2p.pair_options`,
 //! `vp2p.plan_options`). One conversion for every reader: the defaults overlaid with the given
 //! keys; an unknown key, a value of the wrong type or an invalid size is an error.
+//!
+//! The matcher's settings, [`MatchOptions`], are defined here too (and re-exported by
+//! [`crate::matcher`]): a model's metadata carries them, so the model's contract
+//! ([`crate::network::ModelContract`]) holds them, and the network sits below the matcher in the
+//! data path.
 
 use serde_json::{Map, Value};
 
@@ -9,6 +14,42 @@ use crate::error::{Error, Result};
 use crate::pairs::augment::AUGMENT_KEYS;
 use crate::pairs::PairOptions;
 use crate::plan::PlanOptions;
+
+/// How the kept pixels and points are capped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Selection {
+    /// The highest overlap scores.
+    TopScore,
+    /// The published code: the first in raster / point order.
+    FirstInOrder,
+}
+
+/// Matcher settings ([`crate::matcher`], which re-exports them); the defaults are the published
+/// inference settings except `min_kept` and `dual_softmax`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MatchOptions {
+    pub score_threshold: f32,
+    pub max_pixels: usize,
+    pub max_points: usize,
+    pub selection: Selection,
+    /// Keep only mutual best matches.
+    pub mutual: bool,
+    /// When fewer than this many pixels (points) pass the threshold, keep this many of the
+    /// highest scores instead (capped as above), so a frame whose overlap scores are all low
+    /// still gets correspondences for RANSAC to judge; 0 keeps the published behaviour.
+    #[serde(default)]
+    pub min_kept: usize,
+    /// Dual-softmax matching at this temperature ([`crate::matcher::dual_softmax`]); `None`: the
+    /// plain arg-max of the similarity (the published matcher). Default 0.1.
+    #[serde(default)]
+    pub dual_softmax: Option<f32>,
+}
+
+impl Default for MatchOptions {
+    fn default() -> Self {
+        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false, min_kept: 256, dual_softmax: Some(0.1) }
+    }
+}
 
 fn invalid(what: String) -> Error {
     Error::InvalidInput { what }

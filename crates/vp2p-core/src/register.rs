@@ -42,6 +42,7 @@ use crate::pairs::{self, CropPlacement, Pair};
 use crate::plan;
 use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, MinimalSolver, PnpData, PnpProblem, PnpRansacOptions};
 use crate::rng::Rng;
+pub use crate::times::StageTimes;
 
 /// The LiDAR's axes, which fix the nominal rotation into the camera frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -123,39 +124,6 @@ impl Default for RegisterOptions {
             ground: GroundOptions::default(),
             pnp: None,
         }
-    }
-}
-
-/// Milliseconds per stage (wall clock); `total_ms` covers the whole call.
-///
-/// `load_ms` (reading and decoding files, or rendering a synthetic frame) is not a pipeline
-/// stage: the pipeline's inputs arrive loaded and it leaves it 0; the benchmark fills it and
-/// keeps it out of the total.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct StageTimes {
-    pub load_ms: f64,
-    pub preprocess_ms: f64,
-    pub plan_ms: f64,
-    pub network_ms: f64,
-    pub match_ms: f64,
-    pub pnp_ms: f64,
-    pub refine_ms: f64,
-    pub total_ms: f64,
-}
-
-impl StageTimes {
-    /// Stage names, in pipeline order, as they appear in the CSV (with `_ms`) and the summary.
-    pub const NAMES: [&'static str; 8] = ["load", "preprocess", "plan", "network", "match", "pnp", "refine", "total"];
-
-    /// The stages as an array in [`Self::NAMES`] order.
-    pub fn to_array(&self) -> [f64; 8] {
-        [self.load_ms, self.preprocess_ms, self.plan_ms, self.network_ms, self.match_ms, self.pnp_ms, self.refine_ms, self.total_ms]
-    }
-
-    /// The inverse of [`Self::to_array`].
-    pub fn from_array(a: [f64; 8]) -> Self {
-        let [load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms] = a;
-        Self { load_ms, preprocess_ms, plan_ms, network_ms, match_ms, pnp_ms, refine_ms, total_ms }
     }
 }
 

@@ -4,6 +4,9 @@
 //! [`MAX_COORD`], which [`pack`] and the plan's input check guarantee).
 //!
 //! Layout: 21 bits per axis, each coordinate offset by 2^20.
+//!
+//! Shared by the pair protocol's voxel downsampling ([`crate::pairs`]) and the geometry plan's
+//! sparse levels ([`crate::plan`]); it imports nothing of the pipeline.
 
 /// Largest magnitude of a voxel coordinate that [`pack`] accepts.
 pub const MAX_COORD: i32 = (1 << 20) - 2;

@@ -36,11 +36,11 @@ use crate::error::Result;
 use crate::geometry::Rigid3;
 use crate::pairs::Pair;
 
-/// Stage times of a pair: the pipeline's own ([`crate::register::StageTimes`]). In a record,
+/// Stage times of a pair: the pipeline's own ([`crate::times::StageTimes`]). In a record,
 /// `total_ms` is the time from the prepared frame to the pose: preprocess (the pair protocol)
 /// plus the registrar's stages; `load_ms` (reading and decoding the files, or rendering a
 /// synthetic frame) is kept apart and is not in the total.
-pub use crate::register::StageTimes;
+pub use crate::times::StageTimes;
 
 /// What a registrar found for one pair.
 #[derive(Clone, Debug, PartialEq)]

@@ -35,6 +35,9 @@ pub use amx_argmax::{amx_available, argmax_dot_amx, exact_dot};
 pub use gemm_argmax::argmax_dot_gemm;
 
 use crate::error::{Error, Result};
+/// The matcher's settings live with the other options a model's metadata carries (below the
+/// network, whose contract holds them).
+pub use crate::options::{MatchOptions, Selection};
 
 /// For each row of `a` (`[ta x c]`), the index and value of its largest dot product with the
 /// rows of `b` (`[tb x c]`), ties to the lower index: [`argmax_dot_amx`] where the CPU has AMX
@@ -53,42 +56,6 @@ pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
 pub fn amx_in_use() -> bool {
     static WANTED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *WANTED.get_or_init(|| std::env::var_os("VP2P_NO_AMX").is_none_or(|v| v.is_empty() || v == "0") && amx_available())
-}
-
-/// How the kept pixels and points are capped.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Selection {
-    /// The highest overlap scores.
-    TopScore,
-    /// The published code: the first in raster / point order.
-    FirstInOrder,
-}
-
-/// Matcher settings; the defaults are the published inference settings except `min_kept` and
-/// `dual_softmax`.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct MatchOptions {
-    pub score_threshold: f32,
-    pub max_pixels: usize,
-    pub max_points: usize,
-    pub selection: Selection,
-    /// Keep only mutual best matches.
-    pub mutual: bool,
-    /// When fewer than this many pixels (points) pass the threshold, keep this many of the
-    /// highest scores instead (capped as above), so a frame whose overlap scores are all low
-    /// still gets correspondences for RANSAC to judge; 0 keeps the published behaviour.
-    #[serde(default)]
-    pub min_kept: usize,
-    /// Dual-softmax matching at this temperature ([`dual_softmax`]); `None`: the plain arg-max of
-    /// the similarity (the published matcher). Default 0.1.
-    #[serde(default)]
-    pub dual_softmax: Option<f32>,
-}
-
-impl Default for MatchOptions {
-    fn default() -> Self {
-        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false, min_kept: 256, dual_softmax: Some(0.1) }
-    }
 }
 
 /// Correspondences, one entry per kept pixel (that survived the mutual check).

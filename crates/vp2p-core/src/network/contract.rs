@@ -26,8 +26,7 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::ground::GroundPlane;
-use crate::matcher::MatchOptions;
-use crate::options::{json_object, pair_options_from_json, plan_options_from_json};
+use crate::options::{json_object, pair_options_from_json, plan_options_from_json, MatchOptions};
 use crate::pairs::PairOptions;
 use crate::plan::{GeometryPlan, PlanOptions, PLAN_VERSION};
 

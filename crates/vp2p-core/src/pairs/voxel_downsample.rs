@@ -4,7 +4,7 @@
 //! deterministic; points are grouped by a radix sort of their keys (no hashing).
 
 use crate::cloud::PointCloud;
-use crate::plan::voxel_key::{pack, radix_sort_pairs, voxel_of};
+use crate::voxel_key::{pack, radix_sort_pairs, voxel_of};
 
 /// Downsamples `cloud` on a grid of `voxel_size_m`. Points too far for the packed keys
 /// (beyond about 2^20 voxels from the origin: 100 km at 0.1 m) are dropped.

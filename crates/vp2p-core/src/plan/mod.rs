@@ -43,7 +43,9 @@ pub mod grid_knn;
 pub mod grouping;
 pub mod sparse_levels;
 mod trilinear;
-pub mod voxel_key;
+/// The voxel keys the plan sorts by ([`crate::voxel_key`], shared with the pair protocol's
+/// voxel downsampling).
+pub use crate::voxel_key;
 
 use std::borrow::Cow;
 
