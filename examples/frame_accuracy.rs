@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use vp2p_core::io::dataset::Dataset;
 use vp2p_core::metrics::{median, pose_error};
-use vp2p_core::{Model, RegisterOptions, Registrar};
+use vp2p_core::{Model, RegisterOptions, RegisterOutcome, Registrar};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -33,10 +33,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut line = format!("{}/{}:", frame.sequence, frame.name);
         for ((r, (label, _)), out) in registrars.iter().zip(&variants).zip(&mut results) {
             let e = match r.register_frame(&frame) {
-                Ok(reg) => {
+                Ok(RegisterOutcome::Registered(reg)) => {
                     let e = pose_error(&reg.cam_from_lidar, &gt);
                     line += &format!(" {label} {:.2} m {:.2} deg{}", e.rte_m, e.rre_deg, if e.success() { " ok" } else { "" });
                     (e.rte_m, e.rre_deg)
+                }
+                Ok(RegisterOutcome::NoPose { reason, .. }) => {
+                    line += &format!(" {label}: no pose: {reason}");
+                    (f64::INFINITY, f64::INFINITY)
                 }
                 Err(e) => {
                     line += &format!(" {label}: {e}");

@@ -12,7 +12,7 @@ use vp2p_core::matcher::MatchOptions;
 use vp2p_core::metrics::{median, pose_error, PoseError};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode};
 use vp2p_core::pose::{self, MinimalSolver, PnpProblem, PnpRansacOptions};
-use vp2p_core::{Model, RegisterOptions, Registrar};
+use vp2p_core::{Model, RegisterOptions, RegisterOutcome, Registrar};
 
 fn frames(street: &str, count: usize) -> Vec<Frame> {
     let params = vp2p_synth::SynthParams::default();
@@ -74,7 +74,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
             let pair = make_pair(&f, &key, &pair_opts, PairMode::Eval)?;
             let truth = pair.cam_from_perturbed;
-            let Ok(reg) = variants[0].1.register_pair(&pair) else {
+            let Some(reg) = variants[0].1.register_pair(&pair).ok().and_then(RegisterOutcome::into_registration) else {
                 println!("{}/{}: no pose", f.sequence, f.name);
                 continue;
             };
@@ -104,7 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut e: Vec<Option<PoseError>> = vec![Some(pose_error(&reg.cam_from_lidar, &truth))];
             let mut found_inliers = Vec::new();
             for (_, r) in &variants[1..] {
-                let reg = r.register_pair(&pair).ok();
+                let reg = r.register_pair(&pair).ok().and_then(RegisterOutcome::into_registration);
                 found_inliers.push(reg.as_ref().map_or(0, |r| r.num_inliers));
                 e.push(reg.map(|r| pose_error(&r.cam_from_lidar, &truth)));
             }

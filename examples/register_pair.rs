@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 use vp2p_core::io::dataset::load_frame_files;
 use vp2p_core::pairs::{make_pair, PairKey, PairMode};
-use vp2p_core::{metrics, Model, RegisterOptions, Registrar};
+use vp2p_core::{metrics, Model, RegisterOptions, RegisterOutcome, Registrar};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<PathBuf> = std::env::args_os().skip(1).map(PathBuf::from).collect();
@@ -25,17 +25,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let frame = load_frame_files(image, cloud, calib, None)?;
 
     // 1. The user's view: image + cloud in the LiDAR frame -> cam_from_lidar.
-    let reg = registrar.register_frame(&frame)?;
-    println!("cam_from_lidar:\n{}", reg.cam_from_lidar.to_homogeneous());
-    println!("{} inliers of {} matches, {:.0} ms", reg.num_inliers, reg.correspondences.len(), reg.times.total_ms);
-    if let Some(gt) = &frame.cam_from_lidar {
-        println!("against the calibration: {:?}", metrics::pose_error(&reg.cam_from_lidar, gt));
+    match registrar.register_frame(&frame)? {
+        RegisterOutcome::Registered(reg) => {
+            println!("cam_from_lidar:\n{}", reg.cam_from_lidar.to_homogeneous());
+            println!("{} inliers of {} matches, {:.0} ms", reg.num_inliers, reg.correspondences.len(), reg.times.total_ms);
+            if let Some(gt) = &frame.cam_from_lidar {
+                println!("against the calibration: {:?}", metrics::pose_error(&reg.cam_from_lidar, gt));
+            }
+        }
+        // The inputs were fine but no pose was found: why, and the stages' times.
+        RegisterOutcome::NoPose { reason, times } => println!("no pose: {reason} ({:.0} ms)", times.total_ms),
     }
 
     // 2. The benchmark's view: the seeded pair (yaw + shift) -> cam_from_perturbed.
     let key = PairKey { seed: 0, sequence: &frame.sequence, frame: &frame.name, camera: &frame.camera };
     let pair = make_pair(&frame, &key, &registrar.model().contract().pair, PairMode::Eval)?;
-    let reg = registrar.register_pair(&pair)?;
-    println!("seeded pair: {:?}", metrics::pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed));
+    match registrar.register_pair(&pair)? {
+        RegisterOutcome::Registered(reg) => println!("seeded pair: {:?}", metrics::pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)),
+        RegisterOutcome::NoPose { reason, .. } => println!("seeded pair: no pose: {reason}"),
+    }
     Ok(())
 }

@@ -24,7 +24,7 @@ use vp2p_core::matcher::MatchOptions;
 use vp2p_core::metrics::{median, pose_error, PoseError};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode, PairOptions};
 use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
-use vp2p_core::{LidarAxes, Model, RegisterOptions, Registrar};
+use vp2p_core::{LidarAxes, Model, RegisterOptions, RegisterOutcome, Registrar};
 
 /// A variant of the matcher and PnP-RANSAC.
 struct Variant {
@@ -131,10 +131,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let still = make_pair(f, &key, &still_opts, PairMode::Eval)?;
         let truth = f.cam_from_lidar.ok_or("a synthetic frame has its extrinsic")?;
         for (j, r) in registrars.iter().enumerate() {
-            pair_errs[j].push(r.register_pair(&pair).ok().map(|reg| pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)));
-            frame_errs[j].push(r.register_frame(f).ok().map(|reg| pose_error(&reg.cam_from_lidar, &truth)));
+            pair_errs[j].push(r.register_pair(&pair).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)));
+            frame_errs[j].push(r.register_frame(f).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &truth)));
         }
-        still_errs.push(registrars[0].register_pair(&still).ok().map(|reg| pose_error(&reg.cam_from_lidar, &still.cam_from_perturbed)));
+        still_errs.push(registrars[0].register_pair(&still).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &still.cam_from_perturbed)));
         // Each ground fit levels the cloud onto its own training plane; the network then runs
         // on the frame with that levelling as its axis change.
         let nominal = transformed(&axes, &f.cloud.xyz);
@@ -149,7 +149,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let rest = truth * levelled_from_lidar.inverse();
                 line += &format!(" {name}: tilt left {:.2} deg;", (rest.rotation * Vector3::y()).angle(&Vector3::y()).to_degrees());
                 let o = RegisterOptions { level_ground: false, lidar_axes: LidarAxes::Custom(levelled_from_lidar), ..Default::default() };
-                vp2p_core::register(model, &f.image, &f.intrinsics, &f.cloud, &o).ok().map(|reg| pose_error(&reg.cam_from_lidar, &truth))
+                vp2p_core::register(model, &f.image, &f.intrinsics, &f.cloud, &o).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &truth))
             });
             errs.push(e);
         }

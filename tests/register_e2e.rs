@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use vp2p_core::io::Frame;
 use vp2p_core::metrics::{median, pose_error};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode};
-use vp2p_core::{Model, ModelOptions, RegisterOptions, Registrar};
+use vp2p_core::{Model, ModelOptions, RegisterOptions, RegisterOutcome, Registrar};
 
 #[path = "common/runtime.rs"]
 mod runtime_check;
@@ -28,8 +28,8 @@ fn synthetic_frames(seed: u64, frames: usize) -> Vec<Frame> {
 }
 
 /// The whole chain runs on synthetic pairs and frames with the shipped model: every call ends
-/// in a pose or in `Error::NoPose` (never another error), stage times are positive (in both), and the same
-/// call gives the same pose.
+/// in a pose or in `RegisterOutcome::NoPose` (never an error), stage times are positive (in
+/// both), and the same call gives the same pose.
 #[test]
 fn the_shipped_model_runs_end_to_end_deterministically() {
     let Some(path) = model_path() else { return };
@@ -38,23 +38,24 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
     for f in &synthetic_frames(12, 2) {
         let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
         let pair = make_pair(f, &key, &pair_opts, PairMode::Eval).unwrap();
-        for reg in [registrar.register_pair(&pair), registrar.register_frame(f)] {
-            match reg {
-                Ok(reg) => {
-                    assert!(reg.times.network_ms > 0.0 && reg.times.total_ms >= reg.times.network_ms);
+        for outcome in [registrar.register_pair(&pair), registrar.register_frame(f)] {
+            let outcome = outcome.unwrap_or_else(|e| panic!("frame {}: {e}", f.name));
+            let times = *outcome.times();
+            match outcome {
+                RegisterOutcome::Registered(reg) => {
+                    assert!(times.network_ms > 0.0 && times.total_ms >= times.network_ms);
                     assert!(reg.num_inliers >= 4 && reg.correspondences.len() >= reg.num_inliers);
                 }
                 // No pose: the stages that ran (through the matcher) keep their times.
-                Err(vp2p_core::Error::NoPose { times, .. }) => {
-                    assert!(times.network_ms > 0.0 && times.total_ms >= times.plan_ms + times.network_ms + times.match_ms, "{times:?}");
+                RegisterOutcome::NoPose { reason, times } => {
+                    assert!(times.network_ms > 0.0 && times.total_ms >= times.plan_ms + times.network_ms + times.match_ms, "{reason}: {times:?}");
                 }
-                Err(e) => panic!("frame {}: {e}", f.name),
             }
         }
-        let (a, b) = (registrar.register_pair(&pair), registrar.register_pair(&pair));
-        match (a, b) {
-            (Ok(a), Ok(b)) => assert_eq!(a.cam_from_lidar, b.cam_from_lidar),
-            (Err(_), Err(_)) => {}
+        let (a, b) = (registrar.register_pair(&pair).unwrap(), registrar.register_pair(&pair).unwrap());
+        match (a.registration(), b.registration()) {
+            (Some(a), Some(b)) => assert_eq!(a.cam_from_lidar, b.cam_from_lidar),
+            (None, None) => assert_eq!(a.no_pose(), b.no_pose()),
             _ => panic!("the same pair registered once and failed once"),
         }
     }
@@ -76,30 +77,30 @@ fn the_trained_model_recovers_synthetic_poses() {
     for (k, f) in frames.iter().enumerate() {
         let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
         let pair = make_pair(f, &key, &pair_opts, PairMode::Eval).unwrap();
-        match registrar.register_pair(&pair) {
-            Ok(reg) => {
+        match registrar.register_pair(&pair).unwrap() {
+            RegisterOutcome::Registered(reg) => {
                 let e = pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed);
                 eprintln!("pair {k}: {:.2} m {:.2} deg, {} inliers", e.rte_m, e.rre_deg, reg.num_inliers);
                 pair_ok += e.success() as usize;
                 pair_rte.push(e.rte_m);
             }
-            Err(e) => {
-                eprintln!("pair {k}: {e}");
+            RegisterOutcome::NoPose { reason, .. } => {
+                eprintln!("pair {k}: no pose: {reason}");
                 pair_rte.push(f64::INFINITY);
             }
         }
-        match registrar.register_frame(f) {
-            Ok(reg) => {
+        match registrar.register_frame(f).unwrap() {
+            RegisterOutcome::Registered(reg) => {
                 let e = pose_error(&reg.cam_from_lidar, f.cam_from_lidar.as_ref().unwrap());
                 eprintln!("frame {k}: {:.2} m {:.2} deg, ground {:?}", e.rte_m, e.rre_deg, reg.ground.map(|g| (g.tilt_deg(), g.height_change_m())));
                 assert!(reg.ground.is_some(), "the synthetic street has a ground to level");
                 frame_ok += e.success() as usize;
                 frame_rte.push(e.rte_m);
                 // Deterministic: the same call gives the same pose.
-                assert_eq!(registrar.register_frame(f).unwrap().cam_from_lidar, reg.cam_from_lidar);
+                assert_eq!(registrar.register_frame(f).unwrap().registration().map(|r| r.cam_from_lidar), Some(reg.cam_from_lidar));
             }
-            Err(e) => {
-                eprintln!("frame {k}: {e}");
+            RegisterOutcome::NoPose { reason, .. } => {
+                eprintln!("frame {k}: no pose: {reason}");
                 frame_rte.push(f64::INFINITY);
             }
         }

@@ -10,7 +10,7 @@ use vp2p_core::benchmark::oracle::OracleRegistrar;
 use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
 use vp2p_core::pairs::{Pair, PairOptions};
 use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
-use vp2p_core::register::{Registrar, RegisterOptions};
+use vp2p_core::register::{RegisterOptions, RegisterOutcome, Registrar};
 
 /// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`);
 /// labels that repeat get `#2`, `#3`...
@@ -58,23 +58,20 @@ struct OnnxRegistrar(Registrar);
 
 impl PairRegistrar for OnnxRegistrar {
     fn register(&self, pair: &Pair) -> vp2p_core::Result<Estimate> {
-        match self.0.register_pair(pair) {
-            Ok(reg) => Ok(Estimate {
+        Ok(match self.0.register_pair(pair)? {
+            RegisterOutcome::Registered(reg) => Estimate {
                 cam_from_perturbed: Some(reg.cam_from_lidar),
                 inliers: reg.num_inliers,
                 correspondences: reg.correspondences.len(),
                 times: reg.times,
                 message: String::new(),
-            }),
+            },
             // Too few matches or inliers: a failed pair, not an error of the run; the stages
             // that ran keep their times.
-            Err(e) => match &e {
-                vp2p_core::Error::NoPose { times, .. } => {
-                    Ok(Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times: *times, message: e.to_string() })
-                }
-                _ => Err(e),
-            },
-        }
+            RegisterOutcome::NoPose { reason, times } => {
+                Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times, message: format!("no pose found: {reason}") }
+            }
+        })
     }
 }
 

@@ -40,7 +40,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         frame.cloud.len(),
         args.scene_seed
     ));
-    let reg = registrar.register_frame(&frame)?;
+    let reg = report::registration_of(registrar.register_frame(&frame)?, || format!("registering the synthetic frame (street seed {})", args.scene_seed))?;
     crate::output::print(&report::to_text(&reg, &frame));
     let overlay = args.out.join("overlay.png");
     let json = args.out.join("registration.json");

@@ -137,9 +137,9 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     }
     let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
     let registrar = args.pipeline.registrar()?;
-    let reg = registrar
-        .register_frame(&frame)
-        .with_context(|| format!("registering {} to {}", args.image.display(), args.cloud.display()))?;
+    let what = || format!("registering {} to {}", args.image.display(), args.cloud.display());
+    let outcome = registrar.register_frame(&frame).with_context(what)?;
+    let reg = report::registration_of(outcome, what)?;
     crate::output::print(&report::to_text(&reg, &frame));
     if let Some(p) = &args.json {
         report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name()))?;

@@ -1,7 +1,8 @@
 //! `vp2p`: register camera images to LiDAR scans (VP2P-Match). Glue over `vp2p-core`.
 //!
 //! Exit codes: 0 done; 2 bad input or usage (one line naming the file and the problem); 3 the
-//! inputs were read but no pose was found (too few matches or inliers).
+//! inputs were read but no pose was found (too few matches or inliers; the times of the stages
+//! that ran are printed on stdout, the reason on stderr).
 
 use std::process::ExitCode;
 
@@ -66,7 +67,8 @@ fn main() -> ExitCode {
             // One clear line: the error and its causes.
             let chain: Vec<String> = err.chain().map(|e| e.to_string()).collect();
             // The inputs were fine but no pose was found: exit code 3, not a usage error.
-            let no_pose = err.chain().any(|e| matches!(e.downcast_ref::<vp2p_core::Error>(), Some(vp2p_core::Error::NoPose { .. })));
+            // (The command printed the times of the stages that ran on stdout.)
+            let no_pose = err.chain().any(|e| e.downcast_ref::<vp2p_core::NoPoseReason>().is_some());
             if no_pose {
                 eprintln!("no pose: {}", dedup_chain(&chain).join(": "));
                 return ExitCode::from(3);

@@ -10,7 +10,7 @@ use vp2p_core::geometry::rigid_to_rows;
 use vp2p_core::io::Frame;
 use vp2p_core::metrics::{pose_error, PoseError};
 use vp2p_core::overlay::{draw_projection, stack_vertical};
-use vp2p_core::{Registration, Rigid3};
+use vp2p_core::{RegisterOutcome, Registration, Rigid3, StageTimes};
 
 /// The error of the estimate against the frame's ground truth, when it has one.
 pub fn error_of(reg: &Registration, frame: &Frame) -> Option<PoseError> {
@@ -94,12 +94,28 @@ pub fn to_text(reg: &Registration, frame: &Frame) -> String {
             if e.success() { "success (RTE < 2 m, RRE < 5 deg)" } else { "failure" }
         );
     }
-    let _ = writeln!(
-        out,
-        "time: preprocess {:.1} ms, plan {:.1} ms, network {:.1} ms, match {:.1} ms, PnP {:.1} ms, refine {:.1} ms, total {:.1} ms",
-        t.preprocess_ms, t.plan_ms, t.network_ms, t.match_ms, t.pnp_ms, t.refine_ms, t.total_ms
-    );
+    out += &times_text(t);
     out
+}
+
+/// The line of stage times, as the text report ends (also printed when no pose was found).
+pub fn times_text(t: &StageTimes) -> String {
+    format!(
+        "time: preprocess {:.1} ms, plan {:.1} ms, network {:.1} ms, match {:.1} ms, PnP {:.1} ms, refine {:.1} ms, total {:.1} ms\n",
+        t.preprocess_ms, t.plan_ms, t.network_ms, t.match_ms, t.pnp_ms, t.refine_ms, t.total_ms
+    )
+}
+
+/// The registration of an outcome; when there is none, prints the stage times that ran and
+/// returns why as the error (`context` first), which `main` turns into exit code 3.
+pub fn registration_of(outcome: RegisterOutcome, context: impl FnOnce() -> String) -> Result<Registration> {
+    match outcome {
+        RegisterOutcome::Registered(reg) => Ok(reg),
+        RegisterOutcome::NoPose { reason, times } => {
+            crate::output::print(&times_text(&times));
+            Err(anyhow::Error::new(reason).context(context()))
+        }
+    }
 }
 
 /// Writes the overlay: the cloud projected with the estimate, above its projection with the

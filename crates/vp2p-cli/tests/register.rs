@@ -128,6 +128,40 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// The stage times line on stdout, with the network's time positive (it ran).
+fn assert_times_printed(out: &str) {
+    let line = out.lines().find(|l| l.starts_with("time: preprocess ")).unwrap_or_else(|| panic!("no stage times in: {out}"));
+    let network: f64 = line.split("network ").nth(1).and_then(|r| r.split(" ms").next()).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{line}"));
+    assert!(network > 0.0 && line.contains(", total "), "{line}");
+}
+
+/// Inputs that are fine but hold no pose to find: every point of the cloud at one spot, so
+/// every match shares one 3D point and no pose has the 6 inliers RANSAC asks for. Exit code 3,
+/// one stderr line naming the files and the reason, and the times of the stages that ran on
+/// stdout.
+#[test]
+fn no_pose_exits_3_with_its_stage_times() {
+    if !have_runtime() || !have_default_model() {
+        return;
+    }
+    let d = tmp_dir("no-pose");
+    let (img, _, calib) = small_frame(&d);
+    let spot = d.join("spot.bin");
+    std::fs::write(&spot, [10.0f32, 0.5, -1.0, 0.5].map(f32::to_le_bytes).concat().repeat(2000)).unwrap();
+    let spot = spot.to_str().unwrap();
+    for extra in [&[][..], &["--refine", "--solver", "p3p"][..]] {
+        let mut args = vec!["register", "--image", img.as_str(), "--cloud", spot, "--calib", calib.as_str(), "--threads", "2"];
+        args.extend(extra);
+        let (code, out, err) = vp2p(&args);
+        assert_eq!(code, 3, "{extra:?}: {out}{err}");
+        assert!(err.starts_with("no pose: ") && err.trim_end().lines().count() == 1, "{err}");
+        assert!(err.contains(spot) && err.contains("RANSAC found no pose"), "{err}");
+        assert!(!out.contains("cam_from_lidar"), "{out}");
+        assert_times_printed(&out);
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[test]
 fn model_info_register_and_demo_with_the_default_model() {
     if !have_runtime() || !have_default_model() {
@@ -140,9 +174,10 @@ fn model_info_register_and_demo_with_the_default_model() {
 
     let d = tmp_dir("demo");
     let (code, out, err) = vp2p(&["demo", "--out", d.to_str().unwrap(), "--threads", "2"]);
-    // A weak model may find no pose: exit 3 with one line, not a crash.
+    // A weak model may find no pose: exit 3 with one line and the stage times, not a crash.
     if code == 3 {
         assert!(err.starts_with("no pose: ") && err.trim_end().lines().count() == 1, "{err}");
+        assert_times_printed(&out);
     } else {
         assert_eq!(code, 0, "{err}");
         assert!(out.contains("error against the calibration: RTE"), "{out}");
@@ -171,9 +206,11 @@ fn model_info_register_and_demo_with_the_default_model() {
         "--refine",
     ];
     let (code, out, err) = vp2p(&args);
-    // An untrained or weak model may find no pose: that is exit 3 with one line, not a crash.
+    // An untrained or weak model may find no pose: that is exit 3 with one line and the stage
+    // times, not a crash.
     if code == 3 {
         assert!(err.starts_with("no pose: ") && err.trim_end().lines().count() == 1, "{err}");
+        assert_times_printed(&out);
         return;
     }
     assert_eq!(code, 0, "{err}");

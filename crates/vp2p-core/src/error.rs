@@ -1,4 +1,7 @@
-//! The library's typed errors. Every variant that concerns a file names it.
+//! The library's typed errors: failures of the input, the model or the environment. Every
+//! variant that concerns a file names it. A registration that runs but finds no pose is not an
+//! error: it is an outcome of the pipeline (`register::RegisterOutcome`, feature `onnx`). This
+//! module imports nothing of the pipeline.
 
 use std::path::PathBuf;
 
@@ -48,10 +51,6 @@ pub enum Error {
     /// ONNX Runtime itself: the shared library is missing or unusable.
     #[error("ONNX Runtime: {what}")]
     Runtime { what: String },
-    /// The pipeline ran but found no pose (too few matches or inliers); `times` holds the
-    /// stages it ran (the others 0) and the total.
-    #[error("no pose found: {what}")]
-    NoPose { what: String, times: crate::times::StageTimes },
 }
 
 impl Error {

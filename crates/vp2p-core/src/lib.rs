@@ -18,16 +18,19 @@
 //! 6. [`pose`]: P3P / EPnP inside LO-RANSAC, robust refinement with covariance.
 //! 7. [`register`](mod@register) (feature `onnx`): the pipeline of all of these, [`register()`] /
 //!    [`Registrar`] with [`RegisterOptions`] (LiDAR axes, refinement, seed), returning a
-//!    [`Registration`] (`cam_from_lidar`, [`Correspondence`]s, inliers, scores, covariance,
-//!    [`StageTimes`]); [`overlay`] draws the result.
+//!    [`RegisterOutcome`]: the [`Registration`] when a pose was found (`cam_from_lidar`,
+//!    [`Correspondence`]s, inliers, scores, covariance), why none was otherwise
+//!    ([`NoPoseReason`]: too few matches, no RANSAC consensus), and the [`StageTimes`] in either
+//!    case; [`overlay`] draws the result.
 //! 8. [`metrics`]: RTE, RRE (published Euler-sum form and geodesic), Acc and summaries;
 //!    [`benchmark`] runs the protocol's seeded pairs.
 //!
 //! Each stage imports only the stages before it. Beside them: [`error`] (the [`Error`] of
-//! every `Result` here), [`times`] (the [`StageTimes`]), [`options`] (options as a model's
-//! metadata carries them, the matcher's [`matcher::MatchOptions`] among them), [`ground`],
-//! [`voxel_key`]. Without the default feature `onnx` (no ONNX Runtime: the readers, the pair
-//! protocol, the plan, the matcher and the solvers alone),
+//! every `Result` here: failures of the input, the model or the environment, never "no pose";
+//! it imports nothing of the pipeline), [`times`] (the [`StageTimes`]), [`options`] (options as
+//! a model's metadata carries them, the matcher's [`matcher::MatchOptions`] among them),
+//! [`ground`], [`voxel_key`]. Without the default feature `onnx` (no ONNX Runtime: the readers,
+//! the pair protocol, the plan, the matcher and the solvers alone),
 //! `cargo build -p vp2p-core --no-default-features` builds everything but [`network::Model`]
 //! and the [`register`](mod@register) module.
 //!
@@ -35,15 +38,20 @@
 //!
 //! ```no_run
 //! use std::path::Path;
-//! use vp2p_core::{io::dataset::load_frame_files, metrics, Model, RegisterOptions, Registrar};
+//! use vp2p_core::{io::dataset::load_frame_files, metrics, Model, RegisterOptions, RegisterOutcome, Registrar};
 //!
 //! let registrar = Registrar::new(Model::load(Path::new("models/vp2p-small.onnx"))?, RegisterOptions::default());
 //! let frame = load_frame_files(Path::new("0000000000.png"), Path::new("0000000000.bin"), Path::new("2011_09_26"), None)?;
-//! let reg = registrar.register_frame(&frame)?;
-//! println!("{}", reg.cam_from_lidar.to_homogeneous());
-//! println!("{} inliers, {:.0} ms in all", reg.num_inliers, reg.times.total_ms);
-//! if let Some(gt) = &frame.cam_from_lidar {
-//!     println!("{:?}", metrics::pose_error(&reg.cam_from_lidar, gt));
+//! match registrar.register_frame(&frame)? {
+//!     RegisterOutcome::Registered(reg) => {
+//!         println!("{}", reg.cam_from_lidar.to_homogeneous());
+//!         println!("{} inliers, {:.0} ms in all", reg.num_inliers, reg.times.total_ms);
+//!         if let Some(gt) = &frame.cam_from_lidar {
+//!             println!("{:?}", metrics::pose_error(&reg.cam_from_lidar, gt));
+//!         }
+//!     }
+//!     // The inputs were fine, but no pose was found: why, and what the stages that ran took.
+//!     RegisterOutcome::NoPose { reason, times } => println!("no pose: {reason} ({:.0} ms)", times.total_ms),
 //! }
 //! # Ok::<(), vp2p_core::Error>(())
 //! ```
@@ -138,5 +146,5 @@ pub use geometry::{Intrinsics, Rigid3};
 #[cfg(feature = "onnx")]
 pub use network::{Model, ModelOptions};
 #[cfg(feature = "onnx")]
-pub use register::{register, Correspondence, GroundLevelling, LidarAxes, RegisterOptions, Registrar, Registration};
+pub use register::{register, Correspondence, GroundLevelling, LidarAxes, NoPoseReason, RegisterOptions, RegisterOutcome, Registrar, Registration};
 pub use times::StageTimes;

@@ -1,9 +1,13 @@
 //! The registration pipeline: one image and one LiDAR scan in, `cam_from_lidar` out.
 //!
 //! **Contract.** Given an image, its intrinsics, a cloud in the LiDAR frame and a [`Model`],
-//! [`register`] returns the estimated `cam_from_lidar` (`p_cam = cam_from_lidar * p_lidar`) with
-//! its correspondences, inliers, overlap scores, the covariance when refined, and the time of
-//! each stage, or [`Error::NoPose`] when too few matches or inliers remain. Stages, in order:
+//! [`register`] returns a [`RegisterOutcome`]: the [`Registration`] when it finds a pose (the
+//! estimated `cam_from_lidar`, `p_cam = cam_from_lidar * p_lidar`, with its correspondences,
+//! inliers, overlap scores and the covariance when refined), or, when too few matches or inliers
+//! remain, why not ([`NoPoseReason`]); the time of each stage in either case
+//! ([`RegisterOutcome::times`]). Finding no pose is an outcome, not an error: the [`Error`]
+//! of the `Result` around it is a failure of the input (a non-finite point, mismatched
+//! lengths), the model or ONNX Runtime. Stages, in order:
 //! 1. **preprocess**: the nominal axis change `nominal_from_lidar` ([`LidarAxes`]; default
 //!    KITTI's x forward / y left / z up to the camera's x right / y down / z forward) and, when
 //!    the model records its training ground plane, the ground levelling ([`crate::ground`]:
@@ -172,6 +176,108 @@ pub struct Registration {
     pub times: StageTimes,
 }
 
+/// What a registration call found: the [`Registration`] when there was a pose, and otherwise
+/// why there was none ([`NoPoseReason`]); the stage times in either case ([`Self::times`]).
+///
+/// Finding no pose is an outcome of inputs that were fine (too few matches, or no RANSAC
+/// consensus), not an error: [`Error`] is kept for failures of the input, the model or the
+/// environment.
+#[derive(Clone, Debug, PartialEq)]
+#[must_use]
+pub enum RegisterOutcome {
+    /// A pose was found; the registration holds its stage times.
+    Registered(Registration),
+    /// No pose was found: why, and the times of the stages that ran (the others 0) and the total.
+    NoPose { reason: NoPoseReason, times: StageTimes },
+}
+
+impl RegisterOutcome {
+    /// The stage times, whether or not a pose was found.
+    pub fn times(&self) -> &StageTimes {
+        match self {
+            RegisterOutcome::Registered(reg) => &reg.times,
+            RegisterOutcome::NoPose { times, .. } => times,
+        }
+    }
+
+    fn times_mut(&mut self) -> &mut StageTimes {
+        match self {
+            RegisterOutcome::Registered(reg) => &mut reg.times,
+            RegisterOutcome::NoPose { times, .. } => times,
+        }
+    }
+
+    /// The registration, when a pose was found.
+    pub fn registration(&self) -> Option<&Registration> {
+        match self {
+            RegisterOutcome::Registered(reg) => Some(reg),
+            RegisterOutcome::NoPose { .. } => None,
+        }
+    }
+
+    /// The registration, when a pose was found.
+    pub fn into_registration(self) -> Option<Registration> {
+        match self {
+            RegisterOutcome::Registered(reg) => Some(reg),
+            RegisterOutcome::NoPose { .. } => None,
+        }
+    }
+
+    /// Why no pose was found, when none was.
+    pub fn no_pose(&self) -> Option<&NoPoseReason> {
+        match self {
+            RegisterOutcome::Registered(_) => None,
+            RegisterOutcome::NoPose { reason, .. } => Some(reason),
+        }
+    }
+
+    /// The registration, or why there is none (the stage times are dropped with the latter).
+    pub fn into_result(self) -> std::result::Result<Registration, NoPoseReason> {
+        match self {
+            RegisterOutcome::Registered(reg) => Ok(reg),
+            RegisterOutcome::NoPose { reason, .. } => Err(reason),
+        }
+    }
+}
+
+/// Why the pipeline found no pose. It implements [`std::error::Error`] for a caller that treats
+/// it as one (the command line exits 3 with it); the library returns it in a
+/// [`RegisterOutcome`].
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum NoPoseReason {
+    /// Fewer matches than PnP-RANSAC needs (`needed`): few cells or points scored above the
+    /// threshold.
+    TooFewMatches {
+        matches: usize,
+        needed: usize,
+        /// Feature-grid cells kept (of `cells`) and points kept (of `points`).
+        cells_kept: usize,
+        cells: usize,
+        points_kept: usize,
+        points: usize,
+        score_threshold: f32,
+    },
+    /// RANSAC found no pose with `needed` inliers among the matches.
+    NoConsensus { needed: usize, matches: usize, iterations: usize },
+}
+
+impl std::fmt::Display for NoPoseReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NoPoseReason::TooFewMatches { matches, needed, cells_kept, cells, points_kept, points, score_threshold } => write!(
+                f,
+                "{matches} matches, at least {needed} needed ({cells_kept} of {cells} cells and {points_kept} of {points} points scored above {score_threshold})"
+            ),
+            NoPoseReason::NoConsensus { needed, matches, iterations } => {
+                write!(f, "RANSAC found no pose with {needed} inliers among {matches} matches ({iterations} iterations)")
+            }
+        }
+    }
+}
+
+impl std::error::Error for NoPoseReason {}
+
 /// What the ground levelling of stage 1 did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GroundLevelling {
@@ -227,12 +333,12 @@ impl Registrar {
     }
 
     /// Registers an image to a cloud in the LiDAR frame (module header).
-    pub fn register(&self, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud) -> Result<Registration> {
+    pub fn register(&self, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud) -> Result<RegisterOutcome> {
         register_named(&self.model, &self.opts, image, intrinsics, cloud, Path::new("<image>"), Path::new("<cloud>"))
     }
 
     /// Registers a loaded frame (its ground truth, if any, is not used); errors name its files.
-    pub fn register_frame(&self, frame: &Frame) -> Result<Registration> {
+    pub fn register_frame(&self, frame: &Frame) -> Result<RegisterOutcome> {
         register_named(&self.model, &self.opts, &frame.image, &frame.intrinsics, &frame.cloud, &frame.image_path, &frame.cloud_path)
     }
 
@@ -247,18 +353,18 @@ impl Registrar {
         points: &[[f32; 3]],
         intensity: &[f32],
         normals: &[[f32; 3]],
-    ) -> Result<Registration> {
+    ) -> Result<RegisterOutcome> {
         register_prepared(&self.model, &self.opts, image, grid_intrinsics, points, intensity, normals)
     }
 
     /// [`Registrar::register_prepared`] on a [`Pair`]: estimates `pair.cam_from_perturbed`.
-    pub fn register_pair(&self, pair: &Pair) -> Result<Registration> {
+    pub fn register_pair(&self, pair: &Pair) -> Result<RegisterOutcome> {
         self.register_prepared(&pair.image, &pair.grid_intrinsics, &pair.points, &pair.intensity, &pair.normals)
     }
 }
 
 /// Registers `image` (with `intrinsics`) to `cloud` (LiDAR frame) with `model` (module header).
-pub fn register(model: &Model, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud, opts: &RegisterOptions) -> Result<Registration> {
+pub fn register(model: &Model, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud, opts: &RegisterOptions) -> Result<RegisterOutcome> {
     register_named(model, opts, image, intrinsics, cloud, Path::new("<image>"), Path::new("<cloud>"))
 }
 
@@ -270,31 +376,26 @@ fn register_named(
     cloud: &PointCloud,
     image_path: &Path,
     cloud_path: &Path,
-) -> Result<Registration> {
+) -> Result<RegisterOutcome> {
     let start = Instant::now();
     let (cloud, prepared, nominal_from_lidar, ground) = preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
     let preprocess_ms = ms_since(start);
-    let mut reg = match register_prepared(model, opts, &prepared.image, &prepared.grid_intrinsics, &cloud.points, &cloud.intensity, &cloud.normals) {
-        Ok(reg) => reg,
-        Err(Error::NoPose { what, mut times }) => {
-            times.preprocess_ms = preprocess_ms;
-            times.total_ms = ms_since(start);
-            return Err(Error::NoPose { what, times });
+    let mut outcome = register_prepared(model, opts, &prepared.image, &prepared.grid_intrinsics, &cloud.points, &cloud.intensity, &cloud.normals)?;
+    if let RegisterOutcome::Registered(reg) = &mut outcome {
+        // From the nominal frame back to the LiDAR's.
+        let lidar_from_nominal = nominal_from_lidar.inverse();
+        reg.cam_from_nominal = reg.cam_from_lidar;
+        reg.cam_from_lidar = reg.cam_from_nominal * nominal_from_lidar;
+        reg.nominal_from_lidar = nominal_from_lidar;
+        reg.ground = ground;
+        for c in &mut reg.correspondences {
+            c.point = to_f32(&(lidar_from_nominal * to_f64(&c.point)));
         }
-        Err(e) => return Err(e),
-    };
-    // From the nominal frame back to the LiDAR's.
-    let lidar_from_nominal = nominal_from_lidar.inverse();
-    reg.cam_from_nominal = reg.cam_from_lidar;
-    reg.cam_from_lidar = reg.cam_from_nominal * nominal_from_lidar;
-    reg.nominal_from_lidar = nominal_from_lidar;
-    reg.ground = ground;
-    for c in &mut reg.correspondences {
-        c.point = to_f32(&(lidar_from_nominal * to_f64(&c.point)));
     }
-    reg.times.preprocess_ms = preprocess_ms;
-    reg.times.total_ms = ms_since(start);
-    Ok(reg)
+    let times = outcome.times_mut();
+    times.preprocess_ms = preprocess_ms;
+    times.total_ms = ms_since(start);
+    Ok(outcome)
 }
 
 /// Stage 1: the nominal axis change, the ground levelling, then the pair protocol's cloud and
@@ -370,7 +471,7 @@ fn register_prepared(
     points: &[[f32; 3]],
     intensity: &[f32],
     normals: &[[f32; 3]],
-) -> Result<Registration> {
+) -> Result<RegisterOutcome> {
     let start = Instant::now();
     let c = model.contract();
     let (gw, gh) = c.grid_size();
@@ -417,16 +518,16 @@ fn register_prepared(
     let needed = pnp_opts.min_num_inliers.max(4);
     if matches.len() < needed {
         times.total_ms = ms_since(start);
-        return Err(Error::NoPose {
-            times,
-            what: format!(
-                "{} matches, at least {needed} needed ({num_pixels_kept} of {} cells and {num_points_kept} of {} points scored above {})",
-                matches.len(),
-                out.pixel_scores.len(),
-                out.point_scores.len(),
-                m_opts.score_threshold
-            ),
-        });
+        let reason = NoPoseReason::TooFewMatches {
+            matches: matches.len(),
+            needed,
+            cells_kept: num_pixels_kept,
+            cells: out.pixel_scores.len(),
+            points_kept: num_points_kept,
+            points: out.point_scores.len(),
+            score_threshold: m_opts.score_threshold,
+        };
+        return Ok(RegisterOutcome::NoPose { reason, times });
     }
 
     // 5. PnP-RANSAC on the feature grid.
@@ -438,10 +539,8 @@ fn register_prepared(
     times.pnp_ms = ms_since(t);
     let Some(found) = outcome.pose else {
         times.total_ms = ms_since(start);
-        return Err(Error::NoPose {
-            times,
-            what: format!("RANSAC found no pose with {} inliers among {} matches ({} iterations)", needed, matches.len(), outcome.ransac.iterations),
-        });
+        let reason = NoPoseReason::NoConsensus { needed, matches: matches.len(), iterations: outcome.ransac.iterations };
+        return Ok(RegisterOutcome::NoPose { reason, times });
     };
     let (mut cam_from_points, mut inliers, mut covariance) = (found.cam_from_world, found.inliers, found.covariance);
 
@@ -468,7 +567,7 @@ fn register_prepared(
         })
         .collect();
     times.total_ms = ms_since(start);
-    Ok(Registration {
+    Ok(RegisterOutcome::Registered(Registration {
         cam_from_lidar: cam_from_points,
         cam_from_nominal: cam_from_points,
         nominal_from_lidar: Rigid3::identity(),
@@ -483,7 +582,7 @@ fn register_prepared(
         covariance,
         grid_intrinsics: *grid_intrinsics,
         times,
-    })
+    }))
 }
 
 /// Per correspondence: in front of the camera and reprojected within `threshold_px`.
@@ -511,5 +610,18 @@ mod tests {
         assert!((nus * Point3::new(0.0, 1.0, 0.0) - Point3::new(0.0, 0.0, 1.0)).norm() < 1e-12);
         assert!((nus * Point3::new(1.0, 0.0, 0.0) - Point3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
         assert_eq!(LidarAxes::Camera.nominal_from_lidar(), Rigid3::identity());
+    }
+
+    #[test]
+    fn a_missing_pose_is_an_outcome_with_its_reason_and_times() {
+        let times = StageTimes { plan_ms: 1.0, network_ms: 2.0, match_ms: 0.5, pnp_ms: 0.25, total_ms: 4.0, ..Default::default() };
+        let reason = NoPoseReason::NoConsensus { needed: 6, matches: 256, iterations: 10_000 };
+        let outcome = RegisterOutcome::NoPose { reason: reason.clone(), times };
+        assert_eq!((outcome.times(), outcome.registration(), outcome.no_pose()), (&times, None, Some(&reason)));
+        assert_eq!(outcome.clone().into_result(), Err(reason.clone()));
+        assert_eq!(outcome.into_registration(), None);
+        assert_eq!(reason.to_string(), "RANSAC found no pose with 6 inliers among 256 matches (10000 iterations)");
+        let few = NoPoseReason::TooFewMatches { matches: 3, needed: 6, cells_kept: 2, cells: 5120, points_kept: 3, points: 8192, score_threshold: 0.95 };
+        assert_eq!(few.to_string(), "3 matches, at least 6 needed (2 of 5120 cells and 3 of 8192 points scored above 0.95)");
     }
 }
