@@ -21,10 +21,15 @@ test: ort
 	$(MAKE) -j2 test-rust train-deps
 	$(MAKE) test-python
 
+# The library also builds and passes its unit tests without ONNX Runtime (no default features:
+# the readers, the pair protocol, the plan, the matcher and the solvers alone), in the same
+# target directory.
 .PHONY: test-rust
 test-rust:
 	MAKEFLAGS= $(CARGO) build --release --workspace --all-targets
+	MAKEFLAGS= $(CARGO) build --release -p vp2p-core --no-default-features
 	MAKEFLAGS= VP2P_REQUIRE_ORT=1 $(CARGO) test --release --workspace
+	MAKEFLAGS= $(CARGO) test --release -p vp2p-core --no-default-features --lib
 
 demo: ort build
 	@echo "== a synthetic KITTI-like frame, registered with the default model =="
