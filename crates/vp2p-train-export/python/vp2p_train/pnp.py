@@ -206,7 +206,11 @@ class MixtureProposal:
         return -0.5 * (dt * dt).sum(-1) / self.sigma**2 - 3 * math.log(self.sigma) - 1.5 * math.log(2 * math.pi)
 
     def _offset(self, y: Tensor) -> Tensor:
-        return y - self.mean
+        return self.difference(y, self.mean)
+
+    def difference(self, y: Tensor, ref: Tensor) -> Tensor:
+        """``y - ref`` in the coordinates (angles wrapped where the subclass wraps them)."""
+        return y - ref
 
     def _wrap(self, s: Tensor) -> Tensor:
         return s
@@ -222,8 +226,8 @@ class _Proposal(MixtureProposal):
     """Over (yaw, t): the Gaussian's yaw wrapped; the wide component has a uniform yaw and an
     isotropic Gaussian translation."""
 
-    def _offset(self, y: Tensor) -> Tensor:
-        d = y - self.mean
+    def difference(self, y: Tensor, ref: Tensor) -> Tensor:
+        d = y - ref
         d[:, 0] = _wrap(d[:, 0])
         return d
 
@@ -237,6 +241,38 @@ class _Proposal(MixtureProposal):
 
     def _log_prob_wide(self, y: Tensor) -> Tensor:
         return -math.log(2 * math.pi) + self._translation_log_prob(y)
+
+
+def amis_log_evidence(first: MixtureProposal, cost, rounds: int, samples: int, gen: torch.Generator, floor: Tensor) -> Tensor:
+    """``log int exp(-cost(y)) dy`` by adaptive multiple importance sampling (AMIS): ``rounds``
+    rounds of ``samples`` draws, each round from the previous round's proposal refitted to the
+    importance-weighted draws so far (their weighted mean and covariance, ``floor`` added to
+    the diagonal), every draw weighted by the balance heuristic over all the proposals.
+    ``cost(ys, detached)``: the costs of the draws [S], detached from the network for the
+    refits, differentiable for the estimate. Shared by the 4-DoF and 6-DoF KL losses."""
+    props = [first]
+    drawn = []
+    for r in range(rounds):
+        drawn.append(props[-1].sample(samples, gen))
+        if r + 1 < rounds:
+            ys = torch.cat(drawn)
+            with torch.no_grad():
+                a = torch.softmax(-cost(ys, True) - _mixture_log_prob(props, ys), 0)
+                ref = ys[torch.argmax(a)]
+                d = first.difference(ys, ref)
+                mean = ref + (a[:, None] * d).sum(0)
+                dc = d - (a[:, None] * d).sum(0)
+                c = (a[:, None, None] * dc[:, :, None] * dc[:, None, :]).sum(0) + floor
+            props.append(type(first)(mean, c, wide=first.wide, wide_sigma_m=first.sigma))
+    ys = torch.cat(drawn)
+    with torch.no_grad():
+        logq = _mixture_log_prob(props, ys)
+    return torch.logsumexp(-cost(ys, False) - logq, 0) - math.log(ys.shape[0])
+
+
+def _mixture_log_prob(props: list[MixtureProposal], ys: Tensor) -> Tensor:
+    """The balance heuristic: log of the equal-weight mixture of the proposals at ``ys``."""
+    return torch.logsumexp(torch.stack([p.log_prob(ys) for p in props]), 0) - math.log(len(props))
 
 
 def pose_kl_loss(
@@ -256,32 +292,14 @@ def pose_kl_loss(
     y_hat, H = solution if solution is not None else solve_pose(x, uv, w, K, delta)
     cov = torch.linalg.pinv(H + 1e-6 * torch.eye(4, dtype=H.dtype))
     cov = 0.5 * (cov + cov.T) * 4.0 + torch.diag(torch.tensor([0.05**2, 0.2**2, 0.2**2, 0.2**2], dtype=torch.float64))
-    props = [_Proposal(y_hat, cov, wide=0.25, wide_sigma_m=5.0)]
-    all_samples = []
-    for r in range(rounds):
-        s = props[-1].sample(samples, gen)
-        all_samples.append(s)
-        if r + 1 < rounds:
-            # AMIS: refit the Gaussian to the importance-weighted samples so far.
-            ys = torch.cat(all_samples)
-            with torch.no_grad():
-                logq = torch.logsumexp(torch.stack([p.log_prob(ys) for p in props]), 0) - math.log(len(props))
-                lw = -robust_cost(ys, x.detach().double(), uv.double(), w.detach().double(), K.double(), delta) - logq
-                a = torch.softmax(lw, 0)
-                ref = ys[torch.argmax(a)]
-                d = ys - ref
-                d[:, 0] = _wrap(d[:, 0])
-                mean = ref + (a[:, None] * d).sum(0)
-                dc = d - (a[:, None] * d).sum(0)
-                c = (a[:, None, None] * dc[:, :, None] * dc[:, None, :]).sum(0) + torch.diag(torch.tensor([0.02**2, 0.1**2, 0.1**2, 0.1**2], dtype=torch.float64))
-            props.append(_Proposal(mean, c, wide=0.25, wide_sigma_m=5.0))
-    ys = torch.cat(all_samples)
-    with torch.no_grad():
-        logq = torch.logsumexp(torch.stack([p.log_prob(ys) for p in props]), 0) - math.log(len(props))
-    xd, wd = x.double(), w.double()
-    cost_s = robust_cost(ys, xd, uv.double(), wd, K.double(), delta)  # [S], differentiable
-    log_z = torch.logsumexp(-cost_s - logq, 0) - math.log(ys.shape[0])
-    cost_gt = robust_cost(y_gt.double()[None], xd, uv.double(), wd, K.double(), delta)[0]
+    xd, uvd, wd, Kd = x.double(), uv.double(), w.double(), K.double()
+
+    def cost(ys: Tensor, detached: bool) -> Tensor:
+        return robust_cost(ys, xd.detach() if detached else xd, uvd, wd.detach() if detached else wd, Kd, delta)
+
+    floor = torch.diag(torch.tensor([0.02**2, 0.1**2, 0.1**2, 0.1**2], dtype=torch.float64))
+    log_z = amis_log_evidence(_Proposal(y_hat, cov, wide=0.25, wide_sigma_m=5.0), cost, rounds, samples, gen, floor)
+    cost_gt = robust_cost(y_gt.double()[None], xd, uvd, wd, Kd, delta)[0]
     return (cost_gt + log_z).float()
 
 

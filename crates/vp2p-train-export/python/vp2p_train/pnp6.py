@@ -166,26 +166,13 @@ def pose_kl_loss6(
     cov = torch.linalg.pinv(H + 1e-6 * torch.eye(6, dtype=H.dtype))
     cov = 0.5 * (cov + cov.T) * 4.0 + torch.diag(torch.tensor([0.03**2] * 3 + [0.2**2] * 3, dtype=torch.float64))
     mean0 = torch.cat([torch.zeros(3, dtype=torch.float64), t_hat])
-    props = [_Proposal6(mean0, cov, wide=0.25, wide_sigma_m=5.0)]
     xd, uvd, wd, Kd = x.double(), uv.double(), w.double(), K.double()
-    all_samples = []
-    for r in range(rounds):
-        all_samples.append(props[-1].sample(samples, gen))
-        if r + 1 < rounds:
-            ys = torch.cat(all_samples)
-            with torch.no_grad():
-                logq = torch.logsumexp(torch.stack([p.log_prob(ys) for p in props]), 0) - math.log(len(props))
-                a = torch.softmax(-robust_cost6(ys, R_hat, xd.detach(), uvd, wd.detach(), Kd, delta) - logq, 0)
-                mean = (a[:, None] * ys).sum(0)
-                dc = ys - mean
-                c = (a[:, None, None] * dc[:, :, None] * dc[:, None, :]).sum(0)
-                c = c + torch.diag(torch.tensor([0.01**2] * 3 + [0.1**2] * 3, dtype=torch.float64))
-            props.append(_Proposal6(mean, c, wide=0.25, wide_sigma_m=5.0))
-    ys = torch.cat(all_samples)
-    with torch.no_grad():
-        logq = torch.logsumexp(torch.stack([p.log_prob(ys) for p in props]), 0) - math.log(len(props))
-    cost_s = robust_cost6(ys, R_hat, xd, uvd, wd, Kd, delta)
-    log_z = torch.logsumexp(-cost_s - logq, 0) - math.log(ys.shape[0])
+
+    def cost(ys: Tensor, detached: bool) -> Tensor:
+        return robust_cost6(ys, R_hat, xd.detach() if detached else xd, uvd, wd.detach() if detached else wd, Kd, delta)
+
+    floor = torch.diag(torch.tensor([0.01**2] * 3 + [0.1**2] * 3, dtype=torch.float64))
+    log_z = pnp.amis_log_evidence(_Proposal6(mean0, cov, wide=0.25, wide_sigma_m=5.0), cost, rounds, samples, gen, floor)
     cost_gt = robust_cost6(y_gt[None], R_hat, xd, uvd, wd, Kd, delta)[0]
     return (cost_gt + log_z).float()
 
