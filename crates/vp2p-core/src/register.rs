@@ -41,7 +41,7 @@ use crate::geometry::{Intrinsics, Rigid3};
 use crate::ground::{self, GroundFit, GroundOptions, GroundPlane};
 use crate::io::Frame;
 use crate::matcher::{self, MatchOptions};
-use crate::network::Model;
+use crate::network::{Model, NetworkOutput};
 use crate::pairs::{self, CropPlacement, Pair};
 use crate::plan;
 use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, MinimalSolver, PnpData, PnpProblem, PnpRansacOptions};
@@ -446,9 +446,9 @@ fn preprocess(
 /// The PnP options: the given ones, or RANSAC with the chosen solver at the model's threshold
 /// (local optimisation for P3P only) without the final refinement (stage 6 does that, when
 /// asked).
-fn pnp_options(model: &Model, opts: &RegisterOptions) -> PnpRansacOptions {
+fn pnp_options(ransac_threshold_px: f64, opts: &RegisterOptions) -> PnpRansacOptions {
     opts.pnp.clone().unwrap_or_else(|| {
-        let mut o = PnpRansacOptions { solver: opts.solver, ..PnpRansacOptions::default() }.with_threshold_px(model.contract().ransac_threshold_px);
+        let mut o = PnpRansacOptions { solver: opts.solver, ..PnpRansacOptions::default() }.with_threshold_px(ransac_threshold_px);
         if opts.solver == MinimalSolver::UprightP2p {
             // The best upright hypothesis as it is: the 6-DoF local optimisation over all matches
             // drifts towards the structure of the wrong ones (40 held-out synthetic pairs,
@@ -498,9 +498,43 @@ fn register_prepared(
     drop(plan);
     times.network_ms = ms_since(t);
 
+    let matching = opts.matching.clone().unwrap_or_else(|| c.matching.clone());
+    let mut outcome = register_network_output(out, points, grid_intrinsics, &matching, c.ransac_threshold_px, opts, times)?;
+    outcome.times_mut().total_ms = ms_since(start);
+    Ok(outcome)
+}
+
+/// Stages 4-6 on the network's outputs for `points` (the cloud the network saw, on the feature
+/// grid of `grid_intrinsics`): selection and matching with `matching`, PnP-RANSAC with `opts`'
+/// solver at `ransac_threshold_px` (a model's `vp2p.score_threshold`, caps and
+/// `vp2p.ransac_threshold_px` in [`Registrar`]), then the optional refinement. `times` holds the
+/// stages before, to which these add theirs (not the total). The trainer's validation runs this
+/// on PyTorch's outputs, so that a checkpoint is chosen by the very pipeline it is used with.
+pub fn register_network_output(
+    out: NetworkOutput,
+    points: &[[f32; 3]],
+    grid_intrinsics: &Intrinsics,
+    matching: &MatchOptions,
+    ransac_threshold_px: f64,
+    opts: &RegisterOptions,
+    mut times: StageTimes,
+) -> Result<RegisterOutcome> {
+    let (gw, cells, n) = (grid_intrinsics.width() as usize, (grid_intrinsics.width() * grid_intrinsics.height()) as usize, points.len());
+    let d = out.descriptor_dim;
+    if d == 0 || out.pixel_scores.len() != cells || out.pixel_descriptors.len() != cells * d || out.point_scores.len() != n || out.point_descriptors.len() != n * d {
+        return Err(Error::InvalidInput {
+            what: format!(
+                "network outputs of {} cells and {} points ({}-d descriptors) for a grid of {cells} cells and {n} points",
+                out.pixel_scores.len(),
+                out.point_scores.len(),
+                d
+            ),
+        });
+    }
+
     // 4. Select and match.
     let t = Instant::now();
-    let m_opts = opts.matching.clone().unwrap_or_else(|| c.matching.clone());
+    let m_opts = matching.clone();
     let num_pixels_kept = matcher::select(&out.pixel_scores, m_opts.score_threshold, m_opts.max_pixels, m_opts.selection).len();
     let num_points_kept = matcher::select(&out.point_scores, m_opts.score_threshold, m_opts.max_points, m_opts.selection).len();
     let matches = matcher::match_pixels_to_points(
@@ -514,10 +548,9 @@ fn register_prepared(
         &m_opts,
     )?;
     times.match_ms = ms_since(t);
-    let pnp_opts = pnp_options(model, opts);
+    let pnp_opts = pnp_options(ransac_threshold_px, opts);
     let needed = pnp_opts.min_num_inliers.max(4);
     if matches.len() < needed {
-        times.total_ms = ms_since(start);
         let reason = NoPoseReason::TooFewMatches {
             matches: matches.len(),
             needed,
@@ -538,7 +571,6 @@ fn register_prepared(
     let outcome = pose::estimate_pose(&problem, &pnp_opts)?;
     times.pnp_ms = ms_since(t);
     let Some(found) = outcome.pose else {
-        times.total_ms = ms_since(start);
         let reason = NoPoseReason::NoConsensus { needed, matches: matches.len(), iterations: outcome.ransac.iterations };
         return Ok(RegisterOutcome::NoPose { reason, times });
     };
@@ -566,7 +598,6 @@ fn register_prepared(
             similarity: matches.similarity[i],
         })
         .collect();
-    times.total_ms = ms_since(start);
     Ok(RegisterOutcome::Registered(Registration {
         cam_from_lidar: cam_from_points,
         cam_from_nominal: cam_from_points,

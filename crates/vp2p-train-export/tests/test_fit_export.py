@@ -296,3 +296,50 @@ def test_sample_norm_uses_each_pairs_own_statistics(exported, tmp_path):
     assert load_onnx_weights(fresh, tmp_path / "sample.onnx", cfg)["folded_batchnorms"] == 0
     with pytest.raises(RuntimeError):
         load_weights(fresh, {**state, "pixel.stem.0.weight": torch.zeros(1)})
+
+
+def test_validation_registers_as_the_exported_model_does(exported):
+    """The trainer's validation (PyTorch's outputs into vp2p-core's stages 4-6 at the config's
+    inference settings) finds the pose that the exported model's outputs (ONNX Runtime, the
+    graph `vp2p register` runs) find through the same stages at the settings in its metadata."""
+    from vp2p_train.data import FrameSource, PairDataset
+    from vp2p_train.export import OUTPUTS
+    from vp2p_train.train import build_model, match_and_register
+
+    out, _, state = exported
+    cfg = make_config(FIT)
+    net = build_model(cfg)
+    net.load_state_dict(state)
+    net.eval()
+    meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    settings = {"score_threshold": float(meta["vp2p.score_threshold"]), "max_pixels": int(meta["vp2p.max_pixels"]),
+                "max_points": int(meta["vp2p.max_points"]), "ransac_threshold_px": float(meta["vp2p.ransac_threshold_px"])}
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    names = bridge.plan_array_names(cfg.data.plan)
+    keys, _ = FrameSource(cfg, None).split()
+    found = 0
+    for i, item in enumerate(PairDataset(cfg, None, keys, 3, "eval")[j] for j in range(3)):
+        with torch.no_grad():
+            t = net(item["image"], item["point_features"], item["plan"])
+        feed = {"image": item["image"].numpy(), "point_features": item["point_features"].numpy()}
+        feed.update({n: item["plan"][n].numpy() for n in names})
+        o = dict(zip(OUTPUTS, sess.run(OUTPUTS, feed)))
+        via_ort = bridge.register_outputs(o["pixel_descriptors"], o["pixel_scores"], o["point_descriptors"], o["point_scores"],
+                                          item["points"].numpy(), item["grid_K"].numpy(), (item["grid_width"], item["grid_height"]), settings)
+        via_trainer = match_and_register(t, item, cfg)
+        ref = bridge.register_outputs(t["pixel_descriptors"].numpy(), t["pixel_scores"].numpy(), t["point_descriptors"].numpy(),
+                                      t["point_scores"].numpy(), item["points"].numpy(), item["grid_K"].numpy(),
+                                      (item["grid_width"], item["grid_height"]), settings)
+        assert via_ort["found"] == ref["found"] == via_trainer["found"], i
+        if ref["found"]:
+            found += 1
+            np.testing.assert_allclose(via_ort["cam_from_world"], ref["cam_from_world"], atol=1e-3)
+            assert via_ort["num_inliers"] == ref["num_inliers"] == via_trainer["inliers"]
+            err = bridge.pose_error(ref["cam_from_world"], item["cam_from_perturbed"])
+            assert abs(err["rte_m"] - via_trainer["rte_m"]) < 1e-9
+        else:
+            assert ref["reason"]
+    print(f"poses found: {found} of 3")
+    with pytest.raises(bridge.Vp2pError, match="settings"):
+        bridge.register_outputs(o["pixel_descriptors"], o["pixel_scores"], o["point_descriptors"], o["point_scores"],
+                                item["points"].numpy(), item["grid_K"].numpy(), (item["grid_width"], item["grid_height"]), {})

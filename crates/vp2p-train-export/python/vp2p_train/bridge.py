@@ -112,3 +112,26 @@ def match_descriptors(
     return _native.match_descriptors(
         f32(pixel_desc), f32(pixel_scores), int(grid_width), f32(point_desc), f32(point_scores), f32(points), _json(options)
     )
+
+
+def register_outputs(
+    pixel_desc: np.ndarray,
+    pixel_scores: np.ndarray,
+    point_desc: np.ndarray,
+    point_scores: np.ndarray,
+    points: np.ndarray,
+    grid_K: np.ndarray,
+    grid_size: tuple[int, int],
+    settings: Mapping[str, Any],
+    seed: int = 0,
+) -> dict:
+    """Stages 4-6 of ``vp2p register`` on the network's outputs (vp2p-core
+    ``register_network_output``): the matcher and PnP-RANSAC with the registration's defaults at
+    a model's inference ``settings`` (score_threshold, max_pixels, max_points,
+    ransac_threshold_px). Returns found, cam_from_world (4x4 or None), num_inliers, num_matches,
+    reason (why no pose was found, or None)."""
+    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    K = np.asarray(grid_K, dtype=np.float64)
+    intr = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(grid_size[0]), int(grid_size[1]))
+    return _native.register_outputs(f32(pixel_desc), f32(pixel_scores), f32(point_desc), f32(point_scores), f32(points), intr,
+                                    _json(dict(settings)), int(seed))

@@ -193,28 +193,26 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
 
 
 def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
-    """Inference on one pair as the ``vp2p`` pipeline does it: the Rust matcher (threshold,
-    caps, at least 256 of each side by score), PnP-RANSAC on the grid and the errors, all
-    vp2p-core through the bridge."""
+    """Inference on one pair as the ``vp2p`` pipeline does it after the network (vp2p-core's
+    ``register_network_output`` through the bridge: the matcher, PnP-RANSAC with the
+    registration's default solver) at the inference settings the export records (``eval``),
+    and the errors: a checkpoint is judged by the pipeline its export will run."""
     e = cfg.eval
-    gw = item["grid_width"]
-    m = bridge.match_descriptors(
-        out["pixel_descriptors"].detach().cpu().numpy(), out["pixel_scores"].detach().cpu().numpy(), gw,
+    settings = {"score_threshold": e.score_threshold, "max_pixels": e.max_pixels, "max_points": e.max_points,
+                "ransac_threshold_px": e.ransac_threshold_px}
+    res = bridge.register_outputs(
+        out["pixel_descriptors"].detach().cpu().numpy(), out["pixel_scores"].detach().cpu().numpy(),
         out["point_descriptors"].detach().cpu().numpy(), out["point_scores"].detach().cpu().numpy(),
-        item["points"].cpu().numpy(), {"score_threshold": e.score_threshold, "max_pixels": e.max_pixels, "max_points": e.max_points},
+        item["points"].cpu().numpy(), item["grid_K"].cpu().numpy(), (item["grid_width"], item["grid_height"]), settings,
     )
-    found = False
-    if m["pixel_xy"].shape[0] >= 4:
-        res = bridge.estimate_pose(m["pixel_xy"].astype(np.float64), m["points"].astype(np.float64), item["grid_K"].cpu().numpy(),
-                                   (gw, item["grid_height"]), e.ransac_threshold_px, "default", cfg.seed)
-        found = bool(res["found"])
+    found = bool(res["found"])
     if found:
         err = bridge.pose_error(res["cam_from_world"], item["cam_from_perturbed"])
     else:
         err = bridge.pose_error(np.eye(4), item["cam_from_perturbed"])
         err["success"] = False
     err["found"] = found
-    err["inliers"] = res["num_inliers"] if found else 0
+    err["inliers"] = res["num_inliers"]
     return err
 
 
