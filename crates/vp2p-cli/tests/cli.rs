@@ -58,7 +58,7 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
     image::RgbImage::new(64, 64).save(&png).unwrap();
     let bytes = std::fs::read(&png).unwrap();
     std::fs::write(&png, &bytes[..bytes.len() / 2]).unwrap();
-    assert_bad(&png, "unreadable image");
+    assert_bad(&png, "truncated at byte");
     assert_bad(&d.join("missing.bin"), "no such file");
     // A folder that is no dataset.
     let empty = d.join("empty");

@@ -40,6 +40,27 @@ pub enum Error {
     Layout { path: PathBuf, what: String },
     #[error("{}: unsupported: {what}", path.display())]
     Unsupported { path: PathBuf, what: String },
+    /// A path that is not a regular file where one is read (a FIFO, a device, a folder...):
+    /// refused before it is opened, so that nothing blocks or reads without end.
+    #[error("{}: not a regular file ({kind})", path.display())]
+    NotRegularFile { path: PathBuf, kind: String },
+    /// A file larger than its reader accepts ([`crate::io::Limits`]), refused before it is read.
+    #[error("{}: too large: {len} bytes, more than the {limit} bytes this reader accepts ({what})", path.display())]
+    TooLarge { path: PathBuf, len: u64, limit: u64, what: String },
+    /// A cloud with more points than [`crate::io::Limits::max_cloud_points`], refused before
+    /// its points are stored.
+    #[error("{}: {count} points, more than the {limit} points a cloud may hold", path.display())]
+    TooManyPoints { path: PathBuf, count: u64, limit: u64 },
+    /// An image larger than [`crate::io::Limits`] allows, refused before it is decoded.
+    #[error("{}: image is {width} x {height} pixels, more than {what}", path.display())]
+    ImageTooLarge { path: PathBuf, width: u32, height: u32, what: String },
+    /// A file that cannot be written (outputs are written to a temporary file, then renamed).
+    #[error("{}: cannot write: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("invalid intrinsics: {what}")]
     InvalidIntrinsics { what: String },
     #[error("invalid input: {what}")]

@@ -26,12 +26,13 @@ pub struct ResumeState {
 }
 
 impl ResumeState {
-    /// Reads `path`; a missing file is an empty state.
+    /// Reads `path` (at most [`crate::io::Limits::max_records_bytes`]); a missing file is an
+    /// empty state.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = match std::fs::read(path) {
+        let text = match crate::io::file::read_file(path, crate::io::Limits::DEFAULT.max_records_bytes, "a bench's records") {
             Ok(bytes) => bytes,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Self::default()),
-            Err(e) => return Err(Error::Io { path: path.to_path_buf(), source: e }),
+            Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => return Ok(Self::default()),
+            Err(e) => return Err(e),
         };
         let valid_len = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
         let torn_tail = valid_len < text.len();

@@ -2,10 +2,13 @@
 //!
 //! Every reader returns a typed [`crate::Error`] naming the file and the problem (truncated
 //! file, record size, non-finite value, empty cloud, bad header, unreadable image); none panics.
+//! Every one reads its file through [`file::read_file`]: regular files only, within the bounds
+//! of [`Limits`] (file size, points per cloud, image size), checked before memory is reserved.
 
 pub mod calib;
 pub mod cloud;
 pub mod dataset;
+pub mod file;
 pub mod image;
 pub mod pcd;
 pub mod ply;
@@ -13,6 +16,7 @@ mod scalar;
 mod text;
 
 pub use calib::{CameraCalib, Calibration};
-pub use cloud::read_cloud;
+pub use cloud::{read_cloud, read_cloud_with};
 pub use dataset::{Dataset, DatasetKind, Frame, FrameRef};
-pub use self::image::read_image;
+pub use file::{write_atomic, Limits};
+pub use self::image::{read_image, read_image_with};

@@ -9,7 +9,9 @@ use super::text::lines_with_offsets;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 
-pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
+/// Parses a PCD file of at most `max_points` points (the header's count is checked against the
+/// cap and the file's size before any point is stored).
+pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointCloud> {
     let header_err = |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
     let (mut fields, mut sizes, mut types, mut counts) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut width, mut height, mut points) = (None::<usize>, None::<usize>, None::<usize>);
@@ -76,10 +78,12 @@ pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
                 let layout = XyzILayout::from_fields(&layout_fields).map_err(|w| header_err(n, w.into()))?;
                 let count = match (points, width, height) {
                     (Some(p), _, _) => p,
-                    (None, Some(w), Some(h)) => w * h,
+                    (None, Some(w), Some(h)) => {
+                        w.checked_mul(h).ok_or_else(|| header_err(n, format!("WIDTH {w} x HEIGHT {h} overflows")))?
+                    }
                     _ => return Err(header_err(n, "neither POINTS nor WIDTH x HEIGHT given".into())),
                 };
-                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, ascii);
+                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, ascii, max_points);
             }
             other => return Err(header_err(n, format!("unknown header line '{other}'"))),
         }
@@ -90,6 +94,11 @@ pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::io::Limits;
+
+    fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
+        super::parse(path, bytes, Limits::DEFAULT.max_cloud_points)
+    }
 
     fn header(fields: &str, size: &str, ty: &str, n: usize, data: &str) -> String {
         format!(
@@ -146,5 +155,36 @@ mod tests {
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::EmptyCloud { .. })));
         let a = header("x y z", "4 4 4", "F F F", 1, "binary_compressed");
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::Unsupported { .. })));
+    }
+
+    #[test]
+    fn huge_counts_are_refused_before_anything_is_reserved() {
+        let p = Path::new("t.pcd");
+        // Headers announcing far more points than the file holds: the size says so first.
+        for n in [1usize << 40, usize::MAX / 2, usize::MAX] {
+            let mut b = header("x y z", "4 4 4", "F F F", n, "binary").into_bytes();
+            b.extend([0u8; 24]);
+            let e = super::parse(p, &b, u64::MAX).unwrap_err();
+            assert!(matches!(e, Error::Truncated { .. }), "{e}");
+            assert!(e.to_string().contains(&format!("announces {n} points")), "{e}");
+            let a = header("x y z", "4 4 4", "F F F", n, "ascii") + "1 2 3\n4 5 6\n";
+            let e = super::parse(p, a.as_bytes(), u64::MAX).unwrap_err();
+            assert!(matches!(e, Error::Truncated { .. }), "{e}");
+            assert!(e.to_string().contains("hold at most 2"), "{e}");
+        }
+        // WIDTH x HEIGHT that overflows, COUNT that overflows the record, a coordinate of COUNT 0.
+        let a = format!("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH {}\nHEIGHT 3\nDATA ascii\n1 2 3\n", usize::MAX);
+        assert!(matches!(parse(p, a.as_bytes()), Err(Error::Header { .. })));
+        let a = format!("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 {}\nPOINTS 1\nDATA binary\n", usize::MAX / 2);
+        assert!(matches!(parse(p, a.as_bytes()), Err(Error::Header { .. })));
+        let a = "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 0\nPOINTS 1\nDATA ascii\n1 2\n";
+        assert!(matches!(parse(p, a.as_bytes()), Err(Error::Header { .. })));
+        // The cap on points per cloud.
+        let a = header("x y z", "4 4 4", "F F F", 2, "ascii") + "1 2 3\n4 5 6\n";
+        assert!(matches!(super::parse(p, a.as_bytes(), 1), Err(Error::TooManyPoints { count: 2, limit: 1, .. })));
+        assert_eq!(super::parse(p, a.as_bytes(), 2).unwrap().len(), 2);
+        // An ascii body exactly as short as the count allows, the last line without a break.
+        let a = header("x y z", "4 4 4", "F F F", 2, "ascii") + "1 2 3\n4 5 6";
+        assert_eq!(parse(p, a.as_bytes()).unwrap().len(), 2);
     }
 }

@@ -9,7 +9,9 @@ use super::text::lines_with_offsets;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 
-pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
+/// Parses a PLY file of at most `max_points` vertices (the header's count is checked against
+/// the cap and the file's size before any point is stored).
+pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointCloud> {
     let header_err = |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
     let mut ascii = None;
     let mut vertex_count = None::<usize>;
@@ -62,7 +64,7 @@ pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
                 let ascii = ascii.ok_or_else(|| header_err(n, "no format line".into()))?;
                 let count = vertex_count.ok_or_else(|| header_err(n, "no vertex element".into()))?;
                 let layout = XyzILayout::from_fields(&props).map_err(|w| header_err(n, w.into()))?;
-                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, ascii);
+                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, ascii, max_points);
             }
             _ => return Err(header_err(n, format!("unexpected header line '{line}'"))),
         }
@@ -73,6 +75,11 @@ pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::io::Limits;
+
+    fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
+        super::parse(path, bytes, Limits::DEFAULT.max_cloud_points)
+    }
 
     const HEAD: &str = "ply\nformat {F} 1.0\ncomment made by a test\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar intensity\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n";
 
@@ -106,5 +113,18 @@ mod tests {
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::NonFinite { index: 1, .. })));
         let noz = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n";
         assert!(matches!(parse(p, noz.as_bytes()), Err(Error::Header { .. })));
+    }
+
+    #[test]
+    fn huge_vertex_counts_are_refused_before_anything_is_reserved() {
+        let p = Path::new("t.ply");
+        for format in ["ascii", "binary_little_endian"] {
+            let head = HEAD.replace("{F}", format).replace("element vertex 2", &format!("element vertex {}", usize::MAX));
+            let e = super::parse(p, (head + "1 2 3 4\n").as_bytes(), u64::MAX).unwrap_err();
+            assert!(matches!(e, Error::Truncated { .. }), "{format}: {e}");
+            let head = HEAD.replace("{F}", format).replace("element vertex 2", "element vertex 3000000000");
+            let e = parse(p, (head + "1 2 3 4\n").as_bytes()).unwrap_err();
+            assert!(matches!(e, Error::TooManyPoints { count: 3_000_000_000, .. }), "{format}: {e}");
+        }
     }
 }

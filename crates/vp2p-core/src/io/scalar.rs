@@ -96,23 +96,30 @@ pub(crate) struct XyzILayout {
 }
 
 impl XyzILayout {
-    /// Builds the layout from `(name, scalar, count)` fields in order; `None` names the first
-    /// missing coordinate.
+    /// Builds the layout from `(name, scalar, count)` fields in order; `Err` names the first
+    /// missing coordinate, a coordinate (or the intensity) of count 0, or a record too large.
     pub(crate) fn from_fields(fields: &[(String, Scalar, usize)]) -> Result<Self, &'static str> {
-        let (mut byte, mut token) = (0, 0);
+        let (mut byte, mut token) = (0usize, 0usize);
         let mut found: [Option<FieldAt>; 4] = [None; 4];
         for (name, scalar, count) in fields {
             let at = FieldAt { byte, token, scalar: *scalar };
             let lname = name.to_ascii_lowercase();
-            match lname.as_str() {
-                "x" => found[0] = Some(at),
-                "y" => found[1] = Some(at),
-                "z" => found[2] = Some(at),
-                n if INTENSITY_NAMES.contains(&n) && found[3].is_none() => found[3] = Some(at),
-                _ => {}
+            let slot = match lname.as_str() {
+                "x" => Some(0),
+                "y" => Some(1),
+                "z" => Some(2),
+                n if INTENSITY_NAMES.contains(&n) && found[3].is_none() => Some(3),
+                _ => None,
+            };
+            if let Some(k) = slot {
+                if *count == 0 {
+                    return Err("a coordinate or intensity field has COUNT 0");
+                }
+                found[k] = Some(at);
             }
-            byte += scalar.size() * count;
-            token += count;
+            let bytes = scalar.size().checked_mul(*count).ok_or("a field's COUNT is too large")?;
+            byte = byte.checked_add(bytes).ok_or("the fields' COUNTs are too large")?;
+            token = token.checked_add(*count).ok_or("the fields' COUNTs are too large")?;
         }
         let get = |i: usize, name| found[i].ok_or(name);
         Ok(Self {
@@ -141,6 +148,10 @@ impl XyzILayout {
 
 /// Decodes `count` records of `layout` from `body` (which starts at byte `body_offset` and line
 /// `first_line` of the file), in binary little-endian or ascii form, checking finiteness.
+/// `count` is checked before anything is reserved: against `max_points`, then against what
+/// `body` can hold (binary: `count` whole records; ascii: a line of at least one character and
+/// one separator per value).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn read_records(
     path: &std::path::Path,
     body: &[u8],
@@ -149,8 +160,38 @@ pub(crate) fn read_records(
     layout: &XyzILayout,
     count: usize,
     ascii: bool,
+    max_points: u64,
 ) -> crate::Result<crate::PointCloud> {
     use crate::error::Error;
+    if count as u64 > max_points {
+        return Err(Error::TooManyPoints { path: path.to_path_buf(), count: count as u64, limit: max_points });
+    }
+    let end = (body_offset + body.len()) as u64;
+    if ascii {
+        let most = (body.len() + 1) / (2 * layout.record_tokens.max(1));
+        if count > most {
+            return Err(Error::Truncated {
+                path: path.to_path_buf(),
+                offset: end,
+                what: format!("the header announces {count} points, the {} bytes after the header hold at most {most}", body.len()),
+            });
+        }
+    } else {
+        let need = count.checked_mul(layout.record_bytes);
+        if need.is_none_or(|need| body.len() < need) {
+            let whole = body.len() / layout.record_bytes.max(1);
+            let need = need.map_or_else(|| "more than 2^64".to_string(), |n| n.to_string());
+            return Err(Error::Truncated {
+                path: path.to_path_buf(),
+                offset: end,
+                what: format!(
+                    "the header announces {count} points of {} bytes ({need} bytes), {} bytes remain ({whole} whole points)",
+                    layout.record_bytes,
+                    body.len()
+                ),
+            });
+        }
+    }
     let mut cloud = crate::PointCloud { xyz: Vec::with_capacity(count), intensity: Vec::with_capacity(count) };
     let mut push = |i: usize, offset: usize, v: [f32; 4]| -> crate::Result<()> {
         super::cloud::check_finite(path, i, offset as u64, &v)?;
@@ -193,18 +234,6 @@ pub(crate) fn read_records(
         }
     } else {
         let need = count * layout.record_bytes;
-        if body.len() < need {
-            let whole = body.len() / layout.record_bytes.max(1);
-            return Err(Error::Truncated {
-                path: path.to_path_buf(),
-                offset: (body_offset + body.len()) as u64,
-                what: format!(
-                    "the header announces {count} points of {} bytes ({need} bytes), {} bytes remain ({whole} whole points)",
-                    layout.record_bytes,
-                    body.len()
-                ),
-            });
-        }
         for (i, rec) in body[..need].chunks_exact(layout.record_bytes).enumerate() {
             push(i, body_offset + i * layout.record_bytes, layout.decode_binary(rec))?;
         }

@@ -103,7 +103,7 @@ impl Model {
 
     /// Loads and checks the model at `path`.
     pub fn load_with(path: &Path, opts: &ModelOptions) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+        let bytes = crate::io::file::read_file(path, crate::io::Limits::DEFAULT.max_model_bytes, "an ONNX model")?;
         Self::from_bytes_with(&bytes, path, opts)
     }
 
