@@ -112,3 +112,102 @@ fn synth_writes_a_sequence_that_inspect_reads() {
     assert_eq!(v["first_frame"]["image_size"], serde_json::json!([1242, 375]));
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// Runs vp2p, killed after `secs` seconds (a hang is a failure, not a stuck test run).
+fn vp2p_within(secs: u64, args: &[&str]) -> (i32, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vp2p"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run vp2p");
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+            return (status.code().unwrap_or(-1), err);
+        }
+        if start.elapsed().as_secs() >= secs {
+            child.kill().ok();
+            panic!("vp2p {args:?} still running after {secs} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in bytes {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// A small PNG file whose header announces an 8-bit grey image of `w x h` pixels.
+fn png_of_size(w: u32, h: u32) -> Vec<u8> {
+    let mut out = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+    let mut chunk = |kind: &[u8; 4], data: &[u8]| {
+        out.extend((data.len() as u32).to_be_bytes());
+        let body = [kind.as_slice(), data].concat();
+        out.extend(&body);
+        out.extend(crc32(&body).to_be_bytes());
+    };
+    chunk(b"IHDR", &[w.to_be_bytes().as_slice(), &h.to_be_bytes(), &[8, 0, 0, 0, 0]].concat());
+    chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
+    chunk(b"IEND", &[]);
+    out
+}
+
+#[test]
+fn hostile_files_exit_2_before_memory_is_reserved() {
+    let d = tmp_dir("hostile");
+    let odo = |tr: &str| {
+        let p = "721.5 0 609.6 0 0 721.5 172.9 0 0 0 1 0";
+        format!("P0: {p}\nP1: {p}\nP2: {p}\nP3: {p}\nTr: {tr}\n")
+    };
+    let mut jpeg = Vec::new();
+    let noise = image::RgbImage::from_fn(64, 32, |x, y| image::Rgb([(x * 7 + y * 13) as u8, (x * y) as u8, (x ^ y) as u8]));
+    noise.write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg).unwrap();
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        // Headers announcing far more points than the file holds, or than a cloud may hold.
+        ("count.pcd", [b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 4000000000000\nDATA binary\n".to_vec(), vec![0u8; 12]].concat(), "4000000000000 points, more than the 10000000 points a cloud may hold"),
+        ("count-bin.pcd", [b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 9000000\nDATA binary\n".to_vec(), vec![0u8; 12]].concat(), "truncated at byte"),
+        ("count-ascii.pcd", b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 9000000\nDATA ascii\n1 2 3\n".to_vec(), "the 6 bytes after the header hold at most 1"),
+        ("count.ply", [b"ply\nformat binary_little_endian 1.0\nelement vertex 18446744073709551615\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec(), vec![0u8; 12]].concat(), "more than the 10000000 points"),
+        ("count-ascii.ply", b"ply\nformat ascii 1.0\nelement vertex 9999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n".to_vec(), "truncated at byte"),
+        ("count-width.pcd", b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 18446744073709551615\nHEIGHT 2\nDATA ascii\n1 2 3\n".to_vec(), "overflows"),
+        // An image that would decode to 20000 x 20000 pixels; a truncated JPEG.
+        ("huge.png", png_of_size(20_000, 20_000), "image is 20000 x 20000 pixels, more than the 16384 pixels a side"),
+        ("cut.jpg", jpeg[..jpeg.len() - 40].to_vec(), "truncated at byte"),
+        // Calibrations without meaning.
+        ("scaled.txt", odo("0 -2 0 0 0 0 -1 0 1 0 0 0").into_bytes(), "'Tr' is not a rotation"),
+        ("mirror.txt", odo("0 1 0 0 0 0 -1 0 1 0 0 0").into_bytes(), "determinant is -1.000000"),
+        ("focal.txt", b"fx: 1e-300\nfy: 1e-300\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n".to_vec(), "focal length fx = 1e-300 pixels is outside [1, 1e6]"),
+        ("twice.txt", format!("{}Tr: 1 0 0 0 0 1 0 0 0 0 1 0\n", odo("1 0 0 0 0 1 0 0 0 0 1 0")).into_bytes(), "'Tr' is given twice (lines 5 and 6)"),
+        ("twice.json", b"{\"cameras\": {}, \"cameras\": {}}".to_vec(), "the key 'cameras' is given twice"),
+    ];
+    for (name, bytes, what) in &cases {
+        let p = d.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        assert_bad(&p, what);
+    }
+    // A calibration of 17 MB (sparse): refused from its size, not read.
+    let big = d.join("big.txt");
+    std::fs::File::create(&big).unwrap().set_len(17 << 20).unwrap();
+    assert_bad(&big, "too large: 17825792 bytes, more than the 16777216 bytes this reader accepts (a calibration)");
+    // Devices and FIFOs are refused without opening them (a FIFO would block forever).
+    let (code, err) = vp2p_within(30, &["inspect", "/dev/zero"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("/dev/zero: not a regular file (a character device)"), "{err}");
+    let fifo = d.join("fifo.bin");
+    if Command::new("mkfifo").arg(&fifo).status().is_ok_and(|s| s.success()) {
+        let (code, err) = vp2p_within(30, &["inspect", fifo.to_str().unwrap()]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("fifo.bin: not a regular file (a FIFO)"), "{err}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -12,13 +12,21 @@
 //! `T(K^-1 P[:,3])` is the pure translation hidden in a rectified projection matrix (the stereo
 //! baseline), as the published pair protocol applies it. KITTI cameras are named `0`-`3`
 //! (colour: `2` left, `3` right); nuScenes cameras by their channel (`CAM_FRONT`, ...).
+//!
+//! Every calibration is checked for meaning, not only for form: each rotation it holds must be
+//! one (orthonormal within [`ROTATION_TOLERANCE`], determinant +1; it is then made exactly
+//! orthonormal, as files print a few digits only), each camera's focal lengths lie in
+//! [`FOCAL_RANGE_PX`] and its principal point within [`MAX_PRINCIPAL_POINT_PX`] pixels, and no
+//! key (or JSON object key) may be given twice. Files are read through
+//! [`super::file::read_file`], at most [`super::Limits::max_text_bytes`].
 
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-use super::text::{key_values, parse_floats};
+use super::file::{read_file, Limits};
+use super::text::{key_values, parse_floats, parse_json_strict};
 use crate::error::{Error, Result};
 use crate::geometry::{rigid_from_3x4, rigid_from_parts, Intrinsics, Rigid3};
 
@@ -106,9 +114,92 @@ impl Calibration {
     }
 }
 
+/// The files [`Calibration::read`] reads for `path`: a KITTI raw date folder's two files, a
+/// folder's `calib.json` or `calib.txt`, or `path` itself (what an output must not overwrite).
+pub fn calibration_files(path: &Path) -> Vec<PathBuf> {
+    let raw = |dir: &Path| vec![dir.join("calib_cam_to_cam.txt"), dir.join("calib_velo_to_cam.txt")];
+    if path.is_dir() {
+        if path.join("calib_cam_to_cam.txt").is_file() {
+            return raw(path);
+        }
+        return ["calib.json", "calib.txt"].iter().map(|n| path.join(n)).filter(|p| p.is_file()).take(1).collect();
+    }
+    match path.file_name().and_then(|n| n.to_str()) {
+        Some("calib_cam_to_cam.txt" | "calib_velo_to_cam.txt") => raw(path.parent().unwrap_or(Path::new("."))),
+        _ => vec![path.to_path_buf()],
+    }
+}
+
+/// Largest entry of `R^T R - I`, and largest difference of the determinant from 1, that a
+/// calibration's rotation may show.
+pub const ROTATION_TOLERANCE: f64 = 1e-3;
+
+/// Focal lengths a calibration may state, in pixels.
+pub const FOCAL_RANGE_PX: (f64, f64) = (1.0, 1e6);
+
+/// Largest magnitude of a principal point coordinate, in pixels.
+pub const MAX_PRINCIPAL_POINT_PX: f64 = 1e6;
+
 fn read_to_string(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = read_file(path, Limits::DEFAULT.max_text_bytes, "a calibration")?;
     String::from_utf8(bytes).map_err(|_| Error::calib(path, "not a text file"))
+}
+
+/// The calibration's JSON, duplicate object keys refused.
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    parse_json_strict(&read_to_string(path)?).map_err(|err| Error::calib(path, format!("invalid JSON: {err}")))
+}
+
+/// Refuses a matrix that is not a rotation (module header); `what` names it in the error.
+fn check_rotation(path: &Path, what: &str, r: &Matrix3<f64>) -> Result<()> {
+    if r.iter().any(|v| !v.is_finite()) {
+        return Err(Error::calib(path, format!("{what}: the rotation is not finite")));
+    }
+    let off = (r.transpose() * r - Matrix3::identity()).abs().max();
+    if off > ROTATION_TOLERANCE {
+        return Err(Error::calib(
+            path,
+            format!("{what} is not a rotation: R^T R differs from the identity by {off:.3e} (tolerance {ROTATION_TOLERANCE:e})"),
+        ));
+    }
+    let det = r.determinant();
+    if (det - 1.0).abs() > ROTATION_TOLERANCE {
+        return Err(Error::calib(path, format!("{what} is not a rotation: its determinant is {det:.6}, not +1 (a reflection)")));
+    }
+    Ok(())
+}
+
+/// The rigid transform of a row-major `[R | t]`, its rotation checked first.
+fn checked_rigid_3x4(path: &Path, what: &str, m: &[f64; 12]) -> Result<Rigid3> {
+    let rot = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+    check_rotation(path, what, &rot)?;
+    Ok(rigid_from_3x4(m))
+}
+
+/// A number as an error message shows it: in exponent form when very small or very large.
+fn num(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-3..1e7).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// Refuses intrinsics that are not finite or not plausible (module header); `what` names the
+/// camera or key.
+fn check_intrinsics(path: &Path, what: &str, fx: f64, fy: f64, cx: f64, cy: f64) -> Result<()> {
+    let (lo, hi) = FOCAL_RANGE_PX;
+    for (name, f) in [("fx", fx), ("fy", fy)] {
+        if !(f.is_finite() && (lo..=hi).contains(&f)) {
+            return Err(Error::calib(path, format!("{what}: focal length {name} = {} pixels is outside [{lo}, {hi:e}]", num(f))));
+        }
+    }
+    for (name, c) in [("cx", cx), ("cy", cy)] {
+        if !(c.is_finite() && c.abs() <= MAX_PRINCIPAL_POINT_PX) {
+            return Err(Error::calib(path, format!("{what}: principal point {name} = {} pixels is not within +-{MAX_PRINCIPAL_POINT_PX:e}", num(c))));
+        }
+    }
+    Ok(())
 }
 
 /// Numeric `key: values` of a text calibration (lines that are not numeric are kept out).
@@ -118,8 +209,20 @@ struct Entries {
 }
 
 impl Entries {
+    /// Reads `path`; a key given twice is refused.
     fn read(path: &Path) -> Result<Self> {
-        Ok(Self { path: path.to_path_buf(), items: key_values(&read_to_string(path)?) })
+        let items = key_values(&read_to_string(path)?);
+        let mut first: std::collections::HashMap<&str, usize> = std::collections::HashMap::new();
+        for (line, key, _) in &items {
+            if let Some(was) = first.insert(key.as_str(), *line) {
+                return Err(Error::Malformed {
+                    path: path.to_path_buf(),
+                    line: *line,
+                    what: format!("'{key}' is given twice (lines {was} and {line})"),
+                });
+            }
+        }
+        Ok(Self { path: path.to_path_buf(), items })
     }
     fn has(&self, key: &str) -> bool {
         self.items.iter().any(|(_, k, _)| k == key)
@@ -143,6 +246,10 @@ impl Entries {
     }
     fn mat3x4(&self, key: &str) -> Result<[f64; 12]> {
         Ok(self.floats(key, 12)?.try_into().unwrap())
+    }
+    /// The rigid transform of `key`'s 12 numbers, its rotation checked.
+    fn rigid(&self, key: &str) -> Result<Rigid3> {
+        checked_rigid_3x4(&self.path, &format!("'{key}'"), &self.mat3x4(key)?)
     }
 }
 
@@ -180,6 +287,7 @@ fn split_projection(path: &Path, key: &str, p: &[f64; 12]) -> Result<(CameraCali
         image_size: None,
         cam_from_lidar: None,
     };
+    check_intrinsics(path, &format!("'{key}'"), cam.fx, cam.fy, cam.cx, cam.cy)?;
     cam.intrinsics(1, 1).map_err(|err| Error::calib(path, format!("'{key}': {err}")))?;
     Ok((cam, t))
 }
@@ -202,19 +310,21 @@ fn kitti_cameras(e: &Entries, key_of: impl Fn(usize) -> String, cam0_from_lidar:
 }
 
 fn read_kitti_odometry_entries(e: &Entries) -> Result<Calibration> {
-    let tr = rigid_from_3x4(&e.mat3x4("Tr")?);
+    let tr = e.rigid("Tr")?;
     let cameras = kitti_cameras(e, |i| format!("P{i}"), tr)?;
     Ok(Calibration { kind: CalibKind::KittiOdometry, source: e.path.clone(), cameras })
 }
 
+/// The rotation of `key`'s 9 numbers (row-major), checked.
 fn rotation9(e: &Entries, key: &str) -> Result<Matrix3<f64>> {
-    let r = e.floats(key, 9)?;
-    Ok(Matrix3::from_row_slice(&r))
+    let r = Matrix3::from_row_slice(&e.floats(key, 9)?);
+    check_rotation(&e.path, &format!("'{key}'"), &r)?;
+    Ok(r)
 }
 
 fn read_kitti_object_entries(e: &Entries) -> Result<Calibration> {
     let r0 = rigid_from_parts(&rotation9(e, "R0_rect")?, &Vector3::zeros());
-    let tr = rigid_from_3x4(&e.mat3x4("Tr_velo_to_cam")?);
+    let tr = e.rigid("Tr_velo_to_cam")?;
     let cameras = kitti_cameras(e, |i| format!("P{i}"), r0 * tr)?;
     Ok(Calibration { kind: CalibKind::KittiObject, source: e.path.clone(), cameras })
 }
@@ -253,8 +363,9 @@ fn read_plain_entries(e: &Entries) -> Result<Calibration> {
         cx: one("cx")?,
         cy: one("cy")?,
         image_size: Some((size("width")?, size("height")?)),
-        cam_from_lidar: if e.has("cam_from_lidar") { Some(rigid_from_3x4(&e.mat3x4("cam_from_lidar")?)) } else { None },
+        cam_from_lidar: if e.has("cam_from_lidar") { Some(e.rigid("cam_from_lidar")?) } else { None },
     };
+    check_intrinsics(&e.path, "camera", cam.fx, cam.fy, cam.cx, cam.cy)?;
     let (w, h) = cam.image_size.unwrap();
     cam.intrinsics(w, h).map_err(|err| Error::calib(&e.path, err.to_string()))?;
     Ok(Calibration { kind: CalibKind::Plain, source: e.path.clone(), cameras: vec![cam] })
@@ -262,9 +373,7 @@ fn read_plain_entries(e: &Entries) -> Result<Calibration> {
 
 /// Reads the nuScenes sample's `calib.json` (per camera `cam2img` and `lidar2cam`).
 pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
-    let text = read_to_string(path)?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|err| Error::calib(path, format!("invalid JSON: {err}")))?;
+    let v = read_json(path)?;
     let cams = v
         .get("cameras")
         .and_then(|c| c.as_object())
@@ -288,6 +397,16 @@ pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
     for (name, cam) in cams {
         let k = matrix(name, "cam2img", 3, 3, cam)?;
         let m = matrix(name, "lidar2cam", 3, 4, cam)?;
+        if [k[3], k[6], k[7]] != [0.0; 3] || k[8] != 1.0 {
+            return Err(Error::calib(path, format!("{name}.cam2img is not of the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")));
+        }
+        check_intrinsics(path, name, k[0], k[4], k[2], k[5])?;
+        if let Some(row) = cam.get("lidar2cam").and_then(|m| m.as_array()).and_then(|m| m.get(3)) {
+            if row.as_array().and_then(|r| r.iter().map(|x| x.as_f64()).collect::<Option<Vec<f64>>>()) != Some(vec![0.0, 0.0, 0.0, 1.0]) {
+                return Err(Error::calib(path, format!("{name}.lidar2cam's last row is not [0, 0, 0, 1]")));
+            }
+        }
+        let cam_from_lidar = checked_rigid_3x4(path, &format!("{name}.lidar2cam"), &m.try_into().unwrap())?;
         let c = CameraCalib {
             name: name.clone(),
             fx: k[0],
@@ -295,7 +414,7 @@ pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
             cx: k[2],
             cy: k[5],
             image_size: None,
-            cam_from_lidar: Some(rigid_from_3x4(&m.try_into().unwrap())),
+            cam_from_lidar: Some(cam_from_lidar),
         };
         c.intrinsics(1, 1).map_err(|err| Error::calib(path, format!("{name}: {err}")))?;
         cameras.push(c);
@@ -308,8 +427,7 @@ pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
 
 /// The camera image file name of a nuScenes calib.json camera, if it names one.
 pub fn nuscenes_image_name(path: &Path, camera: &str) -> Result<String> {
-    let v: serde_json::Value = serde_json::from_str(&read_to_string(path)?)
-        .map_err(|err| Error::calib(path, format!("invalid JSON: {err}")))?;
+    let v = read_json(path)?;
     v.pointer(&format!("/cameras/{camera}/img_path"))
         .and_then(|p| p.as_str())
         .map(|s| s.to_string())
@@ -318,8 +436,7 @@ pub fn nuscenes_image_name(path: &Path, camera: &str) -> Result<String> {
 
 /// The LiDAR file name of a nuScenes calib.json.
 pub fn nuscenes_lidar_name(path: &Path) -> Result<String> {
-    let v: serde_json::Value = serde_json::from_str(&read_to_string(path)?)
-        .map_err(|err| Error::calib(path, format!("invalid JSON: {err}")))?;
+    let v = read_json(path)?;
     v.get("lidar_path").and_then(|p| p.as_str()).map(|s| s.to_string()).ok_or_else(|| Error::calib(path, "no 'lidar_path'"))
 }
 
@@ -373,6 +490,98 @@ mod tests {
         assert!(matches!(Calibration::read(&p), Err(Error::Calibration { .. })));
         let p = tmp("broken.json", "{");
         assert!(matches!(Calibration::read(&p), Err(Error::Calibration { .. })));
+    }
+
+    #[test]
+    fn calibrations_without_meaning_are_refused() {
+        let odo = |tr: &str, p2: &str| {
+            format!("P0: {}\nP1: {}\nP2: {p2}\nP3: {}\nTr: {tr}\n", P.replace("{T}", "0"), P.replace("{T}", "0"), P.replace("{T}", "0"))
+        };
+        let good_p = P.replace("{T}", "0");
+        // A rotation printed with a few digits passes (and is made exact)...
+        let rounded = "0.0004 -0.99997 -0.0072 0.1 0.0105 0.0072 -0.99992 -0.2 0.99994 0.0003 0.0105 -0.3";
+        let c = Calibration::read(&tmp("rounded.txt", &odo(rounded, &good_p))).unwrap();
+        let r = c.camera("0").unwrap().cam_from_lidar.unwrap().rotation.to_rotation_matrix();
+        assert!((r.matrix().transpose() * r.matrix() - Matrix3::identity()).abs().max() < 1e-12);
+        // ...a scaled or sheared one, or a reflection, is refused, naming the key.
+        for (name, tr, what) in [
+            ("scaled.txt", "0 -2 0 0.1 0 0 -1 -0.2 1 0 0 -0.3", "'Tr' is not a rotation: R^T R differs from the identity by 3.000e0"),
+            ("shear.txt", "0 -1 0.1 0.1 0 0 -1 -0.2 1 0 0 -0.3", "'Tr' is not a rotation"),
+            ("mirror.txt", "0 1 0 0.1 0 0 -1 -0.2 1 0 0 -0.3", "'Tr' is not a rotation: its determinant is -1.000000, not +1"),
+            ("zero.txt", "0 0 0 0.1 0 0 0 -0.2 0 0 0 -0.3", "'Tr' is not a rotation"),
+        ] {
+            let e = Calibration::read(&tmp(name, &odo(tr, &good_p))).unwrap_err();
+            assert!(matches!(e, Error::Calibration { .. }), "{e}");
+            assert!(e.to_string().contains(name) && e.to_string().contains(what), "{e}");
+        }
+        // Focal lengths outside [1, 1e6] pixels, a principal point beyond 1e6 pixels.
+        for (name, p2) in [
+            ("tiny-f.txt", "1e-300 0 600 0 0 1e-300 170 0 0 0 1 0"),
+            ("huge-f.txt", "1e7 0 600 0 0 1e7 170 0 0 0 1 0"),
+            ("far-c.txt", "700 0 1e9 0 0 700 170 0 0 0 1 0"),
+        ] {
+            let e = Calibration::read(&tmp(name, &odo(TR, p2))).unwrap_err();
+            assert!(e.to_string().contains(name) && e.to_string().contains("'P2'"), "{e}");
+        }
+        let p = tmp("plain-f.txt", "fx: 1e-300\nfy: 1e-300\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n");
+        assert!(Calibration::read(&p).unwrap_err().to_string().contains("focal length fx = 1e-300 pixels is outside [1, 1e6]"), "plain files too");
+        let p = tmp("plain-r.txt", "fx: 500\nfy: 500\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\ncam_from_lidar: 1 0 0 0 0 1 0 0 0 0 2 0\n");
+        assert!(Calibration::read(&p).unwrap_err().to_string().contains("'cam_from_lidar' is not a rotation"));
+        // A key given twice.
+        let twice = format!("{}Tr: {TR}\n", odo(TR, &good_p));
+        let e = Calibration::read(&tmp("twice.txt", &twice)).unwrap_err();
+        assert!(matches!(e, Error::Malformed { line: 6, .. }), "{e}");
+        assert!(e.to_string().contains("'Tr' is given twice (lines 5 and 6)"), "{e}");
+        let raw = tmp_raw("raw-twice", "R: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\nR: 1 0 0 0 1 0 0 0 1\n");
+        assert!(Calibration::read(&raw).unwrap_err().to_string().contains("'R' is given twice"));
+        let raw = tmp_raw("raw-bad-r", "R: 1 0 0 0 1 0 0 0 -1\nT: 0 0 0\n");
+        assert!(Calibration::read(&raw).unwrap_err().to_string().contains("'R' is not a rotation"));
+        assert!(Calibration::read(&tmp_raw("raw-good", "R: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n")).is_ok());
+        // nuScenes: duplicate JSON keys, a lidar2cam that is no rigid transform, an odd cam2img.
+        let cam = |k: &str, m: &str| format!("{{\"cam2img\": {k}, \"lidar2cam\": {m}}}");
+        let k = "[[1266, 0, 816], [0, 1266, 491], [0, 0, 1]]";
+        let m = "[[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]]";
+        let json = |cams: &str| format!("{{\"cameras\": {{{cams}}}}}");
+        assert!(Calibration::read(&tmp("nu.json", &json(&format!("\"CAM_FRONT\": {}", cam(k, m))))).is_ok());
+        let dup = json(&format!("\"CAM_FRONT\": {}, \"CAM_FRONT\": {}", cam(k, m), cam(k, m)));
+        let e = Calibration::read(&tmp("nu-dup.json", &dup)).unwrap_err().to_string();
+        assert!(e.contains("invalid JSON: the key 'CAM_FRONT' is given twice"), "{e}");
+        let scaled = "[[0, -3, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]]";
+        let e = Calibration::read(&tmp("nu-r.json", &json(&format!("\"CAM_FRONT\": {}", cam(k, scaled))))).unwrap_err().to_string();
+        assert!(e.contains("CAM_FRONT.lidar2cam is not a rotation"), "{e}");
+        let row = "[[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 1, 1]]";
+        let e = Calibration::read(&tmp("nu-row.json", &json(&format!("\"CAM_FRONT\": {}", cam(k, row))))).unwrap_err().to_string();
+        assert!(e.contains("last row is not [0, 0, 0, 1]"), "{e}");
+        let k2 = "[[1266, 0, 816], [0, 1266, 491], [0, 0, 2]]";
+        let e = Calibration::read(&tmp("nu-k.json", &json(&format!("\"CAM_FRONT\": {}", cam(k2, m))))).unwrap_err().to_string();
+        assert!(e.contains("CAM_FRONT.cam2img is not of the form"), "{e}");
+    }
+
+    /// A KITTI raw date folder with the given calib_velo_to_cam.txt.
+    fn tmp_raw(name: &str, velo: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("vp2p-calib-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = P.replace("{T}", "0");
+        std::fs::write(
+            dir.join("calib_cam_to_cam.txt"),
+            format!("calib_time: 09-Jan-2012 13:57:47\nR_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_00: {p}\nP_rect_01: {p}\nP_rect_02: {p}\nP_rect_03: {p}\n"),
+        )
+        .unwrap();
+        std::fs::write(dir.join("calib_velo_to_cam.txt"), velo).unwrap();
+        dir
+    }
+
+    #[test]
+    fn calibrations_are_read_within_bounds_and_from_regular_files_only() {
+        let p = tmp("huge.txt", "");
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_len(Limits::DEFAULT.max_text_bytes + 1).unwrap(); // sparse: no disk used
+        let e = Calibration::read(&p).unwrap_err();
+        assert!(matches!(e, Error::TooLarge { .. }), "{e}");
+        assert!(e.to_string().contains("huge.txt: too large") && e.to_string().contains("a calibration"), "{e}");
+        let e = Calibration::read(Path::new("/dev/zero")).unwrap_err();
+        assert!(matches!(e, Error::NotRegularFile { .. }), "{e}");
+        std::fs::remove_file(&p).ok();
     }
 
     #[test]

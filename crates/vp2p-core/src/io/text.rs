@@ -51,3 +51,81 @@ pub(crate) fn key_values(text: &str) -> Vec<(usize, String, String)> {
         })
         .collect()
 }
+
+/// Parses JSON like `serde_json::from_str`, but an object that gives a key twice is an error
+/// (serde_json keeps the last value silently).
+pub(crate) fn parse_json_strict(text: &str) -> serde_json::Result<serde_json::Value> {
+    serde_json::from_str::<StrictJson>(text).map(|v| v.0)
+}
+
+struct StrictJson(serde_json::Value);
+
+impl<'de> serde::Deserialize<'de> for StrictJson {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_any(StrictVisitor).map(StrictJson)
+    }
+}
+
+struct StrictVisitor;
+
+impl<'de> serde::de::Visitor<'de> for StrictVisitor {
+    type Value = serde_json::Value;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+    fn visit_bool<E>(self, v: bool) -> std::result::Result<Self::Value, E> {
+        Ok(v.into())
+    }
+    fn visit_i64<E>(self, v: i64) -> std::result::Result<Self::Value, E> {
+        Ok(v.into())
+    }
+    fn visit_u64<E>(self, v: u64) -> std::result::Result<Self::Value, E> {
+        Ok(v.into())
+    }
+    fn visit_f64<E>(self, v: f64) -> std::result::Result<Self::Value, E> {
+        Ok(serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number))
+    }
+    fn visit_str<E>(self, v: &str) -> std::result::Result<Self::Value, E> {
+        Ok(v.into())
+    }
+    fn visit_string<E>(self, v: String) -> std::result::Result<Self::Value, E> {
+        Ok(v.into())
+    }
+    fn visit_unit<E>(self) -> std::result::Result<Self::Value, E> {
+        Ok(serde_json::Value::Null)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
+        let mut v = Vec::new();
+        while let Some(StrictJson(x)) = seq.next_element()? {
+            v.push(x);
+        }
+        Ok(serde_json::Value::Array(v))
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Self::Value, A::Error> {
+        let mut m = serde_json::Map::new();
+        while let Some(key) = map.next_key::<String>()? {
+            if m.contains_key(&key) {
+                return Err(serde::de::Error::custom(format!("the key '{key}' is given twice")));
+            }
+            let StrictJson(x) = map.next_value()?;
+            m.insert(key, x);
+        }
+        Ok(serde_json::Value::Object(m))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strict_json_refuses_repeated_keys_at_any_depth() {
+        let v = parse_json_strict(r#"{"a": [1, -2, 2.5, "x", null, true, {"b": {}}]}"#).unwrap();
+        assert_eq!(v, serde_json::json!({"a": [1, -2, 2.5, "x", null, true, {"b": {}}]}));
+        let e = parse_json_strict("{\"a\": 1,\n \"a\": 2}").unwrap_err().to_string();
+        assert!(e.contains("the key 'a' is given twice") && e.contains("line 2"), "{e}");
+        assert!(parse_json_strict(r#"{"a": [{"b": 1, "b": 1}]}"#).is_err());
+        assert!(parse_json_strict(r#"{"a": 1, "b": {"a": 2}}"#).is_ok(), "the same key in two objects");
+    }
+}
