@@ -227,3 +227,19 @@ fn model_info_register_and_demo_with_the_default_model() {
     assert!(image::open(&png).unwrap().height() > 2 * 375);
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_cloud_out_of_every_range_exits_2_not_101() {
+    if !have_runtime() || !have_default_model() {
+        return;
+    }
+    let d = tmp_dir("far");
+    let (img, _, calib) = small_frame(&d);
+    // Coordinates all huge but finite: no point survives the voxel grid (this panicked).
+    let far = d.join("far.bin");
+    let pts: Vec<u8> = (0..2000).flat_map(|i| [3e38f32, -1e30 * i as f32, 1e37, 0.5]).flat_map(f32::to_le_bytes).collect();
+    std::fs::write(&far, pts).unwrap();
+    let f = far.to_str().unwrap();
+    assert_bad(&["register", "--image", &img, "--cloud", f, "--calib", &calib], f, "no point left");
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -54,6 +54,9 @@ pub enum Error {
     /// An image larger than [`crate::io::Limits`] allows, refused before it is decoded.
     #[error("{}: image is {width} x {height} pixels, more than {what}", path.display())]
     ImageTooLarge { path: PathBuf, width: u32, height: u32, what: String },
+    /// A cloud none of whose points is usable (all beyond the range the pipeline takes).
+    #[error("{}: no point left: {what}", path.display())]
+    NoPointsLeft { path: PathBuf, what: String },
     /// A file that cannot be written (outputs are written to a temporary file, then renamed).
     #[error("{}: cannot write: {source}", path.display())]
     Write {

@@ -191,8 +191,11 @@ pub fn draw_tilt(rng: &mut Rng, max_tilt_rad: f64, max_height_m: f64) -> Rigid3 
 }
 
 /// Indices of exactly `n` of `m` items: without repeats when `m >= n`, otherwise every item once
-/// plus `n - m` drawn with repeats; shuffled.
+/// plus `n - m` drawn with repeats; shuffled. None when there are no items (`m = 0`).
 pub fn sample_indices(rng: &mut Rng, m: usize, n: usize) -> Vec<usize> {
+    if m == 0 {
+        return Vec::new();
+    }
     let mut idx: Vec<usize> = (0..m).collect();
     if m >= n {
         // Partial Fisher-Yates: the first n of a random permutation.
@@ -236,12 +239,19 @@ pub fn point_features(points: &[[f32; 3]], intensity: &[f32], normals: &[[f32; 3
     f
 }
 
+/// Points with a coordinate beyond this many metres of the frame's origin (or not finite, as a
+/// transform of a huge coordinate may make them) are dropped before the voxel downsampling:
+/// no LiDAR ranges that far, and the voxel grids (of the downsampling and of the plan, 0.05 m
+/// voxels reaching about 52 km) do not.
+pub const MAX_POINT_RANGE_M: f32 = 10_000.0;
+
 /// Steps 2-4 on a cloud already in the target frame (the camera frame for the protocol, the
 /// nominal camera frame for registration): voxel downsampling, exactly `num_points` points
 /// drawn by `rng`, and their normals, oriented towards `sensor` (the LiDAR origin in that
 /// frame). Normals are estimated for the drawn points only, their neighbours searched in the
 /// whole downsampled cloud (the same normals as estimating all of them, for less work).
-/// `cloud_path` names the cloud in errors.
+/// Points beyond [`MAX_POINT_RANGE_M`] are left out; a cloud with no point left is
+/// [`Error::NoPointsLeft`]. `cloud_path` names the cloud in errors.
 pub fn prepare_cloud(cloud: &PointCloud, sensor: [f32; 3], opts: &PairOptions, rng: &mut Rng, cloud_path: &Path) -> Result<PreparedCloud> {
     if cloud.is_empty() {
         return Err(Error::EmptyCloud { path: cloud_path.to_path_buf() });
@@ -251,7 +261,22 @@ pub fn prepare_cloud(cloud: &PointCloud, sensor: [f32; 3], opts: &PairOptions, r
             what: format!("pair options: num_points {} and voxel size {} must be positive", opts.num_points, opts.voxel_size_m),
         });
     }
+    let in_range = |p: &[f32; 3]| p.iter().all(|c| c.abs() <= MAX_POINT_RANGE_M);
+    let kept;
+    let cloud = if cloud.xyz.iter().all(in_range) {
+        cloud
+    } else {
+        let keep: Vec<usize> = (0..cloud.len()).filter(|&i| in_range(&cloud.xyz[i])).collect();
+        kept = PointCloud { xyz: keep.iter().map(|&i| cloud.xyz[i]).collect(), intensity: keep.iter().map(|&i| cloud.intensity[i]).collect() };
+        &kept
+    };
     let down = voxel_downsample::voxel_downsample(cloud, opts.voxel_size_m);
+    if down.is_empty() {
+        return Err(Error::NoPointsLeft {
+            path: cloud_path.to_path_buf(),
+            what: format!("every one of its points lies beyond {MAX_POINT_RANGE_M} m of the origin (or is not finite)"),
+        });
+    }
     let pick = sample_indices(rng, down.len(), opts.num_points);
     let normals = normals::estimate_normals_at(&down.xyz, &pick, opts.normal_radius_m, opts.normal_max_neighbors, sensor);
     Ok(PreparedCloud {
@@ -484,6 +509,33 @@ mod tests {
             image_path: "frame.png".into(),
             cloud_path: "frame.bin".into(),
         }
+    }
+
+    #[test]
+    fn clouds_out_of_range_are_an_error_not_a_panic() {
+        // Coordinates all huge but finite: every point beyond the voxel grid. Until now the
+        // downsampling kept none and the draw of points panicked (`Rng::below(0)`).
+        let mut frame = wall_frame();
+        frame.cloud.xyz = frame.cloud.xyz.iter().enumerate().map(|(i, _)| [3e38, -1e30 * i as f32, 1e37]).collect();
+        let key = PairKey { seed: 0, sequence: "s", frame: "000000", camera: "2" };
+        let opts = PairOptions { num_points: 512, ..Default::default() };
+        let e = make_pair(&frame, &key, &opts, PairMode::Eval).unwrap_err();
+        assert!(matches!(e, Error::NoPointsLeft { .. }), "{e}");
+        assert!(e.to_string().starts_with("frame.bin: no point left: every one of its points lies beyond 10000 m"), "{e}");
+        // The same through prepare_cloud, with points that a transform made infinite or NaN.
+        let weird = PointCloud { xyz: vec![[f32::INFINITY, 0.0, 1.0], [f32::NAN, 1.0, 2.0], [2e4, 0.0, 0.0]], intensity: vec![0.0; 3] };
+        let e = prepare_cloud(&weird, [0.0; 3], &opts, &mut Rng::new(1), Path::new("c.bin")).unwrap_err();
+        assert!(matches!(e, Error::NoPointsLeft { .. }), "{e}");
+        // A few such points among good ones are left out; the rest is the pair it was.
+        let good = wall_frame();
+        let mut mixed = good.clone();
+        mixed.cloud.xyz.extend([[3e38, 0.0, 0.0], [0.0, -2e4, 5.0]]);
+        mixed.cloud.intensity.extend([1.0, 1.0]);
+        let a = make_pair(&good, &key, &opts, PairMode::Eval).unwrap();
+        let b = make_pair(&mixed, &key, &opts, PairMode::Eval).unwrap();
+        assert_eq!(a.points, b.points);
+        assert!(b.points.iter().flatten().all(|c| c.abs() < 100.0));
+        assert!(sample_indices(&mut Rng::new(0), 0, 10).is_empty());
     }
 
     #[test]
