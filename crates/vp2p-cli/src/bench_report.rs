@@ -157,7 +157,7 @@ pub fn write_plots(dir: &Path, models: &[String], selected: &[Vec<&PairRecord>])
     plot::draw_cdf(&mut img, plot::panel(0), &rte, "RTE, CUMULATIVE", "RTE (M)", ACC_MAX_RTE_M, rte_max);
     plot::draw_cdf(&mut img, plot::panel(1), &rre, "RRE, CUMULATIVE", "RRE (DEG, EULER SUM)", ACC_MAX_RRE_DEG, rre_max);
     let path = dir.join("errors_cdf.png");
-    img.save(&path).with_context(|| format!("writing {}", path.display()))?;
+    crate::output::write_image(&path, &img)?;
     written.push(path);
     for (i, (a, b)) in rte.iter().zip(&rre).enumerate() {
         let mut img = plot::canvas(2);
@@ -165,7 +165,7 @@ pub fn write_plots(dir: &Path, models: &[String], selected: &[Vec<&PairRecord>])
         plot::draw_histogram(&mut img, plot::panel(0), a, c, &format!("RTE: {}", a.label), "RTE (M)", ACC_MAX_RTE_M, rte_max, 40);
         plot::draw_histogram(&mut img, plot::panel(1), b, c, &format!("RRE: {}", b.label), "RRE (DEG, EULER SUM)", ACC_MAX_RRE_DEG, rre_max, 40);
         let path = dir.join(format!("errors_hist_{}.png", file_label(a.label)));
-        img.save(&path).with_context(|| format!("writing {}", path.display()))?;
+        crate::output::write_image(&path, &img)?;
         written.push(path);
     }
     Ok(written)

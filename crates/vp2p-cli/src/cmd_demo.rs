@@ -31,6 +31,10 @@ fn synthetic_frame(seed: u64) -> Frame {
 }
 
 pub fn run(args: &DemoArgs) -> Result<()> {
+    if let Some(m) = &args.pipeline.model {
+        let outputs = [("the overlay", args.out.join("overlay.png")), ("the JSON", args.out.join("registration.json"))];
+        crate::output::check_outputs(&outputs.iter().map(|(w, p)| (*w, p.as_path())).collect::<Vec<_>>(), &[("the model", m)])?;
+    }
     let registrar = args.pipeline.registrar()?;
     let frame = synthetic_frame(args.scene_seed);
     crate::output::print(&format!(

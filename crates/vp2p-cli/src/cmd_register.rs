@@ -9,7 +9,7 @@ use vp2p_core::io::dataset::load_frame_files;
 use vp2p_core::pose::MinimalSolver;
 use vp2p_core::{LidarAxes, RegisterOptions, Registrar};
 
-use crate::model_source::{init_threads, load_model};
+use crate::model_source::{init_threads, load_model, thread_count};
 use crate::registration_report as report;
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -41,7 +41,8 @@ pub struct PipelineArgs {
     /// Refine the pose on the inliers (robust Levenberg-Marquardt) and report its covariance.
     #[arg(long)]
     pub refine: bool,
-    /// Threads for ONNX Runtime and the geometry (default: all cores).
+    /// Threads for ONNX Runtime and the geometry (default: all cores; at most 4 per core,
+    /// 256 in all).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Seed of the point draw and of RANSAC.
@@ -91,8 +92,9 @@ impl PipelineArgs {
             anyhow::ensure!(m.is_finite() && m > 0.0, "--ground-band-m {m}: the band must be a positive number of metres");
             ground.inlier_threshold_m = m;
         }
-        init_threads(self.threads)?;
-        let model = load_model(self.model.as_deref(), self.threads)?;
+        let threads = thread_count(self.threads)?;
+        init_threads(threads)?;
+        let model = load_model(self.model.as_deref(), threads)?;
         let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
         let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, ground, pnp: None };
         Ok(Registrar::new(model, opts))
@@ -102,6 +104,20 @@ impl PipelineArgs {
     pub fn model_name(&self) -> String {
         self.model.as_ref().map_or_else(|| vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(), |p| p.display().to_string())
     }
+}
+
+/// Refuses `--json` or `--overlay` naming an input (the image, the cloud, a calibration file,
+/// the model) or each other.
+fn check_outputs(args: &RegisterArgs) -> Result<()> {
+    let calib_files = vp2p_core::io::calib::calibration_files(&args.calib);
+    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("the image", &args.image), ("the cloud", &args.cloud)];
+    inputs.extend(calib_files.iter().map(|p| ("the calibration", p.as_path())));
+    if let Some(m) = &args.pipeline.model {
+        inputs.push(("the model", m));
+    }
+    let outputs: Vec<(&str, &std::path::Path)> =
+        [("--json", &args.json), ("--overlay", &args.overlay)].into_iter().filter_map(|(f, p)| p.as_deref().map(|p| (f, p))).collect();
+    crate::output::check_outputs(&outputs, &inputs)
 }
 
 #[derive(clap::Args)]
@@ -130,6 +146,7 @@ pub struct RegisterArgs {
 }
 
 pub fn run(args: &RegisterArgs) -> Result<()> {
+    check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)] {
         if !p.exists() {
             anyhow::bail!("{}: no such {what} file", p.display());

@@ -1,9 +1,47 @@
-//! Writing to standard output without panicking when the reader goes away (`vp2p ... | head`).
+//! What the commands write: standard output without panicking when the reader goes away
+//! (`vp2p ... | head`), and files, written atomically (`vp2p_core::io::write_atomic`) and
+//! never over an input.
 
 use std::io::Write;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use vp2p_core::io::file::same_file;
 
 /// Prints `text` to stdout; a closed pipe ends the output quietly.
 pub fn print(text: &str) {
     let mut out = std::io::stdout().lock();
     let _ = out.write_all(text.as_bytes()).and_then(|_| out.flush());
+}
+
+/// Refuses outputs that name an input or one another: `outputs` and `inputs` are pairs of
+/// what the path is (`--overlay`, `the image`) and the path. Paths are compared resolved
+/// (`.`, `..` and links followed; hard links by their inode).
+pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<()> {
+    for (i, (flag, out)) in outputs.iter().enumerate() {
+        if let Some((what, input)) = inputs.iter().find(|(_, input)| same_file(out, input)) {
+            bail!("{}: {flag} names {what} {}: refusing to overwrite an input", out.display(), input.display());
+        }
+        if let Some((other, _)) = outputs[..i].iter().find(|(_, o)| same_file(out, o)) {
+            bail!("{}: {flag} and {other} name the same file", out.display());
+        }
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `path` atomically (a temporary file beside it, then renamed over it),
+/// creating its folder first.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create the folder", d.display()))?;
+    }
+    Ok(vp2p_core::io::write_atomic(path, bytes)?)
+}
+
+/// Writes an image in the format its name asks for (`.png`, `.jpg`), atomically.
+pub fn write_image(path: &Path, img: &image::RgbImage) -> Result<()> {
+    let format = image::ImageFormat::from_path(path).with_context(|| format!("{}: cannot write the image", path.display()))?;
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), format).with_context(|| format!("{}: cannot encode the image", path.display()))?;
+    write_file(path, &bytes)
 }

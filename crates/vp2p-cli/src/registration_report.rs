@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use serde_json::{json, Value};
 use vp2p_core::geometry::rigid_to_rows;
 use vp2p_core::io::Frame;
@@ -126,19 +126,10 @@ pub fn write_overlay(path: &Path, reg: &Registration, frame: &Frame) -> Result<(
         Some(gt) => stack_vertical(&[&est, &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0)], 6),
         None => est,
     };
-    create_parent(path)?;
-    img.save(path).with_context(|| format!("{}: cannot write the overlay", path.display()))
+    crate::output::write_image(path, &img)
 }
 
-/// Writes `v` as pretty JSON.
+/// Writes `v` as pretty JSON (atomically).
 pub fn write_json(path: &Path, v: &Value) -> Result<()> {
-    create_parent(path)?;
-    std::fs::write(path, serde_json::to_string_pretty(v)? + "\n").with_context(|| format!("{}: cannot write", path.display()))
-}
-
-fn create_parent(path: &Path) -> Result<()> {
-    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create the folder", d.display()))?;
-    }
-    Ok(())
+    crate::output::write_file(path, (serde_json::to_string_pretty(v)? + "\n").as_bytes())
 }

@@ -229,6 +229,49 @@ fn model_info_register_and_demo_with_the_default_model() {
 }
 
 #[test]
+fn outputs_never_overwrite_inputs_and_threads_are_bounded() {
+    let d = tmp_dir("outputs");
+    let (img, cloud, calib) = small_frame(&d);
+    let before: Vec<Vec<u8>> = [&img, &cloud, &calib].iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let reg = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = ["register", "--image", &img, "--cloud", &cloud, "--calib", &calib].iter().map(|s| s.to_string()).collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let run = |v: Vec<String>, file: &str, what: &str| assert_bad(&v.iter().map(String::as_str).collect::<Vec<_>>(), file, what);
+    let dotted = d.join(".").join("cloud.bin");
+    let dotted = dotted.to_str().unwrap();
+    run(reg(&["--json", &img]), &img, "--json names the image");
+    run(reg(&["--overlay", dotted]), dotted, "--overlay names the cloud");
+    run(reg(&["--json", &calib]), &calib, "--json names the calibration");
+    let out = d.join("out.json");
+    let o = out.to_str().unwrap();
+    run(reg(&["--json", o, "--overlay", o]), o, "--overlay and --json name the same file");
+    #[cfg(unix)]
+    {
+        let link = d.join("link.png");
+        std::os::unix::fs::symlink(&img, &link).unwrap();
+        run(reg(&["--overlay", link.to_str().unwrap()]), link.to_str().unwrap(), "--overlay names the image");
+    }
+    let model = d.join("m.onnx");
+    std::fs::write(&model, b"not a model").unwrap();
+    let m = model.to_str().unwrap();
+    run(reg(&["--model", m, "--json", m]), m, "--json names the model");
+    let after: Vec<Vec<u8>> = [&img, &cloud, &calib].iter().map(|p| std::fs::read(p).unwrap()).collect();
+    assert!(before == after, "no input was touched");
+    assert!(!out.exists());
+
+    // --threads: 0 is refused, thousands are capped (with a warning) before anything starts.
+    run(reg(&["--threads", "0"]), "--threads 0", "at least 1 thread");
+    let none = d.join("none.onnx");
+    let (code, _, err) = vp2p(&reg(&["--threads", "5000", "--model", none.to_str().unwrap()]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 2, "{err}");
+    assert!(err.starts_with("warning: --threads 5000 is more than this machine can use: capped to"), "{err}");
+    assert!(err.contains("none.onnx: no such model file"), "{err}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
 fn a_cloud_out_of_every_range_exits_2_not_101() {
     if !have_runtime() || !have_default_model() {
         return;
