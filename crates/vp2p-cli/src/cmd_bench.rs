@@ -2,6 +2,11 @@
 //! cores, with the published table, `summary.json`, `summary.md`, plots and a per-pair CSV that
 //! grows as pairs finish (`--resume` goes on from it). The work is in
 //! `vp2p_core::benchmark`; this is the glue: arguments, threads, progress, files.
+//!
+//! A run holds its folder's lock (`bench.lock`) from start to end, so two runs never write one
+//! folder; a folder that holds another run's results is refused unless `--resume` (which goes
+//! on with it, same settings) or `--force` (which replaces it). A run in which every pair
+//! failed with an error (bad input, such as a camera the dataset lacks) exits with code 2.
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
@@ -14,7 +19,8 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use vp2p_core::pose::MinimalSolver;
-use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity, Selection};
+use vp2p_core::benchmark::lock::RunLock;
+use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity, Selection, Status};
 
 use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
 use crate::bench_report::{self, RunInfo};
@@ -54,12 +60,17 @@ pub struct BenchArgs {
     /// Go on from the output folder's `pairs.csv`: pairs already recorded are not run again.
     #[arg(long)]
     pub resume: bool,
+    /// Replace the results of another run that the output folder holds (without it, such a
+    /// folder is refused).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     /// Models to evaluate on the very same pairs: ONNX files, `default` (the shipped model)
     /// or `oracle` (ground-truth matches into PnP: a check of the harness).
     #[arg(long, value_delimiter = ',', default_value = "default")]
     pub models: Vec<String>,
-    /// Worker threads, pairs in parallel (default: all cores). Stage times are measured under
-    /// this concurrency; `--threads 1` gives single-pair latencies on one thread.
+    /// Worker threads, pairs in parallel (default: all cores; at most 4 per core, 256 in all).
+    /// Stage times are measured under this concurrency; `--threads 1` gives single-pair
+    /// latencies on one thread.
     #[arg(long)]
     pub threads: Option<usize>,
     /// One pair at a time, all the threads on it (ONNX Runtime, plan, matcher): the stage
@@ -92,15 +103,50 @@ impl CsvSink {
     }
 }
 
-/// Prepares the output folder: `run.json` checked (resume) and written, the CSV opened for
-/// appending, the records already there.
-fn open_run(out: &Path, identity: &RunIdentity, resume: bool) -> Result<(CsvSink, ResumeState)> {
+/// The files a run writes into its folder, other than its plots (`errors_*.png`).
+const RUN_FILES: [&str; 4] = ["pairs.csv", "run.json", "summary.json", "summary.md"];
+
+/// The results of a run that `out` holds: its files and plots.
+fn previous_results(out: &Path) -> Result<Vec<PathBuf>> {
+    let mut found: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).filter(|p| p.exists()).collect();
+    for entry in std::fs::read_dir(out).with_context(|| format!("{}: cannot list the output folder", out.display()))? {
+        let path = entry.with_context(|| format!("{}: cannot list the output folder", out.display()))?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if name.starts_with("errors_") && name.ends_with(".png") {
+            found.push(path);
+        }
+    }
+    Ok(found)
+}
+
+/// Prepares the output folder: its lock taken; another run's results refused (or removed,
+/// `force`) unless `resume`; `run.json` checked (resume) and written; the CSV opened for
+/// appending; the records already there.
+fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Result<(CsvSink, ResumeState, RunLock)> {
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the output folder", out.display()))?;
+    let lock = RunLock::acquire(out)?;
+    if let Some(stale) = lock.replaced() {
+        eprintln!("note: {}: took over a stale lock (process {} is no longer running)", lock.path().display(), stale.pid);
+    }
     let (csv_path, run_path) = (out.join("pairs.csv"), out.join("run.json"));
+    if !resume {
+        let previous = previous_results(out)?;
+        if !previous.is_empty() && !force {
+            let names: Vec<String> = previous.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect();
+            bail!(
+                "{}: holds another run's results ({}): pass --resume to go on with it (same settings) or --force to replace it",
+                out.display(),
+                names.join(", ")
+            );
+        }
+        for p in previous {
+            std::fs::remove_file(&p).with_context(|| format!("{}: cannot remove the previous run's file", p.display()))?;
+        }
+    }
     let mut identity = identity.clone();
     let state = if resume {
         if run_path.is_file() {
-            let text = std::fs::read_to_string(&run_path).with_context(|| format!("{}: cannot read", run_path.display()))?;
+            let text = vp2p_core::io::file::read_text(&run_path, vp2p_core::io::Limits::DEFAULT.max_text_bytes, "a bench's run file")?;
             let recorded: RunIdentity = serde_json::from_str(&text).with_context(|| format!("{}: not a vp2p bench run file", run_path.display()))?;
             identity.check_continues(&recorded, &run_path)?;
             identity = identity.merged(&recorded);
@@ -111,14 +157,29 @@ fn open_run(out: &Path, identity: &RunIdentity, resume: bool) -> Result<(CsvSink
     } else {
         ResumeState::default()
     };
-    std::fs::write(&run_path, serde_json::to_string_pretty(&identity)? + "\n").with_context(|| format!("writing {}", run_path.display()))?;
+    output::write_file(&run_path, (serde_json::to_string_pretty(&identity)? + "\n").as_bytes())?;
     let fresh = !resume || state.valid_len == 0;
     let mut file = if fresh { File::create(&csv_path) } else { OpenOptions::new().append(true).open(&csv_path) }
         .with_context(|| format!("{}: cannot open", csv_path.display()))?;
     if fresh {
         file.write_all(csv::header().as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
     }
-    Ok((CsvSink { path: csv_path, file }, state))
+    Ok((CsvSink { path: csv_path, file }, state, lock))
+}
+
+/// When every record of the selection is an error (no pair ran at all: a bad camera, a
+/// missing folder...), the one line saying why.
+fn all_failed(selected: &[&PairRecord]) -> Option<String> {
+    let first = selected.first()?;
+    if !selected.iter().all(|r| r.status == Status::Error) {
+        return None;
+    }
+    let n = selected.len();
+    Some(if selected.iter().all(|r| r.message == first.message) {
+        format!("every pair failed ({n} of {n}), for one cause: {}", first.message)
+    } else {
+        format!("every pair failed ({n} of {n}); the first error: {}", first.message)
+    })
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
@@ -134,9 +195,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if jobs.is_empty() {
         bail!("no pairs selected (check --sequences, --frames, --limit)");
     }
-    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let requested_threads = crate::model_source::thread_count(args.threads)?;
+    let threads = requested_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let solver: MinimalSolver = args.solver.into();
-    let models = bench_models::resolve(&args.models, args.threads, args.seed, solver)?;
+    let models = bench_models::resolve(&args.models, requested_threads, args.seed, solver)?;
     let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
     let identity = RunIdentity {
         dataset: args.dataset.name().into(),
@@ -146,7 +208,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         solver: format!("{solver:?}"),
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", args.dataset.name())));
-    let (mut sink, state) = open_run(&out, &identity, args.resume)?;
+    let model_files: Vec<PathBuf> = args.models.iter().map(PathBuf::from).filter(|p| p.is_file()).collect();
+    let outputs: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).collect();
+    output::check_outputs(
+        &outputs.iter().map(|p| ("the run's output", p.as_path())).collect::<Vec<_>>(),
+        &model_files.iter().map(|p| ("the model", p.as_path())).collect::<Vec<_>>(),
+    )?;
+    let (mut sink, state, _lock) = open_run(&out, &identity, args.resume, args.force)?;
     let pending = state.pending(&jobs, &labels);
     if args.resume {
         output::print(&format!("resuming {}: {} records there, {} of {} pairs to run\n", sink.path.display(), state.records.len(), pending.len(), jobs.len()));
@@ -162,20 +230,22 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let info = RunInfo { dataset: args.dataset.name(), source: &identity.source, seed: args.seed, cameras: &cameras, selected: jobs.len(), threads, latency: args.latency, solver: &identity.solver };
     let md = bench_report::markdown(&info, &summaries);
     let summary_path = out.join("summary.json");
-    std::fs::write(&summary_path, serde_json::to_string_pretty(&bench_report::summary_json(&info, &summaries)?)? + "\n")
-        .with_context(|| format!("writing {}", summary_path.display()))?;
-    std::fs::write(out.join("summary.md"), &md).with_context(|| format!("writing {}", out.join("summary.md").display()))?;
+    output::write_file(&summary_path, (serde_json::to_string_pretty(&bench_report::summary_json(&info, &summaries)?)? + "\n").as_bytes())?;
+    output::write_file(&out.join("summary.md"), md.as_bytes())?;
     let mut written = vec![sink.path.clone(), summary_path, out.join("summary.md")];
+    let by_key: std::collections::HashMap<_, &PairRecord> = records.iter().map(|r| (r.key(), r)).collect();
+    let selected: Vec<Vec<&PairRecord>> = labels
+        .iter()
+        .map(|l| jobs.iter().filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied()).collect())
+        .collect();
     if !args.no_plots {
-        let by_key: std::collections::HashMap<_, &PairRecord> = records.iter().map(|r| (r.key(), r)).collect();
-        let selected: Vec<Vec<&PairRecord>> = labels
-            .iter()
-            .map(|l| jobs.iter().filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied()).collect())
-            .collect();
         written.extend(bench_report::write_plots(&out, &labels, &selected)?);
     }
     let files: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
     output::print(&format!("{md}\n{} pairs run in {elapsed:.1} s; wrote {}\n", pending.len(), files.join(", ")));
+    if let Some(why) = all_failed(&selected.concat()) {
+        bail!("{why}");
+    }
     Ok(())
 }
 

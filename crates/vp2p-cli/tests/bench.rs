@@ -215,3 +215,88 @@ fn shipped_model_bench() {
     assert!(v["time_ms"]["network"].as_f64().unwrap() > 0.0, "{v}");
     std::fs::remove_dir_all(&out).ok();
 }
+
+/// This host's name as the lock file records it (empty when unknown).
+fn host() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|h| h.trim().to_string()).unwrap_or_default()
+}
+
+#[test]
+fn a_folder_of_another_run_is_refused_unless_resumed_or_forced_and_locked_while_written() {
+    let root = tmp_dir("guard-data");
+    write_odometry(&root, 2);
+    let out = tmp_dir("guard-out");
+    let run = |extra: &[&str]| vp2p(&[&["bench", "--dataset", "kitti-odometry", "--root", s(&root), "--cameras", "2", "--models", "oracle", "--no-plots", "--out", s(&out)][..], extra].concat());
+    // Thousands of threads are capped, with a warning, and the run goes on.
+    let (code, _, err) = run(&["--threads", "5000"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("warning: --threads 5000 is more than this machine can use: capped to"), "{err}");
+    assert!(!out.join("bench.lock").exists(), "the lock is gone after the run");
+    let csv = std::fs::read(out.join("pairs.csv")).unwrap();
+    // Again without --resume: refused, the records untouched.
+    let (code, _, err) = run(&["--seed", "3"]);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains(&format!("{}: holds another run's results (pairs.csv, run.json, summary.json, summary.md)", out.display())), "{err}");
+    assert!(err.contains("--resume") && err.contains("--force"), "{err}");
+    assert_eq!(std::fs::read(out.join("pairs.csv")).unwrap(), csv);
+    // --force replaces it (and cannot go with --resume).
+    let (code, _, err) = run(&["--seed", "3", "--force"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(summary(&out)["seed"], 3);
+    let (code, _, _) = run(&["--force", "--resume"]);
+    assert_eq!(code, 2);
+    // A folder locked by a running bench (this test's own process stands for it): refused,
+    // naming the lock file; nothing written.
+    let lock = out.join("bench.lock");
+    let started = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs();
+    std::fs::write(&lock, format!("vp2p bench lock\npid {}\nhost {}\nstarted {started}\n", std::process::id(), host())).unwrap();
+    let csv = std::fs::read(out.join("pairs.csv")).unwrap();
+    let (code, _, err) = run(&["--seed", "3", "--resume"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains(&format!("{}: another vp2p bench is writing this folder (process {}", lock.display(), std::process::id())), "{err}");
+    assert!(err.contains("stale: remove this file"), "{err}");
+    assert_eq!(std::fs::read(out.join("pairs.csv")).unwrap(), csv);
+    assert!(lock.exists(), "another run's lock is left alone");
+    // The lock of a run that was killed (its process gone): taken over, with a note.
+    if !host().is_empty() && Path::new("/proc/self").exists() {
+        std::fs::write(&lock, format!("vp2p bench lock\npid 2147483646\nhost {}\nstarted 1\n", host())).unwrap();
+        let (code, _, err) = run(&["--seed", "3", "--resume"]);
+        assert_eq!(code, 0, "{err}");
+        assert!(err.contains("took over a stale lock (process 2147483646 is no longer running)"), "{err}");
+        assert!(!lock.exists());
+    }
+    for d in [root, out] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+#[test]
+fn a_bench_whose_every_pair_fails_exits_2_with_the_cause() {
+    let root = tmp_dir("failing-data");
+    write_odometry(&root, 2);
+    let out = tmp_dir("failing-out");
+    // A camera the dataset does not have.
+    let (code, stdout, err) = vp2p(&["bench", "--dataset", "kitti-odometry", "--root", s(&root), "--cameras", "9", "--models", "oracle", "--no-plots", "--out", s(&out)]);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("every pair failed (2 of 2), for one cause:") && err.contains("KITTI cameras are 0-3, not '9'"), "{err}");
+    assert!(stdout.contains("| oracle | 2 | 2 |"), "the table is printed: {stdout}");
+    assert_eq!(summary(&out)["errors"].as_u64(), Some(2), "and written");
+    // Clouds whose coordinates are all huge but finite: every pair an error, not a panic.
+    let far: Vec<u8> = (0..500).flat_map(|i| [3e38f32, 1e30 * i as f32, -2e37, 0.5]).flat_map(f32::to_le_bytes).collect();
+    for f in 0..2 {
+        std::fs::write(root.join(format!("sequences/00/velodyne/{f:06}.bin")), &far).unwrap();
+    }
+    let (code, _, err) = vp2p(&["bench", "--dataset", "kitti-odometry", "--root", s(&root), "--cameras", "2", "--models", "oracle", "--no-plots", "--force", "--out", s(&out)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("every pair failed (2 of 2); the first error:") && err.contains("000000.bin: no point left"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    // --threads 0 is refused.
+    let (code, _, err) = vp2p(&["bench", "--dataset", "synthetic", "--threads", "0", "--models", "oracle", "--out", s(&out)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--threads 0: at least 1 thread"), "{err}");
+    for d in [root, out] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

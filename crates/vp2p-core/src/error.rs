@@ -64,6 +64,9 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// A folder locked by another run (its lock file is `path`).
+    #[error("{}: {what}", path.display())]
+    Locked { path: PathBuf, what: String },
     #[error("invalid intrinsics: {what}")]
     InvalidIntrinsics { what: String },
     #[error("invalid input: {what}")]

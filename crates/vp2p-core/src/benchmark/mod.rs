@@ -14,12 +14,14 @@
 //!    done, and the run's identity (seed, dataset) that a resumed run must share.
 //! 5. [`summary`]: the published table's figures per model over the selected pairs, in
 //!    selection order (so the figures do not depend on which thread finished first).
+//! 6. [`lock`]: the lock of a run's folder, so that two runs never write one folder.
 //!
 //! A registrar is anything implementing [`PairRegistrar`] (closures included); [`oracle`] is
 //! one that matches by the ground truth, to check the harness and bound what PnP can do.
 
 pub mod csv;
 pub mod evaluate;
+pub mod lock;
 pub mod oracle;
 pub mod record;
 pub mod resume;
