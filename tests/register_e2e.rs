@@ -63,14 +63,18 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
 
 /// Accuracy with the trained model, on 12 synthetic frames of 3 streets never used in training:
 /// their seeded benchmark pairs (`register_pair`) and the frames as a user gives them
-/// (`register_frame`: the cloud in the LiDAR frame, nominal axis change and ground levelling).
+/// (`register_frame`: the cloud in the LiDAR frame, nominal axis change and ground levelling onto
+/// the synthetic rig's ground, `vp2p_synth::rig_ground_plane`).
 /// The bar: half of the pairs and half of the frames within 2 m and 5 deg, and the frames'
 /// median RTE under 2 m (the shipped model's figures: `models/vp2p-small.md`; with `--nocapture`
 /// the test prints each error).
 #[test]
 fn the_trained_model_recovers_synthetic_poses() {
     let Some(path) = model_path() else { return };
-    let registrar = Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), RegisterOptions::default());
+    // Synthetic frames level onto the synthetic rig's ground (the model records KITTI's).
+    let opts = RegisterOptions { ground_target: vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default()), ..Default::default() };
+    assert!(opts.ground_target.is_some());
+    let registrar = Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), opts);
     let pair_opts = registrar.model().contract().pair.clone();
     let frames: Vec<Frame> = (11..14).flat_map(|seed| synthetic_frames(seed, 4)).collect();
     let (mut pair_ok, mut frame_ok, mut frame_rte, mut pair_rte) = (0, 0, Vec::new(), Vec::new());

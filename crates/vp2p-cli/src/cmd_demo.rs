@@ -35,7 +35,13 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         let outputs = [("the overlay", args.out.join("overlay.png")), ("the JSON", args.out.join("registration.json"))];
         crate::output::check_outputs(&outputs.iter().map(|(w, p)| (*w, p.as_path())).collect::<Vec<_>>(), &[("the model", m)])?;
     }
-    let registrar = args.pipeline.registrar()?;
+    let mut registrar = args.pipeline.registrar()?;
+    if args.pipeline.ground_plane.is_none() && !args.pipeline.no_level_ground {
+        // A synthetic frame levels onto the synthetic rig's ground, whatever rig the model records.
+        let target = vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default());
+        let opts = vp2p_core::RegisterOptions { ground_target: target, ..registrar.options().clone() };
+        registrar = registrar.with_options(opts);
+    }
     let frame = synthetic_frame(args.scene_seed);
     crate::output::print(&format!(
         "synthetic frame: {}x{} image, {} LiDAR points (street seed {})\n",

@@ -66,6 +66,25 @@ pub struct PipelineArgs {
     /// metres (default 0.03: about twice a Velodyne's range noise; widen it for a noisier LiDAR).
     #[arg(long)]
     pub ground_band_m: Option<f64>,
+    /// The plane to level the ground onto instead of the model's training plane, `NX,NY,NZ,D`
+    /// (camera axes: the unit normal pointing down, +y, and the camera's height D in metres): where
+    /// the training camera of a rig like yours saw the ground (`vp2p model info` shows the
+    /// model's; `vp2p demo` uses the synthetic rig's).
+    #[arg(long)]
+    pub ground_plane: Option<String>,
+}
+
+/// `--ground-plane NX,NY,NZ,D`: four finite numbers, a normal within 60 deg of +y (normalised
+/// here) and a positive height.
+fn parse_ground_plane(text: &str) -> Result<vp2p_core::ground::GroundPlane> {
+    let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|e| anyhow::anyhow!("--ground-plane {text}: {e}"))?;
+    let [nx, ny, nz, d] = v[..] else { anyhow::bail!("--ground-plane {text}: expected four numbers NX,NY,NZ,D") };
+    let len = (nx * nx + ny * ny + nz * nz).sqrt();
+    anyhow::ensure!(
+        v.iter().all(|x| x.is_finite()) && len > 0.0 && ny / len > 0.5 && d > 0.0,
+        "--ground-plane {text}: the normal must point down (+y, within 60 deg) and the height D be positive"
+    );
+    Ok(vp2p_core::ground::GroundPlane { normal: [nx / len, ny / len, nz / len], offset_m: d })
 }
 
 /// The PnP-RANSAC minimal solver, on the command line.
@@ -92,11 +111,12 @@ impl PipelineArgs {
             anyhow::ensure!(m.is_finite() && m > 0.0, "--ground-band-m {m}: the band must be a positive number of metres");
             ground.inlier_threshold_m = m;
         }
+        let ground_target = self.ground_plane.as_deref().map(parse_ground_plane).transpose()?;
         let threads = thread_count(self.threads)?;
         init_threads(threads)?;
         let model = load_model(self.model.as_deref(), threads)?;
         let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
-        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, ground, pnp: None };
+        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, ground, ground_target, pnp: None };
         Ok(Registrar::new(model, opts))
     }
 

@@ -77,7 +77,7 @@ pub fn to_text(reg: &Registration, frame: &Frame) -> String {
     if let Some(g) = &reg.ground {
         let _ = writeln!(
             out,
-            "ground levelled onto the model's training plane: tilt {:.2} deg, height {:+.2} m ({} of {} candidate points on the plane)",
+            "ground levelled onto the target plane (the model's training plane unless --ground-plane or the demo's synthetic rig): tilt {:.2} deg, height {:+.2} m ({} of {} candidate points on the plane)",
             g.tilt_deg(),
             g.height_change_m(),
             g.fitted.inliers,

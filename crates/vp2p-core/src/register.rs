@@ -111,6 +111,11 @@ pub struct RegisterOptions {
     /// The ground fit of the levelling (its `seed` is replaced by [`Self::seed`]); widen its
     /// `inlier_threshold_m` for a LiDAR noisier than a few centimetres.
     pub ground: GroundOptions,
+    /// The plane to level the ground onto instead of the model's `vp2p.ground_plane`: where the
+    /// training camera of a rig like the user's saw the ground, for a model trained on several
+    /// rigs (the shipped model records KITTI's; synthetic frames level onto the synthetic
+    /// rig's, `vp2p_synth::rig_ground_plane`). Used only with `level_ground`.
+    pub ground_target: Option<GroundPlane>,
     /// Replaces the PnP-RANSAC settings altogether (then `solver` is not used; default: LO-RANSAC
     /// with `solver` at the model's threshold).
     pub pnp: Option<PnpRansacOptions>,
@@ -126,6 +131,7 @@ impl Default for RegisterOptions {
             solver: MinimalSolver::UprightP2p,
             level_ground: true,
             ground: GroundOptions::default(),
+            ground_target: None,
             pnp: None,
         }
     }
@@ -328,6 +334,11 @@ impl Registrar {
         &self.model
     }
 
+    /// The same model with other options.
+    pub fn with_options(self, opts: RegisterOptions) -> Self {
+        Self { model: self.model, opts }
+    }
+
     pub fn options(&self) -> &RegisterOptions {
         &self.opts
     }
@@ -423,7 +434,7 @@ fn preprocess(
         xyz: cloud.xyz.iter().map(|p| to_f32(&(nominal_from_lidar * to_f64(p)))).collect(),
         intensity: cloud.intensity.clone(),
     };
-    let ground = match (opts.level_ground, model.contract().ground_plane) {
+    let ground = match (opts.level_ground, opts.ground_target.or(model.contract().ground_plane)) {
         (true, Some(target)) => ground::fit_ground_plane(&nominal.xyz, &GroundOptions { seed: opts.seed, ..opts.ground.clone() }).map(|fitted| {
             let transform = ground::levelling(&fitted.plane, &target);
             GroundLevelling { fitted, target, transform }

@@ -138,6 +138,38 @@ pub fn generate_core_frame(street: &Street, params: &SynthParams, frame: usize, 
     }
 }
 
+/// Where the rig's camera 2 sees the ground: the median over 8 frames of two reference streets
+/// (seeds 0 and 1, sequence `ground`) of the plane fitted in each cloud seen from the camera
+/// (`vp2p_core::ground::camera_ground_plane`), the normal renormalised, as the trainer records a
+/// model's training plane. A model whose `vp2p.ground_plane` is another rig's (the shipped one
+/// records KITTI's) registers synthetic frames levelled onto this one
+/// (`RegisterOptions::ground_target`); None when no frame has a ground.
+pub fn rig_ground_plane(params: &SynthParams) -> Option<vp2p_core::ground::GroundPlane> {
+    let mut planes: Vec<[f64; 4]> = Vec::new();
+    for seed in 0..2 {
+        let street = Street::new(&params.scene, seed, "ground", 4);
+        for i in 0..4 {
+            let f = generate_core_frame(&street, params, i, 2);
+            let gt = f.cam_from_lidar?;
+            if let Some(p) = vp2p_core::ground::camera_ground_plane(&f.cloud.xyz, &gt, &Default::default()) {
+                planes.push([p.normal[0], p.normal[1], p.normal[2], p.offset_m]);
+            }
+        }
+    }
+    if planes.is_empty() {
+        return None;
+    }
+    let median = |k: usize| {
+        let mut v: Vec<f64> = planes.iter().map(|p| p[k]).collect();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    };
+    let n = [median(0), median(1), median(2)];
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    Some(vp2p_core::ground::GroundPlane { normal: [n[0] / len, n[1] / len, n[2] / len], offset_m: median(3) })
+}
+
 /// Writes `frames` frames of sequence `sequence` with the default parameters; see
 /// [`write_sequence_with`].
 pub fn write_sequence(out_dir: &Path, sequence: &str, frames: usize, seed: u64, progress: impl Fn(usize) + Sync) -> Result<SequenceSummary> {
