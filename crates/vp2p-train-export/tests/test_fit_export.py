@@ -291,6 +291,8 @@ def test_sample_norm_uses_each_pairs_own_statistics(exported, tmp_path):
     torch.testing.assert_close(a["pixel_scores"], b["pixel_scores"])
     rep = export_model(net, cfg, tmp_path / "sample.onnx")
     assert max(rep["parity"]["max_abs_diff"].values()) < 1e-4
+    ops = {n.op_type for n in onnx.load(str(tmp_path / "sample.onnx")).graph.node}
+    assert "InstanceNormalization" in ops and "BatchNormalization" not in ops
     fresh = build_model(cfg)
     assert load_onnx_weights(fresh, out, cfg)["folded_batchnorms"] > 0
     assert load_onnx_weights(fresh, tmp_path / "sample.onnx", cfg)["folded_batchnorms"] == 0

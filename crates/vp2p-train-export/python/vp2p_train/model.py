@@ -303,12 +303,12 @@ class _SampleStatistics:
     def forward(self, x: Tensor) -> Tensor:  # noqa: D102
         if not torch.onnx.is_in_onnx_export():
             return F.batch_norm(x, None, None, self.weight, self.bias, True, 0.0, self.eps)
-        # The exporter's BatchNormalization needs running statistics: the same sums, spelt out.
-        dims = [0] + list(range(2, x.dim()))
-        mean = x.mean(dims, keepdim=True)
-        var = ((x - mean) * (x - mean)).mean(dims, keepdim=True)
-        shape = [1, -1] + [1] * (x.dim() - 2)
-        return (x - mean) * torch.rsqrt(var + self.eps) * self.weight.reshape(shape) + self.bias.reshape(shape)
+        # The exporter's BatchNormalization needs running statistics. One image ([1 x C x H x W])
+        # or one set of rows ([M x C], as [1 x C x M]) normalised by its own statistics is
+        # InstanceNormalization, one fused kernel in ONNX Runtime.
+        if x.dim() == 4:
+            return F.instance_norm(x, weight=self.weight, bias=self.bias, eps=self.eps)
+        return F.instance_norm(x.t().unsqueeze(0), weight=self.weight, bias=self.bias, eps=self.eps).squeeze(0).t()
 
 
 class SampleBatchNorm1d(_SampleStatistics, nn.BatchNorm1d):
