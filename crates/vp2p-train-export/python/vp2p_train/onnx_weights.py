@@ -172,7 +172,13 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
         if value.shape != shipped_value.shape:
             raise ValueError(f"--init {path}: initialiser {mname} has shape {shipped_value.shape}, this config's {value.shape}")
         if pname.startswith(_PREFIX) and pname[len(_PREFIX):] in state:
-            continue  # loaded by name above
+            key = pname[len(_PREFIX):]
+            if key not in loaded:
+                # The model's exporter merged equal parameters (say untrained BatchNorm biases)
+                # into one initialiser: the value at the same place is this parameter's.
+                loaded[key] = shipped_value
+                taken.add(key)
+            continue
         op = probe_nodes[place[0]][0]
         if op == "Conv" and place[1] == 1:
             key, bn = _folded_conv(value, params, taken, bn_of_index)
