@@ -136,32 +136,6 @@ fn vp2p_within(secs: u64, args: &[&str]) -> (i32, String) {
     }
 }
 
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in bytes {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
-}
-
-/// A small PNG file whose header announces an 8-bit grey image of `w x h` pixels.
-fn png_of_size(w: u32, h: u32) -> Vec<u8> {
-    let mut out = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
-    let mut chunk = |kind: &[u8; 4], data: &[u8]| {
-        out.extend((data.len() as u32).to_be_bytes());
-        let body = [kind.as_slice(), data].concat();
-        out.extend(&body);
-        out.extend(crc32(&body).to_be_bytes());
-    };
-    chunk(b"IHDR", &[w.to_be_bytes().as_slice(), &h.to_be_bytes(), &[8, 0, 0, 0, 0]].concat());
-    chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
-    chunk(b"IEND", &[]);
-    out
-}
-
 #[test]
 fn hostile_files_exit_2_before_memory_is_reserved() {
     let d = tmp_dir("hostile");
@@ -181,7 +155,7 @@ fn hostile_files_exit_2_before_memory_is_reserved() {
         ("count-ascii.ply", b"ply\nformat ascii 1.0\nelement vertex 9999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n".to_vec(), "truncated at byte"),
         ("count-width.pcd", b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 18446744073709551615\nHEIGHT 2\nDATA ascii\n1 2 3\n".to_vec(), "overflows"),
         // An image that would decode to 20000 x 20000 pixels; a truncated JPEG.
-        ("huge.png", png_of_size(20_000, 20_000), "image is 20000 x 20000 pixels, more than the 16384 pixels a side"),
+        ("huge.png", vp2p_core::io::image::png_announcing(20_000, 20_000), "image is 20000 x 20000 pixels, more than the 16384 pixels a side"),
         ("cut.jpg", jpeg[..jpeg.len() - 40].to_vec(), "truncated at byte"),
         // Calibrations without meaning.
         ("scaled.txt", odo("0 -2 0 0 0 0 -1 0 1 0 0 0").into_bytes(), "'Tr' is not a rotation"),

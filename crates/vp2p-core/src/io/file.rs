@@ -186,15 +186,21 @@ pub fn same_file(a: &Path, b: &Path) -> bool {
     false
 }
 
+/// A fresh, empty folder `vp2p-<prefix>-<pid>-<name>` in the temporary directory, for unit tests.
+#[cfg(test)]
+pub(crate) fn test_dir(prefix: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vp2p-{prefix}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn tmp_dir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("vp2p-file-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+        test_dir("file", name)
     }
 
     #[test]

@@ -167,22 +167,11 @@ pub fn is_image_path(path: &Path) -> bool {
     )
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn tmp_dir(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("vp2p-img-{}-{name}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
-    /// A noisy image, so that the compressed data are not trivially short.
-    fn noise(w: u32, h: u32) -> RgbImage {
-        let mut rng = crate::rng::Rng::new(3);
-        RgbImage::from_fn(w, h, |_, _| image::Rgb([rng.below(256) as u8, rng.below(256) as u8, rng.below(256) as u8]))
-    }
-
+/// A PNG file of a few dozen bytes whose header announces an 8-bit grey image of `w x h`
+/// pixels (its IDAT holds a few bytes only): a decoder that trusts the header before checking
+/// its limits reserves `w * h` bytes. For tests and fuzzing seeds.
+#[doc(hidden)]
+pub fn png_announcing(w: u32, h: u32) -> Vec<u8> {
     fn crc32(bytes: &[u8]) -> u32 {
         let mut c = !0u32;
         for &b in bytes {
@@ -193,20 +182,31 @@ mod tests {
         }
         !c
     }
+    let mut out = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+    let mut chunk = |kind: &[u8; 4], data: &[u8]| {
+        out.extend((data.len() as u32).to_be_bytes());
+        let body = [kind.as_slice(), data].concat();
+        out.extend(&body);
+        out.extend(crc32(&body).to_be_bytes());
+    };
+    chunk(b"IHDR", &[w.to_be_bytes().as_slice(), &h.to_be_bytes(), &[8, 0, 0, 0, 0]].concat());
+    chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
+    chunk(b"IEND", &[]);
+    out
+}
 
-    /// A PNG file of an 8-bit grey image of `w x h` pixels whose IDAT holds a few bytes only.
-    fn png_of_size(w: u32, h: u32) -> Vec<u8> {
-        let mut out = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
-        let mut chunk = |kind: &[u8; 4], data: &[u8]| {
-            out.extend((data.len() as u32).to_be_bytes());
-            let body = [kind.as_slice(), data].concat();
-            out.extend(&body);
-            out.extend(crc32(&body).to_be_bytes());
-        };
-        chunk(b"IHDR", &[w.to_be_bytes().as_slice(), &h.to_be_bytes(), &[8, 0, 0, 0, 0]].concat());
-        chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
-        chunk(b"IEND", &[]);
-        out
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp_dir(name: &str) -> std::path::PathBuf {
+        crate::io::file::test_dir("img", name)
+    }
+
+    /// A noisy image, so that the compressed data are not trivially short.
+    fn noise(w: u32, h: u32) -> RgbImage {
+        let mut rng = crate::rng::Rng::new(3);
+        RgbImage::from_fn(w, h, |_, _| image::Rgb([rng.below(256) as u8, rng.below(256) as u8, rng.below(256) as u8]))
     }
 
     #[test]
@@ -286,7 +286,7 @@ mod tests {
         // A grey PNG whose header announces 20000 x 20000 pixels (400 MB decoded): refused from
         // its header, before any pixel data are looked at.
         let p = dir.join("huge.png");
-        std::fs::write(&p, png_of_size(20_000, 20_000)).unwrap();
+        std::fs::write(&p, png_announcing(20_000, 20_000)).unwrap();
         let t = std::time::Instant::now();
         let e = read_image(&p).unwrap_err();
         assert!(matches!(e, Error::ImageTooLarge { width: 20_000, height: 20_000, .. }), "{e}");
