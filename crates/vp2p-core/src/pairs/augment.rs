@@ -24,6 +24,15 @@
 //!   [1 - s, 1 + s] (another sensor's calibration), plus Gaussian noise, clamped to [0, 1].
 //!
 //! A dropout never leaves fewer than [`MIN_POINTS_KEPT`] points (it is then skipped).
+//!
+//! Geometric, exact (the ground truth follows), applied by [`crate::pairs::make_pair`]:
+//! - `flip_prob`: with that probability the frame is mirrored left-right: the image flipped
+//!   horizontally, the principal point mirrored (`cx' = width - cx`), and the points' camera
+//!   x negated (a mirror street: traffic on the other side, every structure where the flipped
+//!   image shows it);
+//! - `zoom`: the image resize factor times a factor log-uniform in [1 / (1 + z), 1 + z]
+//!   (another focal length; the intrinsics follow), never so small that the image is smaller
+//!   than the crop.
 
 use image::RgbImage;
 
@@ -51,10 +60,12 @@ pub struct Augmentation {
     pub range_noise_m: f32,
     pub intensity_scale: f32,
     pub intensity_noise: f32,
+    pub flip_prob: f32,
+    pub zoom: f32,
 }
 
 /// The option keys of [`Augmentation`] in the pair options' JSON, in field order.
-pub const AUGMENT_KEYS: [&str; 11] = [
+pub const AUGMENT_KEYS: [&str; 13] = [
     "aug_gamma",
     "aug_blur_prob",
     "aug_blur_sigma_px",
@@ -66,6 +77,8 @@ pub const AUGMENT_KEYS: [&str; 11] = [
     "aug_range_noise_m",
     "aug_intensity_scale",
     "aug_intensity_noise",
+    "aug_flip_prob",
+    "aug_zoom",
 ];
 
 impl Augmentation {
@@ -76,11 +89,7 @@ impl Augmentation {
 
     /// Whether any LiDAR augmentation is on.
     pub fn lidar(&self) -> bool {
-        self.point_dropout > 0.0
-            || self.ring_dropout > 0.0
-            || self.range_noise_m > 0.0
-            || self.intensity_scale > 0.0
-            || self.intensity_noise > 0.0
+        self.point_dropout > 0.0 || self.ring_dropout > 0.0 || self.range_noise_m > 0.0 || self.intensity_scale > 0.0 || self.intensity_noise > 0.0
     }
 
     /// The strength of option `key` (one of [`AUGMENT_KEYS`]).
@@ -97,6 +106,8 @@ impl Augmentation {
             "aug_range_noise_m" => self.range_noise_m as f64,
             "aug_intensity_scale" => self.intensity_scale as f64,
             "aug_intensity_noise" => self.intensity_noise as f64,
+            "aug_flip_prob" => self.flip_prob as f64,
+            "aug_zoom" => self.zoom as f64,
             _ => return None,
         })
     }
@@ -105,7 +116,13 @@ impl Augmentation {
     /// not an augmentation's.
     pub fn set(&mut self, key: &str, v: f64) -> Result<bool> {
         let bad = |range: &str| Error::InvalidInput { what: format!("pair option '{key}' = {v}: must be {range}") };
-        let unit = |v: f64| if v.is_finite() && (0.0..=1.0).contains(&v) { Ok(v as f32) } else { Err(bad("in [0, 1]")) };
+        let unit = |v: f64| {
+            if v.is_finite() && (0.0..=1.0).contains(&v) {
+                Ok(v as f32)
+            } else {
+                Err(bad("in [0, 1]"))
+            }
+        };
         let nonneg = |v: f64, max: f64| {
             if v.is_finite() && (0.0..=max).contains(&v) {
                 Ok(v as f32)
@@ -130,9 +147,26 @@ impl Augmentation {
             "aug_range_noise_m" => self.range_noise_m = nonneg(v, 1.0)?,
             "aug_intensity_scale" => self.intensity_scale = unit(v)?,
             "aug_intensity_noise" => self.intensity_noise = unit(v)?,
+            "aug_flip_prob" => self.flip_prob = unit(v)?,
+            "aug_zoom" => self.zoom = nonneg(v, 1.0)?,
             _ => return Ok(false),
         }
         Ok(true)
+    }
+
+    /// Whether this pair is mirrored ([`Augmentation::flip_prob`]), from its own stream.
+    pub fn draw_flip(&self, rng_of: impl Fn(&str) -> Rng) -> bool {
+        self.flip_prob > 0.0 && rng_of("aug_flip").uniform() < self.flip_prob as f64
+    }
+
+    /// The factor on the image resize of [`Augmentation::zoom`] (1 when off), from its own
+    /// stream; at least `min_factor` (the smallest that still fits the crop).
+    pub fn draw_zoom(&self, min_factor: f64, rng_of: impl Fn(&str) -> Rng) -> f64 {
+        if self.zoom <= 0.0 {
+            return 1.0;
+        }
+        let z = ((1.0 + self.zoom as f64).ln() * rng_of("aug_zoom").uniform_in(-1.0, 1.0)).exp();
+        z.max(min_factor)
     }
 
     /// The photometric augmentations on `image`, each from its own stream of `rng_of`.
@@ -153,9 +187,7 @@ impl Augmentation {
         if self.noise_std > 0.0 {
             let mut rng = rng_of("aug_noise");
             let std = self.noise_std as f64 * rng.uniform();
-            image
-                .pixels_mut()
-                .for_each(|p| p.0.iter_mut().for_each(|c| *c = (*c as f64 + std * rng.normal()).round().clamp(0.0, 255.0) as u8));
+            image.pixels_mut().for_each(|p| p.0.iter_mut().for_each(|c| *c = (*c as f64 + std * rng.normal()).round().clamp(0.0, 255.0) as u8));
         }
         if self.jpeg_prob > 0.0 {
             let mut rng = rng_of("aug_jpeg");

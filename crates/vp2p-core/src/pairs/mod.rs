@@ -127,13 +127,7 @@ pub struct PairKey<'a> {
 impl PairKey<'_> {
     /// The generator of one named step of this pair.
     pub fn rng(&self, stream: &str) -> Rng {
-        Rng::from_parts(&[
-            &self.seed.to_le_bytes(),
-            self.sequence.as_bytes(),
-            self.frame.as_bytes(),
-            self.camera.as_bytes(),
-            stream.as_bytes(),
-        ])
+        Rng::from_parts(&[&self.seed.to_le_bytes(), self.sequence.as_bytes(), self.frame.as_bytes(), self.camera.as_bytes(), stream.as_bytes()])
     }
 }
 
@@ -279,11 +273,7 @@ pub fn prepare_cloud(cloud: &PointCloud, sensor: [f32; 3], opts: &PairOptions, r
     }
     let pick = sample_indices(rng, down.len(), opts.num_points);
     let normals = normals::estimate_normals_at(&down.xyz, &pick, opts.normal_radius_m, opts.normal_max_neighbors, sensor);
-    Ok(PreparedCloud {
-        points: pick.iter().map(|&i| down.xyz[i]).collect(),
-        intensity: pick.iter().map(|&i| down.intensity[i]).collect(),
-        normals,
-    })
+    Ok(PreparedCloud { points: pick.iter().map(|&i| down.xyz[i]).collect(), intensity: pick.iter().map(|&i| down.intensity[i]).collect(), normals })
 }
 
 /// Where the crop of step 5 sits in the resized image.
@@ -313,10 +303,7 @@ pub struct PreparedImage {
 pub fn prepare_image(image: &RgbImage, intrinsics: &Intrinsics, opts: &PairOptions, crop: CropPlacement, image_path: &Path) -> Result<PreparedImage> {
     let (iw, ih) = image.dimensions();
     if (iw, ih) != (intrinsics.width(), intrinsics.height()) {
-        return Err(Error::layout(
-            image_path,
-            format!("image is {iw}x{ih} but its intrinsics are for {}x{}", intrinsics.width(), intrinsics.height()),
-        ));
+        return Err(Error::layout(image_path, format!("image is {iw}x{ih} but its intrinsics are for {}x{}", intrinsics.width(), intrinsics.height())));
     }
     if opts.grid_stride == 0 || !(opts.resize_scale.is_finite() && opts.resize_scale > 0.0) {
         return Err(Error::InvalidInput {
@@ -327,10 +314,7 @@ pub fn prepare_image(image: &RgbImage, intrinsics: &Intrinsics, opts: &PairOptio
     if rw < opts.crop_width || rh < opts.crop_height || opts.crop_width < opts.grid_stride || opts.crop_height < opts.grid_stride {
         return Err(Error::layout(
             image_path,
-            format!(
-                "image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop",
-                opts.resize_scale, opts.crop_width, opts.crop_height
-            ),
+            format!("image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop", opts.resize_scale, opts.crop_width, opts.crop_height),
         ));
     }
     let resized = image_ops::resize_bilinear(image, rw, rh);
@@ -350,9 +334,9 @@ pub fn prepare_image(image: &RgbImage, intrinsics: &Intrinsics, opts: &PairOptio
 
 /// Builds the pair of `frame` for `key` under `opts`.
 pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMode) -> Result<Pair> {
-    let cam_from_lidar = frame.cam_from_lidar.ok_or_else(|| Error::InvalidInput {
-        what: format!("frame {} has no ground-truth extrinsic: the pair protocol needs one", frame.name),
-    })?;
+    let cam_from_lidar = frame
+        .cam_from_lidar
+        .ok_or_else(|| Error::InvalidInput { what: format!("frame {} has no ground-truth extrinsic: the pair protocol needs one", frame.name) })?;
     if frame.cloud.is_empty() {
         return Err(Error::EmptyCloud { path: frame.cloud_path.clone() });
     }
@@ -367,21 +351,45 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
     };
     // 1. Camera frame. 2-4. Voxel downsampling, exactly N points, their normals, oriented
     // towards the LiDAR (the sensor origin seen from the camera).
-    let cam = PointCloud {
-        xyz: scan.xyz.iter().map(|p| to_f32(&(cam_from_lidar * to_point(p)))).collect(),
-        intensity: scan.intensity.clone(),
+    // A mirrored training frame (augmentation) negates the camera x of every point and of the
+    // sensor, and flips the image below.
+    let flip = mode == PairMode::Train && opts.augment.draw_flip(|s| key.rng(s));
+    let mirror = |mut p: [f32; 3]| {
+        if flip {
+            p[0] = -p[0];
+        }
+        p
     };
-    let sensor = to_f32(&Point3::from(cam_from_lidar.translation.vector));
+    let cam = PointCloud { xyz: scan.xyz.iter().map(|p| mirror(to_f32(&(cam_from_lidar * to_point(p))))).collect(), intensity: scan.intensity.clone() };
+    let sensor = mirror(to_f32(&Point3::from(cam_from_lidar.translation.vector)));
     let cloud = prepare_cloud(&cam, sensor, opts, &mut key.rng("points"), &frame.cloud_path)?;
 
-    // 5. Image and intrinsics.
+    // 5. Image and intrinsics (mirrored and zoomed for training when those augmentations are on).
     let mut crop_rng = key.rng("crop");
     let placement = match mode {
         PairMode::Eval => CropPlacement::Centred,
         PairMode::Train => CropPlacement::Random(&mut crop_rng),
     };
+    let flipped;
+    let (source_image, source_intrinsics) = if flip {
+        let k = &frame.intrinsics;
+        flipped = image::imageops::flip_horizontal(&frame.image);
+        (&flipped, Intrinsics::new(k.fx(), k.fy(), k.width() as f64 - k.cx(), k.cy(), k.width(), k.height())?)
+    } else {
+        (&frame.image, frame.intrinsics)
+    };
+    let zoomed;
+    let image_opts = if mode == PairMode::Train && opts.augment.zoom > 0.0 {
+        let (iw, ih) = frame.image.dimensions();
+        // The smallest factor whose resized image still holds the crop (rounding included).
+        let fits = ((opts.crop_width as f64 + 0.5) / (iw as f64 * opts.resize_scale)).max((opts.crop_height as f64 + 0.5) / (ih as f64 * opts.resize_scale));
+        zoomed = PairOptions { resize_scale: opts.resize_scale * opts.augment.draw_zoom(fits, |s| key.rng(s)), ..opts.clone() };
+        &zoomed
+    } else {
+        opts
+    };
     let PreparedImage { mut image, intrinsics, grid_intrinsics, crop_offset } =
-        prepare_image(&frame.image, &frame.intrinsics, opts, placement, &frame.image_path)?;
+        prepare_image(source_image, &source_intrinsics, image_opts, placement, &frame.image_path)?;
     if mode == PairMode::Train {
         ColorJitter::draw(&mut key.rng("jitter"), opts.jitter_spread, opts.jitter_hue).apply(&mut image);
         opts.augment.apply_photometric(&mut image, |s| key.rng(s));
@@ -536,6 +544,59 @@ mod tests {
         assert_eq!(a.points, b.points);
         assert!(b.points.iter().flatten().all(|c| c.abs() < 100.0));
         assert!(sample_indices(&mut Rng::new(0), 0, 10).is_empty());
+    }
+
+    #[test]
+    fn mirrored_and_zoomed_pairs_keep_every_point_on_its_pixel() {
+        // The wall frame with its image red left of the principal point and blue right of it,
+        // and each point's intensity saying on which side of the camera it lies.
+        let mut frame = wall_frame();
+        let cx = frame.intrinsics.cx();
+        frame.image = RgbImage::from_fn(1242, 375, |x, _| if (x as f64 + 0.5) < cx { image::Rgb([255, 0, 0]) } else { image::Rgb([0, 0, 255]) });
+        let lidar_y_of_camera = 0.06; // camera x = -(y_lidar - 0.06)
+        frame.cloud.intensity = frame.cloud.xyz.iter().map(|p| if p[1] > lidar_y_of_camera { 1.0 } else { 0.0 }).collect();
+        let base = PairOptions { num_points: 4096, jitter_spread: 0.0, jitter_hue: 0.0, ..Default::default() };
+        for (flip_prob, zoom) in [(1.0, 0.0), (0.0, 0.4), (1.0, 0.4)] {
+            let mut opts = base.clone();
+            opts.augment.flip_prob = flip_prob;
+            opts.augment.zoom = zoom;
+            let mut scales = Vec::new();
+            for seed in 0..6 {
+                let key = PairKey { seed, sequence: "s", frame: "000000", camera: "2" };
+                let pair = make_pair(&frame, &key, &opts, PairMode::Train).unwrap();
+                let again = make_pair(&frame, &key, &opts, PairMode::Train).unwrap();
+                assert!(again.points == pair.points && again.image == pair.image, "seeded");
+                scales.push(pair.intrinsics.fx());
+                let k = &pair.intrinsics;
+                let (mut checked, mut left_of_camera_on_right) = (0, 0);
+                for (p, i) in pair.points.iter().zip(&pair.intensity) {
+                    let Some(uv) = k.project(&(pair.cam_from_perturbed * to_point(p))) else {
+                        continue;
+                    };
+                    let Some((c, r)) = k.pixel_of(&uv) else {
+                        continue;
+                    };
+                    if (uv.x - k.cx()).abs() < 3.0 {
+                        continue;
+                    }
+                    let red = pair.image.get_pixel(c, r).0[0] > 127;
+                    assert_eq!(red, *i == 1.0, "flip {flip_prob} zoom {zoom} seed {seed}: point {p:?} at {uv}");
+                    checked += 1;
+                    left_of_camera_on_right += (*i == 1.0 && uv.x > k.cx()) as usize;
+                }
+                assert!(checked > 300, "{checked} points checked");
+                // Mirrored: what was left of the camera is now right of it.
+                assert_eq!(left_of_camera_on_right > 0, flip_prob == 1.0);
+            }
+            // The zoom changes the focal length from pair to pair; without it every pair has
+            // the published half-size focal length.
+            let spread = scales.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - scales.iter().cloned().fold(f64::INFINITY, f64::min);
+            assert_eq!(spread > 1.0, zoom > 0.0, "focal lengths {scales:?}");
+            // Evaluation pairs never see either.
+            let key = PairKey { seed: 0, sequence: "s", frame: "000000", camera: "2" };
+            let (a, b) = (make_pair(&frame, &key, &opts, PairMode::Eval).unwrap(), make_pair(&frame, &key, &base, PairMode::Eval).unwrap());
+            assert!(a.points == b.points && a.image == b.image && a.intrinsics == b.intrinsics);
+        }
     }
 
     #[test]
