@@ -67,6 +67,10 @@ pub enum Error {
     /// A folder locked by another run (its lock file is `path`).
     #[error("{}: {what}", path.display())]
     Locked { path: PathBuf, what: String },
+    /// A shard folder of `vp2p bench --shard` that cannot be merged with the others (another
+    /// run's, missing, duplicated, incomplete); `path` is the folder.
+    #[error("{}: {what}", path.display())]
+    Shard { path: PathBuf, what: String },
     #[error("invalid intrinsics: {what}")]
     InvalidIntrinsics { what: String },
     #[error("invalid input: {what}")]

@@ -15,6 +15,8 @@
 //! 5. [`summary`]: the published table's figures per model over the selected pairs, in
 //!    selection order (so the figures do not depend on which thread finished first).
 //! 6. [`lock`]: the lock of a run's folder, so that two runs never write one folder.
+//! 7. [`shard`]: a stable share of a run's pairs (`--shard K/N`, a job array's task), and
+//!    [`merge`]: the shards of a run back into the whole run, refused when they do not fit.
 //!
 //! A registrar is anything implementing [`PairRegistrar`] (closures included); [`oracle`] is
 //! one that matches by the ground truth, to check the harness and bound what PnP can do.
@@ -22,16 +24,20 @@
 pub mod csv;
 pub mod evaluate;
 pub mod lock;
+pub mod merge;
 pub mod oracle;
 pub mod record;
 pub mod resume;
 pub mod select;
+pub mod shard;
 pub mod summary;
 
 pub use evaluate::{evaluate_frame, BenchModel};
 pub use record::{PairRecord, RecordKey, Status};
 pub use resume::{ResumeState, RunIdentity};
+pub use merge::{merge, MergedRun, ShardRun};
 pub use select::{select_pairs, FrameId, FrameRange, PairJob, Selection};
+pub use shard::{Shard, ShardPlan};
 pub use summary::{summarise, MetricStats, ModelSummary, TimeMedians};
 
 use crate::error::Result;

@@ -13,6 +13,7 @@ use crate::error::{Error, Result};
 use super::csv;
 use super::record::{PairRecord, RecordKey};
 use super::select::PairJob;
+use super::shard::ShardPlan;
 
 /// The records of a run's CSV.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -107,6 +108,9 @@ pub struct RunIdentity {
     /// The PnP-RANSAC minimal solver (as text; runs recorded before it was chosen used P3P).
     #[serde(default = "solver_of_older_runs")]
     pub solver: String,
+    /// The shard a run of `--shard K/N` covers, and its pairs; absent for a whole run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<ShardPlan>,
 }
 
 fn solver_of_older_runs() -> String {
@@ -131,6 +135,10 @@ impl RunIdentity {
         }
         if self.solver != recorded.solver {
             return differ("the PnP solver", &recorded.solver, &self.solver);
+        }
+        let share = |id: &RunIdentity| id.shard.as_ref().map_or_else(|| "the whole run".to_string(), |p| format!("shard {} of {}", p.shard, p.selection));
+        if share(self) != share(recorded) || self.shard.as_ref().map(|p| &p.jobs) != recorded.shard.as_ref().map(|p| &p.jobs) {
+            return differ("the pairs of", &share(recorded), &share(self));
         }
         for (label, opts) in &self.models {
             if let Some(was) = recorded.models.get(label) {
@@ -217,6 +225,7 @@ mod tests {
             seed,
             models: [("m".to_string(), opts.to_string())].into(),
             solver: "UprightP2p".into(),
+            shard: None,
         };
         let p = Path::new("out/run.json");
         assert!(id(0, "x").check_continues(&id(0, "x"), p).is_ok());
@@ -233,5 +242,22 @@ mod tests {
         // A run file from before the solver was recorded: P3P.
         let old: RunIdentity = serde_json::from_str(r#"{"dataset": "synthetic", "source": "b00", "seed": 0, "models": {}}"#).unwrap();
         assert_eq!(old.solver, "P3p");
+        // A shard continues only as the same shard of the same pairs.
+        let plan = |k: usize| super::super::shard::ShardPlan {
+            shard: super::super::shard::Shard::new(k, 3).unwrap(),
+            selection: "all".into(),
+            selected: 9,
+            cameras: vec!["2".into()],
+            labels: vec!["m".into()],
+            latency: false,
+            threads: 2,
+            jobs: Vec::new(),
+        };
+        let shard = |k: usize| RunIdentity { shard: Some(plan(k)), ..id(0, "x") };
+        assert!(shard(1).check_continues(&shard(1), p).is_ok());
+        let e = shard(2).check_continues(&shard(1), p).unwrap_err().to_string();
+        assert!(e.contains("the pairs of shard 1/3 of all, not shard 2/3 of all"), "{e}");
+        let e = id(0, "x").check_continues(&shard(1), p).unwrap_err().to_string();
+        assert!(e.contains("not the whole run"), "{e}");
     }
 }

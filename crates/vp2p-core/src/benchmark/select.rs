@@ -12,7 +12,7 @@ use crate::io::FrameRef;
 
 /// A frame a run can load: its sequence, name and index in the sequence, and its position in
 /// the source's own list (what the loader is given back).
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct FrameId {
     pub sequence: String,
     pub name: String,
@@ -89,7 +89,7 @@ impl Default for Selection {
 }
 
 /// One pair of a run: a frame and a camera, at position `pair` of the run's order.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct PairJob {
     pub pair: usize,
     pub frame: FrameId,
