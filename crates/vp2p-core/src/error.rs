@@ -28,6 +28,10 @@ pub enum Error {
     Header { path: PathBuf, line: usize, what: String },
     #[error("{}: malformed data (line {line}): {what}", path.display())]
     Malformed { path: PathBuf, line: usize, what: String },
+    /// Binary data that cannot be what its header says (a compressed block that does not
+    /// decompress, or not to the announced size).
+    #[error("{}: corrupt data at byte {offset}: {what}", path.display())]
+    Corrupt { path: PathBuf, offset: u64, what: String },
     #[error("{}: unreadable image: {source}", path.display())]
     Image {
         path: PathBuf,

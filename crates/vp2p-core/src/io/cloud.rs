@@ -2,7 +2,7 @@
 //!
 //! - KITTI Velodyne `.bin`: little-endian f32 records `x y z reflectance` (16 bytes).
 //! - nuScenes `.pcd.bin`: little-endian f32 records `x y z intensity ring` (20 bytes).
-//! - `.pcd` (ascii / binary) and `.ply` (ascii / binary little-endian): see [`super::pcd`],
+//! - `.pcd` (ascii / binary / binary_compressed) and `.ply` (ascii / binary, either byte order): see [`super::pcd`],
 //!   [`super::ply`].
 //!
 //! Clouds come back in the sensor's own frame, as stored.
@@ -85,7 +85,7 @@ pub fn read_cloud_as_with(path: &Path, format: CloudFormat, limits: &Limits) -> 
     match format {
         CloudFormat::KittiBin => parse_f32_records_within(path, &bytes, 4, limits.max_cloud_points),
         CloudFormat::NuScenesBin => parse_f32_records_within(path, &bytes, 5, limits.max_cloud_points),
-        CloudFormat::Pcd => super::pcd::parse(path, &bytes, limits.max_cloud_points),
+        CloudFormat::Pcd => super::pcd::parse(path, &bytes, limits),
         CloudFormat::Ply => super::ply::parse(path, &bytes, limits.max_cloud_points),
     }
 }

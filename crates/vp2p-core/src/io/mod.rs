@@ -11,6 +11,7 @@ pub mod dataset;
 pub mod file;
 pub mod image;
 pub mod pcd;
+mod pcd_compressed;
 pub mod ply;
 mod scalar;
 mod text;

@@ -1,17 +1,22 @@
-//! PCD (Point Cloud Library) files, `DATA ascii` and `DATA binary`, with fields x, y, z and an
-//! optional intensity (`intensity`, `reflectance`, ...). `binary_compressed` is refused with a
-//! clear error. Header: VERSION, FIELDS, SIZE, TYPE, COUNT, WIDTH, HEIGHT, VIEWPOINT, POINTS, DATA.
+//! PCD (Point Cloud Library) files, `DATA ascii`, `DATA binary` and `DATA binary_compressed`
+//! (see [`super::pcd_compressed`]), with fields x, y, z and an optional intensity
+//! (`intensity`, `reflectance`, ...) anywhere among others of any type and count (PCL's `rgb`,
+//! `ring`, `timestamp`, normals, descriptors), which are skipped. Header: VERSION, FIELDS,
+//! SIZE, TYPE, COUNT, WIDTH, HEIGHT, VIEWPOINT, POINTS, DATA.
 
 use std::path::Path;
 
-use super::scalar::{read_records, Scalar, XyzILayout};
+use super::file::Limits;
+use super::scalar::{read_records, ByteOrder, Encoding, Scalar, XyzILayout};
 use super::text::lines_with_offsets;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 
-/// Parses a PCD file of at most `max_points` points (the header's count is checked against the
-/// cap and the file's size before any point is stored).
-pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointCloud> {
+/// Parses a PCD file within `limits` (the header's count is checked against the cap on points
+/// and the file's size, a compressed block's sizes against the cap on cloud bytes, before any
+/// point is stored).
+pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointCloud> {
+    let max_points = limits.max_cloud_points;
     let header_err = |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
     let (mut fields, mut sizes, mut types, mut counts) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut width, mut height, mut points) = (None::<usize>, None::<usize>, None::<usize>);
@@ -39,15 +44,10 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
             "POINTS" => points = Some(num("POINTS")?),
             "DATA" => {
                 let mode = rest.first().copied().unwrap_or("").to_ascii_lowercase();
-                let ascii = match mode.as_str() {
-                    "ascii" => true,
-                    "binary" => false,
-                    "binary_compressed" => {
-                        return Err(Error::Unsupported {
-                            path: path.to_path_buf(),
-                            what: "PCD DATA binary_compressed (save as binary or ascii)".into(),
-                        })
-                    }
+                let (encoding, compressed) = match mode.as_str() {
+                    "ascii" => (Encoding::Ascii, false),
+                    "binary" => (Encoding::Binary(ByteOrder::Little), false),
+                    "binary_compressed" => (Encoding::Binary(ByteOrder::Little), true),
                     other => return Err(header_err(n, format!("unknown DATA mode '{other}'"))),
                 };
                 if fields.is_empty() {
@@ -83,7 +83,15 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
                     }
                     _ => return Err(header_err(n, "neither POINTS nor WIDTH x HEIGHT given".into())),
                 };
-                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, ascii, max_points);
+                let body = &bytes[next.min(bytes.len())..];
+                if !compressed {
+                    return read_records(path, body, next, n + 1, &layout, count, encoding, max_points);
+                }
+                if count as u64 > max_points {
+                    return Err(Error::TooManyPoints { path: path.to_path_buf(), count: count as u64, limit: max_points });
+                }
+                let packed = super::pcd_compressed::unpack(path, body, next, &layout, count, limits.max_cloud_bytes)?;
+                return read_records(path, &packed.records, next, n + 1, &packed.layout, count, encoding, max_points);
             }
             other => return Err(header_err(n, format!("unknown header line '{other}'"))),
         }
@@ -97,7 +105,11 @@ mod tests {
     use crate::io::Limits;
 
     fn parse(path: &Path, bytes: &[u8]) -> Result<PointCloud> {
-        super::parse(path, bytes, Limits::DEFAULT.max_cloud_points)
+        super::parse(path, bytes, &Limits::DEFAULT)
+    }
+
+    fn parse_within(path: &Path, bytes: &[u8], max_cloud_points: u64) -> Result<PointCloud> {
+        super::parse(path, bytes, &Limits { max_cloud_points, ..Limits::DEFAULT })
     }
 
     fn header(fields: &str, size: &str, ty: &str, n: usize, data: &str) -> String {
@@ -153,8 +165,119 @@ mod tests {
         assert!(matches!(parse(p, b"VERSION 0.7\nFIELDS x y z\n"), Err(Error::Header { .. })));
         let a = header("x y z", "4 4 4", "F F F", 0, "ascii");
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::EmptyCloud { .. })));
-        let a = header("x y z", "4 4 4", "F F F", 1, "binary_compressed");
-        assert!(matches!(parse(p, a.as_bytes()), Err(Error::Unsupported { .. })));
+    }
+
+    /// An LZF stream of literal runs only (valid LZF, as liblzf decodes it): control byte
+    /// `len - 1`, then up to 32 bytes.
+    fn lzf_literals(bytes: &[u8]) -> Vec<u8> {
+        bytes.chunks(32).flat_map(|c| std::iter::once(c.len() as u8 - 1).chain(c.iter().copied())).collect()
+    }
+
+    /// PCL's fields of an Ouster / Velodyne driver cloud: intensity after others, a u16 ring, a
+    /// f64 timestamp, a packed rgb float, a field of COUNT 3; and the same `n` points in the three
+    /// DATA forms.
+    fn pcl_cloud(n: usize) -> [Vec<u8>; 3] {
+        let fields: [(&str, &str, usize, usize); 7] =
+            [("rgb", "F", 4, 1), ("x", "F", 4, 1), ("ring", "U", 2, 1), ("y", "F", 4, 1), ("z", "F", 8, 1), ("timestamp", "F", 8, 1), ("intensity", "U", 1, 1)];
+        let fields = fields.iter().chain(&[("normal", "F", 4, 3)]).collect::<Vec<_>>();
+        let col = |k: usize| fields.iter().map(|f| [f.0.to_string(), f.1.to_string(), f.2.to_string(), f.3.to_string()][k].clone()).collect::<Vec<_>>().join(" ");
+        let head = |data: &str| {
+            format!("VERSION .7\nFIELDS {}\nSIZE {}\nTYPE {}\nCOUNT {}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n", col(0), col(2), col(1), col(3))
+        };
+        // Per point and field: its values as text and as little-endian bytes.
+        let values = |i: usize| -> Vec<(String, Vec<u8>)> {
+            let rgb = f32::from_bits(0x00ff_8000 | i as u32);
+            let f = |v: f32| (format!("{v:?}"), v.to_le_bytes().to_vec());
+            let d = |v: f64| (format!("{v:?}"), v.to_le_bytes().to_vec());
+            let normal = [0.0f32, 0.6, 0.8].iter().flat_map(|v| v.to_le_bytes()).collect();
+            vec![f(rgb), f(i as f32 * 0.5), ((i % 64).to_string(), ((i % 64) as u16).to_le_bytes().to_vec()), f(-1.25), d(i as f64 / 3.0), d(1.6e9 + i as f64 * 1e-5), ((i % 200).to_string(), vec![(i % 200) as u8]), ("0 0.6 0.8".into(), normal)]
+        };
+        let mut ascii = head("ascii").into_bytes();
+        let mut binary = head("binary").into_bytes();
+        let mut columns = vec![Vec::new(); fields.len()];
+        for i in 0..n {
+            let v = values(i);
+            ascii.extend(v.iter().map(|(t, _)| t.as_str()).collect::<Vec<_>>().join(" ").bytes().chain(*b"\n"));
+            for (k, (_, b)) in v.iter().enumerate() {
+                binary.extend(b);
+                columns[k].extend(b);
+            }
+        }
+        let soa = columns.concat();
+        let mut compressed = head("binary_compressed").into_bytes();
+        let packed = lzf_literals(&soa);
+        compressed.extend((packed.len() as u32).to_le_bytes());
+        compressed.extend((soa.len() as u32).to_le_bytes());
+        compressed.extend(packed);
+        [ascii, binary, compressed]
+    }
+
+    #[test]
+    fn pcl_fields_read_alike_in_every_data_form() {
+        let p = Path::new("ouster.pcd");
+        let [ascii, binary, compressed] = pcl_cloud(40);
+        let c = parse(p, &ascii).unwrap();
+        assert_eq!(c.len(), 40);
+        assert_eq!((c.xyz[3], c.intensity[3]), ([1.5, -1.25, 1.0], 3.0));
+        assert_eq!(parse(p, &binary).unwrap(), c);
+        assert_eq!(parse(p, &compressed).unwrap(), c);
+    }
+
+    #[test]
+    fn binary_compressed_written_by_liblzf_reads_as_its_ascii_twin() {
+        // Made by tests/data/make_pcl_compressed.py: liblzf's encoder (back-references and
+        // literal runs), PCL's layout, fields x y z rgb ring intensity timestamp descriptor[3].
+        let compressed = include_bytes!("../../tests/data/pcl_compressed.pcd");
+        let ascii = include_bytes!("../../tests/data/pcl_compressed_ascii.pcd");
+        let c = parse(Path::new("pcl_compressed.pcd"), compressed).unwrap();
+        assert_eq!(c, parse(Path::new("pcl_compressed_ascii.pcd"), ascii).unwrap());
+        assert_eq!(c.len(), 50);
+        for (i, (xyz, intensity)) in c.xyz.iter().zip(&c.intensity).enumerate() {
+            assert_eq!((*xyz, *intensity), ([i as f32 * 0.25, 2.0, -1.0 + (i % 5) as f32 * 0.5], (i % 7) as f32));
+        }
+    }
+
+    #[test]
+    fn bad_compressed_blocks_get_their_errors() {
+        let p = Path::new("bad.pcd");
+        let [_, _, good] = pcl_cloud(4);
+        let at = good.windows(18).position(|w| w == b"binary_compressed\n").unwrap() + 18;
+        let (head, block) = good.split_at(at);
+        let with = |sizes: [u32; 2], data: &[u8]| {
+            let mut b = head.to_vec();
+            b.extend(sizes[0].to_le_bytes());
+            b.extend(sizes[1].to_le_bytes());
+            b.extend(data);
+            b
+        };
+        let c = u32::from_le_bytes(block[..4].try_into().unwrap());
+        let u = u32::from_le_bytes(block[4..8].try_into().unwrap());
+        let data = &block[8..];
+        let err = |b: &[u8]| parse(p, b).unwrap_err();
+        // The announced size is not points x record.
+        let e = err(&with([c, u - 1], data));
+        assert!(matches!(e, Error::Corrupt { .. }) && e.to_string().starts_with("bad.pcd: corrupt data at byte"), "{e}");
+        assert!(e.to_string().contains("the header announces 4 points of 43 bytes (172 bytes)"), "{e}");
+        // The compressed block runs past the file's end; the two sizes are missing.
+        assert!(matches!(err(&with([c + 1, u], data)), Error::Truncated { .. }));
+        assert!(matches!(err(&head[..]), Error::Truncated { .. }));
+        assert!(matches!(err(&[head, &block[..5]].concat()), Error::Truncated { .. }));
+        // Not LZF; a stream one byte short; a back-reference before the start.
+        assert!(matches!(err(&with([c, u], &vec![0xff; data.len()])), Error::Corrupt { .. }));
+        assert!(matches!(err(&with([c - 1, u], &data[..data.len() - 1])), Error::Corrupt { .. }));
+        assert!(matches!(err(&with([3, u], &[0x20, 0x05, 0x00])), Error::Corrupt { .. }));
+        // A bomb: more than LZF can expand so few bytes to, refused before reserving it.
+        let mut b = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 300000000\nDATA binary_compressed\n".to_vec();
+        b.extend(4u32.to_le_bytes());
+        b.extend(3_600_000_000u32.to_le_bytes());
+        b.extend([0u8; 4]);
+        let e = err(&b);
+        assert!(matches!(e, Error::TooManyPoints { .. }), "{e}");
+        let e = parse_within(p, &b, u64::MAX).unwrap_err();
+        assert!(matches!(e, Error::TooLarge { .. }), "{e}");
+        let limits = Limits { max_cloud_points: u64::MAX, max_cloud_bytes: u64::MAX, ..Limits::DEFAULT };
+        let e = super::parse(p, &b, &limits).unwrap_err();
+        assert!(e.to_string().contains("4 compressed bytes cannot decompress to 3600000000"), "{e}");
     }
 
     #[test]
@@ -164,11 +287,11 @@ mod tests {
         for n in [1usize << 40, usize::MAX / 2, usize::MAX] {
             let mut b = header("x y z", "4 4 4", "F F F", n, "binary").into_bytes();
             b.extend([0u8; 24]);
-            let e = super::parse(p, &b, u64::MAX).unwrap_err();
+            let e = parse_within(p, &b, u64::MAX).unwrap_err();
             assert!(matches!(e, Error::Truncated { .. }), "{e}");
             assert!(e.to_string().contains(&format!("announces {n} points")), "{e}");
             let a = header("x y z", "4 4 4", "F F F", n, "ascii") + "1 2 3\n4 5 6\n";
-            let e = super::parse(p, a.as_bytes(), u64::MAX).unwrap_err();
+            let e = parse_within(p, a.as_bytes(), u64::MAX).unwrap_err();
             assert!(matches!(e, Error::Truncated { .. }), "{e}");
             assert!(e.to_string().contains("hold at most 2"), "{e}");
         }
@@ -181,8 +304,8 @@ mod tests {
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::Header { .. })));
         // The cap on points per cloud.
         let a = header("x y z", "4 4 4", "F F F", 2, "ascii") + "1 2 3\n4 5 6\n";
-        assert!(matches!(super::parse(p, a.as_bytes(), 1), Err(Error::TooManyPoints { count: 2, limit: 1, .. })));
-        assert_eq!(super::parse(p, a.as_bytes(), 2).unwrap().len(), 2);
+        assert!(matches!(parse_within(p, a.as_bytes(), 1), Err(Error::TooManyPoints { count: 2, limit: 1, .. })));
+        assert_eq!(parse_within(p, a.as_bytes(), 2).unwrap().len(), 2);
         // An ascii body exactly as short as the count allows, the last line without a break.
         let a = header("x y z", "4 4 4", "F F F", 2, "ascii") + "1 2 3\n4 5 6";
         assert_eq!(parse(p, a.as_bytes()).unwrap().len(), 2);

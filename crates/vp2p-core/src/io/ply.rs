@@ -1,10 +1,13 @@
-//! PLY files, `format ascii 1.0` and `format binary_little_endian 1.0`, reading the `vertex`
-//! element's x, y, z and optional intensity. The vertex element must come first (as every
-//! point-cloud writer puts it); list properties on it and big-endian files are refused.
+//! PLY files, `format ascii 1.0`, `binary_little_endian 1.0` and `binary_big_endian 1.0`,
+//! reading the `vertex` element's x, y, z (float or double) and optional intensity
+//! (`intensity`, CloudCompare's `scalar_Intensity`, ...); other vertex properties (colours,
+//! normals) are skipped, and elements after the vertices (Open3D's and CloudCompare's faces)
+//! are not read. The vertex element must come first (as every point-cloud writer puts it); list
+//! properties on it are refused.
 
 use std::path::Path;
 
-use super::scalar::{read_records, Scalar, XyzILayout};
+use super::scalar::{read_records, ByteOrder, Encoding, Scalar, XyzILayout};
 use super::text::lines_with_offsets;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
@@ -13,7 +16,7 @@ use crate::error::{Error, Result};
 /// the cap and the file's size before any point is stored).
 pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointCloud> {
     let header_err = |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
-    let mut ascii = None;
+    let mut encoding = None;
     let mut vertex_count = None::<usize>;
     let mut in_vertex = false;
     let mut seen_element = false;
@@ -31,8 +34,9 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
         let toks: Vec<&str> = line.split_whitespace().collect();
         match toks.as_slice() {
             [] | ["comment", ..] | ["obj_info", ..] => {}
-            ["format", "ascii", _] => ascii = Some(true),
-            ["format", "binary_little_endian", _] => ascii = Some(false),
+            ["format", "ascii", _] => encoding = Some(Encoding::Ascii),
+            ["format", "binary_little_endian", _] => encoding = Some(Encoding::Binary(ByteOrder::Little)),
+            ["format", "binary_big_endian", _] => encoding = Some(Encoding::Binary(ByteOrder::Big)),
             ["format", other, ..] => {
                 return Err(Error::Unsupported { path: path.to_path_buf(), what: format!("PLY format {other}") })
             }
@@ -61,10 +65,10 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
             }
             ["property", ..] => {}
             ["end_header"] => {
-                let ascii = ascii.ok_or_else(|| header_err(n, "no format line".into()))?;
+                let encoding = encoding.ok_or_else(|| header_err(n, "no format line".into()))?;
                 let count = vertex_count.ok_or_else(|| header_err(n, "no vertex element".into()))?;
                 let layout = XyzILayout::from_fields(&props).map_err(|w| header_err(n, w.into()))?;
-                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, ascii, max_points);
+                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, encoding, max_points);
             }
             _ => return Err(header_err(n, format!("unexpected header line '{line}'"))),
         }
@@ -99,6 +103,75 @@ mod tests {
         assert_eq!(ca.intensity, vec![10.0, 20.0]);
     }
 
+    /// Three points with normals, colours and faces, as Open3D's `write_point_cloud` /
+    /// `write_triangle_mesh` lays them out (double coordinates and normals, uchar colours, a
+    /// face element after the vertices), in `format`.
+    fn open3d_style(format: &str) -> Vec<u8> {
+        let head = format!(
+            "ply\nformat {format} 1.0\ncomment Created by Open3D\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\n\
+             property double nx\nproperty double ny\nproperty double nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n\
+             element face 1\nproperty list uchar uint vertex_indices\nend_header\n"
+        );
+        let points = [[1.5f64, -2.0, 3.25], [4.0, 5.0, 6.0], [-7.5, 8.0, 0.125]];
+        let mut b = head.into_bytes();
+        let big = format.ends_with("big_endian");
+        for p in points {
+            if format == "ascii" {
+                b.extend(format!("{} {} {} 0 0 1 255 128 0\n", p[0], p[1], p[2]).bytes());
+                continue;
+            }
+            for v in p.iter().chain(&[0.0, 0.0, 1.0]) {
+                b.extend(if big { v.to_be_bytes() } else { v.to_le_bytes() });
+            }
+            b.extend([255, 128, 0]);
+        }
+        if format == "ascii" {
+            b.extend(b"3 0 1 2\n");
+        } else {
+            b.push(3);
+            for i in 0u32..3 {
+                b.extend(if big { i.to_be_bytes() } else { i.to_le_bytes() });
+            }
+        }
+        b
+    }
+
+    #[test]
+    fn open3d_files_read_in_every_format() {
+        let p = Path::new("open3d.ply");
+        let c = parse(p, &open3d_style("ascii")).unwrap();
+        assert_eq!(c.xyz, vec![[1.5, -2.0, 3.25], [4.0, 5.0, 6.0], [-7.5, 8.0, 0.125]]);
+        assert_eq!(c.intensity, vec![0.0; 3]);
+        for format in ["binary_little_endian", "binary_big_endian"] {
+            assert_eq!(parse(p, &open3d_style(format)).unwrap(), c, "{format}");
+        }
+    }
+
+    #[test]
+    fn cloudcompare_scalar_fields_read_in_either_byte_order() {
+        // CloudCompare: float coordinates, colours, then its scalar fields as
+        // `scalar_<Name>` (the LiDAR's intensity as scalar_Intensity), and no faces.
+        let head = "ply\nformat {F} 1.0\ncomment Author: CloudCompare (TELECOM PARISTECH/EDF R&D)\nobj_info Generated by CloudCompare!\n\
+                    element vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\n\
+                    property uchar blue\nproperty float scalar_Return_Number\nproperty float scalar_Intensity\nend_header\n";
+        let rows = [([1.0f32, 2.0, 3.0], 1.0f32, 0.5f32), ([-4.0, 0.25, 6.5], 2.0, 0.75)];
+        let mut cloud = None;
+        for (format, big) in [("binary_little_endian", false), ("binary_big_endian", true)] {
+            let mut b = head.replace("{F}", format).into_bytes();
+            for (xyz, ret, intensity) in rows {
+                let enc = |v: f32| if big { v.to_be_bytes() } else { v.to_le_bytes() };
+                xyz.iter().for_each(|&v| b.extend(enc(v)));
+                b.extend([10, 20, 30]);
+                b.extend(enc(ret));
+                b.extend(enc(intensity));
+            }
+            let c = parse(Path::new("cc.ply"), &b).unwrap();
+            assert_eq!((c.xyz[1], c.intensity.clone()), ([-4.0, 0.25, 6.5], vec![0.5, 0.75]), "{format}");
+            assert!(cloud.as_ref().is_none_or(|first| *first == c));
+            cloud = Some(c);
+        }
+    }
+
     #[test]
     fn bad_inputs_get_their_errors() {
         let p = Path::new("t.ply");
@@ -106,8 +179,8 @@ mod tests {
         b.extend([0u8; 14]);
         assert!(matches!(parse(p, &b), Err(Error::Truncated { .. })));
         assert!(matches!(parse(p, b"plx\n"), Err(Error::Header { line: 1, .. })));
-        let big = HEAD.replace("{F}", "binary_big_endian");
-        assert!(matches!(parse(p, big.as_bytes()), Err(Error::Unsupported { .. })));
+        let other = HEAD.replace("{F}", "binary_middle_endian");
+        assert!(matches!(parse(p, other.as_bytes()), Err(Error::Unsupported { .. })));
         assert!(matches!(parse(p, b"ply\nformat ascii 1.0\nelement vertex 1\n"), Err(Error::Header { .. })));
         let a = HEAD.replace("{F}", "ascii") + "1 2 3 10\n4 inf 6 20\n";
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::NonFinite { index: 1, .. })));

@@ -58,32 +58,57 @@ impl Scalar {
         }
     }
 
-    /// Decodes a little-endian value; `b` holds exactly `size()` bytes.
-    pub(crate) fn decode_le(self, b: &[u8]) -> f32 {
+    /// Decodes a value of the given byte order; `b` holds at least `size()` bytes.
+    pub(crate) fn decode(self, b: &[u8], order: ByteOrder) -> f32 {
+        let mut w = [0u8; 8];
+        let n = self.size();
+        w[..n].copy_from_slice(&b[..n]);
+        if order == ByteOrder::Big {
+            w[..n].reverse();
+        }
+        let (w2, w4) = ([w[0], w[1]], [w[0], w[1], w[2], w[3]]);
         match self {
-            Self::F32 => f32::from_le_bytes(b.try_into().unwrap()),
-            Self::F64 => f64::from_le_bytes(b.try_into().unwrap()) as f32,
-            Self::U8 => b[0] as f32,
-            Self::U16 => u16::from_le_bytes(b.try_into().unwrap()) as f32,
-            Self::U32 => u32::from_le_bytes(b.try_into().unwrap()) as f32,
-            Self::U64 => u64::from_le_bytes(b.try_into().unwrap()) as f32,
-            Self::I8 => b[0] as i8 as f32,
-            Self::I16 => i16::from_le_bytes(b.try_into().unwrap()) as f32,
-            Self::I32 => i32::from_le_bytes(b.try_into().unwrap()) as f32,
-            Self::I64 => i64::from_le_bytes(b.try_into().unwrap()) as f32,
+            Self::F32 => f32::from_le_bytes(w4),
+            Self::F64 => f64::from_le_bytes(w) as f32,
+            Self::U8 => w[0] as f32,
+            Self::U16 => u16::from_le_bytes(w2) as f32,
+            Self::U32 => u32::from_le_bytes(w4) as f32,
+            Self::U64 => u64::from_le_bytes(w) as f32,
+            Self::I8 => w[0] as i8 as f32,
+            Self::I16 => i16::from_le_bytes(w2) as f32,
+            Self::I32 => i32::from_le_bytes(w4) as f32,
+            Self::I64 => i64::from_le_bytes(w) as f32,
         }
     }
+}
+
+/// The byte order of binary records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ByteOrder {
+    Little,
+    Big,
+}
+
+/// How the records after a header are stored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Encoding {
+    /// Whitespace-separated numbers, one record a line.
+    Ascii,
+    /// Packed records of the given byte order.
+    Binary(ByteOrder),
 }
 
 /// Names under which formats store intensity.
 pub(crate) const INTENSITY_NAMES: [&str; 5] = ["intensity", "reflectance", "scalar_intensity", "remission", "i"];
 
-/// One field of a record layout: its byte offset in the record and its token index in ascii.
+/// One field of a record layout: its byte offset in the record, its token index in ascii and
+/// the bytes of the whole field (`size x count`).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct FieldAt {
     pub byte: usize,
     pub token: usize,
     pub scalar: Scalar,
+    pub width: usize,
 }
 
 /// Where x, y, z and (optionally) intensity live in a record.
@@ -102,7 +127,8 @@ impl XyzILayout {
         let (mut byte, mut token) = (0usize, 0usize);
         let mut found: [Option<FieldAt>; 4] = [None; 4];
         for (name, scalar, count) in fields {
-            let at = FieldAt { byte, token, scalar: *scalar };
+            let width = scalar.size().checked_mul(*count).ok_or("a field's COUNT is too large")?;
+            let at = FieldAt { byte, token, scalar: *scalar, width };
             let lname = name.to_ascii_lowercase();
             let slot = match lname.as_str() {
                 "x" => Some(0),
@@ -117,8 +143,7 @@ impl XyzILayout {
                 }
                 found[k] = Some(at);
             }
-            let bytes = scalar.size().checked_mul(*count).ok_or("a field's COUNT is too large")?;
-            byte = byte.checked_add(bytes).ok_or("the fields' COUNTs are too large")?;
+            byte = byte.checked_add(width).ok_or("the fields' COUNTs are too large")?;
             token = token.checked_add(*count).ok_or("the fields' COUNTs are too large")?;
         }
         let get = |i: usize, name| found[i].ok_or(name);
@@ -130,9 +155,9 @@ impl XyzILayout {
         })
     }
 
-    /// Decodes x, y, z, intensity (0 when absent) from a little-endian binary record.
-    pub(crate) fn decode_binary(&self, rec: &[u8]) -> [f32; 4] {
-        let get = |f: &FieldAt| f.scalar.decode_le(&rec[f.byte..f.byte + f.scalar.size()]);
+    /// Decodes x, y, z, intensity (0 when absent) from a binary record.
+    pub(crate) fn decode_binary(&self, rec: &[u8], order: ByteOrder) -> [f32; 4] {
+        let get = |f: &FieldAt| f.scalar.decode(&rec[f.byte..f.byte + f.scalar.size()], order);
         [get(&self.xyz[0]), get(&self.xyz[1]), get(&self.xyz[2]), self.intensity.as_ref().map_or(0.0, get)]
     }
 
@@ -147,7 +172,7 @@ impl XyzILayout {
 }
 
 /// Decodes `count` records of `layout` from `body` (which starts at byte `body_offset` and line
-/// `first_line` of the file), in binary little-endian or ascii form, checking finiteness.
+/// `first_line` of the file), in binary (either byte order) or ascii form, checking finiteness.
 /// `count` is checked before anything is reserved: against `max_points`, then against what
 /// `body` can hold (binary: `count` whole records; ascii: a line of at least one character and
 /// one separator per value).
@@ -159,9 +184,10 @@ pub(crate) fn read_records(
     first_line: usize,
     layout: &XyzILayout,
     count: usize,
-    ascii: bool,
+    encoding: Encoding,
     max_points: u64,
 ) -> crate::Result<crate::PointCloud> {
+    let ascii = encoding == Encoding::Ascii;
     use crate::error::Error;
     if count as u64 > max_points {
         return Err(Error::TooManyPoints { path: path.to_path_buf(), count: count as u64, limit: max_points });
@@ -232,10 +258,10 @@ pub(crate) fn read_records(
             push(i, offset, v)?;
             offset = body_offset + next;
         }
-    } else {
+    } else if let Encoding::Binary(order) = encoding {
         let need = count * layout.record_bytes;
         for (i, rec) in body[..need].chunks_exact(layout.record_bytes).enumerate() {
-            push(i, body_offset + i * layout.record_bytes, layout.decode_binary(rec))?;
+            push(i, body_offset + i * layout.record_bytes, layout.decode_binary(rec, order))?;
         }
     }
     super::cloud::non_empty(path, cloud)
