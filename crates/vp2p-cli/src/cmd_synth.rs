@@ -27,10 +27,15 @@ pub struct SynthArgs {
     /// Also render the right colour camera (`image_3`, P3).
     #[arg(long)]
     pub image_3: bool,
+    /// Domain randomisation, for training data: each street draws how green it is (groves
+    /// instead of buildings, more street trees) and how densely cars are parked.
+    #[arg(long)]
+    pub randomise: bool,
 }
 
 pub fn run(args: &SynthArgs) -> Result<()> {
-    let params = vp2p_synth::SynthParams { image_3: args.image_3, ..Default::default() };
+    let mut params = vp2p_synth::SynthParams { image_3: args.image_3, ..Default::default() };
+    params.scene.randomise = args.randomise;
     let bar = ProgressBar::new(args.frames as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} synth {bar:30} {pos}/{len} frames [{elapsed_precise} < {eta_precise}]")

@@ -122,7 +122,8 @@ pub fn block(out: &mut Objects, street: &Street, block: i64) {
     street_slab(out, street, Band { s: (s0, s1), d: (-w, w), z: (-SLAB_DEPTH, 0.0) }, false, |s| marks(s, true, None));
     let tile_m = [0.3, 0.4, 0.5][block_rng(street, 0, "tiles").below(3) as usize];
     let pave: Rgb = if block_rng(street, 0, "paving").uniform() < 0.7 { [0.26, 0.25, 0.24] } else { [0.3, 0.16, 0.12] };
-    let trees_here = block_rng(street, 0, "tree rows").uniform() < 0.55;
+    let greenery = street.variety.greenery;
+    let trees_here = block_rng(street, 0, "tree rows").uniform() < 0.55 + 0.45 * greenery;
     for side in [1.0f64, -1.0] {
         street_slab(out, street, Band { s: (s0, s1), d: (side * w, side * (w + sw)), z: (-SLAB_DEPTH, cs.kerb_h) }, side < 0.0, |_| Material::Sidewalk { color: pave, tile_m });
         let z = cs.kerb_h;
@@ -135,7 +136,17 @@ pub fn block(out: &mut Objects, street: &Street, block: i64) {
             let sm = (a + b) / 2.0;
             let (_, h) = street.at(sm);
             let front = w + sw + setback + rng.uniform_in(0.0, 0.6);
-            if rng.uniform() < 0.85 {
+            // A green lot (domain randomisation only, from a stream of its own): trees and
+            // bushes where a building would stand.
+            let green = greenery > 0.0 && {
+                let mut g = block_rng(street, block, &format!("green lot {side} {k}"));
+                g.uniform() < greenery && {
+                    let depth = g.uniform_in(3.0, 14.0);
+                    objects::grove(out, &mut g, |s, d| street.point(s, side * d, 0.0), (a, b), (front, front + depth));
+                    true
+                }
+            };
+            if rng.uniform() < 0.85 && !green {
                 let gap = if rng.uniform() < 0.5 { 0.0 } else { rng.uniform_in(0.5, 3.0) };
                 let floors = 1 + rng.below(7) as usize;
                 let style = facade_style(&mut rng);
@@ -167,7 +178,7 @@ pub fn block(out: &mut Objects, street: &Street, block: i64) {
             let mut s = s0 + rng.uniform_in(0.0, 2.0);
             while s + 5.0 < s1 {
                 let len = rng.uniform_in(5.5, 7.0);
-                if rng.uniform() < street.params.parked_car_prob {
+                if rng.uniform() < street.variety.parked_car_prob {
                     let (_, h) = street.at(s + len / 2.0);
                     let yaw = if side > 0.0 { h + std::f64::consts::PI } else { h } + rng.uniform_in(-0.04, 0.04);
                     let at = street.point(s + len / 2.0, side * (w - cs.parking_w / 2.0 + rng.uniform_in(-0.15, 0.15)), 0.0);

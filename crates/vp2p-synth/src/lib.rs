@@ -60,6 +60,11 @@ pub struct SceneParams {
     pub intersection_prob: f64,
     /// Probability that a parking slot holds a car.
     pub parked_car_prob: f64,
+    /// Domain randomisation, for training (off by default: the scenes are as without it). Each
+    /// street draws its own [`street::Variety`]: how green it is (lots of trees and bushes
+    /// instead of buildings, rows of street trees: the vegetation walls of suburban and rural
+    /// roads) and how densely cars are parked, instead of the fixed `parked_car_prob`.
+    pub randomise: bool,
     /// Probability that a slot of the moving traffic holds a car.
     pub traffic_density: f64,
     /// Range of the ego speed (m/s), drawn per sequence.
@@ -69,7 +74,7 @@ pub struct SceneParams {
 
 impl Default for SceneParams {
     fn default() -> Self {
-        Self { block_m: 20.0, radius_m: 125.0, intersection_prob: 0.2, parked_car_prob: 0.55, traffic_density: 0.6, min_speed_mps: 5.0, max_speed_mps: 12.0 }
+        Self { block_m: 20.0, radius_m: 125.0, intersection_prob: 0.2, parked_car_prob: 0.55, randomise: false, traffic_density: 0.6, min_speed_mps: 5.0, max_speed_mps: 12.0 }
     }
 }
 

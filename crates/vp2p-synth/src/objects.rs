@@ -74,6 +74,30 @@ pub fn tree(out: &mut Objects, rng: &mut Rng, at: P3) {
     out.push((Shape::Ellipsoid { center: c, radii: V3::new(rh, rh * rng.uniform_in(0.85, 1.15), rz) }, Material::Foliage { color }));
 }
 
+/// A grove filling a lot: trees every 1.5-4 m along it, a second row and bushes as deep as
+/// `depth` allows. `at(s, d)` is the ground point at arc length `s` and distance `d` from the
+/// centre line; the lot spans `s` in `along` and `d` in `depth`.
+pub fn grove(out: &mut Objects, rng: &mut Rng, at: impl Fn(f64, f64) -> P3, along: (f64, f64), depth: (f64, f64)) {
+    let (s0, s1) = along;
+    let (d0, d1) = depth;
+    let rows = if d1 - d0 > 6.0 { 2 } else { 1 };
+    for row in 0..rows {
+        let mut s = s0 + rng.uniform_in(0.0, 2.0);
+        while s < s1 {
+            let d = d0 + (d1 - d0) * (row as f64 + rng.uniform_in(0.2, 0.8)) / rows as f64;
+            tree(out, rng, at(s, d));
+            s += rng.uniform_in(1.5, 4.0);
+        }
+    }
+    let bushes = ((s1 - s0) / 3.0) as usize;
+    for _ in 0..bushes {
+        let c = at(rng.uniform_in(s0, s1), rng.uniform_in(d0, d0 + (d1 - d0) * 0.5));
+        let r = rng.uniform_in(0.5, 1.4);
+        let color = [rng.uniform_in(0.03, 0.08), rng.uniform_in(0.07, 0.15), rng.uniform_in(0.02, 0.05)];
+        out.push((Shape::Ellipsoid { center: offset(c, 0.0, 0.0, 0.0, r * 0.6), radii: V3::new(r, r * rng.uniform_in(0.8, 1.2), r * 0.8) }, Material::Foliage { color }));
+    }
+}
+
 const POLE: Material = Material::Metal { color: [0.25, 0.26, 0.27] };
 
 /// A street lamp at the kerb, its arm reaching over the road (towards `road_yaw` + 90 deg).

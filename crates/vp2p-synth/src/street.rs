@@ -54,6 +54,29 @@ pub struct Lighting {
     pub haze_m: f64,
 }
 
+/// What domain randomisation ([`crate::SceneParams::randomise`]) draws for a street; without
+/// it, no greenery beyond the usual and the fixed parked-car probability.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Variety {
+    /// Probability that a lot holds trees and bushes instead of a building (0 to 1); rows of
+    /// street trees line a block with probability 0.55 + 0.45 x greenery.
+    pub greenery: f64,
+    /// Probability that a parking slot holds a car.
+    pub parked_car_prob: f64,
+}
+
+impl Variety {
+    /// The variety of street `(seed, sequence)`: drawn from its own stream when `params`
+    /// randomise, so that the street's other draws stay as they were.
+    pub fn of(params: &SceneParams, seed: u64, sequence: &str) -> Variety {
+        if !params.randomise {
+            return Variety { greenery: 0.0, parked_car_prob: params.parked_car_prob };
+        }
+        let mut rng = seq_rng(seed, sequence, "variety");
+        Variety { greenery: rng.uniform(), parked_car_prob: rng.uniform_in(0.3, 0.95) }
+    }
+}
+
 /// A car of the moving traffic at one instant.
 #[derive(Clone, Copy, Debug)]
 pub struct TrafficCar {
@@ -83,6 +106,7 @@ pub struct Street {
     pub params: SceneParams,
     pub cross: CrossSection,
     pub lighting: Lighting,
+    pub variety: Variety,
     /// Ego speed (m/s) and lateral offset.
     pub ego_speed: f64,
     pub ego_d: f64,
@@ -125,7 +149,8 @@ impl Street {
         }
         let needed = START_S + frames as f64 * ego_speed * FRAME_PERIOD_S + params.radius_m + 2.0 * params.block_m;
         let (samples, curvature) = centre_line(&mut seq_rng(seed, sequence, "route"), needed);
-        Street { seed, sequence: sequence.to_string(), params: params.clone(), cross, lighting, ego_speed, ego_d, lead_gap, samples, curvature, lanes }
+        let variety = Variety::of(params, seed, sequence);
+        Street { seed, sequence: sequence.to_string(), params: params.clone(), cross, lighting, variety, ego_speed, ego_d, lead_gap, samples, curvature, lanes }
     }
 
     /// Length of the stored centre line.
@@ -284,6 +309,31 @@ fn centre_line(rng: &mut Rng, length: f64) -> (Vec<(f64, f64, f64)>, Vec<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn randomised_streets_vary_in_greenery_and_parking_and_plain_ones_do_not() {
+        use crate::material::Material;
+        let plain = SceneParams::default();
+        let randomised = SceneParams { randomise: true, ..plain.clone() };
+        let foliage = |street: &Street| street.scene(0).materials.iter().filter(|m| matches!(m, Material::Foliage { .. })).count();
+        let mut drawn = Vec::new();
+        for seed in 0..12 {
+            let p = Street::new(&plain, seed, "00", 4);
+            assert_eq!(p.variety, Variety { greenery: 0.0, parked_car_prob: plain.parked_car_prob });
+            let r = Street::new(&randomised, seed, "00", 4);
+            // The variety has a stream of its own: the street's other draws are unchanged.
+            assert_eq!((r.cross, r.lighting, r.ego_speed), (p.cross, p.lighting, p.ego_speed));
+            assert!((0.0..=1.0).contains(&r.variety.greenery) && (0.3..=0.95).contains(&r.variety.parked_car_prob));
+            drawn.push((r.variety.greenery, foliage(&r) as f64 - foliage(&p) as f64));
+        }
+        drawn.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (low, high) = (&drawn[..4], &drawn[8..]);
+        assert!(high[0].0 - low[3].0 > 0.05, "greenery drawn {drawn:?}");
+        // Green streets carry many more trees and bushes than plain ones; the least green few
+        // barely more.
+        let mean = |v: &[(f64, f64)]| v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64;
+        assert!(mean(high) > 50.0 && mean(high) > 3.0 * mean(low).max(1.0), "extra foliage by greenery {drawn:?}");
+    }
 
     #[test]
     fn street_prefix_does_not_depend_on_the_frame_count() {

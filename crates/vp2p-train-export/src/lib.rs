@@ -298,7 +298,8 @@ fn load_frame_files(py: Python<'_>, image_path: PathBuf, cloud_path: PathBuf, ca
 // ---------------------------------------------------------------------------------------------
 // Synthetic scenes, in memory.
 
-/// A synthetic sequence of vp2p-synth (default parameters, camera 2), generated frame by frame
+/// A synthetic sequence of vp2p-synth (default parameters but for `randomise`, the scene's
+/// domain randomisation; camera 2), generated frame by frame
 /// in memory. Frame `i` equals what `vp2p synth` writes as `sequences/<sequence>/.../<i:06>`
 /// read back through the KITTI odometry reader: same image, cloud, intrinsics and extrinsic,
 /// same name, so the same pair draws.
@@ -314,14 +315,16 @@ struct PySynthSequence {
 #[pymethods]
 impl PySynthSequence {
     #[new]
-    fn new(seed: u64, sequence: String, frames: usize) -> PyResult<Self> {
+    #[pyo3(signature = (seed, sequence, frames, randomise = false))]
+    fn new(seed: u64, sequence: String, frames: usize, randomise: bool) -> PyResult<Self> {
         if frames == 0 {
             return Err(invalid("a synthetic sequence needs at least one frame"));
         }
         if sequence.is_empty() || !sequence.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
             return Err(invalid(format!("sequence name {sequence:?} must be letters, digits, '-' or '_'")));
         }
-        let params = vp2p_synth::SynthParams::default();
+        let mut params = vp2p_synth::SynthParams::default();
+        params.scene.randomise = randomise;
         let street = vp2p_synth::Street::new(&params.scene, seed, &sequence, frames);
         Ok(Self { street, params, seed, sequence, frames })
     }

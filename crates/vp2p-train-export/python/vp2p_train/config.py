@@ -92,6 +92,9 @@ class DataConfig:
     synth_frames_per_sequence: int = 8
     synth_val_sequences: int = 1
     synth_val_frames: int = 4
+    # Domain randomisation of the synthetic training streets (vp2p-synth SceneParams::randomise:
+    # greenery and parked-car density drawn per street); validation streets never have it.
+    synth_randomise: bool = False
     # With a data folder: sequences held out for validation (KITTI: 09, 10); when none of them
     # is present, the last `val_fraction` of the frames.
     val_sequences: tuple[str, ...] = ("09", "10")

@@ -189,8 +189,9 @@ class FrameSource:
             seq = self._synth.get(key.sequence)
             if seq is None:
                 d = self.cfg.data
-                n = d.synth_frames_per_sequence if key.sequence.startswith("t") else d.synth_val_frames
-                seq = self._synth[key.sequence] = bridge.SynthSequence(d.synth_seed, key.sequence, n)
+                train = key.sequence.startswith("t")
+                n = d.synth_frames_per_sequence if train else d.synth_val_frames
+                seq = self._synth[key.sequence] = bridge.SynthSequence(d.synth_seed, key.sequence, n, randomise=train and d.synth_randomise)
             f = seq.frame(key.index)
         else:
             f = self.dataset(key.source).load(key.index, key.camera)
