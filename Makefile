@@ -44,6 +44,14 @@ demo: ort build
 clean:
 	$(CARGO) clean
 
+# Fuzzing (not part of `make test`): every reader a user's file reaches, FUZZ_SECONDS seconds a
+# target, one after another at nice 19 (fuzz/run.sh; cargo-fuzz is installed when missing).
+FUZZ_SECONDS ?= 60
+
+.PHONY: fuzz
+fuzz:
+	bash fuzz/run.sh $(FUZZ_SECONDS)
+
 # ONNX Runtime's shared library for `vp2p` (ort loads it at run time): the onnxruntime wheel,
 # alone (--no-deps), in the project's virtual environment .venv (the trainer's, which pins the
 # same version); its library is copied beside target/release/vp2p (test binaries look there too).
