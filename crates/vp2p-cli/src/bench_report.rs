@@ -152,18 +152,15 @@ pub fn write_plots(dir: &Path, models: &[String], selected: &[Vec<&PairRecord>])
     let rte = series(|r| r.pose_error.map(|e| e.rte_m));
     let rre = series(|r| r.pose_error.map(|e| e.rre_deg));
     let (rte_max, rre_max) = (plot::x_range(&rte, ACC_MAX_RTE_M, 20.0), plot::x_range(&rre, ACC_MAX_RRE_DEG, 180.0));
+    let rte_axis = || plot::Axis { name: "RTE", unit: "m", label: "RTE (m)", threshold: ACC_MAX_RTE_M, x_max: rte_max };
+    let rre_axis = || plot::Axis { name: "RRE", unit: "deg", label: "RRE (deg, sum of |Euler angles|)", threshold: ACC_MAX_RRE_DEG, x_max: rre_max };
     let mut written = Vec::new();
-    let mut img = plot::canvas(2);
-    plot::draw_cdf(&mut img, plot::panel(0), &rte, "RTE, CUMULATIVE", "RTE (M)", ACC_MAX_RTE_M, rte_max);
-    plot::draw_cdf(&mut img, plot::panel(1), &rre, "RRE, CUMULATIVE", "RRE (DEG, EULER SUM)", ACC_MAX_RRE_DEG, rre_max);
+    let img = plot::cdf_figure(&[(&rte, rte_axis()), (&rre, rre_axis())])?;
     let path = dir.join("errors_cdf.png");
     crate::output::write_image(&path, &img)?;
     written.push(path);
     for (i, (a, b)) in rte.iter().zip(&rre).enumerate() {
-        let mut img = plot::canvas(2);
-        let c = plot::model_color(i);
-        plot::draw_histogram(&mut img, plot::panel(0), a, c, &format!("RTE: {}", a.label), "RTE (M)", ACC_MAX_RTE_M, rte_max, 40);
-        plot::draw_histogram(&mut img, plot::panel(1), b, c, &format!("RRE: {}", b.label), "RRE (DEG, EULER SUM)", ACC_MAX_RRE_DEG, rre_max, 40);
+        let img = plot::histogram_figure(&[(a, rte_axis()), (b, rre_axis())], plot::model_color(i), 40)?;
         let path = dir.join(format!("errors_hist_{}.png", file_label(a.label)));
         crate::output::write_image(&path, &img)?;
         written.push(path);

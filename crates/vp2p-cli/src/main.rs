@@ -17,7 +17,6 @@ mod cmd_inspect;
 mod cmd_model;
 mod cmd_register;
 mod cmd_synth;
-mod font;
 mod model_source;
 mod output;
 mod plot;
