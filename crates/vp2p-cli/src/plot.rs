@@ -18,7 +18,8 @@ const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 const FAMILY: &str = "sans-serif";
 
 /// Model colours, in `--models` order (cycled).
-const PALETTE: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(140, 86, 75), RGBColor(227, 119, 194)];
+const PALETTE: [RGBColor; 6] =
+    [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(140, 86, 75), RGBColor(227, 119, 194)];
 const THRESHOLD: RGBColor = RGBColor(200, 30, 30);
 
 pub const PANEL_W: u32 = 640;
@@ -185,7 +186,14 @@ fn bin_counts(values: &[f64], x_max: f64, bins: usize) -> Vec<u32> {
 pub fn cdf_figure(panels: &[(&[Series], Axis)]) -> Result<RgbImage, PlotError> {
     figure(panels.len(), |areas| {
         for (area, (series, axis)) in areas.iter().zip(panels) {
-            let mut chart = chart(area, &format!("{}: cumulative share of pairs", axis.name), axis.label, axis.x_max, RangedCoordf64::from(0.0..1.0), "share of pairs (failed ones count)")?;
+            let mut chart = chart(
+                area,
+                &format!("{}: cumulative share of pairs", axis.name),
+                axis.label,
+                axis.x_max,
+                RangedCoordf64::from(0.0..1.0),
+                "share of pairs (failed ones count)",
+            )?;
             for (i, s) in series.iter().enumerate() {
                 let c = model_color(i);
                 chart
@@ -213,7 +221,13 @@ pub fn histogram_figure(panels: &[(&Series, Axis)], color: RGBColor, bins: usize
             let x_label = format!("{}; the last bin holds all >= {} {}", axis.label, short(axis.x_max - width), axis.unit);
             let mut chart = chart(area, &format!("{}: {}", axis.name, s.label), &x_label, axis.x_max, RangedCoordu32::from(0..y_top), "pairs")?;
             chart
-                .draw_series(counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(b, &c)| Rectangle::new([(b as f64 * width, 0), ((b + 1) as f64 * width, c)], color.filled())))?
+                .draw_series(
+                    counts
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| **c > 0)
+                        .map(|(b, &c)| Rectangle::new([(b as f64 * width, 0), ((b + 1) as f64 * width, c)], color.filled())),
+                )?
                 .label(format!("{} pairs, {} without a pose", s.total, s.total - s.values.len()))
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.filled()));
             draw_threshold(&mut chart, axis, 0, y_top)?;
