@@ -92,8 +92,11 @@ fn synthetic_bench_writes_the_table_summary_csv_and_plots() {
     assert!(csv.lines().nth(1).unwrap().starts_with("oracle,b00,000000,2,posed,"));
     assert!(std::fs::read_to_string(out.join("summary.md")).unwrap().contains("| model | pairs | failed | RTE (m)"));
     for png in ["errors_cdf.png", "errors_hist_oracle.png"] {
-        let img = image::open(out.join(png)).unwrap();
-        assert!(img.width() > 500 && img.height() > 300, "{png}");
+        let img = image::open(out.join(png)).unwrap().to_rgb8();
+        assert!(img.width() >= 1000 && img.height() >= 400, "two panels in {png}: {:?}", img.dimensions());
+        let ink = img.pixels().filter(|p| p.0.iter().any(|&v| v < 128)).count();
+        assert!(ink > 2000, "{png} has text, axes and data: {ink} dark pixels");
+        assert!(img.pixels().any(|p| p.0[2] as i32 > p.0[0] as i32 + 80), "{png} shows the model in its colour");
     }
     std::fs::remove_dir_all(&out).ok();
 }
