@@ -28,6 +28,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Point2, Point3, Rotation3, SymmetricEigen, Translation3, UnitQuaternion, Vector3};
 
+use super::dense::{self, DenseError};
 use crate::geometry::Rigid3;
 
 /// Ratio of the smallest to the largest principal variance of the world points below which the
@@ -60,6 +61,14 @@ pub fn epnp_with<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F) -
 
 /// As [`epnp_with`], returning `(R, t)` of `cam_from_world`.
 pub fn epnp_with_raw<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+    epnp_impl(n, get, dense::symmetric_eigen)
+}
+
+/// The symmetric eigen-solver of the null-space step, as [`dense::symmetric_eigen`] (the tests
+/// swap in a reference).
+type EigenFn = fn(&[f64], usize, &mut [f64], &mut [f64]) -> Result<(), DenseError>;
+
+fn epnp_impl<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F, eigen: EigenFn) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     if n < 4 {
         return None;
     }
@@ -129,55 +138,50 @@ pub fn epnp_with_raw<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: 
         alphas.push(a);
     }
     let dim = 3 * nc;
-    let mut mtm = DMatrix::<f64>::zeros(dim, dim);
+    let mut mtm = [0.0f64; 144]; // column-major dim x dim
     for j in 0..nc {
         for k in 0..nc {
             let (a, b) = if j <= k { (j, k) } else { (k, j) };
             let (w1, wx, wy, wr) = (s_1[a][b], s_x[a][b], s_y[a][b], s_r[a][b]);
             let (r, c) = (3 * j, 3 * k);
-            mtm[(r, c)] = w1;
-            mtm[(r + 1, c + 1)] = w1;
-            mtm[(r, c + 2)] = -wx;
-            mtm[(r + 2, c)] = -wx;
-            mtm[(r + 1, c + 2)] = -wy;
-            mtm[(r + 2, c + 1)] = -wy;
-            mtm[(r + 2, c + 2)] = wr;
+            let mut set = |row: usize, col: usize, value: f64| mtm[col * dim + row] = value;
+            set(r, c, w1);
+            set(r + 1, c + 1, w1);
+            set(r, c + 2, -wx);
+            set(r + 2, c, -wx);
+            set(r + 1, c + 2, -wy);
+            set(r + 2, c + 1, -wy);
+            set(r + 2, c + 2, wr);
         }
     }
-    let eig = SymmetricEigen::new(mtm);
-    let mut idx: Vec<usize> = (0..dim).collect();
-    idx.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let nv = nc; // null vectors considered: 4 (non-planar) or 3 (planar)
-    let v: Vec<DVector<f64>> = idx[..nv].iter().map(|&i| eig.eigenvectors.column(i).into_owned()).collect();
-    if !v.iter().all(|c| c.iter().all(|x| x.is_finite())) {
-        return None;
+    // The null vectors (eq. 8): eigenvectors of the nv smallest eigenvalues, nv = 4 (non-planar)
+    // or 3 (planar); the eigenvalues come ascending.
+    let (mut values, mut vectors) = ([0.0f64; 12], [0.0f64; 144]);
+    eigen(&mtm[..dim * dim], dim, &mut values, &mut vectors).ok()?;
+    let nv = nc;
+    let mut v = [[0.0f64; 12]; 4];
+    for (k, vk) in v.iter_mut().enumerate().take(nv) {
+        vk[..dim].copy_from_slice(&vectors[k * dim..(k + 1) * dim]);
     }
 
     // L (eq. 13): one row per control-point pair, one column per product beta_i beta_j
     // (order 11, 12, 22, 13, 23, 33, 14, 24, 34, 44), and rho the world distances.
     let pairs: &[(usize, usize)] = if planar { &[(0, 1), (0, 2), (1, 2)] } else { &[(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)] };
-    let products: &[(usize, usize)] = &[(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2), (0, 3), (1, 3), (2, 3), (3, 3)];
-    let nprod = if planar { 6 } else { 10 };
-    let mut l = DMatrix::<f64>::zeros(pairs.len(), nprod);
-    let mut rho = DVector::<f64>::zeros(pairs.len());
+    let mut sys = BetaSystem { l: [[0.0; 10]; 6], rho: [0.0; 6], rows: pairs.len(), cols: if planar { 6 } else { 10 } };
     for (row, &(a, b)) in pairs.iter().enumerate() {
-        let dv: Vec<Vector3<f64>> = v
-            .iter()
-            .map(|vk| Vector3::new(vk[3 * a] - vk[3 * b], vk[3 * a + 1] - vk[3 * b + 1], vk[3 * a + 2] - vk[3 * b + 2]))
-            .collect();
-        for (c, &(i, j)) in products[..nprod].iter().enumerate() {
-            l[(row, c)] = if i == j { dv[i].dot(&dv[i]) } else { 2.0 * dv[i].dot(&dv[j]) };
+        let dv: [Vector3<f64>; 4] =
+            std::array::from_fn(|k| Vector3::new(v[k][3 * a] - v[k][3 * b], v[k][3 * a + 1] - v[k][3 * b + 1], v[k][3 * a + 2] - v[k][3 * b + 2]));
+        for (c, &(i, j)) in PRODUCTS[..sys.cols].iter().enumerate() {
+            sys.l[row][c] = if i == j { dv[i].dot(&dv[i]) } else { 2.0 * dv[i].dot(&dv[j]) };
         }
-        rho[row] = (ctrl_w[a] - ctrl_w[b]).norm_squared();
+        sys.rho[row] = (ctrl_w[a] - ctrl_w[b]).norm_squared();
     }
+    let rho = DVector::<f64>::from_column_slice(&sys.rho[..sys.rows]);
 
     // Initial betas (sec. 3.3), then Gauss-Newton (eq. 15) on all nv betas.
     let mut inits: Vec<[f64; 4]> = Vec::with_capacity(3);
     let solve_cols = |cols: &[usize]| -> Option<DVector<f64>> {
-        let mut sub = DMatrix::<f64>::zeros(pairs.len(), cols.len());
-        for (c, &col) in cols.iter().enumerate() {
-            sub.set_column(c, &l.column(col));
-        }
+        let sub = DMatrix::<f64>::from_fn(sys.rows, cols.len(), |r, c| sys.l[r][cols[c]]);
         let svd = sub.svd(true, true);
         let b = svd.solve(&rho, 1e-12).ok()?;
         b.iter().all(|x| x.is_finite()).then_some(b)
@@ -213,7 +217,7 @@ pub fn epnp_with_raw<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: 
     let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>)> = None;
     let mut pc = vec![Vector3::zeros(); n];
     for init in inits {
-        let beta = gauss_newton_betas(&l, &rho, products, nv, init);
+        let beta = gauss_newton_betas(&sys, nv, init);
         // Camera-frame control points and points (eq. 8, 2).
         let mut cc = [Vector3::zeros(); 4];
         for (j, c) in cc.iter_mut().enumerate().take(nc) {
@@ -259,12 +263,24 @@ fn two_betas(b: &DVector<f64>) -> [f64; 4] {
     beta
 }
 
+/// The products `beta_i beta_j` of L's columns, in order (11, 12, 22, 13, 23, 33, 14, 24, 34, 44).
+const PRODUCTS: [(usize, usize); 10] = [(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2), (0, 3), (1, 3), (2, 3), (3, 3)];
+
+/// The rigidity system `L products(beta) = rho` (eq. 13) in fixed storage: `rows` control-point
+/// pairs (6, planar 3), `cols` products (10, planar 6).
+struct BetaSystem {
+    l: [[f64; 10]; 6],
+    rho: [f64; 6],
+    rows: usize,
+    cols: usize,
+}
+
 /// Residual `L_row . products(beta) - rho_row` of one row and its gradient in the betas.
-fn beta_residual(l: &DMatrix<f64>, rho: &DVector<f64>, products: &[(usize, usize)], row: usize, beta: &[f64; 4]) -> (f64, [f64; 4]) {
-    let mut f = -rho[row];
+fn beta_residual(sys: &BetaSystem, row: usize, beta: &[f64; 4]) -> (f64, [f64; 4]) {
+    let mut f = -sys.rho[row];
     let mut jrow = [0.0; 4];
-    for (c, &(i, j)) in products[..l.ncols()].iter().enumerate() {
-        let lc = l[(row, c)];
+    for (c, &(i, j)) in PRODUCTS[..sys.cols].iter().enumerate() {
+        let lc = sys.l[row][c];
         f += lc * beta[i] * beta[j];
         jrow[i] += lc * beta[j];
         jrow[j] += lc * beta[i];
@@ -272,27 +288,31 @@ fn beta_residual(l: &DMatrix<f64>, rho: &DVector<f64>, products: &[(usize, usize
     (f, jrow)
 }
 
-/// Gauss-Newton on `sum_rows (L_row . products(beta) - rho_row)^2` over `nv` betas (eq. 15).
-fn gauss_newton_betas(l: &DMatrix<f64>, rho: &DVector<f64>, products: &[(usize, usize)], nv: usize, init: [f64; 4]) -> [f64; 4] {
+/// Gauss-Newton on `sum_rows (L_row . products(beta) - rho_row)^2` over `nv` betas (eq. 15); the
+/// normal equations by Cholesky on faer, LU where `J^T J` is not positive definite.
+fn gauss_newton_betas(sys: &BetaSystem, nv: usize, init: [f64; 4]) -> [f64; 4] {
     let mut beta = init;
-    let rows = l.nrows();
-    let residual = |beta: &[f64; 4]| -> f64 { (0..rows).map(|r| beta_residual(l, rho, products, r, beta).0.powi(2)).sum() };
+    let residual = |beta: &[f64; 4]| -> f64 { (0..sys.rows).map(|r| beta_residual(sys, r, beta).0.powi(2)).sum() };
     let mut cost = residual(&beta);
     for _ in 0..20 {
-        let mut jtj = DMatrix::<f64>::zeros(nv, nv);
-        let mut jtr = DVector::<f64>::zeros(nv);
-        for r in 0..rows {
-            let (f, jrow) = beta_residual(l, rho, products, r, &beta);
+        let mut jtj = [0.0f64; 16]; // column-major nv x nv
+        let mut jtr = [0.0f64; 4];
+        for r in 0..sys.rows {
+            let (f, jrow) = beta_residual(sys, r, &beta);
             for a in 0..nv {
                 jtr[a] += jrow[a] * f;
                 for b in 0..nv {
-                    jtj[(a, b)] += jrow[a] * jrow[b];
+                    jtj[b * nv + a] += jrow[a] * jrow[b];
                 }
             }
         }
-        let Some(step) = jtj.clone().cholesky().map(|c| c.solve(&jtr)).or_else(|| jtj.clone().lu().solve(&jtr)) else {
-            break;
-        };
+        let mut step = jtr;
+        if dense::cholesky_solve(&mut jtj.clone(), nv, &mut step).is_err() {
+            step = jtr;
+            if dense::lu_solve(&mut jtj, nv, &mut step).is_err() {
+                break;
+            }
+        }
         let mut cand = beta;
         for a in 0..nv {
             cand[a] -= step[a];
@@ -411,22 +431,125 @@ mod tests {
     #[test]
     fn beta_jacobian_matches_finite_differences() {
         let mut rng = Rng::new(7);
-        let products: &[(usize, usize)] = &[(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2), (0, 3), (1, 3), (2, 3), (3, 3)];
-        let l = DMatrix::<f64>::from_fn(6, 10, |_, _| rng.normal());
-        let rho = DVector::<f64>::from_fn(6, |_, _| rng.uniform_in(0.5, 3.0));
+        let sys = BetaSystem {
+            l: std::array::from_fn(|_| std::array::from_fn(|_| rng.normal())),
+            rho: std::array::from_fn(|_| rng.uniform_in(0.5, 3.0)),
+            rows: 6,
+            cols: 10,
+        };
         for _ in 0..20 {
             let beta = [rng.normal(), rng.normal(), rng.normal(), rng.normal()];
             for row in 0..6 {
-                let (_, j) = beta_residual(&l, &rho, products, row, &beta);
+                let (_, j) = beta_residual(&sys, row, &beta);
                 for k in 0..4 {
                     let (mut bp, mut bm) = (beta, beta);
                     bp[k] += 1e-6;
                     bm[k] -= 1e-6;
-                    let fd = (beta_residual(&l, &rho, products, row, &bp).0 - beta_residual(&l, &rho, products, row, &bm).0) / 2e-6;
+                    let fd = (beta_residual(&sys, row, &bp).0 - beta_residual(&sys, row, &bm).0) / 2e-6;
                     assert!((fd - j[k]).abs() < 1e-6 * (1.0 + fd.abs()), "row {row} beta {k}: {fd} vs {}", j[k]);
                 }
             }
         }
+    }
+
+    /// The null-space step on nalgebra's symmetric eigen-decomposition (the implementation
+    /// before faer), eigenvalues sorted ascending: the reference of the faer path.
+    fn nalgebra_eigen(a: &[f64], n: usize, values: &mut [f64], vectors: &mut [f64]) -> Result<(), DenseError> {
+        let eig = SymmetricEigen::new(DMatrix::from_column_slice(n, n, a));
+        let mut idx: Vec<usize> = (0..n).collect();
+        idx.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+        for (k, &i) in idx.iter().enumerate() {
+            values[k] = eig.eigenvalues[i];
+            vectors[k * n..(k + 1) * n].copy_from_slice(eig.eigenvectors.column(i).as_slice());
+        }
+        Ok(())
+    }
+
+    /// Sum of squared reprojection errors (normalised coordinates) of a pose.
+    fn reprojection_cost(r: &Matrix3<f64>, t: &Vector3<f64>, img: &[Point2<f64>], pw: &[Point3<f64>]) -> f64 {
+        img.iter()
+            .zip(pw)
+            .map(|(x, p)| {
+                let q = r * p.coords + t;
+                (q.x / q.z - x.x).powi(2) + (q.y / q.z - x.y).powi(2)
+            })
+            .sum()
+    }
+
+    #[test]
+    fn faer_null_space_matches_the_nalgebra_reference() {
+        let mut rng = Rng::new(8);
+        let solve = |img: &[Point2<f64>], pw: &[Point3<f64>], eigen: EigenFn| epnp_impl(img.len(), |i| (img[i], pw[i]), eigen);
+        // Well-posed problems: the same pose to round-off.
+        let mut worst = (0.0f64, 0.0f64);
+        for planar in [false, true] {
+            for n in [5, 6, 10, 50, 500] {
+                for _ in 0..20 {
+                    let (_, img, pw) = scene(&mut rng, n, planar, 1.0 / 500.0);
+                    let (rf, tf) = solve(&img, &pw, dense::symmetric_eigen).expect("faer solution");
+                    let (rr, tr) = solve(&img, &pw, nalgebra_eigen).expect("reference solution");
+                    worst.0 = worst.0.max((rf - rr).norm());
+                    worst.1 = worst.1.max((tf - tr).norm() / (1.0 + tr.norm()));
+                }
+            }
+        }
+        assert!(worst.0 < 1e-8 && worst.1 < 1e-8, "largest difference: rotation {:e}, translation {:e}", worst.0, worst.1);
+
+        // Near-degenerate problems, where the pose itself is ill-determined: nearly collinear
+        // points (the second principal variance ~1e-9 of the first), points a hair off a plane
+        // (just above PLANAR_RATIO: the non-planar branch on a rank-deficient M), and exactly
+        // four points (a four-dimensional null space, whose basis the beta approximations
+        // depend on). Both paths find a pose or neither does; the faer pose fits the data as
+        // well as the reference's (four points: as often within 10x of the better fit).
+        let mut four = [0usize; 2];
+        for case in 0..3 {
+            for _ in 0..30 {
+                let (img, pw) = match case {
+                    0 => {
+                        let (gt, _, _) = scene(&mut rng, 4, false, 0.0);
+                        let inv = gt.inverse();
+                        let mut img = Vec::new();
+                        let mut pw = Vec::new();
+                        for _ in 0..20 {
+                            let s = rng.uniform_in(-1.0, 1.0);
+                            let p_cam = Vector3::new(2.0 * s, 0.5 * s, 10.0 + 3.0 * s) + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 3e-5;
+                            img.push(Point2::new(p_cam.x / p_cam.z, p_cam.y / p_cam.z));
+                            pw.push(inv * Point3::from(p_cam));
+                        }
+                        (img, pw)
+                    }
+                    1 => {
+                        let (_, img, mut pw) = scene(&mut rng, 30, true, 0.0);
+                        let c = pw.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pw.len() as f64;
+                        let far = pw.iter().map(|p| (p.coords - c).norm()).fold(0.0, f64::max);
+                        // Off the plane by ~1e-4.5 of the spread: variance ratio ~1e-9.
+                        let normal = (pw[1] - pw[0]).cross(&(pw[2] - pw[0])).normalize();
+                        for p in pw.iter_mut() {
+                            *p += normal * (far * 3e-5 * rng.normal());
+                        }
+                        (img, pw)
+                    }
+                    _ => {
+                        let (_, img, pw) = scene(&mut rng, 4, false, 1.0 / 500.0);
+                        (img, pw)
+                    }
+                };
+                let f = solve(&img, &pw, dense::symmetric_eigen);
+                let r = solve(&img, &pw, nalgebra_eigen);
+                assert_eq!(f.is_some(), r.is_some(), "case {case}");
+                if let (Some((rf, tf)), Some((rr, tr))) = (f, r) {
+                    let (cf, cr) = (reprojection_cost(&rf, &tf, &img, &pw), reprojection_cost(&rr, &tr, &img, &pw));
+                    if case == 2 {
+                        let best = cf.min(cr);
+                        four[0] += (cf <= 10.0 * best + 1e-12) as usize;
+                        four[1] += (cr <= 10.0 * best + 1e-12) as usize;
+                    } else {
+                        assert!(cf <= cr * 1.01 + 1e-12, "case {case}: faer cost {cf:e}, reference {cr:e}");
+                    }
+                }
+            }
+        }
+        assert!(four[0] + 3 >= four[1], "four points: faer fits {} of 30, the reference {}", four[0], four[1]);
     }
 
     #[test]

@@ -9,7 +9,9 @@
 //! 3. a generic RANSAC loop ([`ransac::ransac`]) that knows no geometry.
 //!
 //! [`refine`] holds the reprojection problem (residuals, Jacobians, robust losses) and one
-//! Levenberg-Marquardt loop on SE(3) that also returns the 6x6 pose covariance.
+//! Levenberg-Marquardt loop on SE(3) that also returns the 6x6 pose covariance; [`dense`] the
+//! solvers' small dense linear algebra on faer (EPnP's eigen-decomposition, the normal
+//! equations, the covariance).
 //!
 //! The entry point is [`estimate_pose`]: a validated [`PnpProblem`] and [`PnpRansacOptions`] in,
 //! a [`PnpOutcome`] out (the pose, when one was found, and what the search did). "No pose" is a
@@ -41,6 +43,7 @@
 // `!(x > 0.0)` is meant: it rejects NaN along with the non-positive values.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
 
+pub mod dense;
 pub mod epnp;
 pub mod p3p;
 pub mod pnp_estimator;

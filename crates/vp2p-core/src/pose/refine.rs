@@ -22,6 +22,8 @@
 //! - **Minimum points:** 3 for a unique optimum; any count runs.
 //! - **Preconditions:** a pose with the points in front of the camera; points that fall behind
 //!   cost `rho(BEHIND_CAMERA_SQ_PX)` and give no gradient.
+//! - **Linear algebra:** the normal equations and the covariance on faer ([`super::dense`]:
+//!   LL^T solve and inverse, workspace on the stack); nalgebra holds the pose and the 6x6 blocks.
 //! - **Cost:** O(n) per iteration (one pass computes residuals, cost and normal equations),
 //!   one 6x6 Cholesky; no allocation. The pass is serial on purpose: a few thousand points take
 //!   tens of microseconds, less than a parallel fold/reduce costs to start, and callers run one
@@ -29,6 +31,7 @@
 
 use nalgebra::{Matrix2x6, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
+use super::dense::{self, DenseError};
 use super::PnpData;
 use crate::geometry::Rigid3;
 
@@ -302,9 +305,26 @@ impl ReprojectionProblem<'_> {
     }
 }
 
+/// `x` with `A x = b` for a symmetric positive definite 6x6 `A`, by faer's LL^T.
+fn solve_spd6(a: &Matrix6<f64>, b: &Vector6<f64>) -> Result<Vector6<f64>, DenseError> {
+    let (mut a, mut x) = (*a, *b);
+    dense::cholesky_solve(a.as_mut_slice(), 6, x.as_mut_slice())?;
+    Ok(x)
+}
+
 /// Levenberg-Marquardt (or Gauss-Newton) on a [`PoseProblem`]; returns the pose, what the loop
 /// did, and the Gauss-Newton Hessian `H` at the returned pose.
 pub fn levenberg_marquardt<P: PoseProblem>(problem: &P, initial: &PoseRt, opts: &RefineOptions) -> (PoseRt, RefineStats, Matrix6<f64>) {
+    levenberg_marquardt_with(problem, initial, opts, solve_spd6)
+}
+
+/// [`levenberg_marquardt`] with the normal-equation solver given (the tests swap in a reference).
+fn levenberg_marquardt_with<P: PoseProblem>(
+    problem: &P,
+    initial: &PoseRt,
+    opts: &RefineOptions,
+    solve: impl Fn(&Matrix6<f64>, &Vector6<f64>) -> Result<Vector6<f64>, DenseError>,
+) -> (PoseRt, RefineStats, Matrix6<f64>) {
     let mut pose = *initial;
     let mut h = Matrix6::zeros();
     let mut g = Vector6::zeros();
@@ -326,20 +346,20 @@ pub fn levenberg_marquardt<P: PoseProblem>(problem: &P, initial: &PoseRt, opts: 
         for k in 0..6 {
             a[(k, k)] += lambda * h[(k, k)].max(1e-12);
         }
-        let Some(chol) = a.cholesky() else {
-            if !opts.damped {
-                break;
+        let delta = match solve(&a, &g) {
+            Ok(x) => -x,
+            Err(DenseError::NotPositiveDefinite) => {
+                if !opts.damped {
+                    break;
+                }
+                lambda = (lambda * 10.0).max(1e-6);
+                if lambda > 1e12 {
+                    break;
+                }
+                continue;
             }
-            lambda = (lambda * 10.0).max(1e-6);
-            if lambda > 1e12 {
-                break;
-            }
-            continue;
+            Err(_) => break,
         };
-        let delta = -chol.solve(&g);
-        if !delta.iter().all(|v| v.is_finite()) {
-            break;
-        }
         if delta.norm() < opts.step_tol {
             stats.converged = true;
             break;
@@ -387,10 +407,12 @@ pub fn refine_pose(
     (pose.to_rigid(), stats, cov)
 }
 
-/// `sigma^2 H^-1`, when `H` is positive definite and the result finite.
+/// `sigma^2 H^-1` (faer's LL^T inverse), when `H` is positive definite and the result finite.
 pub fn covariance_from_hessian(h: &Matrix6<f64>, sigma_px: f64) -> Option<Matrix6<f64>> {
-    let inv = h.cholesky()?.inverse() * (sigma_px * sigma_px);
-    inv.iter().all(|v| v.is_finite()).then_some(inv)
+    let (mut a, mut inv) = (*h, Matrix6::zeros());
+    dense::spd_inverse(a.as_mut_slice(), 6, inv.as_mut_slice()).ok()?;
+    let cov = inv * (sigma_px * sigma_px);
+    cov.iter().all(|v| v.is_finite()).then_some(cov)
 }
 
 #[cfg(test)]
@@ -556,6 +578,70 @@ mod tests {
         let var_tz = var_tz / runs as f64;
         let ratio = var_tz / cov[(5, 5)];
         assert!((0.7..1.4).contains(&ratio), "empirical {var_tz} predicted {} ratio {ratio}", cov[(5, 5)]);
+    }
+
+    /// The normal-equation solve before faer: nalgebra's Cholesky.
+    fn nalgebra_solve(a: &Matrix6<f64>, b: &Vector6<f64>) -> Result<Vector6<f64>, DenseError> {
+        let x = a.cholesky().ok_or(DenseError::NotPositiveDefinite)?.solve(b);
+        if x.iter().all(|v| v.is_finite()) {
+            Ok(x)
+        } else {
+            Err(DenseError::NonFinite)
+        }
+    }
+
+    #[test]
+    fn faer_solves_match_the_nalgebra_reference() {
+        // Seeded random problems, well-posed and near-degenerate (all points but one within
+        // 1e-6 m of a line: H nearly singular): the same LM path and covariance.
+        let mut rng = Rng::new(22);
+        let mut worst = (0.0f64, 0.0f64);
+        let mut compared = 0;
+        for case in 0..40 {
+            let (gt, mut data) = scene(&mut rng, 60, 0.7, 6);
+            if case % 4 == 3 {
+                for i in 1..data.len() {
+                    let s = rng.uniform_in(-3.0, 3.0);
+                    let p = data.point(0).coords + Vector3::new(1.0, 0.3, 0.5) * s + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 1e-6;
+                    (data.px[i], data.py[i], data.pz[i]) = (p.x, p.y, p.z);
+                }
+            }
+            let start = PoseRt::from_rigid(&Rigid3::from_parts(
+                Translation3::from(gt.translation.vector + Vector3::new(0.1, -0.05, 0.2)),
+                UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.01, -0.03)) * gt.rotation,
+            ));
+            for loss in [RobustLoss::Cauchy { scale_px: 1.0 }, RobustLoss::Truncated { threshold_px: 2.0 }] {
+                let problem = ReprojectionProblem { data: &data, indices: None, loss };
+                let opts = RefineOptions { loss, ..Default::default() };
+                let (pf, sf, hf) = levenberg_marquardt(&problem, &start, &opts);
+                let (pr, sr, hr) = levenberg_marquardt_with(&problem, &start, &opts, nalgebra_solve);
+                assert_eq!((sf.iterations, sf.accepted_steps), (sr.iterations, sr.accepted_steps), "case {case} {loss:?}");
+                let scale = 1.0 + pr.t.norm();
+                if case % 4 != 3 {
+                    worst.0 = worst.0.max((pf.rot - pr.rot).norm() + (pf.t - pr.t).norm() / scale);
+                }
+                let cf = covariance_from_hessian(&hf, 1.0);
+                let cr = hr.cholesky().map(|c| c.inverse());
+                if case % 4 == 3 {
+                    // H is singular to round-off: the pose along the unobservable direction is
+                    // round-off too, so the paths agree in cost; either may or may not factor H,
+                    // and a covariance it gives must show that direction.
+                    assert!((sf.final_cost - sr.final_cost).abs() <= 1e-9 * sr.final_cost, "case {case}: cost {} vs {}", sf.final_cost, sr.final_cost);
+                    for cov in [cf, cr].into_iter().flatten() {
+                        assert!(cov.diagonal().max() > 1e3, "case {case}: degenerate covariance {cov}");
+                    }
+                    continue;
+                }
+                // (None for both where the truncated loss keeps no point at the start.)
+                assert_eq!(cf.is_some(), cr.is_some(), "case {case} {loss:?}");
+                if let (Some(cf), Some(cr)) = (cf, cr) {
+                    worst.1 = worst.1.max((cf - cr).norm() / cr.norm());
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared >= 30, "{compared} covariances compared");
+        assert!(worst.0 < 1e-9 && worst.1 < 1e-6, "largest difference: pose {:e}, covariance (relative) {:e}", worst.0, worst.1);
     }
 
     #[test]
