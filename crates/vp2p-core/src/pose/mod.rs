@@ -5,7 +5,7 @@
 //!    [`epnp::epnp`] (EPnP, planar and non-planar) and [`upright_p2p::upright_p2p`] (two
 //!    points, rotation about the camera's y axis);
 //! 2. the PnP estimator ([`pnp_estimator::PnpEstimator`]): sampling into a solver, MSAC
-//!    scoring in pixels, local optimisation;
+//!    scoring in pixels (kernels in `pnp_scoring`), local optimisation;
 //! 3. a generic RANSAC loop ([`ransac::ransac`]) that knows no geometry.
 //!
 //! [`refine`] holds the reprojection problem (residuals, Jacobians, robust losses) and one
@@ -13,8 +13,8 @@
 //! solvers' small dense linear algebra on faer (EPnP's eigen-decomposition, the normal
 //! equations, the covariance).
 //!
-//! The entry point is [`estimate_pose`]: a validated [`PnpProblem`] and [`PnpRansacOptions`] in,
-//! a [`PnpOutcome`] out (the pose, when one was found, and what the search did). "No pose" is a
+//! The entry point is [`estimate_pose`] ([`pnp_pipeline`]: the search and what runs after it):
+//! a validated [`PnpProblem`] and [`PnpRansacOptions`] in, a [`PnpOutcome`] out (the pose, when one was found, and what the search did). "No pose" is a
 //! normal outcome (`pose: None`), not an error; only malformed input is an error.
 //!
 //! Conventions: a pose `cam_from_world` maps world (LiDAR) points into the camera frame
@@ -47,11 +47,14 @@ pub mod dense;
 pub mod epnp;
 pub mod p3p;
 pub mod pnp_estimator;
+pub mod pnp_pipeline;
+mod pnp_scoring;
 pub mod ransac;
 pub mod refine;
 pub mod upright_p2p;
 
-pub use pnp_estimator::{estimate_pose, MinimalSolver, PnpEstimator, PnpOutcome, PnpRansacOptions, PoseEstimate};
+pub use pnp_estimator::{MinimalSolver, PnpEstimator, PnpRansacOptions};
+pub use pnp_pipeline::{estimate_pose, PnpOutcome, PoseEstimate};
 pub use ransac::{ransac, Estimator, RansacOptions, RansacStats, Score};
 pub use refine::{refine_pose, RefineOptions, RefineStats, RobustLoss};
 
