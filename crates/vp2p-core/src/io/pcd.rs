@@ -260,7 +260,7 @@ mod tests {
         assert!(e.to_string().contains("the header announces 4 points of 43 bytes (172 bytes)"), "{e}");
         // The compressed block runs past the file's end; the two sizes are missing.
         assert!(matches!(err(&with([c + 1, u], data)), Error::Truncated { .. }));
-        assert!(matches!(err(&head[..]), Error::Truncated { .. }));
+        assert!(matches!(err(head), Error::Truncated { .. }));
         assert!(matches!(err(&[head, &block[..5]].concat()), Error::Truncated { .. }));
         // Not LZF; a stream one byte short; a back-reference before the start.
         assert!(matches!(err(&with([c, u], &vec![0xff; data.len()])), Error::Corrupt { .. }));
