@@ -32,7 +32,8 @@ pub enum Error {
     /// decompress, or not to the announced size).
     #[error("{}: corrupt data at byte {offset}: {what}", path.display())]
     Corrupt { path: PathBuf, offset: u64, what: String },
-    #[error("{}: unreadable image: {source}", path.display())]
+    /// The decoder's word, on one line (some decoders end theirs with line breaks).
+    #[error("{}: unreadable image: {}", path.display(), one_line(&source.to_string()))]
     Image {
         path: PathBuf,
         #[source]
@@ -86,6 +87,11 @@ pub enum Error {
     /// ONNX Runtime itself: the shared library is missing or unusable.
     #[error("ONNX Runtime: {what}")]
     Runtime { what: String },
+}
+
+/// `text` with every run of whitespace, line breaks included, made one space.
+fn one_line(text: &str) -> String {
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 impl Error {

@@ -210,6 +210,25 @@ mod tests {
     }
 
     #[test]
+    fn decoder_errors_are_one_line() {
+        // Found by fuzzing (target `image`): an empty or cut JPEG got the decoder's message
+        // with two line breaks at its end.
+        let dir = crate::io::file::test_dir("image", "one-line");
+        let jpeg = {
+            let mut out = std::io::Cursor::new(Vec::new());
+            image::RgbImage::new(8, 8).write_to(&mut out, ImageFormat::Jpeg).unwrap();
+            out.into_inner()
+        };
+        for (name, bytes) in [("empty.jpg", &[][..]), ("cut.jpg", &jpeg[..4]), ("empty.png", &[][..])] {
+            let path = dir.join(name);
+            std::fs::write(&path, bytes).unwrap();
+            let e = read_image(&path).unwrap_err().to_string();
+            assert!(e.starts_with(&path.display().to_string()) && !e.contains('\n'), "{name}: {e:?}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn roundtrip_and_garbage() {
         let dir = tmp_dir("garbage");
         let png = dir.join("a.png");
