@@ -24,7 +24,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let variants = [("levelled", true), ("not levelled", false)];
     let registrars: Vec<Registrar> = variants
         .iter()
-        .map(|&(_, level_ground)| Ok(Registrar::new(Model::load(&model_path)?, RegisterOptions { level_ground, ..Default::default() })))
+        .map(|&(_, level)| {
+            let model = Model::load(&model_path)?;
+            let mut inference = model.contract().inference.clone();
+            inference.ground.level = level;
+            Ok(Registrar::new(model, RegisterOptions { inference: Some(inference), ..Default::default() }))
+        })
         .collect::<Result<_, vp2p_core::Error>>()?;
     let mut results: Vec<Vec<(f64, f64)>> = vec![Vec::new(); variants.len()];
     for f in dataset.frames().iter().step_by(every) {

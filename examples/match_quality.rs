@@ -12,6 +12,7 @@ use vp2p_core::matcher::MatchOptions;
 use vp2p_core::metrics::{median, pose_error, PoseError};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode};
 use vp2p_core::pose::{self, MinimalSolver, PnpProblem, PnpRansacOptions};
+use vp2p_core::settings::InferenceSettings;
 use vp2p_core::{Model, RegisterOptions, RegisterOutcome, Registrar};
 
 fn frames(street: &str, count: usize) -> Vec<Frame> {
@@ -46,11 +47,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let per_street: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(4);
     let model = Model::load(&model_path)?;
     let pair_opts = model.contract().pair.clone();
-    let threshold = model.contract().ransac_threshold_px;
+    let threshold = model.contract().inference.pnp.threshold_px;
     // The pipeline's default, then variants of its matcher and PnP-RANSAC (name, matcher
     // temperature (None: plain arg-max), solver, threshold, local optimisation).
     let mut variants: Vec<(String, Registrar)> = vec![("default".into(), Registrar::new(model, RegisterOptions::default()))];
-    let base = variants[0].1.model().contract().matching.clone();
+    let base = variants[0].1.model().contract().inference.clone();
     for (name, dual, solver, t, lo) in [
         ("published matcher, P3P LO 1 px", None, MinimalSolver::P3p, 1.0, true),
         ("dual softmax, P3P LO 1 px", Some(0.1), MinimalSolver::P3p, 1.0, true),
@@ -64,8 +65,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             pnp.ransac.local_optimization = false;
             pnp.lo_max_iterations = 0;
         }
-        let matching = Some(MatchOptions { dual_softmax: dual, ..base.clone() });
-        variants.push((name.to_string(), Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), matching, ..Default::default() })));
+        let inference = Some(InferenceSettings { matcher: MatchOptions { dual_softmax: dual, ..base.matcher.clone() }, ..base.clone() });
+        variants.push((name.to_string(), Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), inference, ..Default::default() })));
     }
     let mut rows: Vec<[f64; 3]> = Vec::new();
     let mut errs: Vec<Vec<Option<PoseError>>> = vec![Vec::new(); variants.len() + 2];

@@ -24,6 +24,7 @@ use vp2p_core::matcher::MatchOptions;
 use vp2p_core::metrics::{median, pose_error, PoseError};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode, PairOptions};
 use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
+use vp2p_core::settings::InferenceSettings;
 use vp2p_core::{LidarAxes, Model, RegisterOptions, RegisterOutcome, Registrar};
 
 /// A variant of the matcher and PnP-RANSAC.
@@ -63,15 +64,16 @@ fn ground_variants() -> Vec<(&'static str, GroundOptions)> {
 fn registrar(model_path: &std::path::Path, var: &Variant) -> Result<Registrar, vp2p_core::Error> {
     let model = Model::load(model_path)?;
     let c = model.contract();
-    let mut pnp = PnpRansacOptions { solver: var.solver, ..PnpRansacOptions::default().with_threshold_px(var.threshold_px.unwrap_or(c.ransac_threshold_px)) };
+    let mut pnp = PnpRansacOptions { solver: var.solver, ..PnpRansacOptions::default().with_threshold_px(var.threshold_px.unwrap_or(c.inference.pnp.threshold_px)) };
     pnp.final_refinement = None;
     if !var.lo {
         pnp.ransac.local_optimization = false;
         pnp.lo_max_iterations = 0;
     }
-    let base = c.matching.clone();
+    let base = c.inference.matcher.clone();
     let matching = MatchOptions { dual_softmax: Some(var.temperature), score_threshold: var.score_threshold.unwrap_or(base.score_threshold), ..base };
-    Ok(Registrar::new(model, RegisterOptions { pnp: Some(pnp), matching: Some(matching), ..Default::default() }))
+    let inference = Some(InferenceSettings { matcher: matching, ..c.inference.clone() });
+    Ok(Registrar::new(model, RegisterOptions { pnp: Some(pnp), inference, ..Default::default() }))
 }
 
 fn street_frames(params: &vp2p_synth::SynthParams, seed: u64, name: &str, count: usize) -> Vec<Frame> {
@@ -148,7 +150,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 // What is left for the network: the true cam_from_levelled's tilt.
                 let rest = truth * levelled_from_lidar.inverse();
                 line += &format!(" {name}: tilt left {:.2} deg;", (rest.rotation * Vector3::y()).angle(&Vector3::y()).to_degrees());
-                let o = RegisterOptions { level_ground: false, lidar_axes: LidarAxes::Custom(levelled_from_lidar), ..Default::default() };
+                let mut unlevelled = model.contract().inference.clone();
+                unlevelled.ground.level = false;
+                let o = RegisterOptions { inference: Some(unlevelled), lidar_axes: LidarAxes::Custom(levelled_from_lidar), ..Default::default() };
                 vp2p_core::register(model, &f.image, &f.intrinsics, &f.cloud, &o).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &truth))
             });
             errs.push(e);

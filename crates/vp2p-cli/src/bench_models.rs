@@ -1,55 +1,106 @@
-//! The models of `vp2p bench --models A,B`: each entry is an ONNX model file, `default` (the
-//! shipped model), or `oracle` (ground-truth matches into PnP-RANSAC: a check of the harness
-//! and the bound of PnP on the feature grid).
+//! The models of `vp2p bench --models A,B`: each entry is `MODEL[@PIPELINE]`, MODEL an ONNX
+//! model file, `default` (the shipped model) or `oracle` (ground-truth matches into PnP-RANSAC:
+//! a check of the harness and the bound of PnP on the feature grid), PIPELINE `default` (the
+//! model's own inference settings) or `published` (the paper's); without `@`, `--pipeline`'s
+//! (or `default`). The settings flags of the command change each entry's settings field by
+//! field. So `--models default,default@published` runs the shipped model through both
+//! pipelines on the very same pairs.
 
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
 use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
 use vp2p_core::pairs::{Pair, PairOptions};
 use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
 use vp2p_core::register::{RegisterOptions, RegisterOutcome, Registrar};
+use vp2p_core::settings::{InferenceSettings, Pipeline, PnpSettings, PnpSolver};
 
-/// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`);
-/// labels that repeat get `#2`, `#3`...
-pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64, solver: MinimalSolver) -> Result<Vec<BenchModel>> {
-    let mut models: Vec<BenchModel> = Vec::new();
+use crate::settings_args::SettingsArgs;
+
+/// A model of the run and the inference settings it runs with.
+pub struct Entry {
+    pub model: BenchModel,
+    pub settings: InferenceSettings,
+}
+
+/// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`) and,
+/// for a pipeline other than `default`, `@` and the pipeline's name; labels that repeat get
+/// `#2`, `#3`...
+pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64, flags: &SettingsArgs) -> Result<Vec<Entry>> {
+    let mut models: Vec<Entry> = Vec::new();
     for entry in entries {
         let entry = entry.trim();
-        let mut model = match entry {
-            "" => bail!("--models: an empty entry"),
-            "oracle" => {
-                let oracle = OracleRegistrar { pnp: PnpRansacOptions { solver, ..PnpRansacOptions::default() }, ..OracleRegistrar::default() };
-                BenchModel { label: "oracle".into(), pair_options: PairOptions::default(), registrar: Arc::new(oracle) }
-            }
-            _ => onnx_model(entry, threads, seed, solver)?,
+        let (name, pipeline) = match entry.rsplit_once('@') {
+            Some((name, p)) => (name, Some(p.parse::<Pipeline>().with_context(|| format!("--models {entry}"))?)),
+            None => (entry, None),
         };
-        let base = model.label.clone();
-        let mut k = 1;
-        while models.iter().any(|m| m.label == model.label) {
-            k += 1;
-            model.label = format!("{base}#{k}");
+        let pipeline_name = pipeline.or(flags.pipeline).unwrap_or_default();
+        let mut resolved = match name {
+            "" => bail!("--models: an empty entry{}", if entry.is_empty() { String::new() } else { format!(" ({entry})") }),
+            "oracle" => {
+                let settings = flags.settings(&oracle_settings(), pipeline)?;
+                let oracle = OracleRegistrar { pnp: oracle_pnp(&settings.pnp), ..OracleRegistrar::default() };
+                Entry { model: BenchModel { label: "oracle".into(), pair_options: PairOptions::default(), registrar: Arc::new(oracle) }, settings }
+            }
+            _ => onnx_model(name, threads, seed, flags, pipeline)?,
+        };
+        if pipeline_name != Pipeline::Default {
+            resolved.model.label = format!("{}@{pipeline_name}", resolved.model.label);
         }
-        models.push(model);
+        let base = resolved.model.label.clone();
+        let mut k = 1;
+        while models.iter().any(|m| m.model.label == resolved.model.label) {
+            k += 1;
+            resolved.model.label = format!("{base}#{k}");
+        }
+        models.push(resolved);
     }
     Ok(models)
 }
 
-fn onnx_model(entry: &str, threads: Option<usize>, seed: u64, solver: MinimalSolver) -> Result<BenchModel> {
+/// The oracle's own PnP (it has no model to take settings from): upright two-point LO-RANSAC
+/// with the final Cauchy refinement at 1 px.
+fn oracle_settings() -> InferenceSettings {
+    let pnp = PnpSettings { solver: PnpSolver::Upright, max_iterations: 10_000, threshold_px: 1.0, local_optimization: true, refine: true };
+    InferenceSettings { pnp, ..InferenceSettings::default() }
+}
+
+/// The oracle's RANSAC: the settings' (seed 0), with the final refinement when they ask for it.
+fn oracle_pnp(s: &PnpSettings) -> PnpRansacOptions {
+    let mut o = s.ransac_options(0);
+    if s.refine {
+        o.final_refinement = PnpRansacOptions::default().with_threshold_px(s.threshold_px).final_refinement;
+    }
+    o
+}
+
+fn onnx_model(entry: &str, threads: Option<usize>, seed: u64, flags: &SettingsArgs, pipeline: Option<Pipeline>) -> Result<Entry> {
     // `default`: the model built into the binary (or `default` as a file name, if one exists).
     let path = (entry != "default" || Path::new(entry).is_file()).then(|| Path::new(entry));
     if let Some(p) = path {
         if !p.is_file() {
-            bail!("{}: no such model file (--models takes ONNX files, 'default' or 'oracle')", p.display());
+            bail!("{}: no such model file (--models takes ONNX files, 'default' or 'oracle', each with an optional @default or @published)", p.display());
         }
     }
     let model = crate::model_source::load_model(path, threads)?;
     let pair_options = model.contract().pair.clone();
+    let settings = flags.settings(&model.contract().inference, pipeline)?;
     let label = path.and_then(|p| p.file_stem()).and_then(|s| s.to_str()).unwrap_or("default").to_string();
-    let registrar = Registrar::new(model, RegisterOptions { seed, solver, ..Default::default() });
-    Ok(BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) })
+    let registrar = Registrar::new(model, RegisterOptions { seed, inference: Some(settings.clone()), ..Default::default() });
+    Ok(Entry { model: BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) }, settings })
+}
+
+/// The PnP solver of the run, as `run.json` records it: one for all entries, else
+/// `label: solver` for each.
+pub fn solver_text(entries: &[Entry]) -> String {
+    let each: Vec<(String, String)> = entries.iter().map(|e| (e.model.label.clone(), format!("{:?}", MinimalSolver::from(e.settings.pnp.solver)))).collect();
+    if each.windows(2).all(|w| w[0].1 == w[1].1) {
+        each.first().map(|e| e.1.clone()).unwrap_or_default()
+    } else {
+        each.iter().map(|(l, s)| format!("{l}: {s}")).collect::<Vec<_>>().join(", ")
+    }
 }
 
 /// The registration pipeline from stage 2 on (the benchmark prepares the pair itself, so its

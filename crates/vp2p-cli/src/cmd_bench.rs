@@ -18,13 +18,12 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use vp2p_core::pose::MinimalSolver;
 use vp2p_core::benchmark::lock::RunLock;
 use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity, Selection, Status};
 
 use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
 use crate::bench_report::{self, RunInfo};
-use crate::cmd_register::Solver;
+use crate::settings_args::SettingsArgs;
 use crate::{bench_models, output};
 
 #[derive(clap::Args)]
@@ -48,9 +47,10 @@ pub struct BenchArgs {
     /// Seed of the pair protocol (crop, points, mis-registration).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Minimal solver of PnP-RANSAC, for every model (the oracle's included).
-    #[arg(long, value_enum, default_value = "upright")]
-    pub solver: Solver,
+    /// The inference settings of every model (the oracle's PnP included): `--pipeline` for
+    /// the entries of `--models` that name none, flags changing one field each.
+    #[command(flatten)]
+    pub settings: SettingsArgs,
     /// At most this many pairs (the first ones, in sequence, frame, camera order).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -64,8 +64,10 @@ pub struct BenchArgs {
     /// folder is refused).
     #[arg(long, conflicts_with = "resume")]
     pub force: bool,
-    /// Models to evaluate on the very same pairs: ONNX files, `default` (the shipped model)
-    /// or `oracle` (ground-truth matches into PnP: a check of the harness).
+    /// Models to evaluate on the very same pairs, each `MODEL[@PIPELINE]`: MODEL an ONNX file,
+    /// `default` (the shipped model) or `oracle` (ground-truth matches into PnP: a check of the
+    /// harness); PIPELINE `default` (the model's settings) or `published` (the paper's), e.g.
+    /// `default,default@published`.
     #[arg(long, value_delimiter = ',', default_value = "default")]
     pub models: Vec<String>,
     /// Worker threads, pairs in parallel (default: all cores; at most 4 per core, 256 in all).
@@ -197,18 +199,21 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     let requested_threads = crate::model_source::thread_count(args.threads)?;
     let threads = requested_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let solver: MinimalSolver = args.solver.into();
-    let models = bench_models::resolve(&args.models, requested_threads, args.seed, solver)?;
+    let entries = bench_models::resolve(&args.models, requested_threads, args.seed, &args.settings)?;
+    let solver = bench_models::solver_text(&entries);
+    let settings = entries.iter().map(|e| (e.model.label.clone(), e.settings.to_json())).collect::<BTreeMap<_, _>>();
+    let models: Vec<BenchModel> = entries.into_iter().map(|e| e.model).collect();
     let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
     let identity = RunIdentity {
         dataset: args.dataset.name().into(),
         source: source.identity(),
         seed: args.seed,
         models: models.iter().map(|m| (m.label.clone(), bench_models::options_text(&m.pair_options))).collect::<BTreeMap<_, _>>(),
-        solver: format!("{solver:?}"),
+        solver,
+        settings,
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", args.dataset.name())));
-    let model_files: Vec<PathBuf> = args.models.iter().map(PathBuf::from).filter(|p| p.is_file()).collect();
+    let model_files: Vec<PathBuf> = args.models.iter().map(|m| PathBuf::from(m.rsplit_once('@').map_or(m.as_str(), |(name, _)| name))).filter(|p| p.is_file()).collect();
     let outputs: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).collect();
     output::check_outputs(
         &outputs.iter().map(|p| ("the run's output", p.as_path())).collect::<Vec<_>>(),

@@ -36,7 +36,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         crate::output::check_outputs(&outputs.iter().map(|(w, p)| (*w, p.as_path())).collect::<Vec<_>>(), &[("the model", m)])?;
     }
     let mut registrar = args.pipeline.registrar()?;
-    if args.pipeline.ground_plane.is_none() && !args.pipeline.no_level_ground {
+    if args.pipeline.ground_plane.is_none() && registrar.settings().ground.level {
         // A synthetic frame levels onto the synthetic rig's ground, whatever rig the model records.
         let target = vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default());
         let opts = vp2p_core::RegisterOptions { ground_target: target, ..registrar.options().clone() };

@@ -1,4 +1,5 @@
-//! `vp2p model info [--model M] [--json]`: a model's inputs, outputs and metadata.
+//! `vp2p model info [--model M] [--json]`: a model's inputs, outputs, inference settings
+//! (`vp2p.inference`, or those its older keys give) and metadata.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -10,7 +11,7 @@ use crate::model_source::load_model;
 
 #[derive(clap::Subcommand)]
 pub enum ModelCommand {
-    /// Print a model's inputs (name, shape, type), outputs and metadata.
+    /// Print a model's inputs (name, shape, type), outputs, inference settings and metadata.
     Info(InfoArgs),
 }
 
@@ -36,10 +37,13 @@ fn info(args: &InfoArgs) -> Result<()> {
     let tensors = |ts: &[vp2p_core::network::TensorInfo]| -> Vec<serde_json::Value> {
         ts.iter().map(|t| json!({ "name": t.name, "dtype": t.dtype.to_string(), "shape": t.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>() })).collect()
     };
+    let c = model.contract();
+    let settings_from = if c.inference_recorded { "vp2p.inference" } else { "the older keys (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px)" };
     let text = if args.json {
         let v = json!({
             "source": i.source, "runtime_library": i.runtime_library,
-            "inputs": tensors(&i.inputs), "outputs": tensors(&i.outputs), "metadata": i.metadata,
+            "inputs": tensors(&i.inputs), "outputs": tensors(&i.outputs),
+            "inference": c.inference.to_json(), "inference_from": settings_from, "metadata": i.metadata,
         });
         serde_json::to_string_pretty(&v)? + "\n"
     } else {
@@ -50,6 +54,10 @@ fn info(args: &InfoArgs) -> Result<()> {
             for t in ts {
                 let _ = writeln!(out, "  {:<22} {:<8} {}", t.name, t.dtype.to_string(), t.shape_text());
             }
+        }
+        let _ = writeln!(out, "inference settings (from {settings_from}):");
+        for line in c.inference.describe() {
+            let _ = writeln!(out, "  {line}");
         }
         let _ = writeln!(out, "metadata:");
         for (k, v) in &i.metadata {

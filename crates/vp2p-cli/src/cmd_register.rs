@@ -1,16 +1,18 @@
 //! `vp2p register --image I --cloud C --calib K [--camera 2|3] [--model M] [--json OUT]
-//! [--overlay OUT.png] [--refine] [--threads T]`: registers one image to one scan and prints
-//! the pose (and RTE/RRE when the calibration holds the ground truth).
+//! [--overlay OUT.png] [--pipeline default|published] [--refine] [--threads T]`: registers one
+//! image to one scan with the model's inference settings (or a named pipeline's, each flag
+//! changing one field) and prints the pose (and RTE/RRE when the calibration holds the ground
+//! truth).
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use vp2p_core::io::dataset::load_frame_files;
-use vp2p_core::pose::MinimalSolver;
 use vp2p_core::{LidarAxes, RegisterOptions, Registrar};
 
 use crate::model_source::{init_threads, load_model, thread_count};
 use crate::registration_report as report;
+use crate::settings_args::SettingsArgs;
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum Axes {
@@ -38,9 +40,6 @@ pub struct PipelineArgs {
     /// ONNX model (default: the model built into the binary).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Refine the pose on the inliers (robust Levenberg-Marquardt) and report its covariance.
-    #[arg(long)]
-    pub refine: bool,
     /// Threads for ONNX Runtime and the geometry (default: all cores; at most 4 per core,
     /// 256 in all).
     #[arg(long)]
@@ -51,21 +50,9 @@ pub struct PipelineArgs {
     /// Axes of the LiDAR frame.
     #[arg(long, value_enum, default_value = "forward-left-up")]
     pub lidar_axes: Axes,
-    /// Overlap score threshold (default: the model's).
-    #[arg(long)]
-    pub score_threshold: Option<f32>,
-    /// Minimal solver of PnP-RANSAC: `upright` (2 points, the camera's rotation about its y axis
-    /// in the hypotheses; the refinement is 6-DoF) or `p3p` (no assumption, needs more samples).
-    #[arg(long, value_enum, default_value = "upright")]
-    pub solver: Solver,
-    /// Do not level the cloud's ground onto the model's training ground plane (after the
-    /// nominal axis change; models that record no such plane are never levelled).
-    #[arg(long)]
-    pub no_level_ground: bool,
-    /// Half-width of the band around the ground plane that counts as ground when it is fitted,
-    /// metres (default 0.03: about twice a Velodyne's range noise; widen it for a noisier LiDAR).
-    #[arg(long)]
-    pub ground_band_m: Option<f64>,
+    /// The inference settings: the model's, a named pipeline's, flags changing one field each.
+    #[command(flatten)]
+    pub settings: SettingsArgs,
     /// The plane to level the ground onto instead of the model's training plane, `NX,NY,NZ,D`
     /// (camera axes: the unit normal pointing down, +y, and the camera's height D in metres): where
     /// the training camera of a rig like yours saw the ground (`vp2p model info` shows the
@@ -87,36 +74,15 @@ fn parse_ground_plane(text: &str) -> Result<vp2p_core::ground::GroundPlane> {
     Ok(vp2p_core::ground::GroundPlane { normal: [nx / len, ny / len, nz / len], offset_m: d })
 }
 
-/// The PnP-RANSAC minimal solver, on the command line.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum Solver {
-    Upright,
-    P3p,
-}
-
-impl From<Solver> for MinimalSolver {
-    fn from(s: Solver) -> Self {
-        match s {
-            Solver::Upright => MinimalSolver::UprightP2p,
-            Solver::P3p => MinimalSolver::P3p,
-        }
-    }
-}
-
 impl PipelineArgs {
     /// The registrar these options describe.
     pub fn registrar(&self) -> Result<Registrar> {
-        let mut ground = vp2p_core::ground::GroundOptions::default();
-        if let Some(m) = self.ground_band_m {
-            anyhow::ensure!(m.is_finite() && m > 0.0, "--ground-band-m {m}: the band must be a positive number of metres");
-            ground.inlier_threshold_m = m;
-        }
         let ground_target = self.ground_plane.as_deref().map(parse_ground_plane).transpose()?;
         let threads = thread_count(self.threads)?;
         init_threads(threads)?;
         let model = load_model(self.model.as_deref(), threads)?;
-        let matching = self.score_threshold.map(|t| vp2p_core::matcher::MatchOptions { score_threshold: t, ..model.contract().matching.clone() });
-        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), refine: self.refine, seed: self.seed, matching, solver: self.solver.into(), level_ground: !self.no_level_ground, ground, ground_target, pnp: None };
+        let inference = Some(self.settings.settings(&model.contract().inference, None)?);
+        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), seed: self.seed, inference, ground_target, pnp: None };
         Ok(Registrar::new(model, opts))
     }
 

@@ -21,6 +21,7 @@ mod model_source;
 mod output;
 mod plot;
 mod registration_report;
+mod settings_args;
 
 /// Register camera images to LiDAR point clouds (VP2P-Match).
 #[derive(Parser)]

@@ -134,6 +134,7 @@ pub mod pose;
 #[cfg(feature = "onnx")]
 pub mod register;
 pub mod rng;
+pub mod settings;
 pub mod times;
 pub mod voxel_key;
 

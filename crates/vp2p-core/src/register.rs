@@ -8,21 +8,25 @@
 //! ([`RegisterOutcome::times`]). Finding no pose is an outcome, not an error: the [`Error`]
 //! of the `Result` around it is a failure of the input (a non-finite point, mismatched
 //! lengths), the model or ONNX Runtime. Stages, in order:
+//! Every choice after the network, and the ground levelling, is the [`InferenceSettings`] of
+//! [`RegisterOptions::inference`]: by default the model's own
+//! ([`crate::network::ModelContract::inference`], the settings it was validated with).
+//!
 //! 1. **preprocess**: the nominal axis change `nominal_from_lidar` ([`LidarAxes`]; default
 //!    KITTI's x forward / y left / z up to the camera's x right / y down / z forward) and, when
-//!    the model records its training ground plane, the ground levelling ([`crate::ground`]:
+//!    the settings ask for it and the model records its training ground plane, the ground levelling ([`crate::ground`]:
 //!    the fitted ground moved onto that plane), so that the unknown `cam_from_nominal` is in the
 //!    family the network was trained on (yaw about the camera's y axis plus a translation); then the pair protocol's own steps
 //!    ([`pairs::prepare_cloud`], [`pairs::prepare_image`], centred crop) with the model's
 //!    [`crate::pairs::PairOptions`], the point draw seeded by [`RegisterOptions::seed`];
 //! 2. **plan**: [`plan::build_plan`] with the model's plan options;
 //! 3. **network**: [`Model::run`];
-//! 4. **match**: [`matcher::match_pixels_to_points`] with the model's threshold and caps;
-//! 5. **PnP**: [`pose::estimate_pose`] (RANSAC on the feature grid with the upright two-point
-//!    solver and no local optimisation by default, [`RegisterOptions::solver`]; P3P with LO on
-//!    request; the model's inlier threshold, no final refinement);
-//! 6. **refine** (optional): robust Levenberg-Marquardt on the inliers ([`pose::refine`]), with
-//!    the 6x6 covariance; inliers re-selected at the refined pose.
+//! 4. **match**: [`matcher::match_pixels_to_points`] with the settings' matcher (kind,
+//!    temperature, threshold, caps, minimum kept);
+//! 5. **PnP**: [`pose::estimate_pose`] with the settings' solver, iterations, inlier threshold
+//!    and local optimisation ([`crate::settings::PnpSettings::ransac_options`]) on the feature grid;
+//! 6. **refine** (when the settings' `pnp.refine` is on): robust Levenberg-Marquardt on the
+//!    inliers ([`pose::refine`]), with the 6x6 covariance; inliers re-selected at the refined pose.
 //!
 //! `cam_from_lidar = cam_from_nominal * nominal_from_lidar`. [`Registrar::register_prepared`]
 //! starts at stage 2 with an already prepared pair (the benchmark's seeded pairs, whose points
@@ -40,12 +44,13 @@ use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Rigid3};
 use crate::ground::{self, GroundFit, GroundOptions, GroundPlane};
 use crate::io::Frame;
-use crate::matcher::{self, MatchOptions};
+use crate::matcher;
 use crate::network::{Model, NetworkOutput};
 use crate::pairs::{self, CropPlacement, Pair};
 use crate::plan;
-use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, MinimalSolver, PnpData, PnpProblem, PnpRansacOptions};
+use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, PnpData, PnpProblem, PnpRansacOptions};
 use crate::rng::Rng;
+pub use crate::settings::InferenceSettings;
 pub use crate::times::StageTimes;
 
 /// The LiDAR's axes, which fix the nominal rotation into the camera frame.
@@ -88,53 +93,26 @@ impl LidarAxes {
     }
 }
 
-/// Options of the pipeline; the matcher's and RANSAC's defaults come from the model.
-#[derive(Clone, Debug, PartialEq)]
+/// Options of the pipeline: the rig's and the run's; the inference settings come from the
+/// model unless given.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct RegisterOptions {
     /// The LiDAR's axis convention (default x forward, y left, z up).
     pub lidar_axes: LidarAxes,
-    /// Run stage 6, the robust refinement with covariance.
-    pub refine: bool,
-    /// Seed of the point draw (and of RANSAC).
+    /// Seed of the point draw, the ground fit and RANSAC.
     pub seed: u64,
-    /// Replaces the model's matcher settings (threshold, caps).
-    pub matching: Option<MatchOptions>,
-    /// The minimal solver of PnP-RANSAC (default [`MinimalSolver::UprightP2p`]: the network's
-    /// family is a yaw about the camera's y axis plus a shift, and after the nominal axis change
-    /// a rig's camera is upright up to its small tilt, which the 6-DoF local optimisation
-    /// absorbs; [`MinimalSolver::P3p`] makes no such assumption).
-    pub solver: MinimalSolver,
-    /// Level the cloud's ground onto the model's training ground plane after the nominal axis
-    /// change (when the model records one, [`crate::ground`]): the rig's tilt and the sensors'
-    /// height difference, which the network never saw, are removed before it runs. Default on.
-    pub level_ground: bool,
-    /// The ground fit of the levelling (its `seed` is replaced by [`Self::seed`]); widen its
-    /// `inlier_threshold_m` for a LiDAR noisier than a few centimetres.
-    pub ground: GroundOptions,
+    /// The inference settings (matcher, PnP, ground levelling); `None`: the model's own
+    /// ([`crate::network::ModelContract::inference`]). [`crate::settings::Pipeline`] and
+    /// [`crate::settings::SettingsOverrides`] derive others from those.
+    pub inference: Option<InferenceSettings>,
     /// The plane to level the ground onto instead of the model's `vp2p.ground_plane`: where the
     /// training camera of a rig like the user's saw the ground, for a model trained on several
     /// rigs (the shipped model records KITTI's; synthetic frames level onto the synthetic
-    /// rig's, `vp2p_synth::rig_ground_plane`). Used only with `level_ground`.
+    /// rig's, `vp2p_synth::rig_ground_plane`). Used only when the settings level the ground.
     pub ground_target: Option<GroundPlane>,
-    /// Replaces the PnP-RANSAC settings altogether (then `solver` is not used; default: LO-RANSAC
-    /// with `solver` at the model's threshold).
+    /// Replaces the PnP-RANSAC options that the settings' PnP section gives, for experiments
+    /// with options the settings do not name (the settings' `pnp.refine` still decides stage 6).
     pub pnp: Option<PnpRansacOptions>,
-}
-
-impl Default for RegisterOptions {
-    fn default() -> Self {
-        Self {
-            lidar_axes: LidarAxes::default(),
-            refine: false,
-            seed: 0,
-            matching: None,
-            solver: MinimalSolver::UprightP2p,
-            level_ground: true,
-            ground: GroundOptions::default(),
-            ground_target: None,
-            pnp: None,
-        }
-    }
 }
 
 /// One 2D-3D correspondence.
@@ -343,6 +321,11 @@ impl Registrar {
         &self.opts
     }
 
+    /// The inference settings it registers with: the options' or the model's.
+    pub fn settings(&self) -> &InferenceSettings {
+        settings_of(&self.model, &self.opts)
+    }
+
     /// Registers an image to a cloud in the LiDAR frame (module header).
     pub fn register(&self, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud) -> Result<RegisterOutcome> {
         register_named(&self.model, &self.opts, image, intrinsics, cloud, Path::new("<image>"), Path::new("<cloud>"))
@@ -409,6 +392,11 @@ fn register_named(
     Ok(outcome)
 }
 
+/// The inference settings of a registration: the options', or else the model's.
+fn settings_of<'a>(model: &'a Model, opts: &'a RegisterOptions) -> &'a InferenceSettings {
+    opts.inference.as_ref().unwrap_or(&model.contract().inference)
+}
+
 /// Stage 1: the nominal axis change, the ground levelling, then the pair protocol's cloud and
 /// image steps.
 fn preprocess(
@@ -434,8 +422,9 @@ fn preprocess(
         xyz: cloud.xyz.iter().map(|p| to_f32(&(nominal_from_lidar * to_f64(p)))).collect(),
         intensity: cloud.intensity.clone(),
     };
-    let ground = match (opts.level_ground, opts.ground_target.or(model.contract().ground_plane)) {
-        (true, Some(target)) => ground::fit_ground_plane(&nominal.xyz, &GroundOptions { seed: opts.seed, ..opts.ground.clone() }).map(|fitted| {
+    let level = &settings_of(model, opts).ground;
+    let ground = match (level.level, opts.ground_target.or(model.contract().ground_plane)) {
+        (true, Some(target)) => ground::fit_ground_plane(&nominal.xyz, &GroundOptions { seed: opts.seed, inlier_threshold_m: level.band_m, ..GroundOptions::default() }).map(|fitted| {
             let transform = ground::levelling(&fitted.plane, &target);
             GroundLevelling { fitted, target, transform }
         }),
@@ -454,23 +443,9 @@ fn preprocess(
     Ok((prepared_cloud, prepared_image, nominal_from_lidar, ground))
 }
 
-/// The PnP options: the given ones, or RANSAC with the chosen solver at the model's threshold
-/// (local optimisation for P3P only) without the final refinement (stage 6 does that, when
-/// asked).
-fn pnp_options(ransac_threshold_px: f64, opts: &RegisterOptions) -> PnpRansacOptions {
-    opts.pnp.clone().unwrap_or_else(|| {
-        let mut o = PnpRansacOptions { solver: opts.solver, ..PnpRansacOptions::default() }.with_threshold_px(ransac_threshold_px);
-        if opts.solver == MinimalSolver::UprightP2p {
-            // The best upright hypothesis as it is: the 6-DoF local optimisation over all matches
-            // drifts towards the structure of the wrong ones (40 held-out synthetic pairs,
-            // `examples/match_quality.rs`: 24 within 2 m and 5 deg without it, 21 with it).
-            o.ransac.local_optimization = false;
-            o.lo_max_iterations = 0;
-        }
-        o.final_refinement = None;
-        o.ransac.seed = opts.seed;
-        o
-    })
+/// The PnP options: the given ones, or those of the settings' PnP section, seeded.
+fn pnp_options(settings: &InferenceSettings, opts: &RegisterOptions) -> PnpRansacOptions {
+    opts.pnp.clone().unwrap_or_else(|| settings.pnp.ransac_options(opts.seed))
 }
 
 /// Stages 2-6 (module header).
@@ -509,24 +484,22 @@ fn register_prepared(
     drop(plan);
     times.network_ms = ms_since(t);
 
-    let matching = opts.matching.clone().unwrap_or_else(|| c.matching.clone());
-    let mut outcome = register_network_output(out, points, grid_intrinsics, &matching, c.ransac_threshold_px, opts, times)?;
+    let mut outcome = register_network_output(out, points, grid_intrinsics, settings_of(model, opts), opts, times)?;
     outcome.times_mut().total_ms = ms_since(start);
     Ok(outcome)
 }
 
 /// Stages 4-6 on the network's outputs for `points` (the cloud the network saw, on the feature
-/// grid of `grid_intrinsics`): selection and matching with `matching`, PnP-RANSAC with `opts`'
-/// solver at `ransac_threshold_px` (a model's `vp2p.score_threshold`, caps and
-/// `vp2p.ransac_threshold_px` in [`Registrar`]), then the optional refinement. `times` holds the
-/// stages before, to which these add theirs (not the total). The trainer's validation runs this
-/// on PyTorch's outputs, so that a checkpoint is chosen by the very pipeline it is used with.
+/// grid of `grid_intrinsics`) with `settings` (a model's own in [`Registrar`]): selection and
+/// matching, PnP-RANSAC (seeded by `opts.seed`, or `opts.pnp` when given), then the refinement
+/// when the settings ask for it. `times` holds the stages before, to which these add theirs (not
+/// the total). The trainer's validation runs this on PyTorch's outputs at the settings its
+/// export records, so that a checkpoint is chosen by the very pipeline it is used with.
 pub fn register_network_output(
     out: NetworkOutput,
     points: &[[f32; 3]],
     grid_intrinsics: &Intrinsics,
-    matching: &MatchOptions,
-    ransac_threshold_px: f64,
+    settings: &InferenceSettings,
     opts: &RegisterOptions,
     mut times: StageTimes,
 ) -> Result<RegisterOutcome> {
@@ -545,7 +518,7 @@ pub fn register_network_output(
 
     // 4. Select and match.
     let t = Instant::now();
-    let m_opts = matching.clone();
+    let m_opts = &settings.matcher;
     let num_pixels_kept = matcher::select(&out.pixel_scores, m_opts.score_threshold, m_opts.max_pixels, m_opts.selection).len();
     let num_points_kept = matcher::select(&out.point_scores, m_opts.score_threshold, m_opts.max_points, m_opts.selection).len();
     let matches = matcher::match_pixels_to_points(
@@ -556,10 +529,10 @@ pub fn register_network_output(
         &out.point_scores,
         points,
         out.descriptor_dim,
-        &m_opts,
+        m_opts,
     )?;
     times.match_ms = ms_since(t);
-    let pnp_opts = pnp_options(ransac_threshold_px, opts);
+    let pnp_opts = pnp_options(settings, opts);
     let needed = pnp_opts.min_num_inliers.max(4);
     if matches.len() < needed {
         let reason = NoPoseReason::TooFewMatches {
@@ -588,7 +561,7 @@ pub fn register_network_output(
     let (mut cam_from_points, mut inliers, mut covariance) = (found.cam_from_world, found.inliers, found.covariance);
 
     // 6. Optional refinement, with the covariance.
-    if opts.refine {
+    if settings.pnp.refine {
         let t = Instant::now();
         let data = PnpData::new(&problem);
         let idx: Vec<usize> = inliers.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| i).collect();

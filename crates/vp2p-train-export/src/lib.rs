@@ -15,6 +15,8 @@
 //! | `pose_error(pred, gt)` | [`vp2p_core::metrics::pose_error`] |
 //! | `estimate_pose(pixels, points, intrinsics, ...)` | [`vp2p_core::pose::estimate_pose`] |
 //! | `match_descriptors(pixel_desc, pixel_scores, grid_width, point_desc, point_scores, points, options_json)` | [`vp2p_core::matcher::match_pixels_to_points`] |
+//! | `register_outputs(pixel_desc, pixel_scores, point_desc, point_scores, points, intrinsics, settings_json, seed)` | [`vp2p_core::register::register_network_output`] (stages 4-6) |
+//! | `register_prepared(model_path, image, point_features, intrinsics, seed)` | [`vp2p_core::Registrar::register_prepared`] with the model's own settings (stages 2-6 of `vp2p register`) |
 //!
 //! Arrays come back as NumPy arrays (row-major, the dtypes of the Rust data); transforms as
 //! 4x4 float64 matrices. Every call that does real work releases the GIL, so DataLoader
@@ -37,6 +39,8 @@ use vp2p_core::pairs::{make_pair as core_make_pair, Pair, PairKey, PairMode, Pai
 use vp2p_core::plan::{build_plan as core_build_plan, ArrayData, GeometryPlan, PlanOptions, PLAN_VERSION};
 use vp2p_core::pose::{estimate_pose as core_estimate_pose, PnpProblem, PnpRansacOptions};
 use vp2p_core::{Intrinsics, Rigid3};
+
+mod register;
 
 create_exception!(_native, Vp2pError, PyException, "An error of the vp2p library (bad input, unreadable file, invalid option).");
 
@@ -540,74 +544,6 @@ fn estimate_pose<'py>(
     Ok(d)
 }
 
-/// Stages 4-6 of `vp2p register` (`vp2p_core::register::register_network_output`) on a
-/// network's outputs: selection and matching, PnP-RANSAC with the registration's default
-/// solver, at a model's inference settings (`score_threshold`, `max_pixels`, `max_points`,
-/// `ransac_threshold_px`, JSON; those of the exported model's metadata), seeded like
-/// `vp2p register --seed`. The trainer's validation runs it, so that it scores a checkpoint
-/// with the pipeline the exported model will run. Returns found, cam_from_world (4x4, None
-/// without a pose), num_inliers, num_matches and reason (why no pose, or None).
-#[pyfunction]
-#[pyo3(signature = (pixel_desc, pixel_scores, point_desc, point_scores, points, intrinsics, settings, seed=0))]
-#[allow(clippy::too_many_arguments)]
-fn register_outputs<'py>(
-    py: Python<'py>,
-    pixel_desc: PyReadonlyArray2<'py, f32>,
-    pixel_scores: numpy::PyReadonlyArray1<'py, f32>,
-    point_desc: PyReadonlyArray2<'py, f32>,
-    point_scores: numpy::PyReadonlyArray1<'py, f32>,
-    points: PyReadonlyArray2<'py, f32>,
-    intrinsics: (f64, f64, f64, f64, u32, u32),
-    settings: &str,
-    seed: u64,
-) -> PyResult<Bound<'py, PyDict>> {
-    use vp2p_core::network::NetworkOutput;
-    use vp2p_core::register::{register_network_output, RegisterOptions};
-
-    let s: serde_json::Value = serde_json::from_str(settings).map_err(|e| invalid(format!("settings: {e}")))?;
-    let num = |k: &str| s.get(k).and_then(serde_json::Value::as_f64).ok_or_else(|| invalid(format!("settings need a number '{k}'")));
-    let count = |k: &str| s.get(k).and_then(serde_json::Value::as_u64).map(|v| v as usize).ok_or_else(|| invalid(format!("settings need a count '{k}'")));
-    let matching = MatchOptions { score_threshold: num("score_threshold")? as f32, max_pixels: count("max_pixels")?, max_points: count("max_points")?, ..Default::default() };
-    let threshold = num("ransac_threshold_px")?;
-    let (fx, fy, cx, cy, w, h) = intrinsics;
-    let k = Intrinsics::new(fx, fy, cx, cy, w, h).map_err(err)?;
-    let (pd, qd) = (pixel_desc.as_array(), point_desc.as_array());
-    let pts = points.as_array();
-    if pts.ndim() != 2 || pts.shape()[1] != 3 || pd.shape()[1] != qd.shape()[1] {
-        return Err(invalid(format!("points must be [N x 3] and the descriptors of one width, not {:?}, {:?} and {:?}", pts.shape(), pd.shape(), qd.shape())));
-    }
-    let out = NetworkOutput {
-        pixel_descriptors: pd.iter().copied().collect(),
-        pixel_scores: pixel_scores.as_array().iter().copied().collect(),
-        point_descriptors: qd.iter().copied().collect(),
-        point_scores: point_scores.as_array().iter().copied().collect(),
-        descriptor_dim: pd.shape()[1],
-    };
-    let pts: Vec<[f32; 3]> = pts.outer_iter().map(|r| [r[0], r[1], r[2]]).collect();
-    let opts = RegisterOptions { seed, ..Default::default() };
-    let outcome = py
-        .allow_threads(|| register_network_output(out, &pts, &k, &matching, threshold, &opts, Default::default()))
-        .map_err(err)?;
-    let d = PyDict::new(py);
-    match outcome.registration() {
-        Some(reg) => {
-            d.set_item("found", true)?;
-            d.set_item("cam_from_world", rigid_to_numpy(py, &reg.cam_from_lidar))?;
-            d.set_item("num_inliers", reg.num_inliers)?;
-            d.set_item("num_matches", reg.correspondences.len())?;
-            d.set_item("reason", py.None())?;
-        }
-        None => {
-            d.set_item("found", false)?;
-            d.set_item("cam_from_world", py.None())?;
-            d.set_item("num_inliers", 0)?;
-            d.set_item("num_matches", 0)?;
-            d.set_item("reason", outcome.no_pose().map(|r| r.to_string()))?;
-        }
-    }
-    Ok(d)
-}
-
 /// Sets the number of threads of the Rust side's pool (rayon's global pool). Only the first
 /// call of a process takes effect (returns False afterwards or once the pool is running).
 #[pyfunction]
@@ -631,7 +567,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pose_error, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_pose, m)?)?;
     m.add_function(wrap_pyfunction!(match_descriptors, m)?)?;
-    m.add_function(wrap_pyfunction!(register_outputs, m)?)?;
+    m.add_function(wrap_pyfunction!(register::register_outputs, m)?)?;
+    m.add_function(wrap_pyfunction!(register::register_prepared, m)?)?;
     m.add_function(wrap_pyfunction!(init_threads, m)?)?;
     Ok(())
 }

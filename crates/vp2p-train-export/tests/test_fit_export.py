@@ -103,6 +103,12 @@ def test_export_names_metadata_and_parity(exported):
     assert meta["vp2p.image_height"] == "160" and meta["vp2p.image_width"] == "512"
     assert json.loads(meta["vp2p.config"])["preset"] == "tiny"
     assert float(meta["vp2p.score_threshold"]) == 0.95 and meta["vp2p.git_revision"]
+    # The inference settings validation used, in the form vp2p-core reads.
+    from vp2p_train.config import inference_settings
+
+    assert json.loads(meta["vp2p.inference"]) == inference_settings(cfg.eval)
+    assert json.loads(meta["vp2p.inference"])["pnp"] == {"solver": "upright", "max_iterations": 10000, "threshold_px": 1.0,
+                                                         "local_optimization": False, "refine": False}
     assert max(rep["parity"]["max_abs_diff"].values()) < 1e-4
     # Where the training camera sees the ground: about 1.65 m below it (the synthetic rig),
     # the normal within a few degrees of the camera's y axis.
@@ -145,7 +151,18 @@ def test_retune_changes_only_the_inference_settings(exported, tmp_path, capsys):
     ma, mb = ({p.key: p.value for p in m.metadata_props} for m in (a, b))
     assert (mb["vp2p.score_threshold"], mb["vp2p.max_points"]) == ("0.8", "9000")
     assert json.loads(mb["vp2p.config"])["eval"]["score_threshold"] == 0.8
-    assert {k for k in ma if ma[k] != mb[k]} == {"vp2p.score_threshold", "vp2p.max_points", "vp2p.config"}
+    assert {k for k in ma if ma[k] != mb[k]} == {"vp2p.score_threshold", "vp2p.max_points", "vp2p.inference", "vp2p.config"}
+    assert json.loads(mb["vp2p.inference"])["matcher"]["max_points"] == 9000
+    # Settings without an older key live in vp2p.inference alone; a model without it gains it.
+    legacy = onnx.load(str(out))
+    keep = [p for p in legacy.metadata_props if p.key != "vp2p.inference"]
+    del legacy.metadata_props[:]
+    legacy.metadata_props.extend(keep)
+    onnx.save(legacy, str(tmp_path / "legacy.onnx"))
+    assert cli_main(["retune", str(tmp_path / "legacy.onnx"), "--out", str(tmp_path / "p3p.onnx"), "--solver", "p3p", "--refine", "true"]) == 0
+    assert json.loads(capsys.readouterr().out)["changed"] == {"solver": ["upright", "p3p"], "refine": [False, True]}
+    mp = {p.key: p.value for p in onnx.load(str(tmp_path / "p3p.onnx")).metadata_props}
+    assert (json.loads(mp["vp2p.inference"])["pnp"]["solver"], json.loads(mp["vp2p.inference"])["pnp"]["refine"]) == ("p3p", True)
     # The ground plane fitted anew on the recorded config's training frames, as the export does.
     from vp2p_train.export import training_ground_plane
 
@@ -300,48 +317,44 @@ def test_sample_norm_uses_each_pairs_own_statistics(exported, tmp_path):
         load_weights(fresh, {**state, "pixel.stem.0.weight": torch.zeros(1)})
 
 
-def test_validation_registers_as_the_exported_model_does(exported):
+def test_validation_registers_as_vp2p_register_does(exported, tmp_path):
     """The trainer's validation (PyTorch's outputs into vp2p-core's stages 4-6 at the config's
-    inference settings) finds the pose that the exported model's outputs (ONNX Runtime, the
-    graph `vp2p register` runs) find through the same stages at the settings in its metadata."""
+    inference settings) finds, on the same pairs, the pose that the registrar of
+    ``vp2p register`` finds with the exported model (ONNX Runtime, the plan built anew, the
+    settings read from the model's ``vp2p.inference``): with the default settings, and with
+    another pipeline recorded by ``retune`` (arg-max matcher, P3P with local optimisation,
+    the refinement) and validated with the same ``eval`` section."""
     from vp2p_train.data import FrameSource, PairDataset
-    from vp2p_train.export import OUTPUTS
+    from vp2p_train.export import retune
     from vp2p_train.train import build_model, match_and_register
 
     out, _, state = exported
-    cfg = make_config(FIT)
-    net = build_model(cfg)
-    net.load_state_dict(state)
-    net.eval()
-    meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
-    settings = {"score_threshold": float(meta["vp2p.score_threshold"]), "max_pixels": int(meta["vp2p.max_pixels"]),
-                "max_points": int(meta["vp2p.max_points"]), "ransac_threshold_px": float(meta["vp2p.ransac_threshold_px"])}
-    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
-    names = bridge.plan_array_names(cfg.data.plan)
-    keys, _ = FrameSource(cfg, None).split()
+    other = {"matcher": "arg_max", "solver": "p3p", "local_optimization": True, "refine": True, "min_kept": 64}
+    retune(out, tmp_path / "other.onnx", **other)
     found = 0
-    for i, item in enumerate(PairDataset(cfg, None, keys, 3, "eval")[j] for j in range(3)):
-        with torch.no_grad():
-            t = net(item["image"], item["point_features"], item["plan"])
-        feed = {"image": item["image"].numpy(), "point_features": item["point_features"].numpy()}
-        feed.update({n: item["plan"][n].numpy() for n in names})
-        o = dict(zip(OUTPUTS, sess.run(OUTPUTS, feed)))
-        via_ort = bridge.register_outputs(o["pixel_descriptors"], o["pixel_scores"], o["point_descriptors"], o["point_scores"],
-                                          item["points"].numpy(), item["grid_K"].numpy(), (item["grid_width"], item["grid_height"]), settings)
-        via_trainer = match_and_register(t, item, cfg)
-        ref = bridge.register_outputs(t["pixel_descriptors"].numpy(), t["pixel_scores"].numpy(), t["point_descriptors"].numpy(),
-                                      t["point_scores"].numpy(), item["points"].numpy(), item["grid_K"].numpy(),
-                                      (item["grid_width"], item["grid_height"]), settings)
-        assert via_ort["found"] == ref["found"] == via_trainer["found"], i
-        if ref["found"]:
-            found += 1
-            np.testing.assert_allclose(via_ort["cam_from_world"], ref["cam_from_world"], atol=1e-3)
-            assert via_ort["num_inliers"] == ref["num_inliers"] == via_trainer["inliers"]
-            err = bridge.pose_error(ref["cam_from_world"], item["cam_from_perturbed"])
-            assert abs(err["rte_m"] - via_trainer["rte_m"]) < 1e-9
-        else:
-            assert ref["reason"]
-    print(f"poses found: {found} of 3")
+    for model, eval_section in ((out, {}), (tmp_path / "other.onnx", other)):
+        cfg = make_config({**FIT, "eval": eval_section})
+        net = build_model(cfg)
+        net.load_state_dict(state)
+        net.eval()
+        keys, _ = FrameSource(cfg, None).split()
+        for i, item in enumerate(PairDataset(cfg, None, keys, 3, "eval")[j] for j in range(3)):
+            with torch.no_grad():
+                t = net(item["image"], item["point_features"], item["plan"])
+            via_trainer = match_and_register(t, item, cfg)
+            via_register = bridge.register_prepared(model, item["image"].numpy(), item["point_features"].numpy(), item["grid_K"].numpy(),
+                                                    (item["grid_width"], item["grid_height"]))
+            assert via_register["found"] == via_trainer["found"], (model.name, i, via_register["reason"])
+            if via_register["found"]:
+                found += 1
+                err = bridge.pose_error(via_register["cam_from_world"], item["cam_from_perturbed"])
+                assert abs(err["rte_m"] - via_trainer["rte_m"]) < 1e-3 and abs(err["rre_deg"] - via_trainer["rre_deg"]) < 1e-2, (model.name, i)
+                assert via_register["num_inliers"] == via_trainer["inliers"], (model.name, i)
+            else:
+                assert via_register["reason"]
+    print(f"poses found: {found} of 6")
+    assert found > 0
+    o = {k: t[k].numpy() for k in ("pixel_descriptors", "pixel_scores", "point_descriptors", "point_scores")}
     with pytest.raises(bridge.Vp2pError, match="settings"):
         bridge.register_outputs(o["pixel_descriptors"], o["pixel_scores"], o["point_descriptors"], o["point_scores"],
                                 item["points"].numpy(), item["grid_K"].numpy(), (item["grid_width"], item["grid_height"]), {})

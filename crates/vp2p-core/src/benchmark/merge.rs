@@ -49,12 +49,13 @@ fn shard_error(dir: &Path, what: String) -> Error {
 /// The first setting in which two shards differ, as `what WAS, not NOW`.
 fn difference(a: &RunIdentity, pa: &ShardPlan, b: &RunIdentity, pb: &ShardPlan) -> Option<String> {
     let text = |v: &dyn std::fmt::Debug| format!("{v:?}");
-    let pairs: [(&str, String, String); 10] = [
+    let pairs: [(&str, String, String); 11] = [
         ("dataset", a.dataset.clone(), b.dataset.clone()),
         ("frames from", a.source.clone(), b.source.clone()),
         ("seed", a.seed.to_string(), b.seed.to_string()),
         ("the PnP solver", a.solver.clone(), b.solver.clone()),
         ("models", text(&a.models), text(&b.models)),
+        ("the inference settings", text(&a.settings), text(&b.settings)),
         ("the models in order", pa.labels.join(","), pb.labels.join(",")),
         ("the selection", pa.selection.clone(), pb.selection.clone()),
         ("pairs in the run", pa.selected.to_string(), pb.selected.to_string()),
@@ -180,6 +181,7 @@ mod tests {
             seed: 0,
             models: [("a".to_string(), "o".to_string()), ("b".to_string(), "o".to_string())].into(),
             solver: "UprightP2p".into(),
+            settings: Default::default(),
             shard: Some(plan),
         };
         ShardRun { dir: PathBuf::from(format!("out/shard-{k}")), identity, records }

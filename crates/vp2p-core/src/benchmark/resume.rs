@@ -105,9 +105,15 @@ pub struct RunIdentity {
     pub seed: u64,
     /// Per model label, its pair options (as text); a label already in the run must keep them.
     pub models: BTreeMap<String, String>,
-    /// The PnP-RANSAC minimal solver (as text; runs recorded before it was chosen used P3P).
+    /// The PnP-RANSAC minimal solver (as text: one for all models, or `label: solver` each;
+    /// runs recorded before it was chosen used P3P).
     #[serde(default = "solver_of_older_runs")]
     pub solver: String,
+    /// Per model label, the inference settings it ran with (the JSON of
+    /// [`crate::settings::InferenceSettings::to_json`]; empty in runs recorded before them); a
+    /// label already in the run must keep them.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub settings: BTreeMap<String, serde_json::Value>,
     /// The shard a run of `--shard K/N` covers, and its pairs; absent for a whole run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shard: Option<ShardPlan>,
@@ -147,6 +153,13 @@ impl RunIdentity {
                 }
             }
         }
+        for (label, settings) in &self.settings {
+            if let Some(was) = recorded.settings.get(label) {
+                if was != settings {
+                    return differ(&format!("model '{label}' under the inference settings"), &was.to_string(), &settings.to_string());
+                }
+            }
+        }
         Ok(())
     }
 
@@ -154,7 +167,9 @@ impl RunIdentity {
     pub fn merged(&self, recorded: &RunIdentity) -> RunIdentity {
         let mut models = recorded.models.clone();
         models.extend(self.models.clone());
-        RunIdentity { models, ..self.clone() }
+        let mut settings = recorded.settings.clone();
+        settings.extend(self.settings.clone());
+        RunIdentity { models, settings, ..self.clone() }
     }
 }
 
@@ -225,6 +240,7 @@ mod tests {
             seed,
             models: [("m".to_string(), opts.to_string())].into(),
             solver: "UprightP2p".into(),
+            settings: [("m".to_string(), serde_json::json!({"pnp": opts}))].into(),
             shard: None,
         };
         let p = Path::new("out/run.json");
@@ -234,8 +250,13 @@ mod tests {
         assert!(id(0, "y").check_continues(&id(0, "x"), p).is_err());
         let mut other = id(0, "y");
         other.models = [("n".to_string(), "y".to_string())].into();
+        other.settings = [("n".to_string(), serde_json::json!({"pnp": "y"}))].into();
         assert!(other.check_continues(&id(0, "x"), p).is_ok());
         assert_eq!(other.merged(&id(0, "x")).models.len(), 2);
+        // The same pair options under other inference settings.
+        let resettled = RunIdentity { settings: [("m".to_string(), serde_json::json!({"pnp": "z"}))].into(), ..id(0, "x") };
+        let e = resettled.check_continues(&id(0, "x"), p).unwrap_err().to_string();
+        assert!(e.contains("model 'm' under the inference settings {\"pnp\":\"x\"}, not {\"pnp\":\"z\"}"), "{e}");
         let p3p = RunIdentity { solver: "P3p".into(), ..id(0, "x") };
         let e = id(0, "x").check_continues(&p3p, p).unwrap_err().to_string();
         assert!(e.contains("PnP solver P3p, not UprightP2p"), "{e}");

@@ -14,7 +14,10 @@
 //!   `vp2p.grid_width`, `vp2p.grid_stride`, `vp2p.num_points`, `vp2p.voxel_size_m`,
 //!   `vp2p.pair_voxel_size_m`, `vp2p.plan_inputs`), which must agree with the options;
 //!   optionally `vp2p.ground_plane` (`nx,ny,nz,d`: where the training pairs' camera sees the
-//!   ground, [`crate::ground::GroundPlane`]; models exported without it are not levelled).
+//!   ground, [`crate::ground::GroundPlane`]; models exported without it are not levelled) and
+//!   `vp2p.inference` (the [`InferenceSettings`] the model was validated with, JSON; the
+//!   threshold and caps above must agree with it; a model without it runs
+//!   [`InferenceSettings::legacy`] of those keys).
 //!
 //! [`check_contract`] compares a model's signature and metadata with this and returns the
 //! [`ModelContract`] (the options the model was trained with) or one [`Error::Model`] that names
@@ -26,9 +29,10 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::ground::GroundPlane;
-use crate::options::{json_object, pair_options_from_json, plan_options_from_json, MatchOptions};
+use crate::options::{json_object, pair_options_from_json, plan_options_from_json};
 use crate::pairs::PairOptions;
 use crate::plan::{GeometryPlan, PlanOptions, PLAN_VERSION};
+use crate::settings::InferenceSettings;
 
 /// Element type of a tensor.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -134,10 +138,12 @@ pub struct ModelContract {
     pub plan: PlanOptions,
     /// Descriptor size `D`.
     pub descriptor_dim: usize,
-    /// Overlap threshold and caps of the matcher (selection and `mutual` at their defaults).
-    pub matching: MatchOptions,
-    /// RANSAC inlier threshold on the feature grid, pixels.
-    pub ransac_threshold_px: f64,
+    /// What runs after the network: matcher, PnP, ground levelling (`vp2p.inference`, or
+    /// [`InferenceSettings::legacy`] of the older keys).
+    pub inference: InferenceSettings,
+    /// Whether the metadata records `vp2p.inference` (false: the settings come from the older
+    /// keys).
+    pub inference_recorded: bool,
     /// The ground plane of the training pairs in their camera frame, when the export recorded it.
     pub ground_plane: Option<GroundPlane>,
 }
@@ -221,23 +227,36 @@ pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo]
         let v = parse(key)?;
         if v >= 0.0 && v.fract() == 0.0 { Ok(v as usize) } else { Err(fail(format!("metadata '{key}' = {v} is not a count"))) }
     };
-    let matching = MatchOptions {
-        score_threshold: parse("vp2p.score_threshold")? as f32,
-        max_pixels: count("vp2p.max_pixels")?,
-        max_points: count("vp2p.max_points")?,
-        ..Default::default()
-    };
+    let (score_threshold, max_pixels, max_points) = (parse("vp2p.score_threshold")? as f32, count("vp2p.max_pixels")?, count("vp2p.max_points")?);
     let ransac_threshold_px = parse("vp2p.ransac_threshold_px")?;
     if !(ransac_threshold_px.is_finite() && ransac_threshold_px > 0.0) {
         return Err(fail(format!("metadata 'vp2p.ransac_threshold_px' = {ransac_threshold_px} must be positive")));
     }
+    let legacy = InferenceSettings::legacy(score_threshold, max_pixels, max_points, ransac_threshold_px);
+    let inference = match metadata.get("vp2p.inference") {
+        None => legacy.clone(),
+        Some(text) => InferenceSettings::from_json(text).map_err(|e| fail(format!("metadata 'vp2p.inference': {e}")))?,
+    };
     let ground_plane = match metadata.get("vp2p.ground_plane") {
         None => None,
         Some(v) => Some(parse_ground_plane(v).ok_or_else(|| fail(format!("metadata 'vp2p.ground_plane' = {v:?} is not 'nx,ny,nz,d' with a unit normal pointing down (+y)")))?),
     };
-    let contract = ModelContract { plan_version, pair, plan, descriptor_dim: descriptor_dim as usize, matching, ransac_threshold_px, ground_plane };
+    let inference_recorded = metadata.contains_key("vp2p.inference");
+    let contract = ModelContract { plan_version, pair, plan, descriptor_dim: descriptor_dim as usize, inference, inference_recorded, ground_plane };
 
     let mut diffs = Vec::new();
+    // The older keys restate the recorded settings' threshold and caps.
+    let (m, lm) = (&contract.inference.matcher, &legacy.matcher);
+    for (key, got, want) in [
+        ("vp2p.score_threshold", lm.score_threshold as f64, m.score_threshold as f64),
+        ("vp2p.max_pixels", lm.max_pixels as f64, m.max_pixels as f64),
+        ("vp2p.max_points", lm.max_points as f64, m.max_points as f64),
+        ("vp2p.ransac_threshold_px", ransac_threshold_px, contract.inference.pnp.threshold_px),
+    ] {
+        if (got - want).abs() > 1e-6 * want.abs().max(1.0) {
+            diffs.push(format!("metadata '{key}' = {got} disagrees with 'vp2p.inference' ({want})"));
+        }
+    }
     // The redundant sizes must agree with the options they restate.
     let (gw, gh) = contract.grid_size();
     let p = &contract.pair;
@@ -389,8 +408,23 @@ mod tests {
         assert_eq!(c.pair, pair);
         assert_eq!(c.plan, tiny_plan());
         assert_eq!((c.descriptor_dim, c.grid_size()), (32, (128, 40)));
-        assert_eq!((c.matching.max_pixels, c.matching.max_points, c.matching.score_threshold), (2800, 8500, 0.95));
+        // No 'vp2p.inference': the pipeline of the older keys.
+        assert_eq!((c.inference.clone(), c.inference_recorded), (InferenceSettings::legacy(0.95, 2800, 8500, 1.0), false));
         assert_eq!(c.ground_plane, None);
+        // Recorded settings are read; the older keys must restate their threshold and caps.
+        let mut recorded = InferenceSettings::published(c.inference.ground.clone());
+        recorded.pnp.refine = true;
+        let mut m3 = m.clone();
+        m3.insert("vp2p.inference".into(), recorded.to_json().to_string());
+        let c3 = check_contract(Path::new("m.onnx"), &i, &o, &m3).unwrap();
+        assert_eq!((c3.inference, c3.inference_recorded), (recorded.clone(), true));
+        recorded.matcher.max_points = 4000;
+        m3.insert("vp2p.inference".into(), recorded.to_json().to_string());
+        let e = check_contract(Path::new("m.onnx"), &i, &o, &m3).unwrap_err().to_string();
+        assert!(e.contains("'vp2p.max_points' = 8500 disagrees with 'vp2p.inference' (4000)"), "{e}");
+        m3.insert("vp2p.inference".into(), r#"{"matcher": {}}"#.into());
+        let e = check_contract(Path::new("m.onnx"), &i, &o, &m3).unwrap_err().to_string();
+        assert!(e.starts_with("m.onnx: metadata 'vp2p.inference': ") && e.contains("missing field `kind`"), "{e}");
         // The optional training ground plane.
         let mut m2 = m.clone();
         m2.insert("vp2p.ground_plane".into(), "0.0,0.6,0.8,1.65".into());

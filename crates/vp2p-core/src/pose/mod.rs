@@ -51,6 +51,7 @@ pub mod pnp_pipeline;
 mod pnp_scoring;
 pub mod ransac;
 pub mod refine;
+mod settings;
 pub mod upright_p2p;
 
 pub use pnp_estimator::{MinimalSolver, PnpEstimator, PnpRansacOptions};

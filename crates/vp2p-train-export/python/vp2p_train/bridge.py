@@ -8,6 +8,7 @@ the GIL on the Rust side.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -126,12 +127,26 @@ def register_outputs(
     seed: int = 0,
 ) -> dict:
     """Stages 4-6 of ``vp2p register`` on the network's outputs (vp2p-core
-    ``register_network_output``): the matcher and PnP-RANSAC with the registration's defaults at
-    a model's inference ``settings`` (score_threshold, max_pixels, max_points,
-    ransac_threshold_px). Returns found, cam_from_world (4x4 or None), num_inliers, num_matches,
+    ``register_network_output``): the matcher, PnP-RANSAC and the refinement at the inference
+    ``settings`` (the JSON form of ``config.inference_settings``, which an export records as
+    ``vp2p.inference``). Returns found, cam_from_world (4x4 or None), num_inliers, num_matches,
     reason (why no pose was found, or None)."""
     f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    return _native.register_outputs(f32(pixel_desc), f32(pixel_scores), f32(point_desc), f32(point_scores), f32(points),
+                                    _grid_intrinsics(grid_K, grid_size), _json(dict(settings)), int(seed))
+
+
+def register_prepared(model: str | Path, image: np.ndarray, point_features: np.ndarray, grid_K: np.ndarray,
+                      grid_size: tuple[int, int], seed: int = 0) -> dict:
+    """Stages 2-6 of ``vp2p register`` on a prepared pair with the exported ONNX ``model``, at
+    the inference settings of its metadata, as ``vp2p register`` builds its registrar (vp2p-core
+    ``Registrar::register_prepared``, ONNX Runtime): the network's ``image`` [1 x 3 x H x W]
+    and ``point_features`` [N x 7]. Returns the dict of ``register_outputs``."""
+    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    return _native.register_prepared(str(model), f32(image), f32(point_features), _grid_intrinsics(grid_K, grid_size), int(seed))
+
+
+def _grid_intrinsics(grid_K: np.ndarray, grid_size: tuple[int, int]) -> tuple:
+    """(fx, fy, cx, cy, width, height) of the feature grid."""
     K = np.asarray(grid_K, dtype=np.float64)
-    intr = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(grid_size[0]), int(grid_size[1]))
-    return _native.register_outputs(f32(pixel_desc), f32(pixel_scores), f32(point_desc), f32(point_scores), f32(points), intr,
-                                    _json(dict(settings)), int(seed))
+    return (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(grid_size[0]), int(grid_size[1]))

@@ -40,6 +40,16 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--max-pixels", type=int, default=None, help="most pixels kept")
     r.add_argument("--max-points", type=int, default=None, help="most points kept")
     r.add_argument("--ransac-threshold-px", type=float, default=None, help="PnP-RANSAC inlier threshold on the feature grid")
+    r.add_argument("--matcher", choices=["arg_max", "dual_softmax"], default=None, help="matcher: the published arg-max or the dual softmax")
+    r.add_argument("--temperature", type=float, default=None, help="dual-softmax temperature")
+    r.add_argument("--selection", choices=["top_score", "first_in_order"], default=None, help="which pixels and points the caps keep")
+    r.add_argument("--min-kept", type=int, default=None, help="at least this many of the highest scores when fewer pass the threshold")
+    r.add_argument("--solver", choices=["upright", "p3p", "epnp"], default=None, help="minimal solver of PnP-RANSAC")
+    r.add_argument("--ransac-iterations", type=int, default=None, help="most RANSAC iterations")
+    for flag, what in (("local-optimization", "local optimisation in RANSAC"), ("refine", "the refinement after RANSAC"),
+                       ("level-ground", "the ground levelling of registered clouds")):
+        r.add_argument(f"--{flag}", choices=["true", "false"], default=None, help=what)
+    r.add_argument("--ground-band-m", type=float, default=None, help="half-width of the ground fit's band, metres")
     r.add_argument("--refit-ground", metavar="DATA", default=None,
                    help="fit the training ground plane anew on the recorded config's frames of DATA (synthetic or the training dataset folder)")
     b = sub.add_parser("bench", help="seconds per training step and parameter counts of presets")
@@ -80,8 +90,11 @@ def _run(a) -> int:
     if a.cmd == "retune":
         from .export import retune
 
-        changes = retune(Path(a.model), Path(a.out), refit_ground=a.refit_ground, score_threshold=a.score_threshold,
-                         max_pixels=a.max_pixels, max_points=a.max_points, ransac_threshold_px=a.ransac_threshold_px)
+        from .export import EVAL_KEYS
+
+        given = {k: getattr(a, k) for k in EVAL_KEYS}
+        given.update({k: given[k] == "true" for k in ("local_optimization", "refine", "level_ground") if given[k] is not None})
+        changes = retune(Path(a.model), Path(a.out), refit_ground=a.refit_ground, **given)
         print(json.dumps({"path": a.out, "changed": changes}, indent=2))
         return 0
     if a.cmd == "bench":

@@ -179,11 +179,44 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    # Inference settings recorded in the model metadata and used by validation.
+    # Inference settings: validation registers with them, and the export records them in the
+    # model's metadata (``vp2p.inference``, the JSON of ``inference_settings``), where
+    # ``vp2p register``, ``vp2p bench`` and the library read them. The defaults are this
+    # project's pipeline (vp2p-core ``InferenceSettings::default``).
     score_threshold: float = 0.95
     max_pixels: int = 2800
     max_points: int = 8500
     ransac_threshold_px: float = 1.0
+    # Matcher: "dual_softmax" (at ``temperature``) or "arg_max" (the published one); which
+    # pixels and points the caps keep ("top_score" or "first_in_order"); mutual best matches
+    # only; at least ``min_kept`` of the highest scores when fewer pass the threshold.
+    matcher: str = "dual_softmax"
+    temperature: float = 0.1
+    selection: str = "top_score"
+    mutual: bool = False
+    min_kept: int = 256
+    # PnP-RANSAC on the feature grid: "upright" (two points), "p3p" or "epnp" (five-point
+    # samples and a refit, as OpenCV); at most ``ransac_iterations``; local optimisation; the
+    # robust refinement on the inliers after it.
+    solver: str = "upright"
+    ransac_iterations: int = 10000
+    local_optimization: bool = False
+    refine: bool = False
+    # Ground levelling of a registered cloud onto the training plane, and the band of its fit.
+    level_ground: bool = True
+    ground_band_m: float = 0.03
+
+
+def inference_settings(e: EvalConfig) -> dict:
+    """The inference settings of ``e`` in the JSON form vp2p-core reads
+    (``InferenceSettings::from_json``): matcher, pnp and ground sections."""
+    matcher = {"kind": e.matcher, "score_threshold": e.score_threshold, "max_pixels": e.max_pixels, "max_points": e.max_points,
+               "selection": e.selection, "mutual": e.mutual, "min_kept": e.min_kept}
+    if e.matcher == "dual_softmax":
+        matcher["temperature"] = e.temperature
+    pnp = {"solver": e.solver, "max_iterations": e.ransac_iterations, "threshold_px": e.ransac_threshold_px,
+           "local_optimization": e.local_optimization, "refine": e.refine}
+    return {"matcher": matcher, "pnp": pnp, "ground": {"level": e.level_ground, "band_m": e.ground_band_m}}
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ descriptors and overlap scores out.
   row-major), ``point_descriptors`` [N x D], ``point_scores`` [N]; descriptors L2-normalised;
 - metadata (``metadata_props``, all strings): ``vp2p.plan_version``, input sizes, grid size,
   descriptor size, point count, voxel size, the pair and plan options (JSON), the inference
-  thresholds, the full config (JSON), the git revision, and ``vp2p.ground_plane``
+  settings validation used (``vp2p.inference``, JSON: matcher, PnP, ground levelling; its
+  threshold and caps also under their older keys), the full config (JSON), the git revision,
+  and ``vp2p.ground_plane``
   (``nx,ny,nz,d``: the median ground plane of the training frames seen from the camera, which
   the registration levels users' clouds onto);
 - checks: ``onnx.checker`` on the file, and a parity run of ONNX Runtime against PyTorch on a
@@ -27,7 +29,7 @@ import torch
 from torch import nn
 
 from . import bridge
-from .config import Config, make_config, to_dict
+from .config import Config, inference_settings, make_config, to_dict
 from .data import SYNTHETIC, FrameSource, parse_named_sources, to_tensors
 from .model import Vp2pNet, load_weights
 
@@ -148,6 +150,7 @@ def metadata(cfg: Config, names: list[str], ground: list[float] | None = None) -
         "vp2p.max_pixels": str(cfg.eval.max_pixels),
         "vp2p.max_points": str(cfg.eval.max_points),
         "vp2p.ransac_threshold_px": str(cfg.eval.ransac_threshold_px),
+        "vp2p.inference": json.dumps(inference_settings(cfg.eval), sort_keys=True),
         "vp2p.config": json.dumps(to_dict(cfg), sort_keys=True),
         "vp2p.git_revision": git_revision(),
     }
@@ -239,19 +242,32 @@ def _config_overrides(d: dict) -> dict:
     return d
 
 
-# The inference settings a model's metadata carries (key, type, valid range), which `retune`
-# may change without touching the graph.
+# The inference settings (``EvalConfig`` fields) that `retune` may change without touching the
+# graph: type, valid range, and the older metadata key that restates it (None: only in
+# ``vp2p.inference``).
 EVAL_KEYS = {
     "score_threshold": ("vp2p.score_threshold", float, lambda v: 0.0 <= v <= 1.0),
     "max_pixels": ("vp2p.max_pixels", int, lambda v: v > 0),
     "max_points": ("vp2p.max_points", int, lambda v: v > 0),
     "ransac_threshold_px": ("vp2p.ransac_threshold_px", float, lambda v: v > 0.0),
+    "matcher": (None, str, lambda v: v in ("arg_max", "dual_softmax")),
+    "temperature": (None, float, lambda v: v > 0.0),
+    "selection": (None, str, lambda v: v in ("top_score", "first_in_order")),
+    "min_kept": (None, int, lambda v: v >= 0),
+    "solver": (None, str, lambda v: v in ("upright", "p3p", "epnp")),
+    "ransac_iterations": (None, int, lambda v: v > 0),
+    "local_optimization": (None, bool, lambda v: True),
+    "refine": (None, bool, lambda v: True),
+    "level_ground": (None, bool, lambda v: True),
+    "ground_band_m": (None, float, lambda v: 0.0 < v <= 1.0),
 }
 
 
 def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) -> dict:
     """Copies the ONNX model ``src`` to ``out`` with new inference settings (``EVAL_KEYS``;
-    ``None`` keeps one) in its metadata and in the ``eval`` section of its recorded config, and
+    ``None`` keeps one) in its metadata (``vp2p.inference``, written anew from the recorded
+    config's ``eval`` section, which a model exported before it gains; and the older keys) and
+    in the ``eval`` section of its recorded config, and
     with ``refit_ground`` (``synthetic`` or a dataset folder: the model's training data) its
     ``vp2p.ground_plane`` fitted anew on the recorded config's training frames, as the export
     fits it (after a change to the ground fit); the graph and its weights are not touched.
@@ -268,6 +284,7 @@ def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) ->
     if "vp2p.config" not in meta:
         raise ValueError(f"{src}: not a vp2p model (no 'vp2p.config' metadata)")
     cfg = json.loads(meta["vp2p.config"].value)
+    before = make_config(_config_overrides(cfg)).eval
     changes = {}
     for name, value in settings.items():
         if value is None:
@@ -276,26 +293,33 @@ def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) ->
         value = kind(value)
         if not valid(value):
             raise ValueError(f"{name} = {value} is out of range")
-        if key not in meta:
-            raise ValueError(f"{src}: no '{key}' metadata to change")
-        changes[name] = [kind(meta[key].value), value]
-        meta[key].value = str(value)
+        if key is not None:
+            if key not in meta:
+                raise ValueError(f"{src}: no '{key}' metadata to change")
+            meta[key].value = str(value)
+        changes[name] = [getattr(before, name), value]
         cfg.setdefault("eval", {})[name] = value
+    _set_meta(model, meta, "vp2p.inference", json.dumps(inference_settings(make_config(_config_overrides(cfg)).eval), sort_keys=True))
     if refit_ground is not None:
         data = None if refit_ground == SYNTHETIC else refit_ground
         plane = training_ground_plane(make_config(_config_overrides(cfg)), data)
         if plane is None:
             raise ValueError(f"no ground found in the training frames of {refit_ground}")
         value = ground_plane_text(plane)
-        old = meta["vp2p.ground_plane"].value if "vp2p.ground_plane" in meta else None
-        if old is None:
-            e = model.metadata_props.add()
-            e.key = "vp2p.ground_plane"
-            meta["vp2p.ground_plane"] = e
-        changes["ground_plane"] = [old, value]
-        meta["vp2p.ground_plane"].value = value
+        changes["ground_plane"] = [meta["vp2p.ground_plane"].value if "vp2p.ground_plane" in meta else None, value]
+        _set_meta(model, meta, "vp2p.ground_plane", value)
     meta["vp2p.config"].value = json.dumps(cfg, sort_keys=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     onnx.save(model, str(out))
     onnx.checker.check_model(str(out), full_check=True)
     return changes
+
+
+def _set_meta(model, meta: dict, key: str, value: str) -> None:
+    """Sets the metadata entry ``key`` of ``model`` (``meta``: its entries by key), adding it
+    when absent."""
+    if key not in meta:
+        e = model.metadata_props.add()
+        e.key = key
+        meta[key] = e
+    meta[key].value = value

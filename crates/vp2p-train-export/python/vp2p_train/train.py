@@ -26,7 +26,7 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from . import bridge
-from .config import Config, load_config, make_config, to_dict
+from .config import Config, inference_settings, load_config, make_config, to_dict
 from .data import FrameSource, PairDataset, check_data, identity_collate, parse_named_sources
 from .losses import pair_loss, pnp_scale
 from .model import Vp2pNet, count_parameters, load_weights
@@ -194,12 +194,10 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
 
 def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
     """Inference on one pair as the ``vp2p`` pipeline does it after the network (vp2p-core's
-    ``register_network_output`` through the bridge: the matcher, PnP-RANSAC with the
-    registration's default solver) at the inference settings the export records (``eval``),
-    and the errors: a checkpoint is judged by the pipeline its export will run."""
-    e = cfg.eval
-    settings = {"score_threshold": e.score_threshold, "max_pixels": e.max_pixels, "max_points": e.max_points,
-                "ransac_threshold_px": e.ransac_threshold_px}
+    ``register_network_output`` through the bridge: the matcher, PnP-RANSAC, the refinement) at
+    the inference settings the export records (``eval``, as ``vp2p.inference``), and the
+    errors: a checkpoint is judged by the pipeline its export will run."""
+    settings = inference_settings(cfg.eval)
     res = bridge.register_outputs(
         out["pixel_descriptors"].detach().cpu().numpy(), out["pixel_scores"].detach().cpu().numpy(),
         out["point_descriptors"].detach().cpu().numpy(), out["point_scores"].detach().cpu().numpy(),
