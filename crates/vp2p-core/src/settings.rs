@@ -210,7 +210,7 @@ impl InferenceSettings {
             return bad(format!("pnp.threshold_px {}: must be finite and positive", p.threshold_px));
         }
         if !(g.band_m.is_finite() && g.band_m > 0.0) {
-            return bad(format!("ground.band_m {}: must be finite and positive", g.band_m));
+            return bad(format!("ground.band_m {}: the band must be a positive number of metres", g.band_m));
         }
         Ok(())
     }
