@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use serde_json::{json, Value};
-use vp2p_core::benchmark::{ModelSummary, PairRecord, StageTimes};
+use vp2p_core::benchmark::{ModelSummary, PairRecord, Shard, StageTimes};
 use vp2p_core::metrics::{ACC_MAX_RRE_DEG, ACC_MAX_RTE_M};
 
 use crate::plot::{self, Series};
@@ -22,6 +22,8 @@ pub struct RunInfo<'a> {
     pub latency: bool,
     /// The PnP-RANSAC minimal solver.
     pub solver: &'a str,
+    /// The share of a run's pairs this one ran (`--shard K/N`); `None` for a whole run.
+    pub shard: Option<Shard>,
 }
 
 fn num(v: f64, digits: usize) -> String {
@@ -43,12 +45,13 @@ fn pm(mean: f64, std: f64) -> String {
 /// The tables, as Markdown (which also reads well in a terminal).
 pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
     let mut s = format!(
-        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs; {} threads{}; PnP-RANSAC with {}.\n\n",
+        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs{}; {} threads{}; PnP-RANSAC with {}.\n\n",
         info.dataset,
         info.seed,
         info.source,
         info.cameras.join(","),
         info.selected,
+        info.shard.map(|s| format!(" (shard {s} of the run)")).unwrap_or_default(),
         info.threads,
         if info.latency { ", one pair at a time (latency)" } else { ", pairs in parallel" },
         info.solver
@@ -121,6 +124,9 @@ pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value>
     obj.insert("threads".into(), json!(info.threads));
     obj.insert("latency".into(), json!(info.latency));
     obj.insert("solver".into(), json!(info.solver));
+    if let Some(shard) = info.shard {
+        obj.insert("shard".into(), json!(shard.to_string()));
+    }
     obj.insert(
         "notes".into(),
         json!({

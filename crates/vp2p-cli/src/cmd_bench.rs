@@ -7,6 +7,9 @@
 //! folder; a folder that holds another run's results is refused unless `--resume` (which goes
 //! on with it, same settings) or `--force` (which replaces it). A run in which every pair
 //! failed with an error (bad input, such as a camera the dataset lacks) exits with code 2.
+//! `--shard K/N` runs a stable share of the pairs (`vp2p_core::benchmark::shard`);
+//! `vp2p bench merge` (`cmd_bench_merge`) joins the shards' folders. Records are streamed to
+//! `pairs.csv` and read back for the summary, never held through the run.
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
@@ -19,18 +22,35 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use vp2p_core::benchmark::lock::RunLock;
-use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity, Selection, Status};
+use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairJob, PairRecord, ResumeState, RunIdentity, Selection, Shard, ShardPlan, Status};
 
 use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
 use crate::bench_report::{self, RunInfo};
 use crate::settings_args::SettingsArgs;
-use crate::{bench_models, output};
+use crate::{bench_models, cmd_bench_merge, option_ranges, output};
+
+/// `vp2p bench`: a run (the options of [`BenchArgs`]), or `vp2p bench merge` of a run's shards.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct BenchCli {
+    #[command(subcommand)]
+    pub command: Option<cmd_bench_merge::BenchCommand>,
+    #[command(flatten)]
+    pub run: BenchArgs,
+}
+
+pub fn dispatch(cli: &BenchCli) -> Result<()> {
+    match &cli.command {
+        Some(cmd_bench_merge::BenchCommand::Merge(args)) => cmd_bench_merge::run(args),
+        None => run(&cli.run),
+    }
+}
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Dataset layout of `--root` (synthetic: generated frames, no root).
-    #[arg(long, value_enum)]
-    pub dataset: BenchDataset,
+    #[arg(long, value_enum, required = true)]
+    pub dataset: Option<BenchDataset>,
     /// Dataset folder: holding `sequences/` (kitti-odometry), a date folder (kitti-raw),
     /// holding `training/` (kitti-object).
     #[arg(long)]
@@ -52,8 +72,12 @@ pub struct BenchArgs {
     #[command(flatten)]
     pub settings: SettingsArgs,
     /// At most this many pairs (the first ones, in sequence, frame, camera order).
-    #[arg(long)]
+    #[arg(long, value_parser = option_ranges::limit)]
     pub limit: Option<usize>,
+    /// Run shard K of N (1 <= K <= N): the pairs at positions K-1, K-1+N, ... of the run's
+    /// order, whatever the threads or the failures; `vp2p bench merge` joins the N folders.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<Shard>,
     /// Output folder [default: vp2p-bench-<dataset>].
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -80,10 +104,10 @@ pub struct BenchArgs {
     #[arg(long)]
     pub latency: bool,
     /// Synthetic: sequences `b00`, `b01`, ... (held out: the trainer uses `t..` and `v..`).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = option_ranges::synthetic_sequences)]
     pub synthetic_sequences: usize,
     /// Synthetic: frames per sequence.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = option_ranges::sequence_frames)]
     pub synthetic_frames: usize,
     /// Synthetic: the generator's seed (the trainer's synthetic data uses 1, other street names).
     #[arg(long, default_value_t = 1)]
@@ -106,7 +130,7 @@ impl CsvSink {
 }
 
 /// The files a run writes into its folder, other than its plots (`errors_*.png`).
-const RUN_FILES: [&str; 4] = ["pairs.csv", "run.json", "summary.json", "summary.md"];
+pub(crate) const RUN_FILES: [&str; 4] = ["pairs.csv", "run.json", "summary.json", "summary.md"];
 
 /// The results of a run that `out` holds: its files and plots.
 fn previous_results(out: &Path) -> Result<Vec<PathBuf>> {
@@ -121,35 +145,42 @@ fn previous_results(out: &Path) -> Result<Vec<PathBuf>> {
     Ok(found)
 }
 
-/// Prepares the output folder: its lock taken; another run's results refused (or removed,
-/// `force`) unless `resume`; `run.json` checked (resume) and written; the CSV opened for
-/// appending; the records already there.
-fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Result<(CsvSink, ResumeState, RunLock)> {
+/// Takes the output folder: created, its lock taken; another run's results refused (the error
+/// ends with `remedy`) or removed (`force`) unless `resume`.
+pub(crate) fn claim_folder(out: &Path, resume: bool, force: bool, remedy: &str) -> Result<RunLock> {
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the output folder", out.display()))?;
     let lock = RunLock::acquire(out)?;
     if let Some(stale) = lock.replaced() {
         eprintln!("note: {}: took over a stale lock (process {} is no longer running)", lock.path().display(), stale.pid);
     }
-    let (csv_path, run_path) = (out.join("pairs.csv"), out.join("run.json"));
     if !resume {
         let previous = previous_results(out)?;
         if !previous.is_empty() && !force {
             let names: Vec<String> = previous.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect();
-            bail!(
-                "{}: holds another run's results ({}): pass --resume to go on with it (same settings) or --force to replace it",
-                out.display(),
-                names.join(", ")
-            );
+            bail!("{}: holds another run's results ({}): {remedy}", out.display(), names.join(", "));
         }
         for p in previous {
             std::fs::remove_file(&p).with_context(|| format!("{}: cannot remove the previous run's file", p.display()))?;
         }
     }
+    Ok(lock)
+}
+
+/// The identity a run's `run.json` records.
+pub(crate) fn read_identity(run_path: &Path) -> Result<RunIdentity> {
+    let text = vp2p_core::io::file::read_text(run_path, vp2p_core::io::Limits::DEFAULT.max_text_bytes, "a bench's run file")?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a vp2p bench run file", run_path.display()))
+}
+
+/// Prepares the output folder: taken ([`claim_folder`]); `run.json` checked (resume) and
+/// written; the CSV opened for appending; the records already there.
+fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Result<(CsvSink, ResumeState, RunLock)> {
+    let lock = claim_folder(out, resume, force, "pass --resume to go on with it (same settings) or --force to replace it")?;
+    let (csv_path, run_path) = (out.join("pairs.csv"), out.join("run.json"));
     let mut identity = identity.clone();
     let state = if resume {
         if run_path.is_file() {
-            let text = vp2p_core::io::file::read_text(&run_path, vp2p_core::io::Limits::DEFAULT.max_text_bytes, "a bench's run file")?;
-            let recorded: RunIdentity = serde_json::from_str(&text).with_context(|| format!("{}: not a vp2p bench run file", run_path.display()))?;
+            let recorded = read_identity(&run_path)?;
             identity.check_continues(&recorded, &run_path)?;
             identity = identity.merged(&recorded);
         }
@@ -185,18 +216,26 @@ fn all_failed(selected: &[&PairRecord]) -> Option<String> {
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
-    let cameras = args.cameras.clone().unwrap_or_else(|| args.dataset.default_cameras());
+    // Required by clap unless `merge` is given.
+    let dataset = args.dataset.context("--dataset is required")?;
+    let cameras = args.cameras.clone().unwrap_or_else(|| dataset.default_cameras());
     let spec = SyntheticSpec { sequences: args.synthetic_sequences, frames: args.synthetic_frames, seed: args.synthetic_seed };
-    if args.dataset == BenchDataset::Synthetic && args.root.is_some() {
+    if dataset == BenchDataset::Synthetic && args.root.is_some() {
         bail!("--dataset synthetic generates its frames: drop --root");
     }
-    let source = FrameSource::open(args.dataset, args.root.as_deref(), &spec, &cameras)?;
+    let source = FrameSource::open(dataset, args.root.as_deref(), &spec, &cameras)?;
     let frames: Option<FrameRange> = args.frames.as_deref().map(str::parse).transpose().context("--frames")?;
     let selection = Selection { sequences: args.sequences.clone(), frames, cameras: cameras.clone(), limit: args.limit };
     let jobs = benchmark::select_pairs(&source.frame_ids(), &selection)?;
     if jobs.is_empty() {
         bail!("no pairs selected (check --sequences, --frames, --limit)");
     }
+    let selected = jobs.len();
+    let jobs = match args.shard {
+        Some(shard) if shard.count > selected => bail!("--shard {shard}: the run has {selected} pairs, fewer than its {} shards (N must be at most {selected})", shard.count),
+        Some(shard) => shard.take(&jobs),
+        None => jobs,
+    };
     let requested_threads = crate::model_source::thread_count(args.threads)?;
     let threads = requested_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let entries = bench_models::resolve(&args.models, requested_threads, args.seed, &args.settings)?;
@@ -205,14 +244,24 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let models: Vec<BenchModel> = entries.into_iter().map(|e| e.model).collect();
     let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
     let identity = RunIdentity {
-        dataset: args.dataset.name().into(),
+        dataset: dataset.name().into(),
         source: source.identity(),
         seed: args.seed,
         models: models.iter().map(|m| (m.label.clone(), bench_models::options_text(&m.pair_options))).collect::<BTreeMap<_, _>>(),
         solver,
         settings,
+        shard: args.shard.map(|shard| ShardPlan {
+            shard,
+            selection: format!("{selection:?}"),
+            selected,
+            cameras: cameras.clone(),
+            labels: labels.clone(),
+            latency: args.latency,
+            threads,
+            jobs: jobs.clone(),
+        }),
     };
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", args.dataset.name())));
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", dataset.name())));
     let model_files: Vec<PathBuf> = args.models.iter().map(|m| PathBuf::from(m.rsplit_once('@').map_or(m.as_str(), |(name, _)| name))).filter(|p| p.is_file()).collect();
     let outputs: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).collect();
     output::check_outputs(
@@ -226,28 +275,57 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
 
     let start = Instant::now();
-    let new_records = run_pending(&pending, &source, &models, args.seed, threads, args.latency, &mut sink)?;
+    drop(state);
+    run_pending(&pending, &source, &models, args.seed, threads, args.latency, &mut sink)?;
     let elapsed = start.elapsed().as_secs_f64();
+    // The records were streamed to the CSV, not held (a long run's small records, kept among
+    // each pair's large buffers, fragmented the heap: its memory grew with the pairs); read
+    // back, exactly, for the summary.
+    let records = ResumeState::read(&sink.path)?.records;
+    let info = RunInfo {
+        dataset: dataset.name(),
+        source: &identity.source,
+        seed: args.seed,
+        cameras: &cameras,
+        selected: jobs.len(),
+        threads,
+        latency: args.latency,
+        solver: &identity.solver,
+        shard: args.shard,
+    };
+    let ran = format!("{} pairs run in {elapsed:.1} s", pending.len());
+    write_reports(&out, &info, &records, &jobs, &labels, !args.no_plots, vec![sink.path.clone()], &ran)
+}
 
-    let mut records = state.records;
-    records.extend(new_records);
-    let summaries = benchmark::summarise(&records, &jobs, &labels);
-    let info = RunInfo { dataset: args.dataset.name(), source: &identity.source, seed: args.seed, cameras: &cameras, selected: jobs.len(), threads, latency: args.latency, solver: &identity.solver };
-    let md = bench_report::markdown(&info, &summaries);
+/// Writes `summary.json`, `summary.md` and (`plots`) the plots of a run's `records` over its
+/// `jobs` into `out`, prints the table and what was done (`ran`) and the files (`written`
+/// first); when every pair failed, the error saying why.
+pub(crate) fn write_reports(
+    out: &Path,
+    info: &RunInfo,
+    records: &[PairRecord],
+    jobs: &[PairJob],
+    labels: &[String],
+    plots: bool,
+    mut written: Vec<PathBuf>,
+    ran: &str,
+) -> Result<()> {
+    let summaries = benchmark::summarise(records, jobs, labels);
+    let md = bench_report::markdown(info, &summaries);
     let summary_path = out.join("summary.json");
-    output::write_file(&summary_path, (serde_json::to_string_pretty(&bench_report::summary_json(&info, &summaries)?)? + "\n").as_bytes())?;
+    output::write_file(&summary_path, (serde_json::to_string_pretty(&bench_report::summary_json(info, &summaries)?)? + "\n").as_bytes())?;
     output::write_file(&out.join("summary.md"), md.as_bytes())?;
-    let mut written = vec![sink.path.clone(), summary_path, out.join("summary.md")];
+    written.extend([summary_path, out.join("summary.md")]);
     let by_key: std::collections::HashMap<_, &PairRecord> = records.iter().map(|r| (r.key(), r)).collect();
     let selected: Vec<Vec<&PairRecord>> = labels
         .iter()
         .map(|l| jobs.iter().filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied()).collect())
         .collect();
-    if !args.no_plots {
-        written.extend(bench_report::write_plots(&out, &labels, &selected)?);
+    if plots {
+        written.extend(bench_report::write_plots(out, labels, &selected)?);
     }
     let files: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-    output::print(&format!("{md}\n{} pairs run in {elapsed:.1} s; wrote {}\n", pending.len(), files.join(", ")));
+    output::print(&format!("{md}\n{ran}; wrote {}\n", files.join(", ")));
     if let Some(why) = all_failed(&selected.concat()) {
         bail!("{why}");
     }
@@ -256,7 +334,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
 
 /// Runs the pending pairs on `threads` workers (one pair at a time on all of them when
 /// `latency`); each record is appended to the CSV (and flushed) as soon as its pair is done,
-/// on this thread.
+/// on this thread, and dropped.
 fn run_pending(
     pending: &[(&benchmark::PairJob, Vec<usize>)],
     source: &FrameSource,
@@ -265,14 +343,13 @@ fn run_pending(
     threads: usize,
     latency: bool,
     sink: &mut CsvSink,
-) -> Result<Vec<PairRecord>> {
+) -> Result<()> {
     let bar = ProgressBar::new(pending.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} bench {bar:30} {pos}/{len} pairs [{elapsed_precise} < {eta_precise}] {msg}").expect("a valid progress template"),
     );
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("starting the worker threads")?;
     let (tx, rx) = mpsc::channel::<Vec<PairRecord>>();
-    let mut out = Vec::new();
     let mut write_error = None;
     std::thread::scope(|s| {
         s.spawn(move || {
@@ -303,12 +380,11 @@ fn run_pending(
             }
             bar.set_message(format!("acc {:.1}%", 100.0 * good as f64 / done.max(1) as f64));
             bar.inc(1);
-            out.extend(recs);
         }
     });
     bar.finish_and_clear();
     match write_error {
         Some(e) => Err(e),
-        None => Ok(out),
+        None => Ok(()),
     }
 }

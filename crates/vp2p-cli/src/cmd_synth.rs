@@ -12,8 +12,8 @@ pub struct SynthArgs {
     /// Root folder of the dataset to write (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Number of frames (10 Hz).
-    #[arg(long, default_value_t = 10)]
+    /// Number of frames (10 Hz), at most 100,000.
+    #[arg(long, default_value_t = 10, value_parser = crate::option_ranges::sequence_frames)]
     pub frames: usize,
     /// Seed of the scene; the same seed writes byte-identical files.
     #[arg(long, default_value_t = 0)]

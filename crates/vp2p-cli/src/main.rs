@@ -12,12 +12,14 @@ mod bench_frames;
 mod bench_models;
 mod bench_report;
 mod cmd_bench;
+mod cmd_bench_merge;
 mod cmd_demo;
 mod cmd_inspect;
 mod cmd_model;
 mod cmd_register;
 mod cmd_synth;
 mod model_source;
+mod option_ranges;
 mod output;
 mod plot;
 mod registration_report;
@@ -43,8 +45,9 @@ enum Command {
     Demo(cmd_demo::DemoArgs),
     /// Show what a cloud, image, calibration or dataset folder holds.
     Inspect(cmd_inspect::InspectArgs),
-    /// Benchmark models on a dataset's seeded pairs: the published table, summary.json, plots.
-    Bench(cmd_bench::BenchArgs),
+    /// Benchmark models on a dataset's seeded pairs: the published table, summary.json, plots
+    /// (`vp2p bench merge`: a sharded run's folders into one).
+    Bench(cmd_bench::BenchCli),
     /// Write a synthetic KITTI-like sequence (camera images, LiDAR scans, calibration, poses).
     Synth(cmd_synth::SynthArgs),
 }
@@ -52,14 +55,23 @@ enum Command {
 fn main() -> ExitCode {
     // Frame after frame, the plan's arrays are reused instead of faulted in anew.
     vp2p_core::memory::retain_freed_memory();
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // A value outside its flag's range (`option_ranges`) or of the wrong kind: one line
+        // naming the flag, the value and the range.
+        Err(e) if e.kind() == clap::error::ErrorKind::ValueValidation => {
+            eprintln!("{}", e.to_string().lines().next().unwrap_or("error: invalid value"));
+            return ExitCode::from(2);
+        }
+        Err(e) => e.exit(),
+    };
     let result = match &cli.command {
         Command::Register(args) => cmd_register::run(args),
         Command::Model(cmd) => cmd_model::run(cmd),
         Command::Demo(args) => cmd_demo::run(args),
         Command::Inspect(args) => cmd_inspect::run(args),
         Command::Synth(args) => cmd_synth::run(args),
-        Command::Bench(args) => cmd_bench::run(args),
+        Command::Bench(args) => cmd_bench::dispatch(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -303,3 +303,119 @@ fn a_bench_whose_every_pair_fails_exits_2_with_the_cause() {
         std::fs::remove_dir_all(d).ok();
     }
 }
+
+/// The records of a run's `pairs.csv` in file order, without the stage times (which depend on
+/// the machine).
+fn records_without_times(out: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(out.join("pairs.csv")).unwrap();
+    text.lines()
+        .map(|l| {
+            let f = vp2p_core::benchmark::csv::split_line(l).unwrap();
+            [&f[..10], &f[18..]].concat().join(",")
+        })
+        .collect()
+}
+
+/// Exit code 2 and one stderr line holding every one of `what`.
+fn assert_refused((code, _, err): (i32, String, String), what: &[&str]) {
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line expected, got: {err}");
+    for w in what {
+        assert!(err.contains(w), "expected '{w}' in: {err}");
+    }
+}
+
+#[test]
+fn sharded_runs_merge_into_the_unsharded_run() {
+    let root = tmp_dir("shard-data");
+    write_odometry(&root, 7);
+    // One pair fails (its image is missing): its error record merges like the others.
+    std::fs::remove_file(root.join("sequences/00/image_2/000004.png")).unwrap();
+    let common = ["bench", "--dataset", "kitti-odometry", "--root", s(&root), "--cameras", "2", "--models", "oracle,oracle", "--seed", "2", "--latency", "--no-plots"];
+    let with = |extra: &[&str]| vp2p(&[&common[..], extra].concat());
+    let whole = tmp_dir("shard-whole");
+    let (code, _, err) = with(&["--threads", "3", "--out", s(&whole)]);
+    assert_eq!(code, 0, "{err}");
+    // Three shards, each on another number of threads.
+    let shards: Vec<PathBuf> = (1..=3)
+        .map(|k| {
+            let d = tmp_dir(&format!("shard-{k}"));
+            let (code, _, err) = with(&["--shard", &format!("{k}/3"), "--threads", &k.to_string(), "--out", s(&d)]);
+            assert_eq!(code, 0, "{err}");
+            d
+        })
+        .collect();
+    // Shard 2 of 3 takes the pairs at positions 1 and 4, and its files say so.
+    let run: Value = serde_json::from_str(&std::fs::read_to_string(shards[1].join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["shard"]["shard"], serde_json::json!({"index": 2, "count": 3}));
+    let positions: Vec<u64> = run["shard"]["jobs"].as_array().unwrap().iter().map(|j| j["pair"].as_u64().unwrap()).collect();
+    assert_eq!(positions, [1, 4]);
+    assert_eq!((summary(&shards[1])["shard"].as_str(), summary(&shards[1])["pairs"].as_u64()), (Some("2/3"), Some(2)));
+
+    // Merged, the folders given in any order: the unsharded run's records, in its order, and its summary.
+    let merged = whole.with_file_name(format!("vp2p-bench-{}-shard-merged", std::process::id()));
+    let _ = std::fs::remove_dir_all(&merged);
+    let merge = |dirs: &[&PathBuf], extra: &[&str]| {
+        let mut args: Vec<&str> = vec!["bench", "merge"];
+        args.extend(dirs.iter().map(|d| s(d)));
+        vp2p(&[&args[..], extra].concat())
+    };
+    let (code, stdout, err) = merge(&[&shards[2], &shards[0], &shards[1]], &["--out", s(&merged)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("3 shards merged (7 pairs)") && stdout.contains("| oracle | 7 | 1 |"), "{stdout}");
+    assert_eq!(without_timings(summary(&merged)), without_timings(summary(&whole)));
+    assert_eq!(summary(&merged)["threads"], 3);
+    assert!(summary(&merged).get("shard").is_none());
+    assert_eq!(records_without_times(&merged), records_without_times(&whole));
+    let md = |d: &Path| std::fs::read_to_string(d.join("summary.md")).unwrap().split("\nMedian time per pair").next().unwrap().to_string();
+    assert_eq!(md(&merged), md(&whole));
+    assert_eq!(std::fs::read_to_string(merged.join("run.json")).unwrap(), std::fs::read_to_string(whole.join("run.json")).unwrap());
+    assert!(!merged.join("bench.lock").exists());
+
+    // The output folder: never a shard folder; one holding a run only with --force.
+    assert_refused(merge(&[&shards[0], &shards[1], &shards[2]], &["--out", s(&shards[1])]), &["--out names the shard folder", "refusing to write into an input"]);
+    assert_refused(merge(&[&shards[0], &shards[1], &shards[2]], &["--out", s(&merged)]), &["holds another run's results", "--force"]);
+    let (code, _, err) = merge(&[&shards[0], &shards[1], &shards[2]], &["--out", s(&merged), "--force"]);
+    assert_eq!(code, 0, "{err}");
+    // Shards missing, given twice, of other settings, not shards at all.
+    let out = merged.with_file_name(format!("vp2p-bench-{}-shard-refused", std::process::id()));
+    let o = ["--out", s(&out)];
+    assert_refused(merge(&[&shards[0], &shards[1]], &o), &["shard 3/3 missing"]);
+    assert_refused(merge(&[&shards[0], &shards[1], &shards[1], &shards[2]], &o), &[&format!("{}: shard 2/3 is given twice", shards[1].display())]);
+    assert_refused(merge(&[&whole, &shards[1]], &o), &[&format!("{}: not a shard", whole.display())]);
+    let other = tmp_dir("shard-other");
+    let mut reseeded = common.to_vec();
+    reseeded[10] = "9";
+    let (code, _, err) = vp2p(&[&reseeded[..], &["--shard", "3/3", "--out", s(&other)]].concat());
+    assert_eq!(code, 0, "{err}");
+    assert_refused(merge(&[&shards[0], &shards[1], &other], &o), &[&format!("{}: a shard of another run than {}: seed 2, not 9", other.display(), shards[0].display())]);
+    let (code, _, err) = vp2p(&[&common[..], &["--shard", "3/3", "--force", "--out", s(&other)]].concat().into_iter().filter(|a| *a != "--latency").collect::<Vec<_>>());
+    assert_eq!(code, 0, "{err}");
+    assert_refused(merge(&[&shards[0], &shards[1], &other], &o), &["--latency true, not false"]);
+    // A shard holding another shard's pair, and one interrupted (a record missing).
+    let csv3 = std::fs::read_to_string(shards[2].join("pairs.csv")).unwrap();
+    let csv1 = std::fs::read_to_string(shards[0].join("pairs.csv")).unwrap();
+    std::fs::write(shards[2].join("pairs.csv"), format!("{csv3}{}\n", csv1.lines().nth(1).unwrap())).unwrap();
+    assert_refused(merge(&[&shards[0], &shards[1], &shards[2]], &o), &[&format!("{}: pairs.csv holds pair 00/", shards[2].display()), "which is not one of shard 3/3's pairs"]);
+    let cut: Vec<&str> = csv3.lines().take(csv3.lines().count() - 1).collect();
+    std::fs::write(shards[2].join("pairs.csv"), cut.join("\n") + "\n").unwrap();
+    assert_refused(merge(&[&shards[0], &shards[1], &shards[2]], &o), &["shard 3/3 is incomplete: 3 of 4 records", "--resume"]);
+    assert!(!out.exists(), "nothing written for a refused merge");
+    // ...which --resume completes; resuming it as another shard is refused.
+    assert_refused(with(&["--shard", "2/3", "--resume", "--out", s(&shards[2])]), &["run.json: cannot resume", "shard 3/3", "not shard 2/3"]);
+    let (code, stdout, err) = with(&["--shard", "3/3", "--resume", "--out", s(&shards[2])]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("1 of 2 pairs to run"), "{stdout}");
+    let (code, _, err) = merge(&[&shards[0], &shards[1], &shards[2]], &o);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(without_timings(summary(&out)), without_timings(summary(&whole)));
+
+    // Shard specs out of range, and more shards than pairs.
+    for bad in ["0/3", "4/3", "1/0", "2", "a/b", "1/100001"] {
+        assert_refused(with(&["--shard", bad, "--out", s(&other)]), &["--shard", "1 <= K <= N <= 100000"]);
+    }
+    assert_refused(with(&["--shard", "1/9", "--out", s(&other)]), &["--shard 1/9: the run has 7 pairs, fewer than its 9 shards"]);
+    for d in [root, whole, merged, out, other].into_iter().chain(shards) {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

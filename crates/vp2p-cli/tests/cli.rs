@@ -185,3 +185,32 @@ fn hostile_files_exit_2_before_memory_is_reserved() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn numeric_options_outside_their_range_exit_2_with_one_line_naming_flag_and_range() {
+    let register = ["register", "--image", "i.png", "--cloud", "c.bin", "--calib", "calib.txt"];
+    let bench = ["bench", "--dataset", "synthetic", "--models", "oracle"];
+    let cases: Vec<(Vec<&str>, &str, &str)> = vec![
+        ([&register[..], &["--score-threshold", "1.5"]].concat(), "--score-threshold", "outside [0, 1]"),
+        ([&register[..], &["--score-threshold", "NaN"]].concat(), "--score-threshold", "outside [0, 1]"),
+        ([&register[..], &["--score-threshold", "high"]].concat(), "--score-threshold", "expected [0, 1]"),
+        ([&register[..], &["--ground-band-m", "0"]].concat(), "--ground-band-m", "outside (0, 1] metres"),
+        ([&register[..], &["--ground-band-m", "25"]].concat(), "--ground-band-m", "outside (0, 1] metres"),
+        (vec!["demo", "--score-threshold", "-0.5"], "--score-threshold", "outside [0, 1]"),
+        ([&bench[..], &["--limit", "0"]].concat(), "--limit", "at least 1"),
+        ([&bench[..], &["--synthetic-sequences", "0"]].concat(), "--synthetic-sequences", "outside [1, 10000] sequences"),
+        ([&bench[..], &["--synthetic-frames", "0"]].concat(), "--synthetic-frames", "outside [1, 100000] frames"),
+        ([&bench[..], &["--synthetic-frames", "1000000000000"]].concat(), "--synthetic-frames", "outside [1, 100000] frames"),
+        ([&bench[..], &["--shard", "3/2"]].concat(), "--shard", "1 <= K <= N <= 100000"),
+        (vec!["synth", "--out", "x", "--frames", "0"], "--frames", "outside [1, 100000] frames"),
+        (vec!["synth", "--out", "x", "--frames", "-4"], "--frames", "expected [1, 100000] frames"),
+    ];
+    for (args, flag, range) in cases {
+        let (code, _, err) = vp2p(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: one line expected, got: {err}");
+        assert!(err.contains(flag) && err.contains(range), "{args:?}: expected '{flag}' and '{range}' in: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert!(!Path::new("x").exists(), "nothing written");
+}
