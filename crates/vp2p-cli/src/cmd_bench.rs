@@ -72,7 +72,7 @@ pub struct BenchArgs {
     #[command(flatten)]
     pub settings: SettingsArgs,
     /// At most this many pairs (the first ones, in sequence, frame, camera order).
-    #[arg(long, value_parser = option_ranges::limit)]
+    #[arg(long, allow_negative_numbers = true, value_parser = option_ranges::limit)]
     pub limit: Option<usize>,
     /// Run shard K of N (1 <= K <= N): the pairs at positions K-1, K-1+N, ... of the run's
     /// order, whatever the threads or the failures; `vp2p bench merge` joins the N folders.
@@ -104,10 +104,10 @@ pub struct BenchArgs {
     #[arg(long)]
     pub latency: bool,
     /// Synthetic: sequences `b00`, `b01`, ... (held out: the trainer uses `t..` and `v..`).
-    #[arg(long, default_value_t = 2, value_parser = option_ranges::synthetic_sequences)]
+    #[arg(long, default_value_t = 2, allow_negative_numbers = true, value_parser = option_ranges::synthetic_sequences)]
     pub synthetic_sequences: usize,
     /// Synthetic: frames per sequence.
-    #[arg(long, default_value_t = 10, value_parser = option_ranges::sequence_frames)]
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = option_ranges::sequence_frames)]
     pub synthetic_frames: usize,
     /// Synthetic: the generator's seed (the trainer's synthetic data uses 1, other street names).
     #[arg(long, default_value_t = 1)]

@@ -13,7 +13,7 @@ pub struct SynthArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Number of frames (10 Hz), at most 100,000.
-    #[arg(long, default_value_t = 10, value_parser = crate::option_ranges::sequence_frames)]
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = crate::option_ranges::sequence_frames)]
     pub frames: usize,
     /// Seed of the scene; the same seed writes byte-identical files.
     #[arg(long, default_value_t = 0)]

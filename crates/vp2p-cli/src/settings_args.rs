@@ -39,7 +39,7 @@ pub struct SettingsArgs {
     #[arg(long)]
     pub temperature: Option<f32>,
     /// Overlap score a pixel or point must exceed, in [0, 1] [default: the pipeline's].
-    #[arg(long, value_parser = crate::option_ranges::score_threshold)]
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::score_threshold)]
     pub score_threshold: Option<f32>,
     /// Most pixels kept [default: the pipeline's].
     #[arg(long)]
@@ -73,7 +73,7 @@ pub struct SettingsArgs {
     /// Half-width of the band around the ground plane that counts as ground when it is fitted,
     /// metres, in (0, 1] [default: the pipeline's, 0.03 for the shipped model: about twice a
     /// Velodyne's range noise; widen it for a noisier LiDAR].
-    #[arg(long, value_parser = crate::option_ranges::ground_band_m)]
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::ground_band_m)]
     pub ground_band_m: Option<f64>,
 }
 
