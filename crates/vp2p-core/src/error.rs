@@ -39,7 +39,8 @@ pub enum Error {
         #[source]
         source: image::ImageError,
     },
-    #[error("{}: bad calibration: {what}", path.display())]
+    /// On one line: JSON keys and values it quotes may hold line breaks.
+    #[error("{}: bad calibration: {}", path.display(), one_line(what))]
     Calibration { path: PathBuf, what: String },
     #[error("{}: {what}", path.display())]
     Layout { path: PathBuf, what: String },
@@ -82,7 +83,8 @@ pub enum Error {
     InvalidInput { what: String },
     /// A model that does not fit the export contract (inputs, outputs, metadata), or that ONNX
     /// Runtime cannot load or run; `path` is the file (or `<embedded default model>`).
-    #[error("{}: {what}", path.display())]
+    /// On one line: metadata keys and values it quotes may hold line breaks.
+    #[error("{}: {}", path.display(), one_line(what))]
     Model { path: PathBuf, what: String },
     /// ONNX Runtime itself: the shared library is missing or unusable.
     #[error("ONNX Runtime: {what}")]

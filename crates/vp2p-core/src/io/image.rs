@@ -229,6 +229,16 @@ mod tests {
     }
 
     #[test]
+    fn errors_quoting_json_keys_are_one_line() {
+        // Found by fuzzing (target `contract`): a metadata JSON key holding an escaped line
+        // break was quoted raw; calib.json keys (camera names) go the same way.
+        let e = Error::Model { path: "m.onnx".into(), what: "unknown pair option 'a\nb'".into() }.to_string();
+        assert_eq!(e, "m.onnx: unknown pair option 'a b'");
+        let e = Error::calib("calib.json", "CAM\n_FRONT.cam2img is not a 3x3 matrix").to_string();
+        assert_eq!(e, "calib.json: bad calibration: CAM _FRONT.cam2img is not a 3x3 matrix");
+    }
+
+    #[test]
     fn roundtrip_and_garbage() {
         let dir = tmp_dir("garbage");
         let png = dir.join("a.png");
