@@ -90,7 +90,7 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
     let bad_calib = d.join("bad_calib.txt");
     std::fs::write(&bad_calib, "fx: 1\n").unwrap();
     run(reg(&img, &cloud, bad_calib.to_str().unwrap(), &[]), bad_calib.to_str().unwrap(), "calibration");
-    run(reg(&img, &cloud, &calib, &["--ground-band-m", "0"]), "--ground-band-m", "positive number of metres");
+    run(reg(&img, &cloud, &calib, &["--ground-band-m", "0"]), "--ground-band-m", "outside (0, 1] metres");
     run(reg(&img, &cloud, &calib, &["--ground-plane", "0,0,1,1.6"]), "--ground-plane", "must point down");
     run(reg(&img, &cloud, &calib, &["--ground-plane", "0,1,0"]), "--ground-plane", "four numbers");
     let no_model = d.join("none.onnx");
