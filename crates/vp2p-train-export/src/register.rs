@@ -14,7 +14,8 @@ use vp2p_core::register::{register_network_output, RegisterOptions, RegisterOutc
 use vp2p_core::settings::InferenceSettings;
 use vp2p_core::{Intrinsics, Model};
 
-use crate::{err, invalid, rigid_to_numpy};
+use crate::convert::rigid_to_numpy;
+use crate::errors::{err, invalid};
 
 /// The outcome as a dict: found, cam_from_world (4x4, None without a pose), num_inliers,
 /// num_matches and reason (why no pose, or None).
