@@ -80,8 +80,13 @@ pub fn plan_options_from_json(given: &Map<String, Value>) -> Result<PlanOptions>
         }
         base.insert(k.clone(), v.clone());
     }
-    serde_json::from_value(Value::Object(base)).map_err(|e| invalid(format!("plan options: {e}")))
+    let o: PlanOptions = serde_json::from_value(Value::Object(base)).map_err(|e| invalid(format!("plan options: {e}")))?;
+    o.check()?;
+    Ok(o)
 }
+
+/// The most points a pair may hold ([`PairOptions::num_points`]).
+pub const MAX_PAIR_POINTS: usize = 1 << 22;
 
 /// [`PairOptions`]: the defaults overlaid with the keys of `given`.
 pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions> {
@@ -115,6 +120,13 @@ pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions>
     if o.num_points == 0 || o.crop_width == 0 || o.crop_height == 0 || o.grid_stride == 0 {
         return Err(invalid("pair options: num_points, crop sizes and grid_stride must be positive".into()));
     }
+    // Bounds far beyond any network's, so that nothing sized by them exhausts memory.
+    if o.num_points > MAX_PAIR_POINTS || o.crop_width > 16_384 || o.crop_height > 16_384 || o.grid_stride > 64 || o.normal_max_neighbors > 1_024 {
+        return Err(invalid(format!(
+            "pair options: num_points {} (at most {MAX_PAIR_POINTS}), crop {}x{} (at most 16384 a side), grid_stride {} (at most 64) or normal_max_neighbors {} (at most 1024) out of range",
+            o.num_points, o.crop_width, o.crop_height, o.grid_stride, o.normal_max_neighbors
+        )));
+    }
     if !(o.resize_scale.is_finite() && o.resize_scale > 0.0) {
         return Err(invalid(format!("pair options: resize_scale {} must be finite and positive", o.resize_scale)));
     }
@@ -147,6 +159,29 @@ pub fn pair_options_to_json(o: &PairOptions) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn absurd_sizes_are_refused_before_anything_is_sized_by_them() {
+        // Found by fuzzing the model contract: a model's metadata announcing 5e12 plan levels
+        // made the check reserve memory for every level's inputs (out of memory); 40 levels
+        // would overflow the voxel sizes' 2^l.
+        for (text, what) in [
+            (r#"{"voxel_size_m":0.05,"levels":5000149011612}"#, "levels 5000149011612"),
+            (r#"{"levels":40,"trilinear_levels":[0]}"#, "levels 40"),
+            (r#"{"sa1_centers":100000000}"#, "sa1_centers 100000000"),
+            (r#"{"attention_neighbors":0}"#, "attention_neighbors 0"),
+            (r#"{"trilinear_levels":[0,1,2,3,4,0,1,2,3,4,0,1,2,3,4,0,1]}"#, "17 trilinear levels"),
+            (r#"{"sa2_radius_m":-1.0}"#, "sa2_radius_m -1"),
+        ] {
+            let e = plan_options_from_json(&json_object(Some(text), "plan").unwrap()).unwrap_err().to_string();
+            assert!(e.contains(what) && e.contains("plan options: "), "{text}: {e}");
+        }
+        for text in [r#"{"num_points": 1000000000000}"#, r#"{"crop_width": 100000}"#, r#"{"grid_stride": 4096}"#, r#"{"normal_max_neighbors": 1000000}"#] {
+            let e = pair_options_from_json(&json_object(Some(text), "pair").unwrap()).unwrap_err().to_string();
+            assert!(e.contains("out of range"), "{text}: {e}");
+        }
+        assert!(PlanOptions::default().check().is_ok());
+    }
 
     #[test]
     fn roundtrip_and_unknown_keys() {

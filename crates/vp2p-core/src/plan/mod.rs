@@ -79,6 +79,51 @@ pub struct PlanOptions {
     pub attention_neighbors: usize,
 }
 
+/// Bounds of [`PlanOptions::check`]: far beyond any network's sizes, small enough that nothing
+/// sized by them (level tables, voxel sizes `voxel_size_m * 2^l`, sample and group arrays)
+/// can exhaust memory or overflow.
+pub const MAX_PLAN_LEVELS: usize = 16;
+pub const MAX_PLAN_CENTERS: usize = 1 << 16;
+pub const MAX_PLAN_NEIGHBORS: usize = 1 << 10;
+
+impl PlanOptions {
+    /// Refuses options outside their bounds (a model's metadata or a config may say anything):
+    /// levels in 1..=[`MAX_PLAN_LEVELS`], trilinear levels among them, centres in
+    /// 1..=[`MAX_PLAN_CENTERS`], neighbours in 1..=[`MAX_PLAN_NEIGHBORS`], voxel size and radii
+    /// finite and positive.
+    pub fn check(&self) -> Result<()> {
+        let bad = |what: String| Err(Error::InvalidInput { what: format!("plan options: {what}") });
+        if !(self.voxel_size_m.is_finite() && self.voxel_size_m > 0.0 && self.voxel_size_m <= 100.0) {
+            return bad(format!("voxel size {} m must be in (0, 100]", self.voxel_size_m));
+        }
+        if !(1..=MAX_PLAN_LEVELS).contains(&self.levels) {
+            return bad(format!("levels {} must be in 1..={MAX_PLAN_LEVELS}", self.levels));
+        }
+        if self.trilinear_levels.len() > MAX_PLAN_LEVELS {
+            return bad(format!("{} trilinear levels: at most {MAX_PLAN_LEVELS}", self.trilinear_levels.len()));
+        }
+        if let Some(l) = self.trilinear_levels.iter().find(|&&l| l >= self.levels) {
+            return bad(format!("trilinear level {l} does not exist ({} levels)", self.levels));
+        }
+        for (name, v) in [("sa1_centers", self.sa1_centers), ("sa2_centers", self.sa2_centers)] {
+            if !(1..=MAX_PLAN_CENTERS).contains(&v) {
+                return bad(format!("{name} {v} must be in 1..={MAX_PLAN_CENTERS}"));
+            }
+        }
+        for (name, v) in [("sa1_neighbors", self.sa1_neighbors), ("sa2_neighbors", self.sa2_neighbors), ("attention_neighbors", self.attention_neighbors)] {
+            if !(1..=MAX_PLAN_NEIGHBORS).contains(&v) {
+                return bad(format!("{name} {v} must be in 1..={MAX_PLAN_NEIGHBORS}"));
+            }
+        }
+        for (name, v) in [("sa1_radius_m", self.sa1_radius_m), ("sa2_radius_m", self.sa2_radius_m)] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} {v} must be finite and positive"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for PlanOptions {
     fn default() -> Self {
         Self {
@@ -196,12 +241,7 @@ pub fn build_plan_timed(points: &[[f32; 3]], opts: &PlanOptions) -> Result<(Geom
     if points.is_empty() {
         return bad("the plan needs at least one point".into());
     }
-    if opts.levels == 0 || !(opts.voxel_size_m > 0.0) {
-        return bad(format!("plan options: levels {} and voxel size {} must be positive", opts.levels, opts.voxel_size_m));
-    }
-    if let Some(l) = opts.trilinear_levels.iter().find(|&&l| l >= opts.levels) {
-        return bad(format!("plan options: trilinear level {l} does not exist ({} levels)", opts.levels));
-    }
+    opts.check()?;
     if let Some((i, p)) =
         points.iter().enumerate().find(|(_, p)| p.iter().any(|c| !c.is_finite() || (c / opts.voxel_size_m).abs() >= (voxel_key::MAX_COORD - 1) as f32))
     {
