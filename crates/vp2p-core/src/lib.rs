@@ -14,10 +14,14 @@
 //!    checks a model against the export contract ([`network::ModelContract`]: the pair, plan
 //!    and matcher options it was trained with) and infers pixel and point descriptors and
 //!    overlap scores ([`network::NetworkOutput`]).
-//! 5. [`matcher`]: overlap threshold, caps, pixel-to-point arg-max of cosine similarity.
-//! 6. [`pose`]: P3P / EPnP inside LO-RANSAC, robust refinement with covariance.
+//! 5. [`matcher`]: overlap threshold, caps, then pixel-to-point matches of cosine similarity:
+//!    the dual-softmax (this project's default) or the published arg-max.
+//! 6. [`pose`]: the upright two-point solver (the default), P3P or EPnP inside (LO-)RANSAC,
+//!    robust refinement with covariance; the linear algebra on faer.
 //! 7. [`register`](mod@register) (feature `onnx`): the pipeline of all of these, [`register()`] /
-//!    [`Registrar`] with [`RegisterOptions`] (LiDAR axes, refinement, seed), returning a
+//!    [`Registrar`] with [`RegisterOptions`] (LiDAR axes, seed, and the
+//!    [`settings::InferenceSettings`] of matcher, PnP and ground levelling, read from the
+//!    model's metadata, with the `default` and `published` presets), returning a
 //!    [`RegisterOutcome`]: the [`Registration`] when a pose was found (`cam_from_lidar`,
 //!    [`Correspondence`]s, inliers, scores, covariance), why none was otherwise
 //!    ([`NoPoseReason`]: too few matches, no RANSAC consensus), and the [`StageTimes`] in either
