@@ -55,7 +55,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let overlay = args.out.join("overlay.png");
     let json = args.out.join("registration.json");
     report::write_overlay(&overlay, &reg, &frame)?;
-    report::write_json(&json, &report::to_json(&reg, &frame, &args.pipeline.model_name()))?;
+    report::write_json(&json, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;
     crate::output::print(&format!("wrote {} (estimate above, ground truth below) and {}\n", overlay.display(), json.display()));
     Ok(())
 }

@@ -145,7 +145,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let reg = report::registration_of(outcome, what)?;
     crate::output::print(&report::to_text(&reg, &frame));
     if let Some(p) = &args.json {
-        report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name()))?;
+        report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;
     }
     if let Some(p) = &args.overlay {
         report::write_overlay(p, &reg, &frame)?;

@@ -17,8 +17,9 @@ pub fn error_of(reg: &Registration, frame: &Frame) -> Option<PoseError> {
     frame.cam_from_lidar.as_ref().map(|gt| pose_error(&reg.cam_from_lidar, gt))
 }
 
-/// The JSON document (`cam_from_lidar`, `inliers`, `correspondences`, `time_ms`, `error`).
-pub fn to_json(reg: &Registration, frame: &Frame, model: &str) -> Value {
+/// The JSON document (`cam_from_lidar`, `inliers`, `correspondences`, `time_ms`, `error`, and
+/// `inference`: the settings it ran with).
+pub fn to_json(reg: &Registration, frame: &Frame, model: &str, settings: &vp2p_core::settings::InferenceSettings) -> Value {
     let t = &reg.times;
     let correspondences: Vec<Value> = reg
         .correspondences
@@ -29,6 +30,7 @@ pub fn to_json(reg: &Registration, frame: &Frame, model: &str) -> Value {
     let g = &reg.grid_intrinsics;
     let mut v = json!({
         "image": frame.image_path, "cloud": frame.cloud_path, "camera": frame.camera, "model": model,
+        "inference": settings.to_json(),
         "cam_from_lidar": rigid_to_rows(&reg.cam_from_lidar),
         "inliers": reg.num_inliers,
         "num_correspondences": reg.correspondences.len(),

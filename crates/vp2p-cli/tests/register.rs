@@ -185,6 +185,8 @@ fn model_info_register_and_demo_with_the_default_model() {
         assert!(out.contains("error against the calibration: RTE"), "{out}");
         let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("registration.json")).unwrap()).unwrap();
         assert!(v["error"]["rte_m"].is_number() && v["time_ms"]["total"].is_number());
+        // The settings it ran with: the model's own (the shipped model's upright solver).
+        assert_eq!(v["inference"]["pnp"]["solver"], "upright", "{v}");
         let overlay = image::open(d.join("overlay.png")).unwrap();
         assert!(overlay.height() > 2 * 375, "estimate above ground truth");
     }
@@ -221,6 +223,7 @@ fn model_info_register_and_demo_with_the_default_model() {
     assert_eq!(v["cam_from_lidar"].as_array().unwrap().len(), 4);
     assert_eq!(v["cam_from_lidar"][3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
     assert!(v["inliers"].as_u64().unwrap() >= 6);
+    assert_eq!(v["inference"]["matcher"]["kind"], "dual_softmax", "{}", v["inference"]);
     assert_eq!(v["correspondences"].as_array().unwrap().len() as u64, v["num_correspondences"].as_u64().unwrap());
     for k in ["preprocess", "plan", "network", "match", "pnp", "refine", "total"] {
         assert!(v["time_ms"][k].is_number(), "{k}");
