@@ -36,29 +36,29 @@ pub struct SettingsArgs {
     #[arg(long, value_enum)]
     pub matcher: Option<Matcher>,
     /// Dual-softmax temperature [default: the pipeline's].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub temperature: Option<f32>,
     /// Overlap score a pixel or point must exceed, in [0, 1] [default: the pipeline's].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::score_threshold)]
     pub score_threshold: Option<f32>,
     /// Most pixels kept [default: the pipeline's].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub max_pixels: Option<usize>,
     /// Most points kept [default: the pipeline's].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub max_points: Option<usize>,
     /// When fewer pixels (points) pass the threshold, keep this many of the highest scores
     /// [default: the pipeline's; 0: the threshold alone].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub min_kept: Option<usize>,
     /// Minimal solver of PnP-RANSAC [default: the pipeline's].
     #[arg(long, value_enum)]
     pub solver: Option<Solver>,
     /// Most RANSAC iterations [default: the pipeline's].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub ransac_iterations: Option<usize>,
     /// RANSAC inlier threshold, pixels of the feature grid [default: the pipeline's].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub ransac_threshold_px: Option<f64>,
     /// Local optimisation in RANSAC, `true` or `false` [default: the pipeline's].
     #[arg(long, value_name = "BOOL")]
