@@ -2,12 +2,14 @@
 //! (see [`super::pcd_compressed`]), with fields x, y, z and an optional intensity
 //! (`intensity`, `reflectance`, ...) anywhere among others of any type and count (PCL's `rgb`,
 //! `ring`, `timestamp`, normals, descriptors), which are skipped. Header: VERSION, FIELDS,
-//! SIZE, TYPE, COUNT, WIDTH, HEIGHT, VIEWPOINT, POINTS, DATA.
+//! SIZE, TYPE, COUNT, WIDTH, HEIGHT, VIEWPOINT, POINTS, DATA. Points whose x, y and z are all
+//! NaN are PCL's "no return" (organised clouds, `is_dense` false) and are skipped; any other
+//! non-finite value is an error.
 
 use std::path::Path;
 
 use super::file::Limits;
-use super::scalar::{read_records, ByteOrder, Encoding, Scalar, XyzILayout};
+use super::scalar::{read_records, ByteOrder, Encoding, NanPoints, Scalar, XyzILayout};
 use super::text::lines_with_offsets;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
@@ -85,13 +87,13 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointC
                 };
                 let body = &bytes[next.min(bytes.len())..];
                 if !compressed {
-                    return read_records(path, body, next, n + 1, &layout, count, encoding, max_points);
+                    return read_records(path, body, next, n + 1, &layout, count, encoding, max_points, NanPoints::SkipNoReturn);
                 }
                 if count as u64 > max_points {
                     return Err(Error::TooManyPoints { path: path.to_path_buf(), count: count as u64, limit: max_points });
                 }
                 let packed = super::pcd_compressed::unpack(path, body, next, &layout, count, limits.max_cloud_bytes)?;
-                return read_records(path, &packed.records, next, n + 1, &packed.layout, count, encoding, max_points);
+                return read_records(path, &packed.records, next, n + 1, &packed.layout, count, encoding, max_points, NanPoints::SkipNoReturn);
             }
             other => return Err(header_err(n, format!("unknown header line '{other}'"))),
         }
@@ -165,6 +167,41 @@ mod tests {
         assert!(matches!(parse(p, b"VERSION 0.7\nFIELDS x y z\n"), Err(Error::Header { .. })));
         let a = header("x y z", "4 4 4", "F F F", 0, "ascii");
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::EmptyCloud { .. })));
+    }
+
+    #[test]
+    fn organised_clouds_skip_their_no_return_points() {
+        // A 3 x 2 organised cloud as PCL writes it: cells the sensor saw nothing in are NaN points.
+        let p = Path::new("organised.pcd");
+        let head = |data: &str| {
+            format!("VERSION .7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 3\nHEIGHT 2\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 6\nDATA {data}\n")
+        };
+        let rows = [
+            [1.0, 2.0, 3.0, 0.5],
+            [f32::NAN, f32::NAN, f32::NAN, 0.0],
+            [4.0, 5.0, 6.0, 0.25],
+            [f32::NAN; 4],
+            [7.0, 8.0, 9.0, 1.0],
+            [f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+        ];
+        let mut ascii = head("ascii");
+        let mut binary = head("binary").into_bytes();
+        for r in rows {
+            ascii += &format!("{} {} {} {}\n", r[0], r[1], r[2], r[3]);
+            binary.extend(r.iter().flat_map(|v| v.to_le_bytes()));
+        }
+        let c = parse(p, ascii.as_bytes()).unwrap();
+        assert_eq!(c.xyz, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]);
+        assert_eq!(c.intensity, vec![0.5, 0.25, 1.0]);
+        assert_eq!(parse(p, &binary).unwrap(), c);
+        // Only some coordinates NaN, or an Inf: corrupt, not a no-return (the index counts records).
+        let half = head("ascii") + "1 2 3 0\nnan 1 nan 0\n1 1 1 0\n1 1 1 0\n1 1 1 0\n1 1 1 0\n";
+        assert!(matches!(parse(p, half.as_bytes()), Err(Error::NonFinite { index: 1, .. })));
+        let inf = head("ascii") + "1 2 3 0\n1 1 1 0\ninf inf inf 0\n1 1 1 0\n1 1 1 0\n1 1 1 0\n";
+        assert!(matches!(parse(p, inf.as_bytes()), Err(Error::NonFinite { index: 2, .. })));
+        // Nothing but no-returns: an empty cloud.
+        let none = head("ascii") + &"nan nan nan 0\n".repeat(6);
+        assert!(matches!(parse(p, none.as_bytes()), Err(Error::EmptyCloud { .. })));
     }
 
     /// An LZF stream of literal runs only (valid LZF, as liblzf decodes it): control byte

@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use super::scalar::{read_records, ByteOrder, Encoding, Scalar, XyzILayout};
+use super::scalar::{read_records, ByteOrder, Encoding, NanPoints, Scalar, XyzILayout};
 use super::text::lines_with_offsets;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
@@ -68,7 +68,7 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
                 let encoding = encoding.ok_or_else(|| header_err(n, "no format line".into()))?;
                 let count = vertex_count.ok_or_else(|| header_err(n, "no vertex element".into()))?;
                 let layout = XyzILayout::from_fields(&props).map_err(|w| header_err(n, w.into()))?;
-                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, encoding, max_points);
+                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, encoding, max_points, NanPoints::Refuse);
             }
             _ => return Err(header_err(n, format!("unexpected header line '{line}'"))),
         }

@@ -171,8 +171,20 @@ impl XyzILayout {
     }
 }
 
+/// What a reader does with a point whose x, y and z are all NaN.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum NanPoints {
+    /// An error, like any other non-finite value.
+    Refuse,
+    /// Skipped: PCL's "no return" (an organised cloud keeps a NaN point in every cell the
+    /// sensor saw nothing in). A point with only some coordinates NaN, or an Inf, is still an
+    /// error.
+    SkipNoReturn,
+}
+
 /// Decodes `count` records of `layout` from `body` (which starts at byte `body_offset` and line
-/// `first_line` of the file), in binary (either byte order) or ascii form, checking finiteness.
+/// `first_line` of the file), in binary (either byte order) or ascii form, checking finiteness
+/// (all-NaN points as `nan_points` says; the index in an error counts the file's records).
 /// `count` is checked before anything is reserved: against `max_points`, then against what
 /// `body` can hold (binary: `count` whole records; ascii: a line of at least one character and
 /// one separator per value).
@@ -186,6 +198,7 @@ pub(crate) fn read_records(
     count: usize,
     encoding: Encoding,
     max_points: u64,
+    nan_points: NanPoints,
 ) -> crate::Result<crate::PointCloud> {
     let ascii = encoding == Encoding::Ascii;
     use crate::error::Error;
@@ -220,6 +233,9 @@ pub(crate) fn read_records(
     }
     let mut cloud = crate::PointCloud { xyz: Vec::with_capacity(count), intensity: Vec::with_capacity(count) };
     let mut push = |i: usize, offset: usize, v: [f32; 4]| -> crate::Result<()> {
+        if nan_points == NanPoints::SkipNoReturn && v[..3].iter().all(|c| c.is_nan()) {
+            return Ok(());
+        }
         super::cloud::check_finite(path, i, offset as u64, &v)?;
         cloud.xyz.push([v[0], v[1], v[2]]);
         cloud.intensity.push(v[3]);
