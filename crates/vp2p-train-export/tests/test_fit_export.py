@@ -193,6 +193,36 @@ def test_cli_config_and_errors(tmp_path, capsys):
     assert cli_main(["fit", "--config", str(bad), "--out", str(tmp_path / "r")]) == 2
 
 
+def test_bench_breaks_a_step_down_and_runs_under_bf16_autocast(capsys):
+    from vp2p_train.train import step_time
+
+    row = step_time("tiny", steps=1, breakdown=True)
+    parts = row["breakdown_cpu_seconds"]
+    assert set(parts) == {f"{b}_{p}" for b in ("pixel", "point", "voxel") for p in ("forward", "backward")} | {"losses_forward_backward", "adamw"}
+    assert all(v >= 0 for v in parts.values()) and row["autocast"] == "off"
+    # The parts are those of one step: their sum is of the order of the step's CPU time.
+    assert 0.3 * row["cpu_seconds_per_step"] < sum(parts.values()) < 3.0 * row["cpu_seconds_per_step"]
+    bf16 = step_time("tiny", steps=1, overrides={"optim": {"autocast": "bf16"}})
+    assert bf16["autocast"] == "bf16" and bf16["cpu_seconds_per_step"] > 0
+    with pytest.raises(ValueError, match="autocast"):
+        make_config({"seed": 1, "preset": "tiny", "optim": {"autocast": "fp8"}})
+
+
+def test_bf16_autocast_trains_finite_losses():
+    from vp2p_train.data import FrameSource, PairDataset
+    from vp2p_train.train import build_model, train_step
+
+    cfg = make_config({"seed": 3, "preset": "tiny", "optim": {"autocast": "bf16"}})
+    model = build_model(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    keys, _ = FrameSource(cfg, None).split()
+    item = PairDataset(cfg, None, keys[:1], 1, "train")[0]
+    losses = train_step(model, opt, [item], cfg, torch.Generator().manual_seed(0), torch.device("cpu"))
+    assert all(np.isfinite(v) for v in losses.values()) and losses["total"] > 0
+    # The weights stay float32 and moved.
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+
+
 def test_dataloader_workers_give_the_same_pairs():
     """Worker processes (spawned: no Rust thread pool is forked) build the very same pairs."""
     from torch.utils.data import DataLoader

@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--preset", nargs="+", default=["tiny", "small", "paper"])
     b.add_argument("--steps", type=int, default=3)
     b.add_argument("--threads", type=int, default=0)
+    b.add_argument("--autocast", nargs="+", choices=["off", "bf16"], default=["off"],
+                   help="run the bench under each of these (optim.autocast), one after another in this run")
+    b.add_argument("--breakdown", action="store_true", help="also the CPU seconds of each branch's forward and backward, the losses and AdamW")
     c = sub.add_parser("config", help="print a preset's resolved config as JSON")
     c.add_argument("--preset", default="tiny")
     c.add_argument("--seed", type=int, required=True)
@@ -104,8 +107,13 @@ def _run(a) -> int:
 
         if a.threads:
             torch.set_num_threads(a.threads)
+        from .train import bf16_hardware
+
+        if "bf16" in a.autocast and not bf16_hardware():
+            print("note: this CPU has no bfloat16 arithmetic (AMX, AVX-512 BF16): autocast bf16 is emulated here", file=sys.stderr)
         for preset in a.preset:
-            print(json.dumps(step_time(preset, a.steps)), flush=True)
+            for mode in a.autocast:
+                print(json.dumps(step_time(preset, a.steps, overrides={"optim": {"autocast": mode}}, breakdown=a.breakdown)), flush=True)
         return 0
     return 2
 

@@ -174,6 +174,11 @@ class OptimConfig:
     select_by: str = "loss"
     # Torch threads (0: leave torch's default).
     threads: int = 0
+    # The network's forward under autocast ("bf16": bfloat16 matrix products and
+    # convolutions, the weights, losses and optimiser in float32) or not ("off"). Only CPUs
+    # with bfloat16 arithmetic (AMX, AVX-512 BF16) or GPUs gain: elsewhere it is emulated, and
+    # slower (`vp2p-train bench --autocast bf16` measures both).
+    autocast: str = "off"
     device: str = "auto"
 
 
@@ -340,6 +345,8 @@ def validate(cfg: Config) -> None:
         raise ValueError("loss.descriptor_loss is 'adaptive' or 'contrastive'")
     if cfg.optim.select_by not in ("loss", "acc"):
         raise ValueError("optim.select_by is 'loss' or 'acc'")
+    if cfg.optim.autocast not in ("off", "bf16"):
+        raise ValueError("optim.autocast is 'off' or 'bf16'")
     if any(not isinstance(w, (int, float)) or w < 0 for w in cfg.data.source_weights.values()):
         raise ValueError("data.source_weights are non-negative numbers")
     if cfg.loss.pnp_dof not in (4, 6):

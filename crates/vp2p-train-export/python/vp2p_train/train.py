@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -157,8 +158,24 @@ def to_device(item: dict, device: torch.device) -> dict:
     return out
 
 
-def forward_pair(model: Vp2pNet, item: dict) -> dict:
-    return model(item["image"], item["point_features"], item["plan"])
+def forward_pair(model: Vp2pNet, item: dict, autocast: str = "off") -> dict:
+    """The network on one pair; ``autocast = "bf16"``: under bfloat16 autocast, the outputs
+    returned in float32 (the losses and the matcher always run in float32)."""
+    if autocast == "off":
+        return model(item["image"], item["point_features"], item["plan"])
+    device = item["image"].device.type
+    with torch.autocast(device, dtype=torch.bfloat16):
+        out = model(item["image"], item["point_features"], item["plan"])
+    return {k: v.float() for k, v in out.items()}
+
+
+def bf16_hardware() -> bool:
+    """Whether this CPU has bfloat16 arithmetic (AMX or AVX-512 BF16; Linux's flags)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
 def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator, device, step: int | None = None,
@@ -177,7 +194,7 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
         # Under DDP the gradients are all-reduced once per step, on the last pair's backward.
         sync = n + 1 == len(items) or not hasattr(model, "no_sync")
         with contextlib.nullcontext() if sync else model.no_sync():
-            losses = pair_loss(forward_pair(model, item), item, cfg.loss, gen, pnp_weight)
+            losses = pair_loss(forward_pair(model, item, cfg.optim.autocast), item, cfg.loss, gen, pnp_weight)
             (losses["total"] / len(items)).backward()
         for k, v in losses.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach()) / len(items)
@@ -315,6 +332,9 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     if o.threads > 0:
         torch.set_num_threads(o.threads)
     device = dist.device
+    if o.autocast == "bf16" and device.type == "cpu" and not bf16_hardware() and dist.main:
+        print("note: optim.autocast is bf16 but this CPU has no bfloat16 arithmetic (AMX, AVX-512 BF16): "
+              "it is emulated, several times slower than float32 (vp2p-train bench --autocast off bf16)", file=sys.stderr, flush=True)
     net = build_model(cfg).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
     # Under torchrun each rank steps through its share of the epoch's pairs.
@@ -443,9 +463,12 @@ def _append_csv(path: Path, row: dict) -> None:
         w.writerows(rows)
 
 
-def step_time(preset: str, steps: int = 3, seed: int = 0, overrides: dict | None = None) -> dict:
+def step_time(preset: str, steps: int = 3, seed: int = 0, overrides: dict | None = None, breakdown: bool = False) -> dict:
     """Seconds per training step (forward + backward + AdamW, batch 1) of a preset on one
-    synthetic pair, wall and CPU (all threads), and the parameter count."""
+    synthetic pair, wall and CPU (all threads), and the parameter count. ``overrides``: config
+    sections over the preset's (``{"optim": {"autocast": "bf16"}}``); ``breakdown``: also the
+    CPU seconds of each branch's forward and backward (each branch alone, under a random
+    output gradient), of the losses and of AdamW, medians of ``steps`` runs."""
     cfg = make_config({"seed": seed, "preset": preset, **(overrides or {})})
     model = build_model(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
@@ -457,9 +480,57 @@ def step_time(preset: str, steps: int = 3, seed: int = 0, overrides: dict | None
     for _ in range(steps):
         train_step(model, opt, [item], cfg, gen, torch.device("cpu"))
     # CPU seconds too: on a shared (virtual) machine the wall time includes others' work.
-    return {"preset": preset, "seconds_per_step": (time.time() - t) / steps, "cpu_seconds_per_step": (time.process_time() - c) / steps,
-            "parameters": count_parameters(model),
-            "points": int(item["point_features"].shape[0]), "voxels_level0": int(item["plan"]["v0_segment_offsets"].shape[0] - 1)}
+    row = {"preset": preset, "autocast": cfg.optim.autocast, "seconds_per_step": (time.time() - t) / steps,
+           "cpu_seconds_per_step": (time.process_time() - c) / steps, "parameters": count_parameters(model),
+           "points": int(item["point_features"].shape[0]), "voxels_level0": int(item["plan"]["v0_segment_offsets"].shape[0] - 1)}
+    if breakdown:
+        row["breakdown_cpu_seconds"] = step_breakdown(model, opt, item, cfg, gen, steps)
+    return row
+
+
+def step_breakdown(model, opt, item: dict, cfg: Config, gen: torch.Generator, runs: int) -> dict[str, float]:
+    """CPU seconds of the parts of a training step (see ``step_time``), medians of ``runs``."""
+    import statistics
+
+    model.train()
+    autocast = cfg.optim.autocast
+
+    def median_cpu(fn) -> float:
+        fn()
+        times = []
+        for _ in range(max(runs, 1)):
+            c = time.process_time()
+            fn()
+            times.append(time.process_time() - c)
+        return statistics.median(times)
+
+    def branch(module, *args):
+        def run(backward: bool):
+            with torch.set_grad_enabled(backward), torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast == "bf16"):
+                out = module(*args)
+            if backward:
+                outs = out if isinstance(out, tuple) else (out,)
+                sum((o.float() * torch.randn(o.shape, generator=gen)).sum() for o in outs).backward()
+        forward = median_cpu(lambda: run(False))
+        return forward, median_cpu(lambda: run(True)) - forward
+
+    parts: dict[str, float] = {}
+    inputs = {"pixel": (item["image"],), "point": (item["point_features"], item["plan"]), "voxel": (item["point_features"], item["plan"])}
+    for name, args in inputs.items():
+        module = getattr(model, name, None)
+        if module is not None:
+            parts[f"{name}_forward"], parts[f"{name}_backward"] = branch(module, *args)
+
+    with torch.no_grad():
+        network_out = forward_pair(model, item, autocast)
+
+    def losses():
+        out = {k: v.detach().requires_grad_(True) for k, v in network_out.items()}
+        pair_loss(out, item, cfg.loss, gen, 1.0)["total"].backward()
+
+    parts["losses_forward_backward"] = median_cpu(losses)
+    parts["adamw"] = median_cpu(opt.step)
+    return parts
 
 
 __all__ = ["fit", "load_config", "make_config", "step_time", "build_model"]
