@@ -42,6 +42,7 @@ def test_tiny_fit_lowers_its_loss(tiny_run):
     for r in rows:
         assert np.isfinite(float(r["train_total"])) and np.isfinite(float(r["val_loss_total"]))
         assert 0 <= float(r["val_acc"]) <= 1 and float(r["val_rte_m"]) >= 0
+        assert 0 <= float(r["val_match_top1"]) <= 1
     assert (run / "loss.png").stat().st_size > 1000
     assert json.loads((run / "config.json").read_text())["seed"] == 2
 

@@ -149,3 +149,21 @@ def test_pnp_warm_up_schedule(tiny_pair):
     after = train_step(net, opt, [pair], cfg, torch.Generator().manual_seed(0), torch.device("cpu"), step=12)
     assert "pnp_kl" not in before and "pnp_kl" in after
     assert np.isfinite(before["total"]) and np.isfinite(after["total"])
+
+
+def test_match_top1_counts_points_whose_nearest_pixel_is_at_their_projection():
+    from vp2p_train.train import match_top1
+
+    w, h = 8, 4  # a grid of 32 cells, one descriptor each
+    pix = F.normalize(torch.randn(w * h, 16, generator=torch.Generator().manual_seed(1)), dim=1)
+    cells = torch.tensor([0, 5, 9, 31, -1, -1])  # four points in the image, two outside
+    item = {"point_cell": cells, "grid_width": w}
+    pts = torch.zeros(6, 16)
+    pts[:4] = pix[cells[:4]]  # each at its own cell's descriptor
+    assert match_top1({"pixel_descriptors": pix, "point_descriptors": pts}, item, 1.0) == 1.0
+    # One point matched to a cell 1 away (within the radius), one to a cell 3 away (not).
+    pts[1], pts[2] = pix[6], pix[12]
+    assert match_top1({"pixel_descriptors": pix, "point_descriptors": pts}, item, 1.0) == 0.75
+    assert match_top1({"pixel_descriptors": pix, "point_descriptors": pts}, item, 0.0) == 0.5
+    none = {"point_cell": torch.tensor([-1, -1]), "grid_width": w}
+    assert math.isnan(match_top1({"pixel_descriptors": pix, "point_descriptors": pts[:2]}, none, 1.0))

@@ -169,8 +169,10 @@ class OptimConfig:
     grad_clip: float = 10.0
     # Validation pairs (eval mode, a fixed seed) after each epoch; 0 skips validation.
     val_pairs: int = 50
-    # What best.pt keeps: the epoch of the lowest validation loss ("loss") or of the highest
-    # validation Acc, ties going to the lower loss ("acc").
+    # What best.pt keeps: the epoch of the lowest validation loss ("loss"), of the highest
+    # validation Acc ("acc") or of the highest validation match_top1 (the share of points
+    # whose nearest pixel descriptor is at their projection; "match"), ties going to the
+    # lower loss.
     select_by: str = "loss"
     # Torch threads (0: leave torch's default).
     threads: int = 0
@@ -343,8 +345,8 @@ def validate(cfg: Config) -> None:
         raise ValueError("model.pixel.widths and blocks have four stages")
     if cfg.loss.descriptor_loss not in ("adaptive", "contrastive"):
         raise ValueError("loss.descriptor_loss is 'adaptive' or 'contrastive'")
-    if cfg.optim.select_by not in ("loss", "acc"):
-        raise ValueError("optim.select_by is 'loss' or 'acc'")
+    if cfg.optim.select_by not in ("loss", "acc", "match"):
+        raise ValueError("optim.select_by is 'loss', 'acc' or 'match'")
     if cfg.optim.autocast not in ("off", "bf16"):
         raise ValueError("optim.autocast is 'off' or 'bf16'")
     if any(not isinstance(w, (int, float)) or w < 0 for w in cfg.data.source_weights.values()):

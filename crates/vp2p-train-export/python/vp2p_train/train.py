@@ -231,9 +231,27 @@ def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
     return err
 
 
+def match_top1(out: dict, item: dict, radius: float) -> float:
+    """The share of a pair's points in the image (ground truth) whose most similar pixel
+    descriptor, over every cell of the grid, lies within ``radius`` cells (Chebyshev) of the
+    point's projection: how well the descriptors match, before any selection or RANSAC.
+    A steadier figure than Acc on a few dozen pairs (a pair counts by its many points, not as
+    one success or failure). NaN for a pair with no point in the image."""
+    cells = item["point_cell"]
+    inside = torch.nonzero(cells >= 0).squeeze(1)
+    if inside.numel() == 0:
+        return float("nan")
+    best = (out["point_descriptors"][inside] @ out["pixel_descriptors"].T).argmax(1)
+    w = int(item["grid_width"])
+    true = cells[inside]
+    d = torch.maximum((best // w - true // w).abs(), (best % w - true % w).abs())
+    return float((d <= radius).float().mean())
+
+
 @torch.no_grad()
 def validate(model, items, cfg: Config, device, step: int | None = None) -> dict[str, float]:
-    """Validation rows' mean losses (the PnP losses weighted as at ``step``) and pose figures."""
+    """Validation rows' mean losses (the PnP losses weighted as at ``step``), pose figures and
+    descriptor matching (``match_top1``)."""
     model.eval()
     pnp_weight = 1.0 if step is None else pnp_scale(cfg.loss, step)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -244,6 +262,7 @@ def validate(model, items, cfg: Config, device, step: int | None = None) -> dict
         losses = pair_loss(out, item, cfg.loss, gen, pnp_weight)
         r = match_and_register(out, item, cfg)
         r.update({f"loss_{k}": float(v) for k, v in losses.items()})
+        r["match_top1"] = match_top1(out, item, cfg.loss.positive_radius_cells)
         rows.append(r)
     if not rows:
         return {}
@@ -264,7 +283,8 @@ def _pose_stats(rows: list[dict], prefix: str) -> dict[str, float]:
     rre = [r["rre_deg"] for r in rows]
     return {f"{prefix}rte_m": float(np.mean(rte)), f"{prefix}rre_deg": float(np.mean(rre)),
             f"{prefix}rte_median_m": float(np.median(rte)), f"{prefix}rre_median_deg": float(np.median(rre)),
-            f"{prefix}acc": float(np.mean([r["success"] for r in rows])), f"{prefix}found": float(np.mean([r["found"] for r in rows]))}
+            f"{prefix}acc": float(np.mean([r["success"] for r in rows])), f"{prefix}found": float(np.mean([r["found"] for r in rows])),
+            f"{prefix}match_top1": float(np.nanmean([r["match_top1"] for r in rows])) if any(r["match_top1"] == r["match_top1"] for r in rows) else float("nan")}
 
 
 def plot(log_path: Path, png_path: Path) -> None:
@@ -440,11 +460,14 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
 
 
 def selection_score(row: dict, select_by: str) -> float:
-    """The figure best.pt minimises: the validation loss, or for ``acc`` minus the validation
-    Acc with the loss as a tie-break (Acc moves in steps of 1 / pairs, the loss far less)."""
+    """The figure best.pt minimises: the validation loss, for ``acc`` minus the validation
+    Acc with the loss as a tie-break (Acc moves in steps of 1 / pairs, the loss far less), for
+    ``match`` minus the validation ``match_top1`` (likewise)."""
     loss = row.get("val_loss_total", row.get("train_total", float("inf")))
     if select_by == "acc" and "val_acc" in row:
         return -float(row["val_acc"]) + 1e-6 * float(loss)
+    if select_by == "match" and "val_match_top1" in row and row["val_match_top1"] == row["val_match_top1"]:
+        return -float(row["val_match_top1"]) + 1e-6 * float(loss)
     return float(loss)
 
 
