@@ -57,6 +57,12 @@ def test_resume_extends_the_run(tiny_run, tmp_path):
     other = make_config({**FIT, "optim": {**FIT["optim"], "lr": 1.0}})
     with pytest.raises(ValueError, match="differs"):
         fit(other, None, run, resume=True, progress=False)
+    # A run written before a config key existed resumes, the key at its default.
+    stored = json.loads((run / "config.json").read_text())
+    del stored["optim"]["autocast"]
+    (run / "config.json").write_text(json.dumps(stored))
+    fit(make_config({**FIT, "optim": {**FIT["optim"], "epochs": 5}}), None, run, resume=True, progress=False)
+    assert [int(r["epoch"]) for r in _rows(run)] == [1, 2, 3, 4, 5]
 
 
 def test_init_starts_from_another_runs_weights(tiny_run, tmp_path):

@@ -337,7 +337,8 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     if resume:
         if not ckpt_path.is_file():
             raise FileNotFoundError(f"--resume: {ckpt_path} does not exist")
-        stored, now = json.loads(cfg_path.read_text()), to_dict(cfg)
+        # The stored config read as a config (keys added since then take their defaults).
+        stored, now = to_dict(make_config(json.loads(cfg_path.read_text()))), to_dict(cfg)
         # A run may be extended (more epochs); anything else must be the run's own config.
         stored["optim"].pop("epochs", None)
         if stored != {**now, "optim": {k: v for k, v in now["optim"].items() if k != "epochs"}}:
