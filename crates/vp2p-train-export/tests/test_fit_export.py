@@ -65,6 +65,16 @@ def test_resume_extends_the_run(tiny_run, tmp_path):
     assert [int(r["epoch"]) for r in _rows(run)] == [1, 2, 3, 4, 5]
 
 
+def test_validate_rescores_a_checkpoint_as_the_run_did(tiny_run, capsys):
+    last = _rows(tiny_run)[-1]
+    assert cli_main(["validate", str(tiny_run), str(tiny_run / "checkpoint.pt")]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["epoch"] == int(last["epoch"])
+    for k in ("val_loss_total", "val_match_top1", "val_acc"):
+        assert row[k] == pytest.approx(float(last[k]), abs=2e-4), k
+    assert cli_main(["validate", str(tiny_run), str(tiny_run / "missing.pt")]) == 2
+
+
 def test_init_starts_from_another_runs_weights(tiny_run, tmp_path):
     from vp2p_train.train import build_model
 

@@ -1,10 +1,11 @@
-"""``vp2p-train``: fit, export, retune, bench, config.
+"""``vp2p-train``: fit, export, retune, validate, bench, config.
 
     vp2p-train config --preset tiny --seed 1 > tiny.json
     vp2p-train fit --config tiny.json --data synthetic --out runs/tiny
     vp2p-train fit --config tiny.json --data synthetic --out runs/tiny --resume
     vp2p-train export runs/tiny --out model.onnx
     vp2p-train retune model.onnx --out retuned.onnx --score-threshold 0.8 --refit-ground synthetic
+    vp2p-train validate runs/tiny runs/tiny/checkpoint.pt runs/tiny/best.pt
     vp2p-train bench --preset tiny small paper
 """
 
@@ -59,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--autocast", nargs="+", choices=["off", "bf16"], default=["off"],
                    help="run the bench under each of these (optim.autocast), one after another in this run")
     b.add_argument("--breakdown", action="store_true", help="also the CPU seconds of each branch's forward and backward, the losses and AdamW")
+    v = sub.add_parser("validate", help="score checkpoints of a run on the run's own validation pairs (one JSON line each)")
+    v.add_argument("run", help="run folder")
+    v.add_argument("checkpoints", nargs="+", help="checkpoint files (the run's checkpoint.pt, best.pt or kept epochs)")
     c = sub.add_parser("config", help="print a preset's resolved config as JSON")
     c.add_argument("--preset", default="tiny")
     c.add_argument("--seed", type=int, required=True)
@@ -83,6 +87,12 @@ def _run(a) -> int:
         data = None if a.data == "synthetic" else a.data
         fit(cfg, data, Path(a.out), resume=a.resume, progress=not a.no_progress, max_minutes=a.max_minutes,
             init=Path(a.init) if a.init else None, val_data=a.val_data)
+        return 0
+    if a.cmd == "validate":
+        from .train import revalidate
+
+        for row in revalidate(Path(a.run), [Path(c) for c in a.checkpoints]):
+            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
         return 0
     if a.cmd == "export":
         from .export import export_run

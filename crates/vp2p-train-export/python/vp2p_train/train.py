@@ -387,17 +387,8 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
 
     model = dist.wrap(net)
     source_names = [n for n, _ in parse_named_sources(data)]
-    train_keys, val_keys = FrameSource(cfg, data).split(hold_out=val_data is None)
-    if val_data is not None:
-        _, val_keys = FrameSource(cfg, val_data).split(hold_out=False)
-    val_items = []
-    if val_data is not None and 0 < o.val_pairs < len(val_keys):
-        # A held-out drive: frames spread over the whole drive, not its first ones.
-        val_keys = [val_keys[(i * len(val_keys)) // o.val_pairs] for i in range(o.val_pairs)]
-    if o.val_pairs > 0 and val_keys and dist.main:
-        vds = PairDataset(cfg, val_data if val_data is not None else data, val_keys,
-                          min(o.val_pairs, max(o.val_pairs, len(val_keys))), "eval")
-        val_items = [vds[i] for i in range(min(o.val_pairs, len(vds)))]
+    train_keys, _ = FrameSource(cfg, data).split(hold_out=val_data is None)
+    val_items = validation_items(cfg, data, val_data) if dist.main else []
     log_path = run / "log.csv"
     gen = torch.Generator().manual_seed(cfg.seed + 17 * start_epoch)
     row: dict = {}
@@ -458,6 +449,48 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
             break
     dist.close()
     return row
+
+
+def validation_items(cfg: Config, data: str | None, val_data: str | None) -> list[dict]:
+    """The validation pairs of a run: ``optim.val_pairs`` of ``val_data``'s frames, spread
+    over the whole drive, or the held-out frames of ``data``; seeded by the run seed alone."""
+    o = cfg.optim
+    _, val_keys = FrameSource(cfg, data).split(hold_out=True) if val_data is None else FrameSource(cfg, val_data).split(hold_out=False)
+    if val_data is not None and 0 < o.val_pairs < len(val_keys):
+        # A held-out drive: frames spread over the whole drive, not its first ones.
+        val_keys = [val_keys[(i * len(val_keys)) // o.val_pairs] for i in range(o.val_pairs)]
+    if o.val_pairs <= 0 or not val_keys:
+        return []
+    vds = PairDataset(cfg, val_data if val_data is not None else data, val_keys, min(o.val_pairs, max(o.val_pairs, len(val_keys))), "eval")
+    return [vds[i] for i in range(min(o.val_pairs, len(vds)))]
+
+
+def revalidate(run: Path, checkpoints: list[Path]) -> list[dict]:
+    """Each checkpoint of ``run`` (its ``checkpoint.pt``, ``best.pt`` or a kept epoch's) on
+    the run's own validation pairs (its config, ``data.txt`` and ``val_data.txt``), as the
+    run validated: the rows of ``validate`` with the checkpoint's name and epoch. For choosing
+    among checkpoints by a figure the run did not select by (``match_top1``)."""
+    cfg = make_config(json.loads((run / "config.json").read_text()))
+    data = (run / "data.txt").read_text().strip()
+    data = None if data == "synthetic" else data
+    val_path = run / "val_data.txt"
+    val_data = val_path.read_text().strip() if val_path.is_file() else None
+    items = validation_items(cfg, data, val_data)
+    if not items:
+        raise ValueError(f"{run}: the run has no validation pairs (optim.val_pairs = 0)")
+    if cfg.optim.threads > 0:
+        torch.set_num_threads(cfg.optim.threads)
+    net = build_model(cfg)
+    rows = []
+    for path in checkpoints:
+        if not path.is_file():
+            raise FileNotFoundError(f"{path} does not exist")
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        load_weights(net, ck["model"] if "model" in ck else ck)
+        row = {"checkpoint": str(path), "epoch": int(ck.get("epoch", -1)) + 1}
+        row.update({f"val_{k}": v for k, v in validate(net, items, cfg, torch.device("cpu")).items()})
+        rows.append(row)
+    return rows
 
 
 def selection_score(row: dict, select_by: str) -> float:
@@ -557,4 +590,4 @@ def step_breakdown(model, opt, item: dict, cfg: Config, gen: torch.Generator, ru
     return parts
 
 
-__all__ = ["fit", "load_config", "make_config", "step_time", "build_model"]
+__all__ = ["fit", "load_config", "make_config", "step_time", "build_model", "revalidate"]
