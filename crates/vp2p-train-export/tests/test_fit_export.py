@@ -405,3 +405,24 @@ def test_validation_registers_as_vp2p_register_does(exported, tmp_path):
     with pytest.raises(bridge.Vp2pError, match="settings"):
         bridge.register_outputs(o["pixel_descriptors"], o["pixel_scores"], o["point_descriptors"], o["point_scores"],
                                 item["points"].numpy(), item["grid_K"].numpy(), (item["grid_width"], item["grid_height"]), {})
+
+
+def test_diagnose_reports_overlap_and_matching_per_source(exported, tiny_run, capsys):
+    from vp2p_train.diagnose import roc_auc
+
+    label = torch.tensor([False, True, False, True])
+    assert roc_auc(torch.tensor([0.1, 0.9, 0.2, 0.8]), label) == 1.0
+    assert roc_auc(torch.tensor([0.9, 0.1, 0.8, 0.2]), label) == 0.0
+    assert roc_auc(torch.tensor([0.1, 0.2, 0.3, 0.4]), label) == 0.75
+    assert np.isnan(roc_auc(torch.tensor([0.1, 0.2]), torch.tensor([True, True])))
+    out, _, _ = exported
+    assert cli_main(["diagnose", "--model", str(out), "--data", "synthetic", "--pairs", "2"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["source"] == "synthetic" and row["pairs"] == 2
+    for k in ("point_auc", "pixel_auc", "match_top1", "match_top1_true_cells", "point_precision", "pixel_precision", "points_in_image"):
+        assert 0.0 <= row[k] <= 1.0, k
+    # A checkpoint needs its config; a missing model is one line and exit 2.
+    assert cli_main(["diagnose", "--model", str(tiny_run / "checkpoint.pt"), "--data", "synthetic", "--pairs", "1"]) == 2
+    assert cli_main(["diagnose", "--model", str(tiny_run / "checkpoint.pt"), "--config", str(tiny_run / "config.json"),
+                     "--data", "synthetic", "--pairs", "1"]) == 0
+    assert cli_main(["diagnose", "--model", str(out) + ".missing", "--data", "synthetic"]) == 2

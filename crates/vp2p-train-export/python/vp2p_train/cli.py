@@ -1,4 +1,4 @@
-"""``vp2p-train``: fit, export, retune, validate, bench, config.
+"""``vp2p-train``: fit, export, retune, validate, diagnose, bench, config.
 
     vp2p-train config --preset tiny --seed 1 > tiny.json
     vp2p-train fit --config tiny.json --data synthetic --out runs/tiny
@@ -6,6 +6,7 @@
     vp2p-train export runs/tiny --out model.onnx
     vp2p-train retune model.onnx --out retuned.onnx --score-threshold 0.8 --refit-ground synthetic
     vp2p-train validate runs/tiny runs/tiny/checkpoint.pt runs/tiny/best.pt
+    vp2p-train diagnose --model model.onnx --data synthetic,drive=DIR --pairs 24
     vp2p-train bench --preset tiny small paper
 """
 
@@ -63,6 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     v = sub.add_parser("validate", help="score checkpoints of a run on the run's own validation pairs (one JSON line each)")
     v.add_argument("run", help="run folder")
     v.add_argument("checkpoints", nargs="+", help="checkpoint files (the run's checkpoint.pt, best.pt or kept epochs)")
+    d = sub.add_parser("diagnose", help="overlap AUCs and descriptor matching of a model on each source (one JSON line each)")
+    d.add_argument("--model", required=True, help="an exported .onnx model or a run's checkpoint")
+    d.add_argument("--config", default=None, help="the config of a checkpoint (default: the .onnx model's own)")
+    d.add_argument("--data", required=True, help="sources as for fit --data (every frame of each is drawn from)")
+    d.add_argument("--pairs", type=int, default=24, help="pairs per source")
+    d.add_argument("--seed", type=int, default=0, help="seed of the pairs")
     c = sub.add_parser("config", help="print a preset's resolved config as JSON")
     c.add_argument("--preset", default="tiny")
     c.add_argument("--seed", type=int, required=True)
@@ -92,6 +99,14 @@ def _run(a) -> int:
         from .train import revalidate
 
         for row in revalidate(Path(a.run), [Path(c) for c in a.checkpoints]):
+            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+        return 0
+    if a.cmd == "diagnose":
+        from .diagnose import diagnose, model_config
+
+        cfg = load_config(a.config) if a.config else model_config(Path(a.model))
+        cfg = make_config({**to_dict(cfg), "seed": a.seed})
+        for row in diagnose(cfg, Path(a.model), a.data, a.pairs):
             print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
         return 0
     if a.cmd == "export":

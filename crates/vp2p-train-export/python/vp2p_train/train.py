@@ -231,17 +231,21 @@ def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
     return err
 
 
-def match_top1(out: dict, item: dict, radius: float) -> float:
+def match_top1(out: dict, item: dict, radius: float, cells_allowed: torch.Tensor | None = None) -> float:
     """The share of a pair's points in the image (ground truth) whose most similar pixel
-    descriptor, over every cell of the grid, lies within ``radius`` cells (Chebyshev) of the
-    point's projection: how well the descriptors match, before any selection or RANSAC.
-    A steadier figure than Acc on a few dozen pairs (a pair counts by its many points, not as
-    one success or failure). NaN for a pair with no point in the image."""
+    descriptor, over every cell of the grid (or the cells of the boolean ``cells_allowed``),
+    lies within ``radius`` cells (Chebyshev) of the point's projection: how well the
+    descriptors match, before any selection or RANSAC. A steadier figure than Acc on a few
+    dozen pairs (a pair counts by its many points, not as one success or failure). NaN for a
+    pair with no point in the image."""
     cells = item["point_cell"]
     inside = torch.nonzero(cells >= 0).squeeze(1)
     if inside.numel() == 0:
         return float("nan")
-    best = (out["point_descriptors"][inside] @ out["pixel_descriptors"].T).argmax(1)
+    sim = out["point_descriptors"][inside] @ out["pixel_descriptors"].T
+    if cells_allowed is not None:
+        sim = sim.masked_fill(~cells_allowed, float("-inf"))
+    best = sim.argmax(1)
     w = int(item["grid_width"])
     true = cells[inside]
     d = torch.maximum((best // w - true // w).abs(), (best % w - true % w).abs())
