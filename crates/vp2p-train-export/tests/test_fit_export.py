@@ -65,6 +65,20 @@ def test_resume_extends_the_run(tiny_run, tmp_path):
     assert [int(r["epoch"]) for r in _rows(run)] == [1, 2, 3, 4, 5]
 
 
+def test_frozen_parts_keep_their_weights(tiny_run, tmp_path):
+    cfg = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 1, "val_pairs": 0, "freeze": ["pixel", "heads"]}})
+    fit(cfg, None, tmp_path / "frozen", progress=False, init=tiny_run / "checkpoint.pt")
+    before = torch.load(tiny_run / "checkpoint.pt", weights_only=False)["model"]
+    after = torch.load(tmp_path / "frozen" / "checkpoint.pt", weights_only=False)["model"]
+    frozen = ("pixel.", "pixel_desc.", "point_desc.", "pixel_overlap.", "point_overlap.")
+    for k, v in after.items():
+        if k.startswith(frozen) and v.dtype.is_floating_point:
+            assert torch.equal(v, before[k]), k
+    assert any(not torch.equal(v, before[k]) for k, v in after.items() if k.startswith("voxel.") and v.dtype.is_floating_point)
+    with pytest.raises(ValueError, match="freeze"):
+        make_config({**FIT, "optim": {**FIT["optim"], "freeze": ["eyes"]}})
+
+
 def test_validate_rescores_a_checkpoint_as_the_run_did(tiny_run, capsys):
     last = _rows(tiny_run)[-1]
     assert cli_main(["validate", str(tiny_run), str(tiny_run / "checkpoint.pt")]) == 0

@@ -181,6 +181,9 @@ class OptimConfig:
     # with bfloat16 arithmetic (AMX, AVX-512 BF16) or GPUs gain: elsewhere it is emulated, and
     # slower (`vp2p-train bench --autocast bf16` measures both).
     autocast: str = "off"
+    # Parts of the network whose weights stay as they are (not trained): any of "pixel",
+    # "point", "voxel" (the branches) and "heads" (descriptor and overlap heads).
+    freeze: tuple = ()
     device: str = "auto"
 
 
@@ -347,6 +350,8 @@ def validate(cfg: Config) -> None:
         raise ValueError("loss.descriptor_loss is 'adaptive' or 'contrastive'")
     if cfg.optim.select_by not in ("loss", "acc", "match"):
         raise ValueError("optim.select_by is 'loss', 'acc' or 'match'")
+    if not set(cfg.optim.freeze) <= {"pixel", "point", "voxel", "heads"}:
+        raise ValueError("optim.freeze lists parts among 'pixel', 'point', 'voxel', 'heads'")
     if cfg.optim.autocast not in ("off", "bf16"):
         raise ValueError("optim.autocast is 'off' or 'bf16'")
     if any(not isinstance(w, (int, float)) or w < 0 for w in cfg.data.source_weights.values()):

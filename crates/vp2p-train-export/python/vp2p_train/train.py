@@ -158,6 +158,27 @@ def to_device(item: dict, device: torch.device) -> dict:
     return out
 
 
+HEADS = ("pixel_desc", "point_desc", "pixel_overlap", "point_overlap")
+
+
+def trainable_parameters(net: Vp2pNet, freeze) -> list[torch.nn.Parameter]:
+    """The parameters the optimiser steps: all but those of the frozen parts (``optim.freeze``),
+    which get ``requires_grad = False`` and stay in eval mode while training (``train_step``),
+    so that running BatchNorm statistics, where a model keeps them, do not move either."""
+    frozen = set()
+    net.frozen_modules = []
+    for part in freeze:
+        modules = [getattr(net, h) for h in HEADS] if part == "heads" else [getattr(net, part)]
+        for m in modules:
+            if m is None:
+                continue
+            net.frozen_modules.append(m)
+            for p in m.parameters():
+                p.requires_grad_(False)
+                frozen.add(id(p))
+    return [p for p in net.parameters() if id(p) not in frozen]
+
+
 def forward_pair(model: Vp2pNet, item: dict, autocast: str = "off") -> dict:
     """The network on one pair; ``autocast = "bf16"``: under bfloat16 autocast, the outputs
     returned in float32 (the losses and the matcher always run in float32)."""
@@ -186,6 +207,8 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
     import contextlib
 
     model.train()
+    for m in getattr(getattr(model, "module", model), "frozen_modules", []):
+        m.eval()
     opt.zero_grad(set_to_none=True)
     sums: dict[str, float] = {}
     pnp_weight = 1.0 if step is None else pnp_scale(cfg.loss, step)
@@ -361,7 +384,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         print("note: optim.autocast is bf16 but this CPU has no bfloat16 arithmetic (AMX, AVX-512 BF16): "
               "it is emulated, several times slower than float32 (vp2p-train bench --autocast off bf16)", file=sys.stderr, flush=True)
     net = build_model(cfg).to(device)
-    opt = torch.optim.AdamW(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+    opt = torch.optim.AdamW(trainable_parameters(net, o.freeze), lr=o.lr, weight_decay=o.weight_decay)
     # Under torchrun each rank steps through its share of the epoch's pairs.
     steps_per_epoch = math.ceil(math.ceil(o.pairs_per_epoch / dist.world) / o.batch_size)
     total_steps = steps_per_epoch * o.epochs
