@@ -96,18 +96,20 @@ def _run(a) -> int:
             init=Path(a.init) if a.init else None, val_data=a.val_data)
         return 0
     if a.cmd == "validate":
-        from .train import revalidate
+        from .train import json_line, revalidate
 
         for row in revalidate(Path(a.run), [Path(c) for c in a.checkpoints]):
-            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+            print(json_line(row), flush=True)
         return 0
     if a.cmd == "diagnose":
-        from .diagnose import diagnose, model_config
+        from .diagnose import diagnose
+        from .onnx_weights import model_config
+        from .train import json_line
 
         cfg = load_config(a.config) if a.config else model_config(Path(a.model))
         cfg = make_config({**to_dict(cfg), "seed": a.seed})
         for row in diagnose(cfg, Path(a.model), a.data, a.pairs):
-            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+            print(json_line(row), flush=True)
         return 0
     if a.cmd == "export":
         from .export import export_run

@@ -24,7 +24,7 @@ import torch
 
 from .config import Config
 from .data import FrameSource, PairDataset, parse_named_sources
-from .model import load_weights
+from .model import load_checkpoint
 from .train import build_model, forward_pair, match_top1
 
 
@@ -56,24 +56,6 @@ def pair_figures(out: dict, item: dict, radius: float) -> dict[str, float]:
     }
 
 
-def model_config(model: Path) -> Config:
-    """The config an exported model was trained with (its ``vp2p.config`` metadata)."""
-    import json
-
-    import onnx
-
-    from .config import make_config
-
-    if model.suffix != ".onnx":
-        raise ValueError(f"{model}: a checkpoint needs --config (only an .onnx model carries its config)")
-    if not model.is_file():
-        raise FileNotFoundError(f"{model} does not exist")
-    meta = {p.key: p.value for p in onnx.load(str(model), load_external_data=False).metadata_props}
-    if "vp2p.config" not in meta:
-        raise ValueError(f"{model}: not a vp2p model (no 'vp2p.config' metadata)")
-    return make_config(json.loads(meta["vp2p.config"]))
-
-
 def load_network(cfg: Config, model: Path) -> torch.nn.Module:
     """The network of ``cfg`` with the weights of an exported ``.onnx`` model or a run's
     checkpoint, in eval mode."""
@@ -83,8 +65,7 @@ def load_network(cfg: Config, model: Path) -> torch.nn.Module:
 
         load_onnx_weights(net, model, cfg)
     else:
-        ck = torch.load(model, map_location="cpu", weights_only=False)
-        load_weights(net, ck["model"] if "model" in ck else ck)
+        load_checkpoint(net, model)
     return net.eval()
 
 

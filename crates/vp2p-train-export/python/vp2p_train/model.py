@@ -329,6 +329,18 @@ def use_sample_statistics(net: nn.Module) -> None:
             m.running_mean = m.running_var = m.num_batches_tracked = None
 
 
+def load_checkpoint(net: nn.Module, path, device="cpu") -> dict:
+    """The weights of a checkpoint file (a run's ``checkpoint.pt`` or ``best.pt``, or a bare
+    state dict) into ``net`` (``load_weights``); returns the checkpoint. A network that does not
+    fit is a ValueError naming the file."""
+    ck = torch.load(path, map_location=device, weights_only=False)
+    try:
+        load_weights(net, ck["model"] if "model" in ck else ck)
+    except RuntimeError as err:
+        raise ValueError(f"{path} does not fit this config's network: {str(err).splitlines()[0]}") from None
+    return ck
+
+
 def load_weights(net: nn.Module, state: dict) -> None:
     """``net.load_state_dict(state)``, where running statistics of ``state`` that ``net`` does
     not keep (``model.sample_norm``) are left out; any other mismatch is an error."""

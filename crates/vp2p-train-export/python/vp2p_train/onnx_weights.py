@@ -56,13 +56,32 @@ def _init_places(model, nodes) -> dict[tuple[int, int], str]:
     return {(n, j): name for n, (_, inputs) in enumerate(nodes) for j, name in enumerate(inputs) if name in inits}
 
 
+def _stored_config(model, path: Path) -> dict:
+    """The ``vp2p.config`` metadata of a loaded ONNX model, as JSON data."""
+    meta = {p.key: p.value for p in model.metadata_props}
+    if "vp2p.config" not in meta:
+        raise ValueError(f"{path}: not a vp2p model (no 'vp2p.config' metadata)")
+    return json.loads(meta["vp2p.config"])
+
+
+def model_config(path: Path) -> Config:
+    """The config an exported model was trained with (its ``vp2p.config`` metadata)."""
+    import onnx
+
+    if path.suffix != ".onnx":
+        raise ValueError(f"{path}: a checkpoint needs --config (only an .onnx model carries its config)")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    return make_config(_stored_config(onnx.load(str(path), load_external_data=False), path))
+
+
 def _check_config(model, path: Path, cfg: Config) -> Config:
     """The config the model was exported with; an error unless its network is ``cfg``'s (the
     normalisation's statistics, ``model.sample_norm``, may differ: the weights are the same)."""
-    meta = {p.key: p.value for p in model.metadata_props}
-    if "vp2p.config" not in meta:
-        raise ValueError(f"--init {path}: not a vp2p model (no 'vp2p.config' metadata)")
-    stored = json.loads(meta["vp2p.config"])
+    try:
+        stored = _stored_config(model, path)
+    except ValueError as err:
+        raise ValueError(f"--init {err}") from None
     now = to_dict(cfg)
     arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}  # noqa: E731
     if arch(stored) != arch(now):

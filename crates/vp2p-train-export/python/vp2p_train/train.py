@@ -30,7 +30,7 @@ from . import bridge
 from .config import Config, inference_settings, load_config, make_config, to_dict
 from .data import FrameSource, PairDataset, check_data, identity_collate, parse_named_sources
 from .losses import pair_loss, pnp_scale
-from .model import Vp2pNet, count_parameters, load_weights
+from .model import Vp2pNet, count_parameters, load_checkpoint
 
 
 def pick_device(name: str) -> torch.device:
@@ -398,11 +398,10 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
 
             load_onnx_weights(net, Path(init), cfg)
         else:
-            ck = torch.load(init, map_location=device, weights_only=False)
             try:
-                load_weights(net, ck["model"] if "model" in ck else ck)
-            except RuntimeError as err:
-                raise ValueError(f"--init: {init} does not fit this config's network: {str(err).splitlines()[0]}") from None
+                load_checkpoint(net, init, device)
+            except ValueError as err:
+                raise ValueError(f"--init: {err}") from None
         if dist.main:
             (run / "init.txt").write_text(f"{init}\n")
     if resume:
@@ -470,7 +469,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         _append_csv(log_path, row)
         plot(log_path, run / "loss.png")
         if progress:
-            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+            print(json_line(row), flush=True)
         dist.barrier()
         if dist.any(out_of_time):
             break
@@ -512,12 +511,16 @@ def revalidate(run: Path, checkpoints: list[Path]) -> list[dict]:
     for path in checkpoints:
         if not path.is_file():
             raise FileNotFoundError(f"{path} does not exist")
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-        load_weights(net, ck["model"] if "model" in ck else ck)
+        ck = load_checkpoint(net, path)
         row = {"checkpoint": str(path), "epoch": int(ck.get("epoch", -1)) + 1}
         row.update({f"val_{k}": v for k, v in validate(net, items, cfg, torch.device("cpu")).items()})
         rows.append(row)
     return rows
+
+
+def json_line(row: dict) -> str:
+    """A log row as one JSON line, floats to 4 decimals."""
+    return json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()})
 
 
 def selection_score(row: dict, select_by: str) -> float:
