@@ -17,9 +17,21 @@ build:
 
 # One build profile (release) for the tests, the benches, the tool and the trainer's extension,
 # so each crate compiles once; the trainer's pip downloads run beside the Rust build.
-test: ort
+test: disk-check ort
 	$(MAKE) -j2 test-rust train-deps
 	$(MAKE) test-python
+
+# A first `make test` writes about 12 GB: the trainer's torch (the PyPI Linux wheel, CUDA
+# libraries included: 6.8 GB in .venv, its 3.5 GB of wheels held while installing) and cargo's
+# release target (tests, benches, examples). Too little room is said at once, not as a build
+# error half-way.
+DISK_NEED_GB := 12
+.PHONY: disk-check
+disk-check:
+	@test -f $(TRAIN_VENV)/.train-requirements || { \
+	  free=$$(df -Pk . | awk 'NR==2 {print int($$4 / 1048576)}'); \
+	  if [ "$$free" -lt 7 ]; then echo "make test: $$free GB free on this disk; a first run needs about $(DISK_NEED_GB) GB (torch in $(TRAIN_VENV), cargo's target)" >&2; exit 1; \
+	  elif [ "$$free" -lt $(DISK_NEED_GB) ]; then echo "make test: warning: $$free GB free on this disk; a first run needs about $(DISK_NEED_GB) GB" >&2; fi; }
 
 # The library also builds and passes its unit tests without ONNX Runtime (no default features:
 # the readers, the pair protocol, the plan, the matcher and the solvers alone), in the same
@@ -65,7 +77,7 @@ ort: $(ORT_STAMP)
 
 $(ORT_STAMP):
 	@test -x $(TRAIN_VENV)/bin/pip || python3 -m venv $(TRAIN_VENV)
-	$(TRAIN_VENV)/bin/pip install -q --no-deps onnxruntime==$(ORT_VERSION)
+	$(TRAIN_VENV)/bin/pip install -q --no-cache-dir --no-deps onnxruntime==$(ORT_VERSION)
 	@ls $(TRAIN_VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) >/dev/null
 	@touch $@
 
@@ -103,7 +115,7 @@ TRAIN_VENV_ABS := $(abspath $(TRAIN_VENV))
 train-deps:
 	@test -x $(TRAIN_VENV)/bin/python || python3 -m venv $(TRAIN_VENV)
 	@cmp -s $(TRAIN_DIR)/requirements.txt $(TRAIN_VENV)/.train-requirements || { \
-	  $(TRAIN_VENV)/bin/pip install -q -r $(TRAIN_DIR)/requirements.txt && \
+	  $(TRAIN_VENV)/bin/pip install -q --no-cache-dir -r $(TRAIN_DIR)/requirements.txt && \
 	  cp $(TRAIN_DIR)/requirements.txt $(TRAIN_VENV)/.train-requirements; }
 
 train-env: train-deps
