@@ -433,10 +433,39 @@ def test_diagnose_reports_overlap_and_matching_per_source(exported, tiny_run, ca
     assert cli_main(["diagnose", "--model", str(out), "--data", "synthetic", "--pairs", "2"]) == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert row["source"] == "synthetic" and row["pairs"] == 2
-    for k in ("point_auc", "pixel_auc", "match_top1", "match_top1_true_cells", "point_precision", "pixel_precision", "points_in_image"):
+    for k in ("point_auc", "pixel_auc", "match_top1", "match_top1_true_cells", "point_precision", "pixel_precision", "points_in_image",
+              "match_inliers"):
         assert 0.0 <= row[k] <= 1.0, k
+    assert row["match_pairs"] >= 1
     # A checkpoint needs its config; a missing model is one line and exit 2.
     assert cli_main(["diagnose", "--model", str(tiny_run / "checkpoint.pt"), "--data", "synthetic", "--pairs", "1"]) == 2
     assert cli_main(["diagnose", "--model", str(tiny_run / "checkpoint.pt"), "--config", str(tiny_run / "config.json"),
                      "--data", "synthetic", "--pairs", "1"]) == 0
     assert cli_main(["diagnose", "--model", str(out) + ".missing", "--data", "synthetic"]) == 2
+
+
+def test_match_inliers_scores_the_pipeline_matches_against_the_projections():
+    from vp2p_train.config import EvalConfig
+    from vp2p_train.diagnose import match_inliers
+
+    g = torch.Generator().manual_seed(0)
+    w, h, c = 8, 4, 16
+    pix = torch.nn.functional.normalize(torch.randn(w * h, c, generator=g), dim=1)
+    # One point in every cell (its descriptor its cell's), and 8 outside the image.
+    cells = torch.cat([torch.arange(w * h), torch.full((8,), -1)])
+    pts = torch.cat([pix, torch.nn.functional.normalize(torch.randn(8, c, generator=g), dim=1)])
+    item = {"grid_width": w, "point_cell": cells, "points": torch.randn(len(cells), 3, generator=g)}
+    e = EvalConfig(min_kept=0)
+
+    def out(pixel_desc):
+        return {"pixel_descriptors": pixel_desc, "pixel_scores": torch.ones(w * h), "point_descriptors": pts,
+                "point_scores": torch.ones(len(cells))}
+
+    ratio, n = match_inliers(out(pix), item, 1.0, e)
+    assert (ratio, n) == (1.0, w * h)
+    # Each pixel's descriptor moved three columns along: every match lands 3 cells off.
+    shifted = pix.view(h, w, c).roll(3, dims=1).reshape(w * h, c)
+    ratio, n = match_inliers(out(shifted), item, 1.0, e)
+    assert n == w * h and ratio == 0.0
+    # Within a radius of 3 cells: the 5 columns of 8 where the roll did not wrap round (5 cells off).
+    assert match_inliers(out(shifted), item, 3.0, e)[0] == 5 / 8

@@ -10,7 +10,11 @@ network's outputs and the ground truth of the pair:
 - ``match_top1_true_cells``: the same with the pixels restricted to the true overlap cells (the
   pixel overlap head replaced by the ground truth): what a perfect pixel head would give;
 - ``point_precision`` / ``pixel_precision``: the share of the top quarter by score that is
-  truly in the overlap.
+  truly in the overlap;
+- ``match_inliers``: the share of the correspondences that the ``vp2p`` pipeline's matcher
+  gives PnP-RANSAC (vp2p-core's, at the model's inference settings: threshold, caps, dual
+  softmax) whose point truly projects within ``loss.positive_radius_cells`` of its pixel: the
+  inlier ratio RANSAC works against. ``match_pairs`` is how many correspondences that was.
 Medians over the pairs of each source, one JSON line per source.
 """
 
@@ -22,7 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import Config
+from . import bridge
+from .config import Config, EvalConfig
 from .data import FrameSource, PairDataset, parse_named_sources
 from .model import load_checkpoint
 from .train import build_model, forward_pair, match_top1
@@ -40,9 +45,33 @@ def roc_auc(score: torch.Tensor, label: torch.Tensor) -> float:
     return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
-def pair_figures(out: dict, item: dict, radius: float) -> dict[str, float]:
+def matcher_options(e: EvalConfig) -> dict:
+    """The options of vp2p-core's matcher (``MatchOptions``) at the inference settings ``e``."""
+    return {"score_threshold": e.score_threshold, "max_pixels": e.max_pixels, "max_points": e.max_points,
+            "selection": {"top_score": "TopScore", "first_in_order": "FirstInOrder"}[e.selection], "mutual": e.mutual, "min_kept": e.min_kept,
+            "dual_softmax": e.temperature if e.matcher == "dual_softmax" else None}
+
+
+def match_inliers(out: dict, item: dict, radius: float, e: EvalConfig) -> tuple[float, int]:
+    """The share of the pipeline matcher's correspondences on this pair whose point projects
+    within ``radius`` cells (Chebyshev) of the matched pixel's cell, and their number (NaN, 0
+    when there are none)."""
+    w = int(item["grid_width"])
+    m = bridge.match_descriptors(out["pixel_descriptors"].numpy(), out["pixel_scores"].numpy(), w,
+                                 out["point_descriptors"].numpy(), out["point_scores"].numpy(), item["points"].numpy(),
+                                 matcher_options(e))
+    pix, pts = torch.as_tensor(m["pixel_index"]).long(), torch.as_tensor(m["point_index"]).long()
+    if pix.numel() == 0:
+        return float("nan"), 0
+    true = item["point_cell"][pts]
+    d = torch.maximum((true // w - pix // w).abs(), (true % w - pix % w).abs())
+    return float(((true >= 0) & (d <= radius)).float().mean()), int(pix.numel())
+
+
+def pair_figures(out: dict, item: dict, radius: float, e: EvalConfig) -> dict[str, float]:
     """The figures of one pair (see the module docs)."""
     cells, overlap = item["point_cell"], item["cell_in_overlap"]
+    inliers, matches = match_inliers(out, item, radius, e)
     quarter_pts = out["point_scores"].topk(max(1, cells.numel() // 4)).indices
     quarter_px = out["pixel_scores"].topk(max(1, overlap.numel() // 4)).indices
     return {
@@ -53,6 +82,8 @@ def pair_figures(out: dict, item: dict, radius: float) -> dict[str, float]:
         "point_precision": float((cells[quarter_pts] >= 0).float().mean()),
         "pixel_precision": float(overlap[quarter_px].float().mean()),
         "points_in_image": float((cells >= 0).float().mean()),
+        "match_inliers": inliers,
+        "match_pairs": float(matches),
     }
 
 
@@ -87,7 +118,7 @@ def diagnose(cfg: Config, model: Path, data: str, pairs: int) -> list[dict]:
         figures = []
         for i in range(len(ds)):
             item = ds[i]
-            figures.append(pair_figures(forward_pair(net, item), item, cfg.loss.positive_radius_cells))
+            figures.append(pair_figures(forward_pair(net, item), item, cfg.loss.positive_radius_cells, cfg.eval))
         row: dict = {"source": name or source, "pairs": len(figures)}
         for k in figures[0]:
             vals = [f[k] for f in figures if f[k] == f[k]]
