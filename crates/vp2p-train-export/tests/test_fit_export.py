@@ -437,6 +437,9 @@ def test_diagnose_reports_overlap_and_matching_per_source(exported, tiny_run, ca
               "match_inliers"):
         assert 0.0 <= row[k] <= 1.0, k
     assert row["match_pairs"] >= 1
+    # NaN where no matched point of the (barely trained) model lies in the image.
+    for k in ("match_row_ok", "match_col_ok"):
+        assert np.isnan(row[k]) or 0.0 <= row[k] <= 1.0, k
     # A checkpoint needs its config; a missing model is one line and exit 2.
     assert cli_main(["diagnose", "--model", str(tiny_run / "checkpoint.pt"), "--data", "synthetic", "--pairs", "1"]) == 2
     assert cli_main(["diagnose", "--model", str(tiny_run / "checkpoint.pt"), "--config", str(tiny_run / "config.json"),
@@ -461,11 +464,16 @@ def test_match_inliers_scores_the_pipeline_matches_against_the_projections():
         return {"pixel_descriptors": pixel_desc, "pixel_scores": torch.ones(w * h), "point_descriptors": pts,
                 "point_scores": torch.ones(len(cells))}
 
-    ratio, n = match_inliers(out(pix), item, 1.0, e)
-    assert (ratio, n) == (1.0, w * h)
-    # Each pixel's descriptor moved three columns along: every match lands 3 cells off.
+    f = match_inliers(out(pix), item, 1.0, e)
+    assert (f["match_inliers"], f["match_pairs"], f["match_row_ok"], f["match_col_ok"], f["match_row_offset"]) == (1.0, w * h, 1.0, 1.0, 0.0)
+    # Each pixel's descriptor moved three columns along: every match lands 3 cells off, in its row.
     shifted = pix.view(h, w, c).roll(3, dims=1).reshape(w * h, c)
-    ratio, n = match_inliers(out(shifted), item, 1.0, e)
-    assert n == w * h and ratio == 0.0
+    f = match_inliers(out(shifted), item, 1.0, e)
+    assert (f["match_inliers"], f["match_pairs"], f["match_row_ok"], f["match_col_ok"], f["match_row_offset"]) == (0.0, w * h, 1.0, 0.0, 0.0)
     # Within a radius of 3 cells: the 5 columns of 8 where the roll did not wrap round (5 cells off).
-    assert match_inliers(out(shifted), item, 3.0, e)[0] == 5 / 8
+    assert match_inliers(out(shifted), item, 3.0, e)["match_inliers"] == 5 / 8
+    # Moved one row down: each pixel matches the point of the row above (row offset +1), but the
+    # top row's pixels, which match the bottom row's points (-3): the median is +1.
+    down = pix.view(h, w, c).roll(1, dims=0).reshape(w * h, c)
+    f = match_inliers(out(down), item, 0.0, e)
+    assert (f["match_row_ok"], f["match_col_ok"], f["match_row_offset"]) == (0.0, 1.0, 1.0)

@@ -14,7 +14,11 @@ network's outputs and the ground truth of the pair:
 - ``match_inliers``: the share of the correspondences that the ``vp2p`` pipeline's matcher
   gives PnP-RANSAC (vp2p-core's, at the model's inference settings: threshold, caps, dual
   softmax) whose point truly projects within ``loss.positive_radius_cells`` of its pixel: the
-  inlier ratio RANSAC works against. ``match_pairs`` is how many correspondences that was.
+  inlier ratio RANSAC works against. ``match_pairs`` is how many correspondences that was;
+  of those whose point lies in the image, ``match_row_ok`` / ``match_col_ok`` are the shares
+  whose pixel is within the radius of the projection's row / column alone (either coordinate
+  may be right while the other is not), and ``match_row_offset`` the median signed row offset
+  (pixel row less projection row, in cells: a bias of the matches up or down the image).
 Medians over the pairs of each source, one JSON line per source.
 """
 
@@ -52,26 +56,34 @@ def matcher_options(e: EvalConfig) -> dict:
             "dual_softmax": e.temperature if e.matcher == "dual_softmax" else None}
 
 
-def match_inliers(out: dict, item: dict, radius: float, e: EvalConfig) -> tuple[float, int]:
-    """The share of the pipeline matcher's correspondences on this pair whose point projects
-    within ``radius`` cells (Chebyshev) of the matched pixel's cell, and their number (NaN, 0
-    when there are none)."""
+def match_inliers(out: dict, item: dict, radius: float, e: EvalConfig) -> dict[str, float]:
+    """Figures of the pipeline matcher's correspondences on this pair (module docs): the share
+    whose point projects within ``radius`` cells (Chebyshev) of the matched pixel's cell, their
+    number, and for those with the point in the image the shares right in row and in column
+    alone and the median row offset (NaN where there are none)."""
     w = int(item["grid_width"])
     m = bridge.match_descriptors(out["pixel_descriptors"].numpy(), out["pixel_scores"].numpy(), w,
                                  out["point_descriptors"].numpy(), out["point_scores"].numpy(), item["points"].numpy(),
                                  matcher_options(e))
     pix, pts = torch.as_tensor(m["pixel_index"]).long(), torch.as_tensor(m["point_index"]).long()
+    nan = float("nan")
+    fig = {"match_inliers": nan, "match_pairs": float(pix.numel()), "match_row_ok": nan, "match_col_ok": nan, "match_row_offset": nan}
     if pix.numel() == 0:
-        return float("nan"), 0
+        return fig
     true = item["point_cell"][pts]
-    d = torch.maximum((true // w - pix // w).abs(), (true % w - pix % w).abs())
-    return float(((true >= 0) & (d <= radius)).float().mean()), int(pix.numel())
+    dy, dx = pix // w - true // w, pix % w - true % w
+    inside = true >= 0
+    fig["match_inliers"] = float((inside & (torch.maximum(dy.abs(), dx.abs()) <= radius)).float().mean())
+    if inside.any():
+        fig["match_row_ok"] = float((dy[inside].abs() <= radius).float().mean())
+        fig["match_col_ok"] = float((dx[inside].abs() <= radius).float().mean())
+        fig["match_row_offset"] = float(dy[inside].float().median())
+    return fig
 
 
 def pair_figures(out: dict, item: dict, radius: float, e: EvalConfig) -> dict[str, float]:
     """The figures of one pair (see the module docs)."""
     cells, overlap = item["point_cell"], item["cell_in_overlap"]
-    inliers, matches = match_inliers(out, item, radius, e)
     quarter_pts = out["point_scores"].topk(max(1, cells.numel() // 4)).indices
     quarter_px = out["pixel_scores"].topk(max(1, overlap.numel() // 4)).indices
     return {
@@ -82,8 +94,7 @@ def pair_figures(out: dict, item: dict, radius: float, e: EvalConfig) -> dict[st
         "point_precision": float((cells[quarter_pts] >= 0).float().mean()),
         "pixel_precision": float(overlap[quarter_px].float().mean()),
         "points_in_image": float((cells >= 0).float().mean()),
-        "match_inliers": inliers,
-        "match_pairs": float(matches),
+        **match_inliers(out, item, radius, e),
     }
 
 
