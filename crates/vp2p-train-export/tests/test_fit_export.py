@@ -15,7 +15,7 @@ from vp2p_train.cli import main as cli_main
 from vp2p_train.config import make_config
 from vp2p_train.data import to_tensors
 from vp2p_train.export import OUTPUTS, export_run
-from vp2p_train.train import fit
+from vp2p_train.train import build_model, fit
 
 FIT = {"seed": 2, "preset": "tiny", "optim": {"epochs": 3, "pairs_per_epoch": 6, "batch_size": 1, "lr": 3e-3, "val_pairs": 1}}
 
@@ -77,6 +77,21 @@ def test_frozen_parts_keep_their_weights(tiny_run, tmp_path):
     assert any(not torch.equal(v, before[k]) for k, v in after.items() if k.startswith("voxel.") and v.dtype.is_floating_point)
     with pytest.raises(ValueError, match="freeze"):
         make_config({**FIT, "optim": {**FIT["optim"], "freeze": ["eyes"]}})
+
+
+def test_freezing_the_weights_trains_the_normalisation_layers_alone(tiny_run, tmp_path):
+    cfg = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 1, "val_pairs": 0, "freeze": ["weights"]}})
+    fit(cfg, None, tmp_path / "norms", progress=False, init=tiny_run / "checkpoint.pt")
+    before = torch.load(tiny_run / "checkpoint.pt", weights_only=False)["model"]
+    after = torch.load(tmp_path / "norms" / "checkpoint.pt", weights_only=False)["model"]
+    net = build_model(cfg)
+    norms = {f"{name}.{p}" for name, m in net.named_modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)
+             for p in ("weight", "bias")}
+    assert norms and all(k in after for k in norms)
+    for k, v in after.items():
+        if k not in norms and v.dtype.is_floating_point and not k.endswith(("running_mean", "running_var")):
+            assert torch.equal(v, before[k]), k
+    assert sum(not torch.equal(after[k], before[k]) for k in norms) > len(norms) // 2
 
 
 def test_validate_rescores_a_checkpoint_as_the_run_did(tiny_run, capsys):

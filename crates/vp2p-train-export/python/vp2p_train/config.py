@@ -182,7 +182,9 @@ class OptimConfig:
     # slower (`vp2p-train bench --autocast bf16` measures both).
     autocast: str = "off"
     # Parts of the network whose weights stay as they are (not trained): any of "pixel",
-    # "point", "voxel" (the branches) and "heads" (descriptor and overlap heads).
+    # "point", "voxel" (the branches) and "heads" (descriptor and overlap heads); "weights":
+    # every parameter but the normalisation layers' scales and shifts (BatchNorm affine), which
+    # alone train: a few thousand numbers that re-normalise the features for new data.
     freeze: tuple = ()
     device: str = "auto"
 
@@ -350,8 +352,8 @@ def validate(cfg: Config) -> None:
         raise ValueError("loss.descriptor_loss is 'adaptive' or 'contrastive'")
     if cfg.optim.select_by not in ("loss", "acc", "match"):
         raise ValueError("optim.select_by is 'loss', 'acc' or 'match'")
-    if not set(cfg.optim.freeze) <= {"pixel", "point", "voxel", "heads"}:
-        raise ValueError("optim.freeze lists parts among 'pixel', 'point', 'voxel', 'heads'")
+    if not set(cfg.optim.freeze) <= {"pixel", "point", "voxel", "heads", "weights"}:
+        raise ValueError("optim.freeze lists parts among 'pixel', 'point', 'voxel', 'heads', 'weights'")
     if cfg.optim.autocast not in ("off", "bf16"):
         raise ValueError("optim.autocast is 'off' or 'bf16'")
     if any(not isinstance(w, (int, float)) or w < 0 for w in cfg.data.source_weights.values()):

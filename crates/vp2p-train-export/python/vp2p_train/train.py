@@ -164,10 +164,18 @@ HEADS = ("pixel_desc", "point_desc", "pixel_overlap", "point_overlap")
 def trainable_parameters(net: Vp2pNet, freeze) -> list[torch.nn.Parameter]:
     """The parameters the optimiser steps: all but those of the frozen parts (``optim.freeze``),
     which get ``requires_grad = False`` and stay in eval mode while training (``train_step``),
-    so that running BatchNorm statistics, where a model keeps them, do not move either."""
+    so that running BatchNorm statistics, where a model keeps them, do not move either.
+    ``"weights"`` freezes every parameter outside the BatchNorm layers (their modules stay in
+    training mode: their scales and shifts are what trains)."""
     frozen = set()
     net.frozen_modules = []
-    for part in freeze:
+    if "weights" in freeze:
+        norms = {id(p) for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm) for p in m.parameters()}
+        for p in net.parameters():
+            if id(p) not in norms:
+                p.requires_grad_(False)
+                frozen.add(id(p))
+    for part in (f for f in freeze if f != "weights"):
         modules = [getattr(net, h) for h in HEADS] if part == "heads" else [getattr(net, part)]
         for m in modules:
             if m is None:
