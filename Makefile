@@ -21,10 +21,11 @@ test: disk-check ort
 	$(MAKE) -j2 test-rust train-deps
 	$(MAKE) test-python
 
-# A first `make test` writes about 12 GB: the trainer's torch (the PyPI Linux wheel, CUDA
-# libraries included: 6.8 GB in .venv, its 3.5 GB of wheels held while installing) and cargo's
-# release target (tests, benches, examples). Too little room is said at once, not as a build
-# error half-way.
+# A first `make test` needs about 12 GB: 9.8 GB stay (the trainer's torch, the PyPI Linux wheel
+# with its CUDA libraries, 6.8 GB in .venv; cargo's release target of tests, benches and
+# examples, 3 GB) and pip holds about 3.5 GB of wheels in the temporary folder while it
+# installs (measured on a fresh clone). Too little room is said at once, not as a build error
+# half-way.
 DISK_NEED_GB := 12
 .PHONY: disk-check
 disk-check:
