@@ -14,7 +14,7 @@
 //! | `plan_array_names(plan_options_json)` | [`vp2p_core::plan::GeometryPlan::array_names`] |
 //! | `pose_error(pred, gt)` | [`vp2p_core::metrics::pose_error`] |
 //! | `estimate_pose(pixels, points, intrinsics, ...)` | [`vp2p_core::pose::estimate_pose`] |
-//! | `match_descriptors(pixel_desc, pixel_scores, grid_width, point_desc, point_scores, points, options_json)` | [`vp2p_core::matcher::match_pixels_to_points`] |
+//! | `match_descriptors(pixel_desc, pixel_scores, grid_width, point_desc, point_scores, points, options_json, settings_json)` | [`vp2p_core::matcher::match_pixels_to_points`] |
 //! | `register_outputs(pixel_desc, pixel_scores, point_desc, point_scores, points, intrinsics, settings_json, seed)` | [`vp2p_core::register::register_network_output`] (stages 4-6) |
 //! | `register_prepared(model_path, image, point_features, intrinsics, seed)` | [`vp2p_core::Registrar::register_prepared`] with the model's own settings (stages 2-6 of `vp2p register`) |
 //!

@@ -9,6 +9,7 @@ use pyo3::types::PyDict;
 
 use vp2p_core::matcher::MatchOptions;
 use vp2p_core::pose::{estimate_pose as core_estimate_pose, PnpProblem, PnpRansacOptions};
+use vp2p_core::settings::InferenceSettings;
 use vp2p_core::Intrinsics;
 
 use crate::convert::*;
@@ -31,10 +32,12 @@ pub(crate) fn pose_error<'py>(py: Python<'py>, pred: PyReadonlyArray2<'py, f64>,
 /// `pixel_desc` `[T x C]` and `pixel_scores` `[T]` on a grid `grid_width` cells wide,
 /// `point_desc` `[N x C]`, `point_scores` `[N]`, `points` `[N x 3]`; options as JSON
 /// (`score_threshold`, `max_pixels`, `max_points`, `selection` "TopScore"/"FirstInOrder",
-/// `mutual`, `min_kept`; missing keys take the defaults). Returns a dict: pixel_xy `[M x 2]`
-/// (cell centres), pixel_index `[M]`, point_index `[M]`, points `[M x 3]`, similarity `[M]`.
+/// `mutual`, `min_kept`; missing keys take the defaults), or instead `settings`, the inference
+/// settings' JSON (`vp2p_core::settings::InferenceSettings::from_json`, what an export records),
+/// whose matcher is then the one the pipeline runs. Returns a dict: pixel_xy `[M x 2]` (cell
+/// centres), pixel_index `[M]`, point_index `[M]`, points `[M x 3]`, similarity `[M]`.
 #[pyfunction]
-#[pyo3(signature = (pixel_desc, pixel_scores, grid_width, point_desc, point_scores, points, options=None))]
+#[pyo3(signature = (pixel_desc, pixel_scores, grid_width, point_desc, point_scores, points, options=None, settings=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn match_descriptors<'py>(
     py: Python<'py>,
@@ -45,21 +48,13 @@ pub(crate) fn match_descriptors<'py>(
     point_scores: numpy::PyReadonlyArray1<'py, f32>,
     points: PyReadonlyArray2<'py, f32>,
     options: Option<&str>,
+    settings: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let mut given = serde_json::to_value(MatchOptions::default()).map_err(|e| invalid(e.to_string()))?;
-    if let Some(text) = options {
-        let over: serde_json::Value = serde_json::from_str(text).map_err(|e| invalid(format!("match options: {e}")))?;
-        let (Some(base), Some(over)) = (given.as_object_mut(), over.as_object()) else {
-            return Err(invalid("match options must be a JSON object"));
-        };
-        for (k, v) in over {
-            if !base.contains_key(k) {
-                return Err(invalid(format!("unknown match option {k:?}; known: {:?}", base.keys().collect::<Vec<_>>())));
-            }
-            base.insert(k.clone(), v.clone());
-        }
-    }
-    let opts: MatchOptions = serde_json::from_value(given).map_err(|e| invalid(format!("match options: {e}")))?;
+    let opts = match settings {
+        Some(_) if options.is_some() => return Err(invalid("match options or inference settings, not both")),
+        Some(text) => InferenceSettings::from_json(text).map_err(err)?.matcher,
+        None => match_options(options)?,
+    };
     let (pd, pdd) = (pixel_desc.as_array(), point_desc.as_array());
     let c = pd.shape()[1];
     if pdd.shape()[1] != c || points.as_array().shape()[1] != 3 {
@@ -82,6 +77,24 @@ pub(crate) fn match_descriptors<'py>(
     d.set_item("points", Array2::from_shape_vec((n, 3), flat3).expect("shape").into_pyarray(py))?;
     d.set_item("similarity", Array1::from_vec(m.similarity).into_pyarray(py))?;
     Ok(d)
+}
+
+/// [`MatchOptions`]: the defaults overlaid with the keys of the JSON object `options`.
+fn match_options(options: Option<&str>) -> PyResult<MatchOptions> {
+    let mut given = serde_json::to_value(MatchOptions::default()).map_err(|e| invalid(e.to_string()))?;
+    if let Some(text) = options {
+        let over: serde_json::Value = serde_json::from_str(text).map_err(|e| invalid(format!("match options: {e}")))?;
+        let (Some(base), Some(over)) = (given.as_object_mut(), over.as_object()) else {
+            return Err(invalid("match options must be a JSON object"));
+        };
+        for (k, v) in over {
+            if !base.contains_key(k) {
+                return Err(invalid(format!("unknown match option {k:?}; known: {:?}", base.keys().collect::<Vec<_>>())));
+            }
+            base.insert(k.clone(), v.clone());
+        }
+    }
+    serde_json::from_value(given).map_err(|e| invalid(format!("match options: {e}")))
 }
 
 /// PnP inside LO-RANSAC: `pixels` `[M x 2]` (u, v) observe `points` `[M x 3]`; `intrinsics` is

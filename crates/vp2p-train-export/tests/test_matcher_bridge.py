@@ -47,3 +47,25 @@ def test_match_descriptors_rejects_bad_options():
     z = np.zeros((4, 2), np.float32)
     with pytest.raises(bridge.Vp2pError, match="unknown match option"):
         bridge.match_descriptors(z, np.zeros(4, np.float32), 2, z, np.zeros(4, np.float32), np.zeros((4, 3), np.float32), {"treshold": 1})
+
+
+def test_match_descriptors_reads_the_matcher_of_inference_settings():
+    import pytest
+
+    from vp2p_train.config import EvalConfig, inference_settings
+
+    rng = np.random.default_rng(1)
+    gw, gh, n, c = 16, 8, 300, 32
+    pix, pts = _unit(rng, gw * gh, c), _unit(rng, n, c)
+    ps = rng.uniform(0.5, 1.0, gw * gh).astype(np.float32)
+    qs = rng.uniform(0.5, 1.0, n).astype(np.float32)
+    xyz = rng.standard_normal((n, 3)).astype(np.float32)
+    settings = inference_settings(EvalConfig(score_threshold=0.6, min_kept=0, max_pixels=50, selection="first_in_order"))
+    a = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, settings=settings)
+    b = bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"score_threshold": 0.6, "min_kept": 0, "max_pixels": 50,
+                                                             "selection": "FirstInOrder", "dual_softmax": 0.1})
+    assert len(a["pixel_index"]) == 50
+    for k in ("pixel_index", "point_index"):
+        assert np.array_equal(a[k], b[k]), k
+    with pytest.raises(bridge.Vp2pError, match="not both"):
+        bridge.match_descriptors(pix, ps, gw, pts, qs, xyz, {"min_kept": 0}, settings=settings)

@@ -105,13 +105,17 @@ def match_descriptors(
     point_scores: np.ndarray,
     points: np.ndarray,
     options: Mapping[str, Any] | None = None,
+    settings: Mapping[str, Any] | None = None,
 ) -> dict:
     """The ``vp2p`` pipeline's matcher (vp2p-core ``match_pixels_to_points``): threshold, caps,
-    the ``min_kept`` floor, each kept pixel to its most similar kept point. Returns pixel_xy
-    [M x 2] (grid cell centres), pixel_index, point_index, points [M x 3], similarity."""
+    the ``min_kept`` floor, each kept pixel to its most similar kept point; under ``options``
+    (vp2p-core ``MatchOptions`` keys) or the matcher of the inference ``settings`` (the JSON form
+    of ``config.inference_settings``), not both. Returns pixel_xy [M x 2] (grid cell centres),
+    pixel_index, point_index, points [M x 3], similarity."""
     f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
     return _native.match_descriptors(
-        f32(pixel_desc), f32(pixel_scores), int(grid_width), f32(point_desc), f32(point_scores), f32(points), _json(options)
+        f32(pixel_desc), f32(pixel_scores), int(grid_width), f32(point_desc), f32(point_scores), f32(points), _json(options),
+        _json(settings),
     )
 
 

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from . import bridge
-from .config import Config, EvalConfig
+from .config import Config, EvalConfig, inference_settings
 from .data import FrameSource, PairDataset, parse_named_sources
 from .model import load_checkpoint
 from .train import build_model, forward_pair, match_top1
@@ -49,13 +49,6 @@ def roc_auc(score: torch.Tensor, label: torch.Tensor) -> float:
     return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
-def matcher_options(e: EvalConfig) -> dict:
-    """The options of vp2p-core's matcher (``MatchOptions``) at the inference settings ``e``."""
-    return {"score_threshold": e.score_threshold, "max_pixels": e.max_pixels, "max_points": e.max_points,
-            "selection": {"top_score": "TopScore", "first_in_order": "FirstInOrder"}[e.selection], "mutual": e.mutual, "min_kept": e.min_kept,
-            "dual_softmax": e.temperature if e.matcher == "dual_softmax" else None}
-
-
 def match_inliers(out: dict, item: dict, radius: float, e: EvalConfig) -> dict[str, float]:
     """Figures of the pipeline matcher's correspondences on this pair (module docs): the share
     whose point projects within ``radius`` cells (Chebyshev) of the matched pixel's cell, their
@@ -64,7 +57,7 @@ def match_inliers(out: dict, item: dict, radius: float, e: EvalConfig) -> dict[s
     w = int(item["grid_width"])
     m = bridge.match_descriptors(out["pixel_descriptors"].numpy(), out["pixel_scores"].numpy(), w,
                                  out["point_descriptors"].numpy(), out["point_scores"].numpy(), item["points"].numpy(),
-                                 matcher_options(e))
+                                 settings=inference_settings(e))
     pix, pts = torch.as_tensor(m["pixel_index"]).long(), torch.as_tensor(m["point_index"]).long()
     nan = float("nan")
     fig = {"match_inliers": nan, "match_pairs": float(pix.numel()), "match_row_ok": nan, "match_col_ok": nan, "match_row_offset": nan}
