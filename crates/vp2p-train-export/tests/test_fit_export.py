@@ -94,6 +94,26 @@ def test_freezing_the_weights_trains_the_normalisation_layers_alone(tiny_run, tm
     assert sum(not torch.equal(after[k], before[k]) for k in norms) > len(norms) // 2
 
 
+def test_weight_average_is_what_validation_and_best_keep(tiny_run, tmp_path):
+    cfg = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 1, "ema": 0.9}})
+    run = tmp_path / "ema"
+    fit(cfg, None, run, progress=False, init=tiny_run / "checkpoint.pt")
+    start = torch.load(tiny_run / "checkpoint.pt", weights_only=False)["model"]
+    ck = torch.load(run / "checkpoint.pt", weights_only=False)
+    raw, best = ck["model"], torch.load(run / "best.pt", weights_only=False)["model"]
+    assert "ema" in ck and set(best) == set(raw)
+    floats = [k for k, v in raw.items() if v.dtype.is_floating_point and not k.endswith(("running_mean", "running_var"))]
+    # Six steps at decay 0.9 keep 0.9^6 = 53 % of the starting weights in the average.
+    moved_raw = sum(float((raw[k] - start[k]).norm()) for k in floats)
+    moved_avg = sum(float((best[k] - start[k]).norm()) for k in floats)
+    assert 0 < moved_avg < 0.8 * moved_raw, (moved_avg, moved_raw)
+    fit(make_config({**FIT, "optim": {**FIT["optim"], "epochs": 2, "ema": 0.9}}), None, run, resume=True, progress=False)
+    assert [int(r["epoch"]) for r in _rows(run)] == [1, 2]
+    for bad in (1.0, -0.1):
+        with pytest.raises(ValueError, match="ema"):
+            make_config({**FIT, "optim": {**FIT["optim"], "ema": bad}})
+
+
 def test_validate_rescores_a_checkpoint_as_the_run_did(tiny_run, capsys):
     last = _rows(tiny_run)[-1]
     assert cli_main(["validate", str(tiny_run), str(tiny_run / "checkpoint.pt")]) == 0

@@ -186,6 +186,10 @@ class OptimConfig:
     # every parameter but the normalisation layers' scales and shifts (BatchNorm affine), which
     # alone train: a few thousand numbers that re-normalise the features for new data.
     freeze: tuple = ()
+    # Exponential moving average of the weights (and BatchNorm buffers), updated after every
+    # optimiser step with this decay (0: off; 0.99 averages over about the last 100 steps):
+    # validation, best.pt and so the export use the average, training steps the raw weights.
+    ema: float = 0.0
     device: str = "auto"
 
 
@@ -354,6 +358,8 @@ def validate(cfg: Config) -> None:
         raise ValueError("optim.select_by is 'loss', 'acc' or 'match'")
     if not set(cfg.optim.freeze) <= {"pixel", "point", "voxel", "heads", "weights"}:
         raise ValueError("optim.freeze lists parts among 'pixel', 'point', 'voxel', 'heads', 'weights'")
+    if not 0.0 <= cfg.optim.ema < 1.0:
+        raise ValueError("optim.ema is a decay in [0, 1) (0: no weight average)")
     if cfg.optim.autocast not in ("off", "bf16"):
         raise ValueError("optim.autocast is 'off' or 'bf16'")
     if any(not isinstance(w, (int, float)) or w < 0 for w in cfg.data.source_weights.values()):

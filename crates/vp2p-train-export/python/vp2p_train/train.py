@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
@@ -398,6 +399,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     total_steps = steps_per_epoch * o.epochs
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg, total_steps))
     start_epoch, step, best = 0, 0, float("inf")
+    ema = None
     if init is not None:
         if not Path(init).is_file():
             raise FileNotFoundError(f"--init: {init} does not exist")
@@ -418,6 +420,17 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         opt.load_state_dict(ck["optim"])
         sched.load_state_dict(ck["sched"])
         start_epoch, step, best = ck["epoch"] + 1, ck["step"], ck.get("best", best)
+    if o.ema > 0:
+        # The average starts at the weights the run starts from (or goes on with its own).
+        ema = AveragedModel(net, multi_avg_fn=get_ema_multi_avg_fn(o.ema), use_buffers=True)
+        if resume:
+            if "ema" not in ck:
+                raise ValueError(f"--resume: {ckpt_path} has no weight average (optim.ema)")
+            ema.load_state_dict(ck["ema"])
+        else:
+            ema.update_parameters(net)
+    # What validation scores and best.pt keeps: the average when there is one.
+    eval_net = net if ema is None else ema.module
 
     model = dist.wrap(net)
     source_names = [n for n, _ in parse_named_sources(data)]
@@ -448,6 +461,8 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         for items in bar:
             losses = train_step(model, opt, items, cfg, gen, device, step, per_source)
             sched.step()
+            if ema is not None:
+                ema.update_parameters(net)
             step += 1
             n += 1
             for k, v in losses.items():
@@ -466,14 +481,16 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
                 break
             continue
         if val_items:
-            row.update({f"val_{k}": v for k, v in validate(net, val_items, cfg, device, step).items()})
+            row.update({f"val_{k}": v for k, v in validate(eval_net, val_items, cfg, device, step).items()})
         score = selection_score(row, o.select_by)
         ck = {"model": net.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
               "step": step, "best": min(best, score), "config": to_dict(cfg)}
+        if ema is not None:
+            ck["ema"] = ema.state_dict()
         torch.save(ck, ckpt_path)
         if score < best:
             best = score
-            torch.save({"model": net.state_dict(), "epoch": epoch, "config": to_dict(cfg)}, run / "best.pt")
+            torch.save({"model": eval_net.state_dict(), "epoch": epoch, "config": to_dict(cfg)}, run / "best.pt")
         _append_csv(log_path, row)
         plot(log_path, run / "loss.png")
         if progress:
