@@ -1,4 +1,4 @@
-"""``vp2p-train``: fit, export, retune, validate, diagnose, bench, config.
+"""``vp2p-train``: fit, export, retune, validate, diagnose, bench, pack, unpack, config.
 
     vp2p-train config --preset tiny --seed 1 > tiny.json
     vp2p-train fit --config tiny.json --data synthetic --out runs/tiny
@@ -8,6 +8,8 @@
     vp2p-train validate runs/tiny runs/tiny/checkpoint.pt runs/tiny/best.pt
     vp2p-train diagnose --model model.onnx --data synthetic,drive=DIR --pairs 24
     vp2p-train bench --preset tiny small paper
+    vp2p-train pack --config run.json --data drive=DIR --out pack
+    vp2p-train unpack pack --out frames
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--out", required=True, help="run folder")
     f.add_argument("--resume", action="store_true", help="go on from the run folder's checkpoint")
     f.add_argument("--init", default=None, help="start from the weights of another run's checkpoint or of an exported .onnx model (same architecture; new optimiser and schedule)")
+    f.add_argument("--max-steps", type=int, default=None, help="at most this many optimiser steps an epoch (a smoke test of a config)")
     f.add_argument("--no-progress", action="store_true")
     e = sub.add_parser("export", help="export a run to ONNX (with checker and parity check)")
     e.add_argument("run", help="run folder")
@@ -63,20 +66,31 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--breakdown", action="store_true", help="also the CPU seconds of each branch's forward and backward, the losses and AdamW")
     v = sub.add_parser("validate", help="score checkpoints of a run on the run's own validation pairs (one JSON line each)")
     v.add_argument("run", help="run folder")
-    v.add_argument("checkpoints", nargs="+", help="checkpoint files (the run's checkpoint.pt, best.pt or kept epochs)")
+    v.add_argument("checkpoints", nargs="+", help="checkpoint files (the run's checkpoint.pt, best.pt, kept epochs or snapshots)")
+    v.add_argument("--val-data", default=None, help="validation sources instead of the run's val_data.txt (syntax of fit --data)")
+    v.add_argument("--val-pairs", type=int, default=None, help="validation pairs instead of the run's optim.val_pairs")
     d = sub.add_parser("diagnose", help="overlap AUCs and descriptor matching of a model on each source (one JSON line each)")
     d.add_argument("--model", required=True, help="an exported .onnx model or a run's checkpoint")
     d.add_argument("--config", default=None, help="the config of a checkpoint (default: the .onnx model's own)")
     d.add_argument("--data", required=True, help="sources as for fit --data (every frame of each is drawn from)")
     d.add_argument("--pairs", type=int, default=24, help="pairs per source")
     d.add_argument("--seed", type=int, default=0, help="seed of the pairs")
+    k = sub.add_parser("pack", help="real frames in a few tens of megabytes (scans voxelised, images JPEG) for another machine")
+    k.add_argument("--config", required=True, help="the training config (its data.cameras)")
+    k.add_argument("--data", required=True, help="dataset sources as for fit --data ('synthetic' is left out)")
+    k.add_argument("--out", required=True, help="new folder to write")
+    k.add_argument("--voxel-m", type=float, default=0.1, help="voxel of the scans' downsampling (the pair protocol's, 0.1 m)")
+    k.add_argument("--jpeg-quality", type=int, default=80, help="JPEG quality of the images")
+    u = sub.add_parser("unpack", help="a pack as KITTI odometry folders; prints their --data string")
+    u.add_argument("pack", help="folder written by vp2p-train pack")
+    u.add_argument("--out", required=True, help="new folder to write")
     c = sub.add_parser("config", help="print a preset's resolved config as JSON")
     c.add_argument("--preset", default="tiny")
     c.add_argument("--seed", type=int, required=True)
     a = p.parse_args(argv)
     try:
         return _run(a)
-    except (ValueError, FileNotFoundError, RuntimeError) as err:
+    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as err:
         print(f"vp2p-train: {err}", file=sys.stderr)
         return 2
 
@@ -92,13 +106,15 @@ def _run(a) -> int:
 
         cfg = load_config(a.config)
         data = None if a.data == "synthetic" else a.data
-        fit(cfg, data, Path(a.out), resume=a.resume, progress=not a.no_progress, max_minutes=a.max_minutes,
+        if a.max_steps is not None and a.max_steps < 1:
+            raise ValueError("--max-steps: at least 1")
+        fit(cfg, data, Path(a.out), resume=a.resume, progress=not a.no_progress, max_minutes=a.max_minutes, max_steps=a.max_steps,
             init=Path(a.init) if a.init else None, val_data=a.val_data)
         return 0
     if a.cmd == "validate":
         from .train import json_line, revalidate
 
-        for row in revalidate(Path(a.run), [Path(c) for c in a.checkpoints]):
+        for row in revalidate(Path(a.run), [Path(c) for c in a.checkpoints], a.val_data, a.val_pairs):
             print(json_line(row), flush=True)
         return 0
     if a.cmd == "diagnose":
@@ -126,6 +142,22 @@ def _run(a) -> int:
         given.update({k: given[k] == "true" for k in ("local_optimization", "refine", "level_ground") if given[k] is not None})
         changes = retune(Path(a.model), Path(a.out), refit_ground=a.refit_ground, **given)
         print(json.dumps({"path": a.out, "changed": changes}, indent=2))
+        return 0
+    if a.cmd == "pack":
+        from .pack import pack
+
+        def progress(name, done, total):
+            if done == total or done % 10 == 0:
+                print(f"{name}: {done}/{total} frames", file=sys.stderr, flush=True)
+
+        manifest = pack(load_config(a.config), a.data, Path(a.out), a.voxel_m, a.jpeg_quality, progress)
+        size = sum(p.stat().st_size for p in Path(a.out).rglob("*") if p.is_file())
+        print(json.dumps({**manifest, "bytes": size}, indent=2))
+        return 0
+    if a.cmd == "unpack":
+        from .pack import unpack
+
+        print(unpack(Path(a.pack), Path(a.out)))
         return 0
     if a.cmd == "bench":
         import torch

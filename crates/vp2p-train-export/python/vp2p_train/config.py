@@ -190,6 +190,11 @@ class OptimConfig:
     # optimiser step with this decay (0: off; 0.99 averages over about the last 100 steps):
     # validation, best.pt and so the export use the average, training steps the raw weights.
     ema: float = 0.0
+    # Every this many epochs (0: never) the weights that validation scores (the average, with
+    # ``ema``) are also kept as ``epoch_NNN.pt``, in float16 (half the size: what a lent machine
+    # can send back), for choosing among them later on a drive that machine does not hold
+    # (``vp2p-train validate``).
+    snapshot_every: int = 0
     device: str = "auto"
 
 
@@ -358,6 +363,8 @@ def validate(cfg: Config) -> None:
         raise ValueError("optim.select_by is 'loss', 'acc' or 'match'")
     if not set(cfg.optim.freeze) <= {"pixel", "point", "voxel", "heads", "weights"}:
         raise ValueError("optim.freeze lists parts among 'pixel', 'point', 'voxel', 'heads', 'weights'")
+    if cfg.optim.snapshot_every < 0:
+        raise ValueError("optim.snapshot_every is a number of epochs (0: no snapshots)")
     if not 0.0 <= cfg.optim.ema < 1.0:
         raise ValueError("optim.ema is a decay in [0, 1) (0: no weight average)")
     if cfg.optim.autocast not in ("off", "bf16"):
