@@ -15,8 +15,9 @@
 # trains; sequence 04, the validation drive, stays here).
 set -euo pipefail
 [ $# -eq 2 ] || { echo "usage: $0 CONFIG.json EXTRA" >&2; exit 2; }
-config=$1; extra=$2; dev=.device
-[ -f "$config" ] || { echo "$config: not found" >&2; exit 2; }
+[ -f "$1" ] || { echo "$1: not found" >&2; exit 2; }
+config=$(realpath "$1"); extra=$(realpath "$2"); dev=.device
+cd "$(dirname "$0")/.."
 [ -d "$extra/kitti-raw/2011_09_26" ] || { echo "$extra/kitti-raw/2011_09_26: not found (run ../shared/data/extra/extract.sh)" >&2; exit 2; }
 [ ! -e "$dev" ] || { echo "$dev exists: remove it first (rm -r $dev)" >&2; exit 2; }
 git check-ignore -q "$dev/pack" || { echo "$dev is not ignored by git: it must not be committed" >&2; exit 2; }
@@ -34,7 +35,12 @@ cp "$config" "$dev/config.json"
   --data "drive_a=../shared/data/kitti-raw/2011_09_26,drive_0009=$extra/kitti-raw/2011_09_26" --out "$dev/pack" >/dev/null
 
 # What travels: tracked files, untracked files git does not ignore, and the carried folder.
-tree=$( { git ls-files -z --cached; git ls-files -z --others --exclude-standard; } | xargs -0 -r stat -c %s -- 2>/dev/null | awk '{s+=$1} END {print s+0}')
+tree=$("$py" - <<'PY'
+import os, subprocess
+names = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], check=True, capture_output=True).stdout
+print(sum(os.path.getsize(n) for n in names.decode().split("\0") if n and os.path.isfile(n)))
+PY
+)
 carried=$(du -sb "$dev" | cut -f1)
 total=$((tree + carried)); limit=$((64 * 1024 * 1024))
 echo "travels: working tree $((tree / 1000000)) MB + $dev $((carried / 1000000)) MB = $((total / 1000000)) MB (limit $((limit / 1000000)) MB)"

@@ -15,7 +15,7 @@ from vp2p_train.cli import main as cli_main
 from vp2p_train.config import make_config
 from vp2p_train.data import to_tensors
 from vp2p_train.export import OUTPUTS, export_run
-from vp2p_train.train import build_model, fit
+from vp2p_train.train import build_model, fit, revalidate
 
 FIT = {"seed": 2, "preset": "tiny", "optim": {"epochs": 3, "pairs_per_epoch": 6, "batch_size": 1, "lr": 3e-3, "val_pairs": 1}}
 
@@ -107,8 +107,14 @@ def test_weight_average_is_what_validation_and_best_keep(tiny_run, tmp_path):
     moved_raw = sum(float((raw[k] - start[k]).norm()) for k in floats)
     moved_avg = sum(float((best[k] - start[k]).norm()) for k in floats)
     assert 0 < moved_avg < 0.8 * moved_raw, (moved_avg, moved_raw)
+    # Validation scored the average: the run's own figure is the average's (best.pt) rescored.
+    again = revalidate(run, [run / "best.pt"])[0]
+    assert again["val_loss_total"] == pytest.approx(float(_rows(run)[0]["val_loss_total"]), rel=1e-4)
+    # Resume goes on with the stored average (one update at the start, one per step).
+    assert int(ck["ema"]["n_averaged"]) == 1 + 6
     fit(make_config({**FIT, "optim": {**FIT["optim"], "epochs": 2, "ema": 0.9}}), None, run, resume=True, progress=False)
     assert [int(r["epoch"]) for r in _rows(run)] == [1, 2]
+    assert int(torch.load(run / "checkpoint.pt", weights_only=False)["ema"]["n_averaged"]) == 1 + 12
     for bad in (1.0, -0.1):
         with pytest.raises(ValueError, match="ema"):
             make_config({**FIT, "optim": {**FIT["optim"], "ema": bad}})

@@ -17,10 +17,10 @@ from vp2p_train.train import fit
 BASELINE = np.array([-0.54, 0.0, 0.0])
 
 
-def _write_two_camera_sequence(root, frames):
-    """KITTI odometry ``sequences/00``: the frames' images as cameras 2 and 3 (camera 3 shifted
-    by ``BASELINE``), ``Tr`` the frames' ``cam_from_lidar``."""
-    seq = root / "sequences" / "00"
+def _write_two_camera_sequence(root, frames, name="00", shift=0.0):
+    """KITTI odometry ``sequences/NAME``: the frames' images as cameras 2 and 3 (camera 3 shifted
+    by ``BASELINE``), ``Tr`` the frames' ``cam_from_lidar`` (its x translation plus ``shift``)."""
+    seq = root / "sequences" / name
     for d in ("image_2", "image_3", "velodyne"):
         (seq / d).mkdir(parents=True)
     for i, f in enumerate(frames):
@@ -31,7 +31,9 @@ def _write_two_camera_sequence(root, frames):
     P2 = np.hstack([K, np.zeros((3, 1))])
     P3 = np.hstack([K, (K @ BASELINE)[:, None]])
     fmt = lambda m: " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))  # noqa: E731
-    text = f"P0: {fmt(P2)}\nP1: {fmt(P2)}\nP2: {fmt(P2)}\nP3: {fmt(P3)}\nTr: {fmt(frames[0].cam_from_lidar[:3])}\n"
+    tr = frames[0].cam_from_lidar[:3].copy()
+    tr[0, 3] += shift
+    text = f"P0: {fmt(P2)}\nP1: {fmt(P2)}\nP2: {fmt(P2)}\nP3: {fmt(P3)}\nTr: {fmt(tr)}\n"
     (seq / "calib.txt").write_text(text)
 
 
@@ -108,6 +110,22 @@ def test_pack_and_unpack_refuse_what_they_cannot_do(drive, packed, tmp_path):
     (bad / "manifest.json").write_text(json.dumps({"format": "something else"}))
     with pytest.raises(ValueError, match="format"):
         unpack(bad, tmp_path / "f3")
+    manifest = json.loads((out / "manifest.json").read_text())
+    for broken in ({k: v for k, v in manifest.items() if k != "sources"}, {**manifest, "sources": [{"name": "../x", "frames": 1, "cameras": ["2"]}]}):
+        (bad / "manifest.json").write_text(json.dumps(broken))
+        with pytest.raises(ValueError, match="'sources'"):
+            unpack(bad, tmp_path / "f4")
+    # Two calibrations in one source cannot come back as one sequence: refused while packing,
+    # and no partial pack is left.
+    two = tmp_path / "two"
+    seq = bridge.SynthSequence(7, "s0", 2)
+    _write_two_camera_sequence(two, [seq.frame(0)], "00")
+    _write_two_camera_sequence(two, [seq.frame(1)], "01", shift=0.3)
+    with pytest.raises(ValueError, match="frame 1 has another calibration"):
+        pack(cfg, f"two={two}", tmp_path / "p3")
+    assert not (tmp_path / "p3").exists() and (tmp_path / "p3.partial").exists()
+    with pytest.raises(FileExistsError, match="partial"):
+        pack(cfg, f"two={two}", tmp_path / "p3")
 
 
 def test_a_run_on_unpacked_frames_sends_back_half_precision_snapshots(packed, tmp_path, capsys):
@@ -133,9 +151,20 @@ def test_a_run_on_unpacked_frames_sends_back_half_precision_snapshots(packed, tm
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert row["epoch"] == 2 and 0 <= row["val_match_top1"] <= 1
     # ... or on other validation sources and pair counts (the drive the run's machine lacked).
-    assert cli_main(["validate", str(run), str(run / "epoch_001.pt"), "--val-data", data, "--val-pairs", "2"]) == 0
+    assert cli_main(["validate", str(run), str(run / "epoch_002.pt"), "--val-data", data, "--val-pairs", "2"]) == 0
     other = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert other["epoch"] == 1 and other["val_match_top1"] != row["val_match_top1"]
-    assert cli_main(["validate", str(run), str(run / "epoch_001.pt"), "--val-data", str(tmp_path / "nowhere")]) == 2
+    assert other["epoch"] == 2 and other["val_loss_total"] != row["val_loss_total"]
+    assert cli_main(["validate", str(run), str(run / "epoch_002.pt"), "--val-pairs", "2"]) == 0
+    two = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert two["val_loss_total"] not in (row["val_loss_total"], other["val_loss_total"])
+    assert cli_main(["validate", str(run), str(run / "epoch_002.pt"), "--val-data", str(tmp_path / "nowhere")]) == 2
+    assert cli_main(["validate", str(run), str(run / "epoch_002.pt"), "--val-pairs", "0"]) == 2
+    # An exported model of the run's config is scored like a checkpoint (the reference).
+    from vp2p_train.export import export_run
+
+    export_run(run, tmp_path / "m.onnx", "epoch_002.pt")
+    assert cli_main(["validate", str(run), str(tmp_path / "m.onnx"), str(run / "epoch_002.pt")]) == 0
+    onnx_row, snap_row = (json.loads(line) for line in capsys.readouterr().out.strip().splitlines()[-2:])
+    assert onnx_row["val_match_top1"] == pytest.approx(snap_row["val_match_top1"], abs=0.02)
     with pytest.raises(ValueError, match="snapshot_every"):
         make_config({"seed": 2, "preset": "tiny", "optim": {"snapshot_every": -1}})

@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--breakdown", action="store_true", help="also the CPU seconds of each branch's forward and backward, the losses and AdamW")
     v = sub.add_parser("validate", help="score checkpoints of a run on the run's own validation pairs (one JSON line each)")
     v.add_argument("run", help="run folder")
-    v.add_argument("checkpoints", nargs="+", help="checkpoint files (the run's checkpoint.pt, best.pt, kept epochs or snapshots)")
+    v.add_argument("checkpoints", nargs="+", help="checkpoint files (the run's checkpoint.pt, best.pt, kept epochs or snapshots) or exported .onnx models of the run's config")
     v.add_argument("--val-data", default=None, help="validation sources instead of the run's val_data.txt (syntax of fit --data)")
     v.add_argument("--val-pairs", type=int, default=None, help="validation pairs instead of the run's optim.val_pairs")
     d = sub.add_parser("diagnose", help="overlap AUCs and descriptor matching of a model on each source (one JSON line each)")

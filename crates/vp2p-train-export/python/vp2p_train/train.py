@@ -530,6 +530,8 @@ def revalidate(run: Path, checkpoints: list[Path], val_data: str | None = None, 
         if not (run / name).is_file():
             raise FileNotFoundError(f"{run / name}: not found (not a run folder)")
     stored = json.loads((run / "config.json").read_text())
+    if val_pairs is not None and val_pairs < 1:
+        raise ValueError(f"--val-pairs {val_pairs}: at least 1")
     if val_pairs is not None:
         stored.setdefault("optim", {})["val_pairs"] = val_pairs
     cfg = make_config(stored)
@@ -550,7 +552,14 @@ def revalidate(run: Path, checkpoints: list[Path], val_data: str | None = None, 
     for path in checkpoints:
         if not path.is_file():
             raise FileNotFoundError(f"{path} does not exist")
-        ck = load_checkpoint(net, path)
+        if path.suffix == ".onnx":
+            # An exported model (the shipped one, as the reference on the same pairs).
+            from .onnx_weights import load_onnx_weights
+
+            load_onnx_weights(net, path, cfg)
+            ck = {}
+        else:
+            ck = load_checkpoint(net, path)
         row = {"checkpoint": str(path), "epoch": int(ck.get("epoch", -1)) + 1}
         row.update({f"val_{k}": v for k, v in validate(net, items, cfg, torch.device("cpu")).items()})
         rows.append(row)
