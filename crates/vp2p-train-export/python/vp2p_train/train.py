@@ -392,14 +392,9 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     if o.autocast == "bf16" and device.type == "cpu" and not bf16_hardware() and dist.main:
         print("note: optim.autocast is bf16 but this CPU has no bfloat16 arithmetic (AMX, AVX-512 BF16): "
               "it is emulated, several times slower than float32 (vp2p-train bench --autocast off bf16)", file=sys.stderr, flush=True)
-    net = build_model(cfg).to(device)
-    opt = torch.optim.AdamW(trainable_parameters(net, o.freeze), lr=o.lr, weight_decay=o.weight_decay)
-    # Under torchrun each rank steps through its share of the epoch's pairs.
-    steps_per_epoch = math.ceil(math.ceil(o.pairs_per_epoch / dist.world) / o.batch_size)
-    total_steps = steps_per_epoch * o.epochs
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg, total_steps))
-    start_epoch, step, best = 0, 0, float("inf")
-    ema = None
+    net = build_model(cfg)
+    # The starting weights are read on the CPU (reading an ONNX model runs the network on CPU
+    # tensors), then the network moves to its device.
     if init is not None:
         if not Path(init).is_file():
             raise FileNotFoundError(f"--init: {init} does not exist")
@@ -409,11 +404,19 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
             load_onnx_weights(net, Path(init), cfg)
         else:
             try:
-                load_checkpoint(net, init, device)
+                load_checkpoint(net, init, "cpu")
             except ValueError as err:
                 raise ValueError(f"--init: {err}") from None
         if dist.main:
             (run / "init.txt").write_text(f"{init}\n")
+    net = net.to(device)
+    opt = torch.optim.AdamW(trainable_parameters(net, o.freeze), lr=o.lr, weight_decay=o.weight_decay)
+    # Under torchrun each rank steps through its share of the epoch's pairs.
+    steps_per_epoch = math.ceil(math.ceil(o.pairs_per_epoch / dist.world) / o.batch_size)
+    total_steps = steps_per_epoch * o.epochs
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg, total_steps))
+    start_epoch, step, best = 0, 0, float("inf")
+    ema = None
     if resume:
         ck = torch.load(ckpt_path, map_location=device, weights_only=False)
         net.load_state_dict(ck["model"])
@@ -492,7 +495,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
             best = score
             torch.save({"model": eval_net.state_dict(), "epoch": epoch, "config": to_dict(cfg)}, run / "best.pt")
         if o.snapshot_every > 0 and (epoch + 1) % o.snapshot_every == 0:
-            half = {k: v.half() if v.is_floating_point() else v for k, v in eval_net.state_dict().items()}
+            half = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in eval_net.state_dict().items()}
             torch.save({"model": half, "epoch": epoch, "config": to_dict(cfg)}, run / f"epoch_{epoch + 1:03d}.pt")
         _append_csv(log_path, row)
         plot(log_path, run / "loss.png")
