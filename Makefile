@@ -37,12 +37,17 @@ disk-check:
 # The library also builds and passes its unit tests without ONNX Runtime (no default features:
 # the readers, the pair protocol, the plan, the matcher and the solvers alone), in the same
 # target directory.
+# The suites' scratch folders (std::env::temp_dir) go into one folder of the build, emptied
+# when a run starts and removed when the suites pass, rather than piling up in /tmp.
+TEST_TMP := $(abspath target/test-tmp)
 .PHONY: test-rust
 test-rust:
 	MAKEFLAGS= $(CARGO) build --release --workspace --all-targets
 	MAKEFLAGS= $(CARGO) build --release -p vp2p-core --no-default-features
-	MAKEFLAGS= VP2P_REQUIRE_ORT=1 $(CARGO) test --release --workspace
-	MAKEFLAGS= $(CARGO) test --release -p vp2p-core --no-default-features --lib
+	rm -rf $(TEST_TMP) && mkdir -p $(TEST_TMP)
+	MAKEFLAGS= TMPDIR=$(TEST_TMP) VP2P_REQUIRE_ORT=1 $(CARGO) test --release --workspace
+	MAKEFLAGS= TMPDIR=$(TEST_TMP) $(CARGO) test --release -p vp2p-core --no-default-features --lib
+	rm -rf $(TEST_TMP)
 
 demo: ort build
 	@echo "== a synthetic KITTI-like frame, registered with the default model =="
