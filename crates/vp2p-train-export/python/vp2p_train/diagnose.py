@@ -33,7 +33,6 @@ import torch
 from . import bridge
 from .config import Config, EvalConfig, inference_settings
 from .data import FrameSource, PairDataset, parse_named_sources
-from .model import load_checkpoint
 from .train import build_model, forward_pair, match_top1
 
 
@@ -94,13 +93,10 @@ def pair_figures(out: dict, item: dict, radius: float, e: EvalConfig) -> dict[st
 def load_network(cfg: Config, model: Path) -> torch.nn.Module:
     """The network of ``cfg`` with the weights of an exported ``.onnx`` model or a run's
     checkpoint, in eval mode."""
-    net = build_model(cfg)
-    if model.suffix == ".onnx":
-        from .onnx_weights import load_onnx_weights
+    from .onnx_weights import load_weights_file
 
-        load_onnx_weights(net, model, cfg)
-    else:
-        load_checkpoint(net, model)
+    net = build_model(cfg)
+    load_weights_file(net, model, cfg)
     return net.eval()
 
 

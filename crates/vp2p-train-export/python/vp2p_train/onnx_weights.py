@@ -32,7 +32,7 @@ from torch import nn
 
 from . import bridge
 from .config import Config, make_config, to_dict
-from .model import Vp2pNet, load_weights
+from .model import Vp2pNet, load_checkpoint, load_weights
 
 _PREFIX = "net."
 
@@ -242,6 +242,15 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
     report["parity"] = parity(net, path, cfg, None, names, tol)
     load_weights(target, net.state_dict())
     return report
+
+
+def load_weights_file(net: Vp2pNet, path: Path, cfg: Config) -> dict:
+    """The weights of an exported ``.onnx`` model of ``cfg`` or of a checkpoint file into
+    ``net`` (on the CPU); returns the checkpoint (``{}`` for a model)."""
+    if Path(path).suffix == ".onnx":
+        load_onnx_weights(net, Path(path), cfg)
+        return {}
+    return load_checkpoint(net, path)
 
 
 def _folded_conv(value: np.ndarray, params: dict[str, np.ndarray], taken: set[str], bn_of_index: dict[int, str]) -> tuple[str, str | None]:

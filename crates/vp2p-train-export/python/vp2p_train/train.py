@@ -545,6 +545,8 @@ def revalidate(run: Path, checkpoints: list[Path], val_data: str | None = None, 
         val_data = val_path.read_text().strip()
     if val_data is not None:
         check_data(val_data)
+    from .onnx_weights import load_weights_file
+
     items = validation_items(cfg, data, val_data)
     if not items:
         raise ValueError(f"{run}: the run has no validation pairs (optim.val_pairs = 0)")
@@ -555,14 +557,8 @@ def revalidate(run: Path, checkpoints: list[Path], val_data: str | None = None, 
     for path in checkpoints:
         if not path.is_file():
             raise FileNotFoundError(f"{path} does not exist")
-        if path.suffix == ".onnx":
-            # An exported model (the shipped one, as the reference on the same pairs).
-            from .onnx_weights import load_onnx_weights
-
-            load_onnx_weights(net, path, cfg)
-            ck = {}
-        else:
-            ck = load_checkpoint(net, path)
+        # An exported model too (the shipped one, as the reference on the same pairs).
+        ck = load_weights_file(net, path, cfg)
         row = {"checkpoint": str(path), "epoch": int(ck.get("epoch", -1)) + 1}
         row.update({f"val_{k}": v for k, v in validate(net, items, cfg, torch.device("cpu")).items()})
         rows.append(row)
