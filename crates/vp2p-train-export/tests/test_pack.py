@@ -166,5 +166,6 @@ def test_a_run_on_unpacked_frames_sends_back_half_precision_snapshots(packed, tm
     assert cli_main(["validate", str(run), str(tmp_path / "m.onnx"), str(run / "epoch_002.pt")]) == 0
     onnx_row, snap_row = (json.loads(line) for line in capsys.readouterr().out.strip().splitlines()[-2:])
     assert onnx_row["val_match_top1"] == pytest.approx(snap_row["val_match_top1"], abs=0.02)
+    assert onnx_row["epoch"] is None and snap_row["epoch"] == 2
     with pytest.raises(ValueError, match="snapshot_every"):
         make_config({"seed": 2, "preset": "tiny", "optim": {"snapshot_every": -1}})

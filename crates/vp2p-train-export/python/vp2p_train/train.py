@@ -559,7 +559,8 @@ def revalidate(run: Path, checkpoints: list[Path], val_data: str | None = None, 
             raise FileNotFoundError(f"{path} does not exist")
         # An exported model too (the shipped one, as the reference on the same pairs).
         ck = load_weights_file(net, path, cfg)
-        row = {"checkpoint": str(path), "epoch": int(ck.get("epoch", -1)) + 1}
+        # An exported model carries no epoch: None (null), not a made-up 0.
+        row = {"checkpoint": str(path), "epoch": int(ck["epoch"]) + 1 if "epoch" in ck else None}
         row.update({f"val_{k}": v for k, v in validate(net, items, cfg, torch.device("cpu")).items()})
         rows.append(row)
     return rows
