@@ -66,8 +66,8 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
 /// (`register_frame`: the cloud in the LiDAR frame, nominal axis change and ground levelling onto
 /// the synthetic rig's ground, `vp2p_synth::rig_ground_plane`).
 /// The bar: half of the pairs and half of the frames within 2 m and 5 deg, and the frames'
-/// median RTE under 2 m (the shipped model's figures: `models/vp2p-small.md`; with `--nocapture`
-/// the test prints each error).
+/// median RTE under 2 m, and none of the right registrations flagged low support (the shipped
+/// model's figures: `models/vp2p-small.md`; with `--nocapture` the test prints each error).
 #[test]
 fn the_trained_model_recovers_synthetic_poses() {
     let Some(path) = model_path() else { return };
@@ -78,14 +78,17 @@ fn the_trained_model_recovers_synthetic_poses() {
     let pair_opts = registrar.model().contract().pair.clone();
     let frames: Vec<Frame> = (11..14).flat_map(|seed| synthetic_frames(seed, 4)).collect();
     let (mut pair_ok, mut frame_ok, mut frame_rte, mut pair_rte) = (0, 0, Vec::new(), Vec::new());
+    // Right registrations of scenes the model knows are not flagged low support (vp2p_core::support).
+    let mut right_but_low = 0;
     for (k, f) in frames.iter().enumerate() {
         let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
         let pair = make_pair(f, &key, &pair_opts, PairMode::Eval).unwrap();
         match registrar.register_pair(&pair).unwrap() {
             RegisterOutcome::Registered(reg) => {
                 let e = pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed);
-                eprintln!("pair {k}: {:.2} m {:.2} deg, {} inliers", e.rte_m, e.rre_deg, reg.num_inliers);
+                eprintln!("pair {k}: {:.2} m {:.2} deg, {} inliers ({:.1} %)", e.rte_m, e.rre_deg, reg.num_inliers, 100.0 * reg.support());
                 pair_ok += e.success() as usize;
+                right_but_low += (e.success() && reg.low_support()) as usize;
                 pair_rte.push(e.rte_m);
             }
             RegisterOutcome::NoPose { reason, .. } => {
@@ -99,6 +102,7 @@ fn the_trained_model_recovers_synthetic_poses() {
                 eprintln!("frame {k}: {:.2} m {:.2} deg, ground {:?}", e.rte_m, e.rre_deg, reg.ground.map(|g| (g.tilt_deg(), g.height_change_m())));
                 assert!(reg.ground.is_some(), "the synthetic street has a ground to level");
                 frame_ok += e.success() as usize;
+                right_but_low += (e.success() && reg.low_support()) as usize;
                 frame_rte.push(e.rte_m);
                 // Deterministic: the same call gives the same pose.
                 assert_eq!(registrar.register_frame(f).unwrap().registration().map(|r| r.cam_from_lidar), Some(reg.cam_from_lidar));
@@ -114,4 +118,5 @@ fn the_trained_model_recovers_synthetic_poses() {
     assert!(pair_ok * 2 >= n, "fewer than half of the pairs registered");
     assert!(frame_ok * 2 >= n, "fewer than half of the frames registered");
     assert!(median(&frame_rte) < 2.0);
+    assert_eq!(right_but_low, 0, "right registrations of held-out synthetic streets flagged low support");
 }

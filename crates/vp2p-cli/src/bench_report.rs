@@ -77,6 +77,18 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
         "\nRTE and RRE (published form: sum of absolute 'xzy' Euler angles) mean +- std over the pairs with a pose; \
          Acc: share of all pairs with RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg; failed: no pose or an error.\n"
     );
+    let low: Vec<String> = summaries
+        .iter()
+        .filter(|m| m.low_support > 0)
+        .map(|m| format!("{}: {} of its {} posed pairs, {} of them successes", m.model, m.low_support, m.pairs - m.failed, m.low_support_successes))
+        .collect();
+    if !low.is_empty() {
+        s += &format!(
+            "\nLow support (under {:.0} % of the matches inliers at the pose; `vp2p register` warns: the scene is likely unlike the model's training data): {}.\n",
+            100.0 * vp2p_core::support::LOW_SUPPORT_SHARE,
+            low.join("; ")
+        );
+    }
     let missing: usize = summaries.iter().map(|m| m.missing).sum();
     if missing > 0 {
         s += &format!("\n**Incomplete**: {missing} selected pairs have no record yet (`--resume` goes on).\n");
@@ -133,6 +145,7 @@ pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value>
             "rte_m / rre_deg / rre_geodesic_deg": "mean, std (population) and median over the pairs with a pose; acc: share of all pairs under `threshold`",
             "acc": format!("share of all pairs with RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg (published form)"),
             "failed": "pairs without a pose: no_pose + errors",
+            "low_support": "pairs whose pose has under vp2p_core::support::LOW_SUPPORT_SHARE of the matches as inliers; low_support_successes: how many of those poses are successes",
             "successful_only": "statistics over the successful pairs only; not the published figures",
             "time_ms": "medians per stage over the pairs the registrar ran on; total = preprocess + registrar stages, without load",
         }),

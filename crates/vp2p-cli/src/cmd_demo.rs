@@ -52,6 +52,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     ));
     let reg = report::registration_of(registrar.register_frame(&frame)?, || format!("registering the synthetic frame (street seed {})", args.scene_seed))?;
     crate::output::print(&report::to_text(&reg, &frame));
+    if let Some(w) = report::support_warning(&reg) {
+        eprintln!("{w}");
+    }
     let overlay = args.out.join("overlay.png");
     let json = args.out.join("registration.json");
     report::write_overlay(&overlay, &reg, &frame)?;

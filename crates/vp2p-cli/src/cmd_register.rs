@@ -144,6 +144,9 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
     crate::output::print(&report::to_text(&reg, &frame));
+    if let Some(w) = report::support_warning(&reg) {
+        eprintln!("{w}");
+    }
     if let Some(p) = &args.json {
         report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;
     }

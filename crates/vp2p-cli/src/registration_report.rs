@@ -17,8 +17,8 @@ pub fn error_of(reg: &Registration, frame: &Frame) -> Option<PoseError> {
     frame.cam_from_lidar.as_ref().map(|gt| pose_error(&reg.cam_from_lidar, gt))
 }
 
-/// The JSON document (`cam_from_lidar`, `inliers`, `correspondences`, `time_ms`, `error`, and
-/// `inference`: the settings it ran with).
+/// The JSON document (`cam_from_lidar`, `inliers`, `correspondences`, `support` (the inliers'
+/// share) and `low_support`, `time_ms`, `error`, and `inference`: the settings it ran with).
 pub fn to_json(reg: &Registration, frame: &Frame, model: &str, settings: &vp2p_core::settings::InferenceSettings) -> Value {
     let t = &reg.times;
     let correspondences: Vec<Value> = reg
@@ -34,6 +34,7 @@ pub fn to_json(reg: &Registration, frame: &Frame, model: &str, settings: &vp2p_c
         "cam_from_lidar": rigid_to_rows(&reg.cam_from_lidar),
         "inliers": reg.num_inliers,
         "num_correspondences": reg.correspondences.len(),
+        "support": reg.support(), "low_support": reg.low_support(),
         "pixels_kept": reg.num_pixels_kept, "points_kept": reg.num_points_kept,
         "grid_intrinsics": { "fx": g.fx(), "fy": g.fy(), "cx": g.cx(), "cy": g.cy(), "width": g.width(), "height": g.height() },
         "correspondences": correspondences,
@@ -76,6 +77,12 @@ pub fn to_text(reg: &Registration, frame: &Frame) -> String {
         reg.num_pixels_kept,
         reg.num_points_kept
     );
+    let _ = writeln!(
+        out,
+        "support: {:.1} % of the correspondences are inliers{}",
+        100.0 * reg.support(),
+        if reg.low_support() { " (low support, see the warning)" } else { "" }
+    );
     if let Some(g) = &reg.ground {
         let _ = writeln!(
             out,
@@ -98,6 +105,20 @@ pub fn to_text(reg: &Registration, frame: &Frame) -> String {
     }
     out += &times_text(t);
     out
+}
+
+/// The warning for a low-support pose ([`vp2p_core::support`]), for stderr; `None` otherwise.
+pub fn support_warning(reg: &Registration) -> Option<String> {
+    reg.low_support().then(|| {
+        format!(
+            "warning: low support: {} of {} correspondences ({:.1} %) agree with this pose, under the {:.0} % that the model's right registrations of scenes it knows reach; \
+             the scene is likely unlike its training data and the pose likely wrong: check the overlay (`--overlay`)",
+            reg.num_inliers,
+            reg.correspondences.len(),
+            100.0 * reg.support(),
+            100.0 * vp2p_core::support::LOW_SUPPORT_SHARE
+        )
+    })
 }
 
 /// The line of stage times, as the text report ends (also printed when no pose was found).

@@ -225,6 +225,13 @@ fn model_info_register_and_demo_with_the_default_model() {
     assert!(v["inliers"].as_u64().unwrap() >= 6);
     assert_eq!(v["inference"]["matcher"]["kind"], "dual_softmax", "{}", v["inference"]);
     assert_eq!(v["correspondences"].as_array().unwrap().len() as u64, v["num_correspondences"].as_u64().unwrap());
+    // The support is the inliers' share; a low one is flagged in the JSON and warned on stderr.
+    let share = v["inliers"].as_f64().unwrap() / v["num_correspondences"].as_f64().unwrap();
+    assert!((v["support"].as_f64().unwrap() - share).abs() < 1e-12, "{}", v["support"]);
+    let low = share < vp2p_core::support::LOW_SUPPORT_SHARE;
+    assert_eq!(v["low_support"].as_bool(), Some(low));
+    assert_eq!(err.contains("warning: low support"), low, "{err}");
+    assert!(out.contains("support: "), "{out}");
     for k in ["preprocess", "plan", "network", "match", "pnp", "refine", "total"] {
         assert!(v["time_ms"][k].is_number(), "{k}");
     }

@@ -33,7 +33,8 @@
 //! every `Result` here: failures of the input, the model or the environment, never "no pose";
 //! it imports nothing of the pipeline), [`times`] (the [`StageTimes`]), [`options`] (options as
 //! a model's metadata carries them, the matcher's [`matcher::MatchOptions`] among them),
-//! [`ground`], [`voxel_key`]. Without the default feature `onnx` (no ONNX Runtime: the readers,
+//! [`ground`], [`voxel_key`], [`support`] (the inliers' share of a pose's matches, and the
+//! share under which a registration is flagged low support). Without the default feature `onnx` (no ONNX Runtime: the readers,
 //! the pair protocol, the plan, the matcher and the solvers alone),
 //! `cargo build -p vp2p-core --no-default-features` builds everything but [`network::Model`]
 //! and the [`register`](mod@register) module.
@@ -139,6 +140,7 @@ pub mod pose;
 pub mod register;
 pub mod rng;
 pub mod settings;
+pub mod support;
 pub mod times;
 pub mod voxel_key;
 

@@ -50,6 +50,7 @@ use crate::pairs::{self, CropPlacement, Pair};
 use crate::plan;
 use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, PnpData, PnpProblem, PnpRansacOptions};
 use crate::rng::Rng;
+use crate::support;
 pub use crate::settings::InferenceSettings;
 pub use crate::times::StageTimes;
 
@@ -158,6 +159,20 @@ pub struct Registration {
     /// Intrinsics of the feature grid the correspondences live on.
     pub grid_intrinsics: Intrinsics,
     pub times: StageTimes,
+}
+
+impl Registration {
+    /// The share of the correspondences that are inliers ([`crate::support`]).
+    pub fn support(&self) -> f64 {
+        support::support_share(self.num_inliers, self.correspondences.len())
+    }
+
+    /// Fewer than [`support::LOW_SUPPORT_SHARE`] of the matches agree with the pose: the scene
+    /// is likely unlike the model's training data, and the pose likely wrong
+    /// ([`crate::support`]).
+    pub fn low_support(&self) -> bool {
+        support::is_low_support(self.num_inliers, self.correspondences.len())
+    }
 }
 
 /// What a registration call found: the [`Registration`] when there was a pose, and otherwise

@@ -11,6 +11,9 @@ use std::collections::HashMap;
 use serde::Serialize;
 
 use crate::metrics::{self, ErrorStats, PoseError, Summary, ACC_MAX_RRE_DEG, ACC_MAX_RTE_M};
+use crate::support::is_low_support;
+#[cfg(doc)]
+use crate::support::LOW_SUPPORT_SHARE;
 
 use super::record::{PairRecord, RecordKey, Status};
 use super::resume::key_of;
@@ -66,6 +69,10 @@ pub struct ModelSummary {
     /// Statistics over the successful pairs only (RTE < 2 m and RRE < 5 deg), as some later
     /// papers report them; not the published figures.
     pub successful_only: Option<ErrorStats>,
+    /// Pairs with a pose of low support (under [`LOW_SUPPORT_SHARE`] of the matches inliers,
+    /// [`crate::support`]), and how many of those poses are successes.
+    pub low_support: usize,
+    pub low_support_successes: usize,
     pub time_ms: TimeMedians,
 }
 
@@ -96,6 +103,7 @@ pub fn summarise(records: &[PairRecord], jobs: &[PairJob], models: &[String]) ->
             let any_posed = recs.iter().any(|r| r.status == Status::Posed);
             let ran: Vec<&PairRecord> =
                 recs.iter().copied().filter(|r| if any_posed { r.status == Status::Posed } else { r.status != Status::Error }).collect();
+            let low: Vec<&PairRecord> = recs.iter().copied().filter(|r| r.status == Status::Posed && is_low_support(r.inliers, r.correspondences)).collect();
             let med = |k: usize| metrics::median(&ran.iter().map(|r| r.times.to_array()[k]).collect::<Vec<_>>());
             ModelSummary {
                 model: model.clone(),
@@ -109,6 +117,8 @@ pub fn summarise(records: &[PairRecord], jobs: &[PairJob], models: &[String]) ->
                 rre_deg: metric(&posed, summary.pairs, ACC_MAX_RRE_DEG, |e| e.rre_deg),
                 rre_geodesic_deg: metric(&posed, summary.pairs, ACC_MAX_RRE_DEG, |e| e.rre_geodesic_deg),
                 successful_only: summary.successful_only,
+                low_support: low.len(),
+                low_support_successes: low.iter().filter(|r| r.pose_error.is_some_and(|e| e.success())).count(),
                 time_ms: TimeMedians {
                     load: med(0),
                     preprocess: med(1),
@@ -170,6 +180,8 @@ mod tests {
         assert!((s.rte_m.acc - 3.0 / 6.0).abs() < 1e-15 && (s.rre_deg.acc - 3.0 / 6.0).abs() < 1e-15);
         assert_eq!(s.rre_deg.median, 1.5);
         assert_eq!(s.rre_geodesic_deg.median, 0.75);
+        // Every test record has 10 inliers of 100 matches: above the low-support share.
+        assert_eq!((s.low_support, s.low_support_successes), (0, 0));
         let good = s.successful_only.unwrap();
         assert_eq!(good.pairs, 2);
         assert!((good.rte_m.mean - 0.35).abs() < 1e-15);
@@ -180,6 +192,20 @@ mod tests {
         assert_eq!((s[0].pairs, s[0].missing), (7, 2));
         assert_eq!((s[1].pairs, s[1].missing, s[1].acc), (0, 9, 0.0));
         assert!(s[1].rte_m.mean.is_nan() && s[1].time_ms.total.is_nan());
+    }
+
+    #[test]
+    fn low_support_pairs_are_counted_with_their_successes() {
+        let jobs: Vec<PairJob> = (0..4).map(job).collect();
+        let mut records: Vec<PairRecord> = [(0.5, 1.0), (3.0, 9.0), (0.4, 0.5), (0.1, 0.1)].iter().enumerate().map(|(i, &(t, r))| rec("a", i, Status::Posed, t, r, 1.0)).collect();
+        // Pairs 0 and 1 low (5 and 7 % inliers), pair 2 at 8 % exactly (not low); pair 3 finds no pose.
+        for (r, inliers) in records.iter_mut().zip([5, 7, 8]) {
+            r.inliers = inliers;
+        }
+        records[3].status = Status::NoPose;
+        records[3].inliers = 0;
+        let s = &summarise(&records, &jobs, &["a".to_string()])[0];
+        assert_eq!((s.low_support, s.low_support_successes), (2, 1));
     }
 
     #[test]
