@@ -12,8 +12,6 @@ use serde::Serialize;
 
 use crate::metrics::{self, ErrorStats, PoseError, Summary, ACC_MAX_RRE_DEG, ACC_MAX_RTE_M};
 use crate::support::is_low_support;
-#[cfg(doc)]
-use crate::support::LOW_SUPPORT_SHARE;
 
 use super::record::{PairRecord, RecordKey, Status};
 use super::resume::key_of;
@@ -69,8 +67,8 @@ pub struct ModelSummary {
     /// Statistics over the successful pairs only (RTE < 2 m and RRE < 5 deg), as some later
     /// papers report them; not the published figures.
     pub successful_only: Option<ErrorStats>,
-    /// Pairs with a pose of low support (under [`LOW_SUPPORT_SHARE`] of the matches inliers,
-    /// [`crate::support`]), and how many of those poses are successes.
+    /// Pairs with a pose of low support (under [`crate::support::LOW_SUPPORT_SHARE`] of the
+    /// matches inliers), and how many of those poses are successes.
     pub low_support: usize,
     pub low_support_successes: usize,
     pub time_ms: TimeMedians,

@@ -78,18 +78,15 @@ def model_config(path: Path) -> Config:
 def _check_config(model, path: Path, cfg: Config) -> Config:
     """The config the model was exported with; an error unless its network is ``cfg``'s (the
     normalisation's statistics, ``model.sample_norm``, may differ: the weights are the same)."""
-    try:
-        stored = _stored_config(model, path)
-    except ValueError as err:
-        raise ValueError(f"--init {err}") from None
+    stored = _stored_config(model, path)
     now = to_dict(cfg)
     arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}  # noqa: E731
     if arch(stored) != arch(now):
-        raise ValueError(f"--init {path}: the model's 'model' config differs from this run's (another architecture)")
+        raise ValueError(f"{path}: the model's 'model' config differs from this run's (another architecture)")
     for key in ("pair", "plan"):
         a, b = stored.get("data", {}).get(key, {}), now.get("data", {}).get(key, {})
         if key == "plan" and a != b or key == "pair" and a.get("num_points") != b.get("num_points"):
-            raise ValueError(f"--init {path}: the model's data.{key} config differs from this run's (another input)")
+            raise ValueError(f"{path}: the model's data.{key} config differs from this run's (another input)")
     return make_config(stored)
 
 
@@ -167,7 +164,7 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
     probe_inits = {i.name: numpy_helper.to_array(i) for i in probe_model.graph.initializer}
     probe_nodes, model_nodes = _nodes(probe_model), _nodes(model)
     if [op for op, _ in probe_nodes] != [op for op, _ in model_nodes]:
-        raise ValueError(f"--init {path}: its graph is not the one this trainer exports for the config (exported by another version?)")
+        raise ValueError(f"{path}: its graph is not the one this trainer exports for the config (exported by another version?)")
     places_probe, places_model = _init_places(probe_model, probe_nodes), _init_places(model, model_nodes)
 
     state = net.state_dict()
@@ -180,16 +177,16 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
         key = mname[len(_PREFIX):]
         if mname.startswith(_PREFIX) and key in state:
             if tuple(v.shape) != tuple(state[key].shape):
-                raise ValueError(f"--init {path}: {key} has shape {v.shape}, this config's {tuple(state[key].shape)}")
+                raise ValueError(f"{path}: {key} has shape {v.shape}, this config's {tuple(state[key].shape)}")
             loaded[key] = v
             taken.add(key)
     for place, pname in places_probe.items():
         mname = places_model.get(place)
         if mname is None:
-            raise ValueError(f"--init {path}: the graphs differ at node {place[0]}")
+            raise ValueError(f"{path}: the graphs differ at node {place[0]}")
         value, shipped_value = probe_inits[pname], shipped[mname]
         if value.shape != shipped_value.shape:
-            raise ValueError(f"--init {path}: initialiser {mname} has shape {shipped_value.shape}, this config's {value.shape}")
+            raise ValueError(f"{path}: initialiser {mname} has shape {shipped_value.shape}, this config's {value.shape}")
         if pname.startswith(_PREFIX) and pname[len(_PREFIX):] in state:
             key = pname[len(_PREFIX):]
             if key not in loaded:
@@ -214,7 +211,7 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
         if hit is None:
             if value.size <= 1 or not np.issubdtype(value.dtype, np.floating):
                 continue  # a constant of the graph, not a parameter
-            raise ValueError(f"--init {path}: initialiser {mname} {value.shape} matches no parameter of this config")
+            raise ValueError(f"{path}: initialiser {mname} {value.shape} matches no parameter of this config")
         key, perm = hit
         loaded[key] = _undo(shipped_value, tuple(state[key].shape), perm)
         taken.add(key)
@@ -232,7 +229,7 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
     missing = [k for k, v in state.items() if v.dtype.is_floating_point and k not in loaded
                and not any(k.startswith(bn + ".") for bn in folded)]
     if missing:
-        raise ValueError(f"--init {path}: no weights for {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+        raise ValueError(f"{path}: no weights for {missing[:5]}{' ...' if len(missing) > 5 else ''}")
 
     # Statistics of each folded convolution's output, from the model's own eval-mode activations.
     keys, _ = FrameSource(cfg, None).split()

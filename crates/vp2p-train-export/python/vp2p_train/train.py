@@ -31,7 +31,7 @@ from . import bridge
 from .config import Config, inference_settings, load_config, make_config, to_dict
 from .data import FrameSource, PairDataset, check_data, identity_collate, parse_named_sources
 from .losses import pair_loss, pnp_scale
-from .model import Vp2pNet, count_parameters, load_checkpoint
+from .model import Vp2pNet, count_parameters
 
 
 def pick_device(name: str) -> torch.device:
@@ -398,15 +398,12 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
     if init is not None:
         if not Path(init).is_file():
             raise FileNotFoundError(f"--init: {init} does not exist")
-        if Path(init).suffix == ".onnx":
-            from .onnx_weights import load_onnx_weights
+        from .onnx_weights import load_weights_file
 
-            load_onnx_weights(net, Path(init), cfg)
-        else:
-            try:
-                load_checkpoint(net, init, "cpu")
-            except ValueError as err:
-                raise ValueError(f"--init: {err}") from None
+        try:
+            load_weights_file(net, Path(init), cfg)
+        except ValueError as err:
+            raise ValueError(f"--init: {err}") from None
         if dist.main:
             (run / "init.txt").write_text(f"{init}\n")
     net = net.to(device)
