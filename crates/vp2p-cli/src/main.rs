@@ -11,6 +11,9 @@ use clap::{Parser, Subcommand};
 mod bench_frames;
 mod bench_models;
 mod bench_report;
+mod calibrate_bench;
+mod calibrate_plots;
+mod cmd_calibrate;
 mod cmd_bench;
 mod cmd_bench_merge;
 mod cmd_demo;
@@ -38,6 +41,10 @@ enum Command {
     /// Register a camera image to a LiDAR scan: prints cam_from_lidar (and RTE/RRE when the
     /// calibration holds the ground truth); JSON and overlay on request.
     Register(cmd_register::RegisterArgs),
+    /// Calibrate a rig: one cam_from_lidar for a whole drive (the network's matches pooled, or
+    /// a given guess, then a training-free alignment of the scans' depth edges with the images'
+    /// edges), with its uncertainty, the layout's calibration file and plots.
+    Calibrate(Box<cmd_calibrate::CalibrateArgs>),
     /// Inspect the ONNX model (inputs, outputs, metadata).
     #[command(subcommand)]
     Model(cmd_model::ModelCommand),
@@ -67,6 +74,7 @@ fn main() -> ExitCode {
     };
     let result = match &cli.command {
         Command::Register(args) => cmd_register::run(args),
+        Command::Calibrate(args) => cmd_calibrate::run(args),
         Command::Model(cmd) => cmd_model::run(cmd),
         Command::Demo(args) => cmd_demo::run(args),
         Command::Inspect(args) => cmd_inspect::run(args),

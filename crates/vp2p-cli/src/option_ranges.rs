@@ -51,6 +51,16 @@ pub fn sequence_frames(text: &str) -> Result<usize, String> {
     within(text, |v: usize| (1..=MAX_SEQUENCE_FRAMES).contains(&v), &format!("[1, {MAX_SEQUENCE_FRAMES}] frames"))
 }
 
+/// `--prior-deg` of `vp2p calibrate`: how far the search may turn from the guess.
+pub fn prior_deg(text: &str) -> Result<f64, String> {
+    within(text, |v: f64| v > 0.0 && v <= 45.0, "(0, 45] degrees")
+}
+
+/// `--prior-m`: how far the search may move from the guess.
+pub fn prior_m(text: &str) -> Result<f64, String> {
+    within(text, |v: f64| v > 0.0 && v <= 5.0, "(0, 5] metres")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

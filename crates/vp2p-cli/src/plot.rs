@@ -208,6 +208,55 @@ pub fn cdf_figure(panels: &[(&[Series], Axis)]) -> Result<RgbImage, PlotError> {
     })
 }
 
+/// One panel of a score profile: `points` `(offset, score)` along one axis, the result at 0.
+pub struct Profile<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Score profiles, `columns` panels a row: each a curve with the result marked at offset 0.
+pub fn profile_figure(panels: &[Profile], columns: usize) -> Result<RgbImage, PlotError> {
+    register_font()?;
+    let columns = columns.max(1);
+    let rows = panels.len().div_ceil(columns).max(1);
+    let (w, h) = (PANEL_W * columns as u32, PANEL_H * rows as u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE)?;
+        for (area, p) in root.split_evenly((rows, columns)).iter().zip(panels) {
+            let x_lo = p.points.iter().map(|q| q.0).fold(f64::INFINITY, f64::min);
+            let x_hi = p.points.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max);
+            let y_lo = p.points.iter().map(|q| q.1).filter(|y| y.is_finite()).fold(f64::INFINITY, f64::min);
+            let y_hi = p.points.iter().map(|q| q.1).filter(|y| y.is_finite()).fold(f64::NEG_INFINITY, f64::max);
+            if !(x_lo < x_hi) || !(y_lo.is_finite() && y_hi.is_finite()) {
+                continue;
+            }
+            let pad = ((y_hi - y_lo) * 0.08).max(1e-6);
+            let mut chart = ChartBuilder::on(area)
+                .caption(p.title, (FAMILY, 20))
+                .margin(14)
+                .x_label_area_size(48)
+                .y_label_area_size(64)
+                .build_cartesian_2d(x_lo..x_hi, (y_lo - pad)..(y_hi + pad))?;
+            chart
+                .configure_mesh()
+                .x_desc(p.x_label)
+                .y_desc("score (edge correlation)")
+                .axis_desc_style((FAMILY, 15))
+                .label_style((FAMILY, 13))
+                .light_line_style(BLACK.mix(0.04))
+                .bold_line_style(BLACK.mix(0.15))
+                .draw()?;
+            chart.draw_series(LineSeries::new(p.points.iter().copied(), model_color(0).stroke_width(2)))?;
+            chart.draw_series(DashedLineSeries::new([(0.0, y_lo - pad), (0.0, y_hi + pad)], 6, 4, THRESHOLD.stroke_width(2)))?;
+        }
+        root.present()?;
+    }
+    RgbImage::from_raw(w, h, buf).ok_or_else(|| PlotError::Draw("the picture buffer has the wrong size".into()))
+}
+
 /// Histograms of one series, one panel per axis, `bins` bins over `[0, x_max]` (values beyond
 /// in the last, as the x axis says), in colour `color`; the legend says how many pairs had no
 /// pose.

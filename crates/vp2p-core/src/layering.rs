@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 /// The data path, in order: a stage may import the ones before it, never one after.
-const DATA_PATH: [&str; 7] = ["io", "pairs", "plan", "network", "matcher", "pose", "register"];
+const DATA_PATH: [&str; 8] = ["io", "pairs", "plan", "network", "matcher", "pose", "register", "calibrate"];
 
 /// Modules every layer may use; they import only each other.
 const SHARED: [&str; 7] = ["error", "times", "geometry", "rng", "cloud", "voxel_key", "support"];

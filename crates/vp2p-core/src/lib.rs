@@ -122,6 +122,7 @@
 //! ```
 
 pub mod benchmark;
+pub mod calibrate;
 pub mod cloud;
 pub mod error;
 pub mod geometry;

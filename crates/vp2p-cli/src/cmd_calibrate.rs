@@ -1,0 +1,388 @@
+//! `vp2p calibrate --root DRIVE [--sequence S] [--camera C] [--frames A..B] [--every N]
+//! [--initial CALIB] --out DIR`: one `cam_from_lidar` for a whole drive (vp2p_core::calibrate:
+//! the network's matches pooled, or the given guess, then the training-free fine stage), with
+//! its uncertainty, the layout's calibration file, overlays and score plots.
+//! `--bench`: the calibration benchmark (seeded starting guesses around the layout's own
+//! calibration; `calibrate_bench`).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::{json, Value};
+use vp2p_core::benchmark::FrameRange;
+use vp2p_core::calibrate::score::FrameData;
+use vp2p_core::calibrate::{self, calib_file, uncertainty, FineOptions, FineResult};
+use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
+use vp2p_core::geometry::rigid_to_rows;
+use vp2p_core::io::{Calibration, Dataset, Frame};
+use vp2p_core::metrics::pose_error;
+use vp2p_core::Rigid3;
+
+use crate::cmd_register::PipelineArgs;
+
+#[derive(clap::Args)]
+pub struct CalibrateArgs {
+    /// The drive: any dataset folder `vp2p inspect` knows (KITTI odometry, raw date folder or
+    /// drive folder, ...).
+    #[arg(long)]
+    pub root: PathBuf,
+    /// The sequence (odometry `04`) or drive (raw `0009`) when the folder holds several.
+    #[arg(long)]
+    pub sequence: Option<String>,
+    /// Camera (KITTI: 2 or 3; default: the layout's colour camera).
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// Frames by index within the sequence: `a..b`, `a..`, `..b` or `a`.
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Every N-th frame of the range.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub every: u64,
+    /// The starting guess: any calibration `--calib` takes (its extrinsic for the camera), or a
+    /// JSON file with `cam_from_lidar` (4x4 rows) or `rotation` (3x3 rows) and `translation`.
+    /// Without it, the network's matches of every frame give the guess.
+    #[arg(long)]
+    pub initial: Option<PathBuf>,
+    /// The prior: how far from the guess the search may go, degrees and metres.
+    #[arg(long, default_value_t = 10.0, value_parser = crate::option_ranges::prior_deg)]
+    pub prior_deg: f64,
+    #[arg(long, default_value_t = 0.5, value_parser = crate::option_ranges::prior_m)]
+    pub prior_m: f64,
+    /// Bootstrap rounds for the uncertainty (0: curvature only).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(0..=200))]
+    pub bootstrap: u64,
+    /// Output folder (created; an existing one must be empty unless --force).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into an existing, non-empty output folder, replacing the files it writes.
+    #[arg(long)]
+    pub force: bool,
+    /// No overlays or score plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Run the calibration benchmark instead (see `calibrate_bench`).
+    #[command(flatten)]
+    pub bench: crate::calibrate_bench::BenchOptions,
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
+
+/// The drive's frames for `camera`, loaded, checked to share one image size and one
+/// ground-truth extrinsic when they have one.
+pub struct Drive {
+    pub dataset: Dataset,
+    pub sequence: String,
+    pub camera: String,
+    pub frames: Vec<Frame>,
+    pub calib: Calibration,
+}
+
+/// The frame refs of the chosen sequence, range and stride.
+fn chosen_frames(dataset: &Dataset, sequence: Option<&str>, frames: Option<&str>, every: usize) -> Result<(String, Vec<vp2p_core::io::FrameRef>)> {
+    let seqs = dataset.sequences();
+    let seq = match sequence {
+        Some(s) => seqs
+            .iter()
+            .find(|(name, _)| name == s || name.contains(&format!("drive_{s}")))
+            .map(|(n, _)| n.clone())
+            .with_context(|| format!("{}: no sequence '{s}' (sequences: {})", dataset.root.display(), seqs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", ")))?,
+        None if seqs.len() == 1 => seqs[0].0.clone(),
+        None => bail!(
+            "{}: {} sequences ({}); choose one with --sequence",
+            dataset.root.display(),
+            seqs.len(),
+            seqs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", ")
+        ),
+    };
+    let range: Option<FrameRange> = frames.map(|f| f.parse()).transpose()?;
+    let refs: Vec<_> = dataset
+        .frames()
+        .iter()
+        .filter(|f| f.sequence == seq && range.as_ref().is_none_or(|r| r.contains(f.index)))
+        .enumerate()
+        .filter(|(k, _)| k % every == 0)
+        .map(|(_, f)| f.clone())
+        .collect();
+    if refs.is_empty() {
+        bail!("{}: sequence {seq} has no frames in the chosen range", dataset.root.display());
+    }
+    Ok((seq, refs))
+}
+
+impl Drive {
+    pub fn load(root: &Path, sequence: Option<&str>, camera: Option<&str>, frames: Option<&str>, every: usize) -> Result<Self> {
+        let dataset = Dataset::open(root)?;
+        let camera = camera.unwrap_or(dataset.kind.default_camera()).to_string();
+        let (sequence, refs) = chosen_frames(&dataset, sequence, frames, every)?;
+        let bar = progress(refs.len(), "loading");
+        let loaded: Vec<Result<Frame>> = refs
+            .par_iter()
+            .map(|r| {
+                let f = dataset.load(r, &camera).map_err(anyhow::Error::from);
+                bar.inc(1);
+                f
+            })
+            .collect();
+        bar.finish_and_clear();
+        let frames: Vec<Frame> = loaded.into_iter().collect::<Result<_>>()?;
+        let first = &frames[0];
+        for f in &frames[1..] {
+            if f.intrinsics != first.intrinsics {
+                bail!(
+                    "{}: its image is {}x{} with other intrinsics than {}'s ({}x{}): one drive, one camera",
+                    f.image_path.display(),
+                    f.image.width(),
+                    f.image.height(),
+                    first.image_path.display(),
+                    first.image.width(),
+                    first.image.height()
+                );
+            }
+        }
+        let calib = Calibration::read(&refs[0].calib_path)?;
+        Ok(Self { dataset, sequence, camera, frames, calib })
+    }
+
+    /// The layout's own extrinsic (the ground truth of the benchmark), when the frames share one.
+    pub fn layout_extrinsic(&self) -> Option<Rigid3> {
+        let first = self.frames[0].cam_from_lidar?;
+        self.frames.iter().all(|f| f.cam_from_lidar.is_some_and(|t| pose_error(&t, &first).rte_m < 1e-9)).then_some(first)
+    }
+
+    /// Each frame prepared for the fine stage.
+    pub fn prepare(&self) -> Vec<FrameData> {
+        let bar = progress(self.frames.len(), "edges");
+        let out = self
+            .frames
+            .par_iter()
+            .map(|f| {
+                let d = FrameData::new(&f.name, &f.image, &f.intrinsics, &f.cloud, &RangeImageOptions::default());
+                bar.inc(1);
+                d
+            })
+            .collect();
+        bar.finish_and_clear();
+        out
+    }
+}
+
+pub fn progress(n: usize, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(n as u64);
+    let template = format!("{{spinner}} {what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}} < {{eta_precise}}]");
+    bar.set_style(ProgressStyle::with_template(&template).expect("a valid progress template"));
+    bar
+}
+
+/// Reads `--initial`: a calibration's extrinsic for `camera`, or a JSON pose.
+pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
+    let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
+    if is_json {
+        let text = vp2p_core::io::file::read_text(path, 1 << 20, "pose")?;
+        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+        let v: Value = serde_json::from_str(text).with_context(|| format!("{}: not JSON", path.display()))?;
+        if v.get("cam2img").is_none() && (v.get("cam_from_lidar").is_some() || v.get("rotation").is_some()) {
+            return pose_from_json(&v).with_context(|| format!("{}: not a pose", path.display()));
+        }
+    }
+    let calib = Calibration::read(path)?;
+    let cam = calib.camera(camera).or_else(|_| calib.camera(calib.default_camera()))?;
+    cam.cam_from_lidar.with_context(|| format!("{}: the calibration holds no extrinsic for camera {camera}", path.display()))
+}
+
+fn pose_from_json(v: &Value) -> Result<Rigid3> {
+    let rows = |v: &Value, n: usize, m: usize| -> Result<Vec<f64>> {
+        let r = v.as_array().filter(|r| r.len() == n).context("wrong number of rows")?;
+        let mut out = Vec::new();
+        for row in r {
+            let row = row.as_array().filter(|c| c.len() == m).context("wrong number of columns")?;
+            for x in row {
+                out.push(x.as_f64().filter(|x| x.is_finite()).context("a value that is not a finite number")?);
+            }
+        }
+        Ok(out)
+    };
+    let (r, t) = if let Some(m) = v.get("cam_from_lidar") {
+        let m = rows(m, 4, 4).or_else(|_| rows(m, 3, 4)).context("cam_from_lidar: expected 4x4 (or 3x4) rows")?;
+        (vec![m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]], vec![m[3], m[7], m[11]])
+    } else {
+        let r = rows(&v["rotation"], 3, 3).context("rotation: expected 3x3 rows")?;
+        let t = v["translation"].as_array().filter(|t| t.len() == 3).context("translation: expected 3 numbers")?;
+        let t: Vec<f64> = t.iter().map(|x| x.as_f64().filter(|x| x.is_finite())).collect::<Option<_>>().context("translation: a value that is not a finite number")?;
+        (r, t)
+    };
+    let rot = nalgebra::Matrix3::from_row_slice(&r);
+    let det = rot.determinant();
+    let ortho = (rot.transpose() * rot - nalgebra::Matrix3::identity()).abs().max();
+    if !(det > 0.0) || ortho > 1e-3 {
+        bail!("the rotation is not one (R^T R differs from the identity by {ortho:.3e}, determinant {det:.6})");
+    }
+    Ok(vp2p_core::geometry::rigid_from_parts(&rot, &nalgebra::Vector3::new(t[0], t[1], t[2])))
+}
+
+/// Creates the output folder: new, or empty, or with --force.
+pub fn create_out(out: &Path, force: bool) -> Result<()> {
+    if let Ok(meta) = std::fs::symlink_metadata(out) {
+        if meta.file_type().is_symlink() || !meta.is_dir() {
+            bail!("{}: exists and is not a folder", out.display());
+        }
+        let non_empty = std::fs::read_dir(out).with_context(|| format!("{}: cannot read", out.display()))?.next().is_some();
+        if non_empty && !force {
+            bail!("{}: the output folder is not empty (another run's results?); choose another or pass --force", out.display());
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the folder", out.display()))
+}
+
+/// Where the starting guess came from.
+pub enum Start {
+    Given(PathBuf),
+    Network(calibrate::coarse::CoarseReport),
+}
+
+/// The network's pooled estimate over the drive's frames.
+pub fn network_guess(pipeline: &PipelineArgs, frames: &[Frame]) -> Result<(Rigid3, calibrate::coarse::CoarseReport)> {
+    let registrar = pipeline.registrar()?;
+    let bar = progress(frames.len(), "network");
+    let pooled = calibrate::coarse::pool_frames(&registrar, frames, |_| bar.inc(1))?;
+    bar.finish_and_clear();
+    let threshold = registrar.settings().pnp.ransac_options(pipeline.seed).max_reproj_error_px;
+    match calibrate::coarse::pooled_pose(&pooled, threshold, pipeline.seed)? {
+        Some(found) => Ok(found),
+        None => bail!(
+            "the network found no pose common to the {} frames ({} gave a pose, {} correspondences pooled); give a starting guess with --initial",
+            frames.len(),
+            pooled.frames_used.len(),
+            pooled.correspondences.len()
+        ),
+    }
+}
+
+fn axes_json(x: &[f64; 6]) -> Value {
+    json!({ "rot_x_deg": x[0], "rot_y_deg": x[1], "rot_z_deg": x[2], "t_x_m": x[3], "t_y_m": x[4], "t_z_m": x[5] })
+}
+
+pub fn run(args: &CalibrateArgs) -> Result<()> {
+    if args.bench.bench {
+        return crate::calibrate_bench::run(args);
+    }
+    let inputs: Vec<PathBuf> = [Some(args.root.clone()), args.initial.clone()].into_iter().flatten().collect();
+    if inputs.iter().any(|p| vp2p_core::io::file::same_file(&args.out, p) || vp2p_core::io::file::resolved(p).starts_with(vp2p_core::io::file::resolved(&args.out))) {
+        bail!("{}: the output folder holds an input; choose another", args.out.display());
+    }
+    let start = Instant::now();
+    let drive = Drive::load(&args.root, args.sequence.as_deref(), args.camera.as_deref(), args.frames.as_deref(), args.every as usize)?;
+    let load_s = start.elapsed().as_secs_f64();
+    let (initial, source) = match &args.initial {
+        Some(p) => (read_initial(p, &drive.camera)?, Start::Given(p.clone())),
+        None => {
+            let (pose, report) = network_guess(&args.pipeline, &drive.frames)?;
+            (pose, Start::Network(report))
+        }
+    };
+    let coarse_s = start.elapsed().as_secs_f64() - load_s;
+    create_out(&args.out, args.force)?;
+    let t = Instant::now();
+    let data = drive.prepare();
+    let prepare_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let opts = FineOptions { seed: args.pipeline.seed, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
+    let result = calibrate::refine(&data, &initial, &opts).with_context(|| format!("calibrating {}", args.root.display()))?;
+    let fine_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let samples = calibrate::select_samples(&data, &initial, &opts.samples, opts.seed);
+    let finest = calibrate::blurred_fields(&data, opts.levels.last().map_or(2.0, |l| l.sigma_px));
+    let intr: Vec<_> = data.iter().map(|d| d.intrinsics).collect();
+    let curv = uncertainty::curvature(&samples, &finest, &intr, &result.cam_from_lidar);
+    let (std, _) = if args.bootstrap > 0 {
+        uncertainty::bootstrap(&data, &samples, &finest, &result.cam_from_lidar, 0.3, 0.03, args.bootstrap as usize, opts.seed)
+    } else {
+        ([f64::NAN; 6], Vec::new())
+    };
+    let uncertainty_s = t.elapsed().as_secs_f64();
+    write_outputs(args, &drive, &data, &result, &source, &curv, &std, [load_s, coarse_s, prepare_s, fine_s, uncertainty_s])?;
+    crate::output::print(&summary_text(&drive, &result, &source, &curv, &std, start.elapsed().as_secs_f64()));
+    Ok(())
+}
+
+fn summary_text(drive: &Drive, result: &FineResult, source: &Start, curv: &[uncertainty::AxisCurvature], std: &[f64; 6], secs: f64) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(s, "calibrated camera {} of {} from {} frames in {secs:.1} s", drive.camera, drive.sequence, drive.frames.len());
+    let _ = match source {
+        Start::Given(p) => writeln!(s, "start: {}", p.display()),
+        Start::Network(r) => writeln!(s, "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree)", r.frames_used, r.frames_without_pose, r.inliers, r.correspondences),
+    };
+    let _ = writeln!(s, "score (edge correlation): {:.4} at the start, {:.4} at the result", result.initial_score, result.score);
+    let _ = writeln!(s, "cam_from_lidar:");
+    for r in rigid_to_rows(&result.cam_from_lidar) {
+        let _ = writeln!(s, "  [{}]", r.iter().map(|x| format!("{x:10.6}")).collect::<Vec<_>>().join(" "));
+    }
+    let _ = writeln!(s, "standard deviation (bootstrap over frames): rotation {:.3} {:.3} {:.3} deg, translation {:.3} {:.3} {:.3} m", std[0], std[1], std[2], std[3], std[4], std[5]);
+    let flat: Vec<&str> = curv.iter().filter(|c| c.flat).map(|c| c.axis).collect();
+    if !flat.is_empty() {
+        let _ = writeln!(s, "warning: the score is flat along {}: the result there is the guess's, not a measurement", flat.join(", "));
+    }
+    if let Some(gt) = drive.layout_extrinsic() {
+        let e = pose_error(&result.cam_from_lidar, &gt);
+        let e0 = pose_error(&result.initial, &gt);
+        let _ = writeln!(
+            s,
+            "against the layout's own calibration: {:.3} deg, {:.3} m (the start: {:.3} deg, {:.3} m)",
+            e.rre_geodesic_deg, e.rte_m, e0.rre_geodesic_deg, e0.rte_m
+        );
+    }
+    s
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_outputs(
+    args: &CalibrateArgs,
+    drive: &Drive,
+    data: &[FrameData],
+    result: &FineResult,
+    source: &Start,
+    curv: &[uncertainty::AxisCurvature],
+    std: &[f64; 6],
+    times: [f64; 5],
+) -> Result<()> {
+    let out = &args.out;
+    let gt = drive.layout_extrinsic();
+    let mut v = json!({
+        "root": drive.dataset.root, "layout": drive.dataset.kind.name(), "sequence": drive.sequence, "camera": drive.camera,
+        "cam_from_lidar": rigid_to_rows(&result.cam_from_lidar),
+        "initial": rigid_to_rows(&result.initial),
+        "start": match source {
+            Start::Given(p) => json!({ "kind": "given", "path": p }),
+            Start::Network(r) => json!({ "kind": "network", "pooled": r }),
+        },
+        "score": { "kind": "depth-edge / image-edge correlation", "initial": result.initial_score, "result": result.score },
+        "standard_deviation": axes_json(std),
+        "standard_deviation_note": "offsets of the bootstrap rounds about the camera's axes (x right, y down, z forward): degrees, metres",
+        "curvature": curv,
+        "flat_axes": curv.iter().filter(|c| c.flat).map(|c| c.axis).collect::<Vec<_>>(),
+        "frames": result.frames,
+        "levels": result.levels,
+        "evaluations": result.evaluations,
+        "settings": { "prior_deg": args.prior_deg, "prior_m": args.prior_m, "bootstrap": args.bootstrap, "seed": args.pipeline.seed, "frames": args.frames, "every": args.every },
+        "accumulation": "none: each frame's own scan",
+        "time_s": { "load": times[0], "coarse": times[1], "prepare": times[2], "fine": times[3], "uncertainty": times[4] },
+    });
+    if let Some(gt) = gt {
+        let e = pose_error(&result.cam_from_lidar, &gt);
+        v["layout_calibration"] = json!(rigid_to_rows(&gt));
+        v["error_against_layout"] = json!({ "rre_deg": e.rre_geodesic_deg, "rte_m": e.rte_m });
+    }
+    crate::output::write_file(&out.join("calibration.json"), (serde_json::to_string_pretty(&v)? + "\n").as_bytes())?;
+    for (name, text) in calib_file::layout_files(&drive.calib, &drive.camera, &result.cam_from_lidar)? {
+        crate::output::write_file(&out.join(name), text.as_bytes())?;
+    }
+    crate::output::write_file(&out.join("calib_plain.txt"), calib_file::plain_file(&drive.frames[0].intrinsics, &result.cam_from_lidar).as_bytes())?;
+    if !args.no_plots {
+        crate::calibrate_plots::write_overlays(out, &drive.frames, &result.initial, &result.cam_from_lidar)?;
+        crate::calibrate_plots::write_score_plot(&out.join("score_axes.png"), data, &result.cam_from_lidar)?;
+    }
+    Ok(())
+}

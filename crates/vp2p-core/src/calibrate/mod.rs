@@ -1,0 +1,281 @@
+//! Calibration: one `cam_from_lidar` for a whole drive.
+//!
+//! A rig's extrinsic is fixed, so the frames of a drive are pooled:
+//! 1. **coarse** ([`coarse`], feature `onnx`): every frame's network matches pooled into one
+//!    robust PnP, or a given guess;
+//! 2. **fine** ([`refine`]): a training-free score of the scans' depth edges against the
+//!    images' edges ([`score`]), summed over frames, maximised coarse to fine (blur levels of
+//!    the image edge field) from several starts inside the prior's bounds ([`search`]);
+//! 3. **report** ([`uncertainty`]): per-axis spread over a bootstrap of the frames, the score's
+//!    curvature along each axis, and the axes along which it is too flat to be trusted.
+//!
+//! The fine stage knows nothing of the network: it stands alone on any rig with a LiDAR whose
+//! depth edges the camera sees. [`perturb`] draws the calibration benchmark's starting guesses.
+
+#[cfg(feature = "onnx")]
+pub mod coarse;
+pub mod calib_file;
+pub mod image_edges;
+pub mod lidar_edges;
+pub mod perturb;
+pub mod score;
+pub mod search;
+pub mod uncertainty;
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::geometry::{Intrinsics, Rigid3};
+use image_edges::EdgeField;
+use score::{FrameData, Moments, SampleOptions, Samples};
+use search::{nelder_mead, pose_at, Bounds, SearchResult, StopRule};
+
+/// One level of the coarse-to-fine search.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Level {
+    /// Blur of the image edge field, pixels.
+    pub sigma_px: f64,
+    /// The simplex's first step: degrees about each axis, metres along each.
+    pub step_deg: f64,
+    pub step_m: f64,
+    pub max_evaluations: usize,
+}
+
+/// The fine stage's settings.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FineOptions {
+    /// The search box around the starting guess (the prior).
+    pub max_rotation_deg: f64,
+    pub max_translation_m: f64,
+    /// Random starts inside the box at the first level, besides the guess and the grid's.
+    pub starts: usize,
+    /// The rotation grid that comes first: its step (degrees), the blur it is scored at, the
+    /// least range of the samples it uses (far points hardly feel the translation), and how
+    /// many of its best cells start the search.
+    pub grid_step_deg: f64,
+    pub grid_sigma_px: f64,
+    pub grid_min_range_m: f64,
+    pub grid_keep: usize,
+    /// How many of the first level's best results go on to the next levels.
+    pub keep: usize,
+    pub levels: Vec<Level>,
+    #[serde(skip)]
+    pub samples: SampleOptions,
+    pub seed: u64,
+}
+
+impl FineOptions {
+    /// The default levels for a prior of `max_rotation_deg` and `max_translation_m`.
+    pub fn for_prior(max_rotation_deg: f64, max_translation_m: f64) -> Self {
+        let grid_step_deg = (max_rotation_deg / 8.0).clamp(0.5, 2.0);
+        let mut levels = Vec::new();
+        let (mut step_deg, mut step_m) = ((grid_step_deg / 2.0).max(0.3), (max_translation_m / 3.0).max(0.03));
+        for sigma_px in [4.0, 2.0, 1.0] {
+            levels.push(Level { sigma_px, step_deg, step_m, max_evaluations: 400 });
+            step_deg = (step_deg / 2.0).max(0.1);
+            step_m = (step_m / 2.0).max(0.01);
+        }
+        Self {
+            max_rotation_deg,
+            max_translation_m,
+            starts: 0,
+            grid_step_deg,
+            grid_sigma_px: (4.0 * grid_step_deg).clamp(4.0, 8.0),
+            grid_min_range_m: 15.0,
+            grid_keep: 3,
+            keep: 2,
+            levels,
+            samples: SampleOptions::default(),
+            seed: 0,
+        }
+    }
+
+    fn check(&self) -> Result<()> {
+        let ok = self.max_rotation_deg.is_finite()
+            && self.max_rotation_deg > 0.0
+            && self.max_rotation_deg <= 90.0
+            && self.max_translation_m.is_finite()
+            && self.max_translation_m > 0.0
+            && self.max_translation_m <= 10.0
+            && !self.levels.is_empty()
+            && self.keep >= 1
+            && self.levels.iter().all(|l| l.sigma_px >= 0.0 && l.sigma_px <= 200.0 && l.step_deg > 0.0 && l.step_m > 0.0 && l.max_evaluations > 0);
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidInput {
+                what: format!(
+                    "calibration search: a prior of {} deg and {} m (each in (0, 90] deg and (0, 10] m) with {} levels",
+                    self.max_rotation_deg,
+                    self.max_translation_m,
+                    self.levels.len()
+                ),
+            })
+        }
+    }
+}
+
+impl Default for FineOptions {
+    fn default() -> Self {
+        Self::for_prior(10.0, 0.5)
+    }
+}
+
+/// One frame's part of the result.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameScore {
+    pub name: String,
+    /// The frame's own correlation at the initial guess and at the result.
+    pub initial_score: f64,
+    pub score: f64,
+    /// Samples (edge and others) that project into the image at the result.
+    pub samples_in_view: usize,
+    pub edge_samples: usize,
+}
+
+/// What one level did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LevelReport {
+    pub sigma_px: f64,
+    pub score: f64,
+    pub evaluations: usize,
+}
+
+/// The fine stage's result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FineResult {
+    pub cam_from_lidar: Rigid3,
+    pub initial: Rigid3,
+    /// Pooled score at the finest level, at the initial guess and at the result.
+    pub initial_score: f64,
+    pub score: f64,
+    pub frames: Vec<FrameScore>,
+    pub levels: Vec<LevelReport>,
+    pub evaluations: usize,
+}
+
+/// The frames' samples around one guess.
+pub fn select_samples(frames: &[FrameData], guess: &Rigid3, opts: &SampleOptions, seed: u64) -> Vec<Samples> {
+    use rayon::prelude::*;
+    frames.par_iter().map(|f| Samples::select(f, guess, opts, seed)).collect()
+}
+
+/// Each frame's edge field at blur `sigma_px`.
+pub fn blurred_fields(frames: &[FrameData], sigma_px: f64) -> Vec<EdgeField> {
+    use rayon::prelude::*;
+    frames.par_iter().map(|f| f.edges.blurred(sigma_px)).collect()
+}
+
+/// The rotation grid (module header): every rotation offset of the grid inside the box, the
+/// translation at the guess's, scored on far samples; the best `grid_keep` cells that are local
+/// maxima of the grid, best first, and the evaluations made.
+fn rotation_grid(frames: &[FrameData], samples: &[Samples], intrinsics: &[Intrinsics], initial: &Rigid3, opts: &FineOptions) -> (Vec<([f64; 6], f64)>, usize) {
+    use rayon::prelude::*;
+    let far: Vec<Samples> = samples.iter().map(|s| score::far_samples(s, opts.grid_min_range_m as f32)).collect();
+    let fields = blurred_fields(frames, opts.grid_sigma_px);
+    let g = opts.grid_step_deg;
+    let n = (opts.max_rotation_deg / g).floor() as i64;
+    let side = (2 * n + 1) as usize;
+    let cells: Vec<[i64; 3]> = (-n..=n)
+        .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
+        .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() * g <= opts.max_rotation_deg)
+        .collect();
+    let values: Vec<f64> = cells
+        .par_iter()
+        .map(|c| {
+            let x = [c[0] as f64 * g, c[1] as f64 * g, c[2] as f64 * g, 0.0, 0.0, 0.0];
+            let pose = search::pose_at(initial, &x);
+            let mut total = Moments::default();
+            for i in 0..far.len() {
+                total.add(&score::frame_moments(&far[i], &fields[i], &intrinsics[i], &pose));
+            }
+            total.correlation()
+        })
+        .collect();
+    let mut grid = vec![f64::NEG_INFINITY; side * side * side];
+    let at = |c: &[i64; 3]| ((c[0] + n) as usize * side + (c[1] + n) as usize) * side + (c[2] + n) as usize;
+    for (c, v) in cells.iter().zip(&values) {
+        grid[at(c)] = *v;
+    }
+    let mut maxima: Vec<([f64; 6], f64)> = cells
+        .iter()
+        .zip(&values)
+        .filter(|(c, v)| {
+            (-1..=1).all(|di| {
+                (-1..=1).all(|dj| {
+                    (-1..=1).all(|dk| {
+                        let d = [c[0] + di, c[1] + dj, c[2] + dk];
+                        d.iter().any(|x| x.abs() > n) || grid[at(&d)] <= **v
+                    })
+                })
+            })
+        })
+        .map(|(c, v)| ([c[0] as f64 * g, c[1] as f64 * g, c[2] as f64 * g, 0.0, 0.0, 0.0], *v))
+        .collect();
+    maxima.sort_by(|a, b| b.1.total_cmp(&a.1));
+    maxima.truncate(opts.grid_keep);
+    (maxima, cells.len())
+}
+
+/// The fine stage: maximises the pooled score over `frames` from `initial` (module header).
+pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Result<FineResult> {
+    opts.check()?;
+    if frames.is_empty() {
+        return Err(Error::InvalidInput { what: "calibration: no frames".into() });
+    }
+    let samples = select_samples(frames, initial, &opts.samples, opts.seed);
+    let edge_samples: usize = samples.iter().map(|s| s.edge.len() - s.edge.iter().filter(|&&e| e == 0.0).count()).sum();
+    if edge_samples < 50 {
+        return Err(Error::InvalidInput {
+            what: format!(
+                "calibration: only {edge_samples} depth-edge points fall in the cameras' view at the starting guess (at least 50 needed): the scans and images do not overlap, or the scans hold no depth edges"
+            ),
+        });
+    }
+    let intrinsics: Vec<Intrinsics> = frames.iter().map(|f| f.intrinsics).collect();
+    let bounds = Bounds { max_rotation_deg: opts.max_rotation_deg, max_translation_m: opts.max_translation_m };
+    let mut rng = crate::rng::Rng::from_parts(&[&opts.seed.to_le_bytes(), b"calibrate", b"starts"]);
+    let mut candidates: Vec<[f64; 6]> = vec![[0.0; 6]];
+    for _ in 0..opts.starts {
+        let (a, b) = (opts.max_rotation_deg * rng.uniform(), opts.max_translation_m * rng.uniform());
+        candidates.push(perturb::random_offset(&mut rng, a, b));
+    }
+    let mut levels = Vec::new();
+    let mut evaluations = 0;
+    if opts.grid_step_deg > 0.0 {
+        let (cells, evals) = rotation_grid(frames, &samples, &intrinsics, initial, opts);
+        evaluations += evals;
+        levels.push(LevelReport { sigma_px: opts.grid_sigma_px, score: cells.first().map_or(f64::NAN, |c| c.1), evaluations: evals });
+        candidates.extend(cells.iter().map(|c| c.0));
+    }
+    for (li, level) in opts.levels.iter().enumerate() {
+        let fields = blurred_fields(frames, level.sigma_px);
+        let mut f = |x: &[f64; 6]| score::score(&samples, &fields, &intrinsics, &pose_at(initial, x)).0;
+        let step = [level.step_deg, level.step_deg, level.step_deg, level.step_m, level.step_m, level.step_m];
+        let stop = StopRule { max_evaluations: level.max_evaluations, f_tolerance: 1e-7, x_tolerance: 0.02 };
+        let mut results: Vec<SearchResult> = candidates.iter().map(|c| nelder_mead(&mut f, *c, step, &bounds, &stop)).collect();
+        evaluations += results.iter().map(|r| r.evaluations).sum::<usize>();
+        results.sort_by(|a, b| b.value.partial_cmp(&a.value).unwrap_or(std::cmp::Ordering::Equal));
+        let keep = if li == 0 { opts.keep } else { 1 };
+        candidates = results.iter().take(keep).map(|r| r.x).collect();
+        levels.push(LevelReport { sigma_px: level.sigma_px, score: results[0].value, evaluations: results.iter().map(|r| r.evaluations).sum() });
+    }
+    let best = candidates[0];
+    let cam_from_lidar = pose_at(initial, &best);
+    let finest = blurred_fields(frames, opts.levels.last().map_or(0.0, |l| l.sigma_px));
+    let (initial_score, initial_per) = score::score(&samples, &finest, &intrinsics, initial);
+    let (final_score, final_per) = score::score(&samples, &finest, &intrinsics, &cam_from_lidar);
+    let frame_scores = frames
+        .iter()
+        .zip(&samples)
+        .zip(initial_per.iter().zip(&final_per))
+        .map(|((f, s), (a, b)): ((&FrameData, &Samples), (&Moments, &Moments))| FrameScore {
+            name: f.name.clone(),
+            initial_score: a.correlation(),
+            score: b.correlation(),
+            samples_in_view: b.count,
+            edge_samples: s.edge.iter().filter(|&&e| e > 0.0).count(),
+        })
+        .collect();
+    Ok(FineResult { cam_from_lidar, initial: *initial, initial_score, score: final_score, frames: frame_scores, levels, evaluations })
+}
