@@ -217,7 +217,7 @@ fn pose_from_json(v: &Value) -> Result<Rigid3> {
     let det = rot.determinant();
     let ortho = (rot.transpose() * rot - nalgebra::Matrix3::identity()).abs().max();
     if !(det > 0.0) || ortho > 1e-3 {
-        bail!("the rotation is not one (R^T R differs from the identity by {ortho:.3e}, determinant {det:.6})");
+        bail!("not a rotation (R^T R differs from the identity by {ortho:.3e}, determinant {det:.6})");
     }
     Ok(vp2p_core::geometry::rigid_from_parts(&rot, &nalgebra::Vector3::new(t[0], t[1], t[2])))
 }

@@ -6,7 +6,9 @@
 //! range image ([`RangeImageOptions`]: azimuth and elevation steps); each point is compared with
 //! the nearest occupied cell left, right, above and below (at most [`MAX_GAP_CELLS`] cells
 //! away), and its weight is `sqrt(min(jump, max_jump_m))` for the largest jump to a farther
-//! neighbour above `min_jump_m + relative_jump * range` (Levinson and Thrun's edge strength).
+//! neighbour above `min_jump_m + relative_jump * range` along the ring, above a much larger
+//! threshold across rings (Levinson and Thrun's edge strength), then divided by the local mean
+//! weight (`clutter_window`).
 //! Cost: O(n) time and memory bounded by the image size, whatever the geometry.
 
 /// How far to look for an occupied neighbour cell.
@@ -22,6 +24,11 @@ pub struct RangeImageOptions {
     /// A jump counts when larger than `min_jump_m + relative_jump * range`.
     pub min_jump_m: f64,
     pub relative_jump: f64,
+    /// Across rings: a jump counts when larger than `vertical_min_jump_m +
+    /// vertical_relative_jump * range` (on flat ground at 1.7 m, rings 0.4 deg apart are
+    /// `range^2 * 0.004` m apart: 0.4 m at 10 m, 1.6 m at 20 m).
+    pub vertical_min_jump_m: f64,
+    pub vertical_relative_jump: f64,
     /// Jumps are clipped here before the square root.
     pub max_jump_m: f64,
     /// Points nearer than this (the vehicle itself) are ignored.
@@ -33,7 +40,7 @@ pub struct RangeImageOptions {
 
 impl Default for RangeImageOptions {
     fn default() -> Self {
-        Self { azimuth_step_deg: 0.2, elevation_step_deg: 0.4, min_jump_m: 0.3, relative_jump: 0.03, max_jump_m: 10.0, min_range_m: 1.5, clutter_window: 10 }
+        Self { azimuth_step_deg: 0.2, elevation_step_deg: 0.4, min_jump_m: 0.3, relative_jump: 0.03, vertical_min_jump_m: 1.0, vertical_relative_jump: 0.5, max_jump_m: 10.0, min_range_m: 1.5, clutter_window: 10 }
     }
 }
 
@@ -109,10 +116,13 @@ pub fn depth_edges(xyz: &[[f32; 3]], opts: &RangeImageOptions) -> Vec<f32> {
         let r = range[i];
         let threshold = opts.min_jump_m + opts.relative_jump * r;
         let mut jump = 0.0f64;
-        for (dr, dc) in [(0, -1), (0, 1)] {
+        // Along the rings; across them (above and below) only a jump far larger than the
+        // ground's ring spacing counts, so that the road does not read as steps.
+        let vertical = opts.vertical_min_jump_m + opts.vertical_relative_jump * r;
+        for (dr, dc, t) in [(0, -1, threshold), (0, 1, threshold), (-1, 0, vertical), (1, 0, vertical)] {
             if let Some(rn) = neighbour_range(row, col, dr, dc) {
                 let d = rn - r;
-                if d > threshold {
+                if d > t {
                     jump = jump.max(d);
                 }
             }
