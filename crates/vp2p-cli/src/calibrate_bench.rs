@@ -105,6 +105,8 @@ fn frame_subset(total: usize, n: Option<usize>, seed: u64) -> Vec<usize> {
 
 struct Row {
     camera: String,
+    /// Position of the level in `--levels` (the network row last), for the summary's order.
+    order: usize,
     level: String,
     frames: usize,
     rre: f64,
@@ -150,7 +152,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         let total = counts.len() * levels.len() * b.seeds as usize;
         let bar = crate::cmd_calibrate::progress(total, &format!("calibrate bench, camera {camera}"));
         for &count in &counts {
-            for level in &levels {
+            for (order, level) in levels.iter().enumerate() {
                 for seed in 0..b.seeds {
                     let subset = frame_subset(data.len(), count, seed);
                     let frames: Vec<_> = subset.iter().map(|&i| data[i].clone()).collect();
@@ -172,7 +174,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
                         level.theta_deg, level.d_m, frames.len(), e0.rre_geodesic_deg, e0.rte_m, e.rre_geodesic_deg, e.rte_m, score, secs
                     )?;
                     csv.flush()?;
-                    rows.push(Row { camera: camera.clone(), level: format!("{} deg, {} m", level.theta_deg, level.d_m), frames: frames.len(), rre: e.rre_geodesic_deg, rte: e.rte_m, secs });
+                    rows.push(Row { camera: camera.clone(), order, level: format!("{} deg, {} m", level.theta_deg, level.d_m), frames: frames.len(), rre: e.rre_geodesic_deg, rte: e.rte_m, secs });
                     bar.inc(1);
                 }
             }
@@ -186,20 +188,20 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             let secs = t.elapsed().as_secs_f64();
             let (e0, e) = (pose_error(&guess, &truth), pose_error(&r.cam_from_lidar, &truth));
             writeln!(csv, "{camera},network,network,0,{},{:.4},{:.4},{:.4},{:.4},{:.5},{:.2}", data.len(), e0.rre_geodesic_deg, e0.rte_m, e.rre_geodesic_deg, e.rte_m, r.score, secs)?;
-            rows.push(Row { camera: camera.clone(), level: "network".into(), frames: data.len(), rre: e.rre_geodesic_deg, rte: e.rte_m, secs });
+            rows.push(Row { camera: camera.clone(), order: usize::MAX, level: "network".into(), frames: data.len(), rre: e.rre_geodesic_deg, rte: e.rte_m, secs });
         }
     }
     write_summary(&args.out, &args.root, &rows)
 }
 
 fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
-    let mut groups: BTreeMap<(String, String, usize), Vec<&Row>> = BTreeMap::new();
+    let mut groups: BTreeMap<(String, usize, String, usize), Vec<&Row>> = BTreeMap::new();
     for r in rows {
-        groups.entry((r.camera.clone(), r.level.clone(), r.frames)).or_default().push(r);
+        groups.entry((r.camera.clone(), r.order, r.level.clone(), r.frames)).or_default().push(r);
     }
     let mut md = format!("# Calibration benchmark: {}\n\n| camera | start | frames | runs | median RRE (deg) | median RTE (m) | within 1 deg and 20 cm | median time (s) |\n|---|---|---|---|---|---|---|---|\n", root.display());
     let mut js = Vec::new();
-    for ((camera, level, frames), rs) in &groups {
+    for ((camera, _, level, frames), rs) in &groups {
         let mut rre: Vec<f64> = rs.iter().map(|r| r.rre).collect();
         let mut rte: Vec<f64> = rs.iter().map(|r| r.rte).collect();
         let mut secs: Vec<f64> = rs.iter().map(|r| r.secs).collect();

@@ -67,11 +67,12 @@ pub struct FineOptions {
 impl FineOptions {
     /// The default levels for a prior of `max_rotation_deg` and `max_translation_m`.
     pub fn for_prior(max_rotation_deg: f64, max_translation_m: f64) -> Self {
-        let grid_step_deg = (max_rotation_deg / 8.0).clamp(0.5, 2.0);
+        let grid_step_deg = (max_rotation_deg / 8.0).clamp(0.5, 1.0);
         let mut levels = Vec::new();
         let (mut step_deg, mut step_m) = ((grid_step_deg / 2.0).max(0.3), (max_translation_m / 3.0).max(0.03));
-        for sigma_px in [4.0, 2.0, 1.0] {
-            levels.push(Level { sigma_px, step_deg, step_m, max_evaluations: 400 });
+        for (k, sigma_px) in [4.0, 2.0, 1.0].into_iter().enumerate() {
+            // The first level polishes many starts briefly; the finer ones one start each.
+            levels.push(Level { sigma_px, step_deg, step_m, max_evaluations: if k == 0 { 200 } else { 400 } });
             step_deg = (step_deg / 2.0).max(0.1);
             step_m = (step_m / 2.0).max(0.01);
         }
@@ -80,10 +81,10 @@ impl FineOptions {
             max_translation_m,
             starts: 0,
             grid_step_deg,
-            grid_sigma_px: (4.0 * grid_step_deg).clamp(4.0, 8.0),
+            grid_sigma_px: 4.0,
             grid_min_range_m: 15.0,
-            grid_keep: 3,
-            keep: 2,
+            grid_keep: 16,
+            keep: 3,
             levels,
             samples: SampleOptions::default(),
             seed: 0,

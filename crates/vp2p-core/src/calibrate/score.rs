@@ -69,7 +69,7 @@ pub struct SampleOptions {
 
 impl Default for SampleOptions {
     fn default() -> Self {
-        Self { view_margin: 0.35, background_per_edge: 1.5, max_range_m: 80.0, max_edges: 3000 }
+        Self { view_margin: 0.35, background_per_edge: 1.0, max_range_m: 80.0, max_edges: 2500 }
     }
 }
 
@@ -190,20 +190,35 @@ impl Moments {
 }
 
 /// One frame's moments at `cam_from_lidar` against `field` (the frame's blurred edge field).
+/// The projection runs in single precision (a pixel's thousandth at these ranges), the sums
+/// in double.
 pub fn frame_moments(samples: &Samples, field: &EdgeField, k: &Intrinsics, cam_from_lidar: &Rigid3) -> Moments {
-    let m = cam_from_lidar.to_homogeneous();
-    let (fx, fy, cx, cy) = (k.fx(), k.fy(), k.cx(), k.cy());
+    let h = cam_from_lidar.to_homogeneous();
+    let m: [f32; 12] = std::array::from_fn(|i| h[(i / 4, i % 4)] as f32);
+    let (fx, fy, cx, cy) = (k.fx() as f32, k.fy() as f32, k.cx() as f32 - 0.5, k.cy() as f32 - 0.5);
+    let (w_max, h_max) = ((field.width - 1) as f32, (field.height - 1) as f32);
     let mut acc = Moments::default();
     for ((p, &e), &w) in samples.xyz.iter().zip(&samples.edge).zip(&samples.weight) {
-        let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-        let qz = m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)] * z + m[(2, 3)];
+        let qz = m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11];
         if qz <= 0.5 {
             continue;
         }
-        let qx = m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)] * z + m[(0, 3)];
-        let qy = m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)] * z + m[(1, 3)];
-        let Some(d) = field.sample(fx * qx / qz + cx, fy * qy / qz + cy) else { continue };
-        let (w, e, d) = (w as f64, e as f64, d as f64);
+        let qx = m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3];
+        let qy = m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7];
+        let inv = 1.0 / qz;
+        // Pixel centres at +0.5: (x, y) index the grid of centres.
+        let (x, y) = (fx * qx * inv + cx, fy * qy * inv + cy);
+        if !(x >= 0.0 && y >= 0.0 && x < w_max && y < h_max) {
+            continue;
+        }
+        let (x0, y0) = (x as usize, y as usize);
+        let (ax, ay) = (x - x0 as f32, y - y0 as f32);
+        let i = y0 * field.width + x0;
+        let f = &field.data;
+        let top = f[i] + ax * (f[i + 1] - f[i]);
+        let bottom = f[i + field.width] + ax * (f[i + field.width + 1] - f[i + field.width]);
+        let d = (top + ay * (bottom - top)) as f64;
+        let (w, e) = (w as f64, e as f64);
         acc.w += w;
         acc.e += w * e;
         acc.d += w * d;
