@@ -35,7 +35,8 @@ pub struct BenchOptions {
     /// Seeds per level.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub seeds: u64,
-    /// Frame counts, comma-separated whole numbers or `all`.
+    /// Frame counts, comma-separated whole numbers, `all`, or `each` (every frame alone, with
+    /// its index as the seed: `vp2p register --initial` on each frame).
     #[arg(long, default_value = "all")]
     pub frame_counts: String,
     /// Cameras, comma-separated (default: --camera, or the layout's colour camera).
@@ -69,17 +70,27 @@ pub fn parse_levels(text: &str) -> Result<Vec<BenchLevel>> {
     Ok(out)
 }
 
-fn parse_counts(text: &str) -> Result<Vec<Option<usize>>> {
+/// A frame count of the protocol.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Count {
+    All,
+    First(usize),
+    Each,
+}
+
+fn parse_counts(text: &str) -> Result<Vec<Count>> {
     let mut out = Vec::new();
     for t in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         if t == "all" {
-            out.push(None);
+            out.push(Count::All);
+        } else if t == "each" {
+            out.push(Count::Each);
         } else {
             let n: usize = t.parse().with_context(|| format!("--frame-counts {t}: a whole number or 'all'"))?;
             if n == 0 {
                 bail!("--frame-counts {t}: at least one frame");
             }
-            out.push(Some(n));
+            out.push(Count::First(n));
         }
     }
     if out.is_empty() {
@@ -149,12 +160,17 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         let drive = Drive::load(&args.root, args.sequence.as_deref(), Some(camera), args.frames.as_deref(), args.every as usize)?;
         let Some(truth) = drive.layout_extrinsic() else { bail!("{}: the layout holds no single extrinsic for camera {camera} to benchmark against", args.root.display()) };
         let data = drive.prepare();
-        let total = counts.len() * levels.len() * b.seeds as usize;
+        let runs_of = |c: &Count| if *c == Count::Each { data.len() } else { b.seeds as usize };
+        let total: usize = counts.iter().map(|c| runs_of(c) * levels.len()).sum();
         let bar = crate::cmd_calibrate::progress(total, &format!("calibrate bench, camera {camera}"));
         for &count in &counts {
             for (order, level) in levels.iter().enumerate() {
-                for seed in 0..b.seeds {
-                    let subset = frame_subset(data.len(), count, seed);
+                for seed in 0..runs_of(&count) as u64 {
+                    let subset = match count {
+                        Count::All => frame_subset(data.len(), None, seed),
+                        Count::First(n) => frame_subset(data.len(), Some(n), seed),
+                        Count::Each => vec![seed as usize],
+                    };
                     let frames: Vec<_> = subset.iter().map(|&i| data[i].clone()).collect();
                     let guess = perturb::perturbed_guess(&truth, level.theta_deg, level.d_m, seed);
                     let opts = FineOptions { seed, ..FineOptions::for_prior((level.theta_deg * 1.5).max(1.0), (level.d_m * 1.5).max(0.05)) };

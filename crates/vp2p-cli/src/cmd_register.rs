@@ -127,6 +127,19 @@ pub struct RegisterArgs {
     /// Write the overlay picture (PNG) here.
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// Skip the network: align the scan's depth edges with the image's edges from this guess
+    /// (any calibration `--calib` takes, or a pose JSON; `vp2p calibrate`'s fine stage, on one
+    /// frame).
+    #[arg(long, conflicts_with = "fine")]
+    pub initial: Option<PathBuf>,
+    /// After the network, run the same fine stage from its estimate.
+    #[arg(long)]
+    pub fine: bool,
+    /// The fine stage's search box around its start, degrees and metres.
+    #[arg(long, default_value_t = 10.0, value_parser = crate::option_ranges::prior_deg)]
+    pub prior_deg: f64,
+    #[arg(long, default_value_t = 0.5, value_parser = crate::option_ranges::prior_m)]
+    pub prior_m: f64,
     #[command(flatten)]
     pub pipeline: PipelineArgs,
 }
@@ -139,10 +152,17 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         }
     }
     let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
+    if let Some(initial) = &args.initial {
+        let guess = crate::cmd_calibrate::read_initial(initial, &frame.camera)?;
+        return crate::fine_register::run(args, &frame, guess, crate::fine_register::FineStart::Given(initial.clone()));
+    }
     let registrar = args.pipeline.registrar()?;
     let what = || format!("registering {} to {}", args.image.display(), args.cloud.display());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
+    if args.fine {
+        return crate::fine_register::run(args, &frame, reg.cam_from_lidar, crate::fine_register::FineStart::Network);
+    }
     crate::output::print(&report::to_text(&reg, &frame));
     if let Some(w) = report::support_warning(&reg) {
         eprintln!("{w}");

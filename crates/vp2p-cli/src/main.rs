@@ -21,6 +21,7 @@ mod cmd_inspect;
 mod cmd_model;
 mod cmd_register;
 mod cmd_synth;
+mod fine_register;
 mod model_source;
 mod option_ranges;
 mod output;

@@ -183,3 +183,23 @@ fn clouds_without_reflectance_still_calibrate() {
     assert_eq!(code, 0, "{err}");
     assert!(out.join("calibration.json").is_file());
 }
+
+#[test]
+fn register_initial_aligns_one_frame_from_a_guess_and_says_so() {
+    let d = tmp_dir("register-initial");
+    let root = synth(&d, 1);
+    let guess = perturbed_guess(&d);
+    let seq = root.join("sequences/00");
+    let json_out = d.join("fine.json");
+    let (code, text, err) = vp2p(&[
+        "register", "--image", seq.join("image_2/000000.png").to_str().unwrap(), "--cloud", seq.join("velodyne/000000.bin").to_str().unwrap(),
+        "--calib", seq.join("calib.txt").to_str().unwrap(), "--initial", guess.to_str().unwrap(), "--prior-deg", "4", "--prior-m", "0.3",
+        "--json", json_out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(text.contains("from the guess"), "{text}");
+    let v = json(&json_out);
+    assert_eq!(v["start"]["kind"], "given");
+    let (e0, e) = (v["start_error"]["rre_geodesic_deg"].as_f64().unwrap(), v["error"]["rre_geodesic_deg"].as_f64().unwrap());
+    assert!(e < 0.7 * e0, "{e} deg from {e0}: {v}");
+}

@@ -1,0 +1,76 @@
+//! `vp2p register --initial CALIB` and `--fine`: one frame through `vp2p calibrate`'s fine
+//! stage (depth edges against image edges), from a given guess or from the network's
+//! estimate; prints the pose, the score and the error against the calibration when it holds
+//! one, writes the JSON (which says where the start came from) and the overlay.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use serde_json::json;
+use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
+use vp2p_core::calibrate::score::FrameData;
+use vp2p_core::calibrate::{self, FineOptions};
+use vp2p_core::geometry::rigid_to_rows;
+use vp2p_core::io::Frame;
+use vp2p_core::metrics::pose_error;
+use vp2p_core::overlay::{draw_projection, stack_vertical};
+use vp2p_core::Rigid3;
+
+use crate::cmd_register::RegisterArgs;
+
+/// Where the fine stage started.
+pub enum FineStart {
+    Given(PathBuf),
+    Network,
+}
+
+pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart) -> Result<()> {
+    let data = [FrameData::new(&frame.name, &frame.image, &frame.intrinsics, &frame.cloud, &RangeImageOptions::default())];
+    let opts = FineOptions { seed: args.pipeline.seed, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
+    let t = std::time::Instant::now();
+    let result = calibrate::refine(&data, &start, &opts).with_context(|| format!("aligning {} with {}", args.cloud.display(), args.image.display()))?;
+    let secs = t.elapsed().as_secs_f64();
+    let mut text = String::new();
+    let from = match &source {
+        FineStart::Given(p) => format!("the guess {}", p.display()),
+        FineStart::Network => "the network's estimate".to_string(),
+    };
+    let _ = writeln!(text, "cam_from_lidar (camera {}), depth edges aligned with image edges from {from}:", frame.camera);
+    for r in rigid_to_rows(&result.cam_from_lidar) {
+        let _ = writeln!(text, "  [{}]", r.iter().map(|x| format!("{x:10.5}")).collect::<Vec<_>>().join(" "));
+    }
+    let _ = writeln!(text, "score (edge correlation): {:.4} at the start, {:.4} at the result; {secs:.1} s", result.initial_score, result.score);
+    let error = frame.cam_from_lidar.map(|gt| (pose_error(&start, &gt), pose_error(&result.cam_from_lidar, &gt)));
+    if let Some((e0, e)) = &error {
+        let _ = writeln!(
+            text,
+            "error against the calibration: RTE {:.3} m, RRE {:.3} deg (geodesic {:.3} deg); the start: RTE {:.3} m, RRE geodesic {:.3} deg",
+            e.rte_m, e.rre_deg, e.rre_geodesic_deg, e0.rte_m, e0.rre_geodesic_deg
+        );
+    }
+    crate::output::print(&text);
+    if let Some(p) = &args.json {
+        let mut v = json!({
+            "image": frame.image_path, "cloud": frame.cloud_path, "camera": frame.camera,
+            "cam_from_lidar": rigid_to_rows(&result.cam_from_lidar),
+            "start": match &source { FineStart::Given(p) => json!({ "kind": "given", "path": p }), FineStart::Network => json!({ "kind": "network" }) },
+            "start_cam_from_lidar": rigid_to_rows(&start),
+            "fine": { "score_start": result.initial_score, "score": result.score, "prior_deg": args.prior_deg, "prior_m": args.prior_m, "evaluations": result.evaluations, "seconds": secs },
+        });
+        if let Some((e0, e)) = &error {
+            v["error"] = json!({ "rte_m": e.rte_m, "rre_deg": e.rre_deg, "rre_geodesic_deg": e.rre_geodesic_deg, "success": e.success() });
+            v["start_error"] = json!({ "rte_m": e0.rte_m, "rre_geodesic_deg": e0.rre_geodesic_deg });
+        }
+        crate::registration_report::write_json(p, &v)?;
+    }
+    if let Some(p) = &args.overlay {
+        let est = draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, &result.cam_from_lidar, 80.0);
+        let img = match &frame.cam_from_lidar {
+            Some(gt) => stack_vertical(&[&est, &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0)], 6),
+            None => est,
+        };
+        crate::output::write_image(p, &img)?;
+    }
+    Ok(())
+}
