@@ -173,6 +173,7 @@ pub fn blurred_fields(frames: &[FrameData], sigma_px: f64) -> Vec<EdgeField> {
 fn rotation_grid(frames: &[FrameData], samples: &[Samples], intrinsics: &[Intrinsics], initial: &Rigid3, opts: &FineOptions) -> (Vec<([f64; 6], f64)>, usize) {
     use rayon::prelude::*;
     let far: Vec<Samples> = samples.iter().map(|s| score::far_samples(s, opts.grid_min_range_m as f32)).collect();
+    let far_count: usize = far.iter().map(|s| s.xyz.len()).sum();
     let fields = blurred_fields(frames, opts.grid_sigma_px);
     let g = opts.grid_step_deg;
     let n = (opts.max_rotation_deg / g).floor() as i64;
@@ -190,7 +191,7 @@ fn rotation_grid(frames: &[FrameData], samples: &[Samples], intrinsics: &[Intrin
             for i in 0..far.len() {
                 total.add(&score::frame_moments(&far[i], &fields[i], &intrinsics[i], &pose));
             }
-            total.correlation()
+            total.correlation() * score::coverage(total.count, far_count)
         })
         .collect();
     let mut grid = vec![f64::NEG_INFINITY; side * side * side];

@@ -8,7 +8,8 @@
 //! sampling weight). [`score`] is the weighted Pearson correlation, over every sample that
 //! projects into its image, between a sample's depth-edge weight and the standardised image
 //! edge field at its projection: 1 where every depth edge falls on an image edge and nothing
-//! else does, about 0 at random. It is smooth in the pose (bilinear sampling of a blurred
+//! else does, about 0 at random; times the share of samples in view over a half (at most 1),
+//! so that a pose seeing few samples cannot win by correlating them. It is smooth in the pose (bilinear sampling of a blurred
 //! field) and normalised, so that poses which move samples onto textured regions gain nothing
 //! unless the samples there are edges too.
 
@@ -238,5 +239,16 @@ pub fn score(samples: &[Samples], fields: &[EdgeField], intrinsics: &[Intrinsics
     for m in &per {
         total.add(m);
     }
-    (total.correlation(), per)
+    let n: usize = samples.iter().map(|s| s.xyz.len()).sum();
+    (total.correlation() * coverage(total.count, n), per)
+}
+
+/// The share of the samples in view, as a factor: 1 from half of them up, falling to 0 with
+/// none, so that a pose which leaves a handful of samples in view cannot correlate them
+/// perfectly and win.
+pub fn coverage(in_view: usize, samples: usize) -> f64 {
+    if samples == 0 {
+        return 0.0;
+    }
+    (2.0 * in_view as f64 / samples as f64).min(1.0)
 }
