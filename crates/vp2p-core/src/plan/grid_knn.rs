@@ -6,6 +6,12 @@
 //! search visits rings of cells around the query's cell and stops once the nearest possible
 //! point of the next ring (by horizontal distance, a lower bound of the 3D distance) is no
 //! nearer than the current k-th. Fast when the set is spread over the horizontal plane.
+//!
+//! Cost, whatever the geometry (collinear, coplanar, every point in one spot, a thin strip
+//! kilometres long): the grid has at most about `n / per_cell + 2` cells (its cell size is
+//! chosen from both extents, not from the area alone), and a query only ever touches cells
+//! inside the grid, each at most once, so one query costs at most `O(cells + n)`, never more
+//! than a brute-force scan plus the grid's size.
 
 /// A grid index over a point set.
 pub struct GridKnn<'a> {
@@ -18,8 +24,30 @@ pub struct GridKnn<'a> {
     items: Vec<u32>,
 }
 
+/// The cell size giving about `target` cells to a grid over extents `a` by `b` (metres):
+/// the positive root of `(a / s + 1) * (b / s + 1) = target` in `1 / s`, so that a thin
+/// extent (a line, `b = 0`) does not multiply the cells of the long one. Never below a
+/// millimetre; a single cell covering everything when `target <= 1`.
+fn cell_size(a: f32, b: f32, target: f64) -> f32 {
+    let (a, b) = (a.max(0.0) as f64, b.max(0.0) as f64);
+    let whole = (a.max(b) * 2.0).max(1e-3) as f32;
+    if target <= 1.0 || a + b == 0.0 {
+        return whole;
+    }
+    let inv = if a * b == 0.0 {
+        (target - 1.0) / (a + b)
+    } else {
+        (-(a + b) + ((a + b).powi(2) + 4.0 * a * b * (target - 1.0)).sqrt()) / (2.0 * a * b)
+    };
+    if !(inv.is_finite() && inv > 0.0) {
+        return whole;
+    }
+    ((1.0 / inv) as f32).max(1e-3)
+}
+
 impl<'a> GridKnn<'a> {
-    /// An index with about `per_cell` points per occupied cell for a set spread over its bounds.
+    /// An index with about `per_cell` points per cell (at most about `n / per_cell + 2`
+    /// cells, whatever the set's shape).
     pub fn new(points: &'a [[f32; 3]], per_cell: f32) -> Self {
         let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
         for p in points {
@@ -32,9 +60,12 @@ impl<'a> GridKnn<'a> {
             lo = [0.0; 2];
             hi = [0.0; 2];
         }
-        let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(1e-6);
-        let cell_m = (area * per_cell / points.len().max(1) as f32).sqrt().max(1e-3);
-        let dims = [((hi[0] - lo[0]) / cell_m) as usize + 1, ((hi[1] - lo[1]) / cell_m) as usize + 1];
+        let target = points.len().max(1) as f64 / per_cell.max(1e-3) as f64;
+        let cell_m = cell_size(hi[0] - lo[0], hi[1] - lo[1], target);
+        // Rounding (and the millimetre floor) can add a row or column; the product stays
+        // within a small multiple of `target`.
+        let dim = |a: usize| (((hi[a] - lo[a]) / cell_m) as usize).saturating_add(1);
+        let dims = [dim(0), dim(1)];
         let cell_of = |p: &[f32; 3]| -> usize {
             let cx = (((p[0] - lo[0]) / cell_m) as usize).min(dims[0] - 1);
             let cz = (((p[2] - lo[1]) / cell_m) as usize).min(dims[1] - 1);
@@ -57,6 +88,11 @@ impl<'a> GridKnn<'a> {
         Self { points, cell_m, min: lo, dims, starts, items }
     }
 
+    /// The number of cells of the grid.
+    pub fn cell_count(&self) -> usize {
+        self.dims[0] * self.dims[1]
+    }
+
     /// The `k` nearest points of `q`: `(index, squared distance)`, nearest first. Fewer when the
     /// set has fewer than `k` points.
     pub fn nearest(&self, q: &[f32; 3], k: usize, out: &mut Vec<(u32, f32)>) {
@@ -77,16 +113,20 @@ impl<'a> GridKnn<'a> {
     }
 
     /// Visits the cells ring by ring around `q`'s cell, offering every point to `found`, until
-    /// the next ring cannot hold a point nearer than `found`'s current worst.
-    fn search(&self, q: &[f32; 3], found: &mut impl Candidates) {
+    /// the next ring cannot hold a point nearer than `found`'s current worst. Returns the
+    /// number of cells visited (each cell of the grid at most once).
+    fn search(&self, q: &[f32; 3], found: &mut impl Candidates) -> usize {
         if self.points.is_empty() {
-            return;
+            return 0;
         }
         let fx = (q[0] - self.min[0]) / self.cell_m;
         let fz = (q[2] - self.min[1]) / self.cell_m;
         let cx = (fx.max(0.0) as usize).min(self.dims[0] - 1) as isize;
         let cz = (fz.max(0.0) as usize).min(self.dims[1] - 1) as isize;
-        let max_ring = self.dims[0].max(self.dims[1]) as isize;
+        let (nx, nz) = (self.dims[0] as isize, self.dims[1] as isize);
+        // Past this ring every cell of the grid has been visited.
+        let max_ring = cx.max(nx - 1 - cx).max(cz).max(nz - 1 - cz);
+        let mut visited = 0usize;
         for r in 0..=max_ring {
             // The ring's nearest possible point: at least (r - 1) whole cells away horizontally,
             // plus the query's distance to its own cell's border.
@@ -100,22 +140,39 @@ impl<'a> GridKnn<'a> {
                     }
                 }
             }
-            for dz in -r..=r {
-                let z = cz + dz;
-                if z < 0 || z >= self.dims[1] as isize {
-                    continue;
-                }
-                let step = if dz == -r || dz == r { 1 } else { (2 * r).max(1) };
-                let mut dx = -r;
-                while dx <= r {
-                    let x = cx + dx;
-                    if x >= 0 && x < self.dims[0] as isize {
+            // Only the ring's cells inside the grid: its top and bottom rows (clamped), then its
+            // left and right columns (when inside) over the rows between.
+            if r == 0 {
+                self.scan_cell(cz as usize * self.dims[0] + cx as usize, q, found);
+                visited += 1;
+                continue;
+            }
+            let (x0, x1) = ((cx - r).max(0), (cx + r).min(nx - 1));
+            for z in [cz - r, cz + r] {
+                if (0..nz).contains(&z) {
+                    for x in x0..=x1 {
                         self.scan_cell(z as usize * self.dims[0] + x as usize, q, found);
                     }
-                    dx += step;
+                    visited += (x1 - x0 + 1) as usize;
+                }
+            }
+            for x in [cx - r, cx + r] {
+                if (0..nx).contains(&x) {
+                    for z in (cz - r + 1).max(0)..=(cz + r - 1).min(nz - 1) {
+                        self.scan_cell(z as usize * self.dims[0] + x as usize, q, found);
+                        visited += 1;
+                    }
                 }
             }
         }
+        visited
+    }
+
+    /// The number of cells a `k`-nearest query of `q` visits (the work it does over the grid).
+    #[cfg(test)]
+    fn cells_visited(&self, q: &[f32; 3], k: usize) -> usize {
+        let mut found = SelectK { k, kept: Vec::new(), worst: None };
+        self.search(q, &mut found)
     }
 }
 
@@ -251,5 +308,56 @@ mod tests {
         assert_eq!(&top[..len], &out[..]);
         few.nearest(&[0.0, 0.0, 0.0], 3, &mut out);
         assert_eq!(out.len(), 2);
+    }
+
+    /// Brute-force `k` nearest of `q`, ties to the lower index.
+    fn brute(pts: &[[f32; 3]], q: &[f32; 3], k: usize) -> Vec<u32> {
+        let mut all: Vec<(f32, u32)> =
+            pts.iter().enumerate().map(|(i, p)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2), i as u32)).collect();
+        all.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        all.iter().take(k).map(|x| x.1).collect()
+    }
+
+    /// Degenerate sets: a line 10 km long (once hung the plan: millions of empty cells, rings
+    /// scanned over rows outside the grid), a vertical column, one spot, a thin strip.
+    fn degenerate_sets(n: usize) -> Vec<(&'static str, Vec<[f32; 3]>)> {
+        let t = |i: usize| i as f32 / (n - 1) as f32;
+        vec![
+            ("collinear x 2..9990 m", (0..n).map(|i| [2.0 + 9988.0 * t(i), 0.0, 0.0]).collect()),
+            ("collinear z 2..50 m", (0..n).map(|i| [0.0, 1.5, 2.0 + 48.0 * t(i)]).collect()),
+            ("vertical column", (0..n).map(|i| [3.0, -50.0 * t(i), 7.0]).collect()),
+            ("one spot", vec![[1.0, 2.0, 3.0]; n]),
+            ("strip 10 km by 1 cm", (0..n).map(|i| [-5000.0 + 10000.0 * t(i), 0.0, 0.01 * ((i * 7919) % n) as f32 / n as f32]).collect()),
+        ]
+    }
+
+    #[test]
+    fn degenerate_clouds_bounded_grid_and_work() {
+        let n = 114_000;
+        for (name, pts) in degenerate_sets(n) {
+            for (per_cell, k) in [(8.0f32, 64usize), (2.0, 16), (0.4, 3)] {
+                let grid = GridKnn::new(&pts, per_cell);
+                let target = n as f32 / per_cell;
+                assert!(grid.cell_count() as f32 <= 2.0 * target + 4.0, "{name}: {} cells for {target}", grid.cell_count());
+                // A query visits few cells: about k / per_cell, with a wide margin, never the grid.
+                let worst = (0..50).map(|i| grid.cells_visited(&pts[i * (n / 50)], k)).max().unwrap();
+                assert!(worst as f32 <= 20.0 * (k as f32 / per_cell + 8.0), "{name}, k {k}: {worst} cells visited");
+            }
+        }
+    }
+
+    #[test]
+    fn degenerate_clouds_exact() {
+        let n = 2000;
+        for (name, pts) in degenerate_sets(n) {
+            let grid = GridKnn::new(&pts, 2.0);
+            let mut out = Vec::new();
+            for qi in 0..40 {
+                let q = if qi % 2 == 0 { pts[qi * 37] } else { [qi as f32 * 100.0, 1.0, -(qi as f32)] };
+                grid.nearest(&q, 7, &mut out);
+                let got: Vec<u32> = out.iter().map(|x| x.0).collect();
+                assert_eq!(got, brute(&pts, &q, 7), "{name}, query {qi}");
+            }
+        }
     }
 }

@@ -231,3 +231,34 @@ fn same_input_gives_an_identical_plan_and_bad_input_an_error() {
     let tiny = build_plan(&pts[..10], &small_opts()).unwrap();
     assert_eq!(tiny.sa1_centers.len(), 128);
 }
+
+/// 114,000 points on one line from x = 2 m to 9,990 m once hung the plan (its neighbour grid
+/// had millions of empty cells and scanned rows outside itself); the same line from 2 to 50 m
+/// took seconds. Every degenerate shape must build a plan in a time of the order of a street's
+/// (milliseconds in release; the bound is generous so that a loaded machine does not fail it).
+#[test]
+fn degenerate_clouds_plan_quickly() {
+    let n = 114_000;
+    let t = |i: usize| i as f32 / (n - 1) as f32;
+    let clouds: Vec<(&str, Vec<[f32; 3]>)> = vec![
+        ("collinear 2..9990 m", (0..n).map(|i| [2.0 + 9988.0 * t(i), 0.0, 0.0]).collect()),
+        ("collinear 2..50 m", (0..n).map(|i| [2.0 + 48.0 * t(i), 0.0, 0.0]).collect()),
+        ("collinear along z", (0..n).map(|i| [0.0, 1.0, 2.0 + 9988.0 * t(i)]).collect()),
+        ("vertical", (0..n).map(|i| [1.0, -100.0 * t(i), 5.0]).collect()),
+        ("one voxel", (0..n).map(|i| [1.0 + 0.04 * t(i), 1.0 + 0.04 * t((i * 31) % n), 1.0 + 0.04 * t((i * 97) % n)]).collect()),
+        ("coplanar wall", (0..n).map(|i| [3.0, -20.0 * t((i * 53) % n), 2.0 + 60.0 * t(i)]).collect()),
+    ];
+    let street_ms = {
+        let pts = street(n, 3);
+        let start = std::time::Instant::now();
+        build_plan(&pts, &PlanOptions::default()).unwrap();
+        start.elapsed().as_secs_f64() * 1e3
+    };
+    for (name, pts) in clouds {
+        let start = std::time::Instant::now();
+        let plan = build_plan(&pts, &PlanOptions::default()).unwrap();
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        assert_eq!(plan.sa1_groups.len(), 1024 * 64, "{name}");
+        assert!(ms < 10_000.0_f64.max(20.0 * street_ms), "{name}: plan took {ms:.0} ms (a street: {street_ms:.0} ms)");
+    }
+}
