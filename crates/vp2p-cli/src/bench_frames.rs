@@ -1,6 +1,7 @@
 //! Where `vp2p bench` gets its frames: a dataset folder of the kind asked for, or synthetic
 //! sequences generated in memory by vp2p-synth (what `vp2p synth` would write, frame for frame).
 
+use vp2p_core::names::Shown;
 use std::path::Path;
 
 use anyhow::{bail, Result};
@@ -82,7 +83,7 @@ impl FrameSource {
         let Some(root) = root else { bail!("--dataset {} needs --root", dataset.name()) };
         let ds = Dataset::open(root)?;
         if ds.kind != kind {
-            bail!("{}: a {} folder, not {} (--dataset {})", root.display(), ds.kind.name(), kind.name(), dataset.name());
+            bail!("{}: a {} folder, not {} (--dataset {})", root.shown(), ds.kind.name(), kind.name(), dataset.name());
         }
         Ok(Self::Dataset(ds))
     }
@@ -104,7 +105,7 @@ impl FrameSource {
     /// What a resumed run must share: the dataset's folder, or the generator's settings.
     pub fn identity(&self) -> String {
         match self {
-            Self::Dataset(ds) => std::fs::canonicalize(&ds.root).unwrap_or_else(|_| ds.root.clone()).display().to_string(),
+            Self::Dataset(ds) => std::fs::canonicalize(&ds.root).unwrap_or_else(|_| ds.root.clone()).shown().to_string(),
             Self::Synthetic { spec, .. } => format!("vp2p-synth seed {}, sequences {}, {} frames each", spec.seed, spec.names().join(","), spec.frames),
         }
     }

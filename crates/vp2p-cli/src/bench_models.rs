@@ -6,6 +6,7 @@
 //! field. So `--models default,default@published` runs the shipped model through both
 //! pipelines on the very same pairs.
 
+use vp2p_core::names::Shown;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -81,7 +82,7 @@ fn onnx_model(entry: &str, threads: Option<usize>, seed: u64, flags: &SettingsAr
     let path = (entry != "default" || Path::new(entry).is_file()).then(|| Path::new(entry));
     if let Some(p) = path {
         if !p.is_file() {
-            bail!("{}: no such model file (--models takes ONNX files, 'default' or 'oracle', each with an optional @default or @published)", p.display());
+            bail!("{}: no such model file (--models takes ONNX files, 'default' or 'oracle', each with an optional @default or @published)", p.shown());
         }
     }
     let model = crate::model_source::load_model(path, threads)?;

@@ -11,8 +11,9 @@
 //! `vp2p bench merge` (`cmd_bench_merge`) joins the shards' folders. Records are streamed to
 //! `pairs.csv` and read back for the summary, never held through the run.
 
+use vp2p_core::names::Shown;
 use std::collections::BTreeMap;
-use std::fs::{File, OpenOptions};
+use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
@@ -125,7 +126,7 @@ struct CsvSink {
 
 impl CsvSink {
     fn append(&mut self, r: &PairRecord) -> Result<()> {
-        self.file.write_all(csv::to_line(r).as_bytes()).and_then(|_| self.file.flush()).with_context(|| format!("writing {}", self.path.display()))
+        self.file.write_all(csv::to_line(r).as_bytes()).and_then(|_| self.file.flush()).with_context(|| format!("writing {}", self.path.shown()))
     }
 }
 
@@ -134,9 +135,10 @@ pub(crate) const RUN_FILES: [&str; 4] = ["pairs.csv", "run.json", "summary.json"
 
 /// The results of a run that `out` holds: its files and plots.
 fn previous_results(out: &Path) -> Result<Vec<PathBuf>> {
-    let mut found: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).filter(|p| p.exists()).collect();
-    for entry in std::fs::read_dir(out).with_context(|| format!("{}: cannot list the output folder", out.display()))? {
-        let path = entry.with_context(|| format!("{}: cannot list the output folder", out.display()))?.path();
+    // A link counts (even a dangling one): it is removed, never written through.
+    let mut found: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).filter(|p| p.symlink_metadata().is_ok()).collect();
+    for entry in std::fs::read_dir(out).with_context(|| format!("{}: cannot list the output folder", out.shown()))? {
+        let path = entry.with_context(|| format!("{}: cannot list the output folder", out.shown()))?.path();
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
         if name.starts_with("errors_") && name.ends_with(".png") {
             found.push(path);
@@ -148,19 +150,19 @@ fn previous_results(out: &Path) -> Result<Vec<PathBuf>> {
 /// Takes the output folder: created, its lock taken; another run's results refused (the error
 /// ends with `remedy`) or removed (`force`) unless `resume`.
 pub(crate) fn claim_folder(out: &Path, resume: bool, force: bool, remedy: &str) -> Result<RunLock> {
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the output folder", out.display()))?;
+    vp2p_core::io::file::create_folder(out)?;
     let lock = RunLock::acquire(out)?;
     if let Some(stale) = lock.replaced() {
-        eprintln!("note: {}: took over a stale lock (process {} is no longer running)", lock.path().display(), stale.pid);
+        eline!("note: {}: took over a stale lock (process {} is no longer running)", lock.path().shown(), stale.pid);
     }
     if !resume {
         let previous = previous_results(out)?;
         if !previous.is_empty() && !force {
             let names: Vec<String> = previous.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect();
-            bail!("{}: holds another run's results ({}): {remedy}", out.display(), names.join(", "));
+            bail!("{}: holds another run's results ({}): {remedy}", out.shown(), names.join(", "));
         }
         for p in previous {
-            std::fs::remove_file(&p).with_context(|| format!("{}: cannot remove the previous run's file", p.display()))?;
+            std::fs::remove_file(&p).with_context(|| format!("{}: cannot remove the previous run's file", p.shown()))?;
         }
     }
     Ok(lock)
@@ -169,7 +171,7 @@ pub(crate) fn claim_folder(out: &Path, resume: bool, force: bool, remedy: &str) 
 /// The identity a run's `run.json` records.
 pub(crate) fn read_identity(run_path: &Path) -> Result<RunIdentity> {
     let text = vp2p_core::io::file::read_text(run_path, vp2p_core::io::Limits::DEFAULT.max_text_bytes, "a bench's run file")?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not a vp2p bench run file", run_path.display()))
+    serde_json::from_str(&text).with_context(|| format!("{}: not a vp2p bench run file", run_path.shown()))
 }
 
 /// Prepares the output folder: taken ([`claim_folder`]); `run.json` checked (resume) and
@@ -179,10 +181,15 @@ fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Re
     let (csv_path, run_path) = (out.join("pairs.csv"), out.join("run.json"));
     let mut identity = identity.clone();
     let state = if resume {
+        // Records are appended in place: never through a link to another run's file.
+        vp2p_core::io::file::refuse_link(&csv_path)?;
         if run_path.is_file() {
             let recorded = read_identity(&run_path)?;
             identity.check_continues(&recorded, &run_path)?;
             identity = identity.merged(&recorded);
+        } else if csv_path.symlink_metadata().is_ok() {
+            // Without run.json nothing says which run (seed, models, settings) its rows are of.
+            bail!("{}: missing: cannot tell which run {} belongs to (start afresh with --force)", run_path.shown(), csv_path.shown());
         }
         let state = ResumeState::read(&csv_path)?;
         state.cut_torn_tail(&csv_path)?;
@@ -192,10 +199,9 @@ fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Re
     };
     output::write_file(&run_path, (serde_json::to_string_pretty(&identity)? + "\n").as_bytes())?;
     let fresh = !resume || state.valid_len == 0;
-    let mut file = if fresh { File::create(&csv_path) } else { OpenOptions::new().append(true).open(&csv_path) }
-        .with_context(|| format!("{}: cannot open", csv_path.display()))?;
+    let mut file = if fresh { vp2p_core::io::file::create_fresh(&csv_path)? } else { vp2p_core::io::file::open_append(&csv_path)? };
     if fresh {
-        file.write_all(csv::header().as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
+        file.write_all(csv::header().as_bytes()).with_context(|| format!("writing {}", csv_path.shown()))?;
     }
     Ok((CsvSink { path: csv_path, file }, state, lock))
 }
@@ -271,7 +277,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let (mut sink, state, _lock) = open_run(&out, &identity, args.resume, args.force)?;
     let pending = state.pending(&jobs, &labels);
     if args.resume {
-        output::print(&format!("resuming {}: {} records there, {} of {} pairs to run\n", sink.path.display(), state.records.len(), pending.len(), jobs.len()));
+        output::print(&format!("resuming {}: {} records there, {} of {} pairs to run\n", sink.path.shown(), state.records.len(), pending.len(), jobs.len()))?;
     }
 
     let start = Instant::now();
@@ -324,8 +330,8 @@ pub(crate) fn write_reports(
     if plots {
         written.extend(bench_report::write_plots(out, labels, &selected)?);
     }
-    let files: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-    output::print(&format!("{md}\n{ran}; wrote {}\n", files.join(", ")));
+    let files: Vec<String> = written.iter().map(|p| p.shown().to_string()).collect();
+    output::print(&format!("{md}\n{ran}; wrote {}\n", files.join(", ")))?;
     if let Some(why) = all_failed(&selected.concat()) {
         bail!("{why}");
     }

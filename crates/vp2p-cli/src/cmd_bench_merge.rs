@@ -5,6 +5,7 @@
 //! folders, the output folder (never a shard folder; another run's results refused unless
 //! `--force`; its lock held while writing) and the files, each written atomically.
 
+use vp2p_core::names::Shown;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
@@ -40,11 +41,11 @@ pub struct MergeArgs {
 /// A shard folder's `run.json` and records.
 fn read_shard(dir: &Path) -> Result<ShardRun> {
     if !dir.is_dir() {
-        bail!("{}: no such shard folder", dir.display());
+        bail!("{}: no such shard folder", dir.shown());
     }
     let run_path = dir.join("run.json");
     if !run_path.is_file() {
-        bail!("{}: not a vp2p bench folder (no run.json)", dir.display());
+        bail!("{}: not a vp2p bench folder (no run.json)", dir.shown());
     }
     let identity = cmd_bench::read_identity(&run_path)?;
     let records = ResumeState::read(&dir.join("pairs.csv"))?.records;
@@ -53,7 +54,7 @@ fn read_shard(dir: &Path) -> Result<ShardRun> {
 
 pub fn run(args: &MergeArgs) -> Result<()> {
     if let Some(d) = args.dirs.iter().find(|d| same_file(&args.out, d)) {
-        bail!("{}: --out names the shard folder {}: refusing to write into an input", args.out.display(), d.display());
+        bail!("{}: --out names the shard folder {}: refusing to write into an input", args.out.shown(), d.shown());
     }
     let shards = args.dirs.iter().map(|d| read_shard(d)).collect::<Result<Vec<_>>>()?;
     let merged = benchmark::merge(&shards)?;

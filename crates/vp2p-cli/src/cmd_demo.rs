@@ -2,6 +2,7 @@
 //! default model; prints the errors against the simulator's ground truth and writes the
 //! overlay (estimate above ground truth) and the JSON into DIR.
 
+use vp2p_core::names::Shown;
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -49,16 +50,16 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         frame.image.height(),
         frame.cloud.len(),
         args.scene_seed
-    ));
+    ))?;
     let reg = report::registration_of(registrar.register_frame(&frame)?, || format!("registering the synthetic frame (street seed {})", args.scene_seed))?;
-    crate::output::print(&report::to_text(&reg, &frame));
+    crate::output::print(&report::to_text(&reg, &frame))?;
     if let Some(w) = report::support_warning(&reg) {
-        eprintln!("{w}");
+        eline!("{w}");
     }
     let overlay = args.out.join("overlay.png");
     let json = args.out.join("registration.json");
     report::write_overlay(&overlay, &reg, &frame)?;
     report::write_json(&json, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;
-    crate::output::print(&format!("wrote {} (estimate above, ground truth below) and {}\n", overlay.display(), json.display()));
+    crate::output::print(&format!("wrote {} (estimate above, ground truth below) and {}\n", overlay.shown(), json.shown()))?;
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! `vp2p inspect PATH`: detects what PATH is (cloud, image, calibration, dataset folder) and
 //! prints what it holds.
 
+use vp2p_core::names::{path_json, Shown};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
@@ -23,7 +24,7 @@ pub struct InspectArgs {
 pub fn run(args: &InspectArgs) -> Result<()> {
     let path = &args.path;
     if !path.exists() {
-        bail!("{}: no such file or folder", path.display());
+        bail!("{}: no such file or folder", path.shown());
     }
     let report = if path.is_dir() {
         inspect_folder(path)?
@@ -32,12 +33,12 @@ pub fn run(args: &InspectArgs) -> Result<()> {
     } else if is_image_path(path) {
         let (w, h) = read_image_size(path)?;
         vp2p_core::io::read_image(path)?; // decode fully, so a corrupt file is reported
-        json!({ "path": path, "kind": "image", "width": w, "height": h })
+        json!({ "path": path_json(path), "kind": "image", "width": w, "height": h })
     } else {
         calib_report(&Calibration::read(path)?)
     };
     let text = if args.json { serde_json::to_string_pretty(&report)? + "\n" } else { text_report(&report) };
-    crate::output::print(&text);
+    crate::output::print(&text)?;
     Ok(())
 }
 
@@ -46,7 +47,7 @@ fn inspect_cloud(path: &Path, format: CloudFormat) -> Result<Value> {
     let b = cloud.bounds().expect("readers never return an empty cloud");
     let (imin, imax) = cloud.intensity_range().unwrap_or((0.0, 0.0));
     Ok(json!({
-        "path": path, "kind": "cloud", "format": format.name(), "points": cloud.len(),
+        "path": path_json(path), "kind": "cloud", "format": format.name(), "points": cloud.len(),
         "bounds_min": b.min, "bounds_max": b.max, "intensity_range": [imin, imax],
     }))
 }
@@ -71,11 +72,11 @@ fn dataset_report(ds: &Dataset) -> Result<Value> {
     let cam = calib.camera(camera)?;
     let k = cam.intrinsics(w, h)?;
     Ok(json!({
-        "path": ds.root, "kind": "dataset", "layout": ds.kind, "layout_name": ds.kind.name(),
+        "path": path_json(&ds.root), "kind": "dataset", "layout": ds.kind, "layout_name": ds.kind.name(),
         "frames": ds.frames().len(), "sequences": sequences,
         "first_frame": {
             "sequence": first.sequence, "name": first.name, "camera": camera,
-            "image": image, "cloud": first.cloud_path, "image_size": [w, h],
+            "image": path_json(&image), "cloud": path_json(&first.cloud_path), "image_size": [w, h],
             "intrinsics": { "fx": k.fx(), "fy": k.fy(), "cx": k.cx(), "cy": k.cy() },
             "cam_from_lidar": cam.cam_from_lidar.as_ref().map(rigid_to_rows),
         },
@@ -93,7 +94,7 @@ fn calib_report(calib: &Calibration) -> Value {
             })
         })
         .collect();
-    json!({ "path": calib.source, "kind": "calibration", "format": calib.kind, "cameras": cams })
+    json!({ "path": path_json(&calib.source), "kind": "calibration", "format": calib.kind, "cameras": cams })
 }
 
 fn fmt_rows(v: &Value) -> String {

@@ -1,6 +1,7 @@
 //! `vp2p model info [--model M] [--json]`: a model's inputs, outputs, inference settings
 //! (`vp2p.inference`, or those its older keys give) and metadata.
 
+use vp2p_core::names::{path_json, Shown};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -41,14 +42,14 @@ fn info(args: &InfoArgs) -> Result<()> {
     let settings_from = if c.inference_recorded { "vp2p.inference" } else { "the older keys (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px)" };
     let text = if args.json {
         let v = json!({
-            "source": i.source, "runtime_library": i.runtime_library,
+            "source": path_json(&i.source), "runtime_library": path_json(&i.runtime_library),
             "inputs": tensors(&i.inputs), "outputs": tensors(&i.outputs),
             "inference": c.inference.to_json(), "inference_from": settings_from, "metadata": i.metadata,
         });
         serde_json::to_string_pretty(&v)? + "\n"
     } else {
         let mut out = String::new();
-        let _ = writeln!(out, "{}: vp2p model (plan version {}), run by {}", i.source.display(), model.contract().plan_version, i.runtime_library.display());
+        let _ = writeln!(out, "{}: vp2p model (plan version {}), run by {}", i.source.shown(), model.contract().plan_version, i.runtime_library.shown());
         for (title, ts) in [("inputs", &i.inputs), ("outputs", &i.outputs)] {
             let _ = writeln!(out, "{title} ({}):", ts.len());
             for t in ts {
@@ -66,6 +67,6 @@ fn info(args: &InfoArgs) -> Result<()> {
         }
         out
     };
-    crate::output::print(&text);
+    crate::output::print(&text)?;
     Ok(())
 }

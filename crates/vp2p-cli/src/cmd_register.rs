@@ -4,6 +4,7 @@
 //! changing one field) and prints the pose (and RTE/RRE when the calibration holds the ground
 //! truth).
 
+use vp2p_core::names::Shown;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -88,7 +89,7 @@ impl PipelineArgs {
 
     /// The model's name for reports.
     pub fn model_name(&self) -> String {
-        self.model.as_ref().map_or_else(|| vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(), |p| p.display().to_string())
+        self.model.as_ref().map_or_else(|| vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(), |p| p.shown().to_string())
     }
 }
 
@@ -135,17 +136,17 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)] {
         if !p.exists() {
-            anyhow::bail!("{}: no such {what} file", p.display());
+            anyhow::bail!("{}: no such {what} file", p.shown());
         }
     }
     let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
     let registrar = args.pipeline.registrar()?;
-    let what = || format!("registering {} to {}", args.image.display(), args.cloud.display());
+    let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
-    crate::output::print(&report::to_text(&reg, &frame));
+    crate::output::print(&report::to_text(&reg, &frame))?;
     if let Some(w) = report::support_warning(&reg) {
-        eprintln!("{w}");
+        eline!("{w}");
     }
     if let Some(p) = &args.json {
         report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;

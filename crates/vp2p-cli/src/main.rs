@@ -8,6 +8,15 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+/// `eprintln!` that never panics: a line on stderr, dropped when stderr cannot be written
+/// (`2> /dev/full`), so that the exit code still says what happened.
+macro_rules! eline {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 mod bench_frames;
 mod bench_models;
 mod bench_report;
@@ -55,12 +64,15 @@ enum Command {
 fn main() -> ExitCode {
     // Frame after frame, the plan's arrays are reused instead of faulted in anew.
     vp2p_core::memory::retain_freed_memory();
+    // Before any thread starts: ONNX Runtime then writes no device id or event cache under
+    // ~/.cache (its API's telemetry switch comes too late for that).
+    vp2p_core::network::runtime::disable_telemetry();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         // A value outside its flag's range (`option_ranges`) or of the wrong kind: one line
         // naming the flag, the value and the range.
         Err(e) if e.kind() == clap::error::ErrorKind::ValueValidation => {
-            eprintln!("{}", e.to_string().lines().next().unwrap_or("error: invalid value"));
+            eline!("{}", e.to_string().lines().next().unwrap_or("error: invalid value"));
             return ExitCode::from(2);
         }
         Err(e) => e.exit(),
@@ -82,10 +94,10 @@ fn main() -> ExitCode {
             // (The command printed the times of the stages that ran on stdout.)
             let no_pose = err.chain().any(|e| e.downcast_ref::<vp2p_core::NoPoseReason>().is_some());
             if no_pose {
-                eprintln!("no pose: {}", dedup_chain(&chain).join(": "));
+                eline!("no pose: {}", dedup_chain(&chain).join(": "));
                 return ExitCode::from(3);
             }
-            eprintln!("error: {}", dedup_chain(&chain).join(": "));
+            eline!("error: {}", dedup_chain(&chain).join(": "));
             ExitCode::from(2)
         }
     }

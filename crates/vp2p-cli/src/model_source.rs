@@ -1,6 +1,7 @@
 //! Which model a command uses: `--model FILE`, or the default model built into the binary
 //! (`models/vp2p-small.onnx` at build time, see build.rs).
 
+use vp2p_core::names::Shown;
 use std::path::Path;
 
 use anyhow::{bail, Result};
@@ -18,7 +19,7 @@ pub fn load_model(path: Option<&Path>, threads: Option<usize>) -> Result<Model> 
     match (path, DEFAULT_MODEL) {
         (Some(p), _) => {
             if !p.exists() {
-                bail!("{}: no such model file", p.display());
+                bail!("{}: no such model file", p.shown());
             }
             Ok(Model::load_with(p, &opts)?)
         }
@@ -42,7 +43,7 @@ pub fn thread_count(threads: Option<usize>) -> Result<Option<usize>> {
     match threads {
         Some(0) => bail!("--threads 0: at least 1 thread is needed"),
         Some(t) if t > max => {
-            eprintln!("warning: --threads {t} is more than this machine can use: capped to {max} (4 per core, at most 256)");
+            eline!("warning: --threads {t} is more than this machine can use: capped to {max} (4 per core, at most 256)");
             Ok(Some(max))
         }
         t => Ok(t),

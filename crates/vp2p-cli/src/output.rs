@@ -2,16 +2,22 @@
 //! (`vp2p ... | head`), and files, written atomically (`vp2p_core::io::write_atomic`) and
 //! never over an input.
 
+use vp2p_core::names::Shown;
 use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use vp2p_core::io::file::same_file;
 
-/// Prints `text` to stdout; a closed pipe ends the output quietly.
-pub fn print(text: &str) {
+/// Prints `text` to stdout; a closed pipe ends the output quietly, any other write error
+/// (a full disk, `> /dev/full`, an I/O error) fails the command: a result that was never
+/// written is not a success.
+pub fn print(text: &str) -> Result<()> {
     let mut out = std::io::stdout().lock();
-    let _ = out.write_all(text.as_bytes()).and_then(|_| out.flush());
+    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(anyhow::anyhow!("standard output: cannot write: {e}")),
+        _ => Ok(()),
+    }
 }
 
 /// Refuses outputs that name an input or one another: `outputs` and `inputs` are pairs of
@@ -20,10 +26,10 @@ pub fn print(text: &str) {
 pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<()> {
     for (i, (flag, out)) in outputs.iter().enumerate() {
         if let Some((what, input)) = inputs.iter().find(|(_, input)| same_file(out, input)) {
-            bail!("{}: {flag} names {what} {}: refusing to overwrite an input", out.display(), input.display());
+            bail!("{}: {flag} names {what} {}: refusing to overwrite an input", out.shown(), input.shown());
         }
         if let Some((other, _)) = outputs[..i].iter().find(|(_, o)| same_file(out, o)) {
-            bail!("{}: {flag} and {other} name the same file", out.display());
+            bail!("{}: {flag} and {other} name the same file", out.shown());
         }
     }
     Ok(())
@@ -33,15 +39,15 @@ pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Res
 /// creating its folder first.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create the folder", d.display()))?;
+        vp2p_core::io::file::create_folder(d)?;
     }
     Ok(vp2p_core::io::write_atomic(path, bytes)?)
 }
 
 /// Writes an image in the format its name asks for (`.png`, `.jpg`), atomically.
 pub fn write_image(path: &Path, img: &image::RgbImage) -> Result<()> {
-    let format = image::ImageFormat::from_path(path).with_context(|| format!("{}: cannot write the image", path.display()))?;
+    let format = image::ImageFormat::from_path(path).with_context(|| format!("{}: cannot write the image", path.shown()))?;
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), format).with_context(|| format!("{}: cannot encode the image", path.display()))?;
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), format).with_context(|| format!("{}: cannot encode the image", path.shown()))?;
     write_file(path, &bytes)
 }

@@ -9,6 +9,7 @@ use serde_json::{json, Value};
 use vp2p_core::geometry::rigid_to_rows;
 use vp2p_core::io::Frame;
 use vp2p_core::metrics::{pose_error, PoseError};
+use vp2p_core::names::path_json;
 use vp2p_core::overlay::{draw_projection, stack_vertical};
 use vp2p_core::{RegisterOutcome, Registration, Rigid3, StageTimes};
 
@@ -29,7 +30,7 @@ pub fn to_json(reg: &Registration, frame: &Frame, model: &str, settings: &vp2p_c
         .collect();
     let g = &reg.grid_intrinsics;
     let mut v = json!({
-        "image": frame.image_path, "cloud": frame.cloud_path, "camera": frame.camera, "model": model,
+        "image": path_json(&frame.image_path), "cloud": path_json(&frame.cloud_path), "camera": frame.camera, "model": model,
         "inference": settings.to_json(),
         "cam_from_lidar": rigid_to_rows(&reg.cam_from_lidar),
         "inliers": reg.num_inliers,
@@ -135,7 +136,7 @@ pub fn registration_of(outcome: RegisterOutcome, context: impl FnOnce() -> Strin
     match outcome {
         RegisterOutcome::Registered(reg) => Ok(reg),
         RegisterOutcome::NoPose { reason, times } => {
-            crate::output::print(&times_text(&times));
+            crate::output::print(&times_text(&times))?;
             Err(anyhow::Error::new(reason).context(context()))
         }
     }

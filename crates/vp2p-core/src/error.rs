@@ -3,6 +3,7 @@
 //! error: it is an outcome of the pipeline (`register::RegisterOutcome`, feature `onnx`). This
 //! module imports nothing of the pipeline.
 
+use crate::names::Shown;
 use std::path::PathBuf;
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
@@ -10,72 +11,72 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read: {source}", path.shown())]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("{}: truncated at byte {offset}: {what}", path.display())]
+    #[error("{}: truncated at byte {offset}: {what}", path.shown())]
     Truncated { path: PathBuf, offset: u64, what: String },
-    #[error("{}: size {len} bytes is not a multiple of the {record}-byte record", path.display())]
+    #[error("{}: size {len} bytes is not a multiple of the {record}-byte record", path.shown())]
     RecordSize { path: PathBuf, len: u64, record: usize },
-    #[error("{}: non-finite value ({value}) in point {index} at byte {offset}", path.display())]
+    #[error("{}: non-finite value ({value}) in point {index} at byte {offset}", path.shown())]
     NonFinite { path: PathBuf, index: usize, offset: u64, value: f32 },
-    #[error("{}: the cloud holds no points", path.display())]
+    #[error("{}: the cloud holds no points", path.shown())]
     EmptyCloud { path: PathBuf },
-    #[error("{}: bad header (line {line}): {what}", path.display())]
+    #[error("{}: bad header (line {line}): {what}", path.shown())]
     Header { path: PathBuf, line: usize, what: String },
-    #[error("{}: malformed data (line {line}): {what}", path.display())]
+    #[error("{}: malformed data (line {line}): {what}", path.shown())]
     Malformed { path: PathBuf, line: usize, what: String },
     /// Binary data that cannot be what its header says (a compressed block that does not
     /// decompress, or not to the announced size).
-    #[error("{}: corrupt data at byte {offset}: {what}", path.display())]
+    #[error("{}: corrupt data at byte {offset}: {what}", path.shown())]
     Corrupt { path: PathBuf, offset: u64, what: String },
     /// The decoder's word, on one line (some decoders end theirs with line breaks).
-    #[error("{}: unreadable image: {}", path.display(), one_line(&source.to_string()))]
+    #[error("{}: unreadable image: {}", path.shown(), one_line(&source.to_string()))]
     Image {
         path: PathBuf,
         #[source]
         source: image::ImageError,
     },
     /// On one line: JSON keys and values it quotes may hold line breaks.
-    #[error("{}: bad calibration: {}", path.display(), one_line(what))]
+    #[error("{}: bad calibration: {}", path.shown(), one_line(what))]
     Calibration { path: PathBuf, what: String },
-    #[error("{}: {what}", path.display())]
+    #[error("{}: {what}", path.shown())]
     Layout { path: PathBuf, what: String },
-    #[error("{}: unsupported: {what}", path.display())]
+    #[error("{}: unsupported: {what}", path.shown())]
     Unsupported { path: PathBuf, what: String },
     /// A path that is not a regular file where one is read (a FIFO, a device, a folder...):
     /// refused before it is opened, so that nothing blocks or reads without end.
-    #[error("{}: not a regular file ({kind})", path.display())]
+    #[error("{}: not a regular file ({kind})", path.shown())]
     NotRegularFile { path: PathBuf, kind: String },
     /// A file larger than its reader accepts ([`crate::io::Limits`]), refused before it is read.
-    #[error("{}: too large: {len} bytes, more than the {limit} bytes this reader accepts ({what})", path.display())]
+    #[error("{}: too large: {len} bytes, more than the {limit} bytes this reader accepts ({what})", path.shown())]
     TooLarge { path: PathBuf, len: u64, limit: u64, what: String },
     /// A cloud with more points than [`crate::io::Limits::max_cloud_points`], refused before
     /// its points are stored.
-    #[error("{}: {count} points, more than the {limit} points a cloud may hold", path.display())]
+    #[error("{}: {count} points, more than the {limit} points a cloud may hold", path.shown())]
     TooManyPoints { path: PathBuf, count: u64, limit: u64 },
     /// An image larger than [`crate::io::Limits`] allows, refused before it is decoded.
-    #[error("{}: image is {width} x {height} pixels, more than {what}", path.display())]
+    #[error("{}: image is {width} x {height} pixels, more than {what}", path.shown())]
     ImageTooLarge { path: PathBuf, width: u32, height: u32, what: String },
     /// A cloud none of whose points is usable (all beyond the range the pipeline takes).
-    #[error("{}: no point left: {what}", path.display())]
+    #[error("{}: no point left: {what}", path.shown())]
     NoPointsLeft { path: PathBuf, what: String },
     /// A file that cannot be written (outputs are written to a temporary file, then renamed).
-    #[error("{}: cannot write: {source}", path.display())]
+    #[error("{}: cannot write: {source}", path.shown())]
     Write {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
     /// A folder locked by another run (its lock file is `path`).
-    #[error("{}: {what}", path.display())]
+    #[error("{}: {what}", path.shown())]
     Locked { path: PathBuf, what: String },
     /// A shard folder of `vp2p bench --shard` that cannot be merged with the others (another
     /// run's, missing, duplicated, incomplete); `path` is the folder.
-    #[error("{}: {what}", path.display())]
+    #[error("{}: {what}", path.shown())]
     Shard { path: PathBuf, what: String },
     #[error("invalid intrinsics: {what}")]
     InvalidIntrinsics { what: String },
@@ -84,7 +85,7 @@ pub enum Error {
     /// A model that does not fit the export contract (inputs, outputs, metadata), or that ONNX
     /// Runtime cannot load or run; `path` is the file (or `<embedded default model>`).
     /// On one line: metadata keys and values it quotes may hold line breaks.
-    #[error("{}: {}", path.display(), one_line(what))]
+    #[error("{}: {}", path.shown(), one_line(what))]
     Model { path: PathBuf, what: String },
     /// ONNX Runtime itself: the shared library is missing or unusable.
     #[error("ONNX Runtime: {what}")]

@@ -9,7 +9,7 @@ use std::path::Path;
 const DATA_PATH: [&str; 7] = ["io", "pairs", "plan", "network", "matcher", "pose", "register"];
 
 /// Modules every layer may use; they import only each other.
-const SHARED: [&str; 7] = ["error", "times", "geometry", "rng", "cloud", "voxel_key", "support"];
+const SHARED: [&str; 8] = ["error", "times", "geometry", "rng", "cloud", "voxel_key", "support", "names"];
 
 /// The top-level modules each source file's code names through `crate::` (comments dropped).
 fn imports() -> BTreeMap<String, BTreeSet<String>> {

@@ -129,6 +129,7 @@ pub mod ground;
 pub mod io;
 pub mod matcher;
 pub mod memory;
+pub mod names;
 pub mod metrics;
 pub mod network;
 pub mod options;

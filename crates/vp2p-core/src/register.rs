@@ -33,6 +33,7 @@
 //! are in the perturbed camera frame) and returns the pose of the points' own frame.
 //! Deterministic: the same inputs, model and options give the same pose.
 
+use crate::names::Shown;
 use std::path::Path;
 use std::time::Instant;
 
@@ -430,7 +431,7 @@ fn preprocess(
     }
     if cloud.intensity.len() != cloud.xyz.len() {
         return Err(Error::InvalidInput {
-            what: format!("{}: {} points but {} intensities", cloud_path.display(), cloud.xyz.len(), cloud.intensity.len()),
+            what: format!("{}: {} points but {} intensities", cloud_path.shown(), cloud.xyz.len(), cloud.intensity.len()),
         });
     }
     let mut nominal = PointCloud {

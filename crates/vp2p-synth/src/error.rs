@@ -1,5 +1,6 @@
 //! The crate's typed errors. Every variant that concerns a file names it.
 
+use vp2p_core::names::Shown;
 use std::path::PathBuf;
 
 pub type Result<T, E = SynthError> = std::result::Result<T, E>;
@@ -7,13 +8,13 @@ pub type Result<T, E = SynthError> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SynthError {
-    #[error("{}: cannot write: {source}", path.display())]
+    #[error("{}: cannot write: {source}", path.shown())]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("{}: cannot encode the image: {source}", path.display())]
+    #[error("{}: cannot encode the image: {source}", path.shown())]
     Image {
         path: PathBuf,
         #[source]

@@ -95,8 +95,13 @@ pub fn png_bytes(img: &RgbImage, path: &Path) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// Writes a file atomically (a temporary file renamed over it): a symbolic link already at
+/// `path` is replaced, never written through.
 fn write(path: &Path, bytes: &[u8]) -> Result<()> {
-    fs::write(path, bytes).map_err(|e| SynthError::io(path, e))
+    vp2p_core::io::file::write_atomic(path, bytes).map_err(|e| match e {
+        vp2p_core::Error::Write { source, .. } => SynthError::io(path, source),
+        other => SynthError::io(path, std::io::Error::other(other.to_string())),
+    })
 }
 
 fn mkdir(path: &Path) -> Result<()> {

@@ -113,7 +113,13 @@ pub fn from_line(line: &str) -> std::result::Result<PairRecord, String> {
     if f.len() != COLUMNS.len() {
         return Err(format!("{} fields, expected {}", f.len(), COLUMNS.len()));
     }
-    let num = |i: usize| f[i].parse::<f64>().map_err(|_| format!("{} '{}' is not a number", COLUMNS[i], f[i]));
+    // Errors and times are distances, angles and durations: finite and never negative (a NaN,
+    // an infinity or a negative value would corrupt the summary's means).
+    let num = |i: usize| match f[i].parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        Ok(_) => Err(format!("{} '{}' is not a finite, non-negative number", COLUMNS[i], f[i])),
+        Err(_) => Err(format!("{} '{}' is not a number", COLUMNS[i], f[i])),
+    };
     let count = |i: usize| f[i].parse::<usize>().map_err(|_| format!("{} '{}' is not a count", COLUMNS[i], f[i]));
     let status = Status::parse(&f[4]).ok_or_else(|| format!("status '{}' is not posed, no_pose or error", f[4]))?;
     let pose_error = if f[5].is_empty() && f[6].is_empty() && f[7].is_empty() {
@@ -128,6 +134,10 @@ pub fn from_line(line: &str) -> std::result::Result<PairRecord, String> {
     for (k, t) in times.iter_mut().enumerate() {
         *t = num(10 + k)?;
     }
+    let (inliers, correspondences) = (count(8)?, count(9)?);
+    if inliers > correspondences {
+        return Err(format!("{inliers} inliers of only {correspondences} correspondences"));
+    }
     Ok(PairRecord {
         model: f[0].clone(),
         sequence: f[1].clone(),
@@ -135,8 +145,8 @@ pub fn from_line(line: &str) -> std::result::Result<PairRecord, String> {
         camera: f[3].clone(),
         status,
         pose_error,
-        inliers: count(8)?,
-        correspondences: count(9)?,
+        inliers,
+        correspondences,
         times: StageTimes::from_array(times),
         message: f[18].clone(),
     })

@@ -5,9 +5,11 @@
 //!
 //! Refused, naming the folder: a folder that is no shard; shards of different runs (dataset,
 //! frames, seed, solver, models, selection, `--latency`, shard count); a shard given twice or
-//! missing; two shards holding one pair, or a shard holding a pair that is not its own; a
-//! shard whose records are incomplete (an interrupted shard: resume it first).
+//! missing; two shards holding one pair, or a shard holding a pair that is not its own, or one
+//! pair twice (in its run.json or its records); a shard whose records are incomplete (an
+//! interrupted shard: resume it first).
 
+use crate::names::Shown;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
@@ -75,6 +77,10 @@ fn check_shard(s: &ShardRun, plan: &ShardPlan) -> Result<()> {
     if !own {
         return Err(shard_error(&s.dir, format!("run.json: the pairs recorded are not those of shard {} of a run of {} pairs", plan.shard, plan.selected)));
     }
+    let mut seen = HashSet::new();
+    if let Some(r) = s.records.iter().find(|r| !seen.insert(r.key())) {
+        return Err(shard_error(&s.dir, format!("pairs.csv holds pair {}/{} camera {} of model '{}' twice", r.sequence, r.frame, r.camera, r.model)));
+    }
     let keys: HashSet<RecordKey> = plan.jobs.iter().flat_map(|j| plan.labels.iter().map(move |l| key_of(j, l))).collect();
     if let Some(r) = s.records.iter().find(|r| plan.labels.contains(&r.model) && !keys.contains(&r.key())) {
         return Err(shard_error(
@@ -100,11 +106,11 @@ pub fn merge(shards: &[ShardRun]) -> Result<MergedRun> {
     for s in shards {
         let p = plan_of(s)?;
         if let Some(what) = difference(&first.identity, &p0, &s.identity, &p) {
-            return Err(shard_error(&s.dir, format!("a shard of another run than {}: {what}", first.dir.display())));
+            return Err(shard_error(&s.dir, format!("a shard of another run than {}: {what}", first.dir.shown())));
         }
         let slot = &mut slots[p.shard.index - 1];
         if let Some((other, _)) = slot {
-            return Err(shard_error(&s.dir, format!("shard {} is given twice (also {})", p.shard, other.dir.display())));
+            return Err(shard_error(&s.dir, format!("shard {} is given twice (also {})", p.shard, other.dir.shown())));
         }
         *slot = Some((s, p));
     }
@@ -118,7 +124,10 @@ pub fn merge(shards: &[ShardRun]) -> Result<MergedRun> {
     for (s, plan) in slots.iter().flatten() {
         for j in &plan.jobs {
             if let Some(other) = owner.insert((j.frame.sequence.clone(), j.frame.name.clone(), j.camera.clone()), &s.dir) {
-                return Err(shard_error(&s.dir, format!("pair {} is also in {}", pair_name(j), other.display())));
+                if other == s.dir {
+                    return Err(shard_error(&s.dir, format!("run.json: pair {} is listed twice", pair_name(j))));
+                }
+                return Err(shard_error(&s.dir, format!("pair {} is also in {}", pair_name(j), other.shown())));
             }
         }
         check_shard(s, plan)?;
@@ -225,6 +234,17 @@ mod tests {
         let mut part = shard(2, 2, 10);
         part.records.truncate(3);
         assert!(err(&[shard(1, 2, 10), part]).contains("out/shard-2: shard 2/2 is incomplete: 3 of 10 records"));
+        // A shard holding one pair twice: in its records, in its run.json.
+        let mut doubled = shard(2, 2, 10);
+        let again = doubled.records[0].clone();
+        doubled.records.push(again);
+        let e = err(&[shard(1, 2, 10), doubled]);
+        assert!(e.contains("out/shard-2") && e.contains("pairs.csv holds pair") && e.contains("twice"), "{e}");
+        let mut listed = shard(2, 2, 10);
+        let jobs = &mut listed.identity.shard.as_mut().unwrap().jobs;
+        jobs[1] = jobs[0].clone();
+        let e = err(&[shard(1, 2, 10), listed]);
+        assert!(e.contains("out/shard-2: run.json: pair") && e.contains("listed twice"), "{e}");
         let mut whole = shard(1, 1, 10);
         whole.identity.shard = None;
         assert!(err(&[whole]).contains("out/shard-1: not a shard"));

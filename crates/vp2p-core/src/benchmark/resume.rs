@@ -3,8 +3,11 @@
 //! A run writes each record as one whole line and flushes it, so an interrupted run leaves
 //! complete lines and at most one torn last line (no line break), which is dropped (and cut
 //! off the file before appending). Any other malformed line is an error naming the file and
-//! the line. Pairs already recorded, failed ones included, are not run again.
+//! the line, and so is a value out of range (a NaN, an infinity, a negative error or time) or
+//! a pair recorded twice (a run never records a pair twice: which record would count?).
+//! Pairs already recorded, failed ones included, are not run again.
 
+use crate::names::Shown;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 
@@ -18,7 +21,7 @@ use super::shard::ShardPlan;
 /// The records of a run's CSV.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ResumeState {
-    /// In file order; a key recorded twice keeps its last record.
+    /// In file order, each key once.
     pub records: Vec<PairRecord>,
     /// Bytes of the file up to its last complete line.
     pub valid_len: u64,
@@ -45,20 +48,19 @@ impl ResumeState {
             None => return Ok(state),
             Some(h) => csv::check_header(path, h)?,
         }
-        let mut at: HashMap<RecordKey, usize> = HashMap::new();
+        let mut at: HashMap<RecordKey, usize> = HashMap::new(); // key -> its line
         for (i, line) in lines.enumerate() {
             let line = line.trim_end_matches('\r');
             if line.is_empty() {
                 continue;
             }
             let r = csv::from_line(line).map_err(|what| Error::Malformed { path: path.to_path_buf(), line: i + 2, what })?;
-            match at.get(&r.key()) {
-                Some(&k) => state.records[k] = r,
-                None => {
-                    at.insert(r.key(), state.records.len());
-                    state.records.push(r);
-                }
+            if let Some(&first) = at.get(&r.key()) {
+                let what = format!("pair {}/{} camera {} of model '{}' is recorded twice (also line {first})", r.sequence, r.frame, r.camera, r.model);
+                return Err(Error::Malformed { path: path.to_path_buf(), line: i + 2, what });
             }
+            at.insert(r.key(), i + 2);
+            state.records.push(r);
         }
         Ok(state)
     }
@@ -128,7 +130,7 @@ impl RunIdentity {
     /// error names the file and what differs. New models may join.
     pub fn check_continues(&self, recorded: &RunIdentity, path: &Path) -> Result<()> {
         let differ = |what: &str, was: &str, now: &str| {
-            Err(Error::InvalidInput { what: format!("{}: cannot resume: the run was made with {what} {was}, not {now}", path.display()) })
+            Err(Error::InvalidInput { what: format!("{}: cannot resume: the run was made with {what} {was}, not {now}", path.shown()) })
         };
         if self.dataset != recorded.dataset {
             return differ("dataset", &recorded.dataset, &self.dataset);
@@ -195,6 +197,13 @@ mod tests {
         }
     }
 
+    /// A record whose load time is `t`.
+    fn with_load_time(t: f64) -> PairRecord {
+        let mut r = rec("c", "000007");
+        r.times = StageTimes::from_array([t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        r
+    }
+
     fn job(i: usize) -> PairJob {
         PairJob { pair: i, frame: FrameId { sequence: "b00".into(), name: format!("{i:06}"), index: i, source: i }, camera: "2".into() }
     }
@@ -227,6 +236,24 @@ mod tests {
         std::fs::write(&path, format!("{full}garbage\n{torn}")).unwrap();
         let err = ResumeState::read(&path).unwrap_err().to_string();
         assert!(err.contains("pairs.csv") && err.contains("line 4"), "{err}");
+        // Values that would corrupt the summary, and a pair recorded twice, name file and line.
+        let posed = |rte: &str| {
+            let mut r = rec("a", "000009");
+            r.status = super::super::record::Status::Posed;
+            r.pose_error = Some(crate::metrics::PoseError { rte_m: 0.5, rre_deg: 1.0, rre_geodesic_deg: 1.0 });
+            csv::to_line(&r).replacen("0.5", rte, 1)
+        };
+        for bad in ["NaN", "inf", "-0.5", "-inf"] {
+            std::fs::write(&path, format!("{full}{}", posed(bad))).unwrap();
+            let err = ResumeState::read(&path).unwrap_err().to_string();
+            assert!(err.contains("pairs.csv") && err.contains("line 4") && err.contains("rte_m"), "{bad}: {err}");
+        }
+        let negative_time = csv::to_line(&with_load_time(-1.0));
+        std::fs::write(&path, format!("{full}{negative_time}")).unwrap();
+        assert!(ResumeState::read(&path).unwrap_err().to_string().contains("line 4"));
+        std::fs::write(&path, format!("{full}{}", csv::to_line(&rec("b", "000000")))).unwrap();
+        let err = ResumeState::read(&path).unwrap_err().to_string();
+        assert!(err.contains("pairs.csv") && err.contains("line 4") && err.contains("recorded twice (also line 3)"), "{err}");
         std::fs::write(&path, "model,foo\n").unwrap();
         assert!(ResumeState::read(&path).unwrap_err().to_string().contains("not a vp2p bench CSV"));
         std::fs::remove_dir_all(&dir).ok();

@@ -8,6 +8,7 @@
 //! | KITTI object | a folder holding `training/` (or `testing/`), or the split folder itself | `velodyne/*.bin`, `image_{2,3}/*.png`, `calib/*.txt` |
 //! | nuScenes sample | a folder holding `calib.json` | the `lidar_path` and each camera's `img_path` it names |
 
+use crate::names::Shown;
 use std::path::{Path, PathBuf};
 
 use image::RgbImage;
@@ -56,8 +57,10 @@ pub struct FrameRef {
     pub name: String,
     /// Position of the frame in its sequence.
     pub index: usize,
+    #[serde(serialize_with = "crate::names::serialize_path")]
     pub cloud_path: PathBuf,
     /// Calibration source (file or folder) for [`Calibration::read`].
+    #[serde(serialize_with = "crate::names::serialize_path")]
     pub calib_path: PathBuf,
     #[serde(skip)]
     image_of: ImageNaming,
@@ -117,7 +120,7 @@ pub fn load_frame_files(image_path: &Path, cloud_path: &Path, calib_path: &Path,
                     "image is {}x{} but the calibration {} is for {w}x{h}",
                     image.width(),
                     image.height(),
-                    calib_path.display()
+                    calib_path.shown()
                 ),
             ));
         }

@@ -142,7 +142,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .file_name()
         .ok_or_else(|| fail(std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path names no file")))?;
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(".{}.tmp-{}-{}", name.to_string_lossy(), std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
+    let tmp = dir.join(temp_name(name, std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
     let written = (|| {
         let mut f = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
         f.write_all(bytes)?;
@@ -153,6 +153,80 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
         fail(e)
     })
+}
+
+/// The most bytes of an output's name its temporary name keeps: with `.`, `.tmp-`, a process
+/// id and a counter it stays within the 255 bytes a file name may have (NAME_MAX), so that an
+/// output of a legal 255-byte name can be written.
+const TEMP_NAME_KEEP: usize = 200;
+
+/// `.NAME.tmp-PID-N` for an output named `name`, `NAME` cut to [`TEMP_NAME_KEEP`] bytes.
+fn temp_name(name: &std::ffi::OsStr, pid: u32, n: u64) -> std::ffi::OsString {
+    #[cfg(unix)]
+    let kept = {
+        use std::os::unix::ffi::OsStrExt;
+        let b = name.as_bytes();
+        std::ffi::OsStr::from_bytes(&b[..b.len().min(TEMP_NAME_KEEP)]).to_os_string()
+    };
+    #[cfg(not(unix))]
+    let kept = std::ffi::OsString::from(name.to_string_lossy().chars().take(TEMP_NAME_KEEP / 4).collect::<String>());
+    let mut t = std::ffi::OsString::from(".");
+    t.push(kept);
+    t.push(format!(".tmp-{pid}-{n}"));
+    t
+}
+
+/// Refuses a symbolic link at `path`, where an output is about to be opened in place (not
+/// replaced by a rename): written through, a link would land outside the chosen output.
+pub fn refuse_link(path: &Path) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => {
+            Err(Error::Write { path: path.to_path_buf(), source: std::io::Error::other("it is a symbolic link: refusing to write through it") })
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Opens the existing file `path` for appending, never through a symbolic link.
+pub fn open_append(path: &Path) -> Result<std::fs::File> {
+    refuse_link(path)?;
+    OpenOptions::new().append(true).open(path).map_err(|e| Error::Write { path: path.to_path_buf(), source: e })
+}
+
+/// Creates `path` empty (a regular file there is replaced), never through a symbolic link:
+/// the file is created anew (`O_EXCL`), which no link can redirect.
+pub fn create_fresh(path: &Path) -> Result<std::fs::File> {
+    refuse_link(path)?;
+    let fail = |e| Error::Write { path: path.to_path_buf(), source: e };
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(fail(e)),
+        _ => {}
+    }
+    OpenOptions::new().write(true).create_new(true).open(path).map_err(fail)
+}
+
+/// `ELOOP`: too many levels of symbolic links (Linux, and the BSDs' 62).
+#[cfg(target_os = "linux")]
+const ELOOP: i32 = 40;
+#[cfg(not(target_os = "linux"))]
+const ELOOP: i32 = 62;
+
+/// Creates the folder `path` (and its parents); a path that exists but is no folder, a
+/// symbolic link loop among them, is named as such (not "File exists").
+pub fn create_folder(path: &Path) -> Result<()> {
+    let fail = |what: String| Error::Write { path: path.to_path_buf(), source: std::io::Error::other(what) };
+    match std::fs::create_dir_all(path) {
+        Ok(()) => Ok(()),
+        Err(e) => match (std::fs::symlink_metadata(path), std::fs::metadata(path)) {
+            (Ok(l), Err(m)) if l.file_type().is_symlink() => Err(fail(if m.raw_os_error() == Some(ELOOP) {
+                "a symbolic link loop, not a folder".into()
+            } else {
+                format!("a symbolic link to nothing usable ({m}), not a folder")
+            })),
+            (_, Ok(m)) if !m.is_dir() => Err(fail(format!("{}, not a folder", if m.is_file() { "a file".into() } else { kind_of(&m) }))),
+            _ => Err(fail(format!("cannot create the folder: {e}"))),
+        },
+    }
 }
 
 /// `path` made absolute with its symbolic links resolved: the file's own canonical path when
@@ -254,6 +328,50 @@ mod tests {
         assert!(matches!(write_atomic(&d.join("no-such-folder/x.json"), b"x"), Err(Error::Write { .. })));
         let names: Vec<String> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
         assert_eq!(names.len(), 2, "{names:?}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_255_byte_output_name_is_written_its_temporary_name_is_shorter() {
+        let d = tmp_dir("long-name");
+        let name = "n".repeat(250) + ".json";
+        assert_eq!(name.len(), 255);
+        write_atomic(&d.join(&name), b"x").unwrap();
+        assert_eq!(std::fs::read(d.join(&name)).unwrap(), b"x");
+        assert!(temp_name(std::ffi::OsStr::new(&name), u32::MAX, u64::MAX).len() <= 255);
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn symlink_loops_and_links_are_named_never_written_through() {
+        let d = tmp_dir("links");
+        let looped = d.join("loop");
+        std::os::unix::fs::symlink(&looped, &looped).unwrap();
+        let e = create_folder(&looped).unwrap_err().to_string();
+        assert!(e.contains("symbolic link loop") && !e.contains("File exists"), "{e}");
+        let e = create_folder(&looped.join("sub")).unwrap_err().to_string();
+        assert!(!e.contains("File exists"), "{e}");
+        std::fs::write(d.join("file"), b"x").unwrap();
+        let e = create_folder(&d.join("file")).unwrap_err().to_string();
+        assert!(e.contains("a file, not a folder"), "{e}");
+        // A link (even a dangling one) where a file is created or appended to: refused, its
+        // target untouched.
+        let target = d.join("elsewhere.csv");
+        std::fs::write(&target, b"keep").unwrap();
+        let link = d.join("pairs.csv");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        assert!(open_append(&link).unwrap_err().to_string().contains("symbolic link"));
+        assert!(create_fresh(&link).unwrap_err().to_string().contains("symbolic link"));
+        let dangling = d.join("dangling.csv");
+        std::os::unix::fs::symlink(d.join("nowhere.csv"), &dangling).unwrap();
+        assert!(create_fresh(&dangling).is_err());
+        assert!(!d.join("nowhere.csv").exists());
+        assert_eq!(std::fs::read(&target).unwrap(), b"keep");
+        // A regular file is replaced.
+        std::fs::write(d.join("plain.csv"), b"old").unwrap();
+        create_fresh(&d.join("plain.csv")).unwrap();
+        assert_eq!(std::fs::read(d.join("plain.csv")).unwrap(), b"");
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -12,7 +12,18 @@
 //!
 //! Otherwise [`Error::Runtime`] says where it looked and how to install the library. The
 //! library must be ONNX Runtime 1.31 or newer (ort 2.0.0-rc.15's API 31).
+//!
+//! **Telemetry.** Since 1.29, ONNX Runtime on Linux and macOS has a telemetry provider (1DS)
+//! that, when its environment is created, writes a persistent device id and an event cache
+//! under `~/.cache/Microsoft/DeveloperTools/.onnxruntime/` (`deviceid`, `onnxruntime.db`) and
+//! uploads a `ProcessInfo` event. The API's switch (`DisableTelemetryEvents`, ort's
+//! `with_telemetry(false)`) takes the environment it disables, so it only comes after all of
+//! that. The provider's only full opt-out is the environment variable
+//! `ORT_DISABLE_TELEMETRY=1`, read once when the library initialises: [`disable_telemetry`]
+//! sets it (the CLI first thing in `main`, [`environment`] again before it loads the library),
+//! so that loading a model writes nothing outside the chosen outputs.
 
+use crate::names::Shown;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -99,7 +110,7 @@ pub fn locate_library() -> Result<PathBuf> {
         return if p.is_file() {
             Ok(p)
         } else {
-            Err(Error::Runtime { what: format!("ORT_DYLIB_PATH={} is not a file; {}", p.display(), install_hint()) })
+            Err(Error::Runtime { what: format!("ORT_DYLIB_PATH={} is not a file; {}", p.shown(), install_hint()) })
         };
     }
     let dirs = search_dirs();
@@ -117,18 +128,32 @@ pub fn locate_library() -> Result<PathBuf> {
     })
 }
 
+/// The environment variable ONNX Runtime's POSIX telemetry provider reads before it writes
+/// or sends anything (see the module docs).
+pub const TELEMETRY_OPT_OUT: &str = "ORT_DISABLE_TELEMETRY";
+
+/// Sets [`TELEMETRY_OPT_OUT`] to `1` for this process unless it is set already. Call it
+/// before other threads run (it changes the process's environment); [`environment`] calls it
+/// too, before it loads the library.
+pub fn disable_telemetry() {
+    if std::env::var_os(TELEMETRY_OPT_OUT).is_none() {
+        std::env::set_var(TELEMETRY_OPT_OUT, "1");
+    }
+}
+
 static ENVIRONMENT: OnceLock<std::result::Result<(PathBuf, ort::environment::Environment), String>> = OnceLock::new();
 
 /// Loads the library (first call) and returns the process's ONNX Runtime environment and the
 /// library's path.
 pub fn environment() -> Result<(&'static Path, &'static ort::environment::Environment)> {
     let entry = ENVIRONMENT.get_or_init(|| {
+        disable_telemetry();
         let path = locate_library().map_err(|e| match e {
             Error::Runtime { what } => what,
             other => other.to_string(),
         })?;
-        let builder = ort::init_from(&path).map_err(|e| format!("{}: cannot load: {e}; {}", path.display(), install_hint()))?;
-        let env = builder.with_name("vp2p").with_telemetry(false).build().map_err(|e| format!("{}: cannot start: {e}", path.display()))?;
+        let builder = ort::init_from(&path).map_err(|e| format!("{}: cannot load: {e}; {}", path.shown(), install_hint()))?;
+        let env = builder.with_name("vp2p").with_telemetry(false).build().map_err(|e| format!("{}: cannot start: {e}", path.shown()))?;
         Ok((path, env))
     });
     match entry {
