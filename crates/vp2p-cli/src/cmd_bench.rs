@@ -225,6 +225,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     // Required by clap unless `merge` is given.
     let dataset = args.dataset.context("--dataset is required")?;
     let cameras = args.cameras.clone().unwrap_or_else(|| dataset.default_cameras());
+    // A camera named twice would count each of its pairs twice.
+    if let Some((i, c)) = cameras.iter().enumerate().find(|(i, c)| cameras[..*i].contains(c)) {
+        bail!("--cameras {}: camera {} is named twice (at {} and {})", cameras.join(","), vp2p_core::names::shown_text(c), cameras.iter().position(|x| x == c).unwrap_or(0) + 1, i + 1);
+    }
     let spec = SyntheticSpec { sequences: args.synthetic_sequences, frames: args.synthetic_frames, seed: args.synthetic_seed };
     if dataset == BenchDataset::Synthetic && args.root.is_some() {
         bail!("--dataset synthetic generates its frames: drop --root");

@@ -70,7 +70,7 @@ fn dataset_report(ds: &Dataset) -> Result<Value> {
     let image = first.image_path(camera)?;
     let (w, h) = read_image_size(&image)?;
     let cam = calib.camera(camera)?;
-    let k = cam.intrinsics(w, h)?;
+    let k = cam.intrinsics_for_image(w, h)?;
     Ok(json!({
         "path": path_json(&ds.root), "kind": "dataset", "layout": ds.kind, "layout_name": ds.kind.name(),
         "frames": ds.frames().len(), "sequences": sequences,

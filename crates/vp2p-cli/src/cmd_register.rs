@@ -62,17 +62,10 @@ pub struct PipelineArgs {
     pub ground_plane: Option<String>,
 }
 
-/// `--ground-plane NX,NY,NZ,D`: four finite numbers, a normal within 60 deg of +y (normalised
-/// here) and a positive height.
+/// `--ground-plane NX,NY,NZ,D`: the rule of a model's plane
+/// ([`vp2p_core::ground::GroundPlane::parse_target`]), the normal normalised here.
 fn parse_ground_plane(text: &str) -> Result<vp2p_core::ground::GroundPlane> {
-    let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|e| anyhow::anyhow!("--ground-plane {text}: {e}"))?;
-    let [nx, ny, nz, d] = v[..] else { anyhow::bail!("--ground-plane {text}: expected four numbers NX,NY,NZ,D") };
-    let len = (nx * nx + ny * ny + nz * nz).sqrt();
-    anyhow::ensure!(
-        v.iter().all(|x| x.is_finite()) && len > 0.0 && ny / len > 0.5 && d > 0.0,
-        "--ground-plane {text}: the normal must point down (+y, within 60 deg) and the height D be positive"
-    );
-    Ok(vp2p_core::ground::GroundPlane { normal: [nx / len, ny / len, nz / len], offset_m: d })
+    vp2p_core::ground::GroundPlane::parse_target(text, false).map_err(|e| anyhow::anyhow!("--ground-plane {}: {e}", vp2p_core::names::shown_text(text)))
 }
 
 impl PipelineArgs {
@@ -93,9 +86,29 @@ impl PipelineArgs {
     }
 }
 
-/// Refuses `--json` or `--overlay` naming an input (the image, the cloud, a calibration file,
-/// the model) or each other.
+/// Whether `--json` names standard output (`-`).
+fn json_to_stdout(args: &RegisterArgs) -> bool {
+    args.json.as_deref().is_some_and(|p| p.as_os_str() == "-")
+}
+
+/// Refuses, before any work: `--json` or `--overlay` naming an input (the image, the cloud, a
+/// calibration file, the model) or each other, an `--overlay` whose name asks for no picture
+/// format it can be written in, an output name that is no file name.
 fn check_outputs(args: &RegisterArgs) -> Result<()> {
+    check_outputs_against_inputs(args)?;
+    for (flag, p) in [("--json", &args.json), ("--overlay", &args.overlay)] {
+        if let Some(p) = p.as_deref().filter(|p| p.as_os_str() != "-" || flag != "--json") {
+            crate::output::check_file_name(flag, p)?;
+        }
+    }
+    match &args.overlay {
+        Some(p) => crate::output::check_image_name("--overlay", p),
+        None => Ok(()),
+    }
+}
+
+/// Refuses `--json` or `--overlay` naming an input or each other.
+fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
     let calib_files = vp2p_core::io::calib::calibration_files(&args.calib);
     let mut inputs: Vec<(&str, &std::path::Path)> = vec![("the image", &args.image), ("the cloud", &args.cloud)];
     inputs.extend(calib_files.iter().map(|p| ("the calibration", p.as_path())));
@@ -103,7 +116,10 @@ fn check_outputs(args: &RegisterArgs) -> Result<()> {
         inputs.push(("the model", m));
     }
     let outputs: Vec<(&str, &std::path::Path)> =
-        [("--json", &args.json), ("--overlay", &args.overlay)].into_iter().filter_map(|(f, p)| p.as_deref().map(|p| (f, p))).collect();
+        [("--json", if json_to_stdout(args) { &None } else { &args.json }), ("--overlay", &args.overlay)]
+            .into_iter()
+            .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+            .collect();
     crate::output::check_outputs(&outputs, &inputs)
 }
 
@@ -122,7 +138,7 @@ pub struct RegisterArgs {
     /// Camera of the calibration (KITTI: 2 or 3; default: the calibration's colour camera).
     #[arg(long)]
     pub camera: Option<String>,
-    /// Write the result as JSON here.
+    /// Write the result as JSON here (`-`: on standard output, in place of the text report).
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Write the overlay picture (PNG) here.
@@ -144,12 +160,17 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
-    crate::output::print(&report::to_text(&reg, &frame))?;
+    let json = || report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings());
+    if json_to_stdout(args) {
+        crate::output::print(&(serde_json::to_string_pretty(&json())? + "\n"))?;
+    } else {
+        crate::output::print(&report::to_text(&reg, &frame))?;
+    }
     if let Some(w) = report::support_warning(&reg) {
         eline!("{w}");
     }
-    if let Some(p) = &args.json {
-        report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;
+    if let Some(p) = args.json.as_deref().filter(|_| !json_to_stdout(args)) {
+        report::write_json(p, &json())?;
     }
     if let Some(p) = &args.overlay {
         report::write_overlay(p, &reg, &frame)?;

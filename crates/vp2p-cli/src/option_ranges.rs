@@ -27,7 +27,25 @@ pub fn score_threshold(text: &str) -> Result<f32, String> {
 /// `--ground-band-m`: the half-width of the ground band, metres (a LiDAR's range noise is a
 /// few centimetres; a band of a metre takes kerbs and cars for the ground).
 pub fn ground_band_m(text: &str) -> Result<f64, String> {
-    within(text, |v: f64| v > 0.0 && v <= 1.0, "(0, 1] metres")
+    use vp2p_core::settings::MAX_GROUND_BAND_M as MAX;
+    within(text, |v: f64| v > 0.0 && v <= MAX, &format!("(0, {MAX}] metres"))
+}
+
+/// `--ransac-iterations`: the bound of [`vp2p_core::settings::InferenceSettings::validate`].
+pub fn ransac_iterations(text: &str) -> Result<usize, String> {
+    use vp2p_core::settings::MAX_RANSAC_ITERATIONS as MAX;
+    within(text, |v: usize| (1..=MAX).contains(&v), &format!("[1, {MAX}] iterations"))
+}
+
+/// `--ransac-threshold-px`: wider than the bound, every match is an inlier.
+pub fn ransac_threshold_px(text: &str) -> Result<f64, String> {
+    use vp2p_core::settings::MAX_THRESHOLD_PX as MAX;
+    within(text, |v: f64| v > 0.0 && v <= MAX, &format!("(0, {MAX}] pixels"))
+}
+
+/// `--max-pixels`, `--max-points`: at least one.
+pub fn cap(text: &str) -> Result<usize, String> {
+    within(text, |v: usize| v >= 1, "a whole number, at least 1")
 }
 
 /// `--limit`: at least one pair.

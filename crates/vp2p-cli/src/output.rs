@@ -35,6 +35,24 @@ pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Res
     Ok(())
 }
 
+/// Refuses an output path that names no file (`dir/`, `..`, empty): said before any work.
+pub fn check_file_name(flag: &str, path: &Path) -> Result<()> {
+    let name = path.file_name();
+    if name.is_none() || path.as_os_str().as_encoded_bytes().ends_with(b"/") {
+        bail!("{flag} {}: names no file", path.shown());
+    }
+    Ok(())
+}
+
+/// Refuses a picture's name whose extension asks for no format this tool writes (`.png`,
+/// `.jpg`, `.jpeg`): said before any work, not after the registration.
+pub fn check_image_name(flag: &str, path: &Path) -> Result<()> {
+    match image::ImageFormat::from_path(path) {
+        Ok(image::ImageFormat::Png | image::ImageFormat::Jpeg) => Ok(()),
+        _ => bail!("{flag} {}: a picture's name must end in .png, .jpg or .jpeg", path.shown()),
+    }
+}
+
 /// Writes `bytes` to `path` atomically (a temporary file beside it, then renamed over it),
 /// creating its folder first.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -42,10 +42,10 @@ pub struct SettingsArgs {
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::score_threshold)]
     pub score_threshold: Option<f32>,
     /// Most pixels kept [default: the pipeline's].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::cap)]
     pub max_pixels: Option<usize>,
     /// Most points kept [default: the pipeline's].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::cap)]
     pub max_points: Option<usize>,
     /// When fewer pixels (points) pass the threshold, keep this many of the highest scores
     /// [default: the pipeline's; 0: the threshold alone].
@@ -55,10 +55,10 @@ pub struct SettingsArgs {
     #[arg(long, value_enum)]
     pub solver: Option<Solver>,
     /// Most RANSAC iterations [default: the pipeline's].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::ransac_iterations)]
     pub ransac_iterations: Option<usize>,
     /// RANSAC inlier threshold, pixels of the feature grid [default: the pipeline's].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::ransac_threshold_px)]
     pub ransac_threshold_px: Option<f64>,
     /// Local optimisation in RANSAC, `true` or `false` [default: the pipeline's].
     #[arg(long, value_name = "BOOL")]

@@ -327,3 +327,58 @@ fn a_symlink_loop_as_output_folder_is_named_not_file_exists() {
     assert_refused(vp2p(&["synth", "--out", s(&looped), "--frames", "1"]), &["symbolic link loop"]);
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn options_are_checked_before_any_work_and_nothing_is_written() {
+    let d = tmp_dir("options");
+    let img = d.join("image.png");
+    image::RgbImage::from_pixel(1242, 375, image::Rgb([90, 90, 90])).save(&img).unwrap();
+    let calib = d.join("calib.txt");
+    std::fs::write(&calib, "fx: 721.5\nfy: 721.5\ncx: 609.6\ncy: 172.9\nwidth: 1242\nheight: 375\n").unwrap();
+    let cloud = d.join("cloud.bin");
+    std::fs::write(&cloud, scan_bytes((0..2000).map(|i| [10.0 + (i % 40) as f32, (i / 40) as f32 * 0.2 - 5.0, -1.7]))).unwrap();
+    let json = d.join("out.json");
+    let reg = |extra: &[&str]| {
+        let mut args = vec!["register", "--image", s(&img), "--cloud", s(&cloud), "--calib", s(&calib)];
+        args.extend(extra);
+        vp2p(&args)
+    };
+    // --overlay with a bad extension: refused before inference, the JSON not written.
+    assert_refused(reg(&["--json", s(&json), "--overlay", s(&d.join("o.gif"))]), &["--overlay", "o.gif", ".png"]);
+    assert_refused(reg(&["--overlay", s(&d.join("o"))]), &["--overlay"]);
+    assert!(!json.exists());
+    // Bounds of RANSAC, the same as a model's metadata.
+    assert_refused(reg(&["--ransac-iterations", "18000000000000000000"]), &["--ransac-iterations"]);
+    assert_refused(reg(&["--ransac-iterations", "0"]), &["--ransac-iterations"]);
+    assert_refused(reg(&["--ransac-threshold-px", "1e30"]), &["--ransac-threshold-px", "pixels"]);
+    assert_refused(reg(&["--max-pixels", "0"]), &["--max-pixels"]);
+    assert_refused(reg(&["--ground-plane", "0,1,0,-1.65"]), &["--ground-plane", "height D"]);
+    // A calibration of another camera: cx = 1e5 for a 1242-pixel image.
+    let far = d.join("far.txt");
+    std::fs::write(&far, "fx: 721.5\nfy: 721.5\ncx: 100000\ncy: 172.9\nwidth: 1242\nheight: 375\n").unwrap();
+    assert_refused(vp2p(&["register", "--image", s(&img), "--cloud", s(&cloud), "--calib", s(&far)]), &["far.txt", "principal point"]);
+    // A camera named twice counted its pairs twice.
+    let out = d.join("bench");
+    assert_refused(oracle_run(&out, &["--cameras", "2,2"]), &["--cameras", "named twice"]);
+    assert!(!out.join("pairs.csv").exists());
+    // A BOM, as some editors write it, is no reason to refuse a calibration.
+    let bom = d.join("bom.txt");
+    std::fs::write(&bom, format!("\u{feff}{}", std::fs::read_to_string(&calib).unwrap())).unwrap();
+    let (code, _, err) = vp2p(&["inspect", s(&bom)]);
+    assert_eq!(code, 0, "{err}");
+    if have_runtime() && have_default_model() {
+        // `--json -` is standard output, not a file named `-`.
+        let (code, out, err) = reg(&["--json", "-", "--threads", "2"]);
+        assert!(code == 0 || code == 3, "{err}");
+        if code == 0 {
+            let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+            assert!(v["cam_from_lidar"].is_array(), "{out}");
+        }
+        assert!(!Path::new("-").exists() && !d.join("-").exists());
+        // A legal 255-byte output name works (its temporary name once exceeded NAME_MAX).
+        let long = d.join("j".repeat(250) + ".json");
+        let (code, _, err) = reg(&["--json", s(&long), "--threads", "2"]);
+        assert!(code == 3 || (code == 0 && long.is_file()), "{err}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}

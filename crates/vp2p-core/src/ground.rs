@@ -35,9 +35,36 @@ pub struct GroundPlane {
     pub offset_m: f64,
 }
 
+/// The greatest height of a target ground plane, metres (a camera on a mast, not a satellite).
+pub const MAX_GROUND_HEIGHT_M: f64 = 100.0;
+
 impl GroundPlane {
     pub fn normal(&self) -> Vector3<f64> {
         Vector3::from(self.normal)
+    }
+
+    /// A target plane from `NX,NY,NZ,D` (a flag or a model's `vp2p.ground_plane`): four
+    /// finite numbers, a normal (normalised here; of unit length to 1e-3 when `unit`) within
+    /// 60 degrees of +y (down), and a height D in (0, [`MAX_GROUND_HEIGHT_M`]] (the camera
+    /// above the ground). The one check of such a plane, wherever it comes from; the error
+    /// says what is wrong, for the caller to name its source.
+    pub fn parse_target(text: &str, unit: bool) -> std::result::Result<Self, String> {
+        let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|e| format!("{e}: expected four numbers NX,NY,NZ,D"))?;
+        let [nx, ny, nz, d] = v[..] else { return Err("expected four numbers NX,NY,NZ,D".into()) };
+        let len = (nx * nx + ny * ny + nz * nz).sqrt();
+        if !(v.iter().all(|x| x.is_finite()) && len > 0.0) {
+            return Err("the numbers must be finite and the normal non-zero".into());
+        }
+        if unit && (len - 1.0).abs() >= 1e-3 {
+            return Err(format!("the normal's length is {len}, not 1"));
+        }
+        if ny / len <= 0.5 {
+            return Err("the normal must point down (+y, within 60 deg)".into());
+        }
+        if !(d > 0.0 && d <= MAX_GROUND_HEIGHT_M) {
+            return Err(format!("the height D {d} must be in (0, {MAX_GROUND_HEIGHT_M}] metres"));
+        }
+        Ok(GroundPlane { normal: [nx / len, ny / len, nz / len], offset_m: d })
     }
 }
 

@@ -130,6 +130,15 @@ fn invalid(what: String) -> Error {
     Error::InvalidInput { what }
 }
 
+/// The most RANSAC iterations: far beyond any use (the pipelines run 500 to 10,000), small
+/// enough that a run ends (1.8e19 would run on for ever).
+pub const MAX_RANSAC_ITERATIONS: usize = 1_000_000;
+/// The widest RANSAC inlier threshold, pixels of the feature grid: wider, every match is an
+/// inlier (the grid is some tens of cells across) and the low-support warning never shows.
+pub const MAX_THRESHOLD_PX: f64 = 20.0;
+/// The widest ground band, metres (a band of a metre takes kerbs and cars for the ground).
+pub const MAX_GROUND_BAND_M: f64 = 1.0;
+
 /// The dual-softmax temperature when a switch to that matcher names none.
 pub const DEFAULT_TEMPERATURE: f32 = 0.1;
 
@@ -188,12 +197,14 @@ impl InferenceSettings {
         }
     }
 
-    /// Checks every field's range; the error names the field.
+    /// Checks every field's range; the error names the field. The one check of these values,
+    /// wherever they come from (a flag, a model's metadata, a config): the flags' parsers
+    /// use the same bounds.
     pub fn validate(&self) -> Result<()> {
         let (m, p, g) = (&self.matcher, &self.pnp, &self.ground);
         let bad = |what: String| Err(invalid(format!("inference settings: {what}")));
-        if !(m.score_threshold.is_finite()) {
-            return bad(format!("matcher.score_threshold {} is not finite", m.score_threshold));
+        if !(0.0..=1.0).contains(&m.score_threshold) {
+            return bad(format!("matcher.score_threshold {}: an overlap score, in [0, 1]", m.score_threshold));
         }
         if m.max_pixels == 0 || m.max_points == 0 {
             return bad(format!("matcher caps {} pixels and {} points: both must be positive", m.max_pixels, m.max_points));
@@ -203,14 +214,14 @@ impl InferenceSettings {
                 return bad(format!("matcher.temperature {t}: must be finite and positive"));
             }
         }
-        if p.max_iterations == 0 {
-            return bad("pnp.max_iterations must be positive".into());
+        if !(1..=MAX_RANSAC_ITERATIONS).contains(&p.max_iterations) {
+            return bad(format!("pnp.max_iterations {}: in [1, {MAX_RANSAC_ITERATIONS}]", p.max_iterations));
         }
-        if !(p.threshold_px.is_finite() && p.threshold_px > 0.0) {
-            return bad(format!("pnp.threshold_px {}: must be finite and positive", p.threshold_px));
+        if !(p.threshold_px > 0.0 && p.threshold_px <= MAX_THRESHOLD_PX) {
+            return bad(format!("pnp.threshold_px {}: in (0, {MAX_THRESHOLD_PX}] pixels", p.threshold_px));
         }
-        if !(g.band_m.is_finite() && g.band_m > 0.0) {
-            return bad(format!("ground.band_m {}: the band must be a positive number of metres", g.band_m));
+        if !(g.band_m > 0.0 && g.band_m <= MAX_GROUND_BAND_M) {
+            return bad(format!("ground.band_m {}: in (0, {MAX_GROUND_BAND_M}] metres", g.band_m));
         }
         Ok(())
     }

@@ -41,6 +41,16 @@ pub enum CalibKind {
     Plain,
 }
 
+/// The shortest plausible focal length, as a share of the image's larger side (a field of
+/// view of about 175 degrees).
+pub const MIN_FOCAL_SHARE: f64 = 0.02;
+/// The longest plausible focal length, as a share of the image's larger side (about 0.6
+/// degrees).
+pub const MAX_FOCAL_SHARE: f64 = 100.0;
+
+/// The largest image side a calibration may state (`S_rect`, `width`, `height`), pixels.
+pub const MAX_IMAGE_SIDE: f64 = 1e6;
+
 /// One camera of a calibration.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraCalib {
@@ -59,6 +69,26 @@ impl CameraCalib {
     /// Validated intrinsics for an image of `width x height`.
     pub fn intrinsics(&self, width: u32, height: u32) -> Result<Intrinsics> {
         Intrinsics::new(self.fx, self.fy, self.cx, self.cy, width, height)
+    }
+
+    /// [`Self::intrinsics`] for the image they are used with, checked against its size: the
+    /// principal point inside the image and focal lengths of a plausible field of view
+    /// (between [`MIN_FOCAL_SHARE`] and [`MAX_FOCAL_SHARE`] of the image's larger side:
+    /// about 175 to 0.6 degrees). A calibration of another camera or a typo (cx = 1e5 for a
+    /// 1242-pixel image) is refused instead of registering nonsense.
+    pub fn intrinsics_for_image(&self, width: u32, height: u32) -> Result<Intrinsics> {
+        let k = self.intrinsics(width, height)?;
+        let bad = |what: String| Err(Error::InvalidIntrinsics { what: format!("{what} for a {width}x{height} image") });
+        if !((0.0..=width as f64).contains(&self.cx) && (0.0..=height as f64).contains(&self.cy)) {
+            return bad(format!("principal point ({}, {}) lies outside the image", self.cx, self.cy));
+        }
+        let side = width.max(height) as f64;
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(MIN_FOCAL_SHARE * side..=MAX_FOCAL_SHARE * side).contains(&f) {
+                return bad(format!("focal length {name} = {f} px is implausible (outside {}..{} px)", MIN_FOCAL_SHARE * side, MAX_FOCAL_SHARE * side));
+            }
+        }
+        Ok(k)
     }
 }
 
@@ -140,9 +170,14 @@ pub const FOCAL_RANGE_PX: (f64, f64) = (1.0, 1e6);
 /// Largest magnitude of a principal point coordinate, in pixels.
 pub const MAX_PRINCIPAL_POINT_PX: f64 = 1e6;
 
+/// A calibration's text; a leading UTF-8 byte order mark (which some editors write) dropped.
 fn read_to_string(path: &Path) -> Result<String> {
     let bytes = read_file(path, Limits::DEFAULT.max_text_bytes, "a calibration")?;
-    String::from_utf8(bytes).map_err(|_| Error::calib(path, "not a text file"))
+    let text = String::from_utf8(bytes).map_err(|_| Error::calib(path, "not a text file"))?;
+    Ok(match text.strip_prefix('\u{FEFF}') {
+        Some(rest) => rest.to_string(),
+        None => text,
+    })
 }
 
 /// The calibration's JSON, duplicate object keys refused.
@@ -340,6 +375,10 @@ pub fn read_kitti_raw(dir: &Path) -> Result<Calibration> {
         let key = format!("S_rect_0{i}");
         if c2c.has(&key) {
             let s = c2c.floats(&key, 2)?;
+            // Checked, not cast: 1e12 would saturate to 4294967295 pixels.
+            if !s.iter().all(|v| v.is_finite() && v.round() >= 1.0 && v.round() < MAX_IMAGE_SIDE) {
+                return Err(Error::calib(&c2c.path, format!("'{key}' = {} {}: an image size is a positive number of pixels under {MAX_IMAGE_SIDE}", s[0], s[1])));
+            }
             cam.image_size = Some((s[0].round() as u32, s[1].round() as u32));
         }
     }
@@ -350,7 +389,7 @@ fn read_plain_entries(e: &Entries) -> Result<Calibration> {
     let one = |k: &str| -> Result<f64> { Ok(e.floats(k, 1)?[0]) };
     let size = |k: &str| -> Result<u32> {
         let v = one(k)?;
-        if v >= 1.0 && v.fract() == 0.0 && v < 1e6 {
+        if v >= 1.0 && v.fract() == 0.0 && v < MAX_IMAGE_SIDE {
             Ok(v as u32)
         } else {
             Err(Error::calib(&e.path, format!("'{k}' must be a positive whole number of pixels, got {v}")))
@@ -367,7 +406,7 @@ fn read_plain_entries(e: &Entries) -> Result<Calibration> {
     };
     check_intrinsics(&e.path, "camera", cam.fx, cam.fy, cam.cx, cam.cy)?;
     let (w, h) = cam.image_size.unwrap();
-    cam.intrinsics(w, h).map_err(|err| Error::calib(&e.path, err.to_string()))?;
+    cam.intrinsics_for_image(w, h).map_err(|err| Error::calib(&e.path, err.to_string()))?;
     Ok(Calibration { kind: CalibKind::Plain, source: e.path.clone(), cameras: vec![cam] })
 }
 
@@ -428,16 +467,26 @@ pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
 /// The camera image file name of a nuScenes calib.json camera, if it names one.
 pub fn nuscenes_image_name(path: &Path, camera: &str) -> Result<String> {
     let v = read_json(path)?;
-    v.pointer(&format!("/cameras/{camera}/img_path"))
-        .and_then(|p| p.as_str())
-        .map(|s| s.to_string())
-        .ok_or_else(|| Error::calib(path, format!("no cameras.{camera}.img_path")))
+    let key = format!("cameras.{camera}.img_path");
+    let name = v.pointer(&format!("/cameras/{camera}/img_path")).and_then(|p| p.as_str()).ok_or_else(|| Error::calib(path, format!("no {key}")))?;
+    inside_dataset(path, &key, name)
 }
 
 /// The LiDAR file name of a nuScenes calib.json.
 pub fn nuscenes_lidar_name(path: &Path) -> Result<String> {
     let v = read_json(path)?;
-    v.get("lidar_path").and_then(|p| p.as_str()).map(|s| s.to_string()).ok_or_else(|| Error::calib(path, "no 'lidar_path'"))
+    let name = v.get("lidar_path").and_then(|p| p.as_str()).ok_or_else(|| Error::calib(path, "no 'lidar_path'"))?;
+    inside_dataset(path, "lidar_path", name)
+}
+
+/// A file name a dataset file gives (`key` of `path`), which must stay inside the dataset's
+/// folder: relative, without `..` (an absolute path or `../../..` would read any file).
+fn inside_dataset(path: &Path, key: &str, name: &str) -> Result<String> {
+    let inside = !name.is_empty() && Path::new(name).components().all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir));
+    if !inside {
+        return Err(Error::calib(path, format!("'{key}' = {:?} leaves the dataset's folder: a path relative to it, without '..', is expected", name)));
+    }
+    Ok(name.to_string())
 }
 
 #[cfg(test)]
@@ -582,6 +631,49 @@ mod tests {
         let e = Calibration::read(Path::new("/dev/zero")).unwrap_err();
         assert!(matches!(e, Error::NotRegularFile { .. }), "{e}");
         std::fs::remove_file(&p).ok();
+    }
+
+    #[test]
+    fn a_utf8_bom_is_accepted_in_calibration_files() {
+        let text = "fx: 500\nfy: 510\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n";
+        let c = Calibration::read(&tmp("bom.txt", &format!("\u{FEFF}{text}"))).unwrap();
+        assert_eq!(c.kind, CalibKind::Plain);
+        let dir = tmp_raw("bom-raw", &format!("\u{FEFF}R: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n"));
+        assert_eq!(Calibration::read(&dir).unwrap().kind, CalibKind::KittiRaw);
+    }
+
+    #[test]
+    fn intrinsics_checked_against_the_image_and_s_rect_not_saturated() {
+        let cam = CameraCalib { name: "2".into(), fx: 721.5, fy: 721.5, cx: 1e5, cy: 172.9, image_size: None, cam_from_lidar: None };
+        let e = cam.intrinsics_for_image(1242, 375).unwrap_err().to_string();
+        assert!(e.contains("principal point") && e.contains("1242x375"), "{e}");
+        let tiny = CameraCalib { cx: 600.0, fx: 2.0, ..cam.clone() };
+        assert!(tiny.intrinsics_for_image(1242, 375).unwrap_err().to_string().contains("focal length fx"));
+        let good = CameraCalib { cx: 609.6, ..cam };
+        assert!(good.intrinsics_for_image(1242, 375).is_ok());
+        // A plain file stating its size is checked on reading.
+        let e = Calibration::read(&tmp("far-cx-sized.txt", "fx: 721.5\nfy: 721.5\ncx: 100000\ncy: 172.9\nwidth: 1242\nheight: 375\n")).unwrap_err();
+        assert!(e.to_string().contains("principal point"), "{e}");
+        // S_rect of 1e12: refused, not cast to 4294967295 pixels.
+        let dir = tmp_raw("s-rect", "R: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n");
+        let c2c = dir.join("calib_cam_to_cam.txt");
+        let text = std::fs::read_to_string(&c2c).unwrap();
+        std::fs::write(&c2c, format!("{text}S_rect_02: 1e12 3.75e+02\n")).unwrap();
+        let e = Calibration::read(&dir).unwrap_err().to_string();
+        assert!(e.contains("S_rect_02") && e.contains("calib_cam_to_cam.txt"), "{e}");
+    }
+
+    #[test]
+    fn nuscenes_paths_outside_the_dataset_are_refused() {
+        for (bad, ok) in [("../../../etc/passwd", false), ("/etc/passwd", false), ("samples/../../x.bin", false), ("", false), ("samples/LIDAR_TOP/x.bin", true)] {
+            let p = tmp("nu-paths.json", &format!(r#"{{"lidar_path": {bad:?}, "cameras": {{"CAM_FRONT": {{"img_path": {bad:?}}}}}}}"#));
+            for r in [nuscenes_lidar_name(&p), nuscenes_image_name(&p, "CAM_FRONT")] {
+                match r {
+                    Ok(name) => assert!(ok, "{bad:?} accepted as {name}"),
+                    Err(e) => assert!(!ok && e.to_string().contains("leaves the dataset's folder"), "{bad:?}: {e}"),
+                }
+            }
+        }
     }
 
     #[test]

@@ -125,7 +125,7 @@ pub fn load_frame_files(image_path: &Path, cloud_path: &Path, calib_path: &Path,
             ));
         }
     }
-    let intrinsics = cam.intrinsics(image.width(), image.height())?;
+    let intrinsics = cam.intrinsics_for_image(image.width(), image.height()).map_err(|e| Error::calib(calib_path, format!("camera {camera}: {e}")))?;
     let cloud = read_cloud(cloud_path)?;
     Ok(Frame {
         sequence: String::new(),

@@ -193,13 +193,6 @@ fn list_difference(diffs: &mut Vec<String>, kind: &str, got: &[&str], want: &[&s
     }
 }
 
-/// `nx,ny,nz,d` with a unit normal (to 1e-3) pointing down.
-fn parse_ground_plane(text: &str) -> Option<GroundPlane> {
-    let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>().ok()).collect::<Option<_>>()?;
-    let [nx, ny, nz, d] = v.as_slice() else { return None };
-    let norm = (nx * nx + ny * ny + nz * nz).sqrt();
-    ((norm - 1.0).abs() < 1e-3 && *ny > 0.0 && d.is_finite()).then(|| GroundPlane { normal: [nx / norm, ny / norm, nz / norm], offset_m: *d })
-}
 
 /// Checks a model's inputs, outputs and metadata against the contract (module header).
 /// `path` names the model in the error.
@@ -234,12 +227,16 @@ pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo]
     }
     let legacy = InferenceSettings::legacy(score_threshold, max_pixels, max_points, ransac_threshold_px);
     let inference = match metadata.get("vp2p.inference") {
-        None => legacy.clone(),
+        // The older keys, checked as a flag or `vp2p.inference` would be.
+        None => {
+            legacy.validate().map_err(|e| fail(format!("metadata (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px): {e}")))?;
+            legacy.clone()
+        }
         Some(text) => InferenceSettings::from_json(text).map_err(|e| fail(format!("metadata 'vp2p.inference': {e}")))?,
     };
     let ground_plane = match metadata.get("vp2p.ground_plane") {
         None => None,
-        Some(v) => Some(parse_ground_plane(v).ok_or_else(|| fail(format!("metadata 'vp2p.ground_plane' = {v:?} is not 'nx,ny,nz,d' with a unit normal pointing down (+y)")))?),
+        Some(v) => Some(GroundPlane::parse_target(v, true).map_err(|e| fail(format!("metadata 'vp2p.ground_plane' = {v:?}: {e}")))?),
     };
     let inference_recorded = metadata.contains_key("vp2p.inference");
     let contract = ModelContract { plan_version, pair, plan, descriptor_dim: descriptor_dim as usize, inference, inference_recorded, ground_plane };
@@ -398,6 +395,30 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn model_metadata_out_of_the_flags_ranges_is_refused_naming_the_key() {
+        let (i, o, m) = good_model(&PairOptions { num_points: 4096, ..Default::default() }, &tiny_plan());
+        let refused = |key: &str, value: &str, what: &str| {
+            let mut bad = m.clone();
+            bad.insert(key.into(), value.into());
+            let e = check_contract(Path::new("m.onnx"), &i, &o, &bad).unwrap_err().to_string();
+            assert!(e.starts_with("m.onnx: metadata") && e.contains(what), "{key} = {value}: {e}");
+        };
+        // The older keys (no 'vp2p.inference'): the same ranges as --score-threshold and the caps.
+        for t in ["9.95", "-0.95", "NaN"] {
+            refused("vp2p.score_threshold", t, "score_threshold");
+        }
+        refused("vp2p.max_pixels", "0", "caps 0 pixels");
+        refused("vp2p.ransac_threshold_px", "1e30", "threshold");
+        // The recorded settings: the same.
+        let mut s = InferenceSettings::legacy(0.95, 2800, 8500, 1.0);
+        s.pnp.max_iterations = usize::MAX;
+        refused("vp2p.inference", &s.to_json().to_string(), "pnp.max_iterations");
+        // A ground plane below the camera's origin (D < 0), or of no height.
+        refused("vp2p.ground_plane", "0,1,0,-1.65", "vp2p.ground_plane");
+        refused("vp2p.ground_plane", "0,1,0,0", "height D");
     }
 
     #[test]
