@@ -23,6 +23,7 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointC
     let (mut fields, mut sizes, mut types, mut counts) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut width, mut height, mut points) = (None::<usize>, None::<usize>, None::<usize>);
     let mut last_line = 0;
+    let mut seen: Vec<(String, usize)> = Vec::new();
     for (n, raw, next) in lines_with_offsets(bytes) {
         last_line = n;
         let line = std::str::from_utf8(raw).map_err(|_| header_err(n, "header is not text".into()))?.trim();
@@ -31,6 +32,11 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointC
         }
         let mut toks = line.split_whitespace();
         let key = toks.next().unwrap_or("").to_ascii_uppercase();
+        // A header line given twice: which one holds?
+        if let Some((_, was)) = seen.iter().find(|(k, _)| *k == key) {
+            return Err(header_err(n, format!("{key} is given twice (lines {was} and {n})")));
+        }
+        seen.push((key.clone(), n));
         let rest: Vec<&str> = toks.collect();
         let num = |what: &str| -> Result<usize> {
             rest.first().and_then(|t| t.parse().ok()).ok_or_else(|| header_err(n, format!("{what} needs a count")))
@@ -79,6 +85,9 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointC
                 }
                 let layout = XyzILayout::from_fields(&layout_fields).map_err(|w| header_err(n, w.into()))?;
                 let count = match (points, width, height) {
+                    (Some(p), Some(w), Some(h)) if w.checked_mul(h) != Some(p) => {
+                        return Err(header_err(n, format!("WIDTH {w} x HEIGHT {h} disagrees with POINTS {p}")));
+                    }
                     (Some(p), _, _) => p,
                     (None, Some(w), Some(h)) => {
                         w.checked_mul(h).ok_or_else(|| header_err(n, format!("WIDTH {w} x HEIGHT {h} overflows")))?
@@ -146,6 +155,24 @@ mod tests {
         let c = parse(p, &b).unwrap();
         assert_eq!(c.xyz, vec![[1.5, -2.0, 3.0]]);
         assert_eq!(c.intensity, vec![0.0]);
+    }
+
+    #[test]
+    fn header_inconsistencies_and_extra_ascii_values_are_refused() {
+        let p = Path::new("t.pcd");
+        let header_err = |text: String, what: &str| match parse(p, text.as_bytes()) {
+            Err(Error::Header { what: w, .. }) => assert!(w.contains(what), "{w}"),
+            other => panic!("{text:?}: {other:?}"),
+        };
+        // FIELDS x x y z: which x is the point's?
+        header_err(header("x x y z", "4 4 4 4", "F F F F", 1, "ascii") + "1 2 3 4\n", "named twice");
+        // WIDTH x HEIGHT disagreeing with POINTS.
+        header_err(header("x y z", "4 4 4", "F F F", 2, "ascii").replace("WIDTH 2", "WIDTH 5") + "1 2 3\n4 5 6\n", "disagrees with POINTS");
+        // A header line twice.
+        header_err(header("x y z", "4 4 4", "F F F", 1, "ascii").replace("HEIGHT 1\n", "HEIGHT 1\nHEIGHT 1\n") + "1 2 3\n", "HEIGHT is given twice");
+        // More values on an ASCII row than the header declares.
+        let a = header("x y z", "4 4 4", "F F F", 1, "ascii") + "1 2 3 4\n";
+        assert!(matches!(parse(p, a.as_bytes()), Err(Error::Malformed { line: 12, .. })), "{:?}", parse(p, a.as_bytes()));
     }
 
     #[test]

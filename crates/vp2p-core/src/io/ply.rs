@@ -34,6 +34,8 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
         let toks: Vec<&str> = line.split_whitespace().collect();
         match toks.as_slice() {
             [] | ["comment", ..] | ["obj_info", ..] => {}
+            ["format", ..] if encoding.is_some() => return Err(header_err(n, "a second format line".into())),
+            ["format", _, version] if *version != "1.0" => return Err(header_err(n, format!("PLY version {version}, not 1.0"))),
             ["format", "ascii", _] => encoding = Some(Encoding::Ascii),
             ["format", "binary_little_endian", _] => encoding = Some(Encoding::Binary(ByteOrder::Little)),
             ["format", "binary_big_endian", _] => encoding = Some(Encoding::Binary(ByteOrder::Big)),
@@ -43,6 +45,9 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
             ["element", name, count] => {
                 let count: usize = count.parse().map_err(|_| header_err(n, format!("bad element count '{count}'")))?;
                 if *name == "vertex" {
+                    if vertex_count.is_some() {
+                        return Err(header_err(n, "a second vertex element".into()));
+                    }
                     if seen_element {
                         return Err(Error::Unsupported {
                             path: path.to_path_buf(),
@@ -63,7 +68,10 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
                 let scalar = Scalar::from_ply(ty).ok_or_else(|| header_err(n, format!("unknown property type '{ty}'")))?;
                 props.push((name.to_string(), scalar, 1));
             }
-            ["property", ..] => {}
+            ["property", ..] if !seen_element => return Err(header_err(n, "a property before any element".into())),
+            ["property", "list", _, _, _] => {}
+            ["property", "list", ..] => return Err(header_err(n, format!("unexpected header line '{line}'"))),
+            ["property", _, _] => {}
             ["end_header"] => {
                 let encoding = encoding.ok_or_else(|| header_err(n, "no format line".into()))?;
                 let count = vertex_count.ok_or_else(|| header_err(n, "no vertex element".into()))?;
@@ -86,6 +94,29 @@ mod tests {
     }
 
     const HEAD: &str = "ply\nformat {F} 1.0\ncomment made by a test\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar intensity\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n";
+
+    #[test]
+    fn header_inconsistencies_are_refused() {
+        let p = Path::new("t.ply");
+        let ascii = HEAD.replace("{F}", "ascii");
+        let rows = "1 2 3 10\n4 5 6 20\n";
+        for (from, to, what) in [
+            ("property float y\n", "property float x\n", "named twice"),
+            ("format ascii 1.0\n", "format ascii 1.0\nformat binary_little_endian 1.0\n", "second format"),
+            ("format ascii 1.0\n", "format ascii 2.0\n", "version 2.0"),
+            ("element face 0\n", "element vertex 2\n", "second vertex element"),
+            ("format ascii 1.0\n", "format ascii 1.0\nproperty float w\n", "before any element"),
+            ("property list uchar int vertex_indices\n", "property list uchar\n", "unexpected header line"),
+        ] {
+            let text = ascii.replacen(from, to, 1) + rows;
+            match parse(p, text.as_bytes()) {
+                Err(Error::Header { what: w, .. }) => assert!(w.contains(what), "{from:?}: {w}"),
+                other => panic!("{from:?} -> {to:?}: {other:?}"),
+            }
+        }
+        // A vertex row with more values than the header's properties.
+        assert!(matches!(parse(p, (ascii + "1 2 3 10 99\n4 5 6 20\n").as_bytes()), Err(Error::Malformed { .. })));
+    }
 
     #[test]
     fn ascii_and_binary_agree() {

@@ -141,6 +141,10 @@ impl XyzILayout {
                 if *count == 0 {
                     return Err("a coordinate or intensity field has COUNT 0");
                 }
+                // `x x y z`: which x would be the point's?
+                if k < 3 && found[k].is_some() {
+                    return Err("a coordinate field (x, y or z) is named twice");
+                }
                 found[k] = Some(at);
             }
             byte = byte.checked_add(width).ok_or("the fields' COUNTs are too large")?;
@@ -259,7 +263,8 @@ pub(crate) fn read_records(
                 what: "not valid text".into(),
             })?;
             let tokens: Vec<&str> = text.split_whitespace().collect();
-            if tokens.len() < layout.record_tokens {
+            // Fewer values is a short row; more is not the header's layout either.
+            if tokens.len() != layout.record_tokens {
                 return Err(Error::Malformed {
                     path: path.to_path_buf(),
                     line: line_no,
