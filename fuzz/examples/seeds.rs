@@ -307,6 +307,12 @@ fn pairs_csv() -> Vec<(String, Vec<u8>)> {
     ]
 }
 
+/// `plan_cost` inputs: every shape, a street-like spread of values, 20,000 points.
+fn plan_clouds() -> Vec<(String, Vec<u8>)> {
+    let values: Vec<u8> = (0..300).flat_map(|i| [(i % 40) as f32 - 20.0, 1.7 - (i % 7) as f32 * 0.3, (i % 50) as f32]).flat_map(f32::to_le_bytes).collect();
+    (0u8..5).map(|shape| (format!("shape-{shape}.bin"), [&[shape][..], &20_000u16.to_le_bytes(), &values].concat())).collect()
+}
+
 fn main() {
     let out = std::env::args().nth(1).unwrap_or_else(|| "target/fuzz/seeds".into());
     let (cam, velo) = raw_calib();
@@ -328,6 +334,7 @@ fn main() {
         ("dataset", datasets()),
         ("contract", contracts()),
         ("resume", pairs_csv()),
+        ("plan_cost", plan_clouds()),
     ];
     for (target, seeds) in corpora {
         let dir = Path::new(&out).join(target);

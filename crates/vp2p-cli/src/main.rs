@@ -94,10 +94,11 @@ fn main() -> ExitCode {
             // (The command printed the times of the stages that ran on stdout.)
             let no_pose = err.chain().any(|e| e.downcast_ref::<vp2p_core::NoPoseReason>().is_some());
             if no_pose {
-                eline!("no pose: {}", dedup_chain(&chain).join(": "));
+                eline!("no pose: {}", vp2p_core::names::shown_text(&dedup_chain(&chain).join(": ")));
                 return ExitCode::from(3);
             }
-            eline!("error: {}", dedup_chain(&chain).join(": "));
+            // On one line whatever the causes quote (control characters escaped).
+            eline!("error: {}", vp2p_core::names::shown_text(&dedup_chain(&chain).join(": ")));
             ExitCode::from(2)
         }
     }

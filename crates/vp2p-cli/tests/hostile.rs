@@ -185,7 +185,7 @@ fn write_errors_on_stdout_fail_the_command() {
 }
 
 #[test]
-fn a_temporary_home_stays_empty_after_register_model_info_and_demo() {
+fn a_temporary_home_stays_empty_after_register_model_info_demo_and_bench() {
     if !have_runtime() || !have_default_model() {
         return;
     }
@@ -204,6 +204,9 @@ fn a_temporary_home_stays_empty_after_register_model_info_and_demo() {
     run(os(&[Path::new("model"), Path::new("info")]));
     run(os(&[Path::new("register"), Path::new("--image"), &img, Path::new("--cloud"), &cloud, Path::new("--calib"), &calib, Path::new("--threads"), Path::new("2")]));
     run(os(&[Path::new("demo"), Path::new("--out"), &d.join("demo"), Path::new("--threads"), Path::new("2")]));
+    let bench = d.join("bench");
+    let bench_args = ["bench", "--dataset", "synthetic", "--synthetic-sequences", "1", "--synthetic-frames", "1", "--models", "default", "--no-plots", "--out"];
+    run(bench_args.iter().map(std::ffi::OsString::from).chain([bench.into_os_string()]).collect());
     std::fs::remove_dir_all(&d).ok();
 }
 

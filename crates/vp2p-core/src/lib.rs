@@ -34,7 +34,8 @@
 //! it imports nothing of the pipeline), [`times`] (the [`StageTimes`]), [`options`] (options as
 //! a model's metadata carries them, the matcher's [`matcher::MatchOptions`] among them),
 //! [`ground`], [`voxel_key`], [`support`] (the inliers' share of a pose's matches, and the
-//! share under which a registration is flagged low support). Without the default feature `onnx` (no ONNX Runtime: the readers,
+//! share under which a registration is flagged low support), [`names`] (paths in messages,
+//! escaped on one line, and in JSON, lossless when UTF-8). Without the default feature `onnx` (no ONNX Runtime: the readers,
 //! the pair protocol, the plan, the matcher and the solvers alone),
 //! `cargo build -p vp2p-core --no-default-features` builds everything but [`network::Model`]
 //! and the [`register`](mod@register) module.
