@@ -16,6 +16,7 @@ use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
+use vp2p_core::names::{path_json, Shown};
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use vp2p_core::calibrate::{self, perturb, FineOptions};
@@ -153,12 +154,12 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     }
     crate::cmd_calibrate::create_out(&args.out, args.force)?;
     let csv_path = args.out.join("results.csv");
-    let mut csv = std::fs::OpenOptions::new().write(true).create_new(true).open(&csv_path).with_context(|| format!("{}: cannot create", csv_path.display()))?;
+    let mut csv = std::fs::OpenOptions::new().write(true).create_new(true).open(&csv_path).with_context(|| format!("{}: cannot create", csv_path.shown()))?;
     writeln!(csv, "camera,level_deg,level_m,seed,frames,start_rre_deg,start_rte_m,rre_deg,rte_m,score,seconds")?;
     let mut rows = Vec::new();
     for camera in &cameras {
         let drive = Drive::load(&args.root, args.sequence.as_deref(), Some(camera), args.frames.as_deref(), args.every as usize)?;
-        let Some(truth) = drive.layout_extrinsic() else { bail!("{}: the layout holds no single extrinsic for camera {camera} to benchmark against", args.root.display()) };
+        let Some(truth) = drive.layout_extrinsic() else { bail!("{}: the layout holds no single extrinsic for camera {camera} to benchmark against", args.root.shown()) };
         let data = drive.prepare();
         let runs_of = |c: &Count| if *c == Count::Each { data.len() } else { b.seeds as usize };
         let total: usize = counts.iter().map(|c| runs_of(c) * levels.len()).sum();
@@ -215,7 +216,7 @@ fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
     for r in rows {
         groups.entry((r.camera.clone(), r.order, r.level.clone(), r.frames)).or_default().push(r);
     }
-    let mut md = format!("# Calibration benchmark: {}\n\n| camera | start | frames | runs | median RRE (deg) | median RTE (m) | within 1 deg and 20 cm | median time (s) |\n|---|---|---|---|---|---|---|---|\n", root.display());
+    let mut md = format!("# Calibration benchmark: {}\n\n| camera | start | frames | runs | median RRE (deg) | median RTE (m) | within 1 deg and 20 cm | median time (s) |\n|---|---|---|---|---|---|---|---|\n", root.shown());
     let mut js = Vec::new();
     for ((camera, _, level, frames), rs) in &groups {
         let mut rre: Vec<f64> = rs.iter().map(|r| r.rre).collect();
@@ -227,7 +228,7 @@ fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
         js.push(json!({ "camera": camera, "start": level, "frames": frames, "runs": rs.len(), "median_rre_deg": mr, "median_rte_m": mt, "within_1deg_20cm": within, "median_seconds": ms }));
     }
     crate::output::write_file(&out.join("summary.md"), md.as_bytes())?;
-    crate::output::write_file(&out.join("summary.json"), (serde_json::to_string_pretty(&json!({ "root": root, "groups": js }))? + "\n").as_bytes())?;
-    crate::output::print(&md);
+    crate::output::write_file(&out.join("summary.json"), (serde_json::to_string_pretty(&json!({ "root": path_json(root), "groups": js }))? + "\n").as_bytes())?;
+    crate::output::print(&md)?;
     Ok(())
 }

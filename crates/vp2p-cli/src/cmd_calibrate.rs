@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use vp2p_core::names::{path_json, Shown};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -88,11 +89,11 @@ fn chosen_frames(dataset: &Dataset, sequence: Option<&str>, frames: Option<&str>
             .iter()
             .find(|(name, _)| name == s || name.contains(&format!("drive_{s}")))
             .map(|(n, _)| n.clone())
-            .with_context(|| format!("{}: no sequence '{s}' (sequences: {})", dataset.root.display(), seqs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", ")))?,
+            .with_context(|| format!("{}: no sequence '{s}' (sequences: {})", dataset.root.shown(), seqs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", ")))?,
         None if seqs.len() == 1 => seqs[0].0.clone(),
         None => bail!(
             "{}: {} sequences ({}); choose one with --sequence",
-            dataset.root.display(),
+            dataset.root.shown(),
             seqs.len(),
             seqs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", ")
         ),
@@ -107,7 +108,7 @@ fn chosen_frames(dataset: &Dataset, sequence: Option<&str>, frames: Option<&str>
         .map(|(_, f)| f.clone())
         .collect();
     if refs.is_empty() {
-        bail!("{}: sequence {seq} has no frames in the chosen range", dataset.root.display());
+        bail!("{}: sequence {seq} has no frames in the chosen range", dataset.root.shown());
     }
     Ok((seq, refs))
 }
@@ -133,10 +134,10 @@ impl Drive {
             if f.intrinsics != first.intrinsics {
                 bail!(
                     "{}: its image is {}x{} with other intrinsics than {}'s ({}x{}): one drive, one camera",
-                    f.image_path.display(),
+                    f.image_path.shown(),
                     f.image.width(),
                     f.image.height(),
-                    first.image_path.display(),
+                    first.image_path.shown(),
                     first.image.width(),
                     first.image.height()
                 );
@@ -182,14 +183,14 @@ pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
     if is_json {
         let text = vp2p_core::io::file::read_text(path, 1 << 20, "pose")?;
         let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-        let v: Value = serde_json::from_str(text).with_context(|| format!("{}: not JSON", path.display()))?;
+        let v: Value = serde_json::from_str(text).with_context(|| format!("{}: not JSON", path.shown()))?;
         if v.get("cam2img").is_none() && (v.get("cam_from_lidar").is_some() || v.get("rotation").is_some()) {
-            return pose_from_json(&v).with_context(|| format!("{}: not a pose", path.display()));
+            return pose_from_json(&v).with_context(|| format!("{}: not a pose", path.shown()));
         }
     }
     let calib = Calibration::read(path)?;
     let cam = calib.camera(camera).or_else(|_| calib.camera(calib.default_camera()))?;
-    cam.cam_from_lidar.with_context(|| format!("{}: the calibration holds no extrinsic for camera {camera}", path.display()))
+    cam.cam_from_lidar.with_context(|| format!("{}: the calibration holds no extrinsic for camera {camera}", path.shown()))
 }
 
 fn pose_from_json(v: &Value) -> Result<Rigid3> {
@@ -226,14 +227,14 @@ fn pose_from_json(v: &Value) -> Result<Rigid3> {
 pub fn create_out(out: &Path, force: bool) -> Result<()> {
     if let Ok(meta) = std::fs::symlink_metadata(out) {
         if meta.file_type().is_symlink() || !meta.is_dir() {
-            bail!("{}: exists and is not a folder", out.display());
+            bail!("{}: exists and is not a folder", out.shown());
         }
-        let non_empty = std::fs::read_dir(out).with_context(|| format!("{}: cannot read", out.display()))?.next().is_some();
+        let non_empty = std::fs::read_dir(out).with_context(|| format!("{}: cannot read", out.shown()))?.next().is_some();
         if non_empty && !force {
-            bail!("{}: the output folder is not empty (another run's results?); choose another or pass --force", out.display());
+            bail!("{}: the output folder is not empty (another run's results?); choose another or pass --force", out.shown());
         }
     }
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the folder", out.display()))
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the folder", out.shown()))
 }
 
 /// Where the starting guess came from.
@@ -270,7 +271,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     }
     let inputs: Vec<PathBuf> = [Some(args.root.clone()), args.initial.clone()].into_iter().flatten().collect();
     if inputs.iter().any(|p| vp2p_core::io::file::same_file(&args.out, p) || vp2p_core::io::file::resolved(p).starts_with(vp2p_core::io::file::resolved(&args.out))) {
-        bail!("{}: the output folder holds an input; choose another", args.out.display());
+        bail!("{}: the output folder holds an input; choose another", args.out.shown());
     }
     let start = Instant::now();
     let drive = Drive::load(&args.root, args.sequence.as_deref(), args.camera.as_deref(), args.frames.as_deref(), args.every as usize)?;
@@ -289,7 +290,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let prepare_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let opts = FineOptions { seed: args.pipeline.seed, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
-    let result = calibrate::refine(&data, &initial, &opts).with_context(|| format!("calibrating {}", args.root.display()))?;
+    let result = calibrate::refine(&data, &initial, &opts).with_context(|| format!("calibrating {}", args.root.shown()))?;
     let fine_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let samples = calibrate::select_samples(&data, &initial, &opts.samples, opts.seed);
@@ -303,7 +304,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     };
     let uncertainty_s = t.elapsed().as_secs_f64();
     write_outputs(args, &drive, &data, &result, &source, &curv, &std, [load_s, coarse_s, prepare_s, fine_s, uncertainty_s])?;
-    crate::output::print(&summary_text(&drive, &result, &source, &curv, &std, start.elapsed().as_secs_f64()));
+    crate::output::print(&summary_text(&drive, &result, &source, &curv, &std, start.elapsed().as_secs_f64()))?;
     Ok(())
 }
 
@@ -312,7 +313,7 @@ fn summary_text(drive: &Drive, result: &FineResult, source: &Start, curv: &[unce
     let mut s = String::new();
     let _ = writeln!(s, "calibrated camera {} of {} from {} frames in {secs:.1} s", drive.camera, drive.sequence, drive.frames.len());
     let _ = match source {
-        Start::Given(p) => writeln!(s, "start: {}", p.display()),
+        Start::Given(p) => writeln!(s, "start: {}", p.shown()),
         Start::Network(r) => writeln!(s, "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree)", r.frames_used, r.frames_without_pose, r.inliers, r.correspondences),
     };
     let _ = writeln!(s, "score (edge correlation): {:.4} at the start, {:.4} at the result", result.initial_score, result.score);
@@ -351,11 +352,11 @@ fn write_outputs(
     let out = &args.out;
     let gt = drive.layout_extrinsic();
     let mut v = json!({
-        "root": drive.dataset.root, "layout": drive.dataset.kind.name(), "sequence": drive.sequence, "camera": drive.camera,
+        "root": path_json(&drive.dataset.root), "layout": drive.dataset.kind.name(), "sequence": drive.sequence, "camera": drive.camera,
         "cam_from_lidar": rigid_to_rows(&result.cam_from_lidar),
         "initial": rigid_to_rows(&result.initial),
         "start": match source {
-            Start::Given(p) => json!({ "kind": "given", "path": p }),
+            Start::Given(p) => json!({ "kind": "given", "path": path_json(p) }),
             Start::Network(r) => json!({ "kind": "network", "pooled": r }),
         },
         "score": { "kind": "depth-edge / image-edge correlation", "initial": result.initial_score, "result": result.score },

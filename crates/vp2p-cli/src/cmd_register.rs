@@ -4,6 +4,7 @@
 //! changing one field) and prints the pose (and RTE/RRE when the calibration holds the ground
 //! truth).
 
+use vp2p_core::names::Shown;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -61,17 +62,10 @@ pub struct PipelineArgs {
     pub ground_plane: Option<String>,
 }
 
-/// `--ground-plane NX,NY,NZ,D`: four finite numbers, a normal within 60 deg of +y (normalised
-/// here) and a positive height.
+/// `--ground-plane NX,NY,NZ,D`: the rule of a model's plane
+/// ([`vp2p_core::ground::GroundPlane::parse_target`]), the normal normalised here.
 fn parse_ground_plane(text: &str) -> Result<vp2p_core::ground::GroundPlane> {
-    let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|e| anyhow::anyhow!("--ground-plane {text}: {e}"))?;
-    let [nx, ny, nz, d] = v[..] else { anyhow::bail!("--ground-plane {text}: expected four numbers NX,NY,NZ,D") };
-    let len = (nx * nx + ny * ny + nz * nz).sqrt();
-    anyhow::ensure!(
-        v.iter().all(|x| x.is_finite()) && len > 0.0 && ny / len > 0.5 && d > 0.0,
-        "--ground-plane {text}: the normal must point down (+y, within 60 deg) and the height D be positive"
-    );
-    Ok(vp2p_core::ground::GroundPlane { normal: [nx / len, ny / len, nz / len], offset_m: d })
+    vp2p_core::ground::GroundPlane::parse_target(text, false).map_err(|e| anyhow::anyhow!("--ground-plane {}: {e}", vp2p_core::names::shown_text(text)))
 }
 
 impl PipelineArgs {
@@ -88,13 +82,33 @@ impl PipelineArgs {
 
     /// The model's name for reports.
     pub fn model_name(&self) -> String {
-        self.model.as_ref().map_or_else(|| vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(), |p| p.display().to_string())
+        self.model.as_ref().map_or_else(|| vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(), |p| p.shown().to_string())
     }
 }
 
-/// Refuses `--json` or `--overlay` naming an input (the image, the cloud, a calibration file,
-/// the model) or each other.
+/// Whether `--json` names standard output (`-`).
+fn json_to_stdout(args: &RegisterArgs) -> bool {
+    args.json.as_deref().is_some_and(|p| p.as_os_str() == "-")
+}
+
+/// Refuses, before any work: `--json` or `--overlay` naming an input (the image, the cloud, a
+/// calibration file, the model) or each other, an `--overlay` whose name asks for no picture
+/// format it can be written in, an output name that is no file name.
 fn check_outputs(args: &RegisterArgs) -> Result<()> {
+    check_outputs_against_inputs(args)?;
+    for (flag, p) in [("--json", &args.json), ("--overlay", &args.overlay)] {
+        if let Some(p) = p.as_deref().filter(|p| p.as_os_str() != "-" || flag != "--json") {
+            crate::output::check_file_name(flag, p)?;
+        }
+    }
+    match &args.overlay {
+        Some(p) => crate::output::check_image_name("--overlay", p),
+        None => Ok(()),
+    }
+}
+
+/// Refuses `--json` or `--overlay` naming an input or each other.
+fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
     let calib_files = vp2p_core::io::calib::calibration_files(&args.calib);
     let mut inputs: Vec<(&str, &std::path::Path)> = vec![("the image", &args.image), ("the cloud", &args.cloud)];
     inputs.extend(calib_files.iter().map(|p| ("the calibration", p.as_path())));
@@ -102,7 +116,10 @@ fn check_outputs(args: &RegisterArgs) -> Result<()> {
         inputs.push(("the model", m));
     }
     let outputs: Vec<(&str, &std::path::Path)> =
-        [("--json", &args.json), ("--overlay", &args.overlay)].into_iter().filter_map(|(f, p)| p.as_deref().map(|p| (f, p))).collect();
+        [("--json", if json_to_stdout(args) { &None } else { &args.json }), ("--overlay", &args.overlay)]
+            .into_iter()
+            .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+            .collect();
     crate::output::check_outputs(&outputs, &inputs)
 }
 
@@ -121,7 +138,7 @@ pub struct RegisterArgs {
     /// Camera of the calibration (KITTI: 2 or 3; default: the calibration's colour camera).
     #[arg(long)]
     pub camera: Option<String>,
-    /// Write the result as JSON here.
+    /// Write the result as JSON here (`-`: on standard output, in place of the text report).
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Write the overlay picture (PNG) here.
@@ -148,7 +165,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)] {
         if !p.exists() {
-            anyhow::bail!("{}: no such {what} file", p.display());
+            anyhow::bail!("{}: no such {what} file", p.shown());
         }
     }
     let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
@@ -157,18 +174,23 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         return crate::fine_register::run(args, &frame, guess, crate::fine_register::FineStart::Given(initial.clone()));
     }
     let registrar = args.pipeline.registrar()?;
-    let what = || format!("registering {} to {}", args.image.display(), args.cloud.display());
+    let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
     if args.fine {
         return crate::fine_register::run(args, &frame, reg.cam_from_lidar, crate::fine_register::FineStart::Network);
     }
-    crate::output::print(&report::to_text(&reg, &frame));
-    if let Some(w) = report::support_warning(&reg) {
-        eprintln!("{w}");
+    let json = || report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings());
+    if json_to_stdout(args) {
+        crate::output::print(&(serde_json::to_string_pretty(&json())? + "\n"))?;
+    } else {
+        crate::output::print(&report::to_text(&reg, &frame))?;
     }
-    if let Some(p) = &args.json {
-        report::write_json(p, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;
+    if let Some(w) = report::support_warning(&reg) {
+        eline!("{w}");
+    }
+    if let Some(p) = args.json.as_deref().filter(|_| !json_to_stdout(args)) {
+        report::write_json(p, &json())?;
     }
     if let Some(p) = &args.overlay {
         report::write_overlay(p, &reg, &frame)?;

@@ -6,6 +6,7 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
+use vp2p_core::names::{path_json, Shown};
 use anyhow::{Context, Result};
 use serde_json::json;
 use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
@@ -29,11 +30,11 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
     let data = [FrameData::new(&frame.name, &frame.image, &frame.intrinsics, &frame.cloud, &RangeImageOptions::default())];
     let opts = FineOptions { seed: args.pipeline.seed, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
     let t = std::time::Instant::now();
-    let result = calibrate::refine(&data, &start, &opts).with_context(|| format!("aligning {} with {}", args.cloud.display(), args.image.display()))?;
+    let result = calibrate::refine(&data, &start, &opts).with_context(|| format!("aligning {} with {}", args.cloud.shown(), args.image.shown()))?;
     let secs = t.elapsed().as_secs_f64();
     let mut text = String::new();
     let from = match &source {
-        FineStart::Given(p) => format!("the guess {}", p.display()),
+        FineStart::Given(p) => format!("the guess {}", p.shown()),
         FineStart::Network => "the network's estimate".to_string(),
     };
     let _ = writeln!(text, "cam_from_lidar (camera {}), depth edges aligned with image edges from {from}:", frame.camera);
@@ -49,12 +50,12 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
             e.rte_m, e.rre_deg, e.rre_geodesic_deg, e0.rte_m, e0.rre_geodesic_deg
         );
     }
-    crate::output::print(&text);
+    crate::output::print(&text)?;
     if let Some(p) = &args.json {
         let mut v = json!({
-            "image": frame.image_path, "cloud": frame.cloud_path, "camera": frame.camera,
+            "image": path_json(&frame.image_path), "cloud": path_json(&frame.cloud_path), "camera": frame.camera,
             "cam_from_lidar": rigid_to_rows(&result.cam_from_lidar),
-            "start": match &source { FineStart::Given(p) => json!({ "kind": "given", "path": p }), FineStart::Network => json!({ "kind": "network" }) },
+            "start": match &source { FineStart::Given(p) => json!({ "kind": "given", "path": path_json(p) }), FineStart::Network => json!({ "kind": "network" }) },
             "start_cam_from_lidar": rigid_to_rows(&start),
             "fine": { "score_start": result.initial_score, "score": result.score, "prior_deg": args.prior_deg, "prior_m": args.prior_m, "evaluations": result.evaluations, "seconds": secs },
         });
