@@ -384,13 +384,13 @@ def test_init_from_an_exported_model_reproduces_it(exported, tmp_path):
     other = make_config({**FIT, "model": {"head": {"descriptor_dim": 16}}})
     with pytest.raises(ValueError, match="another architecture"):
         load_onnx_weights(build_model(other), out, other)
-    # A model exported before a model key existed (the shipped one predates
-    # model.pixel.encoder): the missing key reads as its default, the same architecture.
+    # A model exported before a model key existed: the missing key reads as its default, the
+    # same architecture.
     old = onnx.load(str(out))
     for p in old.metadata_props:
         if p.key == "vp2p.config":
             c = json.loads(p.value)
-            del c["model"]["pixel"]["encoder"], c["model"]["pixel"]["encoder_mode"]
+            del c["model"]["use_voxel_branch"]
             p.value = json.dumps(c)
     onnx.save(old, str(tmp_path / "older.onnx"))
     load_onnx_weights(build_model(cfg), tmp_path / "older.onnx", cfg)

@@ -24,13 +24,6 @@ class PixelConfig:
     stem: int = 64
     # Channels of the U-Net decoder output at 1/4 resolution (40 x 128).
     out_channels: int = 64
-    # A frozen encoder trained on real photographs (``pretrained_pixel``): the path of a
-    # TensorFlow.js graph model's JSON (its weights beside it); "" for none.
-    encoder: str = ""
-    # How it joins: "replace" (the encoder and an adapter instead of the ResNet U-Net) or "add"
-    # (the ResNet U-Net stays; the adapted encoder features are added to its output through a
-    # last layer that starts at zero, so the network starts as the one without them).
-    encoder_mode: str = "replace"
 
 
 @dataclass(frozen=True)
@@ -364,10 +357,6 @@ def validate(cfg: Config) -> None:
         raise ValueError("model.voxel.up and model.voxel.down need the same number of stages")
     if len(cfg.model.pixel.widths) != 4 or len(cfg.model.pixel.blocks) != 4:
         raise ValueError("model.pixel.widths and blocks have four stages")
-    if cfg.model.pixel.encoder_mode not in ("replace", "add"):
-        raise ValueError("model.pixel.encoder_mode is 'replace' or 'add'")
-    if cfg.model.pixel.encoder and not Path(cfg.model.pixel.encoder).is_file():
-        raise FileNotFoundError(f"model.pixel.encoder: {cfg.model.pixel.encoder} does not exist")
     if cfg.loss.descriptor_loss not in ("adaptive", "contrastive"):
         raise ValueError("loss.descriptor_loss is 'adaptive' or 'contrastive'")
     if cfg.optim.select_by not in ("loss", "acc", "match"):

@@ -11,8 +11,6 @@ Outputs (dict): ``pixel_descriptors`` [T x D] (T = Hg*Wg cells, row-major), ``pi
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -121,35 +119,6 @@ class PixelBranch(nn.Module):
         y = self.up2(y, skips[1])
         y = self.up1(y, skips[0])  # [1 x C x H/4 x W/4]
         return y, g
-
-
-class PretrainedPixelBranch(nn.Module):
-    """The frozen encoder of ``pretrained_pixel`` (its stride-4 and stride-32 maps), then two
-    residual blocks to ``out_channels`` at stride 4; the global feature is the stride-32 map's
-    maximum. The encoder's weights are buffers: they load and export, they never train. With
-    ``zero_start``, a last 1x1 convolution that starts at zero follows the blocks (the branch
-    then adds to another's features, starting from nothing)."""
-
-    def __init__(self, graph_json: Path, out_channels: int, zero_start: bool = False):
-        super().__init__()
-        from .pretrained_pixel import GraphEncoder, read_weights
-
-        self.encoder = GraphEncoder(graph_json, read_weights(graph_json))
-        with torch.no_grad():
-            f4, f32 = self.encoder(torch.zeros(1, 3, 64, 64))  # the two maps' channels
-        blocks = [BasicBlock(f4.shape[1], out_channels), BasicBlock(out_channels, out_channels)]
-        if zero_start:
-            last = nn.Conv2d(out_channels, out_channels, 1)
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-            blocks.append(last)
-        self.adapt = nn.Sequential(*blocks)
-        self.global_dim = f32.shape[1]
-
-    def forward(self, image: Tensor) -> tuple[Tensor, Tensor]:
-        """image [1 x 3 x H x W] in [0, 1] -> (features [1 x C x H/4 x W/4], global [1 x G])."""
-        f4, f32 = self.encoder(image * 255.0)
-        return self.adapt(f4), torch.amax(f32, dim=(2, 3))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -390,10 +359,7 @@ class Vp2pNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         p, h = cfg.pixel, cfg.head
-        replace = bool(p.encoder) and p.encoder_mode == "replace"
-        self.pixel = PretrainedPixelBranch(Path(p.encoder), p.out_channels) if replace else PixelBranch(p.widths, p.blocks, p.stem, p.out_channels)
-        # The encoder's features added to the U-Net's (``encoder_mode = "add"``).
-        self.pixel_extra = PretrainedPixelBranch(Path(p.encoder), p.out_channels, zero_start=True) if p.encoder and not replace else None
+        self.pixel = PixelBranch(p.widths, p.blocks, p.stem, p.out_channels)
         c3d = cfg.point.out_channels if cfg.use_point_branch else cfg.voxel.out_channels
         if cfg.use_point_branch and cfg.use_voxel_branch and cfg.point.out_channels != cfg.voxel.out_channels:
             raise ValueError("point.out_channels and voxel.out_channels must agree (f3d = f_point + f_voxel)")
@@ -420,8 +386,6 @@ class Vp2pNet(nn.Module):
         point_scores [N] (T = H/4 * W/4, row-major cells), pixel_global [1 x G2],
         point_global [1 x G3]."""
         fmap, g2d = self.pixel(image)  # [1 x C x Hg x Wg], [1 x G2]
-        if self.pixel_extra is not None:
-            fmap = fmap + self.pixel_extra(image)[0]
         fpix = fmap.flatten(2).squeeze(0).transpose(0, 1)  # [T x C]
         f3d = None
         g3d = None

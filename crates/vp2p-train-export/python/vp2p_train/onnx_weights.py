@@ -227,14 +227,8 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
             m.running_mean.zero_()
             m.running_var.fill_(1.0 - m.eps)
             m.bias.copy_(torch.from_numpy(np.array(bias)))
-    # A frozen pretrained encoder's buffers (``model.pixel.encoder``) are its graph's own weights,
-    # read with the graph when the network was built; the exporter folds some of them into other
-    # constants. The parity check below covers them with the rest.
-    from .pretrained_pixel import GraphEncoder
-
-    graphs = tuple(f"{n}." for n, m in net.named_modules() if isinstance(m, GraphEncoder))
     missing = [k for k, v in state.items() if v.dtype.is_floating_point and k not in loaded
-               and not any(k.startswith(bn + ".") for bn in folded) and not (graphs and k.startswith(graphs))]
+               and not any(k.startswith(bn + ".") for bn in folded)]
     if missing:
         raise ValueError(f"{path}: no weights for {missing[:5]}{' ...' if len(missing) > 5 else ''}")
 
