@@ -191,8 +191,8 @@ class OptimConfig:
     # validation, best.pt and so the export use the average, training steps the raw weights.
     ema: float = 0.0
     # Every this many epochs (0: never) the weights that validation scores (the average, with
-    # ``ema``) are also kept as ``epoch_NNN.pt``, in float16 (half the size: what a lent machine
-    # can send back), for choosing among them later on a drive that machine does not hold
+    # ``ema``) are also kept as ``epoch_NNN.pt``, in float16 (half the size: less to copy back from
+    # a remote GPU host), for choosing among them later on a drive that host does not hold
     # (``vp2p-train validate``).
     snapshot_every: int = 0
     device: str = "auto"
