@@ -9,7 +9,6 @@ import onnx
 import onnxruntime as ort
 import pytest
 import torch
-
 from vp2p_train import bridge
 from vp2p_train.cli import main as cli_main
 from vp2p_train.config import make_config
@@ -139,7 +138,7 @@ def test_init_starts_from_another_runs_weights(tiny_run, tmp_path):
     fit(cfg, None, tmp_path / "b", progress=False, init=tiny_run / "checkpoint.pt")
     got = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=False)["model"]
     # The learned weights (batch-norm statistics move with every forward pass in training mode).
-    learned = [k for k in src if not (k.endswith("running_mean") or k.endswith("running_var") or k.endswith("num_batches_tracked"))]
+    learned = [k for k in src if not k.endswith(("running_mean", "running_var", "num_batches_tracked"))]
     assert len(learned) > 10
     for k in learned:
         torch.testing.assert_close(got[k], src[k], msg=k)
@@ -298,7 +297,6 @@ def test_bf16_autocast_trains_finite_losses():
 def test_dataloader_workers_give_the_same_pairs():
     """Worker processes (spawned: no Rust thread pool is forked) build the very same pairs."""
     from torch.utils.data import DataLoader
-
     from vp2p_train.data import FrameSource, PairDataset, identity_collate
 
     cfg = make_config({"seed": 8, "preset": "tiny", "data": {"workers": 1}})
@@ -342,7 +340,7 @@ def test_torchrun_data_parallel_fit(tmp_path):
     env = {**__import__("os").environ, "OMP_NUM_THREADS": "1"}
     r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
                         "-m", "vp2p_train.cli", "fit", "--config", str(cfg), "--data", "synthetic", "--out", str(run), "--no-progress"],
-                       capture_output=True, text=True, timeout=600, env=env)
+                       check=False, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = _rows(run)
     assert len(rows) == 1 and int(rows[0]["step"]) == 2  # 4 pairs, 2 ranks, batch 1: 2 steps each

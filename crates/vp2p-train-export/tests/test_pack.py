@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
-
 from vp2p_train import bridge
 from vp2p_train.cli import main as cli_main
 from vp2p_train.config import make_config
@@ -30,7 +29,7 @@ def _write_two_camera_sequence(root, frames, name="00", shift=0.0):
     K = frames[0].K
     P2 = np.hstack([K, np.zeros((3, 1))])
     P3 = np.hstack([K, (K @ BASELINE)[:, None]])
-    fmt = lambda m: " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))  # noqa: E731
+    fmt = lambda m: " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))
     tr = frames[0].cam_from_lidar[:3].copy()
     tr[0, 3] += shift
     text = f"P0: {fmt(P2)}\nP1: {fmt(P2)}\nP2: {fmt(P2)}\nP3: {fmt(P3)}\nTr: {fmt(tr)}\n"
@@ -78,7 +77,7 @@ def test_pack_unpack_gives_the_frames_back(drive, packed, tmp_path):
         # The scan: the 0.1 m voxels' centroids to 1 cm.
         v = voxel_centroids(a.cloud, 0.1)
         assert len(b.cloud) == len(v) < len(a.cloud)
-        key = lambda c: np.lexsort((c[:, 1], c[:, 0], c[:, 2]))  # noqa: E731
+        key = lambda c: np.lexsort((c[:, 1], c[:, 0], c[:, 2]))
         got, want = b.cloud[key(np.round(b.cloud * 100))], v[key(np.round(v * 100))]
         np.testing.assert_allclose(got[:, :3], want[:, :3], atol=0.0051)
         np.testing.assert_allclose(got[:, 3], want[:, 3], atol=0.5 / 255 + 1e-6)

@@ -20,7 +20,6 @@ from .sparse import (
     DownConv3d,
     SubmanifoldConv3d,
     UpConv3d,
-    num_voxels,
     gather_rows,
     segment_mean,
     trilinear_devoxelize,
@@ -183,7 +182,6 @@ class VoxelBranch(nn.Module):
         """feats [N x Cin] per point -> [N x out_channels] per point (devoxelised)."""
         L = self.levels
         kmaps = [(plan[f"v{l}_neighbors"], (plan[f"v{l}_kmap_in"], plan[f"v{l}_kmap_out"], plan[f"v{l}_kmap_offsets"])) for l in range(L)]
-        nv = [num_voxels(plan, l) for l in range(L)]
         x = segment_mean(feats, plan["v0_point_order"], plan["v0_segment_offsets"])  # [V0 x Cin]
         x = self.stem(x, kmaps[0])  # [V0 x stem]
         z = trilinear_devoxelize(x, plan["v0_trilinear_index"], plan["v0_trilinear_weight"]) + self.point_in(feats)
@@ -300,7 +298,7 @@ class _SampleStatistics:
     eval-mode network of a model trained on synthetic and real pairs normalised both with a
     mixture of the two (100 synthetic pairs: 6 % against 81 % of 16 with the pairs' own)."""
 
-    def forward(self, x: Tensor) -> Tensor:  # noqa: D102
+    def forward(self, x: Tensor) -> Tensor:
         if not torch.onnx.is_in_onnx_export():
             return F.batch_norm(x, None, None, self.weight, self.bias, True, 0.0, self.eps)
         # The exporter's BatchNormalization needs running statistics. One image ([1 x C x H x W])
@@ -335,7 +333,7 @@ def load_checkpoint(net: nn.Module, path, device="cpu") -> dict:
     fit is a ValueError naming the file."""
     ck = torch.load(path, map_location=device, weights_only=False)
     try:
-        load_weights(net, ck["model"] if "model" in ck else ck)
+        load_weights(net, ck.get("model", ck))
     except RuntimeError as err:
         raise ValueError(f"{path} does not fit this config's network: {str(err).splitlines()[0]}") from None
     return ck

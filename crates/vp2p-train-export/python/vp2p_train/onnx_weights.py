@@ -81,7 +81,7 @@ def _check_config(model, path: Path, cfg: Config) -> Config:
     # Through make_config, so that keys added since the export read as their defaults.
     stored = to_dict(make_config(_stored_config(model, path)))
     now = to_dict(cfg)
-    arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}  # noqa: E731
+    arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}
     if arch(stored) != arch(now):
         raise ValueError(f"{path}: the model's 'model' config differs from this run's (another architecture)")
     for key in ("pair", "plan"):
@@ -266,7 +266,7 @@ def _folded_conv(value: np.ndarray, params: dict[str, np.ndarray], taken: set[st
             continue
         if abs(r - 1.0) < 1e-5:
             return name, None
-        i = int(round(1.0 / r - 2.0))
+        i = round(1.0 / r - 2.0)
         if i in bn_of_index and abs(1.0 / (2.0 + i) - r) < 1e-5 * r:
             return name, bn_of_index[i]
     raise ValueError(f"a folded convolution weight {value.shape} matches no convolution of this config")

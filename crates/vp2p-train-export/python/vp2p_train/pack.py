@@ -176,7 +176,7 @@ def _calib_text(cams: list[str], arrays) -> str:
             raise ValueError(f"cameras {first} and {c} are not rectified to one rotation: a KITTI odometry calib.txt cannot hold them")
         K = arrays[f"K_{c}"]
         rows[c] = np.hstack([K, (K @ (t[:3, 3] - tr[:3, 3]))[:, None]])
-    fmt = lambda m: " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))  # noqa: E731
+    fmt = lambda m: " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))
     return "".join(f"P{i}: {fmt(rows.get(str(i), rows[first]))}\n" for i in range(4)) + f"Tr: {fmt(tr[:3])}\n"
 
 
@@ -212,4 +212,4 @@ def unpack(pack_dir: Path, out: Path) -> str:
     return ",".join(parts)
 
 
-__all__ = ["pack", "unpack", "read_manifest", "voxel_centroids"]
+__all__ = ["pack", "read_manifest", "unpack", "voxel_centroids"]

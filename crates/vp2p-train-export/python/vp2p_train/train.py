@@ -29,7 +29,13 @@ from tqdm import tqdm
 
 from . import bridge
 from .config import Config, inference_settings, load_config, make_config, to_dict
-from .data import FrameSource, PairDataset, check_data, identity_collate, parse_named_sources
+from .data import (
+    FrameSource,
+    PairDataset,
+    check_data,
+    identity_collate,
+    parse_named_sources,
+)
 from .losses import pair_loss, pnp_scale
 from .model import Vp2pNet, count_parameters
 
@@ -665,4 +671,4 @@ def step_breakdown(model, opt, item: dict, cfg: Config, gen: torch.Generator, ru
     return parts
 
 
-__all__ = ["fit", "load_config", "make_config", "step_time", "build_model", "revalidate"]
+__all__ = ["build_model", "fit", "load_config", "make_config", "revalidate", "step_time"]
