@@ -5,15 +5,15 @@
 # weights for MINUTES (7 by default) on them and synthetic scenes made there, validating on
 # synthetic frames only (the validation drive stays behind), and puts into $OUT what is to be
 # copied back: the log, the config and up to SNAPSHOTS (4) of the float16 snapshots, spread over
-# the run. LIMIT_S (MINUTES x 60 + 120 by default) stops fit should an epoch run long, for a
-# job with a wall-clock limit; what it saved stays. A smoke test of the whole burst on a machine
-# without a GPU, with the trainer's environment: ALLOW_CPU=1 MINUTES=0.1 STEPS=1
-# PYTHON=.venv/bin/python OUT=$(mktemp -d) scripts/gpu_train.sh
+# the run. LIMIT_S (MINUTES x 60 + 120 s, at least 540 s, by default) stops fit should an
+# epoch run long, for a job with a wall-clock limit; what it saved stays. A smoke test of the
+# whole burst on a machine without a GPU, with the trainer's environment: ALLOW_CPU=1
+# MINUTES=0.1 STEPS=1 PYTHON=.venv/bin/python OUT=$(mktemp -d) scripts/gpu_train.sh
 set -euo pipefail
 out=${OUT:?set OUT to the folder to copy back}
 dev=target/gpu
 minutes=${MINUTES:-7}
-limit_s=${LIMIT_S:-$(awk -v m="$minutes" 'BEGIN { printf "%d", m * 60 + 120 }')}
+limit_s=${LIMIT_S:-$(awk -v m="$minutes" 'BEGIN { s = m * 60 + 120; printf "%d", s < 540 ? 540 : s }')}
 snapshots=${SNAPSHOTS:-4}
 py=${PYTHON:-python3}
 export PYTHONPATH=$PWD/$dev/python PYTHONUNBUFFERED=1
