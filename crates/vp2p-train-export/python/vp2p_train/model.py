@@ -11,8 +11,6 @@ Outputs (dict): ``pixel_descriptors`` [T x D] (T = Hg*Wg cells, row-major), ``pi
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -22,7 +20,6 @@ from .sparse import (
     DownConv3d,
     SubmanifoldConv3d,
     UpConv3d,
-    num_voxels,
     gather_rows,
     segment_mean,
     trilinear_devoxelize,
@@ -123,35 +120,6 @@ class PixelBranch(nn.Module):
         return y, g
 
 
-class PretrainedPixelBranch(nn.Module):
-    """The frozen encoder of ``pretrained_pixel`` (its stride-4 and stride-32 maps), then two
-    residual blocks to ``out_channels`` at stride 4; the global feature is the stride-32 map's
-    maximum. The encoder's weights are buffers: they load and export, they never train. With
-    ``zero_start``, a last 1x1 convolution that starts at zero follows the blocks (the branch
-    then adds to another's features, starting from nothing)."""
-
-    def __init__(self, graph_json: Path, out_channels: int, zero_start: bool = False):
-        super().__init__()
-        from .pretrained_pixel import GraphEncoder, read_weights
-
-        self.encoder = GraphEncoder(graph_json, read_weights(graph_json))
-        with torch.no_grad():
-            f4, f32 = self.encoder(torch.zeros(1, 3, 64, 64))  # the two maps' channels
-        blocks = [BasicBlock(f4.shape[1], out_channels), BasicBlock(out_channels, out_channels)]
-        if zero_start:
-            last = nn.Conv2d(out_channels, out_channels, 1)
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-            blocks.append(last)
-        self.adapt = nn.Sequential(*blocks)
-        self.global_dim = f32.shape[1]
-
-    def forward(self, image: Tensor) -> tuple[Tensor, Tensor]:
-        """image [1 x 3 x H x W] in [0, 1] -> (features [1 x C x H/4 x W/4], global [1 x G])."""
-        f4, f32 = self.encoder(image * 255.0)
-        return self.adapt(f4), torch.amax(f32, dim=(2, 3))
-
-
 # ----------------------------------------------------------------------------------------------
 # Voxel branch: sparse U-Net with point-voxel fusion (SPVCNN-style).
 
@@ -214,7 +182,6 @@ class VoxelBranch(nn.Module):
         """feats [N x Cin] per point -> [N x out_channels] per point (devoxelised)."""
         L = self.levels
         kmaps = [(plan[f"v{l}_neighbors"], (plan[f"v{l}_kmap_in"], plan[f"v{l}_kmap_out"], plan[f"v{l}_kmap_offsets"])) for l in range(L)]
-        nv = [num_voxels(plan, l) for l in range(L)]
         x = segment_mean(feats, plan["v0_point_order"], plan["v0_segment_offsets"])  # [V0 x Cin]
         x = self.stem(x, kmaps[0])  # [V0 x stem]
         z = trilinear_devoxelize(x, plan["v0_trilinear_index"], plan["v0_trilinear_weight"]) + self.point_in(feats)
@@ -331,7 +298,7 @@ class _SampleStatistics:
     eval-mode network of a model trained on synthetic and real pairs normalised both with a
     mixture of the two (100 synthetic pairs: 6 % against 81 % of 16 with the pairs' own)."""
 
-    def forward(self, x: Tensor) -> Tensor:  # noqa: D102
+    def forward(self, x: Tensor) -> Tensor:
         if not torch.onnx.is_in_onnx_export():
             return F.batch_norm(x, None, None, self.weight, self.bias, True, 0.0, self.eps)
         # The exporter's BatchNormalization needs running statistics. One image ([1 x C x H x W])
@@ -366,7 +333,7 @@ def load_checkpoint(net: nn.Module, path, device="cpu") -> dict:
     fit is a ValueError naming the file."""
     ck = torch.load(path, map_location=device, weights_only=False)
     try:
-        load_weights(net, ck["model"] if "model" in ck else ck)
+        load_weights(net, ck.get("model", ck))
     except RuntimeError as err:
         raise ValueError(f"{path} does not fit this config's network: {str(err).splitlines()[0]}") from None
     return ck
@@ -390,10 +357,7 @@ class Vp2pNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         p, h = cfg.pixel, cfg.head
-        replace = bool(p.encoder) and p.encoder_mode == "replace"
-        self.pixel = PretrainedPixelBranch(Path(p.encoder), p.out_channels) if replace else PixelBranch(p.widths, p.blocks, p.stem, p.out_channels)
-        # The encoder's features added to the U-Net's (``encoder_mode = "add"``).
-        self.pixel_extra = PretrainedPixelBranch(Path(p.encoder), p.out_channels, zero_start=True) if p.encoder and not replace else None
+        self.pixel = PixelBranch(p.widths, p.blocks, p.stem, p.out_channels)
         c3d = cfg.point.out_channels if cfg.use_point_branch else cfg.voxel.out_channels
         if cfg.use_point_branch and cfg.use_voxel_branch and cfg.point.out_channels != cfg.voxel.out_channels:
             raise ValueError("point.out_channels and voxel.out_channels must agree (f3d = f_point + f_voxel)")
@@ -420,8 +384,6 @@ class Vp2pNet(nn.Module):
         point_scores [N] (T = H/4 * W/4, row-major cells), pixel_global [1 x G2],
         point_global [1 x G3]."""
         fmap, g2d = self.pixel(image)  # [1 x C x Hg x Wg], [1 x G2]
-        if self.pixel_extra is not None:
-            fmap = fmap + self.pixel_extra(image)[0]
         fpix = fmap.flatten(2).squeeze(0).transpose(0, 1)  # [T x C]
         f3d = None
         g3d = None

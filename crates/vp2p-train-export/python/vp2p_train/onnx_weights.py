@@ -81,7 +81,7 @@ def _check_config(model, path: Path, cfg: Config) -> Config:
     # Through make_config, so that keys added since the export read as their defaults.
     stored = to_dict(make_config(_stored_config(model, path)))
     now = to_dict(cfg)
-    arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}  # noqa: E731
+    arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}
     if arch(stored) != arch(now):
         raise ValueError(f"{path}: the model's 'model' config differs from this run's (another architecture)")
     for key in ("pair", "plan"):
@@ -227,14 +227,8 @@ def load_onnx_weights(target: Vp2pNet, path: Path, cfg: Config, calibration_pair
             m.running_mean.zero_()
             m.running_var.fill_(1.0 - m.eps)
             m.bias.copy_(torch.from_numpy(np.array(bias)))
-    # A frozen pretrained encoder's buffers (``model.pixel.encoder``) are its graph's own weights,
-    # read with the graph when the network was built; the exporter folds some of them into other
-    # constants. The parity check below covers them with the rest.
-    from .pretrained_pixel import GraphEncoder
-
-    graphs = tuple(f"{n}." for n, m in net.named_modules() if isinstance(m, GraphEncoder))
     missing = [k for k, v in state.items() if v.dtype.is_floating_point and k not in loaded
-               and not any(k.startswith(bn + ".") for bn in folded) and not (graphs and k.startswith(graphs))]
+               and not any(k.startswith(bn + ".") for bn in folded)]
     if missing:
         raise ValueError(f"{path}: no weights for {missing[:5]}{' ...' if len(missing) > 5 else ''}")
 
@@ -272,7 +266,7 @@ def _folded_conv(value: np.ndarray, params: dict[str, np.ndarray], taken: set[st
             continue
         if abs(r - 1.0) < 1e-5:
             return name, None
-        i = int(round(1.0 / r - 2.0))
+        i = round(1.0 / r - 2.0)
         if i in bn_of_index and abs(1.0 / (2.0 + i) - r) < 1e-5 * r:
             return name, bn_of_index[i]
     raise ValueError(f"a folded convolution weight {value.shape} matches no convolution of this config")
