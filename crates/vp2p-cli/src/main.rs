@@ -75,6 +75,7 @@ fn main() -> ExitCode {
     // Before any thread starts: ONNX Runtime then writes no device id or event cache under
     // ~/.cache (its API's telemetry switch comes too late for that).
     vp2p_core::network::runtime::disable_telemetry();
+    output::report_file_size_limit();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         // A value outside its flag's range (`option_ranges`) or of the wrong kind: one line

@@ -69,3 +69,22 @@ pub fn write_image(path: &Path, img: &image::RgbImage) -> Result<()> {
     img.write_to(&mut std::io::Cursor::new(&mut bytes), format).with_context(|| format!("{}: cannot encode the image", path.shown()))?;
     write_file(path, &bytes)
 }
+
+/// Makes a write past the file-size limit (`ulimit -f`) an error that the checked writes
+/// report (EFBIG, "File too large"), instead of the SIGXFSZ that ends the process silently.
+pub fn report_file_size_limit() {
+    // SIGXFSZ is 25 on these architectures' Linux (not on MIPS or SPARC).
+    #[cfg(all(target_os = "linux", any(target_arch = "x86_64", target_arch = "x86", target_arch = "aarch64", target_arch = "arm", target_arch = "riscv64")))]
+    {
+        extern "C" {
+            fn signal(signum: i32, handler: usize) -> usize;
+        }
+        const SIGXFSZ: i32 = 25;
+        const SIG_IGN: usize = 1;
+        // SAFETY: setting a signal's disposition to "ignore" before any thread starts; no
+        // handler code runs.
+        unsafe {
+            signal(SIGXFSZ, SIG_IGN);
+        }
+    }
+}

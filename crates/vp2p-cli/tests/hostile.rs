@@ -385,3 +385,19 @@ fn options_are_checked_before_any_work_and_nothing_is_written() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_write_past_the_file_size_limit_is_an_error_not_a_silent_death() {
+    // `ulimit -f 1`: at most 1 KiB a file; the JSON of a synthetic dataset is longer.
+    let d = tmp_dir("file-size-limit");
+    let root = d.join("drive");
+    let (code, _, err) = vp2p(&["synth", "--out", root.to_str().unwrap(), "--frames", "1"]);
+    assert_eq!(code, 0, "{err}");
+    let out = d.join("inspect.json");
+    let script = format!("ulimit -f 1; exec '{}' inspect --json '{}' > '{}'", env!("CARGO_BIN_EXE_vp2p"), root.display(), out.display());
+    let run = Command::new("sh").arg("-c").arg(&script).output().expect("run sh");
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "killed by a signal, or no error: {err}");
+    assert!(err.contains("File too large"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+}
