@@ -247,6 +247,10 @@ fn degenerate_clouds_plan_quickly() {
         ("vertical", (0..n).map(|i| [1.0, -100.0 * t(i), 5.0]).collect()),
         ("one voxel", (0..n).map(|i| [1.0 + 0.04 * t(i), 1.0 + 0.04 * t((i * 31) % n), 1.0 + 0.04 * t((i * 97) % n)]).collect()),
         ("coplanar wall", (0..n).map(|i| [3.0, -20.0 * t((i * 53) % n), 2.0 + 60.0 * t(i)]).collect()),
+        // All in a 70 micrometre spot, and all exactly one point (a scan of one return,
+        // duplicated by the pair protocol's sampling): every neighbour ties.
+        ("one spot", (0..n).map(|i| [1.0 + 7e-5 * t(i), 1.0 + 7e-5 * t((i * 31) % n), 1.0]).collect()),
+        ("one point", vec![[1.0, 2.0, 0.5]; n]),
     ];
     let street_ms = {
         let pts = street(n, 3);
@@ -258,6 +262,7 @@ fn degenerate_clouds_plan_quickly() {
         let start = std::time::Instant::now();
         let plan = build_plan(&pts, &PlanOptions::default()).unwrap();
         let ms = start.elapsed().as_secs_f64() * 1e3;
+        eprintln!("{name}: {ms:.0} ms (a street: {street_ms:.0} ms)");
         assert_eq!(plan.sa1_groups.len(), 1024 * 64, "{name}");
         assert!(ms < 10_000.0_f64.max(20.0 * street_ms), "{name}: plan took {ms:.0} ms (a street: {street_ms:.0} ms)");
     }
