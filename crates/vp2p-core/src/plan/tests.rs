@@ -251,6 +251,8 @@ fn degenerate_clouds_plan_quickly() {
         // duplicated by the pair protocol's sampling): every neighbour ties.
         ("one spot", (0..n).map(|i| [1.0 + 7e-5 * t(i), 1.0 + 7e-5 * t((i * 31) % n), 1.0]).collect()),
         ("one point", vec![[1.0, 2.0, 0.5]; n]),
+        // A few hundred distinct points in that spot, each repeated (what the fuzzer found).
+        ("repeated points in one spot", (0..n).map(|i| [1.0 + 1e-6 * ((i * 7) % 70) as f32, 1.0 + 1e-6 * ((i * 13) % 70) as f32, 1.0 + 1e-6 * ((i * 3) % 70) as f32]).collect()),
     ];
     let street_ms = {
         let pts = street(n, 3);
@@ -267,3 +269,4 @@ fn degenerate_clouds_plan_quickly() {
         assert!(ms < 10_000.0_f64.max(20.0 * street_ms), "{name}: plan took {ms:.0} ms (a street: {street_ms:.0} ms)");
     }
 }
+
