@@ -27,13 +27,34 @@ fn bench(c: &mut Criterion) {
     let truth = frames[0].cam_from_lidar.unwrap();
     let f0 = &frames[0];
     c.bench_function("calibrate/prepare_frame", |b| {
-        b.iter(|| black_box(FrameData::new(&f0.name, &f0.image, &f0.intrinsics, &f0.cloud, &RangeImageOptions::default())))
+        b.iter(|| {
+            black_box(FrameData::new(
+                &f0.name,
+                &f0.image,
+                &f0.intrinsics,
+                &f0.cloud,
+                &RangeImageOptions::default(),
+            ))
+        })
     });
-    let data: Vec<FrameData> = frames.iter().map(|f| FrameData::new(&f.name, &f.image, &f.intrinsics, &f.cloud, &RangeImageOptions::default())).collect();
+    let data: Vec<FrameData> = frames
+        .iter()
+        .map(|f| {
+            FrameData::new(
+                &f.name,
+                &f.image,
+                &f.intrinsics,
+                &f.cloud,
+                &RangeImageOptions::default(),
+            )
+        })
+        .collect();
     let samples = select_samples(&data, &truth, &Default::default(), 0);
     let fields = blurred_fields(&data, 2.0);
     let intr: Vec<_> = data.iter().map(|d| d.intrinsics).collect();
-    c.bench_function("calibrate/score_51_frames", |b| b.iter(|| black_box(score(&samples, &fields, &intr, &truth).0)));
+    c.bench_function("calibrate/score_51_frames", |b| {
+        b.iter(|| black_box(score(&samples, &fields, &intr, &truth).0))
+    });
     let mut g = c.benchmark_group("calibrate");
     g.sample_size(10);
     g.bench_function("blur_51_frames", |b| b.iter(|| black_box(blurred_fields(&data, 4.0))));

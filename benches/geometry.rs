@@ -17,7 +17,9 @@ use faer::{Accum, MatMut, MatRef, Par};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use vp2p_core::io::Dataset;
-use vp2p_core::matcher::{amx_in_use, argmax_dot, argmax_dot_gemm, match_pixels_to_points, MatchOptions};
+use vp2p_core::matcher::{
+    amx_in_use, argmax_dot, argmax_dot_gemm, match_pixels_to_points, MatchOptions,
+};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode, PairOptions};
 use vp2p_core::plan::{build_plan, PlanOptions};
 use vp2p_core::rng::Rng;
@@ -53,13 +55,23 @@ fn bench_geometry(c: &mut Criterion) {
             let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: "2" };
             let opts = PairOptions::default();
             g.sample_size(10);
-            g.bench_function("pair", |b| b.iter(|| black_box(make_pair(&frame, &key, &opts, PairMode::Eval).unwrap())));
+            g.bench_function("pair", |b| {
+                b.iter(|| black_box(make_pair(&frame, &key, &opts, PairMode::Eval).unwrap()))
+            });
             make_pair(&frame, &key, &opts, PairMode::Eval).unwrap().points
         }
         None => {
             eprintln!("../shared/data is absent: the plan bench uses a generated cloud, the pair bench is skipped");
             let mut rng = Rng::new(0);
-            (0..40_960).map(|_| [rng.uniform_in(-40.0, 40.0) as f32, rng.uniform_in(-3.0, 1.8) as f32, rng.uniform_in(-40.0, 40.0) as f32]).collect()
+            (0..40_960)
+                .map(|_| {
+                    [
+                        rng.uniform_in(-40.0, 40.0) as f32,
+                        rng.uniform_in(-3.0, 1.8) as f32,
+                        rng.uniform_in(-40.0, 40.0) as f32,
+                    ]
+                })
+                .collect()
         }
     };
     let popts = PlanOptions::default();
@@ -74,7 +86,11 @@ fn bench_geometry(c: &mut Criterion) {
     write_f32(&dir.join("pixels_2800x64.f32"), &a);
     write_f32(&dir.join("points_8500x64.f32"), &bm);
     let (best, _) = argmax_dot(&a, &bm, ch);
-    std::fs::write(dir.join("argmax_2800.u32"), best.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(
+        dir.join("argmax_2800.u32"),
+        best.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>(),
+    )
+    .unwrap();
     g.bench_function("match", |b| b.iter(|| black_box(argmax_dot(&a, &bm, ch))));
     g.bench_function("match_gemm", |b| b.iter(|| black_box(argmax_dot_gemm(&a, &bm, ch))));
     // The full matcher (selection + gather + arg-max) on the same descriptors, all above threshold.
@@ -83,14 +99,25 @@ fn bench_geometry(c: &mut Criterion) {
     let xyz = vec![[0.0f32; 3]; n];
     let mopts = MatchOptions::default();
     g.bench_function("match_full", |b| {
-        b.iter(|| black_box(match_pixels_to_points(&a, &ones_t, 140, &bm, &ones_n, &xyz, ch, &mopts).unwrap()))
+        b.iter(|| {
+            black_box(
+                match_pixels_to_points(&a, &ones_t, 140, &bm, &ones_n, &xyz, ch, &mopts).unwrap(),
+            )
+        })
     });
     let mut out = vec![0f32; t * n];
     g.bench_function("gemm", |b| {
         b.iter(|| {
             let lhs = MatRef::from_row_major_slice(&a, t, ch);
             let rhs = MatRef::from_row_major_slice(&bm, n, ch).transpose();
-            matmul(MatMut::from_row_major_slice_mut(&mut out, t, n), Accum::Replace, lhs, rhs, 1.0f32, Par::rayon(0));
+            matmul(
+                MatMut::from_row_major_slice_mut(&mut out, t, n),
+                Accum::Replace,
+                lhs,
+                rhs,
+                1.0f32,
+                Par::rayon(0),
+            );
             black_box(&out);
         })
     });
@@ -114,7 +141,14 @@ fn bench_geometry(c: &mut Criterion) {
         let start = std::time::Instant::now();
         let lhs = MatRef::from_row_major_slice(&a, t, ch);
         let rhs = MatRef::from_row_major_slice(&bm, n, ch).transpose();
-        matmul(MatMut::from_row_major_slice_mut(&mut out, t, n), Accum::Replace, lhs, rhs, 1.0f32, Par::rayon(0));
+        matmul(
+            MatMut::from_row_major_slice_mut(&mut out, t, n),
+            Accum::Replace,
+            lhs,
+            rhs,
+            1.0f32,
+            Par::rayon(0),
+        );
         black_box(&out);
         tg.push(ms(start));
     }
@@ -133,7 +167,6 @@ fn bench_geometry(c: &mut Criterion) {
     std::fs::write(dir.join("interleaved.json"), &json).unwrap();
     eprintln!("interleaved medians: {json}");
 }
-
 
 criterion_group!(benches, bench_geometry);
 criterion_main!(benches);

@@ -10,7 +10,9 @@ use std::hint::black_box;
 use vp2p_core::geometry::{Intrinsics, Rigid3};
 use vp2p_core::pose::epnp::epnp;
 use vp2p_core::pose::p3p::p3p;
-use vp2p_core::pose::{estimate_pose, refine_pose, PnpData, PnpProblem, PnpRansacOptions, RansacOptions, RefineOptions};
+use vp2p_core::pose::{
+    estimate_pose, refine_pose, PnpData, PnpProblem, PnpRansacOptions, RansacOptions, RefineOptions,
+};
 use vp2p_core::rng::Rng;
 
 /// Three bearings and their world points.
@@ -22,7 +24,8 @@ type Scenario = (String, Intrinsics, usize, f64, f64, (f64, f64), f64);
 
 fn grid_intrinsics() -> Intrinsics {
     let (fx, cx, cy) = (721.5377, 609.5593, 172.854);
-    Intrinsics::new(fx / 8.0, fx / 8.0, (cx / 2.0 - 54.0) / 4.0, (cy / 2.0 - 14.0) / 4.0, 128, 40).unwrap()
+    Intrinsics::new(fx / 8.0, fx / 8.0, (cx / 2.0 - 54.0) / 4.0, (cy / 2.0 - 14.0) / 4.0, 128, 40)
+        .unwrap()
 }
 
 fn pose(rng: &mut Rng) -> Rigid3 {
@@ -34,7 +37,15 @@ fn pose(rng: &mut Rng) -> Rigid3 {
 }
 
 /// `n` correspondences, `outliers` of them unrelated pixels; planar puts points on a plane.
-fn problem(rng: &mut Rng, k: &Intrinsics, n: usize, outlier_ratio: f64, noise_px: f64, depth: (f64, f64), planar: bool) -> (Rigid3, PnpProblem) {
+fn problem(
+    rng: &mut Rng,
+    k: &Intrinsics,
+    n: usize,
+    outlier_ratio: f64,
+    noise_px: f64,
+    depth: (f64, f64),
+    planar: bool,
+) -> (Rigid3, PnpProblem) {
     let gt = pose(rng);
     let inv = gt.inverse();
     let (w, h) = (k.width() as f64, k.height() as f64);
@@ -80,7 +91,8 @@ fn bench_minimal(c: &mut Criterion) {
     let mut g = c.benchmark_group("epnp");
     for (n, planar) in [(5, false), (5, true), (2800, false), (2800, true)] {
         let (_, p) = problem(&mut rng, &k, n, 0.0, 0.3, (2.0, 80.0), planar);
-        let norm: Vec<Point2<f64>> = p.pixels().iter().map(|uv| Point2::from(k.unproject(uv).xy())).collect();
+        let norm: Vec<Point2<f64>> =
+            p.pixels().iter().map(|uv| Point2::from(k.unproject(uv).xy())).collect();
         let pts = p.points_world().to_vec();
         let id = BenchmarkId::new(if planar { "planar" } else { "general" }, n);
         g.bench_with_input(id, &n, |b, _| b.iter(|| black_box(epnp(&norm, &pts))));
@@ -93,7 +105,9 @@ fn bench_minimal(c: &mut Criterion) {
         Translation3::from(gt.translation.vector + Vector3::new(0.05, 0.02, -0.1)),
         UnitQuaternion::from_scaled_axis(Vector3::new(0.002, -0.003, 0.001)) * gt.rotation,
     );
-    c.bench_function("refine_lm_cauchy_2800", |b| b.iter(|| black_box(refine_pose(&data, None, &start, &RefineOptions::default()))));
+    c.bench_function("refine_lm_cauchy_2800", |b| {
+        b.iter(|| black_box(refine_pose(&data, None, &start, &RefineOptions::default())))
+    });
 }
 
 fn bench_ransac(c: &mut Criterion) {
@@ -102,18 +116,27 @@ fn bench_ransac(c: &mut Criterion) {
     let generic = Intrinsics::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap();
     let mut g = c.benchmark_group("ransac");
     g.sample_size(10);
-    let mut scen: Vec<Scenario> =
-        [30, 50, 70, 90].iter().map(|&o| (format!("grid2800_out{o}"), grid, 2800, o as f64 / 100.0, 0.3, (2.0, 80.0), 1.0)).collect();
+    let mut scen: Vec<Scenario> = [30, 50, 70, 90]
+        .iter()
+        .map(|&o| (format!("grid2800_out{o}"), grid, 2800, o as f64 / 100.0, 0.3, (2.0, 80.0), 1.0))
+        .collect();
     scen.push(("generic200_out20".into(), generic, 200, 0.2, 1.0, (2.0, 30.0), 4.0));
     for (name, k, n, out, noise, depth, thr) in scen {
-        let problems: Vec<PnpProblem> = (0..8).map(|_| problem(&mut rng, &k, n, out, noise, depth, false).1).collect();
-        for (method, base) in [("p3p_lo", PnpRansacOptions::default()), ("epnp_published", PnpRansacOptions::published_epnp())] {
+        let problems: Vec<PnpProblem> =
+            (0..8).map(|_| problem(&mut rng, &k, n, out, noise, depth, false).1).collect();
+        for (method, base) in [
+            ("p3p_lo", PnpRansacOptions::default()),
+            ("epnp_published", PnpRansacOptions::published_epnp()),
+        ] {
             let base = base.with_threshold_px(thr);
             let mut i = 0u64;
             g.bench_function(BenchmarkId::new(method, &name), |b| {
                 b.iter(|| {
                     let p = &problems[(i % 8) as usize];
-                    let opts = PnpRansacOptions { ransac: RansacOptions { seed: i, ..base.ransac.clone() }, ..base.clone() };
+                    let opts = PnpRansacOptions {
+                        ransac: RansacOptions { seed: i, ..base.ransac.clone() },
+                        ..base.clone()
+                    };
                     i += 1;
                     black_box(estimate_pose(p, &opts).unwrap())
                 })

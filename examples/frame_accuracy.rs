@@ -28,7 +28,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let model = Model::load(&model_path)?;
             let mut inference = model.contract().inference.clone();
             inference.ground.level = level;
-            Ok(Registrar::new(model, RegisterOptions { inference: Some(inference), ..Default::default() }))
+            Ok(Registrar::new(
+                model,
+                RegisterOptions { inference: Some(inference), ..Default::default() },
+            ))
         })
         .collect::<Result<_, vp2p_core::Error>>()?;
     let mut results: Vec<Vec<(f64, f64)>> = vec![Vec::new(); variants.len()];
@@ -40,7 +43,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let e = match r.register_frame(&frame) {
                 Ok(RegisterOutcome::Registered(reg)) => {
                     let e = pose_error(&reg.cam_from_lidar, &gt);
-                    line += &format!(" {label} {:.2} m {:.2} deg{}", e.rte_m, e.rre_deg, if e.success() { " ok" } else { "" });
+                    line += &format!(
+                        " {label} {:.2} m {:.2} deg{}",
+                        e.rte_m,
+                        e.rre_deg,
+                        if e.success() { " ok" } else { "" }
+                    );
                     (e.rte_m, e.rre_deg)
                 }
                 Ok(RegisterOutcome::NoPose { reason, .. }) => {
@@ -60,7 +68,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let acc = v.iter().filter(|(t, r)| *t < 2.0 && *r < 5.0).count();
         let rte: Vec<f64> = v.iter().map(|e| e.0).collect();
         let rre: Vec<f64> = v.iter().map(|e| e.1).collect();
-        println!("{label:>13}: Acc {acc}/{} ({:.0} %), median RTE {:.2} m, median RRE {:.2} deg", v.len(), 100.0 * acc as f64 / v.len().max(1) as f64, median(&rte), median(&rre));
+        println!(
+            "{label:>13}: Acc {acc}/{} ({:.0} %), median RTE {:.2} m, median RRE {:.2} deg",
+            v.len(),
+            100.0 * acc as f64 / v.len().max(1) as f64,
+            median(&rte),
+            median(&rre)
+        );
     }
     Ok(())
 }

@@ -41,6 +41,10 @@ fn main() {
             println!("amx  {:.2} ms (median of {repeats})", median(&mut ta));
             println!("gemm {:.2} ms; same arg-max on {same} of {t} rows", median(&mut tg));
         }
-        None => println!("no AMX tile unit (available: {}); gemm {:.2} ms", amx_available(), median(&mut tg)),
+        None => println!(
+            "no AMX tile unit (available: {}); gemm {:.2} ms",
+            amx_available(),
+            median(&mut tg)
+        ),
     }
 }

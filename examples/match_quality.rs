@@ -22,27 +22,49 @@ fn frames(street: &str, count: usize) -> Vec<Frame> {
 }
 
 /// PnP-RANSAC (with the final refinement) on the correspondences `keep` of `reg`.
-fn solve(reg: &vp2p_core::Registration, keep: &[usize], threshold: f64, solver: MinimalSolver) -> Result<Option<vp2p_core::geometry::Rigid3>, vp2p_core::Error> {
+fn solve(
+    reg: &vp2p_core::Registration,
+    keep: &[usize],
+    threshold: f64,
+    solver: MinimalSolver,
+) -> Result<Option<vp2p_core::geometry::Rigid3>, vp2p_core::Error> {
     if keep.len() < 6 {
         return Ok(None);
     }
     let c = &reg.correspondences;
-    let px = keep.iter().map(|&i| Point2::new(c[i].grid_pixel[0] as f64, c[i].grid_pixel[1] as f64)).collect();
-    let w = keep.iter().map(|&i| Point3::new(c[i].point[0] as f64, c[i].point[1] as f64, c[i].point[2] as f64)).collect();
+    let px = keep
+        .iter()
+        .map(|&i| Point2::new(c[i].grid_pixel[0] as f64, c[i].grid_pixel[1] as f64))
+        .collect();
+    let w = keep
+        .iter()
+        .map(|&i| Point3::new(c[i].point[0] as f64, c[i].point[1] as f64, c[i].point[2] as f64))
+        .collect();
     let problem = PnpProblem::new(reg.grid_intrinsics, px, w)?;
-    Ok(pose::estimate_pose(&problem, &PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(threshold) })?.pose.map(|p| p.cam_from_world))
+    Ok(pose::estimate_pose(
+        &problem,
+        &PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(threshold) },
+    )?
+    .pose
+    .map(|p| p.cam_from_world))
 }
 
 fn show(e: &Option<PoseError>) -> String {
     match e {
-        Some(e) => format!("{:6.2} m {:6.2} deg{}", e.rte_m, e.rre_deg, if e.success() { " ok" } else { "   " }),
+        Some(e) => format!(
+            "{:6.2} m {:6.2} deg{}",
+            e.rte_m,
+            e.rre_deg,
+            if e.success() { " ok" } else { "   " }
+        ),
         None => "     no pose          ".into(),
     }
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let model_path = std::path::PathBuf::from(args.first().map_or("models/vp2p-small.onnx", String::as_str));
+    let model_path =
+        std::path::PathBuf::from(args.first().map_or("models/vp2p-small.onnx", String::as_str));
     let streets: usize = args.get(1).map(|s| s.parse()).transpose()?.unwrap_or(4);
     let per_street: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(4);
     let model = Model::load(&model_path)?;
@@ -50,7 +72,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let threshold = model.contract().inference.pnp.threshold_px;
     // The pipeline's default, then variants of its matcher and PnP-RANSAC (name, matcher
     // temperature (None: plain arg-max), solver, threshold, local optimisation).
-    let mut variants: Vec<(String, Registrar)> = vec![("default".into(), Registrar::new(model, RegisterOptions::default()))];
+    let mut variants: Vec<(String, Registrar)> =
+        vec![("default".into(), Registrar::new(model, RegisterOptions::default()))];
     let base = variants[0].1.model().contract().inference.clone();
     for (name, dual, solver, t, lo) in [
         ("published matcher, P3P LO 1 px", None, MinimalSolver::P3p, 1.0, true),
@@ -59,14 +82,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("dual softmax, upright 1.5 px", Some(0.1), MinimalSolver::UprightP2p, 1.5, false),
         ("dual 0.07, upright 1 px", Some(0.07), MinimalSolver::UprightP2p, 1.0, false),
     ] {
-        let mut pnp = PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(t) };
+        let mut pnp =
+            PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(t) };
         pnp.final_refinement = None;
         if !lo {
             pnp.ransac.local_optimization = false;
             pnp.lo_max_iterations = 0;
         }
-        let inference = Some(InferenceSettings { matcher: MatchOptions { dual_softmax: dual, ..base.matcher.clone() }, ..base.clone() });
-        variants.push((name.to_string(), Registrar::new(Model::load(&model_path)?, RegisterOptions { pnp: Some(pnp), inference, ..Default::default() })));
+        let inference = Some(InferenceSettings {
+            matcher: MatchOptions { dual_softmax: dual, ..base.matcher.clone() },
+            ..base.clone()
+        });
+        variants.push((
+            name.to_string(),
+            Registrar::new(
+                Model::load(&model_path)?,
+                RegisterOptions { pnp: Some(pnp), inference, ..Default::default() },
+            ),
+        ));
     }
     let mut rows: Vec<[f64; 3]> = Vec::new();
     let mut errs: Vec<Vec<Option<PoseError>>> = vec![Vec::new(); variants.len() + 2];
@@ -75,7 +108,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
             let pair = make_pair(&f, &key, &pair_opts, PairMode::Eval)?;
             let truth = pair.cam_from_perturbed;
-            let Some(reg) = variants[0].1.register_pair(&pair).ok().and_then(RegisterOutcome::into_registration) else {
+            let Some(reg) = variants[0]
+                .1
+                .register_pair(&pair)
+                .ok()
+                .and_then(RegisterOutcome::into_registration)
+            else {
                 println!("{}/{}: no pose", f.sequence, f.name);
                 continue;
             };
@@ -84,21 +122,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .correspondences
                 .iter()
                 .map(|c| {
-                    let p = truth * Point3::new(c.point[0] as f64, c.point[1] as f64, c.point[2] as f64);
+                    let p = truth
+                        * Point3::new(c.point[0] as f64, c.point[1] as f64, c.point[2] as f64);
                     match k.project(&p) {
-                        Some(uv) => ((uv.x - c.grid_pixel[0] as f64).powi(2) + (uv.y - c.grid_pixel[1] as f64).powi(2)).sqrt(),
+                        Some(uv) => ((uv.x - c.grid_pixel[0] as f64).powi(2)
+                            + (uv.y - c.grid_pixel[1] as f64).powi(2))
+                        .sqrt(),
                         None => f64::INFINITY,
                     }
                 })
                 .collect();
             let n = reproj.len() as f64;
             let distinct_of = |sel: &dyn Fn(usize) -> bool| {
-                let mut v: Vec<u32> = (0..reproj.len()).filter(|&i| sel(i)).map(|i| reg.correspondences[i].point_index).collect();
+                let mut v: Vec<u32> = (0..reproj.len())
+                    .filter(|&i| sel(i))
+                    .map(|i| reg.correspondences[i].point_index)
+                    .collect();
                 v.sort_unstable();
                 v.dedup();
                 v.len()
             };
-            eprintln!("distinct inlier points: found {} of {}, truth {} of {}", distinct_of(&|i| reg.inliers[i]), reg.num_inliers, distinct_of(&|i| reproj[i] <= 1.0), reproj.iter().filter(|&&r| r <= 1.0).count());
+            eprintln!(
+                "distinct inlier points: found {} of {}, truth {} of {}",
+                distinct_of(&|i| reg.inliers[i]),
+                reg.num_inliers,
+                distinct_of(&|i| reproj[i] <= 1.0),
+                reproj.iter().filter(|&&r| r <= 1.0).count()
+            );
             let distinct = distinct_of(&|_| true);
             let share = |t: f64| reproj.iter().filter(|&&r| r <= t).count() as f64 / n;
             let row = [share(1.0), share(2.0), share(4.0)];
@@ -119,10 +169,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let mut keep: Vec<usize> = best.into_values().collect();
             keep.sort_unstable();
-            e.push(solve(&reg, &keep, threshold, MinimalSolver::UprightP2p)?.map(|p| pose_error(&p, &truth)));
+            e.push(
+                solve(&reg, &keep, threshold, MinimalSolver::UprightP2p)?
+                    .map(|p| pose_error(&p, &truth)),
+            );
             // PnP on the true inliers only.
-            let good: Vec<usize> = (0..reproj.len()).filter(|&i| reproj[i] <= threshold.max(1.0)).collect();
-            e.push(solve(&reg, &good, threshold, MinimalSolver::P3p)?.map(|p| pose_error(&p, &truth)));
+            let good: Vec<usize> =
+                (0..reproj.len()).filter(|&i| reproj[i] <= threshold.max(1.0)).collect();
+            e.push(
+                solve(&reg, &good, threshold, MinimalSolver::P3p)?.map(|p| pose_error(&p, &truth)),
+            );
             println!(
                 "{}/{}: {:5} matches ({} points), {:4} inliers (others {:?}); true <=1/2/4 px {:4.1} {:4.1} {:4.1} %; {}",
                 f.sequence,
@@ -144,12 +200,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let col = |j: usize| median(&rows.iter().map(|r| 100.0 * r[j]).collect::<Vec<_>>());
     println!("median share within 1/2/4 px: {:.1} {:.1} {:.1} %", col(0), col(1), col(2));
-    let names: Vec<String> = variants.iter().map(|(n, _)| n.clone()).chain(["dedup upright".to_string(), "true inliers".to_string()]).collect();
+    let names: Vec<String> = variants
+        .iter()
+        .map(|(n, _)| n.clone())
+        .chain(["dedup upright".to_string(), "true inliers".to_string()])
+        .collect();
     for (name, v) in names.iter().zip(&errs) {
         let rte: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rte_m)).collect();
         let rre: Vec<f64> = v.iter().map(|e| e.map_or(f64::INFINITY, |e| e.rre_deg)).collect();
         let acc = v.iter().filter(|e| e.is_some_and(|e| e.success())).count();
-        println!("{name:>12}: Acc {acc}/{}, median RTE {:.2} m, RRE {:.2} deg", v.len(), median(&rte), median(&rre));
+        println!(
+            "{name:>12}: Acc {acc}/{}, median RTE {:.2} m, RRE {:.2} deg",
+            v.len(),
+            median(&rte),
+            median(&rre)
+        );
     }
     Ok(())
 }

@@ -25,7 +25,9 @@ fn f32s(v: &[f32]) -> Vec<u8> {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<PathBuf> = std::env::args_os().skip(1).map(PathBuf::from).collect();
-    let [model_path, out] = args.as_slice() else { return Err("usage: network_dump MODEL.onnx OUT_DIR".into()) };
+    let [model_path, out] = args.as_slice() else {
+        return Err("usage: network_dump MODEL.onnx OUT_DIR".into());
+    };
     std::fs::create_dir_all(out)?;
     let model = Model::load_with(model_path, &ModelOptions { threads: Some(1) })?;
     let c = model.contract().clone();
@@ -39,7 +41,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             match i % 4 {
                 0 | 1 => [x, 1.7, z],
                 2 => [if x < 0.0 { -7.0 } else { 7.0 }, rng.uniform_in(-3.0, 1.7) as f32, z],
-                _ => [(i % 9) as f32 * 2.0 - 9.0, rng.uniform_in(-2.5, 1.7) as f32, (i % 6) as f32 * 4.0 + 4.0],
+                _ => [
+                    (i % 9) as f32 * 2.0 - 9.0,
+                    rng.uniform_in(-2.5, 1.7) as f32,
+                    (i % 6) as f32 * 4.0 + 4.0,
+                ],
             }
         })
         .collect();
@@ -49,7 +55,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .flat_map(|(i, p)| [p[0], p[1], p[2], (i % 10) as f32 / 10.0, 0.0, -1.0, 0.0])
         .collect();
     let image = image::RgbImage::from_fn(c.pair.crop_width, c.pair.crop_height, |x, y| {
-        image::Rgb([((x * 7 + y * 3) % 256) as u8, ((y * 5) % 256) as u8, (((x / 8 + y / 8) % 2) * 200) as u8])
+        image::Rgb([
+            ((x * 7 + y * 3) % 256) as u8,
+            ((y * 5) % 256) as u8,
+            (((x / 8 + y / 8) % 2) * 200) as u8,
+        ])
     });
     let plan = build_plan(&pts, &c.plan)?;
     let result = model.run(&image, &feats, &plan)?;

@@ -13,15 +13,34 @@ fn main() {
         let ds = vp2p_core::io::Dataset::open(root).unwrap();
         let f = &ds.frames()[0];
         let frame = ds.load(f, "2").unwrap();
-        let key = vp2p_core::pairs::PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: "2" };
+        let key = vp2p_core::pairs::PairKey {
+            seed: 0,
+            sequence: &f.sequence,
+            frame: &f.name,
+            camera: "2",
+        };
         let t = Instant::now();
-        let pair = vp2p_core::pairs::make_pair(&frame, &key, &Default::default(), vp2p_core::pairs::PairMode::Eval).unwrap();
+        let pair = vp2p_core::pairs::make_pair(
+            &frame,
+            &key,
+            &Default::default(),
+            vp2p_core::pairs::PairMode::Eval,
+        )
+        .unwrap();
         println!("pair protocol {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
         pair.points
     } else {
         println!("../shared/data is absent: a generated cloud");
         let mut rng = Rng::new(0);
-        (0..40_960).map(|_| [rng.uniform_in(-40.0, 40.0) as f32, rng.uniform_in(-3.0, 1.8) as f32, rng.uniform_in(-40.0, 40.0) as f32]).collect()
+        (0..40_960)
+            .map(|_| {
+                [
+                    rng.uniform_in(-40.0, 40.0) as f32,
+                    rng.uniform_in(-3.0, 1.8) as f32,
+                    rng.uniform_in(-40.0, 40.0) as f32,
+                ]
+            })
+            .collect()
     };
     let o = PlanOptions::default();
     // A digest of every array, to check that a faster plan is still the same plan.

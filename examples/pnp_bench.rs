@@ -41,7 +41,15 @@ struct Scenario {
 fn scenarios() -> Vec<Scenario> {
     // KITTI P2 at half resolution, cropped 512x160 around the centre, then the 1/4 feature grid.
     let (fx, cx, cy) = (721.5377, 609.5593, 172.854);
-    let grid = Intrinsics::new(fx / 2.0 / 4.0, fx / 2.0 / 4.0, (cx / 2.0 - 54.0) / 4.0, (cy / 2.0 - 14.0) / 4.0, 128, 40).unwrap();
+    let grid = Intrinsics::new(
+        fx / 2.0 / 4.0,
+        fx / 2.0 / 4.0,
+        (cx / 2.0 - 54.0) / 4.0,
+        (cy / 2.0 - 14.0) / 4.0,
+        128,
+        40,
+    )
+    .unwrap();
     let mut v: Vec<Scenario> = [0.3, 0.5, 0.7, 0.9]
         .iter()
         .map(|&r| Scenario {
@@ -72,11 +80,23 @@ fn random_pose(rng: &mut Rng, protocol: bool) -> Rigid3 {
     if protocol {
         let yaw = rng.uniform_in(-std::f64::consts::PI, std::f64::consts::PI);
         let t = Vector3::new(rng.uniform_in(-10.0, 10.0), 0.0, rng.uniform_in(-10.0, 10.0));
-        Rigid3::from_parts(Translation3::from(t), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw))
+        Rigid3::from_parts(
+            Translation3::from(t),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw),
+        )
     } else {
         let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
-        let q = UnitQuaternion::from_scaled_axis(axis * rng.uniform_in(-std::f64::consts::PI, std::f64::consts::PI));
-        Rigid3::from_parts(Translation3::new(rng.uniform_in(-5.0, 5.0), rng.uniform_in(-5.0, 5.0), rng.uniform_in(-5.0, 5.0)), q)
+        let q = UnitQuaternion::from_scaled_axis(
+            axis * rng.uniform_in(-std::f64::consts::PI, std::f64::consts::PI),
+        );
+        Rigid3::from_parts(
+            Translation3::new(
+                rng.uniform_in(-5.0, 5.0),
+                rng.uniform_in(-5.0, 5.0),
+                rng.uniform_in(-5.0, 5.0),
+            ),
+            q,
+        )
     }
 }
 
@@ -131,7 +151,10 @@ fn main() {
 
     let mut meta = Vec::new();
     let mut results = serde_json::Map::new();
-    for s in scenarios().into_iter().filter(|s| only.as_ref().is_none_or(|o| s.name.contains(o.as_str()))) {
+    for s in scenarios()
+        .into_iter()
+        .filter(|s| only.as_ref().is_none_or(|o| s.name.contains(o.as_str())))
+    {
         let mut rng = Rng::from_parts(&[&seed.to_le_bytes(), s.name.as_bytes()]);
         let mut problems = Vec::with_capacity(n_problems);
         let mut bytes = Vec::with_capacity(n_problems * s.n_points * 40);
@@ -145,7 +168,9 @@ fn main() {
             problems.push((gt, pix, pts));
         }
         let file = format!("{}.bin", s.name);
-        fs::File::create(out.join(&file)).and_then(|mut f| f.write_all(&bytes)).expect("write data");
+        fs::File::create(out.join(&file))
+            .and_then(|mut f| f.write_all(&bytes))
+            .expect("write data");
         meta.push(json!({
             "name": s.name, "n_problems": n_problems, "n_points": s.n_points,
             "width": s.k.width(), "height": s.k.height(),
@@ -165,9 +190,13 @@ fn main() {
             let mut ms = Vec::with_capacity(n_problems);
             let mut iterations = Vec::with_capacity(n_problems);
             for (k, (_, pix, pts)) in problems.iter().enumerate() {
-                let opts = PnpRansacOptions { ransac: RansacOptions { seed: k as u64, ..base.ransac.clone() }, ..base.clone() };
+                let opts = PnpRansacOptions {
+                    ransac: RansacOptions { seed: k as u64, ..base.ransac.clone() },
+                    ..base.clone()
+                };
                 let t0 = Instant::now();
-                let problem = PnpProblem::new(s.k, pix.clone(), pts.clone()).expect("valid problem");
+                let problem =
+                    PnpProblem::new(s.k, pix.clone(), pts.clone()).expect("valid problem");
                 let outcome = estimate_pose(&problem, &opts).expect("valid options");
                 ms.push(t0.elapsed().as_secs_f64() * 1e3);
                 iterations.push(outcome.ransac.iterations);
@@ -176,10 +205,13 @@ fn main() {
             let mut sorted = ms.clone();
             sorted.sort_by(f64::total_cmp);
             eprintln!("{:>18} {:>10}: median {:.3} ms", s.name, name, sorted[sorted.len() / 2]);
-            per_method.insert(name.into(), json!({ "poses": poses, "ms": ms, "iterations": iterations }));
+            per_method
+                .insert(name.into(), json!({ "poses": poses, "ms": ms, "iterations": iterations }));
         }
         results.insert(s.name.clone(), serde_json::Value::Object(per_method));
     }
-    fs::write(out.join("scenarios.json"), serde_json::to_string(&meta).unwrap()).expect("write scenarios.json");
-    fs::write(out.join("vp2p.json"), serde_json::to_string(&results).unwrap()).expect("write vp2p.json");
+    fs::write(out.join("scenarios.json"), serde_json::to_string(&meta).unwrap())
+        .expect("write scenarios.json");
+    fs::write(out.join("vp2p.json"), serde_json::to_string(&results).unwrap())
+        .expect("write vp2p.json");
 }

@@ -28,20 +28,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     match registrar.register_frame(&frame)? {
         RegisterOutcome::Registered(reg) => {
             println!("cam_from_lidar:\n{}", reg.cam_from_lidar.to_homogeneous());
-            println!("{} inliers of {} matches, {:.0} ms", reg.num_inliers, reg.correspondences.len(), reg.times.total_ms);
+            println!(
+                "{} inliers of {} matches, {:.0} ms",
+                reg.num_inliers,
+                reg.correspondences.len(),
+                reg.times.total_ms
+            );
             if let Some(gt) = &frame.cam_from_lidar {
-                println!("against the calibration: {:?}", metrics::pose_error(&reg.cam_from_lidar, gt));
+                println!(
+                    "against the calibration: {:?}",
+                    metrics::pose_error(&reg.cam_from_lidar, gt)
+                );
             }
         }
         // The inputs were fine but no pose was found: why, and the stages' times.
-        RegisterOutcome::NoPose { reason, times } => println!("no pose: {reason} ({:.0} ms)", times.total_ms),
+        RegisterOutcome::NoPose { reason, times } => {
+            println!("no pose: {reason} ({:.0} ms)", times.total_ms)
+        }
     }
 
     // 2. The benchmark's view: the seeded pair (yaw + shift) -> cam_from_perturbed.
-    let key = PairKey { seed: 0, sequence: &frame.sequence, frame: &frame.name, camera: &frame.camera };
+    let key =
+        PairKey { seed: 0, sequence: &frame.sequence, frame: &frame.name, camera: &frame.camera };
     let pair = make_pair(&frame, &key, &registrar.model().contract().pair, PairMode::Eval)?;
     match registrar.register_pair(&pair)? {
-        RegisterOutcome::Registered(reg) => println!("seeded pair: {:?}", metrics::pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)),
+        RegisterOutcome::Registered(reg) => println!(
+            "seeded pair: {:?}",
+            metrics::pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)
+        ),
         RegisterOutcome::NoPose { reason, .. } => println!("seeded pair: no pose: {reason}"),
     }
     Ok(())

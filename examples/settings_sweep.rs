@@ -39,7 +39,14 @@ struct Variant {
 
 fn variants() -> Vec<Variant> {
     use MinimalSolver::{P3p, UprightP2p};
-    let v = |name, solver, lo| Variant { name, temperature: 0.1, score_threshold: None, solver, threshold_px: None, lo };
+    let v = |name, solver, lo| Variant {
+        name,
+        temperature: 0.1,
+        score_threshold: None,
+        solver,
+        threshold_px: None,
+        lo,
+    };
     vec![
         v("default", UprightP2p, false),
         Variant { threshold_px: Some(0.75), ..v("upright 0.75 px", UprightP2p, false) },
@@ -55,7 +62,10 @@ fn ground_variants() -> Vec<(&'static str, GroundOptions)> {
     let d = GroundOptions::default();
     vec![
         ("default", d.clone()),
-        ("10 cm band, 300 iterations", GroundOptions { inlier_threshold_m: 0.1, iterations: 300, ..d.clone() }),
+        (
+            "10 cm band, 300 iterations",
+            GroundOptions { inlier_threshold_m: 0.1, iterations: 300, ..d.clone() },
+        ),
         ("5 cm band", GroundOptions { inlier_threshold_m: 0.05, ..d.clone() }),
         ("2 cm band", GroundOptions { inlier_threshold_m: 0.02, ..d.clone() }),
     ]
@@ -64,19 +74,32 @@ fn ground_variants() -> Vec<(&'static str, GroundOptions)> {
 fn registrar(model_path: &std::path::Path, var: &Variant) -> Result<Registrar, vp2p_core::Error> {
     let model = Model::load(model_path)?;
     let c = model.contract();
-    let mut pnp = PnpRansacOptions { solver: var.solver, ..PnpRansacOptions::default().with_threshold_px(var.threshold_px.unwrap_or(c.inference.pnp.threshold_px)) };
+    let mut pnp = PnpRansacOptions {
+        solver: var.solver,
+        ..PnpRansacOptions::default()
+            .with_threshold_px(var.threshold_px.unwrap_or(c.inference.pnp.threshold_px))
+    };
     pnp.final_refinement = None;
     if !var.lo {
         pnp.ransac.local_optimization = false;
         pnp.lo_max_iterations = 0;
     }
     let base = c.inference.matcher.clone();
-    let matching = MatchOptions { dual_softmax: Some(var.temperature), score_threshold: var.score_threshold.unwrap_or(base.score_threshold), ..base };
+    let matching = MatchOptions {
+        dual_softmax: Some(var.temperature),
+        score_threshold: var.score_threshold.unwrap_or(base.score_threshold),
+        ..base
+    };
     let inference = Some(InferenceSettings { matcher: matching, ..c.inference.clone() });
     Ok(Registrar::new(model, RegisterOptions { pnp: Some(pnp), inference, ..Default::default() }))
 }
 
-fn street_frames(params: &vp2p_synth::SynthParams, seed: u64, name: &str, count: usize) -> Vec<Frame> {
+fn street_frames(
+    params: &vp2p_synth::SynthParams,
+    seed: u64,
+    name: &str,
+    count: usize,
+) -> Vec<Frame> {
     let street = vp2p_synth::Street::new(&params.scene, seed, name, count);
     (0..count).map(|i| vp2p_synth::generate_core_frame(&street, params, i, 2)).collect()
 }
@@ -91,7 +114,14 @@ fn transformed(t: &vp2p_core::Rigid3, pts: &[[f32; 3]]) -> Vec<[f32; 3]> {
 }
 
 fn median_plane(planes: &[GroundPlane]) -> GroundPlane {
-    let m = |k: usize| median(&planes.iter().map(|p| if k < 3 { p.normal[k] } else { p.offset_m }).collect::<Vec<_>>());
+    let m = |k: usize| {
+        median(
+            &planes
+                .iter()
+                .map(|p| if k < 3 { p.normal[k] } else { p.offset_m })
+                .collect::<Vec<_>>(),
+        )
+    };
     GroundPlane { normal: Vector3::new(m(0), m(1), m(2)).normalize().into(), offset_m: m(3) }
 }
 
@@ -104,44 +134,81 @@ fn summary(errs: &[Option<PoseError>]) -> String {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let arg = |i: usize, default: u64| args.get(i).map(|s| s.parse::<u64>()).transpose().map(|v| v.unwrap_or(default));
-    let model_path = std::path::PathBuf::from(args.first().map_or("models/vp2p-small.onnx", String::as_str));
-    let (streets, per_street, seed, train_frames) = (arg(1, 6)? as usize, arg(2, 4)? as usize, arg(3, 31)?, arg(4, 16)? as usize);
+    let arg = |i: usize, default: u64| {
+        args.get(i).map(|s| s.parse::<u64>()).transpose().map(|v| v.unwrap_or(default))
+    };
+    let model_path =
+        std::path::PathBuf::from(args.first().map_or("models/vp2p-small.onnx", String::as_str));
+    let (streets, per_street, seed, train_frames) =
+        (arg(1, 6)? as usize, arg(2, 4)? as usize, arg(3, 31)?, arg(4, 16)? as usize);
     let params = vp2p_synth::SynthParams::default();
-    let frames: Vec<Frame> = (0..streets).flat_map(|s| street_frames(&params, seed, &format!("tune{s:02}"), per_street)).collect();
-    let train: Vec<Frame> = (0..train_frames.div_ceil(4)).flat_map(|s| street_frames(&params, 1, &format!("t{s:02}"), 4)).take(train_frames).collect();
+    let frames: Vec<Frame> = (0..streets)
+        .flat_map(|s| street_frames(&params, seed, &format!("tune{s:02}"), per_street))
+        .collect();
+    let train: Vec<Frame> = (0..train_frames.div_ceil(4))
+        .flat_map(|s| street_frames(&params, 1, &format!("t{s:02}"), 4))
+        .take(train_frames)
+        .collect();
 
     let variants = variants();
-    let registrars: Vec<Registrar> = variants.iter().map(|v| registrar(&model_path, v)).collect::<Result<_, _>>()?;
+    let registrars: Vec<Registrar> =
+        variants.iter().map(|v| registrar(&model_path, v)).collect::<Result<_, _>>()?;
     let model = registrars[0].model();
     let pair_opts = model.contract().pair.clone();
     let still_opts = PairOptions { max_yaw_rad: 0.0, max_translation_m: 0.0, ..pair_opts.clone() };
     let grounds: Vec<(&str, GroundOptions, GroundPlane)> = ground_variants()
         .into_iter()
         .map(|(name, o)| {
-            let target = median_plane(&train.iter().filter_map(|f| ground::camera_ground_plane(&f.cloud.xyz, f.cam_from_lidar.as_ref()?, &o)).collect::<Vec<_>>());
+            let target = median_plane(
+                &train
+                    .iter()
+                    .filter_map(|f| {
+                        ground::camera_ground_plane(&f.cloud.xyz, f.cam_from_lidar.as_ref()?, &o)
+                    })
+                    .collect::<Vec<_>>(),
+            );
             (name, o, target)
         })
         .collect();
     let axes = LidarAxes::default().nominal_from_lidar();
 
-    let (mut pair_errs, mut frame_errs) = (vec![Vec::new(); variants.len()], vec![Vec::new(); variants.len()]);
-    let (mut still_errs, mut ground_errs, mut ground_ms) = (Vec::new(), vec![Vec::new(); grounds.len()], vec![Vec::new(); grounds.len()]);
+    let (mut pair_errs, mut frame_errs) =
+        (vec![Vec::new(); variants.len()], vec![Vec::new(); variants.len()]);
+    let (mut still_errs, mut ground_errs, mut ground_ms) =
+        (Vec::new(), vec![Vec::new(); grounds.len()], vec![Vec::new(); grounds.len()]);
     for (k, f) in frames.iter().enumerate() {
         let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
         let pair = make_pair(f, &key, &pair_opts, PairMode::Eval)?;
         let still = make_pair(f, &key, &still_opts, PairMode::Eval)?;
         let truth = f.cam_from_lidar.ok_or("a synthetic frame has its extrinsic")?;
         for (j, r) in registrars.iter().enumerate() {
-            pair_errs[j].push(r.register_pair(&pair).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)));
-            frame_errs[j].push(r.register_frame(f).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &truth)));
+            pair_errs[j].push(
+                r.register_pair(&pair)
+                    .ok()
+                    .and_then(RegisterOutcome::into_registration)
+                    .map(|reg| pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)),
+            );
+            frame_errs[j].push(
+                r.register_frame(f)
+                    .ok()
+                    .and_then(RegisterOutcome::into_registration)
+                    .map(|reg| pose_error(&reg.cam_from_lidar, &truth)),
+            );
         }
-        still_errs.push(registrars[0].register_pair(&still).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &still.cam_from_perturbed)));
+        still_errs.push(
+            registrars[0]
+                .register_pair(&still)
+                .ok()
+                .and_then(RegisterOutcome::into_registration)
+                .map(|reg| pose_error(&reg.cam_from_lidar, &still.cam_from_perturbed)),
+        );
         // Each ground fit levels the cloud onto its own training plane; the network then runs
         // on the frame with that levelling as its axis change.
         let nominal = transformed(&axes, &f.cloud.xyz);
         let mut line = String::new();
-        for (((name, o, target), errs), ms) in grounds.iter().zip(&mut ground_errs).zip(&mut ground_ms) {
+        for (((name, o, target), errs), ms) in
+            grounds.iter().zip(&mut ground_errs).zip(&mut ground_ms)
+        {
             let t0 = Instant::now();
             let fit = ground::fit_ground_plane(&nominal, o);
             ms.push(t0.elapsed().as_secs_f64() * 1e3);
@@ -149,11 +216,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let levelled_from_lidar = ground::levelling(&fit.plane, target) * axes;
                 // What is left for the network: the true cam_from_levelled's tilt.
                 let rest = truth * levelled_from_lidar.inverse();
-                line += &format!(" {name}: tilt left {:.2} deg;", (rest.rotation * Vector3::y()).angle(&Vector3::y()).to_degrees());
+                line += &format!(
+                    " {name}: tilt left {:.2} deg;",
+                    (rest.rotation * Vector3::y()).angle(&Vector3::y()).to_degrees()
+                );
                 let mut unlevelled = model.contract().inference.clone();
                 unlevelled.ground.level = false;
-                let o = RegisterOptions { inference: Some(unlevelled), lidar_axes: LidarAxes::Custom(levelled_from_lidar), ..Default::default() };
-                vp2p_core::register(model, &f.image, &f.intrinsics, &f.cloud, &o).ok().and_then(RegisterOutcome::into_registration).map(|reg| pose_error(&reg.cam_from_lidar, &truth))
+                let o = RegisterOptions {
+                    inference: Some(unlevelled),
+                    lidar_axes: LidarAxes::Custom(levelled_from_lidar),
+                    ..Default::default()
+                };
+                vp2p_core::register(model, &f.image, &f.intrinsics, &f.cloud, &o)
+                    .ok()
+                    .and_then(RegisterOutcome::into_registration)
+                    .map(|reg| pose_error(&reg.cam_from_lidar, &truth))
             });
             errs.push(e);
         }

@@ -25,7 +25,11 @@ fn p_row(tx: f64) -> String {
 
 fn row12(t: &Rigid3) -> String {
     let m = rigid_to_3x4(t);
-    (0..3).flat_map(|r| (0..4).map(move |c| m[(r, c)])).map(|v| format!("{v:.12e}")).collect::<Vec<_>>().join(" ")
+    (0..3)
+        .flat_map(|r| (0..4).map(move |c| m[(r, c)]))
+        .map(|v| format!("{v:.12e}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// The usual velo -> cam0 rotation (x forward -> z, y left -> -x, z up -> -y) and an offset.
@@ -37,7 +41,10 @@ fn velo_to_cam() -> Rigid3 {
 fn write_frame(cloud: &Path, image: &Path) {
     std::fs::create_dir_all(cloud.parent().unwrap()).unwrap();
     std::fs::create_dir_all(image.parent().unwrap()).unwrap();
-    let pts: Vec<u8> = [10.0f32, 0.5, -1.0, 0.3, 20.0, -2.0, 0.5, 0.7].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let pts: Vec<u8> = [10.0f32, 0.5, -1.0, 0.3, 20.0, -2.0, 0.5, 0.7]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     std::fs::write(cloud, pts).unwrap();
     image::RgbImage::new(1242, 375).save(image).unwrap();
 }
@@ -53,7 +60,10 @@ fn kitti_odometry_layout() {
     for seq in ["00", "01"] {
         let s = root.join("sequences").join(seq);
         for i in 0..3 {
-            write_frame(&s.join(format!("velodyne/{i:06}.bin")), &s.join(format!("image_2/{i:06}.png")));
+            write_frame(
+                &s.join(format!("velodyne/{i:06}.bin")),
+                &s.join(format!("image_2/{i:06}.png")),
+            );
         }
         let calib = format!(
             "P0: {}\nP1: {}\nP2: {}\nP3: {}\nTr: {}\n",
@@ -86,21 +96,37 @@ fn kitti_odometry_layout() {
 fn kitti_raw_and_object_layouts_agree() {
     let rect = yaw_about_y(0.01, Vector3::zeros());
     let rr = rigid_to_3x4(&rect);
-    let r9: String = (0..3).flat_map(|r| (0..3).map(move |c| rr[(r, c)])).map(|v| format!("{v:.15e}")).collect::<Vec<_>>().join(" ");
+    let r9: String = (0..3)
+        .flat_map(|r| (0..3).map(move |c| rr[(r, c)]))
+        .map(|v| format!("{v:.15e}"))
+        .collect::<Vec<_>>()
+        .join(" ");
     let vc = rigid_to_3x4(&velo_to_cam());
-    let rot9: String = (0..3).flat_map(|r| (0..3).map(move |c| vc[(r, c)])).map(|v| format!("{v:.15e}")).collect::<Vec<_>>().join(" ");
+    let rot9: String = (0..3)
+        .flat_map(|r| (0..3).map(move |c| vc[(r, c)]))
+        .map(|v| format!("{v:.15e}"))
+        .collect::<Vec<_>>()
+        .join(" ");
 
     let raw = tmp("raw");
     let drive = raw.join("2011_09_26_drive_0001_sync");
     for i in 0..2 {
-        write_frame(&drive.join(format!("velodyne_points/data/{i:010}.bin")), &drive.join(format!("image_02/data/{i:010}.png")));
+        write_frame(
+            &drive.join(format!("velodyne_points/data/{i:010}.bin")),
+            &drive.join(format!("image_02/data/{i:010}.png")),
+        );
     }
-    let mut c2c = format!("calib_time: 09-Jan-2012 13:57:47\ncorner_dist: 9.95e-02\nR_rect_00: {r9}\n");
+    let mut c2c =
+        format!("calib_time: 09-Jan-2012 13:57:47\ncorner_dist: 9.95e-02\nR_rect_00: {r9}\n");
     for (i, tx) in [0.0, -0.54, 0.06, -0.48].iter().enumerate() {
         c2c += &format!("S_rect_0{i}: 1.242e+03 3.75e+02\nP_rect_0{i}: {}\n", p_row(*tx));
     }
     std::fs::write(raw.join("calib_cam_to_cam.txt"), c2c).unwrap();
-    std::fs::write(raw.join("calib_velo_to_cam.txt"), format!("calib_time: x\nR: {rot9}\nT: 0 -0.08 -0.27\n")).unwrap();
+    std::fs::write(
+        raw.join("calib_velo_to_cam.txt"),
+        format!("calib_time: x\nR: {rot9}\nT: 0 -0.08 -0.27\n"),
+    )
+    .unwrap();
 
     let obj = tmp("object");
     let split = obj.join("training");
@@ -135,7 +161,8 @@ fn kitti_raw_and_object_layouts_agree() {
 #[test]
 fn nuscenes_like_sample_folder() {
     let d = tmp("nuscenes");
-    let pts: Vec<u8> = [1.0f32, 10.0, 0.0, 12.0, 3.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let pts: Vec<u8> =
+        [1.0f32, 10.0, 0.0, 12.0, 3.0].iter().flat_map(|v| v.to_le_bytes()).collect();
     std::fs::write(d.join("s__LIDAR_TOP__1.pcd.bin"), pts).unwrap();
     image::RgbImage::new(1600, 900).save(d.join("s__CAM_FRONT__1.jpg")).unwrap();
     let json = r#"{"lidar_path": "s__LIDAR_TOP__1.pcd.bin", "cameras": {"CAM_FRONT": {

@@ -33,7 +33,10 @@ fn synthetic_frames(seed: u64, frames: usize) -> Vec<Frame> {
 #[test]
 fn the_shipped_model_runs_end_to_end_deterministically() {
     let Some(path) = model_path() else { return };
-    let registrar = Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), RegisterOptions::default());
+    let registrar = Registrar::new(
+        Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(),
+        RegisterOptions::default(),
+    );
     let pair_opts = registrar.model().contract().pair.clone();
     for f in &synthetic_frames(12, 2) {
         let key = PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
@@ -48,11 +51,16 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
                 }
                 // No pose: the stages that ran (through the matcher) keep their times.
                 RegisterOutcome::NoPose { reason, times } => {
-                    assert!(times.network_ms > 0.0 && times.total_ms >= times.plan_ms + times.network_ms + times.match_ms, "{reason}: {times:?}");
+                    assert!(
+                        times.network_ms > 0.0
+                            && times.total_ms >= times.plan_ms + times.network_ms + times.match_ms,
+                        "{reason}: {times:?}"
+                    );
                 }
             }
         }
-        let (a, b) = (registrar.register_pair(&pair).unwrap(), registrar.register_pair(&pair).unwrap());
+        let (a, b) =
+            (registrar.register_pair(&pair).unwrap(), registrar.register_pair(&pair).unwrap());
         match (a.registration(), b.registration()) {
             (Some(a), Some(b)) => assert_eq!(a.cam_from_lidar, b.cam_from_lidar),
             (None, None) => assert_eq!(a.no_pose(), b.no_pose()),
@@ -72,9 +80,13 @@ fn the_shipped_model_runs_end_to_end_deterministically() {
 fn the_trained_model_recovers_synthetic_poses() {
     let Some(path) = model_path() else { return };
     // Synthetic frames level onto the synthetic rig's ground (the model records KITTI's).
-    let opts = RegisterOptions { ground_target: vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default()), ..Default::default() };
+    let opts = RegisterOptions {
+        ground_target: vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default()),
+        ..Default::default()
+    };
     assert!(opts.ground_target.is_some());
-    let registrar = Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), opts);
+    let registrar =
+        Registrar::new(Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(), opts);
     let pair_opts = registrar.model().contract().pair.clone();
     let frames: Vec<Frame> = (11..14).flat_map(|seed| synthetic_frames(seed, 4)).collect();
     let (mut pair_ok, mut frame_ok, mut frame_rte, mut pair_rte) = (0, 0, Vec::new(), Vec::new());
@@ -86,7 +98,13 @@ fn the_trained_model_recovers_synthetic_poses() {
         match registrar.register_pair(&pair).unwrap() {
             RegisterOutcome::Registered(reg) => {
                 let e = pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed);
-                eprintln!("pair {k}: {:.2} m {:.2} deg, {} inliers ({:.1} %)", e.rte_m, e.rre_deg, reg.num_inliers, 100.0 * reg.support());
+                eprintln!(
+                    "pair {k}: {:.2} m {:.2} deg, {} inliers ({:.1} %)",
+                    e.rte_m,
+                    e.rre_deg,
+                    reg.num_inliers,
+                    100.0 * reg.support()
+                );
                 pair_ok += e.success() as usize;
                 right_but_low += (e.success() && reg.low_support()) as usize;
                 pair_rte.push(e.rte_m);
@@ -99,13 +117,21 @@ fn the_trained_model_recovers_synthetic_poses() {
         match registrar.register_frame(f).unwrap() {
             RegisterOutcome::Registered(reg) => {
                 let e = pose_error(&reg.cam_from_lidar, f.cam_from_lidar.as_ref().unwrap());
-                eprintln!("frame {k}: {:.2} m {:.2} deg, ground {:?}", e.rte_m, e.rre_deg, reg.ground.map(|g| (g.tilt_deg(), g.height_change_m())));
+                eprintln!(
+                    "frame {k}: {:.2} m {:.2} deg, ground {:?}",
+                    e.rte_m,
+                    e.rre_deg,
+                    reg.ground.map(|g| (g.tilt_deg(), g.height_change_m()))
+                );
                 assert!(reg.ground.is_some(), "the synthetic street has a ground to level");
                 frame_ok += e.success() as usize;
                 right_but_low += (e.success() && reg.low_support()) as usize;
                 frame_rte.push(e.rte_m);
                 // Deterministic: the same call gives the same pose.
-                assert_eq!(registrar.register_frame(f).unwrap().registration().map(|r| r.cam_from_lidar), Some(reg.cam_from_lidar));
+                assert_eq!(
+                    registrar.register_frame(f).unwrap().registration().map(|r| r.cam_from_lidar),
+                    Some(reg.cam_from_lidar)
+                );
             }
             RegisterOutcome::NoPose { reason, .. } => {
                 eprintln!("frame {k}: no pose: {reason}");
@@ -118,5 +144,8 @@ fn the_trained_model_recovers_synthetic_poses() {
     assert!(pair_ok * 2 >= n, "fewer than half of the pairs registered");
     assert!(frame_ok * 2 >= n, "fewer than half of the frames registered");
     assert!(median(&frame_rte) < 2.0);
-    assert_eq!(right_but_low, 0, "right registrations of held-out synthetic streets flagged low support");
+    assert_eq!(
+        right_but_low, 0,
+        "right registrations of held-out synthetic streets flagged low support"
+    );
 }

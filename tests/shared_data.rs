@@ -19,7 +19,9 @@ fn edge_alignment(frame: &Frame, cam_from_lidar: &Rigid3) -> f64 {
         if x == 0 || y == 0 || x + 1 >= w || y + 1 >= h {
             return 0.0;
         }
-        let p = |dx: i32, dy: i32| img.get_pixel((x as i32 + dx) as u32, (y as i32 + dy) as u32)[0] as f64;
+        let p = |dx: i32, dy: i32| {
+            img.get_pixel((x as i32 + dx) as u32, (y as i32 + dy) as u32)[0] as f64
+        };
         let gx = p(1, 0) - p(-1, 0);
         let gy = p(0, 1) - p(0, -1);
         (gx * gx + gy * gy).sqrt()
@@ -35,7 +37,9 @@ fn edge_alignment(frame: &Frame, cam_from_lidar: &Rigid3) -> f64 {
             continue;
         }
         let p = cam_from_lidar * Point3::new(xyz[i][0] as f64, xyz[i][1] as f64, xyz[i][2] as f64);
-        if let Some((u, v)) = frame.intrinsics.project(&p).and_then(|uv| frame.intrinsics.pixel_of(&uv)) {
+        if let Some((u, v)) =
+            frame.intrinsics.project(&p).and_then(|uv| frame.intrinsics.pixel_of(&uv))
+        {
             sum += grad(u, v) * (jump as f64).min(5.0).sqrt();
             n += 1;
         }
@@ -62,7 +66,9 @@ fn ground_depth_by_row(frame: &Frame, cam_from_lidar: &Rigid3) -> Vec<f64> {
     let mut bands: Vec<Vec<f64>> = vec![Vec::new(); (frame.intrinsics.height() / 25 + 1) as usize];
     for p in frame.cloud.xyz.iter().filter(|p| p[2] < -1.5 && p[0] > 0.0) {
         let q = cam_from_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-        if let Some((_, v)) = frame.intrinsics.project(&q).and_then(|uv| frame.intrinsics.pixel_of(&uv)) {
+        if let Some((_, v)) =
+            frame.intrinsics.project(&q).and_then(|uv| frame.intrinsics.pixel_of(&uv))
+        {
             bands[(v / 25) as usize].push(q.z);
         }
     }
@@ -95,7 +101,11 @@ fn kitti_raw_all_frames_load_and_align_with_their_calibration() {
             assert!((0.08..0.4).contains(&share), "{}: {share} of points in the image", f.name);
             let depths = ground_depth_by_row(&frame, &gt);
             assert!(depths.len() >= 3, "{}: ground seen in {} bands", f.name, depths.len());
-            assert!(depths.windows(2).all(|w| w[1] < w[0]), "{}: ground depths by row {depths:?}", f.name);
+            assert!(
+                depths.windows(2).all(|w| w[1] < w[0]),
+                "{}: ground depths by row {depths:?}",
+                f.name
+            );
             let score = edge_alignment(&frame, &gt);
             for p in perturbed(&gt) {
                 tries += 1;
@@ -113,7 +123,8 @@ fn kitti_object_and_nuscenes_load() {
     let obj = Dataset::open(&data.join("kitti-object")).unwrap();
     assert_eq!(obj.kind, DatasetKind::KittiObject);
     assert_eq!(obj.frames().len(), 2);
-    let sizes: Vec<(u32, u32)> = obj.frames().iter().map(|f| obj.load(f, "2").unwrap().image.dimensions()).collect();
+    let sizes: Vec<(u32, u32)> =
+        obj.frames().iter().map(|f| obj.load(f, "2").unwrap().image.dimensions()).collect();
     assert_eq!(sizes, vec![(1224, 370), (1242, 375)]);
     for f in obj.frames() {
         let frame = obj.load(f, "2").unwrap();
@@ -149,10 +160,16 @@ fn layouts_agree_on_conventions() {
         let centre = |t: &Rigid3| t.inverse().translation.vector;
         let baseline = centre(&c3.cam_from_lidar.unwrap()) - centre(&c2.cam_from_lidar.unwrap());
         assert!((baseline.norm() - 0.54).abs() < 0.02, "{root}: baseline {baseline:?}");
-        assert!(baseline.y < -0.5, "{root}: camera 3 (right) sits to the right of camera 2 (LiDAR -y)");
+        assert!(
+            baseline.y < -0.5,
+            "{root}: camera 3 (right) sits to the right of camera 2 (LiDAR -y)"
+        );
         assert!((c2.intrinsics.fx() - c2.intrinsics.fy()).abs() < 1e-9);
         assert!((c2.intrinsics.fx() - c3.fx).abs() < 1e-9);
-        assert!(ds.load(f, "3").is_err(), "{root}: no image_3 shipped, so loading camera 3 must fail");
+        assert!(
+            ds.load(f, "3").is_err(),
+            "{root}: no image_3 shipped, so loading camera 3 must fail"
+        );
     }
     // nuScenes LiDAR: x right, y forward, z up; CAM_FRONT looks along +y.
     let nu = Dataset::open(&data.join("nuscenes-sample")).unwrap();
@@ -174,7 +191,8 @@ fn pair_protocol_on_a_real_frame() {
     assert_eq!(a.points, b.points);
     assert_eq!(a.normals, b.normals);
     assert_eq!(a.cam_from_perturbed, b.cam_from_perturbed);
-    let other = make_pair(&frame, &PairKey { seed: 1, ..key.clone() }, &opts, PairMode::Eval).unwrap();
+    let other =
+        make_pair(&frame, &PairKey { seed: 1, ..key.clone() }, &opts, PairMode::Eval).unwrap();
     assert_ne!(a.cam_from_perturbed, other.cam_from_perturbed);
     assert_ne!(a.points, other.points);
 

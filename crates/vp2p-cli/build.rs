@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 fn main() {
     println!("cargo::rustc-check-cfg=cfg(vp2p_default_model)");
-    let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let manifest =
+        PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     let model = manifest.join("../../models/vp2p-small.onnx");
     // Watched whether or not it exists, so adding the model rebuilds the binary.
     println!("cargo::rerun-if-changed={}", model.display());

@@ -13,7 +13,11 @@ fuzz_target!(|data: &[u8]| {
         let size = check(&path, read_image_size(&path));
         let limits = Limits { max_image_pixels: 1 << 22, ..Limits::DEFAULT };
         if let Some(image) = check(&path, read_image_with(&path, &limits)) {
-            assert_eq!(size, Some(image.dimensions()), "the header's size and the decoded size differ");
+            assert_eq!(
+                size,
+                Some(image.dimensions()),
+                "the header's size and the decoded size differ"
+            );
         }
     }
 });

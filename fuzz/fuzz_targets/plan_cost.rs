@@ -37,7 +37,8 @@ fn reference_ms(n: usize) -> f64 {
         state ^= state << 17;
         (state >> 40) as f32 / (1u64 << 24) as f32
     };
-    let pts: Vec<[f32; 3]> = (0..key).map(|_| [50.0 * next(), 50.0 * next() - 25.0, 5.0 * next() - 2.0]).collect();
+    let pts: Vec<[f32; 3]> =
+        (0..key).map(|_| [50.0 * next(), 50.0 * next() - 25.0, 5.0 * next() - 2.0]).collect();
     let start = std::time::Instant::now();
     build_plan(&pts, &PlanOptions::default()).expect("an ordinary cloud");
     let ms = start.elapsed().as_secs_f64() * 1e3;
@@ -48,8 +49,11 @@ fn reference_ms(n: usize) -> f64 {
 fn cloud(data: &[u8]) -> Option<Vec<[f32; 3]>> {
     let (&shape, rest) = data.split_first()?;
     let n = u16::from_le_bytes(rest.get(..2)?.try_into().ok()?) as usize % 50_001;
-    let vals: Vec<f32> =
-        rest[2..].chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).map(|v| if v.is_finite() { v.clamp(-4000.0, 4000.0) } else { 0.0 }).collect();
+    let vals: Vec<f32> = rest[2..]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+        .map(|v| if v.is_finite() { v.clamp(-4000.0, 4000.0) } else { 0.0 })
+        .collect();
     if vals.is_empty() || n == 0 {
         return None;
     }
@@ -76,10 +80,15 @@ fuzz_target!(|data: &[u8]| {
     let n = points.len();
     for per_cell in [8.0f32, 2.0, 0.4] {
         let grid = GridKnn::new(&points, per_cell);
-        assert!(grid.cell_count() as f32 <= 2.0 * n as f32 / per_cell + 4.0, "{} cells for {n} points at {per_cell} per cell", grid.cell_count());
+        assert!(
+            grid.cell_count() as f32 <= 2.0 * n as f32 / per_cell + 4.0,
+            "{} cells for {n} points at {per_cell} per cell",
+            grid.cell_count()
+        );
     }
     let start = std::time::Instant::now();
-    let plan = build_plan(&points, &PlanOptions::default()).expect("points within the voxel bounds");
+    let plan =
+        build_plan(&points, &PlanOptions::default()).expect("points within the voxel bounds");
     let ms = start.elapsed().as_secs_f64() * 1e3;
     let budget = (MAX_COST_RATIO * reference_ms(n)).max(MIN_JUDGED_MS);
     assert!(ms <= budget, "the plan of {n} points took {ms:.0} ms, more than {MAX_COST_RATIO} times an ordinary cloud's ({budget:.0} ms)");

@@ -13,7 +13,10 @@ fuzz_target!(|data: &[u8]| {
         assert_eq!(state.done().len(), state.records.len(), "a pair recorded twice");
         for r in &state.records {
             let e = r.pose_error.map_or([0.0; 3], |e| [e.rte_m, e.rre_deg, e.rre_geodesic_deg]);
-            assert!(e.iter().chain(&r.times.to_array()).all(|v| v.is_finite() && *v >= 0.0), "{r:?}");
+            assert!(
+                e.iter().chain(&r.times.to_array()).all(|v| v.is_finite() && *v >= 0.0),
+                "{r:?}"
+            );
             assert!(r.inliers <= r.correspondences, "{r:?}");
         }
     }

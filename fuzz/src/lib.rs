@@ -35,7 +35,11 @@ pub fn check<T>(path: &Path, result: vp2p_core::Result<T>) -> Option<T> {
         Ok(v) => Some(v),
         Err(e) => {
             let message = e.to_string();
-            assert!(message.contains(&*path.to_string_lossy()), "the error does not name {}: {message}", path.display());
+            assert!(
+                message.contains(&*path.to_string_lossy()),
+                "the error does not name {}: {message}",
+                path.display()
+            );
             assert!(!message.contains('\n'), "the error is not one line: {message}");
             None
         }
@@ -87,8 +91,10 @@ pub mod tree {
             bytes = rest;
             let text = String::from_utf8_lossy(raw);
             let is_dir = text.ends_with('/');
-            let parts: Vec<&str> = text.split('/').filter(|p| !p.is_empty() && *p != "." && *p != "..").collect();
-            if parts.is_empty() || parts.len() > MAX_DEPTH || parts.iter().any(|p| p.contains('\0')) {
+            let parts: Vec<&str> =
+                text.split('/').filter(|p| !p.is_empty() && *p != "." && *p != "..").collect();
+            if parts.is_empty() || parts.len() > MAX_DEPTH || parts.iter().any(|p| p.contains('\0'))
+            {
                 continue;
             }
             entries.push((parts.iter().collect(), is_dir, content));

@@ -9,7 +9,9 @@ pub fn shared_data(test: &str) -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
-        eprintln!("skipping {test}: ../shared/data is absent (the real KITTI and nuScenes sample frames)");
+        eprintln!(
+            "skipping {test}: ../shared/data is absent (the real KITTI and nuScenes sample frames)"
+        );
         None
     }
 }

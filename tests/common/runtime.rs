@@ -21,7 +21,10 @@ pub fn have_runtime() -> bool {
 /// `None`, with a message, when that file is absent.
 pub fn test_model(manifest_dir: &str) -> Option<PathBuf> {
     let p = std::env::var_os("VP2P_TEST_MODEL").map(PathBuf::from).unwrap_or_else(|| {
-        let root = Path::new(manifest_dir).ancestors().find(|a| a.join("Cargo.lock").is_file()).unwrap_or(Path::new(manifest_dir));
+        let root = Path::new(manifest_dir)
+            .ancestors()
+            .find(|a| a.join("Cargo.lock").is_file())
+            .unwrap_or(Path::new(manifest_dir));
         root.join("models/vp2p-small.onnx")
     });
     if p.is_file() {

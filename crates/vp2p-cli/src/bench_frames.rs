@@ -1,8 +1,8 @@
 //! Where `vp2p bench` gets its frames: a dataset folder of the kind asked for, or synthetic
 //! sequences generated in memory by vp2p-synth (what `vp2p synth` would write, frame for frame).
 
-use vp2p_core::names::Shown;
 use std::path::Path;
+use vp2p_core::names::Shown;
 
 use anyhow::{bail, Result};
 use vp2p_core::benchmark::FrameId;
@@ -63,12 +63,21 @@ impl SyntheticSpec {
 
 pub enum FrameSource {
     Dataset(Dataset),
-    Synthetic { spec: SyntheticSpec, streets: Vec<vp2p_synth::Street>, params: vp2p_synth::SynthParams },
+    Synthetic {
+        spec: SyntheticSpec,
+        streets: Vec<vp2p_synth::Street>,
+        params: vp2p_synth::SynthParams,
+    },
 }
 
 impl FrameSource {
     /// Opens the source; a root that is no dataset of the kind asked for is an error naming it.
-    pub fn open(dataset: BenchDataset, root: Option<&Path>, spec: &SyntheticSpec, cameras: &[String]) -> Result<Self> {
+    pub fn open(
+        dataset: BenchDataset,
+        root: Option<&Path>,
+        spec: &SyntheticSpec,
+        cameras: &[String],
+    ) -> Result<Self> {
         let Some(kind) = dataset.kind() else {
             if spec.sequences == 0 || spec.frames == 0 {
                 bail!("--synthetic-sequences and --synthetic-frames must be positive");
@@ -76,14 +85,27 @@ impl FrameSource {
             if let Some(c) = cameras.iter().find(|c| !matches!(c.as_str(), "2" | "3")) {
                 bail!("synthetic frames have cameras 2 and 3, not '{c}'");
             }
-            let params = vp2p_synth::SynthParams { image_3: cameras.iter().any(|c| c == "3"), ..Default::default() };
-            let streets = spec.names().iter().map(|n| vp2p_synth::Street::new(&params.scene, spec.seed, n, spec.frames)).collect();
+            let params = vp2p_synth::SynthParams {
+                image_3: cameras.iter().any(|c| c == "3"),
+                ..Default::default()
+            };
+            let streets = spec
+                .names()
+                .iter()
+                .map(|n| vp2p_synth::Street::new(&params.scene, spec.seed, n, spec.frames))
+                .collect();
             return Ok(Self::Synthetic { spec: spec.clone(), streets, params });
         };
         let Some(root) = root else { bail!("--dataset {} needs --root", dataset.name()) };
         let ds = Dataset::open(root)?;
         if ds.kind != kind {
-            bail!("{}: a {} folder, not {} (--dataset {})", root.shown(), ds.kind.name(), kind.name(), dataset.name());
+            bail!(
+                "{}: a {} folder, not {} (--dataset {})",
+                root.shown(),
+                ds.kind.name(),
+                kind.name(),
+                dataset.name()
+            );
         }
         Ok(Self::Dataset(ds))
     }
@@ -97,7 +119,12 @@ impl FrameSource {
                 .iter()
                 .flat_map(|s| (0..spec.frames).map(move |i| (s.clone(), i)))
                 .enumerate()
-                .map(|(source, (sequence, index))| FrameId { sequence, name: format!("{index:06}"), index, source })
+                .map(|(source, (sequence, index))| FrameId {
+                    sequence,
+                    name: format!("{index:06}"),
+                    index,
+                    source,
+                })
                 .collect(),
         }
     }
@@ -105,8 +132,16 @@ impl FrameSource {
     /// What a resumed run must share: the dataset's folder, or the generator's settings.
     pub fn identity(&self) -> String {
         match self {
-            Self::Dataset(ds) => std::fs::canonicalize(&ds.root).unwrap_or_else(|_| ds.root.clone()).shown().to_string(),
-            Self::Synthetic { spec, .. } => format!("vp2p-synth seed {}, sequences {}, {} frames each", spec.seed, spec.names().join(","), spec.frames),
+            Self::Dataset(ds) => std::fs::canonicalize(&ds.root)
+                .unwrap_or_else(|_| ds.root.clone())
+                .shown()
+                .to_string(),
+            Self::Synthetic { spec, .. } => format!(
+                "vp2p-synth seed {}, sequences {}, {} frames each",
+                spec.seed,
+                spec.names().join(","),
+                spec.frames
+            ),
         }
     }
 
@@ -116,7 +151,12 @@ impl FrameSource {
             Self::Dataset(ds) => ds.load(&ds.frames()[id.source], camera),
             Self::Synthetic { spec, streets, params } => {
                 let cam: usize = if camera == "3" { 3 } else { 2 };
-                Ok(vp2p_synth::generate_core_frame(&streets[id.source / spec.frames], params, id.index, cam))
+                Ok(vp2p_synth::generate_core_frame(
+                    &streets[id.source / spec.frames],
+                    params,
+                    id.index,
+                    cam,
+                ))
             }
         }
     }

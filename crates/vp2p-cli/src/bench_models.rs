@@ -6,9 +6,9 @@
 //! field. So `--models default,default@published` runs the shipped model through both
 //! pipelines on the very same pairs.
 
-use vp2p_core::names::Shown;
 use std::path::Path;
 use std::sync::Arc;
+use vp2p_core::names::Shown;
 
 use anyhow::{bail, Context, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
@@ -29,21 +29,41 @@ pub struct Entry {
 /// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`) and,
 /// for a pipeline other than `default`, `@` and the pipeline's name; labels that repeat get
 /// `#2`, `#3`...
-pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64, flags: &SettingsArgs) -> Result<Vec<Entry>> {
+pub fn resolve(
+    entries: &[String],
+    threads: Option<usize>,
+    seed: u64,
+    flags: &SettingsArgs,
+) -> Result<Vec<Entry>> {
     let mut models: Vec<Entry> = Vec::new();
     for entry in entries {
         let entry = entry.trim();
         let (name, pipeline) = match entry.rsplit_once('@') {
-            Some((name, p)) => (name, Some(p.parse::<Pipeline>().with_context(|| format!("--models {entry}"))?)),
+            Some((name, p)) => {
+                (name, Some(p.parse::<Pipeline>().with_context(|| format!("--models {entry}"))?))
+            }
             None => (entry, None),
         };
         let pipeline_name = pipeline.or(flags.pipeline).unwrap_or_default();
         let mut resolved = match name {
-            "" => bail!("--models: an empty entry{}", if entry.is_empty() { String::new() } else { format!(" ({entry})") }),
+            "" => bail!(
+                "--models: an empty entry{}",
+                if entry.is_empty() { String::new() } else { format!(" ({entry})") }
+            ),
             "oracle" => {
                 let settings = flags.settings(&oracle_settings(), pipeline)?;
-                let oracle = OracleRegistrar { pnp: oracle_pnp(&settings.pnp), ..OracleRegistrar::default() };
-                Entry { model: BenchModel { label: "oracle".into(), pair_options: PairOptions::default(), registrar: Arc::new(oracle) }, settings }
+                let oracle = OracleRegistrar {
+                    pnp: oracle_pnp(&settings.pnp),
+                    ..OracleRegistrar::default()
+                };
+                Entry {
+                    model: BenchModel {
+                        label: "oracle".into(),
+                        pair_options: PairOptions::default(),
+                        registrar: Arc::new(oracle),
+                    },
+                    settings,
+                }
             }
             _ => onnx_model(name, threads, seed, flags, pipeline)?,
         };
@@ -64,7 +84,13 @@ pub fn resolve(entries: &[String], threads: Option<usize>, seed: u64, flags: &Se
 /// The oracle's own PnP (it has no model to take settings from): upright two-point LO-RANSAC
 /// with the final Cauchy refinement at 1 px.
 fn oracle_settings() -> InferenceSettings {
-    let pnp = PnpSettings { solver: PnpSolver::Upright, max_iterations: 10_000, threshold_px: 1.0, local_optimization: true, refine: true };
+    let pnp = PnpSettings {
+        solver: PnpSolver::Upright,
+        max_iterations: 10_000,
+        threshold_px: 1.0,
+        local_optimization: true,
+        refine: true,
+    };
     InferenceSettings { pnp, ..InferenceSettings::default() }
 }
 
@@ -72,12 +98,19 @@ fn oracle_settings() -> InferenceSettings {
 fn oracle_pnp(s: &PnpSettings) -> PnpRansacOptions {
     let mut o = s.ransac_options(0);
     if s.refine {
-        o.final_refinement = PnpRansacOptions::default().with_threshold_px(s.threshold_px).final_refinement;
+        o.final_refinement =
+            PnpRansacOptions::default().with_threshold_px(s.threshold_px).final_refinement;
     }
     o
 }
 
-fn onnx_model(entry: &str, threads: Option<usize>, seed: u64, flags: &SettingsArgs, pipeline: Option<Pipeline>) -> Result<Entry> {
+fn onnx_model(
+    entry: &str,
+    threads: Option<usize>,
+    seed: u64,
+    flags: &SettingsArgs,
+    pipeline: Option<Pipeline>,
+) -> Result<Entry> {
     // `default`: the model built into the binary (or `default` as a file name, if one exists).
     let path = (entry != "default" || Path::new(entry).is_file()).then(|| Path::new(entry));
     if let Some(p) = path {
@@ -88,15 +121,27 @@ fn onnx_model(entry: &str, threads: Option<usize>, seed: u64, flags: &SettingsAr
     let model = crate::model_source::load_model(path, threads)?;
     let pair_options = model.contract().pair.clone();
     let settings = flags.settings(&model.contract().inference, pipeline)?;
-    let label = path.and_then(|p| p.file_stem()).and_then(|s| s.to_str()).unwrap_or("default").to_string();
-    let registrar = Registrar::new(model, RegisterOptions { seed, inference: Some(settings.clone()), ..Default::default() });
-    Ok(Entry { model: BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) }, settings })
+    let label =
+        path.and_then(|p| p.file_stem()).and_then(|s| s.to_str()).unwrap_or("default").to_string();
+    let registrar = Registrar::new(
+        model,
+        RegisterOptions { seed, inference: Some(settings.clone()), ..Default::default() },
+    );
+    Ok(Entry {
+        model: BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) },
+        settings,
+    })
 }
 
 /// The PnP solver of the run, as `run.json` records it: one for all entries, else
 /// `label: solver` for each.
 pub fn solver_text(entries: &[Entry]) -> String {
-    let each: Vec<(String, String)> = entries.iter().map(|e| (e.model.label.clone(), format!("{:?}", MinimalSolver::from(e.settings.pnp.solver)))).collect();
+    let each: Vec<(String, String)> = entries
+        .iter()
+        .map(|e| {
+            (e.model.label.clone(), format!("{:?}", MinimalSolver::from(e.settings.pnp.solver)))
+        })
+        .collect();
     if each.windows(2).all(|w| w[0].1 == w[1].1) {
         each.first().map(|e| e.1.clone()).unwrap_or_default()
     } else {
@@ -120,9 +165,13 @@ impl PairRegistrar for OnnxRegistrar {
             },
             // Too few matches or inliers: a failed pair, not an error of the run; the stages
             // that ran keep their times.
-            RegisterOutcome::NoPose { reason, times } => {
-                Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times, message: format!("no pose found: {reason}") }
-            }
+            RegisterOutcome::NoPose { reason, times } => Estimate {
+                cam_from_perturbed: None,
+                inliers: 0,
+                correspondences: 0,
+                times,
+                message: format!("no pose found: {reason}"),
+            },
         })
     }
 }

@@ -80,7 +80,15 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
     let low: Vec<String> = summaries
         .iter()
         .filter(|m| m.low_support > 0)
-        .map(|m| format!("{}: {} of its {} posed pairs, {} of them successes", m.model, m.low_support, m.pairs - m.failed, m.low_support_successes))
+        .map(|m| {
+            format!(
+                "{}: {} of its {} posed pairs, {} of them successes",
+                m.model,
+                m.low_support,
+                m.pairs - m.failed,
+                m.low_support_successes
+            )
+        })
         .collect();
     if !low.is_empty() {
         s += &format!(
@@ -91,10 +99,13 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
     }
     let missing: usize = summaries.iter().map(|m| m.missing).sum();
     if missing > 0 {
-        s += &format!("\n**Incomplete**: {missing} selected pairs have no record yet (`--resume` goes on).\n");
+        s += &format!(
+            "\n**Incomplete**: {missing} selected pairs have no record yet (`--resume` goes on).\n"
+        );
     }
     s += &format!("\nSuccessful pairs only (RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg), as some later papers report; not the published figures:\n\n");
-    s += "| model | pairs | RTE (m) | RRE (deg) | geodesic RRE (deg) |\n|---|---:|---:|---:|---:|\n";
+    s +=
+        "| model | pairs | RTE (m) | RRE (deg) | geodesic RRE (deg) |\n|---|---:|---:|---:|---:|\n";
     for m in summaries {
         match &m.successful_only {
             Some(g) => {
@@ -111,10 +122,18 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
         }
     }
     s += "\nMedian time per pair (ms, over the pairs with a pose; `total` = preprocess (the pair protocol) + the registrar's stages, without `load`):\n\n";
-    s += &format!("| model | {} |\n|---|{}\n", StageTimes::NAMES.join(" | "), "---:|".repeat(StageTimes::NAMES.len()));
+    s += &format!(
+        "| model | {} |\n|---|{}\n",
+        StageTimes::NAMES.join(" | "),
+        "---:|".repeat(StageTimes::NAMES.len())
+    );
     for m in summaries {
         let t = m.time_ms;
-        let cells: Vec<String> = [t.load, t.preprocess, t.plan, t.network, t.match_, t.pnp, t.refine, t.total].iter().map(|v| num(*v, 1)).collect();
+        let cells: Vec<String> =
+            [t.load, t.preprocess, t.plan, t.network, t.match_, t.pnp, t.refine, t.total]
+                .iter()
+                .map(|v| num(*v, 1))
+                .collect();
         s += &format!("| {} | {} |\n", m.model, cells.join(" | "));
     }
     s
@@ -155,31 +174,56 @@ pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value>
 }
 
 fn file_label(label: &str) -> String {
-    label.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
+    label
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .collect()
 }
 
 /// Writes `errors_cdf.png` (RTE and RRE, one curve per model) and `errors_hist_<model>.png`
 /// per model into `dir`; returns the paths written.
-pub fn write_plots(dir: &Path, models: &[String], selected: &[Vec<&PairRecord>]) -> Result<Vec<PathBuf>> {
+pub fn write_plots(
+    dir: &Path,
+    models: &[String],
+    selected: &[Vec<&PairRecord>],
+) -> Result<Vec<PathBuf>> {
     let series = |f: fn(&PairRecord) -> Option<f64>| -> Vec<Series> {
         models
             .iter()
             .zip(selected)
-            .map(|(label, recs)| Series { label: label.as_str(), values: recs.iter().filter_map(|r| f(r)).filter(|v| v.is_finite()).collect(), total: recs.len() })
+            .map(|(label, recs)| Series {
+                label: label.as_str(),
+                values: recs.iter().filter_map(|r| f(r)).filter(|v| v.is_finite()).collect(),
+                total: recs.len(),
+            })
             .collect()
     };
     let rte = series(|r| r.pose_error.map(|e| e.rte_m));
     let rre = series(|r| r.pose_error.map(|e| e.rre_deg));
-    let (rte_max, rre_max) = (plot::x_range(&rte, ACC_MAX_RTE_M, 20.0), plot::x_range(&rre, ACC_MAX_RRE_DEG, 180.0));
-    let rte_axis = || plot::Axis { name: "RTE", unit: "m", label: "RTE (m)", threshold: ACC_MAX_RTE_M, x_max: rte_max };
-    let rre_axis = || plot::Axis { name: "RRE", unit: "deg", label: "RRE (deg, sum of |Euler angles|)", threshold: ACC_MAX_RRE_DEG, x_max: rre_max };
+    let (rte_max, rre_max) =
+        (plot::x_range(&rte, ACC_MAX_RTE_M, 20.0), plot::x_range(&rre, ACC_MAX_RRE_DEG, 180.0));
+    let rte_axis = || plot::Axis {
+        name: "RTE",
+        unit: "m",
+        label: "RTE (m)",
+        threshold: ACC_MAX_RTE_M,
+        x_max: rte_max,
+    };
+    let rre_axis = || plot::Axis {
+        name: "RRE",
+        unit: "deg",
+        label: "RRE (deg, sum of |Euler angles|)",
+        threshold: ACC_MAX_RRE_DEG,
+        x_max: rre_max,
+    };
     let mut written = Vec::new();
     let img = plot::cdf_figure(&[(&rte, rte_axis()), (&rre, rre_axis())])?;
     let path = dir.join("errors_cdf.png");
     crate::output::write_image(&path, &img)?;
     written.push(path);
     for (i, (a, b)) in rte.iter().zip(&rre).enumerate() {
-        let img = plot::histogram_figure(&[(a, rte_axis()), (b, rre_axis())], plot::model_color(i), 40)?;
+        let img =
+            plot::histogram_figure(&[(a, rte_axis()), (b, rre_axis())], plot::model_color(i), 40)?;
         let path = dir.join(format!("errors_hist_{}.png", file_label(a.label)));
         crate::output::write_image(&path, &img)?;
         written.push(path);

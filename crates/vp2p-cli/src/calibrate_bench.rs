@@ -16,11 +16,11 @@ use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
-use vp2p_core::names::{path_json, Shown};
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use vp2p_core::calibrate::{self, perturb, FineOptions};
 use vp2p_core::metrics::pose_error;
+use vp2p_core::names::{path_json, Shown};
 use vp2p_core::rng::Rng;
 
 use crate::cmd_calibrate::{network_guess, CalibrateArgs, Drive};
@@ -58,8 +58,13 @@ pub struct BenchLevel {
 pub fn parse_levels(text: &str) -> Result<Vec<BenchLevel>> {
     let mut out = Vec::new();
     for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (a, b) = item.split_once(':').with_context(|| format!("--levels {item}: expected THETA_DEG:D_M"))?;
-        let (theta_deg, d_m): (f64, f64) = (a.trim().parse().with_context(|| format!("--levels {item}"))?, b.trim().parse().with_context(|| format!("--levels {item}"))?);
+        let (a, b) = item
+            .split_once(':')
+            .with_context(|| format!("--levels {item}: expected THETA_DEG:D_M"))?;
+        let (theta_deg, d_m): (f64, f64) = (
+            a.trim().parse().with_context(|| format!("--levels {item}"))?,
+            b.trim().parse().with_context(|| format!("--levels {item}"))?,
+        );
         if !(theta_deg >= 0.0 && theta_deg <= 30.0 && d_m >= 0.0 && d_m <= 3.0) {
             bail!("--levels {item}: theta in [0, 30] degrees and d in [0, 3] metres");
         }
@@ -87,7 +92,9 @@ fn parse_counts(text: &str) -> Result<Vec<Count>> {
         } else if t == "each" {
             out.push(Count::Each);
         } else {
-            let n: usize = t.parse().with_context(|| format!("--frame-counts {t}: a whole number or 'all'"))?;
+            let n: usize = t
+                .parse()
+                .with_context(|| format!("--frame-counts {t}: a whole number or 'all'"))?;
             if n == 0 {
                 bail!("--frame-counts {t}: at least one frame");
             }
@@ -144,9 +151,13 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let levels = parse_levels(&b.levels)?;
     let counts = parse_counts(&b.frame_counts)?;
     let cameras: Vec<String> = match (&b.cameras, &args.camera) {
-        (Some(c), _) => c.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(),
+        (Some(c), _) => {
+            c.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect()
+        }
         (None, Some(c)) => vec![c.clone()],
-        (None, None) => vec![vp2p_core::io::Dataset::open(&args.root)?.kind.default_camera().to_string()],
+        (None, None) => {
+            vec![vp2p_core::io::Dataset::open(&args.root)?.kind.default_camera().to_string()]
+        }
     };
     let mut seen = std::collections::BTreeSet::new();
     if let Some(c) = cameras.iter().find(|c| !seen.insert(c.as_str())) {
@@ -154,16 +165,32 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     }
     crate::cmd_calibrate::create_out(&args.out, args.force)?;
     let csv_path = args.out.join("results.csv");
-    let mut csv = std::fs::OpenOptions::new().write(true).create_new(true).open(&csv_path).with_context(|| format!("{}: cannot create", csv_path.shown()))?;
+    let mut csv = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&csv_path)
+        .with_context(|| format!("{}: cannot create", csv_path.shown()))?;
     writeln!(csv, "camera,level_deg,level_m,seed,frames,start_rre_deg,start_rte_m,rre_deg,rte_m,score,seconds")?;
     let mut rows = Vec::new();
     for camera in &cameras {
-        let drive = Drive::load(&args.root, args.sequence.as_deref(), Some(camera), args.frames.as_deref(), args.every as usize)?;
-        let Some(truth) = drive.layout_extrinsic() else { bail!("{}: the layout holds no single extrinsic for camera {camera} to benchmark against", args.root.shown()) };
+        let drive = Drive::load(
+            &args.root,
+            args.sequence.as_deref(),
+            Some(camera),
+            args.frames.as_deref(),
+            args.every as usize,
+        )?;
+        let Some(truth) = drive.layout_extrinsic() else {
+            bail!(
+                "{}: the layout holds no single extrinsic for camera {camera} to benchmark against",
+                args.root.shown()
+            )
+        };
         let data = drive.prepare();
         let runs_of = |c: &Count| if *c == Count::Each { data.len() } else { b.seeds as usize };
         let total: usize = counts.iter().map(|c| runs_of(c) * levels.len()).sum();
-        let bar = crate::cmd_calibrate::progress(total, &format!("calibrate bench, camera {camera}"));
+        let bar =
+            crate::cmd_calibrate::progress(total, &format!("calibrate bench, camera {camera}"));
         for &count in &counts {
             for (order, level) in levels.iter().enumerate() {
                 for seed in 0..runs_of(&count) as u64 {
@@ -174,12 +201,21 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
                     };
                     let frames: Vec<_> = subset.iter().map(|&i| data[i].clone()).collect();
                     let guess = perturb::perturbed_guess(&truth, level.theta_deg, level.d_m, seed);
-                    let opts = FineOptions { seed, ..FineOptions::for_prior((level.theta_deg * 1.5).max(1.0), (level.d_m * 1.5).max(0.05)) };
+                    let opts = FineOptions {
+                        seed,
+                        ..FineOptions::for_prior(
+                            (level.theta_deg * 1.5).max(1.0),
+                            (level.d_m * 1.5).max(0.05),
+                        )
+                    };
                     let t = Instant::now();
                     let (pose, score) = match calibrate::refine(&frames, &guess, &opts) {
                         Ok(r) => (r.cam_from_lidar, r.score),
                         Err(e) => {
-                            bar.println(format!("camera {camera}, level {}:{}, seed {seed}: {e}", level.theta_deg, level.d_m));
+                            bar.println(format!(
+                                "camera {camera}, level {}:{}, seed {seed}: {e}",
+                                level.theta_deg, level.d_m
+                            ));
                             (guess, f64::NAN)
                         }
                     };
@@ -188,10 +224,26 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
                     writeln!(
                         csv,
                         "{camera},{},{},{seed},{},{:.4},{:.4},{:.4},{:.4},{:.5},{:.2}",
-                        level.theta_deg, level.d_m, frames.len(), e0.rre_geodesic_deg, e0.rte_m, e.rre_geodesic_deg, e.rte_m, score, secs
+                        level.theta_deg,
+                        level.d_m,
+                        frames.len(),
+                        e0.rre_geodesic_deg,
+                        e0.rte_m,
+                        e.rre_geodesic_deg,
+                        e.rte_m,
+                        score,
+                        secs
                     )?;
                     csv.flush()?;
-                    rows.push(Row { camera: camera.clone(), order, level: format!("{} deg, {} m", level.theta_deg, level.d_m), frames: frames.len(), rre: e.rre_geodesic_deg, rte: e.rte_m, secs });
+                    rows.push(Row {
+                        camera: camera.clone(),
+                        order,
+                        level: format!("{} deg, {} m", level.theta_deg, level.d_m),
+                        frames: frames.len(),
+                        rre: e.rre_geodesic_deg,
+                        rte: e.rte_m,
+                        secs,
+                    });
                     bar.inc(1);
                 }
             }
@@ -200,12 +252,31 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         if b.network {
             let t = Instant::now();
             let (guess, _) = network_guess(&args.pipeline, &drive.frames)?;
-            let opts = FineOptions { seed: 0, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
+            let opts =
+                FineOptions { seed: 0, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
             let r = calibrate::refine(&data, &guess, &opts)?;
             let secs = t.elapsed().as_secs_f64();
             let (e0, e) = (pose_error(&guess, &truth), pose_error(&r.cam_from_lidar, &truth));
-            writeln!(csv, "{camera},network,network,0,{},{:.4},{:.4},{:.4},{:.4},{:.5},{:.2}", data.len(), e0.rre_geodesic_deg, e0.rte_m, e.rre_geodesic_deg, e.rte_m, r.score, secs)?;
-            rows.push(Row { camera: camera.clone(), order: usize::MAX, level: "network".into(), frames: data.len(), rre: e.rre_geodesic_deg, rte: e.rte_m, secs });
+            writeln!(
+                csv,
+                "{camera},network,network,0,{},{:.4},{:.4},{:.4},{:.4},{:.5},{:.2}",
+                data.len(),
+                e0.rre_geodesic_deg,
+                e0.rte_m,
+                e.rre_geodesic_deg,
+                e.rte_m,
+                r.score,
+                secs
+            )?;
+            rows.push(Row {
+                camera: camera.clone(),
+                order: usize::MAX,
+                level: "network".into(),
+                frames: data.len(),
+                rre: e.rre_geodesic_deg,
+                rte: e.rte_m,
+                secs,
+            });
         }
     }
     write_summary(&args.out, &args.root, &rows)
@@ -222,13 +293,22 @@ fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
         let mut rre: Vec<f64> = rs.iter().map(|r| r.rre).collect();
         let mut rte: Vec<f64> = rs.iter().map(|r| r.rte).collect();
         let mut secs: Vec<f64> = rs.iter().map(|r| r.secs).collect();
-        let within = rs.iter().filter(|r| r.rre <= 1.0 && r.rte <= 0.2).count() as f64 / rs.len() as f64;
+        let within =
+            rs.iter().filter(|r| r.rre <= 1.0 && r.rte <= 0.2).count() as f64 / rs.len() as f64;
         let (mr, mt, ms) = (median(&mut rre), median(&mut rte), median(&mut secs));
-        md.push_str(&format!("| {camera} | {level} | {frames} | {} | {mr:.3} | {mt:.3} | {:.0} % | {ms:.1} |\n", rs.len(), within * 100.0));
+        md.push_str(&format!(
+            "| {camera} | {level} | {frames} | {} | {mr:.3} | {mt:.3} | {:.0} % | {ms:.1} |\n",
+            rs.len(),
+            within * 100.0
+        ));
         js.push(json!({ "camera": camera, "start": level, "frames": frames, "runs": rs.len(), "median_rre_deg": mr, "median_rte_m": mt, "within_1deg_20cm": within, "median_seconds": ms }));
     }
     crate::output::write_file(&out.join("summary.md"), md.as_bytes())?;
-    crate::output::write_file(&out.join("summary.json"), (serde_json::to_string_pretty(&json!({ "root": path_json(root), "groups": js }))? + "\n").as_bytes())?;
+    crate::output::write_file(
+        &out.join("summary.json"),
+        (serde_json::to_string_pretty(&json!({ "root": path_json(root), "groups": js }))? + "\n")
+            .as_bytes(),
+    )?;
     crate::output::print(&md)?;
     Ok(())
 }

@@ -14,7 +14,12 @@ use vp2p_core::Rigid3;
 use crate::plot::{profile_figure, Profile};
 
 /// Overlays of up to three frames (first, middle, last): the start above, the result below.
-pub fn write_overlays(out: &Path, frames: &[Frame], initial: &Rigid3, result: &Rigid3) -> Result<()> {
+pub fn write_overlays(
+    out: &Path,
+    frames: &[Frame],
+    initial: &Rigid3,
+    result: &Rigid3,
+) -> Result<()> {
     let n = frames.len();
     let mut picks = vec![0, n / 2, n - 1];
     picks.dedup();
@@ -48,7 +53,16 @@ pub fn write_score_plot(path: &Path, data: &[FrameData], result: &Rigid3) -> Res
                 .map(|k| {
                     let mut x = [0.0; 6];
                     x[a] = span * k as f64 / 30.0;
-                    (x[a], vp2p_core::calibrate::score::score(&samples, &fields, &intr, &pose_at(result, &x)).0)
+                    (
+                        x[a],
+                        vp2p_core::calibrate::score::score(
+                            &samples,
+                            &fields,
+                            &intr,
+                            &pose_at(result, &x),
+                        )
+                        .0,
+                    )
                 })
                 .collect();
             Profile { title: names[a].0, x_label: names[a].1, points }

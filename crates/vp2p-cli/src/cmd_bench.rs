@@ -11,19 +11,22 @@
 //! `vp2p bench merge` (`cmd_bench_merge`) joins the shards' folders. Records are streamed to
 //! `pairs.csv` and read back for the summary, never held through the run.
 
-use vp2p_core::names::Shown;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Instant;
+use vp2p_core::names::Shown;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use vp2p_core::benchmark::lock::RunLock;
-use vp2p_core::benchmark::{self, csv, evaluate_frame, BenchModel, FrameRange, PairJob, PairRecord, ResumeState, RunIdentity, Selection, Shard, ShardPlan, Status};
+use vp2p_core::benchmark::{
+    self, csv, evaluate_frame, BenchModel, FrameRange, PairJob, PairRecord, ResumeState,
+    RunIdentity, Selection, Shard, ShardPlan, Status,
+};
 
 use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
 use crate::bench_report::{self, RunInfo};
@@ -126,7 +129,10 @@ struct CsvSink {
 
 impl CsvSink {
     fn append(&mut self, r: &PairRecord) -> Result<()> {
-        self.file.write_all(csv::to_line(r).as_bytes()).and_then(|_| self.file.flush()).with_context(|| format!("writing {}", self.path.shown()))
+        self.file
+            .write_all(csv::to_line(r).as_bytes())
+            .and_then(|_| self.file.flush())
+            .with_context(|| format!("writing {}", self.path.shown()))
     }
 }
 
@@ -136,9 +142,14 @@ pub(crate) const RUN_FILES: [&str; 4] = ["pairs.csv", "run.json", "summary.json"
 /// The results of a run that `out` holds: its files and plots.
 fn previous_results(out: &Path) -> Result<Vec<PathBuf>> {
     // A link counts (even a dangling one): it is removed, never written through.
-    let mut found: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).filter(|p| p.symlink_metadata().is_ok()).collect();
-    for entry in std::fs::read_dir(out).with_context(|| format!("{}: cannot list the output folder", out.shown()))? {
-        let path = entry.with_context(|| format!("{}: cannot list the output folder", out.shown()))?.path();
+    let mut found: Vec<PathBuf> =
+        RUN_FILES.iter().map(|n| out.join(n)).filter(|p| p.symlink_metadata().is_ok()).collect();
+    for entry in std::fs::read_dir(out)
+        .with_context(|| format!("{}: cannot list the output folder", out.shown()))?
+    {
+        let path = entry
+            .with_context(|| format!("{}: cannot list the output folder", out.shown()))?
+            .path();
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
         if name.starts_with("errors_") && name.ends_with(".png") {
             found.push(path);
@@ -153,16 +164,24 @@ pub(crate) fn claim_folder(out: &Path, resume: bool, force: bool, remedy: &str) 
     vp2p_core::io::file::create_folder(out)?;
     let lock = RunLock::acquire(out)?;
     if let Some(stale) = lock.replaced() {
-        eline!("note: {}: took over a stale lock (process {} is no longer running)", lock.path().shown(), stale.pid);
+        eline!(
+            "note: {}: took over a stale lock (process {} is no longer running)",
+            lock.path().shown(),
+            stale.pid
+        );
     }
     if !resume {
         let previous = previous_results(out)?;
         if !previous.is_empty() && !force {
-            let names: Vec<String> = previous.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect();
+            let names: Vec<String> = previous
+                .iter()
+                .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+                .collect();
             bail!("{}: holds another run's results ({}): {remedy}", out.shown(), names.join(", "));
         }
         for p in previous {
-            std::fs::remove_file(&p).with_context(|| format!("{}: cannot remove the previous run's file", p.shown()))?;
+            std::fs::remove_file(&p)
+                .with_context(|| format!("{}: cannot remove the previous run's file", p.shown()))?;
         }
     }
     Ok(lock)
@@ -170,14 +189,29 @@ pub(crate) fn claim_folder(out: &Path, resume: bool, force: bool, remedy: &str) 
 
 /// The identity a run's `run.json` records.
 pub(crate) fn read_identity(run_path: &Path) -> Result<RunIdentity> {
-    let text = vp2p_core::io::file::read_text(run_path, vp2p_core::io::Limits::DEFAULT.max_text_bytes, "a bench's run file")?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not a vp2p bench run file", run_path.shown()))
+    let text = vp2p_core::io::file::read_text(
+        run_path,
+        vp2p_core::io::Limits::DEFAULT.max_text_bytes,
+        "a bench's run file",
+    )?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a vp2p bench run file", run_path.shown()))
 }
 
 /// Prepares the output folder: taken ([`claim_folder`]); `run.json` checked (resume) and
 /// written; the CSV opened for appending; the records already there.
-fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Result<(CsvSink, ResumeState, RunLock)> {
-    let lock = claim_folder(out, resume, force, "pass --resume to go on with it (same settings) or --force to replace it")?;
+fn open_run(
+    out: &Path,
+    identity: &RunIdentity,
+    resume: bool,
+    force: bool,
+) -> Result<(CsvSink, ResumeState, RunLock)> {
+    let lock = claim_folder(
+        out,
+        resume,
+        force,
+        "pass --resume to go on with it (same settings) or --force to replace it",
+    )?;
     let (csv_path, run_path) = (out.join("pairs.csv"), out.join("run.json"));
     let mut identity = identity.clone();
     let state = if resume {
@@ -189,7 +223,11 @@ fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Re
             identity = identity.merged(&recorded);
         } else if csv_path.symlink_metadata().is_ok() {
             // Without run.json nothing says which run (seed, models, settings) its rows are of.
-            bail!("{}: missing: cannot tell which run {} belongs to (start afresh with --force)", run_path.shown(), csv_path.shown());
+            bail!(
+                "{}: missing: cannot tell which run {} belongs to (start afresh with --force)",
+                run_path.shown(),
+                csv_path.shown()
+            );
         }
         let state = ResumeState::read(&csv_path)?;
         state.cut_torn_tail(&csv_path)?;
@@ -199,9 +237,14 @@ fn open_run(out: &Path, identity: &RunIdentity, resume: bool, force: bool) -> Re
     };
     output::write_file(&run_path, (serde_json::to_string_pretty(&identity)? + "\n").as_bytes())?;
     let fresh = !resume || state.valid_len == 0;
-    let mut file = if fresh { vp2p_core::io::file::create_fresh(&csv_path)? } else { vp2p_core::io::file::open_append(&csv_path)? };
+    let mut file = if fresh {
+        vp2p_core::io::file::create_fresh(&csv_path)?
+    } else {
+        vp2p_core::io::file::open_append(&csv_path)?
+    };
     if fresh {
-        file.write_all(csv::header().as_bytes()).with_context(|| format!("writing {}", csv_path.shown()))?;
+        file.write_all(csv::header().as_bytes())
+            .with_context(|| format!("writing {}", csv_path.shown()))?;
     }
     Ok((CsvSink { path: csv_path, file }, state, lock))
 }
@@ -227,15 +270,31 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let cameras = args.cameras.clone().unwrap_or_else(|| dataset.default_cameras());
     // A camera named twice would count each of its pairs twice.
     if let Some((i, c)) = cameras.iter().enumerate().find(|(i, c)| cameras[..*i].contains(c)) {
-        bail!("--cameras {}: camera {} is named twice (at {} and {})", cameras.join(","), vp2p_core::names::shown_text(c), cameras.iter().position(|x| x == c).unwrap_or(0) + 1, i + 1);
+        bail!(
+            "--cameras {}: camera {} is named twice (at {} and {})",
+            cameras.join(","),
+            vp2p_core::names::shown_text(c),
+            cameras.iter().position(|x| x == c).unwrap_or(0) + 1,
+            i + 1
+        );
     }
-    let spec = SyntheticSpec { sequences: args.synthetic_sequences, frames: args.synthetic_frames, seed: args.synthetic_seed };
+    let spec = SyntheticSpec {
+        sequences: args.synthetic_sequences,
+        frames: args.synthetic_frames,
+        seed: args.synthetic_seed,
+    };
     if dataset == BenchDataset::Synthetic && args.root.is_some() {
         bail!("--dataset synthetic generates its frames: drop --root");
     }
     let source = FrameSource::open(dataset, args.root.as_deref(), &spec, &cameras)?;
-    let frames: Option<FrameRange> = args.frames.as_deref().map(str::parse).transpose().context("--frames")?;
-    let selection = Selection { sequences: args.sequences.clone(), frames, cameras: cameras.clone(), limit: args.limit };
+    let frames: Option<FrameRange> =
+        args.frames.as_deref().map(str::parse).transpose().context("--frames")?;
+    let selection = Selection {
+        sequences: args.sequences.clone(),
+        frames,
+        cameras: cameras.clone(),
+        limit: args.limit,
+    };
     let jobs = benchmark::select_pairs(&source.frame_ids(), &selection)?;
     if jobs.is_empty() {
         bail!("no pairs selected (check --sequences, --frames, --limit)");
@@ -247,17 +306,26 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         None => jobs,
     };
     let requested_threads = crate::model_source::thread_count(args.threads)?;
-    let threads = requested_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let entries = bench_models::resolve(&args.models, requested_threads, args.seed, &args.settings)?;
+    let threads = requested_threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let entries =
+        bench_models::resolve(&args.models, requested_threads, args.seed, &args.settings)?;
     let solver = bench_models::solver_text(&entries);
-    let settings = entries.iter().map(|e| (e.model.label.clone(), e.settings.to_json())).collect::<BTreeMap<_, _>>();
+    let settings = entries
+        .iter()
+        .map(|e| (e.model.label.clone(), e.settings.to_json()))
+        .collect::<BTreeMap<_, _>>();
     let models: Vec<BenchModel> = entries.into_iter().map(|e| e.model).collect();
     let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
     let identity = RunIdentity {
         dataset: dataset.name().into(),
         source: source.identity(),
         seed: args.seed,
-        models: models.iter().map(|m| (m.label.clone(), bench_models::options_text(&m.pair_options))).collect::<BTreeMap<_, _>>(),
+        models: models
+            .iter()
+            .map(|m| (m.label.clone(), bench_models::options_text(&m.pair_options)))
+            .collect::<BTreeMap<_, _>>(),
         solver,
         settings,
         shard: args.shard.map(|shard| ShardPlan {
@@ -271,8 +339,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             jobs: jobs.clone(),
         }),
     };
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", dataset.name())));
-    let model_files: Vec<PathBuf> = args.models.iter().map(|m| PathBuf::from(m.rsplit_once('@').map_or(m.as_str(), |(name, _)| name))).filter(|p| p.is_file()).collect();
+    let out =
+        args.out.clone().unwrap_or_else(|| PathBuf::from(format!("vp2p-bench-{}", dataset.name())));
+    let model_files: Vec<PathBuf> = args
+        .models
+        .iter()
+        .map(|m| PathBuf::from(m.rsplit_once('@').map_or(m.as_str(), |(name, _)| name)))
+        .filter(|p| p.is_file())
+        .collect();
     let outputs: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).collect();
     output::check_outputs(
         &outputs.iter().map(|p| ("the run's output", p.as_path())).collect::<Vec<_>>(),
@@ -281,7 +355,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let (mut sink, state, _lock) = open_run(&out, &identity, args.resume, args.force)?;
     let pending = state.pending(&jobs, &labels);
     if args.resume {
-        output::print(&format!("resuming {}: {} records there, {} of {} pairs to run\n", sink.path.shown(), state.records.len(), pending.len(), jobs.len()))?;
+        output::print(&format!(
+            "resuming {}: {} records there, {} of {} pairs to run\n",
+            sink.path.shown(),
+            state.records.len(),
+            pending.len(),
+            jobs.len()
+        ))?;
     }
 
     let start = Instant::now();
@@ -304,7 +384,16 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         shard: args.shard,
     };
     let ran = format!("{} pairs run in {elapsed:.1} s", pending.len());
-    write_reports(&out, &info, &records, &jobs, &labels, !args.no_plots, vec![sink.path.clone()], &ran)
+    write_reports(
+        &out,
+        &info,
+        &records,
+        &jobs,
+        &labels,
+        !args.no_plots,
+        vec![sink.path.clone()],
+        &ran,
+    )
 }
 
 /// Writes `summary.json`, `summary.md` and (`plots`) the plots of a run's `records` over its
@@ -323,13 +412,22 @@ pub(crate) fn write_reports(
     let summaries = benchmark::summarise(records, jobs, labels);
     let md = bench_report::markdown(info, &summaries);
     let summary_path = out.join("summary.json");
-    output::write_file(&summary_path, (serde_json::to_string_pretty(&bench_report::summary_json(info, &summaries)?)? + "\n").as_bytes())?;
+    output::write_file(
+        &summary_path,
+        (serde_json::to_string_pretty(&bench_report::summary_json(info, &summaries)?)? + "\n")
+            .as_bytes(),
+    )?;
     output::write_file(&out.join("summary.md"), md.as_bytes())?;
     written.extend([summary_path, out.join("summary.md")]);
-    let by_key: std::collections::HashMap<_, &PairRecord> = records.iter().map(|r| (r.key(), r)).collect();
+    let by_key: std::collections::HashMap<_, &PairRecord> =
+        records.iter().map(|r| (r.key(), r)).collect();
     let selected: Vec<Vec<&PairRecord>> = labels
         .iter()
-        .map(|l| jobs.iter().filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied()).collect())
+        .map(|l| {
+            jobs.iter()
+                .filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied())
+                .collect()
+        })
         .collect();
     if plots {
         written.extend(bench_report::write_plots(out, labels, &selected)?);
@@ -356,14 +454,21 @@ fn run_pending(
 ) -> Result<()> {
     let bar = ProgressBar::new(pending.len() as u64);
     bar.set_style(
-        ProgressStyle::with_template("{spinner} bench {bar:30} {pos}/{len} pairs [{elapsed_precise} < {eta_precise}] {msg}").expect("a valid progress template"),
+        ProgressStyle::with_template(
+            "{spinner} bench {bar:30} {pos}/{len} pairs [{elapsed_precise} < {eta_precise}] {msg}",
+        )
+        .expect("a valid progress template"),
     );
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("starting the worker threads")?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("starting the worker threads")?;
     let (tx, rx) = mpsc::channel::<Vec<PairRecord>>();
     let mut write_error = None;
     std::thread::scope(|s| {
         s.spawn(move || {
-            let run = |tx: &mut mpsc::Sender<Vec<PairRecord>>, (job, todo): &(&benchmark::PairJob, Vec<usize>)| {
+            let run = |tx: &mut mpsc::Sender<Vec<PairRecord>>,
+                       (job, todo): &(&benchmark::PairJob, Vec<usize>)| {
                 let chosen: Vec<BenchModel> = todo.iter().map(|&m| models[m].clone()).collect();
                 let t = Instant::now();
                 let frame = source.load(&job.frame, &job.camera);

@@ -5,8 +5,8 @@
 //! folders, the output folder (never a shard folder; another run's results refused unless
 //! `--force`; its lock held while writing) and the files, each written atomically.
 
-use vp2p_core::names::Shown;
 use std::path::{Path, PathBuf};
+use vp2p_core::names::Shown;
 
 use anyhow::{bail, Result};
 use vp2p_core::benchmark::{self, csv, ResumeState, ShardRun};
@@ -54,16 +54,24 @@ fn read_shard(dir: &Path) -> Result<ShardRun> {
 
 pub fn run(args: &MergeArgs) -> Result<()> {
     if let Some(d) = args.dirs.iter().find(|d| same_file(&args.out, d)) {
-        bail!("{}: --out names the shard folder {}: refusing to write into an input", args.out.shown(), d.shown());
+        bail!(
+            "{}: --out names the shard folder {}: refusing to write into an input",
+            args.out.shown(),
+            d.shown()
+        );
     }
     let shards = args.dirs.iter().map(|d| read_shard(d)).collect::<Result<Vec<_>>>()?;
     let merged = benchmark::merge(&shards)?;
-    let _lock = cmd_bench::claim_folder(&args.out, false, args.force, "pass --force to replace it")?;
+    let _lock =
+        cmd_bench::claim_folder(&args.out, false, args.force, "pass --force to replace it")?;
     let csv_path = args.out.join("pairs.csv");
     let mut text = csv::header();
     merged.records.iter().for_each(|r| text += &csv::to_line(r));
     output::write_file(&csv_path, text.as_bytes())?;
-    output::write_file(&args.out.join("run.json"), (serde_json::to_string_pretty(&merged.identity)? + "\n").as_bytes())?;
+    output::write_file(
+        &args.out.join("run.json"),
+        (serde_json::to_string_pretty(&merged.identity)? + "\n").as_bytes(),
+    )?;
     let id = &merged.identity;
     let info = RunInfo {
         dataset: &id.dataset,
@@ -77,5 +85,14 @@ pub fn run(args: &MergeArgs) -> Result<()> {
         shard: None,
     };
     let ran = format!("{} shards merged ({} pairs)", shards.len(), merged.jobs.len());
-    cmd_bench::write_reports(&args.out, &info, &merged.records, &merged.jobs, &merged.labels, !args.no_plots, vec![csv_path], &ran)
+    cmd_bench::write_reports(
+        &args.out,
+        &info,
+        &merged.records,
+        &merged.jobs,
+        &merged.labels,
+        !args.no_plots,
+        vec![csv_path],
+        &ran,
+    )
 }

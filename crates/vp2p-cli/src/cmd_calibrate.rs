@@ -8,18 +8,18 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use vp2p_core::names::{path_json, Shown};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::{json, Value};
 use vp2p_core::benchmark::FrameRange;
+use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
 use vp2p_core::calibrate::score::FrameData;
 use vp2p_core::calibrate::{self, calib_file, uncertainty, FineOptions, FineResult};
-use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
 use vp2p_core::geometry::rigid_to_rows;
 use vp2p_core::io::{Calibration, Dataset, Frame};
 use vp2p_core::metrics::pose_error;
+use vp2p_core::names::{path_json, Shown};
 use vp2p_core::Rigid3;
 
 use crate::cmd_register::PipelineArgs;
@@ -82,14 +82,25 @@ pub struct Drive {
 }
 
 /// The frame refs of the chosen sequence, range and stride.
-fn chosen_frames(dataset: &Dataset, sequence: Option<&str>, frames: Option<&str>, every: usize) -> Result<(String, Vec<vp2p_core::io::FrameRef>)> {
+fn chosen_frames(
+    dataset: &Dataset,
+    sequence: Option<&str>,
+    frames: Option<&str>,
+    every: usize,
+) -> Result<(String, Vec<vp2p_core::io::FrameRef>)> {
     let seqs = dataset.sequences();
     let seq = match sequence {
         Some(s) => seqs
             .iter()
             .find(|(name, _)| name == s || name.contains(&format!("drive_{s}")))
             .map(|(n, _)| n.clone())
-            .with_context(|| format!("{}: no sequence '{s}' (sequences: {})", dataset.root.shown(), seqs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", ")))?,
+            .with_context(|| {
+                format!(
+                    "{}: no sequence '{s}' (sequences: {})",
+                    dataset.root.shown(),
+                    seqs.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", ")
+                )
+            })?,
         None if seqs.len() == 1 => seqs[0].0.clone(),
         None => bail!(
             "{}: {} sequences ({}); choose one with --sequence",
@@ -114,7 +125,13 @@ fn chosen_frames(dataset: &Dataset, sequence: Option<&str>, frames: Option<&str>
 }
 
 impl Drive {
-    pub fn load(root: &Path, sequence: Option<&str>, camera: Option<&str>, frames: Option<&str>, every: usize) -> Result<Self> {
+    pub fn load(
+        root: &Path,
+        sequence: Option<&str>,
+        camera: Option<&str>,
+        frames: Option<&str>,
+        every: usize,
+    ) -> Result<Self> {
         let dataset = Dataset::open(root)?;
         let camera = camera.unwrap_or(dataset.kind.default_camera()).to_string();
         let (sequence, refs) = chosen_frames(&dataset, sequence, frames, every)?;
@@ -150,7 +167,10 @@ impl Drive {
     /// The layout's own extrinsic (the ground truth of the benchmark), when the frames share one.
     pub fn layout_extrinsic(&self) -> Option<Rigid3> {
         let first = self.frames[0].cam_from_lidar?;
-        self.frames.iter().all(|f| f.cam_from_lidar.is_some_and(|t| pose_error(&t, &first).rte_m < 1e-9)).then_some(first)
+        self.frames
+            .iter()
+            .all(|f| f.cam_from_lidar.is_some_and(|t| pose_error(&t, &first).rte_m < 1e-9))
+            .then_some(first)
     }
 
     /// Each frame prepared for the fine stage.
@@ -160,7 +180,13 @@ impl Drive {
             .frames
             .par_iter()
             .map(|f| {
-                let d = FrameData::new(&f.name, &f.image, &f.intrinsics, &f.cloud, &RangeImageOptions::default());
+                let d = FrameData::new(
+                    &f.name,
+                    &f.image,
+                    &f.intrinsics,
+                    &f.cloud,
+                    &RangeImageOptions::default(),
+                );
                 bar.inc(1);
                 d
             })
@@ -172,7 +198,9 @@ impl Drive {
 
 pub fn progress(n: usize, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(n as u64);
-    let template = format!("{{spinner}} {what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}} < {{eta_precise}}]");
+    let template = format!(
+        "{{spinner}} {what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}} < {{eta_precise}}]"
+    );
     bar.set_style(ProgressStyle::with_template(&template).expect("a valid progress template"));
     bar
 }
@@ -183,14 +211,19 @@ pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
     if is_json {
         let text = vp2p_core::io::file::read_text(path, 1 << 20, "pose")?;
         let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-        let v: Value = serde_json::from_str(text).with_context(|| format!("{}: not JSON", path.shown()))?;
-        if v.get("cam2img").is_none() && (v.get("cam_from_lidar").is_some() || v.get("rotation").is_some()) {
+        let v: Value =
+            serde_json::from_str(text).with_context(|| format!("{}: not JSON", path.shown()))?;
+        if v.get("cam2img").is_none()
+            && (v.get("cam_from_lidar").is_some() || v.get("rotation").is_some())
+        {
             return pose_from_json(&v).with_context(|| format!("{}: not a pose", path.shown()));
         }
     }
     let calib = Calibration::read(path)?;
     let cam = calib.camera(camera).or_else(|_| calib.camera(calib.default_camera()))?;
-    cam.cam_from_lidar.with_context(|| format!("{}: the calibration holds no extrinsic for camera {camera}", path.shown()))
+    cam.cam_from_lidar.with_context(|| {
+        format!("{}: the calibration holds no extrinsic for camera {camera}", path.shown())
+    })
 }
 
 fn pose_from_json(v: &Value) -> Result<Rigid3> {
@@ -200,25 +233,40 @@ fn pose_from_json(v: &Value) -> Result<Rigid3> {
         for row in r {
             let row = row.as_array().filter(|c| c.len() == m).context("wrong number of columns")?;
             for x in row {
-                out.push(x.as_f64().filter(|x| x.is_finite()).context("a value that is not a finite number")?);
+                out.push(
+                    x.as_f64()
+                        .filter(|x| x.is_finite())
+                        .context("a value that is not a finite number")?,
+                );
             }
         }
         Ok(out)
     };
     let (r, t) = if let Some(m) = v.get("cam_from_lidar") {
-        let m = rows(m, 4, 4).or_else(|_| rows(m, 3, 4)).context("cam_from_lidar: expected 4x4 (or 3x4) rows")?;
+        let m = rows(m, 4, 4)
+            .or_else(|_| rows(m, 3, 4))
+            .context("cam_from_lidar: expected 4x4 (or 3x4) rows")?;
         (vec![m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]], vec![m[3], m[7], m[11]])
     } else {
         let r = rows(&v["rotation"], 3, 3).context("rotation: expected 3x3 rows")?;
-        let t = v["translation"].as_array().filter(|t| t.len() == 3).context("translation: expected 3 numbers")?;
-        let t: Vec<f64> = t.iter().map(|x| x.as_f64().filter(|x| x.is_finite())).collect::<Option<_>>().context("translation: a value that is not a finite number")?;
+        let t = v["translation"]
+            .as_array()
+            .filter(|t| t.len() == 3)
+            .context("translation: expected 3 numbers")?;
+        let t: Vec<f64> = t
+            .iter()
+            .map(|x| x.as_f64().filter(|x| x.is_finite()))
+            .collect::<Option<_>>()
+            .context("translation: a value that is not a finite number")?;
         (r, t)
     };
     let rot = nalgebra::Matrix3::from_row_slice(&r);
     let det = rot.determinant();
     let ortho = (rot.transpose() * rot - nalgebra::Matrix3::identity()).abs().max();
     if !(det > 0.0) || ortho > 1e-3 {
-        bail!("not a rotation (R^T R differs from the identity by {ortho:.3e}, determinant {det:.6})");
+        bail!(
+            "not a rotation (R^T R differs from the identity by {ortho:.3e}, determinant {det:.6})"
+        );
     }
     Ok(vp2p_core::geometry::rigid_from_parts(&rot, &nalgebra::Vector3::new(t[0], t[1], t[2])))
 }
@@ -229,12 +277,16 @@ pub fn create_out(out: &Path, force: bool) -> Result<()> {
         if meta.file_type().is_symlink() || !meta.is_dir() {
             bail!("{}: exists and is not a folder", out.shown());
         }
-        let non_empty = std::fs::read_dir(out).with_context(|| format!("{}: cannot read", out.shown()))?.next().is_some();
+        let non_empty = std::fs::read_dir(out)
+            .with_context(|| format!("{}: cannot read", out.shown()))?
+            .next()
+            .is_some();
         if non_empty && !force {
             bail!("{}: the output folder is not empty (another run's results?); choose another or pass --force", out.shown());
         }
     }
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the folder", out.shown()))
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("{}: cannot create the folder", out.shown()))
 }
 
 /// Where the starting guess came from.
@@ -244,7 +296,10 @@ pub enum Start {
 }
 
 /// The network's pooled estimate over the drive's frames.
-pub fn network_guess(pipeline: &PipelineArgs, frames: &[Frame]) -> Result<(Rigid3, calibrate::coarse::CoarseReport)> {
+pub fn network_guess(
+    pipeline: &PipelineArgs,
+    frames: &[Frame],
+) -> Result<(Rigid3, calibrate::coarse::CoarseReport)> {
     let registrar = pipeline.registrar()?;
     let bar = progress(frames.len(), "network");
     let pooled = calibrate::coarse::pool_frames(&registrar, frames, |_| bar.inc(1))?;
@@ -269,12 +324,23 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     if args.bench.bench {
         return crate::calibrate_bench::run(args);
     }
-    let inputs: Vec<PathBuf> = [Some(args.root.clone()), args.initial.clone()].into_iter().flatten().collect();
-    if inputs.iter().any(|p| vp2p_core::io::file::same_file(&args.out, p) || vp2p_core::io::file::resolved(p).starts_with(vp2p_core::io::file::resolved(&args.out))) {
+    let inputs: Vec<PathBuf> =
+        [Some(args.root.clone()), args.initial.clone()].into_iter().flatten().collect();
+    if inputs.iter().any(|p| {
+        vp2p_core::io::file::same_file(&args.out, p)
+            || vp2p_core::io::file::resolved(p)
+                .starts_with(vp2p_core::io::file::resolved(&args.out))
+    }) {
         bail!("{}: the output folder holds an input; choose another", args.out.shown());
     }
     let start = Instant::now();
-    let drive = Drive::load(&args.root, args.sequence.as_deref(), args.camera.as_deref(), args.frames.as_deref(), args.every as usize)?;
+    let drive = Drive::load(
+        &args.root,
+        args.sequence.as_deref(),
+        args.camera.as_deref(),
+        args.frames.as_deref(),
+        args.every as usize,
+    )?;
     let load_s = start.elapsed().as_secs_f64();
     let (initial, source) = match &args.initial {
         Some(p) => (read_initial(p, &drive.camera)?, Start::Given(p.clone())),
@@ -289,8 +355,12 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let data = drive.prepare();
     let prepare_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let opts = FineOptions { seed: args.pipeline.seed, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
-    let result = calibrate::refine(&data, &initial, &opts).with_context(|| format!("calibrating {}", args.root.shown()))?;
+    let opts = FineOptions {
+        seed: args.pipeline.seed,
+        ..FineOptions::for_prior(args.prior_deg, args.prior_m)
+    };
+    let result = calibrate::refine(&data, &initial, &opts)
+        .with_context(|| format!("calibrating {}", args.root.shown()))?;
     let fine_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let samples = calibrate::select_samples(&data, &initial, &opts.samples, opts.seed);
@@ -298,28 +368,74 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let intr: Vec<_> = data.iter().map(|d| d.intrinsics).collect();
     let curv = uncertainty::curvature(&samples, &finest, &intr, &result.cam_from_lidar);
     let (std, _) = if args.bootstrap > 0 {
-        uncertainty::bootstrap(&data, &samples, &finest, &result.cam_from_lidar, 0.3, 0.03, args.bootstrap as usize, opts.seed)
+        uncertainty::bootstrap(
+            &data,
+            &samples,
+            &finest,
+            &result.cam_from_lidar,
+            0.3,
+            0.03,
+            args.bootstrap as usize,
+            opts.seed,
+        )
     } else {
         ([f64::NAN; 6], Vec::new())
     };
     let uncertainty_s = t.elapsed().as_secs_f64();
-    write_outputs(args, &drive, &data, &result, &source, &curv, &std, [load_s, coarse_s, prepare_s, fine_s, uncertainty_s])?;
-    crate::output::print(&summary_text(&drive, &result, &source, &curv, &std, start.elapsed().as_secs_f64()))?;
+    write_outputs(
+        args,
+        &drive,
+        &data,
+        &result,
+        &source,
+        &curv,
+        &std,
+        [load_s, coarse_s, prepare_s, fine_s, uncertainty_s],
+    )?;
+    crate::output::print(&summary_text(
+        &drive,
+        &result,
+        &source,
+        &curv,
+        &std,
+        start.elapsed().as_secs_f64(),
+    ))?;
     Ok(())
 }
 
-fn summary_text(drive: &Drive, result: &FineResult, source: &Start, curv: &[uncertainty::AxisCurvature], std: &[f64; 6], secs: f64) -> String {
+fn summary_text(
+    drive: &Drive,
+    result: &FineResult,
+    source: &Start,
+    curv: &[uncertainty::AxisCurvature],
+    std: &[f64; 6],
+    secs: f64,
+) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
-    let _ = writeln!(s, "calibrated camera {} of {} from {} frames in {secs:.1} s", drive.camera, drive.sequence, drive.frames.len());
+    let _ = writeln!(
+        s,
+        "calibrated camera {} of {} from {} frames in {secs:.1} s",
+        drive.camera,
+        drive.sequence,
+        drive.frames.len()
+    );
     let _ = match source {
         Start::Given(p) => writeln!(s, "start: {}", p.shown()),
         Start::Network(r) => writeln!(s, "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree)", r.frames_used, r.frames_without_pose, r.inliers, r.correspondences),
     };
-    let _ = writeln!(s, "score (edge correlation): {:.4} at the start, {:.4} at the result", result.initial_score, result.score);
+    let _ = writeln!(
+        s,
+        "score (edge correlation): {:.4} at the start, {:.4} at the result",
+        result.initial_score, result.score
+    );
     let _ = writeln!(s, "cam_from_lidar:");
     for r in rigid_to_rows(&result.cam_from_lidar) {
-        let _ = writeln!(s, "  [{}]", r.iter().map(|x| format!("{x:10.6}")).collect::<Vec<_>>().join(" "));
+        let _ = writeln!(
+            s,
+            "  [{}]",
+            r.iter().map(|x| format!("{x:10.6}")).collect::<Vec<_>>().join(" ")
+        );
     }
     let _ = writeln!(s, "standard deviation (bootstrap over frames): rotation {:.3} {:.3} {:.3} deg, translation {:.3} {:.3} {:.3} m", std[0], std[1], std[2], std[3], std[4], std[5]);
     let flat: Vec<&str> = curv.iter().filter(|c| c.flat).map(|c| c.axis).collect();
@@ -376,14 +492,31 @@ fn write_outputs(
         v["layout_calibration"] = json!(rigid_to_rows(&gt));
         v["error_against_layout"] = json!({ "rre_deg": e.rre_geodesic_deg, "rte_m": e.rte_m });
     }
-    crate::output::write_file(&out.join("calibration.json"), (serde_json::to_string_pretty(&v)? + "\n").as_bytes())?;
-    for (name, text) in calib_file::layout_files(&drive.calib, &drive.camera, &result.cam_from_lidar)? {
+    crate::output::write_file(
+        &out.join("calibration.json"),
+        (serde_json::to_string_pretty(&v)? + "\n").as_bytes(),
+    )?;
+    for (name, text) in
+        calib_file::layout_files(&drive.calib, &drive.camera, &result.cam_from_lidar)?
+    {
         crate::output::write_file(&out.join(name), text.as_bytes())?;
     }
-    crate::output::write_file(&out.join("calib_plain.txt"), calib_file::plain_file(&drive.frames[0].intrinsics, &result.cam_from_lidar).as_bytes())?;
+    crate::output::write_file(
+        &out.join("calib_plain.txt"),
+        calib_file::plain_file(&drive.frames[0].intrinsics, &result.cam_from_lidar).as_bytes(),
+    )?;
     if !args.no_plots {
-        crate::calibrate_plots::write_overlays(out, &drive.frames, &result.initial, &result.cam_from_lidar)?;
-        crate::calibrate_plots::write_score_plot(&out.join("score_axes.png"), data, &result.cam_from_lidar)?;
+        crate::calibrate_plots::write_overlays(
+            out,
+            &drive.frames,
+            &result.initial,
+            &result.cam_from_lidar,
+        )?;
+        crate::calibrate_plots::write_score_plot(
+            &out.join("score_axes.png"),
+            data,
+            &result.cam_from_lidar,
+        )?;
     }
     Ok(())
 }

@@ -2,8 +2,8 @@
 //! default model; prints the errors against the simulator's ground truth and writes the
 //! overlay (estimate above ground truth) and the JSON into DIR.
 
-use vp2p_core::names::Shown;
 use std::path::PathBuf;
+use vp2p_core::names::Shown;
 
 use anyhow::Result;
 use vp2p_core::io::Frame;
@@ -27,20 +27,34 @@ pub struct DemoArgs {
 fn synthetic_frame(seed: u64) -> Frame {
     let params = vp2p_synth::SynthParams::default();
     let street = vp2p_synth::Street::new(&params.scene, seed, "demo", 1);
-    let (image_path, cloud_path) = (format!("synthetic street {seed}, image_2/000000"), format!("synthetic street {seed}, velodyne/000000"));
-    Frame { image_path: PathBuf::from(image_path), cloud_path: PathBuf::from(cloud_path), ..vp2p_synth::generate_core_frame(&street, &params, 0, 2) }
+    let (image_path, cloud_path) = (
+        format!("synthetic street {seed}, image_2/000000"),
+        format!("synthetic street {seed}, velodyne/000000"),
+    );
+    Frame {
+        image_path: PathBuf::from(image_path),
+        cloud_path: PathBuf::from(cloud_path),
+        ..vp2p_synth::generate_core_frame(&street, &params, 0, 2)
+    }
 }
 
 pub fn run(args: &DemoArgs) -> Result<()> {
     if let Some(m) = &args.pipeline.model {
-        let outputs = [("the overlay", args.out.join("overlay.png")), ("the JSON", args.out.join("registration.json"))];
-        crate::output::check_outputs(&outputs.iter().map(|(w, p)| (*w, p.as_path())).collect::<Vec<_>>(), &[("the model", m)])?;
+        let outputs = [
+            ("the overlay", args.out.join("overlay.png")),
+            ("the JSON", args.out.join("registration.json")),
+        ];
+        crate::output::check_outputs(
+            &outputs.iter().map(|(w, p)| (*w, p.as_path())).collect::<Vec<_>>(),
+            &[("the model", m)],
+        )?;
     }
     let mut registrar = args.pipeline.registrar()?;
     if args.pipeline.ground_plane.is_none() && registrar.settings().ground.level {
         // A synthetic frame levels onto the synthetic rig's ground, whatever rig the model records.
         let target = vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default());
-        let opts = vp2p_core::RegisterOptions { ground_target: target, ..registrar.options().clone() };
+        let opts =
+            vp2p_core::RegisterOptions { ground_target: target, ..registrar.options().clone() };
         registrar = registrar.with_options(opts);
     }
     let frame = synthetic_frame(args.scene_seed);
@@ -51,7 +65,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         frame.cloud.len(),
         args.scene_seed
     ))?;
-    let reg = report::registration_of(registrar.register_frame(&frame)?, || format!("registering the synthetic frame (street seed {})", args.scene_seed))?;
+    let reg = report::registration_of(registrar.register_frame(&frame)?, || {
+        format!("registering the synthetic frame (street seed {})", args.scene_seed)
+    })?;
     crate::output::print(&report::to_text(&reg, &frame))?;
     if let Some(w) = report::support_warning(&reg) {
         eline!("{w}");
@@ -59,7 +75,14 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let overlay = args.out.join("overlay.png");
     let json = args.out.join("registration.json");
     report::write_overlay(&overlay, &reg, &frame)?;
-    report::write_json(&json, &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()))?;
-    crate::output::print(&format!("wrote {} (estimate above, ground truth below) and {}\n", overlay.shown(), json.shown()))?;
+    report::write_json(
+        &json,
+        &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()),
+    )?;
+    crate::output::print(&format!(
+        "wrote {} (estimate above, ground truth below) and {}\n",
+        overlay.shown(),
+        json.shown()
+    ))?;
     Ok(())
 }

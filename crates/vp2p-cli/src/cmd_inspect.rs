@@ -1,8 +1,8 @@
 //! `vp2p inspect PATH`: detects what PATH is (cloud, image, calibration, dataset folder) and
 //! prints what it holds.
 
-use vp2p_core::names::{path_json, Shown};
 use std::path::{Path, PathBuf};
+use vp2p_core::names::{path_json, Shown};
 
 use anyhow::{bail, Result};
 use serde_json::{json, Value};
@@ -37,7 +37,11 @@ pub fn run(args: &InspectArgs) -> Result<()> {
     } else {
         calib_report(&Calibration::read(path)?)
     };
-    let text = if args.json { serde_json::to_string_pretty(&report)? + "\n" } else { text_report(&report) };
+    let text = if args.json {
+        serde_json::to_string_pretty(&report)? + "\n"
+    } else {
+        text_report(&report)
+    };
     crate::output::print(&text)?;
     Ok(())
 }
@@ -63,7 +67,8 @@ fn inspect_folder(path: &Path) -> Result<Value> {
 }
 
 fn dataset_report(ds: &Dataset) -> Result<Value> {
-    let sequences: Vec<Value> = ds.sequences().into_iter().map(|(name, n)| json!({ "name": name, "frames": n })).collect();
+    let sequences: Vec<Value> =
+        ds.sequences().into_iter().map(|(name, n)| json!({ "name": name, "frames": n })).collect();
     let first = &ds.frames()[0];
     let calib = Calibration::read(&first.calib_path)?;
     let camera = ds.kind.default_camera();
@@ -103,8 +108,12 @@ fn fmt_rows(v: &Value) -> String {
             rows.iter()
                 .take(3)
                 .map(|r| {
-                    let nums: Vec<String> =
-                        r.as_array().unwrap_or(&vec![]).iter().map(|x| format!("{:9.5}", x.as_f64().unwrap_or(f64::NAN))).collect();
+                    let nums: Vec<String> = r
+                        .as_array()
+                        .unwrap_or(&vec![])
+                        .iter()
+                        .map(|x| format!("{:9.5}", x.as_f64().unwrap_or(f64::NAN)))
+                        .collect();
                     format!("      [{}]", nums.join(" "))
                 })
                 .collect::<Vec<_>>()
@@ -135,14 +144,18 @@ fn text_report(r: &Value) -> String {
         Some("calibration") => {
             line!(out, "{}: calibration ({})", s("path"), s("format"));
             for c in r["cameras"].as_array().into_iter().flatten() {
-                line!(out, 
+                line!(
+                    out,
                     "  camera {}: fx {:.3} fy {:.3} cx {:.3} cy {:.3}{}",
                     c["name"].as_str().unwrap_or(""),
                     c["fx"].as_f64().unwrap_or(0.0),
                     c["fy"].as_f64().unwrap_or(0.0),
                     c["cx"].as_f64().unwrap_or(0.0),
                     c["cy"].as_f64().unwrap_or(0.0),
-                    c["image_size"].as_array().map(|s| format!(", image {} x {}", s[0], s[1])).unwrap_or_default()
+                    c["image_size"]
+                        .as_array()
+                        .map(|s| format!(", image {} x {}", s[0], s[1]))
+                        .unwrap_or_default()
                 );
                 line!(out, "    cam_from_lidar:\n{}", fmt_rows(&c["cam_from_lidar"]));
             }
@@ -153,9 +166,23 @@ fn text_report(r: &Value) -> String {
                 line!(out, "  {}: {} frames", q["name"].as_str().unwrap_or(""), q["frames"]);
             }
             let f = &r["first_frame"];
-            line!(out, "  first frame {} (camera {}): image {} x {}", f["name"].as_str().unwrap_or(""), f["camera"].as_str().unwrap_or(""), f["image_size"][0], f["image_size"][1]);
+            line!(
+                out,
+                "  first frame {} (camera {}): image {} x {}",
+                f["name"].as_str().unwrap_or(""),
+                f["camera"].as_str().unwrap_or(""),
+                f["image_size"][0],
+                f["image_size"][1]
+            );
             let k = &f["intrinsics"];
-            line!(out, "    intrinsics: fx {:.3} fy {:.3} cx {:.3} cy {:.3}", k["fx"].as_f64().unwrap_or(0.0), k["fy"].as_f64().unwrap_or(0.0), k["cx"].as_f64().unwrap_or(0.0), k["cy"].as_f64().unwrap_or(0.0));
+            line!(
+                out,
+                "    intrinsics: fx {:.3} fy {:.3} cx {:.3} cy {:.3}",
+                k["fx"].as_f64().unwrap_or(0.0),
+                k["fy"].as_f64().unwrap_or(0.0),
+                k["cx"].as_f64().unwrap_or(0.0),
+                k["cy"].as_f64().unwrap_or(0.0)
+            );
             line!(out, "    cam_from_lidar:\n{}", fmt_rows(&f["cam_from_lidar"]));
         }
         _ => line!(out, "{r}"),

@@ -1,9 +1,9 @@
 //! `vp2p model info [--model M] [--json]`: a model's inputs, outputs, inference settings
 //! (`vp2p.inference`, or those its older keys give) and metadata.
 
-use vp2p_core::names::{path_json, Shown};
 use std::fmt::Write as _;
 use std::path::PathBuf;
+use vp2p_core::names::{path_json, Shown};
 
 use anyhow::Result;
 use serde_json::json;
@@ -39,7 +39,11 @@ fn info(args: &InfoArgs) -> Result<()> {
         ts.iter().map(|t| json!({ "name": t.name, "dtype": t.dtype.to_string(), "shape": t.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>() })).collect()
     };
     let c = model.contract();
-    let settings_from = if c.inference_recorded { "vp2p.inference" } else { "the older keys (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px)" };
+    let settings_from = if c.inference_recorded {
+        "vp2p.inference"
+    } else {
+        "the older keys (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px)"
+    };
     let text = if args.json {
         let v = json!({
             "source": path_json(&i.source), "runtime_library": path_json(&i.runtime_library),
@@ -49,11 +53,18 @@ fn info(args: &InfoArgs) -> Result<()> {
         serde_json::to_string_pretty(&v)? + "\n"
     } else {
         let mut out = String::new();
-        let _ = writeln!(out, "{}: vp2p model (plan version {}), run by {}", i.source.shown(), model.contract().plan_version, i.runtime_library.shown());
+        let _ = writeln!(
+            out,
+            "{}: vp2p model (plan version {}), run by {}",
+            i.source.shown(),
+            model.contract().plan_version,
+            i.runtime_library.shown()
+        );
         for (title, ts) in [("inputs", &i.inputs), ("outputs", &i.outputs)] {
             let _ = writeln!(out, "{title} ({}):", ts.len());
             for t in ts {
-                let _ = writeln!(out, "  {:<22} {:<8} {}", t.name, t.dtype.to_string(), t.shape_text());
+                let _ =
+                    writeln!(out, "  {:<22} {:<8} {}", t.name, t.dtype.to_string(), t.shape_text());
             }
         }
         let _ = writeln!(out, "inference settings (from {settings_from}):");
@@ -62,7 +73,15 @@ fn info(args: &InfoArgs) -> Result<()> {
         }
         let _ = writeln!(out, "metadata:");
         for (k, v) in &i.metadata {
-            let v = if v.chars().count() > 160 { format!("{}... ({} characters; --json prints all)", v.chars().take(160).collect::<String>(), v.len()) } else { v.clone() };
+            let v = if v.chars().count() > 160 {
+                format!(
+                    "{}... ({} characters; --json prints all)",
+                    v.chars().take(160).collect::<String>(),
+                    v.len()
+                )
+            } else {
+                v.clone()
+            };
             let _ = writeln!(out, "  {k}: {v}");
         }
         out

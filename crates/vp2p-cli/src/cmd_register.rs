@@ -4,8 +4,8 @@
 //! changing one field) and prints the pose (and RTE/RRE when the calibration holds the ground
 //! truth).
 
-use vp2p_core::names::Shown;
 use std::path::PathBuf;
+use vp2p_core::names::Shown;
 
 use anyhow::{Context, Result};
 use vp2p_core::io::dataset::load_frame_files;
@@ -65,7 +65,8 @@ pub struct PipelineArgs {
 /// `--ground-plane NX,NY,NZ,D`: the rule of a model's plane
 /// ([`vp2p_core::ground::GroundPlane::parse_target`]), the normal normalised here.
 fn parse_ground_plane(text: &str) -> Result<vp2p_core::ground::GroundPlane> {
-    vp2p_core::ground::GroundPlane::parse_target(text, false).map_err(|e| anyhow::anyhow!("--ground-plane {}: {e}", vp2p_core::names::shown_text(text)))
+    vp2p_core::ground::GroundPlane::parse_target(text, false)
+        .map_err(|e| anyhow::anyhow!("--ground-plane {}: {e}", vp2p_core::names::shown_text(text)))
 }
 
 impl PipelineArgs {
@@ -76,13 +77,22 @@ impl PipelineArgs {
         init_threads(threads)?;
         let model = load_model(self.model.as_deref(), threads)?;
         let inference = Some(self.settings.settings(&model.contract().inference, None)?);
-        let opts = RegisterOptions { lidar_axes: self.lidar_axes.into(), seed: self.seed, inference, ground_target, pnp: None };
+        let opts = RegisterOptions {
+            lidar_axes: self.lidar_axes.into(),
+            seed: self.seed,
+            inference,
+            ground_target,
+            pnp: None,
+        };
         Ok(Registrar::new(model, opts))
     }
 
     /// The model's name for reports.
     pub fn model_name(&self) -> String {
-        self.model.as_ref().map_or_else(|| vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(), |p| p.shown().to_string())
+        self.model.as_ref().map_or_else(
+            || vp2p_core::network::EMBEDDED_MODEL_NAME.to_string(),
+            |p| p.shown().to_string(),
+        )
     }
 }
 
@@ -110,16 +120,19 @@ fn check_outputs(args: &RegisterArgs) -> Result<()> {
 /// Refuses `--json` or `--overlay` naming an input or each other.
 fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
     let calib_files = vp2p_core::io::calib::calibration_files(&args.calib);
-    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("the image", &args.image), ("the cloud", &args.cloud)];
+    let mut inputs: Vec<(&str, &std::path::Path)> =
+        vec![("the image", &args.image), ("the cloud", &args.cloud)];
     inputs.extend(calib_files.iter().map(|p| ("the calibration", p.as_path())));
     if let Some(m) = &args.pipeline.model {
         inputs.push(("the model", m));
     }
-    let outputs: Vec<(&str, &std::path::Path)> =
-        [("--json", if json_to_stdout(args) { &None } else { &args.json }), ("--overlay", &args.overlay)]
-            .into_iter()
-            .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
-            .collect();
+    let outputs: Vec<(&str, &std::path::Path)> = [
+        ("--json", if json_to_stdout(args) { &None } else { &args.json }),
+        ("--overlay", &args.overlay),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+    .collect();
     crate::output::check_outputs(&outputs, &inputs)
 }
 
@@ -163,7 +176,8 @@ pub struct RegisterArgs {
 
 pub fn run(args: &RegisterArgs) -> Result<()> {
     check_outputs(args)?;
-    for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)] {
+    for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)]
+    {
         if !p.exists() {
             anyhow::bail!("{}: no such {what} file", p.shown());
         }
@@ -171,14 +185,24 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
     if let Some(initial) = &args.initial {
         let guess = crate::cmd_calibrate::read_initial(initial, &frame.camera)?;
-        return crate::fine_register::run(args, &frame, guess, crate::fine_register::FineStart::Given(initial.clone()));
+        return crate::fine_register::run(
+            args,
+            &frame,
+            guess,
+            crate::fine_register::FineStart::Given(initial.clone()),
+        );
     }
     let registrar = args.pipeline.registrar()?;
     let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
     if args.fine {
-        return crate::fine_register::run(args, &frame, reg.cam_from_lidar, crate::fine_register::FineStart::Network);
+        return crate::fine_register::run(
+            args,
+            &frame,
+            reg.cam_from_lidar,
+            crate::fine_register::FineStart::Network,
+        );
     }
     let json = || report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings());
     if json_to_stdout(args) {

@@ -7,14 +7,14 @@
 //! frames mixed in); nothing is written through a symbolic link (the files are written
 //! atomically, replacing a link; `sequences/` and `poses/` may not be links).
 
-use vp2p_core::names::Shown;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use vp2p_core::names::Shown;
 
 use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
 use vp2p_core::benchmark::lock::RunLock;
 use vp2p_core::io::file::{create_folder, refuse_link};
-use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(clap::Args)]
 pub struct SynthArgs {
@@ -56,17 +56,25 @@ fn sequence_paths(out: &Path, seq: &str) -> [PathBuf; 2] {
 fn claim_dataset(out: &Path, seq: &str, force: bool) -> Result<RunLock> {
     // Checked before the name is joined to any path (`..` would name a folder elsewhere).
     if seq.is_empty() || !seq.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        bail!("--sequence {}: a sequence name is letters, digits, '-' or '_'", vp2p_core::names::shown_text(seq));
+        bail!(
+            "--sequence {}: a sequence name is letters, digits, '-' or '_'",
+            vp2p_core::names::shown_text(seq)
+        );
     }
     create_folder(out)?;
     let lock = RunLock::acquire(out)?;
     if let Some(stale) = lock.replaced() {
-        eline!("note: {}: took over a stale lock (process {} is no longer running)", lock.path().shown(), stale.pid);
+        eline!(
+            "note: {}: took over a stale lock (process {} is no longer running)",
+            lock.path().shown(),
+            stale.pid
+        );
     }
     for d in ["sequences", "poses"] {
         refuse_link(&out.join(d))?;
     }
-    let present: Vec<PathBuf> = sequence_paths(out, seq).into_iter().filter(|p| p.symlink_metadata().is_ok()).collect();
+    let present: Vec<PathBuf> =
+        sequence_paths(out, seq).into_iter().filter(|p| p.symlink_metadata().is_ok()).collect();
     if !present.is_empty() && !force {
         let names: Vec<String> = present.iter().map(|p| p.shown().to_string()).collect();
         bail!("{}: holds sequence {seq} already ({}): pass --force to replace it, or choose another --sequence or --out", out.shown(), names.join(", "));
@@ -84,15 +92,26 @@ pub fn run(args: &SynthArgs) -> Result<()> {
     params.scene.randomise = args.randomise;
     let bar = ProgressBar::new(args.frames as u64);
     bar.set_style(
-        ProgressStyle::with_template("{spinner} synth {bar:30} {pos}/{len} frames [{elapsed_precise} < {eta_precise}]")
-            .expect("a valid progress template"),
+        ProgressStyle::with_template(
+            "{spinner} synth {bar:30} {pos}/{len} frames [{elapsed_precise} < {eta_precise}]",
+        )
+        .expect("a valid progress template"),
     );
     let _lock = claim_dataset(&args.out, &args.sequence, args.force)?;
     let start = Instant::now();
     let summary = vp2p_synth::with_threads(args.threads, || {
-        vp2p_synth::write_sequence_with(&params, &args.out, &args.sequence, args.frames, args.seed, |done| bar.set_position(done as u64))
+        vp2p_synth::write_sequence_with(
+            &params,
+            &args.out,
+            &args.sequence,
+            args.frames,
+            args.seed,
+            |done| bar.set_position(done as u64),
+        )
     })?
-    .with_context(|| format!("writing synthetic sequence {} under {}", args.sequence, args.out.shown()))?;
+    .with_context(|| {
+        format!("writing synthetic sequence {} under {}", args.sequence, args.out.shown())
+    })?;
     bar.finish_and_clear();
     crate::output::print(&format!(
         "wrote {} frames ({} points) to {} in {:.1} s\n",

@@ -6,7 +6,6 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use vp2p_core::names::{path_json, Shown};
 use anyhow::{Context, Result};
 use serde_json::json;
 use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
@@ -15,6 +14,7 @@ use vp2p_core::calibrate::{self, FineOptions};
 use vp2p_core::geometry::rigid_to_rows;
 use vp2p_core::io::Frame;
 use vp2p_core::metrics::pose_error;
+use vp2p_core::names::{path_json, Shown};
 use vp2p_core::overlay::{draw_projection, stack_vertical};
 use vp2p_core::Rigid3;
 
@@ -27,22 +27,46 @@ pub enum FineStart {
 }
 
 pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart) -> Result<()> {
-    let data = [FrameData::new(&frame.name, &frame.image, &frame.intrinsics, &frame.cloud, &RangeImageOptions::default())];
-    let opts = FineOptions { seed: args.pipeline.seed, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
+    let data = [FrameData::new(
+        &frame.name,
+        &frame.image,
+        &frame.intrinsics,
+        &frame.cloud,
+        &RangeImageOptions::default(),
+    )];
+    let opts = FineOptions {
+        seed: args.pipeline.seed,
+        ..FineOptions::for_prior(args.prior_deg, args.prior_m)
+    };
     let t = std::time::Instant::now();
-    let result = calibrate::refine(&data, &start, &opts).with_context(|| format!("aligning {} with {}", args.cloud.shown(), args.image.shown()))?;
+    let result = calibrate::refine(&data, &start, &opts)
+        .with_context(|| format!("aligning {} with {}", args.cloud.shown(), args.image.shown()))?;
     let secs = t.elapsed().as_secs_f64();
     let mut text = String::new();
     let from = match &source {
         FineStart::Given(p) => format!("the guess {}", p.shown()),
         FineStart::Network => "the network's estimate".to_string(),
     };
-    let _ = writeln!(text, "cam_from_lidar (camera {}), depth edges aligned with image edges from {from}:", frame.camera);
+    let _ = writeln!(
+        text,
+        "cam_from_lidar (camera {}), depth edges aligned with image edges from {from}:",
+        frame.camera
+    );
     for r in rigid_to_rows(&result.cam_from_lidar) {
-        let _ = writeln!(text, "  [{}]", r.iter().map(|x| format!("{x:10.5}")).collect::<Vec<_>>().join(" "));
+        let _ = writeln!(
+            text,
+            "  [{}]",
+            r.iter().map(|x| format!("{x:10.5}")).collect::<Vec<_>>().join(" ")
+        );
     }
-    let _ = writeln!(text, "score (edge correlation): {:.4} at the start, {:.4} at the result; {secs:.1} s", result.initial_score, result.score);
-    let error = frame.cam_from_lidar.map(|gt| (pose_error(&start, &gt), pose_error(&result.cam_from_lidar, &gt)));
+    let _ = writeln!(
+        text,
+        "score (edge correlation): {:.4} at the start, {:.4} at the result; {secs:.1} s",
+        result.initial_score, result.score
+    );
+    let error = frame
+        .cam_from_lidar
+        .map(|gt| (pose_error(&start, &gt), pose_error(&result.cam_from_lidar, &gt)));
     if let Some((e0, e)) = &error {
         let _ = writeln!(
             text,
@@ -61,14 +85,27 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         });
         if let Some((e0, e)) = &error {
             v["error"] = json!({ "rte_m": e.rte_m, "rre_deg": e.rre_deg, "rre_geodesic_deg": e.rre_geodesic_deg, "success": e.success() });
-            v["start_error"] = json!({ "rte_m": e0.rte_m, "rre_geodesic_deg": e0.rre_geodesic_deg });
+            v["start_error"] =
+                json!({ "rte_m": e0.rte_m, "rre_geodesic_deg": e0.rre_geodesic_deg });
         }
         crate::registration_report::write_json(p, &v)?;
     }
     if let Some(p) = &args.overlay {
-        let est = draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, &result.cam_from_lidar, 80.0);
+        let est = draw_projection(
+            &frame.image,
+            &frame.intrinsics,
+            &frame.cloud.xyz,
+            &result.cam_from_lidar,
+            80.0,
+        );
         let img = match &frame.cam_from_lidar {
-            Some(gt) => stack_vertical(&[&est, &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0)], 6),
+            Some(gt) => stack_vertical(
+                &[
+                    &est,
+                    &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0),
+                ],
+                6,
+            ),
             None => est,
         };
         crate::output::write_image(p, &img)?;

@@ -22,9 +22,9 @@ mod bench_models;
 mod bench_report;
 mod calibrate_bench;
 mod calibrate_plots;
-mod cmd_calibrate;
 mod cmd_bench;
 mod cmd_bench_merge;
+mod cmd_calibrate;
 mod cmd_demo;
 mod cmd_inspect;
 mod cmd_model;
@@ -102,9 +102,13 @@ fn main() -> ExitCode {
             let chain: Vec<String> = err.chain().map(|e| e.to_string()).collect();
             // The inputs were fine but no pose was found: exit code 3, not a usage error.
             // (The command printed the times of the stages that ran on stdout.)
-            let no_pose = err.chain().any(|e| e.downcast_ref::<vp2p_core::NoPoseReason>().is_some());
+            let no_pose =
+                err.chain().any(|e| e.downcast_ref::<vp2p_core::NoPoseReason>().is_some());
             if no_pose {
-                eline!("no pose: {}", vp2p_core::names::shown_text(&dedup_chain(&chain).join(": ")));
+                eline!(
+                    "no pose: {}",
+                    vp2p_core::names::shown_text(&dedup_chain(&chain).join(": "))
+                );
                 return ExitCode::from(3);
             }
             // On one line whatever the causes quote (control characters escaped).

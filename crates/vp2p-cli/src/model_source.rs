@@ -1,8 +1,8 @@
 //! Which model a command uses: `--model FILE`, or the default model built into the binary
 //! (`models/vp2p-small.onnx` at build time, see build.rs).
 
-use vp2p_core::names::Shown;
 use std::path::Path;
+use vp2p_core::names::Shown;
 
 use anyhow::{bail, Result};
 use vp2p_core::network::{Model, ModelOptions, EMBEDDED_MODEL_NAME};

@@ -61,12 +61,20 @@ pub const MAX_SEQUENCE_FRAMES: usize = 100_000;
 
 /// `--synthetic-sequences`.
 pub fn synthetic_sequences(text: &str) -> Result<usize, String> {
-    within(text, |v: usize| (1..=MAX_SYNTHETIC_SEQUENCES).contains(&v), &format!("[1, {MAX_SYNTHETIC_SEQUENCES}] sequences"))
+    within(
+        text,
+        |v: usize| (1..=MAX_SYNTHETIC_SEQUENCES).contains(&v),
+        &format!("[1, {MAX_SYNTHETIC_SEQUENCES}] sequences"),
+    )
 }
 
 /// `--synthetic-frames` of `vp2p bench`, `--frames` of `vp2p synth`: frames of one sequence.
 pub fn sequence_frames(text: &str) -> Result<usize, String> {
-    within(text, |v: usize| (1..=MAX_SEQUENCE_FRAMES).contains(&v), &format!("[1, {MAX_SEQUENCE_FRAMES}] frames"))
+    within(
+        text,
+        |v: usize| (1..=MAX_SEQUENCE_FRAMES).contains(&v),
+        &format!("[1, {MAX_SEQUENCE_FRAMES}] frames"),
+    )
 }
 
 /// `--prior-deg` of `vp2p calibrate`: how far the search may turn from the guess.

@@ -2,9 +2,9 @@
 //! (`vp2p ... | head`), and files, written atomically (`vp2p_core::io::write_atomic`) and
 //! never over an input.
 
-use vp2p_core::names::Shown;
 use std::io::Write;
 use std::path::Path;
+use vp2p_core::names::Shown;
 
 use anyhow::{bail, Context, Result};
 use vp2p_core::io::file::same_file;
@@ -15,7 +15,9 @@ use vp2p_core::io::file::same_file;
 pub fn print(text: &str) -> Result<()> {
     let mut out = std::io::stdout().lock();
     match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(anyhow::anyhow!("standard output: cannot write: {e}")),
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(anyhow::anyhow!("standard output: cannot write: {e}"))
+        }
         _ => Ok(()),
     }
 }
@@ -26,7 +28,11 @@ pub fn print(text: &str) -> Result<()> {
 pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<()> {
     for (i, (flag, out)) in outputs.iter().enumerate() {
         if let Some((what, input)) = inputs.iter().find(|(_, input)| same_file(out, input)) {
-            bail!("{}: {flag} names {what} {}: refusing to overwrite an input", out.shown(), input.shown());
+            bail!(
+                "{}: {flag} names {what} {}: refusing to overwrite an input",
+                out.shown(),
+                input.shown()
+            );
         }
         if let Some((other, _)) = outputs[..i].iter().find(|(_, o)| same_file(out, o)) {
             bail!("{}: {flag} and {other} name the same file", out.shown());
@@ -64,9 +70,11 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Writes an image in the format its name asks for (`.png`, `.jpg`), atomically.
 pub fn write_image(path: &Path, img: &image::RgbImage) -> Result<()> {
-    let format = image::ImageFormat::from_path(path).with_context(|| format!("{}: cannot write the image", path.shown()))?;
+    let format = image::ImageFormat::from_path(path)
+        .with_context(|| format!("{}: cannot write the image", path.shown()))?;
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), format).with_context(|| format!("{}: cannot encode the image", path.shown()))?;
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), format)
+        .with_context(|| format!("{}: cannot encode the image", path.shown()))?;
     write_file(path, &bytes)
 }
 
@@ -74,7 +82,16 @@ pub fn write_image(path: &Path, img: &image::RgbImage) -> Result<()> {
 /// report (EFBIG, "File too large"), instead of the SIGXFSZ that ends the process silently.
 pub fn report_file_size_limit() {
     // SIGXFSZ is 25 on these architectures' Linux (not on MIPS or SPARC).
-    #[cfg(all(target_os = "linux", any(target_arch = "x86_64", target_arch = "x86", target_arch = "aarch64", target_arch = "arm", target_arch = "riscv64")))]
+    #[cfg(all(
+        target_os = "linux",
+        any(
+            target_arch = "x86_64",
+            target_arch = "x86",
+            target_arch = "aarch64",
+            target_arch = "arm",
+            target_arch = "riscv64"
+        )
+    ))]
     {
         extern "C" {
             fn signal(signum: i32, handler: usize) -> usize;

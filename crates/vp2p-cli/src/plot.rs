@@ -18,8 +18,14 @@ const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 const FAMILY: &str = "sans-serif";
 
 /// Model colours, in `--models` order (cycled).
-const PALETTE: [RGBColor; 6] =
-    [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(140, 86, 75), RGBColor(227, 119, 194)];
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
 const THRESHOLD: RGBColor = RGBColor(200, 30, 30);
 
 pub const PANEL_W: u32 = 640;
@@ -67,7 +73,11 @@ fn nice_ceil(x: f64) -> f64 {
         return 1.0;
     }
     let p = 10f64.powf(x.log10().floor());
-    [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * p).find(|v| *v >= x * (1.0 - 1e-12)).unwrap_or(10.0 * p)
+    [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * p)
+        .find(|v| *v >= x * (1.0 - 1e-12))
+        .unwrap_or(10.0 * p)
 }
 
 /// The x range of a plot: covers the threshold twice over and 90 % of the values, capped at
@@ -75,7 +85,8 @@ fn nice_ceil(x: f64) -> f64 {
 pub fn x_range(series: &[Series], threshold: f64, cap: f64) -> f64 {
     let mut all: Vec<f64> = series.iter().flat_map(|s| s.values.iter().copied()).collect();
     all.sort_by(|a, b| a.total_cmp(b));
-    let p90 = all.get((all.len() * 9 / 10).min(all.len().saturating_sub(1))).copied().unwrap_or(0.0);
+    let p90 =
+        all.get((all.len() * 9 / 10).min(all.len().saturating_sub(1))).copied().unwrap_or(0.0);
     nice_ceil((p90 * 1.1).max(2.0 * threshold)).min(cap)
 }
 
@@ -87,12 +98,16 @@ fn short(v: f64) -> String {
 
 fn register_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
+    let ok = *REGISTERED
+        .get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
     ok.then_some(()).ok_or(PlotError::Font)
 }
 
 /// Draws `panels` side by side, `PANEL_W` x `PANEL_H` each, on white, and returns the picture.
-fn figure(panels: usize, draw: impl FnOnce(Vec<DrawingArea<BitMapBackend, Shift>>) -> Result<(), PlotError>) -> Result<RgbImage, PlotError> {
+fn figure(
+    panels: usize,
+    draw: impl FnOnce(Vec<DrawingArea<BitMapBackend, Shift>>) -> Result<(), PlotError>,
+) -> Result<RgbImage, PlotError> {
     register_font()?;
     let (w, h) = (PANEL_W * panels.max(1) as u32, PANEL_H);
     let mut buf = vec![0u8; (w * h * 3) as usize];
@@ -102,7 +117,8 @@ fn figure(panels: usize, draw: impl FnOnce(Vec<DrawingArea<BitMapBackend, Shift>
         draw(root.split_evenly((1, panels.max(1))))?;
         root.present()?;
     }
-    RgbImage::from_raw(w, h, buf).ok_or_else(|| PlotError::Draw("the picture buffer has the wrong size".into()))
+    RgbImage::from_raw(w, h, buf)
+        .ok_or_else(|| PlotError::Draw("the picture buffer has the wrong size".into()))
 }
 
 type Chart<'a, 'b, Y> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, Y>>;
@@ -136,19 +152,38 @@ fn chart<'a, 'b, Y: Ranged + ValueFormatter<Y::ValueType>>(
     Ok(chart)
 }
 
-fn legend<'a, 'b: 'a, Y: Ranged>(chart: &mut Chart<'a, 'b, Y>, position: SeriesLabelPosition) -> Result<(), PlotError> {
-    chart.configure_series_labels().position(position).label_font((FAMILY, 14)).background_style(WHITE.mix(0.9)).border_style(BLACK.mix(0.4)).draw()?;
+fn legend<'a, 'b: 'a, Y: Ranged>(
+    chart: &mut Chart<'a, 'b, Y>,
+    position: SeriesLabelPosition,
+) -> Result<(), PlotError> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font((FAMILY, 14))
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK.mix(0.4))
+        .draw()?;
     Ok(())
 }
 
 /// The threshold as a dashed vertical line over `[0, y_top]`, with its legend entry.
-fn draw_threshold<Y: Ranged>(chart: &mut Chart<Y>, axis: &Axis, y_bottom: Y::ValueType, y_top: Y::ValueType) -> Result<(), PlotError>
+fn draw_threshold<Y: Ranged>(
+    chart: &mut Chart<Y>,
+    axis: &Axis,
+    y_bottom: Y::ValueType,
+    y_top: Y::ValueType,
+) -> Result<(), PlotError>
 where
     Y::ValueType: Clone + 'static,
 {
     let t = axis.threshold;
     chart
-        .draw_series(DashedLineSeries::new([(t, y_bottom), (t, y_top)], 6, 4, THRESHOLD.stroke_width(2)))?
+        .draw_series(DashedLineSeries::new(
+            [(t, y_bottom), (t, y_top)],
+            6,
+            4,
+            THRESHOLD.stroke_width(2),
+        ))?
         .label(format!("Acc threshold ({} < {} {})", axis.name, short(t), axis.unit))
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], THRESHOLD.stroke_width(2)));
     Ok(())
@@ -199,7 +234,9 @@ pub fn cdf_figure(panels: &[(&[Series], Axis)]) -> Result<RgbImage, PlotError> {
                 chart
                     .draw_series(LineSeries::new(cdf_steps(s, axis.x_max), c.stroke_width(2)))?
                     .label(format!("{} ({} pairs)", s.label, s.total))
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
             }
             draw_threshold(&mut chart, axis, 0.0, 1.0)?;
             legend(&mut chart, SeriesLabelPosition::LowerRight)?;
@@ -228,8 +265,18 @@ pub fn profile_figure(panels: &[Profile], columns: usize) -> Result<RgbImage, Pl
         for (area, p) in root.split_evenly((rows, columns)).iter().zip(panels) {
             let x_lo = p.points.iter().map(|q| q.0).fold(f64::INFINITY, f64::min);
             let x_hi = p.points.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max);
-            let y_lo = p.points.iter().map(|q| q.1).filter(|y| y.is_finite()).fold(f64::INFINITY, f64::min);
-            let y_hi = p.points.iter().map(|q| q.1).filter(|y| y.is_finite()).fold(f64::NEG_INFINITY, f64::max);
+            let y_lo = p
+                .points
+                .iter()
+                .map(|q| q.1)
+                .filter(|y| y.is_finite())
+                .fold(f64::INFINITY, f64::min);
+            let y_hi = p
+                .points
+                .iter()
+                .map(|q| q.1)
+                .filter(|y| y.is_finite())
+                .fold(f64::NEG_INFINITY, f64::max);
             if !(x_lo < x_hi) || !(y_lo.is_finite() && y_hi.is_finite()) {
                 continue;
             }
@@ -249,36 +296,62 @@ pub fn profile_figure(panels: &[Profile], columns: usize) -> Result<RgbImage, Pl
                 .light_line_style(BLACK.mix(0.04))
                 .bold_line_style(BLACK.mix(0.15))
                 .draw()?;
-            chart.draw_series(LineSeries::new(p.points.iter().copied(), model_color(0).stroke_width(2)))?;
-            chart.draw_series(DashedLineSeries::new([(0.0, y_lo - pad), (0.0, y_hi + pad)], 6, 4, THRESHOLD.stroke_width(2)))?;
+            chart.draw_series(LineSeries::new(
+                p.points.iter().copied(),
+                model_color(0).stroke_width(2),
+            ))?;
+            chart.draw_series(DashedLineSeries::new(
+                [(0.0, y_lo - pad), (0.0, y_hi + pad)],
+                6,
+                4,
+                THRESHOLD.stroke_width(2),
+            ))?;
         }
         root.present()?;
     }
-    RgbImage::from_raw(w, h, buf).ok_or_else(|| PlotError::Draw("the picture buffer has the wrong size".into()))
+    RgbImage::from_raw(w, h, buf)
+        .ok_or_else(|| PlotError::Draw("the picture buffer has the wrong size".into()))
 }
 
 /// Histograms of one series, one panel per axis, `bins` bins over `[0, x_max]` (values beyond
 /// in the last, as the x axis says), in colour `color`; the legend says how many pairs had no
 /// pose.
-pub fn histogram_figure(panels: &[(&Series, Axis)], color: RGBColor, bins: usize) -> Result<RgbImage, PlotError> {
+pub fn histogram_figure(
+    panels: &[(&Series, Axis)],
+    color: RGBColor,
+    bins: usize,
+) -> Result<RgbImage, PlotError> {
     figure(panels.len(), |areas| {
         for (area, (s, axis)) in areas.iter().zip(panels) {
             let counts = bin_counts(&s.values, axis.x_max, bins);
             let top = counts.iter().copied().max().unwrap_or(0).max(1);
             let y_top = top + top / 10 + 1;
             let width = axis.x_max / bins as f64;
-            let x_label = format!("{}; the last bin holds all >= {} {}", axis.label, short(axis.x_max - width), axis.unit);
-            let mut chart = chart(area, &format!("{}: {}", axis.name, s.label), &x_label, axis.x_max, RangedCoordu32::from(0..y_top), "pairs")?;
+            let x_label = format!(
+                "{}; the last bin holds all >= {} {}",
+                axis.label,
+                short(axis.x_max - width),
+                axis.unit
+            );
+            let mut chart = chart(
+                area,
+                &format!("{}: {}", axis.name, s.label),
+                &x_label,
+                axis.x_max,
+                RangedCoordu32::from(0..y_top),
+                "pairs",
+            )?;
             chart
-                .draw_series(
-                    counts
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, c)| **c > 0)
-                        .map(|(b, &c)| Rectangle::new([(b as f64 * width, 0), ((b + 1) as f64 * width, c)], color.filled())),
-                )?
+                .draw_series(counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(b, &c)| {
+                    Rectangle::new(
+                        [(b as f64 * width, 0), ((b + 1) as f64 * width, c)],
+                        color.filled(),
+                    )
+                }))?
                 .label(format!("{} pairs, {} without a pose", s.total, s.total - s.values.len()))
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.filled()));
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.filled())
+                });
             draw_threshold(&mut chart, axis, 0, y_top)?;
             legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
@@ -300,7 +373,9 @@ mod tests {
 
     /// Pixels in `rows` of the picture darker than light grey: text, axes and curves.
     fn dark_pixels(img: &RgbImage, rows: std::ops::Range<u32>) -> usize {
-        rows.flat_map(|y| (0..img.width()).map(move |x| (x, y))).filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&v| v < 100)).count()
+        rows.flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&v| v < 100))
+            .count()
     }
 
     #[test]
@@ -313,16 +388,25 @@ mod tests {
         assert_eq!(x_range(&s, 2.0, 20.0), 20.0);
         let s = [Series { label: "a", values: vec![0.1; 10], total: 10 }];
         assert_eq!(x_range(&s, 2.0, 20.0), 5.0);
-        assert_eq!((short(2.0).as_str(), short(0.25).as_str(), short(4.5).as_str()), ("2", "0.25", "4.5"));
+        assert_eq!(
+            (short(2.0).as_str(), short(0.25).as_str(), short(4.5).as_str()),
+            ("2", "0.25", "4.5")
+        );
     }
 
     #[test]
     fn cdf_counts_failed_pairs_and_stops_at_the_range() {
         let s = Series { label: "m", values: vec![3.0, 1.0, 9.0], total: 4 };
         let pts = cdf_steps(&s, 5.0);
-        assert_eq!(pts, vec![(0.0, 0.0), (1.0, 0.0), (1.0, 0.25), (3.0, 0.25), (3.0, 0.5), (5.0, 0.5)]);
+        assert_eq!(
+            pts,
+            vec![(0.0, 0.0), (1.0, 0.0), (1.0, 0.25), (3.0, 0.25), (3.0, 0.5), (5.0, 0.5)]
+        );
         assert!(pts.windows(2).all(|w| w[1].0 >= w[0].0 && w[1].1 >= w[0].1));
-        assert_eq!(cdf_steps(&Series { label: "none", values: vec![], total: 0 }, 5.0), vec![(0.0, 0.0), (5.0, 0.0)]);
+        assert_eq!(
+            cdf_steps(&Series { label: "none", values: vec![], total: 0 }, 5.0),
+            vec![(0.0, 0.0), (5.0, 0.0)]
+        );
     }
 
     #[test]
@@ -332,16 +416,29 @@ mod tests {
 
     #[test]
     fn cdf_figure_has_its_size_text_curves_and_depends_on_the_data() {
-        let a = [Series { label: "oracle", values: vec![0.1, 0.5, 1.5, 3.0], total: 5 }, Series { label: "small", values: vec![2.5, 4.0], total: 5 }];
+        let a = [
+            Series { label: "oracle", values: vec![0.1, 0.5, 1.5, 3.0], total: 5 },
+            Series { label: "small", values: vec![2.5, 4.0], total: 5 },
+        ];
         let img = cdf_figure(&[(&a, axis(5.0)), (&a, axis(5.0))]).unwrap();
         assert_eq!(img.dimensions(), (2 * PANEL_W, PANEL_H));
         for i in 0..a.len() {
-            assert!(img.pixels().filter(|p| is_colour(p, model_color(i))).count() > 100, "curve {i} drawn");
+            assert!(
+                img.pixels().filter(|p| is_colour(p, model_color(i))).count() > 100,
+                "curve {i} drawn"
+            );
         }
         assert!(img.pixels().filter(|p| is_colour(p, THRESHOLD)).count() > 50, "threshold drawn");
         assert!(dark_pixels(&img, 0..40) > 200, "the titles are set in the bundled font");
-        let b = [Series { label: "oracle", values: vec![0.1, 0.2, 0.3, 0.4], total: 4 }, Series { label: "small", values: vec![2.5, 4.0], total: 5 }];
-        assert_ne!(img, cdf_figure(&[(&b, axis(5.0)), (&a, axis(5.0))]).unwrap(), "other data, another picture");
+        let b = [
+            Series { label: "oracle", values: vec![0.1, 0.2, 0.3, 0.4], total: 4 },
+            Series { label: "small", values: vec![2.5, 4.0], total: 5 },
+        ];
+        assert_ne!(
+            img,
+            cdf_figure(&[(&b, axis(5.0)), (&a, axis(5.0))]).unwrap(),
+            "other data, another picture"
+        );
     }
 
     #[test]
@@ -354,7 +451,10 @@ mod tests {
         let t = Series { label: "m", values: vec![5.0, 5.1, 5.2], total: 3 };
         assert_ne!(img, histogram_figure(&[(&t, axis(10.0))], model_color(2), 20).unwrap());
         let empty = Series { label: "none", values: vec![], total: 0 };
-        assert_eq!(histogram_figure(&[(&empty, axis(1.0))], model_color(0), 40).unwrap().dimensions(), (PANEL_W, PANEL_H));
+        assert_eq!(
+            histogram_figure(&[(&empty, axis(1.0))], model_color(0), 40).unwrap().dimensions(),
+            (PANEL_W, PANEL_H)
+        );
         assert_eq!(cdf_figure(&[(&[empty], axis(1.0))]).unwrap().dimensions(), (PANEL_W, PANEL_H));
     }
 }

@@ -20,7 +20,12 @@ pub fn error_of(reg: &Registration, frame: &Frame) -> Option<PoseError> {
 
 /// The JSON document (`cam_from_lidar`, `inliers`, `correspondences`, `support` (the inliers'
 /// share) and `low_support`, `time_ms`, `error`, and `inference`: the settings it ran with).
-pub fn to_json(reg: &Registration, frame: &Frame, model: &str, settings: &vp2p_core::settings::InferenceSettings) -> Value {
+pub fn to_json(
+    reg: &Registration,
+    frame: &Frame,
+    model: &str,
+    settings: &vp2p_core::settings::InferenceSettings,
+) -> Value {
     let t = &reg.times;
     let correspondences: Vec<Value> = reg
         .correspondences
@@ -60,7 +65,9 @@ pub fn to_json(reg: &Registration, frame: &Frame, model: &str, settings: &vp2p_c
 fn rows_text(t: &Rigid3) -> String {
     rigid_to_rows(t)
         .iter()
-        .map(|r| format!("  [{}]", r.iter().map(|x| format!("{x:10.5}")).collect::<Vec<_>>().join(" ")))
+        .map(|r| {
+            format!("  [{}]", r.iter().map(|x| format!("{x:10.5}")).collect::<Vec<_>>().join(" "))
+        })
         .collect::<Vec<_>>()
         .join("\n")
 }
@@ -69,7 +76,12 @@ fn rows_text(t: &Rigid3) -> String {
 pub fn to_text(reg: &Registration, frame: &Frame) -> String {
     let mut out = String::new();
     let t = &reg.times;
-    let _ = writeln!(out, "cam_from_lidar (camera {}):\n{}", frame.camera, rows_text(&reg.cam_from_lidar));
+    let _ = writeln!(
+        out,
+        "cam_from_lidar (camera {}):\n{}",
+        frame.camera,
+        rows_text(&reg.cam_from_lidar)
+    );
     let _ = writeln!(
         out,
         "inliers: {} of {} correspondences ({} cells and {} points kept)",
@@ -132,7 +144,10 @@ pub fn times_text(t: &StageTimes) -> String {
 
 /// The registration of an outcome; when there is none, prints the stage times that ran and
 /// returns why as the error (`context` first), which `main` turns into exit code 3.
-pub fn registration_of(outcome: RegisterOutcome, context: impl FnOnce() -> String) -> Result<Registration> {
+pub fn registration_of(
+    outcome: RegisterOutcome,
+    context: impl FnOnce() -> String,
+) -> Result<Registration> {
     match outcome {
         RegisterOutcome::Registered(reg) => Ok(reg),
         RegisterOutcome::NoPose { reason, times } => {
@@ -145,9 +160,18 @@ pub fn registration_of(outcome: RegisterOutcome, context: impl FnOnce() -> Strin
 /// Writes the overlay: the cloud projected with the estimate, above its projection with the
 /// ground truth when the frame has one.
 pub fn write_overlay(path: &Path, reg: &Registration, frame: &Frame) -> Result<()> {
-    let est = draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, &reg.cam_from_lidar, 80.0);
+    let est = draw_projection(
+        &frame.image,
+        &frame.intrinsics,
+        &frame.cloud.xyz,
+        &reg.cam_from_lidar,
+        80.0,
+    );
     let img = match &frame.cam_from_lidar {
-        Some(gt) => stack_vertical(&[&est, &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0)], 6),
+        Some(gt) => stack_vertical(
+            &[&est, &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0)],
+            6,
+        ),
         None => est,
     };
     crate::output::write_image(path, &img)

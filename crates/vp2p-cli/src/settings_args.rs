@@ -110,7 +110,11 @@ impl SettingsArgs {
 
     /// The settings of `pipeline` (or `--pipeline`, or `default`) for a model whose own are
     /// `model`, with the flags' changes.
-    pub fn settings(&self, model: &InferenceSettings, pipeline: Option<Pipeline>) -> Result<InferenceSettings> {
+    pub fn settings(
+        &self,
+        model: &InferenceSettings,
+        pipeline: Option<Pipeline>,
+    ) -> Result<InferenceSettings> {
         let base = pipeline.or(self.pipeline).unwrap_or_default().settings(model);
         Ok(self.overrides().apply(&base)?)
     }

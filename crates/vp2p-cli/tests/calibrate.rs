@@ -7,7 +7,11 @@ use std::process::Command;
 
 fn vp2p(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).output().expect("run vp2p");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
@@ -20,7 +24,15 @@ fn tmp_dir(name: &str) -> PathBuf {
 /// A synthetic drive of `frames` frames.
 fn synth(d: &Path, frames: usize) -> PathBuf {
     let root = d.join("drive");
-    let (code, _, err) = vp2p(&["synth", "--out", root.to_str().unwrap(), "--frames", &frames.to_string(), "--seed", "3"]);
+    let (code, _, err) = vp2p(&[
+        "synth",
+        "--out",
+        root.to_str().unwrap(),
+        "--frames",
+        &frames.to_string(),
+        "--seed",
+        "3",
+    ]);
     assert_eq!(code, 0, "{err}");
     root
 }
@@ -63,8 +75,19 @@ fn a_synthetic_rig_is_recovered_from_a_perturbed_guess_and_its_calib_file_reads_
     let guess = perturbed_guess(&d);
     let out = d.join("out");
     let (code, text, err) = vp2p(&[
-        "calibrate", "--root", root.to_str().unwrap(), "--initial", guess.to_str().unwrap(), "--prior-deg", "4", "--prior-m", "0.3", "--bootstrap", "2",
-        "--out", out.to_str().unwrap(),
+        "calibrate",
+        "--root",
+        root.to_str().unwrap(),
+        "--initial",
+        guess.to_str().unwrap(),
+        "--prior-deg",
+        "4",
+        "--prior-m",
+        "0.3",
+        "--bootstrap",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(text.contains("against the layout's own calibration"), "{text}");
@@ -84,15 +107,36 @@ fn a_synthetic_rig_is_recovered_from_a_perturbed_guess_and_its_calib_file_reads_
     // The written calib.txt gives back the result for camera 2.
     let (code, text, err) = vp2p(&["inspect", out.join("calib.txt").to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
-    let row0 = v["cam_from_lidar"][0].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>();
+    let row0 = v["cam_from_lidar"][0]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect::<Vec<_>>();
     let cam2 = text.split("camera 2").nth(1).expect("camera 2 listed");
-    let printed: Vec<f64> = cam2.lines().nth(2).unwrap().trim().trim_matches(|c| c == '[' || c == ']').split_whitespace().map(|t| t.parse().unwrap()).collect();
+    let printed: Vec<f64> = cam2
+        .lines()
+        .nth(2)
+        .unwrap()
+        .trim()
+        .trim_matches(|c| c == '[' || c == ']')
+        .split_whitespace()
+        .map(|t| t.parse().unwrap())
+        .collect();
     for (a, b) in row0.iter().zip(&printed) {
         assert!((a - b).abs() < 1e-4, "{row0:?} against {printed:?}");
     }
     // A second run into the same folder is refused; nothing it would write is touched.
     let before = std::fs::read(out.join("calibration.json")).unwrap();
-    let (code, _, err) = vp2p(&["calibrate", "--root", root.to_str().unwrap(), "--initial", guess.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let (code, _, err) = vp2p(&[
+        "calibrate",
+        "--root",
+        root.to_str().unwrap(),
+        "--initial",
+        guess.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("not empty"), "{err}");
     assert_eq!(std::fs::read(out.join("calibration.json")).unwrap(), before);
@@ -103,7 +147,18 @@ fn the_bench_runs_seeded_guesses_and_summarises_them() {
     let d = tmp_dir("bench");
     let root = synth(&d, 4);
     let out = d.join("bench");
-    let (code, text, err) = vp2p(&["calibrate", "--bench", "--root", root.to_str().unwrap(), "--levels", "1.5:0.05", "--seeds", "2", "--out", out.to_str().unwrap()]);
+    let (code, text, err) = vp2p(&[
+        "calibrate",
+        "--bench",
+        "--root",
+        root.to_str().unwrap(),
+        "--levels",
+        "1.5:0.05",
+        "--seeds",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(text.contains("1.5 deg, 0.05 m"), "{text}");
     let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
@@ -112,14 +167,29 @@ fn the_bench_runs_seeded_guesses_and_summarises_them() {
     let g = &s["groups"][0];
     assert_eq!(g["runs"], 2);
     assert!(g["median_rre_deg"].as_f64().unwrap() < 1.0, "{s}");
-    let (code, _, err) = vp2p(&["calibrate", "--bench", "--root", root.to_str().unwrap(), "--cameras", "2,2", "--out", d.join("twice").to_str().unwrap()]);
+    let (code, _, err) = vp2p(&[
+        "calibrate",
+        "--bench",
+        "--root",
+        root.to_str().unwrap(),
+        "--cameras",
+        "2,2",
+        "--out",
+        d.join("twice").to_str().unwrap(),
+    ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("given twice"), "{err}");
 }
 
 /// The start's rotation error, from `calibration.json`'s `initial` and `layout_calibration`.
 fn vp2p_core_free_angle(v: &serde_json::Value) -> f64 {
-    let m = |k: &str| -> Vec<Vec<f64>> { v[k].as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()).collect() };
+    let m = |k: &str| -> Vec<Vec<f64>> {
+        v[k].as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+            .collect()
+    };
     let (a, b) = (m("initial"), m("layout_calibration"));
     // trace(A_r^T B_r) = 1 + 2 cos(angle).
     let tr: f64 = (0..3).map(|i| (0..3).map(|k| a[k][i] * b[k][i]).sum::<f64>()).sum();
@@ -145,22 +215,76 @@ fn bad_inputs_get_one_line_and_exit_2() {
     let o = out.to_str().unwrap();
     // A guess that is not a rotation.
     let scaled = d.join("scaled.json");
-    std::fs::write(&scaled, r#"{"rotation": [[0, -2, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, 0, 0]}"#).unwrap();
-    assert_bad(&["calibrate", "--root", r, "--initial", scaled.to_str().unwrap(), "--out", o], &out, "not a rotation");
+    std::fs::write(
+        &scaled,
+        r#"{"rotation": [[0, -2, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, 0, 0]}"#,
+    )
+    .unwrap();
+    assert_bad(
+        &["calibrate", "--root", r, "--initial", scaled.to_str().unwrap(), "--out", o],
+        &out,
+        "not a rotation",
+    );
     let mirror = d.join("mirror.json");
-    std::fs::write(&mirror, r#"{"rotation": [[0, 1, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, 0, 0]}"#).unwrap();
-    assert_bad(&["calibrate", "--root", r, "--initial", mirror.to_str().unwrap(), "--out", o], &out, "not a rotation");
+    std::fs::write(
+        &mirror,
+        r#"{"rotation": [[0, 1, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, 0, 0]}"#,
+    )
+    .unwrap();
+    assert_bad(
+        &["calibrate", "--root", r, "--initial", mirror.to_str().unwrap(), "--out", o],
+        &out,
+        "not a rotation",
+    );
     // A guess that puts the camera a kilometre behind the scans: no overlap.
     let away = d.join("away.json");
-    std::fs::write(&away, r#"{"rotation": [[0, -1, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, 0, -1000]}"#).unwrap();
-    assert_bad(&["calibrate", "--root", r, "--initial", away.to_str().unwrap(), "--out", o], &out, "do not overlap");
+    std::fs::write(
+        &away,
+        r#"{"rotation": [[0, -1, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, 0, -1000]}"#,
+    )
+    .unwrap();
+    assert_bad(
+        &["calibrate", "--root", r, "--initial", away.to_str().unwrap(), "--out", o],
+        &out,
+        "do not overlap",
+    );
     // An empty frame list.
     let good = d.join("good.json");
-    std::fs::write(&good, r#"{"rotation": [[0, -1, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, -0.08, -0.27]}"#).unwrap();
-    assert_bad(&["calibrate", "--root", r, "--initial", good.to_str().unwrap(), "--frames", "50..60", "--out", o], &out, "no frames");
+    std::fs::write(
+        &good,
+        r#"{"rotation": [[0, -1, 0], [0, 0, -1], [1, 0, 0]], "translation": [0, -0.08, -0.27]}"#,
+    )
+    .unwrap();
+    assert_bad(
+        &[
+            "calibrate",
+            "--root",
+            r,
+            "--initial",
+            good.to_str().unwrap(),
+            "--frames",
+            "50..60",
+            "--out",
+            o,
+        ],
+        &out,
+        "no frames",
+    );
     // Out of range priors, a folder that is no drive.
     assert_bad(&["calibrate", "--root", r, "--prior-deg", "0", "--out", o], &out, "prior-deg");
-    assert_bad(&["calibrate", "--root", d.join("nothing").to_str().unwrap(), "--initial", good.to_str().unwrap(), "--out", o], &out, "not a folder");
+    assert_bad(
+        &[
+            "calibrate",
+            "--root",
+            d.join("nothing").to_str().unwrap(),
+            "--initial",
+            good.to_str().unwrap(),
+            "--out",
+            o,
+        ],
+        &out,
+        "not a folder",
+    );
 }
 
 #[test]
@@ -179,7 +303,18 @@ fn clouds_without_reflectance_still_calibrate() {
     }
     let guess = perturbed_guess(&d);
     let out = d.join("out");
-    let (code, _, err) = vp2p(&["calibrate", "--root", root.to_str().unwrap(), "--initial", guess.to_str().unwrap(), "--bootstrap", "0", "--no-plots", "--out", out.to_str().unwrap()]);
+    let (code, _, err) = vp2p(&[
+        "calibrate",
+        "--root",
+        root.to_str().unwrap(),
+        "--initial",
+        guess.to_str().unwrap(),
+        "--bootstrap",
+        "0",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.join("calibration.json").is_file());
 }
@@ -192,14 +327,29 @@ fn register_initial_aligns_one_frame_from_a_guess_and_says_so() {
     let seq = root.join("sequences/00");
     let json_out = d.join("fine.json");
     let (code, text, err) = vp2p(&[
-        "register", "--image", seq.join("image_2/000000.png").to_str().unwrap(), "--cloud", seq.join("velodyne/000000.bin").to_str().unwrap(),
-        "--calib", seq.join("calib.txt").to_str().unwrap(), "--initial", guess.to_str().unwrap(), "--prior-deg", "4", "--prior-m", "0.3",
-        "--json", json_out.to_str().unwrap(),
+        "register",
+        "--image",
+        seq.join("image_2/000000.png").to_str().unwrap(),
+        "--cloud",
+        seq.join("velodyne/000000.bin").to_str().unwrap(),
+        "--calib",
+        seq.join("calib.txt").to_str().unwrap(),
+        "--initial",
+        guess.to_str().unwrap(),
+        "--prior-deg",
+        "4",
+        "--prior-m",
+        "0.3",
+        "--json",
+        json_out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(text.contains("from the guess"), "{text}");
     let v = json(&json_out);
     assert_eq!(v["start"]["kind"], "given");
-    let (e0, e) = (v["start_error"]["rre_geodesic_deg"].as_f64().unwrap(), v["error"]["rre_geodesic_deg"].as_f64().unwrap());
+    let (e0, e) = (
+        v["start_error"]["rre_geodesic_deg"].as_f64().unwrap(),
+        v["error"]["rre_geodesic_deg"].as_f64().unwrap(),
+    );
     assert!(e < 0.7 * e0, "{e} deg from {e0}: {v}");
 }

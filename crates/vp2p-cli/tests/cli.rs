@@ -6,7 +6,11 @@ use std::process::Command;
 
 fn vp2p(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).output().expect("run vp2p");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
@@ -78,7 +82,8 @@ fn good_inputs_are_described() {
     assert_eq!(v["points"], 2);
     assert_eq!(v["bounds_min"][0], -4.0);
     let calib = d.join("camera.txt");
-    std::fs::write(&calib, "fx: 500\nfy: 500\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n").unwrap();
+    std::fs::write(&calib, "fx: 500\nfy: 500\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n")
+        .unwrap();
     let (code, out, _) = vp2p(&["inspect", calib.to_str().unwrap()]);
     assert_eq!(code, 0);
     assert!(out.contains("camera camera: fx 500.000"), "{out}");
@@ -87,7 +92,8 @@ fn good_inputs_are_described() {
 
 #[test]
 fn inspect_reports_the_shared_kitti_raw_drive() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
+    let root =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
     if !root.is_dir() {
         eprintln!("skipping inspect_reports_the_shared_kitti_raw_drive: ../shared/data is absent");
         return;
@@ -102,7 +108,8 @@ fn inspect_reports_the_shared_kitti_raw_drive() {
 fn synth_writes_a_sequence_that_inspect_reads() {
     let d = tmp_dir("synth");
     let out = d.join("seq");
-    let (code, _, err) = vp2p(&["synth", "--out", out.to_str().unwrap(), "--frames", "2", "--seed", "1"]);
+    let (code, _, err) =
+        vp2p(&["synth", "--out", out.to_str().unwrap(), "--frames", "2", "--seed", "1"]);
     assert_eq!(code, 0, "{err}");
     let (code, text, err) = vp2p(&["inspect", "--json", out.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
@@ -144,7 +151,9 @@ fn hostile_files_exit_2_before_memory_is_reserved() {
         format!("P0: {p}\nP1: {p}\nP2: {p}\nP3: {p}\nTr: {tr}\n")
     };
     let mut jpeg = Vec::new();
-    let noise = image::RgbImage::from_fn(64, 32, |x, y| image::Rgb([(x * 7 + y * 13) as u8, (x * y) as u8, (x ^ y) as u8]));
+    let noise = image::RgbImage::from_fn(64, 32, |x, y| {
+        image::Rgb([(x * 7 + y * 13) as u8, (x * y) as u8, (x ^ y) as u8])
+    });
     noise.write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg).unwrap();
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
         // Headers announcing far more points than the file holds, or than a cloud may hold.
@@ -191,16 +200,48 @@ fn numeric_options_outside_their_range_exit_2_with_one_line_naming_flag_and_rang
     let register = ["register", "--image", "i.png", "--cloud", "c.bin", "--calib", "calib.txt"];
     let bench = ["bench", "--dataset", "synthetic", "--models", "oracle"];
     let cases: Vec<(Vec<&str>, &str, &str)> = vec![
-        ([&register[..], &["--score-threshold", "1.5"]].concat(), "--score-threshold", "outside [0, 1]"),
-        ([&register[..], &["--score-threshold", "NaN"]].concat(), "--score-threshold", "outside [0, 1]"),
-        ([&register[..], &["--score-threshold", "high"]].concat(), "--score-threshold", "expected [0, 1]"),
-        ([&register[..], &["--ground-band-m", "0"]].concat(), "--ground-band-m", "outside (0, 1] metres"),
-        ([&register[..], &["--ground-band-m", "25"]].concat(), "--ground-band-m", "outside (0, 1] metres"),
+        (
+            [&register[..], &["--score-threshold", "1.5"]].concat(),
+            "--score-threshold",
+            "outside [0, 1]",
+        ),
+        (
+            [&register[..], &["--score-threshold", "NaN"]].concat(),
+            "--score-threshold",
+            "outside [0, 1]",
+        ),
+        (
+            [&register[..], &["--score-threshold", "high"]].concat(),
+            "--score-threshold",
+            "expected [0, 1]",
+        ),
+        (
+            [&register[..], &["--ground-band-m", "0"]].concat(),
+            "--ground-band-m",
+            "outside (0, 1] metres",
+        ),
+        (
+            [&register[..], &["--ground-band-m", "25"]].concat(),
+            "--ground-band-m",
+            "outside (0, 1] metres",
+        ),
         (vec!["demo", "--score-threshold", "-0.5"], "--score-threshold", "outside [0, 1]"),
         ([&bench[..], &["--limit", "0"]].concat(), "--limit", "at least 1"),
-        ([&bench[..], &["--synthetic-sequences", "0"]].concat(), "--synthetic-sequences", "outside [1, 10000] sequences"),
-        ([&bench[..], &["--synthetic-frames", "0"]].concat(), "--synthetic-frames", "outside [1, 100000] frames"),
-        ([&bench[..], &["--synthetic-frames", "1000000000000"]].concat(), "--synthetic-frames", "outside [1, 100000] frames"),
+        (
+            [&bench[..], &["--synthetic-sequences", "0"]].concat(),
+            "--synthetic-sequences",
+            "outside [1, 10000] sequences",
+        ),
+        (
+            [&bench[..], &["--synthetic-frames", "0"]].concat(),
+            "--synthetic-frames",
+            "outside [1, 100000] frames",
+        ),
+        (
+            [&bench[..], &["--synthetic-frames", "1000000000000"]].concat(),
+            "--synthetic-frames",
+            "outside [1, 100000] frames",
+        ),
         ([&bench[..], &["--shard", "3/2"]].concat(), "--shard", "1 <= K <= N <= 100000"),
         (vec!["synth", "--out", "x", "--frames", "0"], "--frames", "outside [1, 100000] frames"),
         (vec!["synth", "--out", "x", "--frames", "-4"], "--frames", "expected [1, 100000] frames"),
@@ -209,7 +250,10 @@ fn numeric_options_outside_their_range_exit_2_with_one_line_naming_flag_and_rang
         let (code, _, err) = vp2p(&args);
         assert_eq!(code, 2, "{args:?}: {err}");
         assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: one line expected, got: {err}");
-        assert!(err.contains(flag) && err.contains(range), "{args:?}: expected '{flag}' and '{range}' in: {err}");
+        assert!(
+            err.contains(flag) && err.contains(range),
+            "{args:?}: expected '{flag}' and '{range}' in: {err}"
+        );
         assert!(!err.contains("panicked"), "{err}");
     }
     assert!(!Path::new("x").exists(), "nothing written");

@@ -18,7 +18,11 @@ fn vp2p_in(home: Option<&Path>, args: &[&std::ffi::OsStr]) -> (i32, String, Stri
         cmd.env("HOME", h).env_remove("XDG_CACHE_HOME").env_remove("ORT_DISABLE_TELEMETRY");
     }
     let out = cmd.output().expect("run vp2p");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 fn vp2p(args: &[&str]) -> (i32, String, String) {
@@ -48,7 +52,8 @@ fn have_default_model() -> bool {
 
 /// One synthetic frame (`vp2p synth`) under `d`: its image, scan and calibration.
 fn synthetic_frame(d: &Path) -> (PathBuf, PathBuf, PathBuf) {
-    let (code, _, err) = vp2p(&["synth", "--out", s(&d.join("ds")), "--frames", "1", "--threads", "2"]);
+    let (code, _, err) =
+        vp2p(&["synth", "--out", s(&d.join("ds")), "--frames", "1", "--threads", "2"]);
     assert_eq!(code, 0, "{err}");
     let seq = d.join("ds/sequences/00");
     (seq.join("image_2/000000.png"), seq.join("velodyne/000000.bin"), seq.join("calib.txt"))
@@ -79,10 +84,24 @@ fn register_on_collinear_scans_finishes_quickly_not_hangs() {
     let n = 114_000;
     for (name, lo, hi) in [("far.bin", 2.0f32, 9990.0f32), ("near.bin", 2.0, 50.0)] {
         let path = d.join(name);
-        std::fs::write(&path, scan_bytes((0..n).map(|i| [lo + (hi - lo) * i as f32 / (n - 1) as f32, 0.0, 0.0]))).unwrap();
+        std::fs::write(
+            &path,
+            scan_bytes((0..n).map(|i| [lo + (hi - lo) * i as f32 / (n - 1) as f32, 0.0, 0.0])),
+        )
+        .unwrap();
         let start = std::time::Instant::now();
         let mut child = Command::new(env!("CARGO_BIN_EXE_vp2p"))
-            .args(["register", "--image", s(&img), "--cloud", s(&path), "--calib", s(&calib), "--threads", "2"])
+            .args([
+                "register",
+                "--image",
+                s(&img),
+                "--cloud",
+                s(&path),
+                "--calib",
+                s(&calib),
+                "--threads",
+                "2",
+            ])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -113,16 +132,22 @@ fn non_utf8_paths_in_json_and_messages_never_panic() {
     let bad_img = d.join(OsStr::from_bytes(b"bad\xff.png"));
     std::fs::copy(&img, &bad_img).unwrap();
     // inspect --json of an image, of a dataset folder whose name is not UTF-8.
-    let (code, out, err) = vp2p_in(None, &[OsStr::new("inspect"), OsStr::new("--json"), bad_img.as_os_str()]);
+    let (code, out, err) =
+        vp2p_in(None, &[OsStr::new("inspect"), OsStr::new("--json"), bad_img.as_os_str()]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(v["path"].as_str().unwrap().ends_with("bad\\xFF.png"), "{v}");
     let bad_ds = d.join(OsStr::from_bytes(b"ds\xfe"));
     std::fs::rename(d.join("ds"), &bad_ds).unwrap();
-    let (code, out, err) = vp2p_in(None, &[OsStr::new("inspect"), OsStr::new("--json"), bad_ds.as_os_str()]);
+    let (code, out, err) =
+        vp2p_in(None, &[OsStr::new("inspect"), OsStr::new("--json"), bad_ds.as_os_str()]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert!(v["path"].as_str().unwrap().ends_with("ds\\xFE") && v["first_frame"]["cloud"].as_str().unwrap().contains("ds\\xFE"), "{v}");
+    assert!(
+        v["path"].as_str().unwrap().ends_with("ds\\xFE")
+            && v["first_frame"]["cloud"].as_str().unwrap().contains("ds\\xFE"),
+        "{v}"
+    );
     std::fs::rename(&bad_ds, d.join("ds")).unwrap();
     // A message naming such a path, and one naming a path with a line break: one line each.
     let missing = d.join(OsStr::from_bytes(b"gone\xff\n.bin"));
@@ -151,7 +176,8 @@ fn non_utf8_paths_in_json_and_messages_never_panic() {
     let (code, _, err) = vp2p_in(None, &args);
     assert!(code == 0 || code == 3, "{err}");
     if code == 0 {
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         assert!(v["image"].as_str().unwrap().ends_with("bad\\xFF.png"), "{}", v["image"]);
     }
     std::fs::remove_dir_all(&d).ok();
@@ -168,13 +194,31 @@ fn write_errors_on_stdout_fail_the_command() {
     let img = d.join("image.png");
     image::RgbImage::new(8, 4).save(&img).unwrap();
     let to_full = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).stdout(std::fs::File::create(full).unwrap()).output().unwrap();
-        (out.status.code().unwrap_or(-1), String::new(), String::from_utf8_lossy(&out.stderr).into_owned())
+        let out = Command::new(env!("CARGO_BIN_EXE_vp2p"))
+            .args(args)
+            .stdout(std::fs::File::create(full).unwrap())
+            .output()
+            .unwrap();
+        (
+            out.status.code().unwrap_or(-1),
+            String::new(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
     };
     assert_refused(to_full(&["inspect", s(&img)]), &["standard output: cannot write"]);
     if have_runtime() && have_default_model() {
         let (img, cloud, calib) = synthetic_frame(&d);
-        let (code, _, err) = to_full(&["register", "--image", s(&img), "--cloud", s(&cloud), "--calib", s(&calib), "--threads", "2"]);
+        let (code, _, err) = to_full(&[
+            "register",
+            "--image",
+            s(&img),
+            "--cloud",
+            s(&cloud),
+            "--calib",
+            s(&calib),
+            "--threads",
+            "2",
+        ]);
         // The pose was lost: not a success. (Exit 3, no pose, prints its times there too.)
         assert!(code == 2 || code == 3, "{err}");
         if code == 2 {
@@ -202,10 +246,38 @@ fn a_temporary_home_stays_empty_after_register_model_info_demo_and_bench() {
         assert!(left.is_empty(), "HOME written: {left:?}");
     };
     run(os(&[Path::new("model"), Path::new("info")]));
-    run(os(&[Path::new("register"), Path::new("--image"), &img, Path::new("--cloud"), &cloud, Path::new("--calib"), &calib, Path::new("--threads"), Path::new("2")]));
-    run(os(&[Path::new("demo"), Path::new("--out"), &d.join("demo"), Path::new("--threads"), Path::new("2")]));
+    run(os(&[
+        Path::new("register"),
+        Path::new("--image"),
+        &img,
+        Path::new("--cloud"),
+        &cloud,
+        Path::new("--calib"),
+        &calib,
+        Path::new("--threads"),
+        Path::new("2"),
+    ]));
+    run(os(&[
+        Path::new("demo"),
+        Path::new("--out"),
+        &d.join("demo"),
+        Path::new("--threads"),
+        Path::new("2"),
+    ]));
     let bench = d.join("bench");
-    let bench_args = ["bench", "--dataset", "synthetic", "--synthetic-sequences", "1", "--synthetic-frames", "1", "--models", "default", "--no-plots", "--out"];
+    let bench_args = [
+        "bench",
+        "--dataset",
+        "synthetic",
+        "--synthetic-sequences",
+        "1",
+        "--synthetic-frames",
+        "1",
+        "--models",
+        "default",
+        "--no-plots",
+        "--out",
+    ];
     run(bench_args.iter().map(std::ffi::OsString::from).chain([bench.into_os_string()]).collect());
     std::fs::remove_dir_all(&d).ok();
 }
@@ -225,7 +297,20 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 
 /// A finished one-pair oracle run in `out`.
 fn oracle_run(out: &Path, extra: &[&str]) -> (i32, String, String) {
-    let mut args = vec!["bench", "--dataset", "synthetic", "--synthetic-sequences", "1", "--synthetic-frames", "2", "--models", "oracle", "--out", s(out), "--no-plots"];
+    let mut args = vec![
+        "bench",
+        "--dataset",
+        "synthetic",
+        "--synthetic-sequences",
+        "1",
+        "--synthetic-frames",
+        "2",
+        "--models",
+        "oracle",
+        "--out",
+        s(out),
+        "--no-plots",
+    ];
     args.extend(extra);
     vp2p(&args)
 }
@@ -250,7 +335,11 @@ fn bench_resume_refuses_records_without_run_json_nan_and_twice_listed_pairs() {
         let mut f = fields.clone();
         f[5] = bad; // rte_m
         f[12] = "1"; // plan_ms
-        std::fs::write(out.join("pairs.csv"), format!("{}\n{}\n{}\n", lines[0], f.join(","), lines[2])).unwrap();
+        std::fs::write(
+            out.join("pairs.csv"),
+            format!("{}\n{}\n{}\n", lines[0], f.join(","), lines[2]),
+        )
+        .unwrap();
         assert_refused(oracle_run(&out, &["--resume"]), &["pairs.csv", "line 2", "rte_m"]);
     }
     // Rows without the run.json that says which run they are of.
@@ -271,7 +360,11 @@ fn bench_resume_never_appends_through_a_symlinked_pairs_csv() {
     std::fs::remove_file(b.join("pairs.csv")).unwrap();
     std::os::unix::fs::symlink(a.join("pairs.csv"), b.join("pairs.csv")).unwrap();
     assert_refused(oracle_run(&b, &["--resume"]), &["pairs.csv", "symbolic link"]);
-    assert_eq!(std::fs::read(a.join("pairs.csv")).unwrap(), other, "the other run's file is untouched");
+    assert_eq!(
+        std::fs::read(a.join("pairs.csv")).unwrap(),
+        other,
+        "the other run's file is untouched"
+    );
     // A fresh run (--force) replaces the link, never writes through it; a dangling one too.
     assert_eq!(oracle_run(&b, &["--force"]).0, 0);
     assert_eq!(std::fs::read(a.join("pairs.csv")).unwrap(), other);
@@ -300,7 +393,12 @@ fn synth_never_writes_through_links_and_takes_bench_lock_and_clobber_rules() {
     let (code, _, err) = synth(&["--force"]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(std::fs::read(&victim).unwrap(), b"keep");
-    assert!(!out.join("sequences/00/velodyne/000000.bin").symlink_metadata().unwrap().file_type().is_symlink());
+    assert!(!out
+        .join("sequences/00/velodyne/000000.bin")
+        .symlink_metadata()
+        .unwrap()
+        .file_type()
+        .is_symlink());
     // A second run with fewer frames would mix two datasets: refused.
     assert_refused(synth_frames("1", &[]), &["holds sequence 00 already"]);
     // Another sequence beside it is fine; `sequences/` as a link is refused.
@@ -310,10 +408,17 @@ fn synth_never_writes_through_links_and_takes_bench_lock_and_clobber_rules() {
     let linked = d.join("linked");
     std::fs::create_dir_all(&linked).unwrap();
     std::os::unix::fs::symlink(&elsewhere, linked.join("sequences")).unwrap();
-    assert_refused(vp2p(&["synth", "--out", s(&linked), "--frames", "1"]), &["sequences", "symbolic link"]);
+    assert_refused(
+        vp2p(&["synth", "--out", s(&linked), "--frames", "1"]),
+        &["sequences", "symbolic link"],
+    );
     assert!(std::fs::read_dir(&elsewhere).unwrap().next().is_none());
     // Locked while another run holds the folder; a sequence name may not climb out.
-    std::fs::write(out.join("bench.lock"), format!("vp2p bench lock\npid {}\nhost x\nstarted 0\n", std::process::id())).unwrap();
+    std::fs::write(
+        out.join("bench.lock"),
+        format!("vp2p bench lock\npid {}\nhost x\nstarted 0\n", std::process::id()),
+    )
+    .unwrap();
     assert_refused(synth(&["--sequence", "02"]), &["bench.lock"]);
     std::fs::remove_file(out.join("bench.lock")).unwrap();
     assert_refused(synth(&["--sequence", "../02", "--force"]), &["--sequence"]);
@@ -337,17 +442,29 @@ fn options_are_checked_before_any_work_and_nothing_is_written() {
     let img = d.join("image.png");
     image::RgbImage::from_pixel(1242, 375, image::Rgb([90, 90, 90])).save(&img).unwrap();
     let calib = d.join("calib.txt");
-    std::fs::write(&calib, "fx: 721.5\nfy: 721.5\ncx: 609.6\ncy: 172.9\nwidth: 1242\nheight: 375\n").unwrap();
+    std::fs::write(
+        &calib,
+        "fx: 721.5\nfy: 721.5\ncx: 609.6\ncy: 172.9\nwidth: 1242\nheight: 375\n",
+    )
+    .unwrap();
     let cloud = d.join("cloud.bin");
-    std::fs::write(&cloud, scan_bytes((0..2000).map(|i| [10.0 + (i % 40) as f32, (i / 40) as f32 * 0.2 - 5.0, -1.7]))).unwrap();
+    std::fs::write(
+        &cloud,
+        scan_bytes((0..2000).map(|i| [10.0 + (i % 40) as f32, (i / 40) as f32 * 0.2 - 5.0, -1.7])),
+    )
+    .unwrap();
     let json = d.join("out.json");
     let reg = |extra: &[&str]| {
-        let mut args = vec!["register", "--image", s(&img), "--cloud", s(&cloud), "--calib", s(&calib)];
+        let mut args =
+            vec!["register", "--image", s(&img), "--cloud", s(&cloud), "--calib", s(&calib)];
         args.extend(extra);
         vp2p(&args)
     };
     // --overlay with a bad extension: refused before inference, the JSON not written.
-    assert_refused(reg(&["--json", s(&json), "--overlay", s(&d.join("o.gif"))]), &["--overlay", "o.gif", ".png"]);
+    assert_refused(
+        reg(&["--json", s(&json), "--overlay", s(&d.join("o.gif"))]),
+        &["--overlay", "o.gif", ".png"],
+    );
     assert_refused(reg(&["--overlay", s(&d.join("o"))]), &["--overlay"]);
     assert!(!json.exists());
     // Bounds of RANSAC, the same as a model's metadata.
@@ -358,8 +475,12 @@ fn options_are_checked_before_any_work_and_nothing_is_written() {
     assert_refused(reg(&["--ground-plane", "0,1,0,-1.65"]), &["--ground-plane", "height D"]);
     // A calibration of another camera: cx = 1e5 for a 1242-pixel image.
     let far = d.join("far.txt");
-    std::fs::write(&far, "fx: 721.5\nfy: 721.5\ncx: 100000\ncy: 172.9\nwidth: 1242\nheight: 375\n").unwrap();
-    assert_refused(vp2p(&["register", "--image", s(&img), "--cloud", s(&cloud), "--calib", s(&far)]), &["far.txt", "principal point"]);
+    std::fs::write(&far, "fx: 721.5\nfy: 721.5\ncx: 100000\ncy: 172.9\nwidth: 1242\nheight: 375\n")
+        .unwrap();
+    assert_refused(
+        vp2p(&["register", "--image", s(&img), "--cloud", s(&cloud), "--calib", s(&far)]),
+        &["far.txt", "principal point"],
+    );
     // A camera named twice counted its pairs twice.
     let out = d.join("bench");
     assert_refused(oracle_run(&out, &["--cameras", "2,2"]), &["--cameras", "named twice"]);
@@ -394,7 +515,12 @@ fn a_write_past_the_file_size_limit_is_an_error_not_a_silent_death() {
     let (code, _, err) = vp2p(&["synth", "--out", root.to_str().unwrap(), "--frames", "1"]);
     assert_eq!(code, 0, "{err}");
     let out = d.join("inspect.json");
-    let script = format!("ulimit -f 1; exec '{}' inspect --json '{}' > '{}'", env!("CARGO_BIN_EXE_vp2p"), root.display(), out.display());
+    let script = format!(
+        "ulimit -f 1; exec '{}' inspect --json '{}' > '{}'",
+        env!("CARGO_BIN_EXE_vp2p"),
+        root.display(),
+        out.display()
+    );
     let run = Command::new("sh").arg("-c").arg(&script).output().expect("run sh");
     let err = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(2), "killed by a signal, or no error: {err}");

@@ -14,7 +14,11 @@ use vp2p_core::network::Dim;
 
 fn vp2p(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).output().expect("run vp2p");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
@@ -38,7 +42,8 @@ fn have_default_model() -> bool {
 }
 
 fn kitti_raw() -> Option<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
+    let root =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
     if !root.is_dir() {
         eprintln!("skipped: ../shared/data is absent");
     }
@@ -60,9 +65,16 @@ fn small_frame(d: &Path) -> (String, String, String) {
     let img = d.join("image.png");
     image::RgbImage::from_pixel(1242, 375, image::Rgb([90, 90, 90])).save(&img).unwrap();
     let calib = d.join("calib.txt");
-    std::fs::write(&calib, "fx: 721.5\nfy: 721.5\ncx: 609.6\ncy: 172.9\nwidth: 1242\nheight: 375\n").unwrap();
+    std::fs::write(
+        &calib,
+        "fx: 721.5\nfy: 721.5\ncx: 609.6\ncy: 172.9\nwidth: 1242\nheight: 375\n",
+    )
+    .unwrap();
     let cloud = d.join("cloud.bin");
-    let pts: Vec<u8> = (0..2000).flat_map(|i| [10.0 + (i % 40) as f32, (i / 40) as f32 * 0.2 - 5.0, -1.7, 0.5]).flat_map(f32::to_le_bytes).collect();
+    let pts: Vec<u8> = (0..2000)
+        .flat_map(|i| [10.0 + (i % 40) as f32, (i / 40) as f32 * 0.2 - 5.0, -1.7, 0.5])
+        .flat_map(f32::to_le_bytes)
+        .collect();
     std::fs::write(&cloud, pts).unwrap();
     let s = |p: PathBuf| p.to_str().unwrap().to_string();
     (s(img), s(cloud), s(calib))
@@ -73,11 +85,16 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
     let d = tmp_dir("bad");
     let (img, cloud, calib) = small_frame(&d);
     let reg = |i: &str, c: &str, k: &str, extra: &[&str]| -> Vec<String> {
-        let mut v: Vec<String> = ["register", "--image", i, "--cloud", c, "--calib", k].iter().map(|s| s.to_string()).collect();
+        let mut v: Vec<String> = ["register", "--image", i, "--cloud", c, "--calib", k]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
-    let run = |v: Vec<String>, file: &str, what: &str| assert_bad(&v.iter().map(String::as_str).collect::<Vec<_>>(), file, what);
+    let run = |v: Vec<String>, file: &str, what: &str| {
+        assert_bad(&v.iter().map(String::as_str).collect::<Vec<_>>(), file, what)
+    };
     let missing = d.join("missing.png").to_str().unwrap().to_string();
     run(reg(&missing, &cloud, &calib, &[]), &missing, "no such image file");
     let truncated = d.join("truncated.bin");
@@ -89,13 +106,33 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
     run(reg(&img, nan.to_str().unwrap(), &calib, &[]), nan.to_str().unwrap(), "non-finite value");
     let bad_calib = d.join("bad_calib.txt");
     std::fs::write(&bad_calib, "fx: 1\n").unwrap();
-    run(reg(&img, &cloud, bad_calib.to_str().unwrap(), &[]), bad_calib.to_str().unwrap(), "calibration");
-    run(reg(&img, &cloud, &calib, &["--ground-band-m", "0"]), "--ground-band-m", "outside (0, 1] metres");
-    run(reg(&img, &cloud, &calib, &["--ground-plane", "0,0,1,1.6"]), "--ground-plane", "must point down");
+    run(
+        reg(&img, &cloud, bad_calib.to_str().unwrap(), &[]),
+        bad_calib.to_str().unwrap(),
+        "calibration",
+    );
+    run(
+        reg(&img, &cloud, &calib, &["--ground-band-m", "0"]),
+        "--ground-band-m",
+        "outside (0, 1] metres",
+    );
+    run(
+        reg(&img, &cloud, &calib, &["--ground-plane", "0,0,1,1.6"]),
+        "--ground-plane",
+        "must point down",
+    );
     run(reg(&img, &cloud, &calib, &["--ground-plane", "0,1,0"]), "--ground-plane", "four numbers");
     let no_model = d.join("none.onnx");
-    run(reg(&img, &cloud, &calib, &["--model", no_model.to_str().unwrap()]), no_model.to_str().unwrap(), "no such model file");
-    run(vec!["model".into(), "info".into(), "--model".into(), no_model.to_str().unwrap().into()], no_model.to_str().unwrap(), "no such model file");
+    run(
+        reg(&img, &cloud, &calib, &["--model", no_model.to_str().unwrap()]),
+        no_model.to_str().unwrap(),
+        "no such model file",
+    );
+    run(
+        vec!["model".into(), "info".into(), "--model".into(), no_model.to_str().unwrap().into()],
+        no_model.to_str().unwrap(),
+        "no such model file",
+    );
     if !have_default_model() {
         run(reg(&img, &cloud, &calib, &[]), "--model", "no default model was built in");
     }
@@ -109,7 +146,11 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
     run(reg(&img, &cloud, &calib, &["--model", g]), g, "ONNX Runtime cannot load it");
     // A valid ONNX file with other inputs and no vp2p metadata, then with metadata.
     let wrong = d.join("wrong.onnx");
-    std::fs::write(&wrong, identity_model(&[("x", DType::F32, vec![Dim::Fixed(1)])], &[("y", 0)], &[])).unwrap();
+    std::fs::write(
+        &wrong,
+        identity_model(&[("x", DType::F32, vec![Dim::Fixed(1)])], &[("y", 0)], &[]),
+    )
+    .unwrap();
     let w = wrong.to_str().unwrap();
     run(reg(&img, &cloud, &calib, &["--model", w]), w, "not a vp2p model");
     run(vec!["model".into(), "info".into(), "--model".into(), w.into()], w, "not a vp2p model");
@@ -125,15 +166,27 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
         ("vp2p.max_points", "8500"),
         ("vp2p.ransac_threshold_px", "1"),
     ];
-    std::fs::write(&wrong, identity_model(&[("x", DType::F32, vec![Dim::Fixed(1)])], &[("y", 0)], &md)).unwrap();
+    std::fs::write(
+        &wrong,
+        identity_model(&[("x", DType::F32, vec![Dim::Fixed(1)])], &[("y", 0)], &md),
+    )
+    .unwrap();
     run(reg(&img, &cloud, &calib, &["--model", w]), w, "missing inputs image, point_features");
     std::fs::remove_dir_all(&d).ok();
 }
 
 /// The stage times line on stdout, with the network's time positive (it ran).
 fn assert_times_printed(out: &str) {
-    let line = out.lines().find(|l| l.starts_with("time: preprocess ")).unwrap_or_else(|| panic!("no stage times in: {out}"));
-    let network: f64 = line.split("network ").nth(1).and_then(|r| r.split(" ms").next()).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{line}"));
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("time: preprocess "))
+        .unwrap_or_else(|| panic!("no stage times in: {out}"));
+    let network: f64 = line
+        .split("network ")
+        .nth(1)
+        .and_then(|r| r.split(" ms").next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
     assert!(network > 0.0 && line.contains(", total "), "{line}");
 }
 
@@ -149,10 +202,21 @@ fn no_pose_exits_3_with_its_stage_times() {
     let d = tmp_dir("no-pose");
     let (img, _, calib) = small_frame(&d);
     let spot = d.join("spot.bin");
-    std::fs::write(&spot, [10.0f32, 0.5, -1.0, 0.5].map(f32::to_le_bytes).concat().repeat(2000)).unwrap();
+    std::fs::write(&spot, [10.0f32, 0.5, -1.0, 0.5].map(f32::to_le_bytes).concat().repeat(2000))
+        .unwrap();
     let spot = spot.to_str().unwrap();
     for extra in [&[][..], &["--refine", "--solver", "p3p"][..]] {
-        let mut args = vec!["register", "--image", img.as_str(), "--cloud", spot, "--calib", calib.as_str(), "--threads", "2"];
+        let mut args = vec![
+            "register",
+            "--image",
+            img.as_str(),
+            "--cloud",
+            spot,
+            "--calib",
+            calib.as_str(),
+            "--threads",
+            "2",
+        ];
         args.extend(extra);
         let (code, out, err) = vp2p(&args);
         assert_eq!(code, 3, "{extra:?}: {out}{err}");
@@ -172,7 +236,12 @@ fn model_info_register_and_demo_with_the_default_model() {
     let (code, out, err) = vp2p(&["model", "info"]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("<embedded default model>: vp2p model (plan version 1)"), "{out}");
-    assert!(out.contains("point_features") && out.contains("pixel_descriptors") && out.contains("vp2p.pair_options"), "{out}");
+    assert!(
+        out.contains("point_features")
+            && out.contains("pixel_descriptors")
+            && out.contains("vp2p.pair_options"),
+        "{out}"
+    );
 
     let d = tmp_dir("demo");
     let (code, out, err) = vp2p(&["demo", "--out", d.to_str().unwrap(), "--threads", "2"]);
@@ -183,7 +252,9 @@ fn model_info_register_and_demo_with_the_default_model() {
     } else {
         assert_eq!(code, 0, "{err}");
         assert!(out.contains("error against the calibration: RTE"), "{out}");
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("registration.json")).unwrap()).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("registration.json")).unwrap())
+                .unwrap();
         assert!(v["error"]["rte_m"].is_number() && v["time_ms"]["total"].is_number());
         // The settings it ran with: the model's own (the shipped model's upright solver).
         assert_eq!(v["inference"]["pnp"]["solver"], "upright", "{v}");
@@ -194,7 +265,10 @@ fn model_info_register_and_demo_with_the_default_model() {
     let Some(root) = kitti_raw() else { return };
     let drive = root.join("2011_09_26_drive_unknown_sync");
     let (json, png) = (d.join("kitti.json"), d.join("kitti.png"));
-    let (image, cloud) = (drive.join("image_02/data/0000000000.png"), drive.join("velodyne_points/data/0000000000.bin"));
+    let (image, cloud) = (
+        drive.join("image_02/data/0000000000.png"),
+        drive.join("velodyne_points/data/0000000000.bin"),
+    );
     let args = [
         "register",
         "--image",
@@ -219,12 +293,16 @@ fn model_info_register_and_demo_with_the_default_model() {
     }
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("cam_from_lidar (camera 2)") && out.contains("RTE"), "{out}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["cam_from_lidar"].as_array().unwrap().len(), 4);
     assert_eq!(v["cam_from_lidar"][3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
     assert!(v["inliers"].as_u64().unwrap() >= 6);
     assert_eq!(v["inference"]["matcher"]["kind"], "dual_softmax", "{}", v["inference"]);
-    assert_eq!(v["correspondences"].as_array().unwrap().len() as u64, v["num_correspondences"].as_u64().unwrap());
+    assert_eq!(
+        v["correspondences"].as_array().unwrap().len() as u64,
+        v["num_correspondences"].as_u64().unwrap()
+    );
     // The support is the inliers' share; a low one is flagged in the JSON and warned on stderr.
     let share = v["inliers"].as_f64().unwrap() / v["num_correspondences"].as_f64().unwrap();
     assert!((v["support"].as_f64().unwrap() - share).abs() < 1e-12, "{}", v["support"]);
@@ -244,13 +322,20 @@ fn model_info_register_and_demo_with_the_default_model() {
 fn outputs_never_overwrite_inputs_and_threads_are_bounded() {
     let d = tmp_dir("outputs");
     let (img, cloud, calib) = small_frame(&d);
-    let before: Vec<Vec<u8>> = [&img, &cloud, &calib].iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let before: Vec<Vec<u8>> =
+        [&img, &cloud, &calib].iter().map(|p| std::fs::read(p).unwrap()).collect();
     let reg = |extra: &[&str]| -> Vec<String> {
-        let mut v: Vec<String> = ["register", "--image", &img, "--cloud", &cloud, "--calib", &calib].iter().map(|s| s.to_string()).collect();
+        let mut v: Vec<String> =
+            ["register", "--image", &img, "--cloud", &cloud, "--calib", &calib]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
-    let run = |v: Vec<String>, file: &str, what: &str| assert_bad(&v.iter().map(String::as_str).collect::<Vec<_>>(), file, what);
+    let run = |v: Vec<String>, file: &str, what: &str| {
+        assert_bad(&v.iter().map(String::as_str).collect::<Vec<_>>(), file, what)
+    };
     let dotted = d.join(".").join("cloud.bin");
     let dotted = dotted.to_str().unwrap();
     run(reg(&["--json", &img]), &img, "--json names the image");
@@ -263,22 +348,35 @@ fn outputs_never_overwrite_inputs_and_threads_are_bounded() {
     {
         let link = d.join("link.png");
         std::os::unix::fs::symlink(&img, &link).unwrap();
-        run(reg(&["--overlay", link.to_str().unwrap()]), link.to_str().unwrap(), "--overlay names the image");
+        run(
+            reg(&["--overlay", link.to_str().unwrap()]),
+            link.to_str().unwrap(),
+            "--overlay names the image",
+        );
     }
     let model = d.join("m.onnx");
     std::fs::write(&model, b"not a model").unwrap();
     let m = model.to_str().unwrap();
     run(reg(&["--model", m, "--json", m]), m, "--json names the model");
-    let after: Vec<Vec<u8>> = [&img, &cloud, &calib].iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let after: Vec<Vec<u8>> =
+        [&img, &cloud, &calib].iter().map(|p| std::fs::read(p).unwrap()).collect();
     assert!(before == after, "no input was touched");
     assert!(!out.exists());
 
     // --threads: 0 is refused, thousands are capped (with a warning) before anything starts.
     run(reg(&["--threads", "0"]), "--threads 0", "at least 1 thread");
     let none = d.join("none.onnx");
-    let (code, _, err) = vp2p(&reg(&["--threads", "5000", "--model", none.to_str().unwrap()]).iter().map(String::as_str).collect::<Vec<_>>());
+    let (code, _, err) = vp2p(
+        &reg(&["--threads", "5000", "--model", none.to_str().unwrap()])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
     assert_eq!(code, 2, "{err}");
-    assert!(err.starts_with("warning: --threads 5000 is more than this machine can use: capped to"), "{err}");
+    assert!(
+        err.starts_with("warning: --threads 5000 is more than this machine can use: capped to"),
+        "{err}"
+    );
     assert!(err.contains("none.onnx: no such model file"), "{err}");
     std::fs::remove_dir_all(&d).ok();
 }
@@ -292,7 +390,10 @@ fn a_cloud_out_of_every_range_exits_2_not_101() {
     let (img, _, calib) = small_frame(&d);
     // Coordinates all huge but finite: no point survives the voxel grid (this panicked).
     let far = d.join("far.bin");
-    let pts: Vec<u8> = (0..2000).flat_map(|i| [3e38f32, -1e30 * i as f32, 1e37, 0.5]).flat_map(f32::to_le_bytes).collect();
+    let pts: Vec<u8> = (0..2000)
+        .flat_map(|i| [3e38f32, -1e30 * i as f32, 1e37, 0.5])
+        .flat_map(f32::to_le_bytes)
+        .collect();
     std::fs::write(&far, pts).unwrap();
     let f = far.to_str().unwrap();
     assert_bad(&["register", "--image", &img, "--cloud", f, "--calib", &calib], f, "no point left");

@@ -122,11 +122,19 @@ mod tests {
 
     #[test]
     fn messages_escape_control_characters_in_names_and_quoted_text() {
-        let e = Error::Malformed { path: PathBuf::from("a\nb.csv"), line: 3, what: "'x\0y' is not a number\nsecond line".into() };
+        let e = Error::Malformed {
+            path: PathBuf::from("a\nb.csv"),
+            line: 3,
+            what: "'x\0y' is not a number\nsecond line".into(),
+        };
         let text = e.to_string();
-        assert_eq!(text, "a\\nb.csv: malformed data (line 3): 'x\\u{0}y' is not a number\\nsecond line");
+        assert_eq!(
+            text,
+            "a\\nb.csv: malformed data (line 3): 'x\\u{0}y' is not a number\\nsecond line"
+        );
         assert!(!text.contains(['\n', '\0']));
-        let e = Error::Calibration { path: PathBuf::from("c.txt"), what: "key\0 on\ntwo lines".into() };
+        let e =
+            Error::Calibration { path: PathBuf::from("c.txt"), what: "key\0 on\ntwo lines".into() };
         assert_eq!(e.to_string(), "c.txt: bad calibration: key\\u{0} on two lines");
     }
 }

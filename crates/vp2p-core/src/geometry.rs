@@ -9,7 +9,9 @@
 //!
 //! Transforms carry their frames in their names: `p_cam = cam_from_lidar * p_lidar`.
 
-use nalgebra::{Isometry3, Matrix3, Matrix3x4, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix3x4, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
 
 use crate::error::{Error, Result};
 
@@ -36,7 +38,9 @@ impl Intrinsics {
     pub fn new(fx: f64, fy: f64, cx: f64, cy: f64, width: u32, height: u32) -> Result<Self> {
         let bad = |what: String| Err(Error::InvalidIntrinsics { what });
         if !(fx.is_finite() && fx > 0.0 && fy.is_finite() && fy > 0.0) {
-            return bad(format!("focal lengths must be finite and positive (fx = {fx}, fy = {fy})"));
+            return bad(format!(
+                "focal lengths must be finite and positive (fx = {fx}, fy = {fy})"
+            ));
         }
         if !(cx.is_finite() && cy.is_finite()) {
             return bad(format!("principal point must be finite (cx = {cx}, cy = {cy})"));
@@ -47,12 +51,24 @@ impl Intrinsics {
         Ok(Self { fx, fy, cx, cy, width, height })
     }
 
-    pub fn fx(&self) -> f64 { self.fx }
-    pub fn fy(&self) -> f64 { self.fy }
-    pub fn cx(&self) -> f64 { self.cx }
-    pub fn cy(&self) -> f64 { self.cy }
-    pub fn width(&self) -> u32 { self.width }
-    pub fn height(&self) -> u32 { self.height }
+    pub fn fx(&self) -> f64 {
+        self.fx
+    }
+    pub fn fy(&self) -> f64 {
+        self.fy
+    }
+    pub fn cx(&self) -> f64 {
+        self.cx
+    }
+    pub fn cy(&self) -> f64 {
+        self.cy
+    }
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    pub fn height(&self) -> u32 {
+        self.height
+    }
 
     /// The 3x3 camera matrix K.
     pub fn matrix(&self) -> Matrix3<f64> {
@@ -65,13 +81,17 @@ impl Intrinsics {
         if !(p_cam.z > 0.0) {
             return None;
         }
-        Some(Point2::new(self.fx * p_cam.x / p_cam.z + self.cx, self.fy * p_cam.y / p_cam.z + self.cy))
+        Some(Point2::new(
+            self.fx * p_cam.x / p_cam.z + self.cx,
+            self.fy * p_cam.y / p_cam.z + self.cy,
+        ))
     }
 
     /// The integer pixel `(col, row)` that contains `uv`, if inside the image.
     pub fn pixel_of(&self, uv: &Point2<f64>) -> Option<(u32, u32)> {
         let (u, v) = (uv.x.floor(), uv.y.floor());
-        (u >= 0.0 && v >= 0.0 && u < self.width as f64 && v < self.height as f64).then(|| (u as u32, v as u32))
+        (u >= 0.0 && v >= 0.0 && u < self.width as f64 && v < self.height as f64)
+            .then(|| (u as u32, v as u32))
     }
 
     /// Whether `uv` falls inside the image (`0 <= u < width`, `0 <= v < height`).
@@ -110,7 +130,14 @@ impl Intrinsics {
     /// (last row kept), grid size `width/stride x height/stride` (rounded down).
     pub fn downsampled(&self, stride: u32) -> Result<Self> {
         let s = 1.0 / stride as f64;
-        Self::new(self.fx * s, self.fy * s, self.cx * s, self.cy * s, self.width / stride, self.height / stride)
+        Self::new(
+            self.fx * s,
+            self.fy * s,
+            self.cx * s,
+            self.cy * s,
+            self.width / stride,
+            self.height / stride,
+        )
     }
 }
 
@@ -146,7 +173,10 @@ pub fn rigid_to_rows(t: &Rigid3) -> [[f64; 4]; 4] {
 
 /// A pure rotation by `angle_rad` about the camera y axis (down), plus a translation.
 pub fn yaw_about_y(angle_rad: f64, t: Vector3<f64>) -> Rigid3 {
-    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle_rad))
+    Isometry3::from_parts(
+        Translation3::from(t),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle_rad),
+    )
 }
 
 #[cfg(test)]

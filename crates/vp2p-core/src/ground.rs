@@ -49,7 +49,11 @@ impl GroundPlane {
     /// above the ground). The one check of such a plane, wherever it comes from; the error
     /// says what is wrong, for the caller to name its source.
     pub fn parse_target(text: &str, unit: bool) -> std::result::Result<Self, String> {
-        let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|e| format!("{e}: expected four numbers NX,NY,NZ,D"))?;
+        let v: Vec<f64> = text
+            .split(',')
+            .map(|t| t.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| format!("{e}: expected four numbers NX,NY,NZ,D"))?;
         let [nx, ny, nz, d] = v[..] else { return Err("expected four numbers NX,NY,NZ,D".into()) };
         let len = (nx * nx + ny * ny + nz * nz).sqrt();
         if !(v.iter().all(|x| x.is_finite()) && len > 0.0) {
@@ -115,7 +119,11 @@ pub fn fit_ground_plane(points: &[[f32; 3]], opts: &GroundOptions) -> Option<Gro
         })
         .collect();
     let stride = all.len().div_ceil(opts.max_candidates.max(1)).max(1);
-    let cand: Vec<Vector3<f64>> = all.iter().step_by(stride).map(|&i| Vector3::new(points[i][0] as f64, points[i][1] as f64, points[i][2] as f64)).collect();
+    let cand: Vec<Vector3<f64>> = all
+        .iter()
+        .step_by(stride)
+        .map(|&i| Vector3::new(points[i][0] as f64, points[i][1] as f64, points[i][2] as f64))
+        .collect();
     if cand.len() < opts.min_inliers.max(3) {
         return None;
     }
@@ -124,7 +132,8 @@ pub fn fit_ground_plane(points: &[[f32; 3]], opts: &GroundOptions) -> Option<Gro
     let n = cand.len() as u64;
     let (mut best, mut best_plane) = (0usize, (Vector3::y(), 0.0));
     for _ in 0..opts.iterations {
-        let (a, b, c) = (cand[rng.below(n) as usize], cand[rng.below(n) as usize], cand[rng.below(n) as usize]);
+        let (a, b, c) =
+            (cand[rng.below(n) as usize], cand[rng.below(n) as usize], cand[rng.below(n) as usize]);
         let Some(mut normal) = (b - a).cross(&(c - a)).try_normalize(1e-9) else { continue };
         if normal.y < 0.0 {
             normal = -normal;
@@ -133,7 +142,8 @@ pub fn fit_ground_plane(points: &[[f32; 3]], opts: &GroundOptions) -> Option<Gro
             continue;
         }
         let d = normal.dot(&a);
-        let count = cand.iter().filter(|p| (normal.dot(p) - d).abs() < opts.inlier_threshold_m).count();
+        let count =
+            cand.iter().filter(|p| (normal.dot(p) - d).abs() < opts.inlier_threshold_m).count();
         if count > best {
             (best, best_plane) = (count, (normal, d));
         }
@@ -143,7 +153,8 @@ pub fn fit_ground_plane(points: &[[f32; 3]], opts: &GroundOptions) -> Option<Gro
     }
     // Least-squares refit on the inliers.
     let (n0, d0) = best_plane;
-    let inl: Vec<&Vector3<f64>> = cand.iter().filter(|p| (n0.dot(p) - d0).abs() < opts.inlier_threshold_m).collect();
+    let inl: Vec<&Vector3<f64>> =
+        cand.iter().filter(|p| (n0.dot(p) - d0).abs() < opts.inlier_threshold_m).collect();
     let mean = inl.iter().copied().sum::<Vector3<f64>>() / inl.len() as f64;
     let cov = inl.iter().fold(Matrix3::zeros(), |m, p| m + (*p - mean) * (*p - mean).transpose());
     let eig = cov.symmetric_eigen();
@@ -162,17 +173,25 @@ pub fn fit_ground_plane(points: &[[f32; 3]], opts: &GroundOptions) -> Option<Gro
 /// `opts` in the cloud rotated into the camera's axes about the sensor's origin (where the
 /// registration fits it, the sensor at the origin), then moved to the camera's origin (the
 /// offset grows by `n . t`). What a model's training plane is the median of.
-pub fn camera_ground_plane(lidar_points: &[[f32; 3]], cam_from_lidar: &Rigid3, opts: &GroundOptions) -> Option<GroundPlane> {
+pub fn camera_ground_plane(
+    lidar_points: &[[f32; 3]],
+    cam_from_lidar: &Rigid3,
+    opts: &GroundOptions,
+) -> Option<GroundPlane> {
     let sensor = cam_from_lidar.translation.vector;
     let centred: Vec<[f32; 3]> = lidar_points
         .iter()
         .map(|p| {
-            let q = cam_from_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64) - sensor;
+            let q = cam_from_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+                - sensor;
             [q.x as f32, q.y as f32, q.z as f32]
         })
         .collect();
     let fit = fit_ground_plane(&centred, opts)?;
-    Some(GroundPlane { normal: fit.plane.normal, offset_m: fit.plane.offset_m + fit.plane.normal().dot(&sensor) })
+    Some(GroundPlane {
+        normal: fit.plane.normal,
+        offset_m: fit.plane.offset_m + fit.plane.normal().dot(&sensor),
+    })
 }
 
 /// The transform that moves plane `from` onto plane `to` (both in the same frame): the smallest
@@ -199,7 +218,10 @@ mod tests {
     /// A ground plane 1.7 m below the origin tilted by `tilt` about x, with walls and noise.
     fn scene(tilt_deg: f64, seed: u64) -> (Vec<[f32; 3]>, Rigid3) {
         let mut rng = Rng::new(seed);
-        let tilt = Rigid3::from_parts(Translation3::identity(), UnitQuaternion::from_scaled_axis(Vector3::x() * tilt_deg.to_radians()));
+        let tilt = Rigid3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_scaled_axis(Vector3::x() * tilt_deg.to_radians()),
+        );
         let mut pts = Vec::new();
         for _ in 0..20_000 {
             let (x, z) = (rng.uniform_in(-30.0, 30.0), rng.uniform_in(-30.0, 30.0));
@@ -208,7 +230,11 @@ mod tests {
         // Walls and objects: points off the ground.
         for _ in 0..15_000 {
             let side = if rng.uniform() < 0.5 { -8.0 } else { 8.0 };
-            pts.push(Point3::new(side + 0.05 * rng.normal(), rng.uniform_in(-3.0, 1.6), rng.uniform_in(-30.0, 30.0)));
+            pts.push(Point3::new(
+                side + 0.05 * rng.normal(),
+                rng.uniform_in(-3.0, 1.6),
+                rng.uniform_in(-30.0, 30.0),
+            ));
         }
         (pts.iter().map(|p| tilt * p).map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(), tilt)
     }
@@ -219,7 +245,11 @@ mod tests {
             let (pts, tilt) = scene(tilt_deg, seed);
             let fit = fit_ground_plane(&pts, &GroundOptions::default()).expect("a ground");
             let want = tilt.rotation * Vector3::y();
-            assert!(fit.plane.normal().angle(&want).to_degrees() < 0.1, "tilt {tilt_deg}: {:?}", fit.plane);
+            assert!(
+                fit.plane.normal().angle(&want).to_degrees() < 0.1,
+                "tilt {tilt_deg}: {:?}",
+                fit.plane
+            );
             assert!((fit.plane.offset_m - 1.7).abs() < 0.01, "{:?}", fit.plane);
             // Deterministic.
             assert_eq!(fit_ground_plane(&pts, &GroundOptions::default()), Some(fit));
@@ -234,7 +264,10 @@ mod tests {
         let mut rng = Rng::new(seed);
         let mut pts = Vec::new();
         while pts.len() < 30_000 {
-            let (r, a) = (rng.uniform_in(3.0, 40.0), rng.uniform_in(-std::f64::consts::PI, std::f64::consts::PI));
+            let (r, a) = (
+                rng.uniform_in(3.0, 40.0),
+                rng.uniform_in(-std::f64::consts::PI, std::f64::consts::PI),
+            );
             let (x, z) = (r * a.sin(), r * a.cos());
             let y = match x {
                 x if x.abs() > 6.5 => continue,
@@ -259,7 +292,11 @@ mod tests {
         for seed in [5, 6, 7] {
             let fit = fit_ground_plane(&street(seed), &GroundOptions::default()).expect("a ground");
             let tilt = fit.plane.normal().angle(&Vector3::y()).to_degrees();
-            assert!(tilt < 0.05 && (fit.plane.offset_m - 1.7).abs() < 0.005, "seed {seed}: tilt {tilt:.3} deg, {:?}", fit.plane);
+            assert!(
+                tilt < 0.05 && (fit.plane.offset_m - 1.7).abs() < 0.005,
+                "seed {seed}: tilt {tilt:.3} deg, {:?}",
+                fit.plane
+            );
         }
     }
 
@@ -276,11 +313,21 @@ mod tests {
 
     #[test]
     fn levelling_moves_one_plane_onto_the_other() {
-        let from = GroundPlane { normal: Vector3::new(0.02, 1.0, -0.015).normalize().into(), offset_m: 1.73 };
-        let to = GroundPlane { normal: Vector3::new(-0.01, 1.0, 0.012).normalize().into(), offset_m: 1.65 };
+        let from = GroundPlane {
+            normal: Vector3::new(0.02, 1.0, -0.015).normalize().into(),
+            offset_m: 1.73,
+        };
+        let to = GroundPlane {
+            normal: Vector3::new(-0.01, 1.0, 0.012).normalize().into(),
+            offset_m: 1.65,
+        };
         let l = levelling(&from, &to);
         let moved = transformed(&from, &l);
-        assert!(moved.normal().angle(&to.normal()) < 1e-12 && (moved.offset_m - to.offset_m).abs() < 1e-12, "{moved:?}");
+        assert!(
+            moved.normal().angle(&to.normal()) < 1e-12
+                && (moved.offset_m - to.offset_m).abs() < 1e-12,
+            "{moved:?}"
+        );
         // No yaw: the image of the forward axis stays in the plane spanned by z and the normals.
         let fwd = l.rotation * Vector3::z();
         assert!(fwd.x.abs() < 0.03, "{fwd:?}");

@@ -6,10 +6,12 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 /// The data path, in order: a stage may import the ones before it, never one after.
-const DATA_PATH: [&str; 8] = ["io", "pairs", "plan", "network", "matcher", "pose", "register", "calibrate"];
+const DATA_PATH: [&str; 8] =
+    ["io", "pairs", "plan", "network", "matcher", "pose", "register", "calibrate"];
 
 /// Modules every layer may use; they import only each other.
-const SHARED: [&str; 8] = ["error", "times", "geometry", "rng", "cloud", "voxel_key", "support", "names"];
+const SHARED: [&str; 8] =
+    ["error", "times", "geometry", "rng", "cloud", "voxel_key", "support", "names"];
 
 /// The top-level modules each source file's code names through `crate::` (comments dropped).
 fn imports() -> BTreeMap<String, BTreeSet<String>> {
@@ -43,7 +45,8 @@ fn imports() -> BTreeMap<String, BTreeSet<String>> {
                         None => vec![rest],
                     };
                     for n in names {
-                        let name: String = n.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                        let name: String =
+                            n.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
                         if !name.is_empty() && name != module {
                             deps.insert(name);
                         }
@@ -61,13 +64,19 @@ fn stages_import_only_the_stages_before_them() {
     for (k, stage) in DATA_PATH.iter().enumerate() {
         let deps = graph.get(*stage).unwrap_or_else(|| panic!("no module {stage}"));
         for later in &DATA_PATH[k + 1..] {
-            assert!(!deps.contains(*later), "{stage} imports {later}, which comes after it in the data path");
+            assert!(
+                !deps.contains(*later),
+                "{stage} imports {later}, which comes after it in the data path"
+            );
         }
     }
     for shared in SHARED {
         let deps = graph.get(shared).unwrap_or_else(|| panic!("no module {shared}"));
         for d in deps {
-            assert!(SHARED.contains(&d.as_str()), "{shared} is shared by every layer but imports {d}");
+            assert!(
+                SHARED.contains(&d.as_str()),
+                "{shared} is shared by every layer but imports {d}"
+            );
         }
     }
 }
@@ -76,7 +85,12 @@ fn stages_import_only_the_stages_before_them() {
 fn no_modules_import_each_other_in_a_loop() {
     let graph = imports();
     // Depth-first search; a module met again while on the current path closes a loop.
-    fn visit<'a>(m: &'a str, graph: &'a BTreeMap<String, BTreeSet<String>>, path: &mut Vec<&'a str>, done: &mut BTreeSet<&'a str>) {
+    fn visit<'a>(
+        m: &'a str,
+        graph: &'a BTreeMap<String, BTreeSet<String>>,
+        path: &mut Vec<&'a str>,
+        done: &mut BTreeSet<&'a str>,
+    ) {
         if done.contains(m) {
             return;
         }

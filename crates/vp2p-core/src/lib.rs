@@ -131,8 +131,8 @@ pub mod ground;
 pub mod io;
 pub mod matcher;
 pub mod memory;
-pub mod names;
 pub mod metrics;
+pub mod names;
 pub mod network;
 pub mod options;
 pub mod overlay;
@@ -156,5 +156,8 @@ pub use geometry::{Intrinsics, Rigid3};
 #[cfg(feature = "onnx")]
 pub use network::{Model, ModelOptions};
 #[cfg(feature = "onnx")]
-pub use register::{register, Correspondence, GroundLevelling, LidarAxes, NoPoseReason, RegisterOptions, RegisterOutcome, Registrar, Registration};
+pub use register::{
+    register, Correspondence, GroundLevelling, LidarAxes, NoPoseReason, RegisterOptions,
+    RegisterOutcome, Registrar, Registration,
+};
 pub use times::StageTimes;

@@ -162,29 +162,46 @@ mod tests {
 
     #[test]
     fn euler_xzy_recomposes() {
-        for &(a, b, c) in &[(10.0, 20.0, 30.0), (-170.0, 5.0, 95.0), (0.0, -89.0, 179.0), (45.0, 0.0, 0.0)] {
+        for &(a, b, c) in
+            &[(10.0, 20.0, 30.0), (-170.0, 5.0, 95.0), (0.0, -89.0, 179.0), (45.0, 0.0, 0.0)]
+        {
             let r = rot(Vector3::y(), c) * rot(Vector3::z(), b) * rot(Vector3::x(), a);
             let [a2, b2, c2] = euler_xzy(r.matrix());
-            let r2 = rot(Vector3::y(), c2.to_degrees()) * rot(Vector3::z(), b2.to_degrees()) * rot(Vector3::x(), a2.to_degrees());
+            let r2 = rot(Vector3::y(), c2.to_degrees())
+                * rot(Vector3::z(), b2.to_degrees())
+                * rot(Vector3::x(), a2.to_degrees());
             assert!((r.matrix() - r2.matrix()).norm() < 1e-9, "{a} {b} {c}");
-            assert!((a2.to_degrees() - a).abs() < 1e-6 && (b2.to_degrees() - b).abs() < 1e-6 && (c2.to_degrees() - c).abs() < 1e-6);
+            assert!(
+                (a2.to_degrees() - a).abs() < 1e-6
+                    && (b2.to_degrees() - b).abs() < 1e-6
+                    && (c2.to_degrees() - c).abs() < 1e-6
+            );
         }
         // Gimbal lock still recomposes.
         let r = rot(Vector3::y(), 0.0) * rot(Vector3::z(), 90.0) * rot(Vector3::x(), 30.0);
         let [a2, b2, c2] = euler_xzy(r.matrix());
-        let r2 = rot(Vector3::y(), c2.to_degrees()) * rot(Vector3::z(), b2.to_degrees()) * rot(Vector3::x(), a2.to_degrees());
+        let r2 = rot(Vector3::y(), c2.to_degrees())
+            * rot(Vector3::z(), b2.to_degrees())
+            * rot(Vector3::x(), a2.to_degrees());
         assert!((r.matrix() - r2.matrix()).norm() < 1e-6);
     }
 
     #[test]
     fn pose_error_of_known_offsets() {
-        let gt = Rigid3::from_parts(Vector3::new(1.0, 2.0, 3.0).into(), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3));
+        let gt = Rigid3::from_parts(
+            Vector3::new(1.0, 2.0, 3.0).into(),
+            UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+        );
         let e = pose_error(&gt, &gt);
         assert!(e.rte_m < 1e-12 && e.rre_deg < 1e-9 && e.rre_geodesic_deg < 1e-6);
         // A pure yaw of 3 degrees about y: both RRE forms give 3.
         let pred = gt * Rigid3::rotation(Vector3::y() * 3f64.to_radians());
         let e = pose_error(&pred, &gt);
-        assert!((e.rre_deg - 3.0).abs() < 1e-9 && (e.rre_geodesic_deg - 3.0).abs() < 1e-9 && e.rte_m < 1e-12);
+        assert!(
+            (e.rre_deg - 3.0).abs() < 1e-9
+                && (e.rre_geodesic_deg - 3.0).abs() < 1e-9
+                && e.rte_m < 1e-12
+        );
         // A translation offset of 1.5 m in the predicted frame.
         let pred = gt * Rigid3::translation(0.0, 0.9, 1.2);
         assert!((pose_error(&pred, &gt).rte_m - 1.5).abs() < 1e-12);

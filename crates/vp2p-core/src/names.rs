@@ -91,7 +91,10 @@ pub fn path_json(path: &Path) -> serde_json::Value {
 
 /// `#[serde(serialize_with = "crate::names::serialize_path")]`: a path field written as
 /// [`path_text`], never an error.
-pub fn serialize_path<S: serde::Serializer, P: AsRef<Path>>(path: P, s: S) -> Result<S::Ok, S::Error> {
+pub fn serialize_path<S: serde::Serializer, P: AsRef<Path>>(
+    path: P,
+    s: S,
+) -> Result<S::Ok, S::Error> {
     s.serialize_str(&path_text(path.as_ref()))
 }
 

@@ -47,7 +47,15 @@ pub struct MatchOptions {
 
 impl Default for MatchOptions {
     fn default() -> Self {
-        Self { score_threshold: 0.95, max_pixels: 2800, max_points: 8500, selection: Selection::TopScore, mutual: false, min_kept: 256, dual_softmax: Some(0.1) }
+        Self {
+            score_threshold: 0.95,
+            max_pixels: 2800,
+            max_points: 8500,
+            selection: Selection::TopScore,
+            mutual: false,
+            min_kept: 256,
+            dual_softmax: Some(0.1),
+        }
     }
 }
 
@@ -80,7 +88,8 @@ pub fn plan_options_from_json(given: &Map<String, Value>) -> Result<PlanOptions>
         }
         base.insert(k.clone(), v.clone());
     }
-    let o: PlanOptions = serde_json::from_value(Value::Object(base)).map_err(|e| invalid(format!("plan options: {e}")))?;
+    let o: PlanOptions = serde_json::from_value(Value::Object(base))
+        .map_err(|e| invalid(format!("plan options: {e}")))?;
     o.check()?;
     Ok(o)
 }
@@ -92,8 +101,12 @@ pub const MAX_PAIR_POINTS: usize = 1 << 22;
 pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions> {
     let mut o = PairOptions::default();
     for (k, v) in given {
-        let num = || v.as_f64().ok_or_else(|| invalid(format!("pair option '{k}' must be a number")));
-        let int = || v.as_u64().ok_or_else(|| invalid(format!("pair option '{k}' must be a non-negative integer")));
+        let num =
+            || v.as_f64().ok_or_else(|| invalid(format!("pair option '{k}' must be a number")));
+        let int = || {
+            v.as_u64()
+                .ok_or_else(|| invalid(format!("pair option '{k}' must be a non-negative integer")))
+        };
         match k.as_str() {
             "voxel_size_m" => o.voxel_size_m = num()? as f32,
             "normal_radius_m" => o.normal_radius_m = num()? as f32,
@@ -111,24 +124,37 @@ pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions>
             "train_height_m" => o.train_height_m = num()?,
             _ if k.starts_with("aug_") => {
                 if !o.augment.set(k, num()?)? {
-                    return Err(invalid(format!("unknown pair option '{k}' (augmentations: {})", AUGMENT_KEYS.join(", "))));
+                    return Err(invalid(format!(
+                        "unknown pair option '{k}' (augmentations: {})",
+                        AUGMENT_KEYS.join(", ")
+                    )));
                 }
             }
             _ => return Err(invalid(format!("unknown pair option '{k}'"))),
         }
     }
     if o.num_points == 0 || o.crop_width == 0 || o.crop_height == 0 || o.grid_stride == 0 {
-        return Err(invalid("pair options: num_points, crop sizes and grid_stride must be positive".into()));
+        return Err(invalid(
+            "pair options: num_points, crop sizes and grid_stride must be positive".into(),
+        ));
     }
     // Bounds far beyond any network's, so that nothing sized by them exhausts memory.
-    if o.num_points > MAX_PAIR_POINTS || o.crop_width > 16_384 || o.crop_height > 16_384 || o.grid_stride > 64 || o.normal_max_neighbors > 1_024 {
+    if o.num_points > MAX_PAIR_POINTS
+        || o.crop_width > 16_384
+        || o.crop_height > 16_384
+        || o.grid_stride > 64
+        || o.normal_max_neighbors > 1_024
+    {
         return Err(invalid(format!(
             "pair options: num_points {} (at most {MAX_PAIR_POINTS}), crop {}x{} (at most 16384 a side), grid_stride {} (at most 64) or normal_max_neighbors {} (at most 1024) out of range",
             o.num_points, o.crop_width, o.crop_height, o.grid_stride, o.normal_max_neighbors
         )));
     }
     if !(o.resize_scale.is_finite() && o.resize_scale > 0.0) {
-        return Err(invalid(format!("pair options: resize_scale {} must be finite and positive", o.resize_scale)));
+        return Err(invalid(format!(
+            "pair options: resize_scale {} must be finite and positive",
+            o.resize_scale
+        )));
     }
     Ok(o)
 }
@@ -173,11 +199,20 @@ mod tests {
             (r#"{"trilinear_levels":[0,1,2,3,4,0,1,2,3,4,0,1,2,3,4,0,1]}"#, "17 trilinear levels"),
             (r#"{"sa2_radius_m":-1.0}"#, "sa2_radius_m -1"),
         ] {
-            let e = plan_options_from_json(&json_object(Some(text), "plan").unwrap()).unwrap_err().to_string();
+            let e = plan_options_from_json(&json_object(Some(text), "plan").unwrap())
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(what) && e.contains("plan options: "), "{text}: {e}");
         }
-        for text in [r#"{"num_points": 1000000000000}"#, r#"{"crop_width": 100000}"#, r#"{"grid_stride": 4096}"#, r#"{"normal_max_neighbors": 1000000}"#] {
-            let e = pair_options_from_json(&json_object(Some(text), "pair").unwrap()).unwrap_err().to_string();
+        for text in [
+            r#"{"num_points": 1000000000000}"#,
+            r#"{"crop_width": 100000}"#,
+            r#"{"grid_stride": 4096}"#,
+            r#"{"normal_max_neighbors": 1000000}"#,
+        ] {
+            let e = pair_options_from_json(&json_object(Some(text), "pair").unwrap())
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("out of range"), "{text}: {e}");
         }
         assert!(PlanOptions::default().check().is_ok());
@@ -190,10 +225,12 @@ mod tests {
         assert_eq!(pair_options_from_json(&m).unwrap(), o);
         let bad = json_object(Some(r#"{"num_pointz": 3}"#), "pair").unwrap();
         assert!(pair_options_from_json(&bad).unwrap_err().to_string().contains("num_pointz"));
-        let plan = json_object(Some(r#"{"levels": 3, "trilinear_levels": [0, 1, 2]}"#), "plan").unwrap();
+        let plan =
+            json_object(Some(r#"{"levels": 3, "trilinear_levels": [0, 1, 2]}"#), "plan").unwrap();
         let p = plan_options_from_json(&plan).unwrap();
         assert_eq!((p.levels, p.sa1_centers), (3, 1024));
-        assert!(plan_options_from_json(&json_object(Some(r#"{"levelz": 3}"#), "plan").unwrap()).is_err());
+        assert!(plan_options_from_json(&json_object(Some(r#"{"levelz": 3}"#), "plan").unwrap())
+            .is_err());
         assert!(json_object(Some("[1]"), "plan").is_err());
     }
 }

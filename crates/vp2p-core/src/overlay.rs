@@ -20,7 +20,13 @@ pub fn depth_colour(t: f32) -> Rgb<u8> {
 }
 
 /// The image with `points` (LiDAR frame) projected by `cam_from_lidar` (module header).
-pub fn draw_projection(image: &RgbImage, intrinsics: &Intrinsics, points: &[[f32; 3]], cam_from_lidar: &Rigid3, max_depth_m: f32) -> RgbImage {
+pub fn draw_projection(
+    image: &RgbImage,
+    intrinsics: &Intrinsics,
+    points: &[[f32; 3]],
+    cam_from_lidar: &Rigid3,
+    max_depth_m: f32,
+) -> RgbImage {
     let mut out = image.clone();
     for p in out.pixels_mut() {
         *p = Rgb(p.0.map(|v| (v as f32 * 0.45) as u8));
@@ -33,7 +39,8 @@ pub fn draw_projection(image: &RgbImage, intrinsics: &Intrinsics, points: &[[f32
             let q = cam_from_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             let uv = intrinsics.project(&q)?;
             let (u, v) = (uv.x.floor(), uv.y.floor());
-            (u >= 0.0 && v >= 0.0 && u < w as f64 && v < h as f64).then(|| (q.z as f32, u as i64, v as i64))
+            (u >= 0.0 && v >= 0.0 && u < w as f64 && v < h as f64)
+                .then(|| (q.z as f32, u as i64, v as i64))
         })
         .collect();
     proj.sort_by(|a, b| b.0.total_cmp(&a.0));
@@ -53,7 +60,8 @@ pub fn draw_projection(image: &RgbImage, intrinsics: &Intrinsics, points: &[[f32
 /// padded with black on the right.
 pub fn stack_vertical(images: &[&RgbImage], gap: u32) -> RgbImage {
     let w = images.iter().map(|i| i.width()).max().unwrap_or(0);
-    let h = images.iter().map(|i| i.height()).sum::<u32>() + gap * images.len().saturating_sub(1) as u32;
+    let h = images.iter().map(|i| i.height()).sum::<u32>()
+        + gap * images.len().saturating_sub(1) as u32;
     let mut out = RgbImage::new(w.max(1), h.max(1));
     let mut y0 = 0;
     for (k, img) in images.iter().enumerate() {

@@ -49,10 +49,12 @@ use crate::matcher;
 use crate::network::{Model, NetworkOutput};
 use crate::pairs::{self, CropPlacement, Pair};
 use crate::plan;
-use crate::pose::{self, refine::RefineOptions, refine::RobustLoss, PnpData, PnpProblem, PnpRansacOptions};
+use crate::pose::{
+    self, refine::RefineOptions, refine::RobustLoss, PnpData, PnpProblem, PnpRansacOptions,
+};
 use crate::rng::Rng;
-use crate::support;
 pub use crate::settings::InferenceSettings;
+use crate::support;
 pub use crate::times::StageTimes;
 
 /// The LiDAR's axes, which fix the nominal rotation into the camera frame.
@@ -83,12 +85,18 @@ impl LidarAxes {
         let rot = |m: Matrix3<f64>| {
             Rigid3::from_parts(
                 nalgebra::Translation3::identity(),
-                nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m)),
+                nalgebra::UnitQuaternion::from_rotation_matrix(
+                    &nalgebra::Rotation3::from_matrix_unchecked(m),
+                ),
             )
         };
         match self {
-            LidarAxes::ForwardLeftUp => rot(Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0)),
-            LidarAxes::RightForwardUp => rot(Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0)),
+            LidarAxes::ForwardLeftUp => {
+                rot(Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0))
+            }
+            LidarAxes::RightForwardUp => {
+                rot(Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0))
+            }
             LidarAxes::Camera => Rigid3::identity(),
             LidarAxes::Custom(t) => *t,
         }
@@ -343,13 +351,34 @@ impl Registrar {
     }
 
     /// Registers an image to a cloud in the LiDAR frame (module header).
-    pub fn register(&self, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud) -> Result<RegisterOutcome> {
-        register_named(&self.model, &self.opts, image, intrinsics, cloud, Path::new("<image>"), Path::new("<cloud>"))
+    pub fn register(
+        &self,
+        image: &RgbImage,
+        intrinsics: &Intrinsics,
+        cloud: &PointCloud,
+    ) -> Result<RegisterOutcome> {
+        register_named(
+            &self.model,
+            &self.opts,
+            image,
+            intrinsics,
+            cloud,
+            Path::new("<image>"),
+            Path::new("<cloud>"),
+        )
     }
 
     /// Registers a loaded frame (its ground truth, if any, is not used); errors name its files.
     pub fn register_frame(&self, frame: &Frame) -> Result<RegisterOutcome> {
-        register_named(&self.model, &self.opts, &frame.image, &frame.intrinsics, &frame.cloud, &frame.image_path, &frame.cloud_path)
+        register_named(
+            &self.model,
+            &self.opts,
+            &frame.image,
+            &frame.intrinsics,
+            &frame.cloud,
+            &frame.image_path,
+            &frame.cloud_path,
+        )
     }
 
     /// Stages 2-6 on a prepared pair: the cropped image (the model's crop size), the feature
@@ -364,18 +393,46 @@ impl Registrar {
         intensity: &[f32],
         normals: &[[f32; 3]],
     ) -> Result<RegisterOutcome> {
-        register_prepared(&self.model, &self.opts, image, grid_intrinsics, points, intensity, normals)
+        register_prepared(
+            &self.model,
+            &self.opts,
+            image,
+            grid_intrinsics,
+            points,
+            intensity,
+            normals,
+        )
     }
 
     /// [`Registrar::register_prepared`] on a [`Pair`]: estimates `pair.cam_from_perturbed`.
     pub fn register_pair(&self, pair: &Pair) -> Result<RegisterOutcome> {
-        self.register_prepared(&pair.image, &pair.grid_intrinsics, &pair.points, &pair.intensity, &pair.normals)
+        self.register_prepared(
+            &pair.image,
+            &pair.grid_intrinsics,
+            &pair.points,
+            &pair.intensity,
+            &pair.normals,
+        )
     }
 }
 
 /// Registers `image` (with `intrinsics`) to `cloud` (LiDAR frame) with `model` (module header).
-pub fn register(model: &Model, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud, opts: &RegisterOptions) -> Result<RegisterOutcome> {
-    register_named(model, opts, image, intrinsics, cloud, Path::new("<image>"), Path::new("<cloud>"))
+pub fn register(
+    model: &Model,
+    image: &RgbImage,
+    intrinsics: &Intrinsics,
+    cloud: &PointCloud,
+    opts: &RegisterOptions,
+) -> Result<RegisterOutcome> {
+    register_named(
+        model,
+        opts,
+        image,
+        intrinsics,
+        cloud,
+        Path::new("<image>"),
+        Path::new("<cloud>"),
+    )
 }
 
 fn register_named(
@@ -388,9 +445,18 @@ fn register_named(
     cloud_path: &Path,
 ) -> Result<RegisterOutcome> {
     let start = Instant::now();
-    let (cloud, prepared, nominal_from_lidar, ground) = preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
+    let (cloud, prepared, nominal_from_lidar, ground) =
+        preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
     let preprocess_ms = ms_since(start);
-    let mut outcome = register_prepared(model, opts, &prepared.image, &prepared.grid_intrinsics, &cloud.points, &cloud.intensity, &cloud.normals)?;
+    let mut outcome = register_prepared(
+        model,
+        opts,
+        &prepared.image,
+        &prepared.grid_intrinsics,
+        &cloud.points,
+        &cloud.intensity,
+        &cloud.normals,
+    )?;
     if let RegisterOutcome::Registered(reg) = &mut outcome {
         // From the nominal frame back to the LiDAR's.
         let lidar_from_nominal = nominal_from_lidar.inverse();
@@ -427,11 +493,21 @@ fn preprocess(
     let pair_opts = &model.contract().pair;
     let mut nominal_from_lidar = opts.lidar_axes.nominal_from_lidar();
     if let Some(i) = cloud.xyz.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-        return Err(Error::NonFinite { path: cloud_path.to_path_buf(), index: i, offset: 0, value: f32::NAN });
+        return Err(Error::NonFinite {
+            path: cloud_path.to_path_buf(),
+            index: i,
+            offset: 0,
+            value: f32::NAN,
+        });
     }
     if cloud.intensity.len() != cloud.xyz.len() {
         return Err(Error::InvalidInput {
-            what: format!("{}: {} points but {} intensities", cloud_path.shown(), cloud.xyz.len(), cloud.intensity.len()),
+            what: format!(
+                "{}: {} points but {} intensities",
+                cloud_path.shown(),
+                cloud.xyz.len(),
+                cloud.intensity.len()
+            ),
         });
     }
     let mut nominal = PointCloud {
@@ -440,7 +516,15 @@ fn preprocess(
     };
     let level = &settings_of(model, opts).ground;
     let ground = match (level.level, opts.ground_target.or(model.contract().ground_plane)) {
-        (true, Some(target)) => ground::fit_ground_plane(&nominal.xyz, &GroundOptions { seed: opts.seed, inlier_threshold_m: level.band_m, ..GroundOptions::default() }).map(|fitted| {
+        (true, Some(target)) => ground::fit_ground_plane(
+            &nominal.xyz,
+            &GroundOptions {
+                seed: opts.seed,
+                inlier_threshold_m: level.band_m,
+                ..GroundOptions::default()
+            },
+        )
+        .map(|fitted| {
             let transform = ground::levelling(&fitted.plane, &target);
             GroundLevelling { fitted, target, transform }
         }),
@@ -455,7 +539,8 @@ fn preprocess(
     let sensor = to_f32(&Point3::from(nominal_from_lidar.translation.vector));
     let mut rng = Rng::from_parts(&[&opts.seed.to_le_bytes(), b"register", b"points"]);
     let prepared_cloud = pairs::prepare_cloud(&nominal, sensor, pair_opts, &mut rng, cloud_path)?;
-    let prepared_image = pairs::prepare_image(image, intrinsics, pair_opts, CropPlacement::Centred, image_path)?;
+    let prepared_image =
+        pairs::prepare_image(image, intrinsics, pair_opts, CropPlacement::Centred, image_path)?;
     Ok((prepared_cloud, prepared_image, nominal_from_lidar, ground))
 }
 
@@ -479,12 +564,21 @@ fn register_prepared(
     let (gw, gh) = c.grid_size();
     if (grid_intrinsics.width(), grid_intrinsics.height()) != (gw, gh) {
         return Err(Error::InvalidInput {
-            what: format!("the model's feature grid is {gw}x{gh} cells, the grid intrinsics are for {}x{}", grid_intrinsics.width(), grid_intrinsics.height()),
+            what: format!(
+                "the model's feature grid is {gw}x{gh} cells, the grid intrinsics are for {}x{}",
+                grid_intrinsics.width(),
+                grid_intrinsics.height()
+            ),
         });
     }
     if points.is_empty() || intensity.len() != points.len() || normals.len() != points.len() {
         return Err(Error::InvalidInput {
-            what: format!("{} points, {} intensities and {} normals: expected as many of each, at least one", points.len(), intensity.len(), normals.len()),
+            what: format!(
+                "{} points, {} intensities and {} normals: expected as many of each, at least one",
+                points.len(),
+                intensity.len(),
+                normals.len()
+            ),
         });
     }
     let mut times = StageTimes::default();
@@ -500,7 +594,14 @@ fn register_prepared(
     drop(plan);
     times.network_ms = ms_since(t);
 
-    let mut outcome = register_network_output(out, points, grid_intrinsics, settings_of(model, opts), opts, times)?;
+    let mut outcome = register_network_output(
+        out,
+        points,
+        grid_intrinsics,
+        settings_of(model, opts),
+        opts,
+        times,
+    )?;
     outcome.times_mut().total_ms = ms_since(start);
     Ok(outcome)
 }
@@ -519,9 +620,18 @@ pub fn register_network_output(
     opts: &RegisterOptions,
     mut times: StageTimes,
 ) -> Result<RegisterOutcome> {
-    let (gw, cells, n) = (grid_intrinsics.width() as usize, (grid_intrinsics.width() * grid_intrinsics.height()) as usize, points.len());
+    let (gw, cells, n) = (
+        grid_intrinsics.width() as usize,
+        (grid_intrinsics.width() * grid_intrinsics.height()) as usize,
+        points.len(),
+    );
     let d = out.descriptor_dim;
-    if d == 0 || out.pixel_scores.len() != cells || out.pixel_descriptors.len() != cells * d || out.point_scores.len() != n || out.point_descriptors.len() != n * d {
+    if d == 0
+        || out.pixel_scores.len() != cells
+        || out.pixel_descriptors.len() != cells * d
+        || out.point_scores.len() != n
+        || out.point_descriptors.len() != n * d
+    {
         return Err(Error::InvalidInput {
             what: format!(
                 "network outputs of {} cells and {} points ({}-d descriptors) for a grid of {cells} cells and {n} points",
@@ -535,8 +645,20 @@ pub fn register_network_output(
     // 4. Select and match.
     let t = Instant::now();
     let m_opts = &settings.matcher;
-    let num_pixels_kept = matcher::select(&out.pixel_scores, m_opts.score_threshold, m_opts.max_pixels, m_opts.selection).len();
-    let num_points_kept = matcher::select(&out.point_scores, m_opts.score_threshold, m_opts.max_points, m_opts.selection).len();
+    let num_pixels_kept = matcher::select(
+        &out.pixel_scores,
+        m_opts.score_threshold,
+        m_opts.max_pixels,
+        m_opts.selection,
+    )
+    .len();
+    let num_points_kept = matcher::select(
+        &out.point_scores,
+        m_opts.score_threshold,
+        m_opts.max_points,
+        m_opts.selection,
+    )
+    .len();
     let matches = matcher::match_pixels_to_points(
         &out.pixel_descriptors,
         &out.pixel_scores,
@@ -565,25 +687,34 @@ pub fn register_network_output(
 
     // 5. PnP-RANSAC on the feature grid.
     let t = Instant::now();
-    let pixels: Vec<Point2<f64>> = matches.pixel_xy.iter().map(|p| Point2::new(p[0] as f64, p[1] as f64)).collect();
+    let pixels: Vec<Point2<f64>> =
+        matches.pixel_xy.iter().map(|p| Point2::new(p[0] as f64, p[1] as f64)).collect();
     let world: Vec<Point3<f64>> = matches.points.iter().map(to_f64).collect();
     let problem = PnpProblem::new(*grid_intrinsics, pixels, world)?;
     let outcome = pose::estimate_pose(&problem, &pnp_opts)?;
     times.pnp_ms = ms_since(t);
     let Some(found) = outcome.pose else {
-        let reason = NoPoseReason::NoConsensus { needed, matches: matches.len(), iterations: outcome.ransac.iterations };
+        let reason = NoPoseReason::NoConsensus {
+            needed,
+            matches: matches.len(),
+            iterations: outcome.ransac.iterations,
+        };
         return Ok(RegisterOutcome::NoPose { reason, times });
     };
-    let (mut cam_from_points, mut inliers, mut covariance) = (found.cam_from_world, found.inliers, found.covariance);
+    let (mut cam_from_points, mut inliers, mut covariance) =
+        (found.cam_from_world, found.inliers, found.covariance);
 
     // 6. Optional refinement, with the covariance.
     if settings.pnp.refine {
         let t = Instant::now();
         let data = PnpData::new(&problem);
-        let idx: Vec<usize> = inliers.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| i).collect();
+        let idx: Vec<usize> =
+            inliers.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| i).collect();
         let thr = pnp_opts.max_reproj_error_px;
-        let r_opts = RefineOptions { loss: RobustLoss::Cauchy { scale_px: thr }, ..Default::default() };
-        let (refined, _, cov) = pose::refine::refine_pose(&data, Some(&idx), &cam_from_points, &r_opts);
+        let r_opts =
+            RefineOptions { loss: RobustLoss::Cauchy { scale_px: thr }, ..Default::default() };
+        let (refined, _, cov) =
+            pose::refine::refine_pose(&data, Some(&idx), &cam_from_points, &r_opts);
         cam_from_points = refined;
         covariance = cov;
         inliers = reprojection_inliers(&problem, &cam_from_points, thr);
@@ -617,13 +748,19 @@ pub fn register_network_output(
 }
 
 /// Per correspondence: in front of the camera and reprojected within `threshold_px`.
-fn reprojection_inliers(problem: &PnpProblem, cam_from_world: &Rigid3, threshold_px: f64) -> Vec<bool> {
+fn reprojection_inliers(
+    problem: &PnpProblem,
+    cam_from_world: &Rigid3,
+    threshold_px: f64,
+) -> Vec<bool> {
     let k = problem.intrinsics();
     problem
         .pixels()
         .iter()
         .zip(problem.points_world())
-        .map(|(uv, p)| k.project(&(cam_from_world * p)).is_some_and(|q| (q - uv).norm() <= threshold_px))
+        .map(|(uv, p)| {
+            k.project(&(cam_from_world * p)).is_some_and(|q| (q - uv).norm() <= threshold_px)
+        })
         .collect()
 }
 
@@ -645,14 +782,38 @@ mod tests {
 
     #[test]
     fn a_missing_pose_is_an_outcome_with_its_reason_and_times() {
-        let times = StageTimes { plan_ms: 1.0, network_ms: 2.0, match_ms: 0.5, pnp_ms: 0.25, total_ms: 4.0, ..Default::default() };
+        let times = StageTimes {
+            plan_ms: 1.0,
+            network_ms: 2.0,
+            match_ms: 0.5,
+            pnp_ms: 0.25,
+            total_ms: 4.0,
+            ..Default::default()
+        };
         let reason = NoPoseReason::NoConsensus { needed: 6, matches: 256, iterations: 10_000 };
         let outcome = RegisterOutcome::NoPose { reason: reason.clone(), times };
-        assert_eq!((outcome.times(), outcome.registration(), outcome.no_pose()), (&times, None, Some(&reason)));
+        assert_eq!(
+            (outcome.times(), outcome.registration(), outcome.no_pose()),
+            (&times, None, Some(&reason))
+        );
         assert_eq!(outcome.clone().into_result(), Err(reason.clone()));
         assert_eq!(outcome.into_registration(), None);
-        assert_eq!(reason.to_string(), "RANSAC found no pose with 6 inliers among 256 matches (10000 iterations)");
-        let few = NoPoseReason::TooFewMatches { matches: 3, needed: 6, cells_kept: 2, cells: 5120, points_kept: 3, points: 8192, score_threshold: 0.95 };
-        assert_eq!(few.to_string(), "3 matches, at least 6 needed (2 of 5120 cells and 3 of 8192 points scored above 0.95)");
+        assert_eq!(
+            reason.to_string(),
+            "RANSAC found no pose with 6 inliers among 256 matches (10000 iterations)"
+        );
+        let few = NoPoseReason::TooFewMatches {
+            matches: 3,
+            needed: 6,
+            cells_kept: 2,
+            cells: 5120,
+            points_kept: 3,
+            points: 8192,
+            score_threshold: 0.95,
+        };
+        assert_eq!(
+            few.to_string(),
+            "3 matches, at least 6 needed (2 of 5120 cells and 3 of 8192 points scored above 0.95)"
+        );
     }
 }

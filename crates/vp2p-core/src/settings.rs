@@ -160,11 +160,30 @@ impl InferenceSettings {
     /// optimisation because over matches that are mostly wrong the 6-DoF step drifts towards
     /// their structure: 40 held-out synthetic pairs, `examples/match_quality.rs`, 24 within 2 m
     /// and 5 deg without it, 21 with it.)
-    pub fn legacy(score_threshold: f32, max_pixels: usize, max_points: usize, ransac_threshold_px: f64) -> Self {
+    pub fn legacy(
+        score_threshold: f32,
+        max_pixels: usize,
+        max_points: usize,
+        ransac_threshold_px: f64,
+    ) -> Self {
         Self {
-            matcher: MatchOptions { score_threshold, max_pixels, max_points, ..MatchOptions::default() },
-            pnp: PnpSettings { solver: PnpSolver::Upright, max_iterations: 10_000, threshold_px: ransac_threshold_px, local_optimization: false, refine: false },
-            ground: GroundSettings { level: true, band_m: GroundOptions::default().inlier_threshold_m },
+            matcher: MatchOptions {
+                score_threshold,
+                max_pixels,
+                max_points,
+                ..MatchOptions::default()
+            },
+            pnp: PnpSettings {
+                solver: PnpSolver::Upright,
+                max_iterations: 10_000,
+                threshold_px: ransac_threshold_px,
+                local_optimization: false,
+                refine: false,
+            },
+            ground: GroundSettings {
+                level: true,
+                band_m: GroundOptions::default().inlier_threshold_m,
+            },
         }
     }
 
@@ -183,7 +202,13 @@ impl InferenceSettings {
                 min_kept: 0,
                 dual_softmax: None,
             },
-            pnp: PnpSettings { solver: PnpSolver::Epnp, max_iterations: 500, threshold_px: 1.0, local_optimization: false, refine: false },
+            pnp: PnpSettings {
+                solver: PnpSolver::Epnp,
+                max_iterations: 500,
+                threshold_px: 1.0,
+                local_optimization: false,
+                refine: false,
+            },
             ground,
         }
     }
@@ -204,10 +229,16 @@ impl InferenceSettings {
         let (m, p, g) = (&self.matcher, &self.pnp, &self.ground);
         let bad = |what: String| Err(invalid(format!("inference settings: {what}")));
         if !(0.0..=1.0).contains(&m.score_threshold) {
-            return bad(format!("matcher.score_threshold {}: an overlap score, in [0, 1]", m.score_threshold));
+            return bad(format!(
+                "matcher.score_threshold {}: an overlap score, in [0, 1]",
+                m.score_threshold
+            ));
         }
         if m.max_pixels == 0 || m.max_points == 0 {
-            return bad(format!("matcher caps {} pixels and {} points: both must be positive", m.max_pixels, m.max_points));
+            return bad(format!(
+                "matcher caps {} pixels and {} points: both must be positive",
+                m.max_pixels, m.max_points
+            ));
         }
         if let Some(t) = m.dual_softmax {
             if !(t.is_finite() && t > 0.0) {
@@ -215,10 +246,16 @@ impl InferenceSettings {
             }
         }
         if !(1..=MAX_RANSAC_ITERATIONS).contains(&p.max_iterations) {
-            return bad(format!("pnp.max_iterations {}: in [1, {MAX_RANSAC_ITERATIONS}]", p.max_iterations));
+            return bad(format!(
+                "pnp.max_iterations {}: in [1, {MAX_RANSAC_ITERATIONS}]",
+                p.max_iterations
+            ));
         }
         if !(p.threshold_px > 0.0 && p.threshold_px <= MAX_THRESHOLD_PX) {
-            return bad(format!("pnp.threshold_px {}: in (0, {MAX_THRESHOLD_PX}] pixels", p.threshold_px));
+            return bad(format!(
+                "pnp.threshold_px {}: in (0, {MAX_THRESHOLD_PX}] pixels",
+                p.threshold_px
+            ));
         }
         if !(g.band_m > 0.0 && g.band_m <= MAX_GROUND_BAND_M) {
             return bad(format!("ground.band_m {}: in (0, {MAX_GROUND_BAND_M}] metres", g.band_m));
@@ -251,12 +288,19 @@ impl InferenceSettings {
 
     /// Reads the JSON form (module header), checked ([`Self::validate`]).
     pub fn from_json(text: &str) -> Result<Self> {
-        let j: SettingsJson = serde_json::from_str(text).map_err(|e| invalid(format!("inference settings: {e}")))?;
+        let j: SettingsJson =
+            serde_json::from_str(text).map_err(|e| invalid(format!("inference settings: {e}")))?;
         let m = j.matcher;
         let dual_softmax = match (m.kind, m.temperature) {
             (MatcherKind::ArgMax, None) => None,
-            (MatcherKind::ArgMax, Some(t)) => return Err(invalid(format!("inference settings: the arg_max matcher has no temperature (given {t})"))),
-            (MatcherKind::DualSoftmax, t) => Some(t.ok_or_else(|| invalid("inference settings: the dual_softmax matcher needs a temperature".into()))? as f32),
+            (MatcherKind::ArgMax, Some(t)) => {
+                return Err(invalid(format!(
+                    "inference settings: the arg_max matcher has no temperature (given {t})"
+                )))
+            }
+            (MatcherKind::DualSoftmax, t) => Some(t.ok_or_else(|| {
+                invalid("inference settings: the dual_softmax matcher needs a temperature".into())
+            })? as f32),
         };
         let matcher = MatchOptions {
             score_threshold: m.score_threshold as f32,
@@ -361,7 +405,10 @@ impl FromStr for Pipeline {
         match s {
             "default" => Ok(Pipeline::Default),
             "published" => Ok(Pipeline::Published),
-            _ => Err(invalid(format!("unknown pipeline '{s}' (known: {})", Pipeline::NAMES.join(", ")))),
+            _ => Err(invalid(format!(
+                "unknown pipeline '{s}' (known: {})",
+                Pipeline::NAMES.join(", ")
+            ))),
         }
     }
 }
@@ -393,7 +440,9 @@ impl SettingsOverrides {
         let m = &mut s.matcher;
         match self.matcher {
             Some(MatcherKind::ArgMax) => m.dual_softmax = None,
-            Some(MatcherKind::DualSoftmax) => m.dual_softmax = Some(m.dual_softmax.unwrap_or(DEFAULT_TEMPERATURE)),
+            Some(MatcherKind::DualSoftmax) => {
+                m.dual_softmax = Some(m.dual_softmax.unwrap_or(DEFAULT_TEMPERATURE))
+            }
             None => {}
         }
         if let Some(t) = self.temperature {
@@ -431,15 +480,25 @@ mod tests {
 
     #[test]
     fn json_round_trip_and_refusals() {
-        for s in [InferenceSettings::default(), InferenceSettings::published(GroundSettings { level: false, band_m: 0.05 })] {
+        for s in [
+            InferenceSettings::default(),
+            InferenceSettings::published(GroundSettings { level: false, band_m: 0.05 }),
+        ] {
             let text = s.to_json().to_string();
             assert_eq!(InferenceSettings::from_json(&text).unwrap(), s, "{text}");
         }
         let text = InferenceSettings::default().to_json().to_string();
-        assert!(text.contains(r#""kind":"dual_softmax""#) && text.contains(r#""solver":"upright""#), "{text}");
-        assert!(text.contains(r#""score_threshold":0.95,"#) && text.contains(r#""temperature":0.1"#), "{text}");
+        assert!(
+            text.contains(r#""kind":"dual_softmax""#) && text.contains(r#""solver":"upright""#),
+            "{text}"
+        );
+        assert!(
+            text.contains(r#""score_threshold":0.95,"#) && text.contains(r#""temperature":0.1"#),
+            "{text}"
+        );
         let refuse = |from: &str, to: &str, says: &str| {
-            let e = InferenceSettings::from_json(&text.replacen(from, to, 1)).unwrap_err().to_string();
+            let e =
+                InferenceSettings::from_json(&text.replacen(from, to, 1)).unwrap_err().to_string();
             assert!(e.contains(says), "{from} -> {to}: {e}");
         };
         refuse(r#""band_m""#, r#""band_mm""#, "band_mm");
@@ -456,22 +515,51 @@ mod tests {
         let model = InferenceSettings::legacy(0.9, 1000, 4000, 1.5);
         assert_eq!(Pipeline::Default.settings(&model), model);
         let published = Pipeline::Published.settings(&model);
-        assert_eq!((published.matcher_kind(), published.matcher.selection, published.matcher.min_kept), (MatcherKind::ArgMax, Selection::FirstInOrder, 0));
-        assert_eq!((published.pnp.solver, published.pnp.max_iterations, published.pnp.threshold_px, published.pnp.refine), (PnpSolver::Epnp, 500, 1.0, false));
+        assert_eq!(
+            (published.matcher_kind(), published.matcher.selection, published.matcher.min_kept),
+            (MatcherKind::ArgMax, Selection::FirstInOrder, 0)
+        );
+        assert_eq!(
+            (
+                published.pnp.solver,
+                published.pnp.max_iterations,
+                published.pnp.threshold_px,
+                published.pnp.refine
+            ),
+            (PnpSolver::Epnp, 500, 1.0, false)
+        );
         assert_eq!(published.ground, model.ground);
         assert_eq!("published".parse::<Pipeline>().unwrap(), Pipeline::Published);
-        assert!("paper".parse::<Pipeline>().unwrap_err().to_string().contains("default, published"));
+        assert!("paper"
+            .parse::<Pipeline>()
+            .unwrap_err()
+            .to_string()
+            .contains("default, published"));
 
         // One field at a time; the rest as it was.
-        let o = SettingsOverrides { solver: Some(PnpSolver::P3p), refine: Some(true), ..Default::default() };
+        let o = SettingsOverrides {
+            solver: Some(PnpSolver::P3p),
+            refine: Some(true),
+            ..Default::default()
+        };
         let s = o.apply(&model).unwrap();
         assert_eq!((s.pnp.solver, s.pnp.refine), (PnpSolver::P3p, true));
-        assert_eq!((s.matcher.clone(), s.pnp.threshold_px, s.ground.clone()), (model.matcher.clone(), 1.5, model.ground.clone()));
-        let dual = SettingsOverrides { matcher: Some(MatcherKind::DualSoftmax), ..Default::default() }.apply(&published).unwrap();
+        assert_eq!(
+            (s.matcher.clone(), s.pnp.threshold_px, s.ground.clone()),
+            (model.matcher.clone(), 1.5, model.ground.clone())
+        );
+        let dual =
+            SettingsOverrides { matcher: Some(MatcherKind::DualSoftmax), ..Default::default() }
+                .apply(&published)
+                .unwrap();
         assert_eq!(dual.matcher.dual_softmax, Some(DEFAULT_TEMPERATURE));
         let t = SettingsOverrides { temperature: Some(0.05), ..Default::default() };
         assert_eq!(t.apply(&model).unwrap().matcher.dual_softmax, Some(0.05));
         assert!(t.apply(&published).unwrap_err().to_string().contains("arg-max"));
-        assert!(SettingsOverrides { ground_band_m: Some(-1.0), ..Default::default() }.apply(&model).unwrap_err().to_string().contains("band_m"));
+        assert!(SettingsOverrides { ground_band_m: Some(-1.0), ..Default::default() }
+            .apply(&model)
+            .unwrap_err()
+            .to_string()
+            .contains("band_m"));
     }
 }

@@ -132,7 +132,11 @@ mod tests {
         for n in [0usize, 1, 2, 100, 5000] {
             let mut v: Vec<(u64, u32)> = (0..n)
                 .map(|i| {
-                    let k = [rng.below(300) as i32 - 150, rng.below(20) as i32 - 10, rng.below(300) as i32 - 150];
+                    let k = [
+                        rng.below(300) as i32 - 150,
+                        rng.below(20) as i32 - 10,
+                        rng.below(300) as i32 - 150,
+                    ];
                     (pack(k).unwrap(), i as u32)
                 })
                 .collect();

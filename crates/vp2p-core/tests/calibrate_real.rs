@@ -11,7 +11,8 @@ use vp2p_core::io::Dataset;
 
 #[test]
 fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
+    let root =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
     if !root.is_dir() {
         eprintln!("skipped: ../shared/data is absent");
         return;
@@ -19,7 +20,18 @@ fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
     let ds = Dataset::open(&root).unwrap();
     let frames: Vec<_> = ds.frames().iter().step_by(8).map(|r| ds.load(r, "2").unwrap()).collect();
     let truth = frames[0].cam_from_lidar.unwrap();
-    let data: Vec<FrameData> = frames.iter().map(|f| FrameData::new(&f.name, &f.image, &f.intrinsics, &f.cloud, &RangeImageOptions::default())).collect();
+    let data: Vec<FrameData> = frames
+        .iter()
+        .map(|f| {
+            FrameData::new(
+                &f.name,
+                &f.image,
+                &f.intrinsics,
+                &f.cloud,
+                &RangeImageOptions::default(),
+            )
+        })
+        .collect();
     let samples = select_samples(&data, &truth, &Default::default(), 0);
     let fields = blurred_fields(&data, 2.0);
     let intr: Vec<_> = data.iter().map(|d| d.intrinsics).collect();
@@ -30,7 +42,10 @@ fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
             let mut x = [0.0; 6];
             x[axis] = if axis < 3 { step } else { step * 0.1 };
             let off = score(&samples, &fields, &intr, &pose_at(&truth, &x)).0;
-            assert!(off < at_truth - 0.002, "axis {axis}, step {step}: {off} against {at_truth} at the truth");
+            assert!(
+                off < at_truth - 0.002,
+                "axis {axis}, step {step}: {off} against {at_truth} at the truth"
+            );
         }
     }
 }

@@ -46,7 +46,11 @@ fn models_that_break_the_contract_are_refused_naming_the_file() {
     let x = identity_model(&[("x", DType::F32, vec![Dim::Fixed(1)])], &[("y", 0)], &md);
     let e = Model::from_bytes(&x, name).unwrap_err().to_string();
     assert!(e.starts_with("models/wrong.onnx: does not fit"), "{e}");
-    assert!(e.contains("missing inputs image, point_features, v0_point_index") && e.contains("unexpected inputs x"), "{e}");
+    assert!(
+        e.contains("missing inputs image, point_features, v0_point_index")
+            && e.contains("unexpected inputs x"),
+        "{e}"
+    );
     assert!(e.contains("missing outputs pixel_descriptors") && !e.contains('\n'), "{e}");
 
     // The right inputs (an f64 image), no metadata.
@@ -57,9 +61,18 @@ fn models_that_break_the_contract_are_refused_naming_the_file() {
     ];
     let specs = plan_input_specs(&opts);
     for s in &specs {
-        inputs.push((s.name.as_str(), s.dtype.clone(), s.dims.iter().map(|d| d.map_or(Dim::Symbolic("n".into()), Dim::Fixed)).collect()));
+        inputs.push((
+            s.name.as_str(),
+            s.dtype.clone(),
+            s.dims.iter().map(|d| d.map_or(Dim::Symbolic("n".into()), Dim::Fixed)).collect(),
+        ));
     }
-    let outs = [("pixel_descriptors", 1), ("pixel_scores", 2), ("point_descriptors", 1), ("point_scores", 2)];
+    let outs = [
+        ("pixel_descriptors", 1),
+        ("pixel_scores", 2),
+        ("point_descriptors", 1),
+        ("point_scores", 2),
+    ];
     let e = Model::from_bytes(&identity_model(&inputs, &outs, &[]), name).unwrap_err().to_string();
     assert!(e.contains("metadata has no 'vp2p.plan_version'"), "{e}");
     let old = metadata(&PairOptions::default(), &opts, PLAN_VERSION + 1);
@@ -68,7 +81,10 @@ fn models_that_break_the_contract_are_refused_naming_the_file() {
     assert!(e.contains(&format!("plan version {}", PLAN_VERSION + 1)), "{e}");
     let e = Model::from_bytes(&identity_model(&inputs, &outs, &md), name).unwrap_err().to_string();
     assert!(e.contains("input 'image' is f64, expected float32"), "{e}");
-    assert!(e.contains("output 'pixel_descriptors' has shape [n x 7], expected [5120 x 16]"), "{e}");
+    assert!(
+        e.contains("output 'pixel_descriptors' has shape [n x 7], expected [5120 x 16]"),
+        "{e}"
+    );
 
     // Not an ONNX file at all, a truncated one, a missing one.
     let e = Model::from_bytes(b"not a model", name).unwrap_err().to_string();
@@ -88,7 +104,11 @@ fn scene(n: usize) -> Vec<[f32; 3]> {
             match i % 4 {
                 0 | 1 => [x, 1.7, z],
                 2 => [if x < 0.0 { -8.0 } else { 8.0 }, rng.uniform_in(-3.0, 1.7) as f32, z],
-                _ => [(i % 7) as f32 * 3.0 - 9.0, rng.uniform_in(-2.0, 1.7) as f32, (i % 5) as f32 * 5.0 + 3.0],
+                _ => [
+                    (i % 7) as f32 * 3.0 - 9.0,
+                    rng.uniform_in(-2.0, 1.7) as f32,
+                    (i % 5) as f32 * 5.0 + 3.0,
+                ],
             }
         })
         .collect()
@@ -106,9 +126,12 @@ fn the_default_model_runs_with_the_contract_shapes_deterministically() {
     assert!(model.info().runtime_library.to_string_lossy().contains("libonnxruntime.so"));
     let n = 3000;
     let pts = scene(n);
-    let feats: Vec<f32> = pts.iter().flat_map(|p| [p[0], p[1], p[2], 0.3, 0.0, -1.0, 0.0]).collect();
+    let feats: Vec<f32> =
+        pts.iter().flat_map(|p| [p[0], p[1], p[2], 0.3, 0.0, -1.0, 0.0]).collect();
     let plan = build_plan(&pts, &c.plan).unwrap();
-    let img = image::RgbImage::from_fn(c.pair.crop_width, c.pair.crop_height, |x, y| image::Rgb([(x % 256) as u8, (y * 3 % 256) as u8, 90]));
+    let img = image::RgbImage::from_fn(c.pair.crop_width, c.pair.crop_height, |x, y| {
+        image::Rgb([(x % 256) as u8, (y * 3 % 256) as u8, 90])
+    });
     let out = model.run(&img, &feats, &plan).unwrap();
     let (gw, gh) = c.grid_size();
     let d = c.descriptor_dim;

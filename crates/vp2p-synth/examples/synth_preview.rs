@@ -8,7 +8,13 @@ use vp2p_synth::{generate_frame, Street, SynthParams};
 
 /// A perceptual-ish colour ramp from near (red) through yellow and green to far (blue).
 fn ramp(t: f64) -> [u8; 3] {
-    let stops = [[220.0, 30.0, 30.0], [240.0, 200.0, 40.0], [60.0, 200.0, 80.0], [40.0, 140.0, 230.0], [90.0, 40.0, 200.0]];
+    let stops = [
+        [220.0, 30.0, 30.0],
+        [240.0, 200.0, 40.0],
+        [60.0, 200.0, 80.0],
+        [40.0, 140.0, 230.0],
+        [90.0, 40.0, 200.0],
+    ];
     let x = t.clamp(0.0, 1.0) * (stops.len() - 1) as f64;
     let i = (x.floor() as usize).min(stops.len() - 2);
     let f = x - i as f64;

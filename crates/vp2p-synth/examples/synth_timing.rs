@@ -4,7 +4,9 @@
 
 use std::time::Instant;
 
-use vp2p_synth::{frame_seed, generate_frame, kitti, render_camera, scan_lidar, Street, SynthParams};
+use vp2p_synth::{
+    frame_seed, generate_frame, kitti, render_camera, scan_lidar, Street, SynthParams,
+};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -16,17 +18,24 @@ fn main() {
     for f in 0..frames {
         let t0 = Instant::now();
         let frame = generate_frame(&street, &params, f);
-        let png = kitti::png_bytes(&frame.images[0].1.image, std::path::Path::new("frame.png")).expect("encode");
+        let png = kitti::png_bytes(&frame.images[0].1.image, std::path::Path::new("frame.png"))
+            .expect("encode");
         let bin = kitti::velodyne_bytes(&frame.cloud);
         let dt = t0.elapsed().as_secs_f64();
-        println!("frame {f}: {dt:.3} s, {} points, {} + {} bytes", frame.cloud.len(), png.len(), bin.len());
+        println!(
+            "frame {f}: {dt:.3} s, {} points, {} + {} bytes",
+            frame.cloud.len(),
+            png.len(),
+            bin.len()
+        );
         secs.push(dt);
     }
     // One frame's stages.
     let t0 = Instant::now();
     let scene = street.scene_with_height(0, params.lidar.mount_height_m);
     let t1 = Instant::now();
-    let img = render_camera(&scene, &params.rig, 2, &params.camera, frame_seed(&street, 0, "camera 2"));
+    let img =
+        render_camera(&scene, &params.rig, 2, &params.camera, frame_seed(&street, 0, "camera 2"));
     let t2 = Instant::now();
     let cloud = scan_lidar(&scene, &params.lidar, frame_seed(&street, 0, "lidar"));
     let t3 = Instant::now();
@@ -44,5 +53,8 @@ fn main() {
     secs.sort_by(f64::total_cmp);
     let n = secs.len();
     let median = if n % 2 == 1 { secs[n / 2] } else { (secs[n / 2 - 1] + secs[n / 2]) / 2.0 };
-    println!("median {median:.3} s per frame over {n} frames ({} threads)", rayon::current_num_threads());
+    println!(
+        "median {median:.3} s per frame over {n} frames ({} threads)",
+        rayon::current_num_threads()
+    );
 }

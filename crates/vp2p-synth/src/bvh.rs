@@ -36,7 +36,13 @@ impl Bvh {
     }
 
     /// The nearest hit with `t` in `(tmin, tmax)` and the index of the shape hit.
-    pub fn intersect(&self, shapes: &[Shape], ray: &Ray, tmin: f64, mut tmax: f64) -> Option<(u32, ShapeHit)> {
+    pub fn intersect(
+        &self,
+        shapes: &[Shape],
+        ray: &Ray,
+        tmin: f64,
+        mut tmax: f64,
+    ) -> Option<(u32, ShapeHit)> {
         if self.nodes.is_empty() {
             return None;
         }
@@ -50,7 +56,9 @@ impl Bvh {
         loop {
             let n = &self.nodes[node as usize];
             if n.count > 0 {
-                for &i in &self.order[n.start_or_right as usize..(n.start_or_right + n.count) as usize] {
+                for &i in
+                    &self.order[n.start_or_right as usize..(n.start_or_right + n.count) as usize]
+                {
                     if let Some(h) = shapes[i as usize].intersect(ray, tmin, tmax) {
                         tmax = h.t;
                         best = Some((i, h));
@@ -110,7 +118,9 @@ impl Bvh {
                 continue;
             }
             if n.count > 0 {
-                for &i in &self.order[n.start_or_right as usize..(n.start_or_right + n.count) as usize] {
+                for &i in
+                    &self.order[n.start_or_right as usize..(n.start_or_right + n.count) as usize]
+                {
                     if shapes[i as usize].intersect(ray, tmin, tmax).is_some() {
                         return true;
                     }
@@ -128,7 +138,14 @@ impl Bvh {
 /// Depth limit: traversal stacks hold 64 entries, so deeper subtrees become (large) leaves.
 const MAX_DEPTH: usize = 48;
 
-fn build_node(boxes: &[Aabb], centres: &[P3], order: &mut [u32], offset: u32, depth: usize, nodes: &mut Vec<Node>) {
+fn build_node(
+    boxes: &[Aabb],
+    centres: &[P3],
+    order: &mut [u32],
+    offset: u32,
+    depth: usize,
+    nodes: &mut Vec<Node>,
+) {
     let mut bounds = Aabb::empty();
     let mut cbounds = Aabb::empty();
     for &i in order.iter() {
@@ -141,7 +158,13 @@ fn build_node(boxes: &[Aabb], centres: &[P3], order: &mut [u32], offset: u32, de
         return;
     }
     let ext = cbounds.max - cbounds.min;
-    let axis = if ext.x >= ext.y && ext.x >= ext.z { 0 } else if ext.y >= ext.z { 1 } else { 2 };
+    let axis = if ext.x >= ext.y && ext.x >= ext.z {
+        0
+    } else if ext.y >= ext.z {
+        1
+    } else {
+        2
+    };
     if ext[axis] <= 1e-9 {
         return;
     }
@@ -205,16 +228,43 @@ mod tests {
         let mut rng = Rng::new(5);
         let mut shapes = Vec::new();
         for _ in 0..300 {
-            let c = P3::new(rng.uniform_in(-50.0, 50.0), rng.uniform_in(-50.0, 50.0), rng.uniform_in(0.0, 10.0));
+            let c = P3::new(
+                rng.uniform_in(-50.0, 50.0),
+                rng.uniform_in(-50.0, 50.0),
+                rng.uniform_in(0.0, 10.0),
+            );
             shapes.push(match rng.below(3) {
-                0 => Shape::boxed(c, V3::new(rng.uniform_in(0.1, 5.0), rng.uniform_in(0.1, 2.0), rng.uniform_in(0.1, 3.0)), rng.uniform_in(0.0, 6.3)),
-                1 => Shape::cylinder(c, c + V3::new(rng.normal(), rng.normal(), rng.normal()), rng.uniform_in(0.05, 1.0)),
-                _ => Shape::Ellipsoid { center: c, radii: V3::new(rng.uniform_in(0.3, 3.0), rng.uniform_in(0.3, 3.0), rng.uniform_in(0.3, 3.0)) },
+                0 => Shape::boxed(
+                    c,
+                    V3::new(
+                        rng.uniform_in(0.1, 5.0),
+                        rng.uniform_in(0.1, 2.0),
+                        rng.uniform_in(0.1, 3.0),
+                    ),
+                    rng.uniform_in(0.0, 6.3),
+                ),
+                1 => Shape::cylinder(
+                    c,
+                    c + V3::new(rng.normal(), rng.normal(), rng.normal()),
+                    rng.uniform_in(0.05, 1.0),
+                ),
+                _ => Shape::Ellipsoid {
+                    center: c,
+                    radii: V3::new(
+                        rng.uniform_in(0.3, 3.0),
+                        rng.uniform_in(0.3, 3.0),
+                        rng.uniform_in(0.3, 3.0),
+                    ),
+                },
             });
         }
         let bvh = Bvh::build(&shapes);
         for _ in 0..2000 {
-            let origin = P3::new(rng.uniform_in(-60.0, 60.0), rng.uniform_in(-60.0, 60.0), rng.uniform_in(0.0, 12.0));
+            let origin = P3::new(
+                rng.uniform_in(-60.0, 60.0),
+                rng.uniform_in(-60.0, 60.0),
+                rng.uniform_in(0.0, 12.0),
+            );
             let dir = V3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
             let ray = Ray { origin, dir };
             let brute = shapes

@@ -52,7 +52,9 @@ fn sky(l: &crate::street::Lighting, d: &V3) -> Rgb {
     let e = d.z.max(0.0).sqrt();
     let c = d.dot(&l.sun_dir).max(0.0);
     let glow = 0.15 * c.powi(8) + 3.0 * c.powi(512);
-    std::array::from_fn(|k| l.sky_horizon[k] + (l.sky_zenith[k] - l.sky_horizon[k]) * e + glow * l.sun[k] / 3.0)
+    std::array::from_fn(|k| {
+        l.sky_horizon[k] + (l.sky_zenith[k] - l.sky_horizon[k]) * e + glow * l.sun[k] / 3.0
+    })
 }
 
 /// Tone curve and sRGB encoding from linear radiance (times exposure) to 8-bit levels.
@@ -67,7 +69,8 @@ impl ToneLut {
             .map(|i| {
                 let x = i as f64 / (LUT_N - 1) as f64 * LUT_MAX;
                 let t = 1.0 - (-x).exp();
-                let srgb = if t <= 0.0031308 { 12.92 * t } else { 1.055 * t.powf(1.0 / 2.4) - 0.055 };
+                let srgb =
+                    if t <= 0.0031308 { 12.92 * t } else { 1.055 * t.powf(1.0 / 2.4) - 0.055 };
                 (srgb * 255.0) as f32
             })
             .collect();
@@ -90,7 +93,13 @@ fn approx_normal(rng: &mut Rng) -> f64 {
 
 /// Renders camera `cam` (0-3) of the rig at the scene's sensor pose. `noise_seed` seeds the
 /// sensor noise (per row, so the result does not depend on the thread count).
-pub fn render_camera(scene: &Scene, rig: &Rig, cam: usize, params: &CameraParams, noise_seed: u64) -> Rendered {
+pub fn render_camera(
+    scene: &Scene,
+    rig: &Rig,
+    cam: usize,
+    params: &CameraParams,
+    noise_seed: u64,
+) -> Rendered {
     let k = rig.intrinsics(cam);
     let (w, h) = (rig.width, rig.height);
     let world_from_cam = scene.world_from_velo * rig.cam_from_velo(cam).inverse();
@@ -100,50 +109,59 @@ pub fn render_camera(scene: &Scene, rig: &Rig, cam: usize, params: &CameraParams
     let light = &scene.lighting;
     let mut rgb = vec![0u8; (w * h * 3) as usize];
     let mut depth = vec![0f32; (w * h) as usize];
-    rgb.par_chunks_mut(w as usize * 3).zip(depth.par_chunks_mut(w as usize)).enumerate().for_each(|(row, (rgb_row, depth_row))| {
-        let mut rng = Rng::from_parts(&[&noise_seed.to_le_bytes(), &(row as u64).to_le_bytes()]);
-        for col in 0..w as usize {
-            let d_cam = k.unproject(&Point2::new(col as f64 + 0.5, row as f64 + 0.5));
-            let norm = d_cam.norm();
-            let dir = rot * (d_cam / norm);
-            let ray = Ray { origin, dir };
-            let rad = match scene.intersect(&ray, 1e-3, 1e4) {
-                Some(hit) => {
-                    depth_row[col] = (hit.t / norm) as f32;
-                    let s = &hit.surface;
-                    let n = hit.normal;
-                    let ndl = n.dot(&light.sun_dir).max(0.0);
-                    let lit = if ndl > 0.0 && params.shadows && hit.t < params.shadow_range_m {
-                        let sray = Ray { origin: hit.point + n * 2e-3, dir: light.sun_dir };
-                        if scene.occluded(&sray, 1e-4, 150.0) { 0.0 } else { 1.0 }
-                    } else if params.shadows && hit.t < params.shadow_range_m {
-                        0.0
-                    } else {
-                        1.0
-                    };
-                    let sky_vis = 0.55 + 0.45 * n.z;
-                    let refl = if s.gloss > 0.0 {
-                        let r = dir - n * (2.0 * dir.dot(&n));
-                        sky(light, &r)
-                    } else {
-                        [0.0; 3]
-                    };
-                    let fog = 1.0 - (-hit.t / light.haze_m).exp();
-                    let mut out = [0.0; 3];
-                    for c in 0..3 {
-                        let diffuse = s.albedo[c] * (light.sun[c] * ndl * lit + light.ambient[c] * sky_vis);
-                        let v = diffuse + s.gloss * 0.6 * refl[c];
-                        out[c] = v * (1.0 - fog) + light.sky_horizon[c] * fog;
+    rgb.par_chunks_mut(w as usize * 3).zip(depth.par_chunks_mut(w as usize)).enumerate().for_each(
+        |(row, (rgb_row, depth_row))| {
+            let mut rng =
+                Rng::from_parts(&[&noise_seed.to_le_bytes(), &(row as u64).to_le_bytes()]);
+            for col in 0..w as usize {
+                let d_cam = k.unproject(&Point2::new(col as f64 + 0.5, row as f64 + 0.5));
+                let norm = d_cam.norm();
+                let dir = rot * (d_cam / norm);
+                let ray = Ray { origin, dir };
+                let rad = match scene.intersect(&ray, 1e-3, 1e4) {
+                    Some(hit) => {
+                        depth_row[col] = (hit.t / norm) as f32;
+                        let s = &hit.surface;
+                        let n = hit.normal;
+                        let ndl = n.dot(&light.sun_dir).max(0.0);
+                        let lit = if ndl > 0.0 && params.shadows && hit.t < params.shadow_range_m {
+                            let sray = Ray { origin: hit.point + n * 2e-3, dir: light.sun_dir };
+                            if scene.occluded(&sray, 1e-4, 150.0) {
+                                0.0
+                            } else {
+                                1.0
+                            }
+                        } else if params.shadows && hit.t < params.shadow_range_m {
+                            0.0
+                        } else {
+                            1.0
+                        };
+                        let sky_vis = 0.55 + 0.45 * n.z;
+                        let refl = if s.gloss > 0.0 {
+                            let r = dir - n * (2.0 * dir.dot(&n));
+                            sky(light, &r)
+                        } else {
+                            [0.0; 3]
+                        };
+                        let fog = 1.0 - (-hit.t / light.haze_m).exp();
+                        let mut out = [0.0; 3];
+                        for c in 0..3 {
+                            let diffuse = s.albedo[c]
+                                * (light.sun[c] * ndl * lit + light.ambient[c] * sky_vis);
+                            let v = diffuse + s.gloss * 0.6 * refl[c];
+                            out[c] = v * (1.0 - fog) + light.sky_horizon[c] * fog;
+                        }
+                        out
                     }
-                    out
+                    None => sky(light, &dir),
+                };
+                for c in 0..3 {
+                    let v = lut.map(rad[c] * params.exposure)
+                        + params.noise_sigma * approx_normal(&mut rng);
+                    rgb_row[col * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
                 }
-                None => sky(light, &dir),
-            };
-            for c in 0..3 {
-                let v = lut.map(rad[c] * params.exposure) + params.noise_sigma * approx_normal(&mut rng);
-                rgb_row[col * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
             }
-        }
-    });
+        },
+    );
     Rendered { image: RgbImage::from_raw(w, h, rgb).expect("buffer matches the size"), depth }
 }

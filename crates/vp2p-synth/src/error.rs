@@ -1,7 +1,7 @@
 //! The crate's typed errors. Every variant that concerns a file names it.
 
-use vp2p_core::names::Shown;
 use std::path::PathBuf;
+use vp2p_core::names::Shown;
 
 pub type Result<T, E = SynthError> = std::result::Result<T, E>;
 

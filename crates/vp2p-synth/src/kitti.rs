@@ -65,7 +65,8 @@ pub fn calib_text(params: &SynthParams) -> String {
 /// The text of `poses/NN.txt` for frames `0..frames`.
 pub fn poses_text(street: &Street, params: &SynthParams, frames: usize) -> String {
     let velo_from_cam0 = params.rig.cam0_from_velo.inverse();
-    let world_from_cam0 = |f| street.world_from_velo(f, params.lidar.mount_height_m) * velo_from_cam0;
+    let world_from_cam0 =
+        |f| street.world_from_velo(f, params.lidar.mount_height_m) * velo_from_cam0;
     let first_inv = world_from_cam0(0).inverse();
     (0..frames).map(|f| line("", &rigid_12(&(first_inv * world_from_cam0(f)))) + "\n").collect()
 }
@@ -120,12 +121,25 @@ pub struct SequenceSummary {
 /// Writes `frames` frames of sequence `sequence` (a name such as "00") under `out_dir` in the
 /// KITTI odometry layout, frames in parallel; `progress` is called with the number of frames
 /// done after each one. The output depends only on the parameters, `seed` and `sequence`.
-pub fn write_sequence_with(params: &SynthParams, out_dir: &Path, sequence: &str, frames: usize, seed: u64, progress: impl Fn(usize) + Sync) -> Result<SequenceSummary> {
+pub fn write_sequence_with(
+    params: &SynthParams,
+    out_dir: &Path,
+    sequence: &str,
+    frames: usize,
+    seed: u64,
+    progress: impl Fn(usize) + Sync,
+) -> Result<SequenceSummary> {
     if frames == 0 {
-        return Err(SynthError::InvalidParams { what: "the number of frames must be positive".into() });
+        return Err(SynthError::InvalidParams {
+            what: "the number of frames must be positive".into(),
+        });
     }
-    if sequence.is_empty() || !sequence.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        return Err(SynthError::InvalidParams { what: format!("sequence name {sequence:?} must be letters, digits, '-' or '_'") });
+    if sequence.is_empty()
+        || !sequence.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(SynthError::InvalidParams {
+            what: format!("sequence name {sequence:?} must be letters, digits, '-' or '_'"),
+        });
     }
     let dir = out_dir.join("sequences").join(sequence);
     let cams: Vec<usize> = if params.image_3 { vec![2, 3] } else { vec![2] };
@@ -137,7 +151,10 @@ pub fn write_sequence_with(params: &SynthParams, out_dir: &Path, sequence: &str,
     let street = Street::new(&params.scene, seed, sequence, frames);
     write(&dir.join("calib.txt"), calib_text(params).as_bytes())?;
     write(&dir.join("times.txt"), times_text(frames).as_bytes())?;
-    write(&out_dir.join("poses").join(format!("{sequence}.txt")), poses_text(&street, params, frames).as_bytes())?;
+    write(
+        &out_dir.join("poses").join(format!("{sequence}.txt")),
+        poses_text(&street, params, frames).as_bytes(),
+    )?;
     let done = AtomicUsize::new(0);
     let points = (0..frames)
         .into_par_iter()
@@ -148,7 +165,10 @@ pub fn write_sequence_with(params: &SynthParams, out_dir: &Path, sequence: &str,
                 let path = dir.join(format!("image_{c}")).join(format!("{name}.png"));
                 write(&path, &png_bytes(&img.image, &path)?)?;
             }
-            write(&dir.join("velodyne").join(format!("{name}.bin")), &velodyne_bytes(&frame.cloud))?;
+            write(
+                &dir.join("velodyne").join(format!("{name}.bin")),
+                &velodyne_bytes(&frame.cloud),
+            )?;
             progress(done.fetch_add(1, Ordering::SeqCst) + 1);
             Ok(frame.cloud.len())
         })

@@ -74,7 +74,16 @@ pub struct SceneParams {
 
 impl Default for SceneParams {
     fn default() -> Self {
-        Self { block_m: 20.0, radius_m: 125.0, intersection_prob: 0.2, parked_car_prob: 0.55, randomise: false, traffic_density: 0.6, min_speed_mps: 5.0, max_speed_mps: 12.0 }
+        Self {
+            block_m: 20.0,
+            radius_m: 125.0,
+            intersection_prob: 0.2,
+            parked_car_prob: 0.55,
+            randomise: false,
+            traffic_density: 0.6,
+            min_speed_mps: 5.0,
+            max_speed_mps: 12.0,
+        }
     }
 }
 
@@ -91,7 +100,13 @@ pub struct SynthParams {
 
 impl Default for SynthParams {
     fn default() -> Self {
-        Self { scene: SceneParams::default(), camera: CameraParams::default(), lidar: LidarParams::default(), rig: Rig::kitti(), image_3: false }
+        Self {
+            scene: SceneParams::default(),
+            camera: CameraParams::default(),
+            lidar: LidarParams::default(),
+            rig: Rig::kitti(),
+            image_3: false,
+        }
     }
 }
 
@@ -108,14 +123,34 @@ pub struct FrameData {
 /// The per-frame seed of a sensor, from `(seed, sequence, frame, sensor)`, so frames can be
 /// generated in any order and on any number of threads.
 pub fn frame_seed(street: &Street, frame: usize, sensor: &str) -> u64 {
-    Rng::from_parts(&[&street.seed.to_le_bytes(), street.sequence.as_bytes(), &(frame as u64).to_le_bytes(), sensor.as_bytes()]).next_u64()
+    Rng::from_parts(&[
+        &street.seed.to_le_bytes(),
+        street.sequence.as_bytes(),
+        &(frame as u64).to_le_bytes(),
+        sensor.as_bytes(),
+    ])
+    .next_u64()
 }
 
 /// Generates frame `frame` of a street.
 pub fn generate_frame(street: &Street, params: &SynthParams, frame: usize) -> FrameData {
     let scene = street.scene_with_height(frame, params.lidar.mount_height_m);
     let cams: &[usize] = if params.image_3 { &[2, 3] } else { &[2] };
-    let images = cams.iter().map(|&c| (c, render_camera(&scene, &params.rig, c, &params.camera, frame_seed(street, frame, &format!("camera {c}"))))).collect();
+    let images = cams
+        .iter()
+        .map(|&c| {
+            (
+                c,
+                render_camera(
+                    &scene,
+                    &params.rig,
+                    c,
+                    &params.camera,
+                    frame_seed(street, frame, &format!("camera {c}")),
+                ),
+            )
+        })
+        .collect();
     let cloud = scan_lidar(&scene, &params.lidar, frame_seed(street, frame, "lidar"));
     FrameData { images, cloud, world_from_velo: scene.world_from_velo }
 }
@@ -124,7 +159,12 @@ pub fn generate_frame(street: &Street, params: &SynthParams, frame: usize) -> Fr
 /// `camera` (the first rendered one when that camera was not rendered), the scan, the rig's
 /// intrinsics and `cam_from_velo` as the ground truth, and the paths the files would have
 /// (`synthetic/sequences/SEQ/image_C/NNNNNN.png`, `.../velodyne/NNNNNN.bin`), which errors name.
-pub fn generate_core_frame(street: &Street, params: &SynthParams, frame: usize, camera: usize) -> vp2p_core::io::Frame {
+pub fn generate_core_frame(
+    street: &Street,
+    params: &SynthParams,
+    frame: usize,
+    camera: usize,
+) -> vp2p_core::io::Frame {
     let mut data = generate_frame(street, params, frame);
     let k = data.images.iter().position(|(c, _)| *c == camera).unwrap_or(0);
     let (cam, rendered) = data.images.swap_remove(k);
@@ -156,7 +196,9 @@ pub fn rig_ground_plane(params: &SynthParams) -> Option<vp2p_core::ground::Groun
         for i in 0..4 {
             let f = generate_core_frame(&street, params, i, 2);
             let gt = f.cam_from_lidar?;
-            if let Some(p) = vp2p_core::ground::camera_ground_plane(&f.cloud.xyz, &gt, &Default::default()) {
+            if let Some(p) =
+                vp2p_core::ground::camera_ground_plane(&f.cloud.xyz, &gt, &Default::default())
+            {
                 planes.push([p.normal[0], p.normal[1], p.normal[2], p.offset_m]);
             }
         }
@@ -168,16 +210,29 @@ pub fn rig_ground_plane(params: &SynthParams) -> Option<vp2p_core::ground::Groun
         let mut v: Vec<f64> = planes.iter().map(|p| p[k]).collect();
         v.sort_by(f64::total_cmp);
         let n = v.len();
-        if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
     };
     let n = [median(0), median(1), median(2)];
     let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-    Some(vp2p_core::ground::GroundPlane { normal: [n[0] / len, n[1] / len, n[2] / len], offset_m: median(3) })
+    Some(vp2p_core::ground::GroundPlane {
+        normal: [n[0] / len, n[1] / len, n[2] / len],
+        offset_m: median(3),
+    })
 }
 
 /// Writes `frames` frames of sequence `sequence` with the default parameters; see
 /// [`write_sequence_with`].
-pub fn write_sequence(out_dir: &Path, sequence: &str, frames: usize, seed: u64, progress: impl Fn(usize) + Sync) -> Result<SequenceSummary> {
+pub fn write_sequence(
+    out_dir: &Path,
+    sequence: &str,
+    frames: usize,
+    seed: u64,
+    progress: impl Fn(usize) + Sync,
+) -> Result<SequenceSummary> {
     write_sequence_with(&SynthParams::default(), out_dir, sequence, frames, seed, progress)
 }
 
@@ -187,7 +242,10 @@ pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Sen
     match threads {
         None => Ok(f()),
         Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().map_err(|source| SynthError::ThreadPool { threads: n, source })?;
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map_err(|source| SynthError::ThreadPool { threads: n, source })?;
             Ok(pool.install(f))
         }
     }

@@ -66,11 +66,16 @@ impl LidarParams {
         let lower = n - upper;
         let mut out = Vec::with_capacity(n);
         for i in 0..upper {
-            out.push(self.elevation_max_deg + (split - self.elevation_max_deg) * i as f64 / (upper.max(2) - 1) as f64);
+            out.push(
+                self.elevation_max_deg
+                    + (split - self.elevation_max_deg) * i as f64 / (upper.max(2) - 1) as f64,
+            );
         }
         let start = if upper > 0 { split - 0.5 } else { self.elevation_max_deg };
         for i in 0..lower {
-            out.push(start + (self.elevation_min_deg - start) * i as f64 / (lower.max(2) - 1) as f64);
+            out.push(
+                start + (self.elevation_min_deg - start) * i as f64 / (lower.max(2) - 1) as f64,
+            );
         }
         out
     }
@@ -98,10 +103,16 @@ pub fn scan_lidar(scene: &Scene, params: &LidarParams, seed: u64) -> PointCloud 
                 let az = (start + offset + a as f64 * params.azimuth_step_deg).to_radians();
                 let d_velo = V3::new(ce * az.cos(), ce * az.sin(), se);
                 let ray = Ray { origin, dir: rot * d_velo };
-                let Some(hit) = scene.intersect(&ray, params.min_range_m, params.max_range_m) else { continue };
+                let Some(hit) = scene.intersect(&ray, params.min_range_m, params.max_range_m)
+                else {
+                    continue;
+                };
                 let cos_inc = hit.normal.dot(&ray.dir).abs();
                 let far = hit.t / params.max_range_m;
-                let keep = (1.0 - params.base_dropout) * (1.0 - hit.surface.dropout) * (1.0 - 0.6 * (1.0 - cos_inc).powi(8)) * (1.0 - 0.5 * far.powi(3));
+                let keep = (1.0 - params.base_dropout)
+                    * (1.0 - hit.surface.dropout)
+                    * (1.0 - 0.6 * (1.0 - cos_inc).powi(8))
+                    * (1.0 - 0.5 * far.powi(3));
                 let u = rng.uniform();
                 let n1 = rng.normal();
                 let n2 = rng.normal();
@@ -111,7 +122,8 @@ pub fn scan_lidar(scene: &Scene, params: &LidarParams, seed: u64) -> PointCloud 
                 let r = hit.t + params.range_noise_m * n1.clamp(-3.0, 3.0);
                 let p = d_velo * r;
                 xyz.push([p.x as f32, p.y as f32, p.z as f32]);
-                let i = hit.surface.reflectance * (0.35 + 0.65 * cos_inc) + params.reflectance_noise * n2;
+                let i = hit.surface.reflectance * (0.35 + 0.65 * cos_inc)
+                    + params.reflectance_noise * n2;
                 refl.push(i.clamp(0.0, 0.99) as f32);
             }
             (xyz, refl)

@@ -123,14 +123,24 @@ impl Material {
                 // Caps (local z < 0 holds minus the distance from the axis; half.y the radius)
                 // show a rim around the hub.
                 if tc.local.z < 0.0 && -tc.local.z < 0.62 * tc.half.y {
-                    Surface { albedo: [0.35, 0.35, 0.36], gloss: 0.1, reflectance: 0.3, dropout: 0.0 }
+                    Surface {
+                        albedo: [0.35, 0.35, 0.36],
+                        gloss: 0.1,
+                        reflectance: 0.3,
+                        dropout: 0.0,
+                    }
                 } else {
                     matte([0.025, 0.025, 0.025], 0.05)
                 }
             }
             Material::Metal { color } => {
                 let n = noise2(tc.local.x * 2.0, tc.local.y * 4.0, 41);
-                Surface { albedo: scale(color, 0.85 + 0.3 * n), gloss: 0.1, reflectance: 0.35, dropout: 0.0 }
+                Surface {
+                    albedo: scale(color, 0.85 + 0.3 * n),
+                    gloss: 0.1,
+                    reflectance: 0.35,
+                    dropout: 0.0,
+                }
             }
             Material::Bark => {
                 let n = fbm2(tc.local.y * 6.0, tc.local.x * 1.5, 2, 51);
@@ -138,7 +148,8 @@ impl Material {
             }
             Material::Foliage { color } => {
                 let p = tc.world;
-                let n = noise3(p.x * 2.5, p.y * 2.5, p.z * 2.5) * 0.6 + noise3(p.x * 9.0, p.y * 9.0, p.z * 9.0) * 0.4;
+                let n = noise3(p.x * 2.5, p.y * 2.5, p.z * 2.5) * 0.6
+                    + noise3(p.x * 9.0, p.y * 9.0, p.z * 9.0) * 0.4;
                 let shade = if n < 0.35 { 0.35 } else { 0.6 + 0.8 * (n - 0.35) };
                 Surface { albedo: scale(color, shade), gloss: 0.0, reflectance: 0.4, dropout: 0.12 }
             }
@@ -152,7 +163,8 @@ impl Material {
             }
             Material::Sign { color } => {
                 if tc.local_normal.x > 0.5 {
-                    let border = tc.local.y.abs() > tc.half.y - 0.06 || tc.local.z.abs() > tc.half.z - 0.06;
+                    let border =
+                        tc.local.y.abs() > tc.half.y - 0.06 || tc.local.z.abs() > tc.half.z - 0.06;
                     let albedo = if border { WHITE_PAINT } else { color };
                     // Retro-reflective sheeting: signs are among the brightest LiDAR returns.
                     matte(albedo, 0.95)
@@ -181,10 +193,24 @@ fn road(m: &RoadMarks, tc: &TexCoord) -> Surface {
     if noise2(w.x * 0.08, w.y * 0.08, 17) > 0.78 {
         grey *= 0.7;
     }
-    let asphalt = Surface { albedo: [grey, grey, grey * 1.05], gloss: 0.0, reflectance: 0.1 + 0.05 * coarse, dropout: 0.0 };
-    let paint = Surface { albedo: scale(WHITE_PAINT, 0.9 + 0.1 * fine), gloss: 0.0, reflectance: 0.6, dropout: 0.0 };
+    let asphalt = Surface {
+        albedo: [grey, grey, grey * 1.05],
+        gloss: 0.0,
+        reflectance: 0.1 + 0.05 * coarse,
+        dropout: 0.0,
+    };
+    let paint = Surface {
+        albedo: scale(WHITE_PAINT, 0.9 + 0.1 * fine),
+        gloss: 0.0,
+        reflectance: 0.6,
+        dropout: 0.0,
+    };
     if let Some((a, b)) = m.crosswalk {
-        if x >= a && x <= b && d.abs() < m.lanes_per_dir as f64 * m.lane_w && d.rem_euclid(1.0) < 0.5 {
+        if x >= a
+            && x <= b
+            && d.abs() < m.lanes_per_dir as f64 * m.lane_w
+            && d.rem_euclid(1.0) < 0.5
+        {
             return paint;
         }
     }
@@ -194,14 +220,19 @@ fn road(m: &RoadMarks, tc: &TexCoord) -> Surface {
     let half_line = 0.06;
     let dashed = (s.rem_euclid(9.0)) < 3.0;
     let lanes = m.lanes_per_dir as f64;
-    let on_centre = if m.lanes_per_dir >= 2 { (d.abs() - 0.1).abs() < half_line } else { d.abs() < half_line && dashed };
+    let on_centre = if m.lanes_per_dir >= 2 {
+        (d.abs() - 0.1).abs() < half_line
+    } else {
+        d.abs() < half_line && dashed
+    };
     let mut on_lane = false;
     for k in 1..m.lanes_per_dir {
         if (d.abs() - k as f64 * m.lane_w).abs() < half_line && dashed {
             on_lane = true;
         }
     }
-    let on_edge = m.edge_d > 0.0 && (d.abs() - m.edge_d).abs() < 0.075 && d.abs() > lanes * m.lane_w * 0.5;
+    let on_edge =
+        m.edge_d > 0.0 && (d.abs() - m.edge_d).abs() < 0.075 && d.abs() > lanes * m.lane_w * 0.5;
     if on_centre || on_lane || on_edge {
         paint
     } else {
@@ -266,7 +297,12 @@ fn facade(f: &Facade, tc: &TexCoord) -> Surface {
             matte(f.trim, 0.3)
         } else {
             let sky = 0.04 * (v / inner_h + 1.0);
-            Surface { albedo: [GLASS[0] + sky, GLASS[1] + sky, GLASS[2] + sky * 1.3], gloss: 0.45, reflectance: 0.05, dropout: 0.7 }
+            Surface {
+                albedo: [GLASS[0] + sky, GLASS[1] + sky, GLASS[2] + sky * 1.3],
+                gloss: 0.45,
+                reflectance: 0.05,
+                dropout: 0.7,
+            }
         }
     };
     if floor == 0.0 {
@@ -331,7 +367,12 @@ fn wall_albedo(f: &Facade, u: f64, h: f64, w: &P3) -> Rgb {
 
 fn car_body(color: Rgb, tc: &TexCoord) -> Surface {
     let (l, ln, half) = (tc.local, tc.local_normal, tc.half);
-    let paint = Surface { albedo: color, gloss: 0.25, reflectance: 0.25 + 0.4 * luminance(color).sqrt(), dropout: 0.0 };
+    let paint = Surface {
+        albedo: color,
+        gloss: 0.25,
+        reflectance: 0.25 + 0.4 * luminance(color).sqrt(),
+        dropout: 0.0,
+    };
     if ln.x.abs() > 0.5 {
         let side = l.y.abs();
         // Lamps 0.3-0.55 m above the bottom of the body.
@@ -365,7 +406,12 @@ fn car_cabin(color: Rgb, tc: &TexCoord) -> Surface {
         return Surface { albedo: color, gloss: 0.25, reflectance: 0.3, dropout: 0.0 };
     }
     let sky = 0.05 * (l.z / half.z + 1.0);
-    Surface { albedo: [GLASS[0] + sky, GLASS[1] + sky, GLASS[2] + sky * 1.2], gloss: 0.5, reflectance: 0.05, dropout: 0.5 }
+    Surface {
+        albedo: [GLASS[0] + sky, GLASS[1] + sky, GLASS[2] + sky * 1.2],
+        gloss: 0.5,
+        reflectance: 0.05,
+        dropout: 0.5,
+    }
 }
 
 #[cfg(test)]
@@ -373,12 +419,24 @@ mod tests {
     use super::*;
 
     fn tc(local: [f64; 3], n: [f64; 3], half: [f64; 3]) -> TexCoord {
-        TexCoord { world: P3::new(local[0], local[1], local[2]), local: P3::new(local[0], local[1], local[2]), local_normal: V3::new(n[0], n[1], n[2]), half: V3::new(half[0], half[1], half[2]) }
+        TexCoord {
+            world: P3::new(local[0], local[1], local[2]),
+            local: P3::new(local[0], local[1], local[2]),
+            local_normal: V3::new(n[0], n[1], n[2]),
+            half: V3::new(half[0], half[1], half[2]),
+        }
     }
 
     #[test]
     fn road_paints_centre_dashes_and_leaves_asphalt_between() {
-        let m = Material::Road(RoadMarks { s0: 0.0, lane_w: 3.5, lanes_per_dir: 1, edge_d: 3.6, crosswalk: None, lines: true });
+        let m = Material::Road(RoadMarks {
+            s0: 0.0,
+            lane_w: 3.5,
+            lanes_per_dir: 1,
+            edge_d: 3.6,
+            crosswalk: None,
+            lines: true,
+        });
         let on = m.surface(&tc([1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [10.0, 6.0, 0.05]));
         let gap = m.surface(&tc([5.0, 0.0, 0.0], [0.0, 0.0, 1.0], [10.0, 6.0, 0.05]));
         let lane = m.surface(&tc([1.0, 1.7, 0.0], [0.0, 0.0, 1.0], [10.0, 6.0, 0.05]));
@@ -388,7 +446,19 @@ mod tests {
 
     #[test]
     fn facade_has_glass_windows_with_dropout() {
-        let f = Facade { wall: Wall::Plaster, color: [0.5, 0.45, 0.4], trim: [0.7; 3], roof: [0.1; 3], floor_h: 3.0, win_w: 1.4, win_h: 1.5, spacing: 3.0, u_offset: 0.0, door_cell: 99, shop: false };
+        let f = Facade {
+            wall: Wall::Plaster,
+            color: [0.5, 0.45, 0.4],
+            trim: [0.7; 3],
+            roof: [0.1; 3],
+            floor_h: 3.0,
+            win_w: 1.4,
+            win_h: 1.5,
+            spacing: 3.0,
+            u_offset: 0.0,
+            door_cell: 99,
+            shop: false,
+        };
         let m = Material::Facade(f);
         // Second floor, centre of a window column.
         let s = m.surface(&tc([1.5, -2.0, 4.7 - 6.0], [0.0, -1.0, 0.0], [5.0, 2.0, 6.0]));

@@ -24,15 +24,61 @@ pub struct Rig {
 const KITTI_P: [[f64; 12]; 4] = [
     [721.5377, 0.0, 609.5593, 0.0, 0.0, 721.5377, 172.854, 0.0, 0.0, 0.0, 1.0, 0.0],
     [721.5377, 0.0, 609.5593, -387.5744, 0.0, 721.5377, 172.854, 0.0, 0.0, 0.0, 1.0, 0.0],
-    [721.5377, 0.0, 609.5593, 44.85728, 0.0, 721.5377, 172.854, 0.2163791, 0.0, 0.0, 1.0, 0.002745884],
-    [721.5377, 0.0, 609.5593, -339.5242, 0.0, 721.5377, 172.854, 2.199936, 0.0, 0.0, 1.0, 0.002729905],
+    [
+        721.5377,
+        0.0,
+        609.5593,
+        44.85728,
+        0.0,
+        721.5377,
+        172.854,
+        0.2163791,
+        0.0,
+        0.0,
+        1.0,
+        0.002745884,
+    ],
+    [
+        721.5377,
+        0.0,
+        609.5593,
+        -339.5242,
+        0.0,
+        721.5377,
+        172.854,
+        2.199936,
+        0.0,
+        0.0,
+        1.0,
+        0.002729905,
+    ],
 ];
 
 /// KITTI's rectifying rotation `R_rect_00` of 2011-09-26.
-const R_RECT_00: [f64; 9] = [0.9999239, 0.00983776, -0.007445048, -0.009869795, 0.9999421, -0.004278459, 0.007402527, 0.004351614, 0.9999631];
+const R_RECT_00: [f64; 9] = [
+    0.9999239,
+    0.00983776,
+    -0.007445048,
+    -0.009869795,
+    0.9999421,
+    -0.004278459,
+    0.007402527,
+    0.004351614,
+    0.9999631,
+];
 
 /// KITTI's Velodyne-to-camera extrinsic of 2011-09-26: rotation and translation.
-const VELO_TO_CAM_R: [f64; 9] = [0.007533745, -0.9999714, -0.000616602, 0.01480249, 0.0007280733, -0.9998902, 0.9998621, 0.00752379, 0.01480755];
+const VELO_TO_CAM_R: [f64; 9] = [
+    0.007533745,
+    -0.9999714,
+    -0.000616602,
+    0.01480249,
+    0.0007280733,
+    -0.9998902,
+    0.9998621,
+    0.00752379,
+    0.01480755,
+];
 const VELO_TO_CAM_T: [f64; 3] = [-0.004069766, -0.07631618, -0.2717806];
 
 impl Rig {
@@ -54,13 +100,15 @@ impl Rig {
     /// Intrinsics of camera `cam` (0-3).
     pub fn intrinsics(&self, cam: usize) -> Intrinsics {
         let p = &self.p[cam];
-        Intrinsics::new(p[0], p[5], p[2], p[6], self.width, self.height).expect("rig intrinsics are valid")
+        Intrinsics::new(p[0], p[5], p[2], p[6], self.width, self.height)
+            .expect("rig intrinsics are valid")
     }
 
     /// `cam_from_velo` of camera `cam` (0-3): `Translation(K^-1 P[:, 3]) * Tr`.
     pub fn cam_from_velo(&self, cam: usize) -> Rigid3 {
         let p = &self.p[cam];
-        let t = self.k(cam).try_inverse().expect("K is invertible") * Vector3::new(p[3], p[7], p[11]);
+        let t =
+            self.k(cam).try_inverse().expect("K is invertible") * Vector3::new(p[3], p[7], p[11]);
         Translation3::from(t) * self.cam0_from_velo
     }
 

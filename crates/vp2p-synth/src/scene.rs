@@ -51,7 +51,8 @@ impl Scene {
 
     /// The nearest hit within `(tmin, tmax)`.
     pub fn intersect(&self, ray: &Ray, tmin: f64, tmax: f64) -> Option<Hit> {
-        let t_ground = if ray.dir.z < -1e-12 { (GROUND_Z - ray.origin.z) / ray.dir.z } else { f64::INFINITY };
+        let t_ground =
+            if ray.dir.z < -1e-12 { (GROUND_Z - ray.origin.z) / ray.dir.z } else { f64::INFINITY };
         let limit = if t_ground > tmin { tmax.min(t_ground) } else { tmax };
         if let Some((i, h)) = self.bvh.intersect(&self.shapes, ray, tmin, limit) {
             let point = ray.origin + ray.dir * h.t;
@@ -68,7 +69,8 @@ impl Scene {
         }
         if t_ground > tmin && t_ground < tmax {
             let point = ray.origin + ray.dir * t_ground;
-            let tc = TexCoord { world: point, local: point, local_normal: V3::z(), half: V3::zeros() };
+            let tc =
+                TexCoord { world: point, local: point, local_normal: V3::z(), half: V3::zeros() };
             let surface = Material::Terrain.surface(&tc);
             return Some(Hit { t: t_ground, point, normal: V3::z(), surface, shape: None });
         }

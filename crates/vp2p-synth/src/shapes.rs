@@ -26,7 +26,10 @@ pub struct Aabb {
 
 impl Aabb {
     pub fn empty() -> Self {
-        Self { min: P3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY), max: P3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY) }
+        Self {
+            min: P3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY),
+            max: P3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY),
+        }
     }
     pub fn union(&self, o: &Aabb) -> Aabb {
         Aabb { min: self.min.inf(&o.min), max: self.max.sup(&o.max) }
@@ -135,7 +138,11 @@ impl Shape {
             Shape::Box { center, half, cos_yaw: c, sin_yaw: s } => {
                 let rel = ray.origin - center;
                 let lo = V3::new(c * rel.x + s * rel.y, -s * rel.x + c * rel.y, rel.z);
-                let ld = V3::new(c * ray.dir.x + s * ray.dir.y, -s * ray.dir.x + c * ray.dir.y, ray.dir.z);
+                let ld = V3::new(
+                    c * ray.dir.x + s * ray.dir.y,
+                    -s * ray.dir.x + c * ray.dir.y,
+                    ray.dir.z,
+                );
                 let (mut t_near, mut t_far) = (f64::NEG_INFINITY, f64::INFINITY);
                 let (mut ax_near, mut ax_far) = (0usize, 0usize);
                 for a in 0..3 {
@@ -218,7 +225,12 @@ impl Shape {
                 let radial = op + dp * t;
                 let ang = radial.dot(&e2).atan2(radial.dot(&e1));
                 let z = if on_cap { -radial.norm() } else { radius };
-                Some(ShapeHit { t, normal, local: P3::new(ax, ang * radius, z), local_normal: normal })
+                Some(ShapeHit {
+                    t,
+                    normal,
+                    local: P3::new(ax, ang * radius, z),
+                    local_normal: normal,
+                })
             }
             Shape::Ellipsoid { center, radii } => {
                 let o = (ray.origin - center).component_div(&radii);
@@ -231,7 +243,8 @@ impl Shape {
                     return None;
                 }
                 let sq = disc.sqrt();
-                let t = [(-b - sq) / a, (-b + sq) / a].into_iter().find(|&t| t > tmin && t < tmax)?;
+                let t =
+                    [(-b - sq) / a, (-b + sq) / a].into_iter().find(|&t| t > tmin && t < tmax)?;
                 let local = P3::from((ray.origin - center) + ray.dir * t);
                 let normal = local.coords.component_div(&radii.component_mul(&radii)).normalize();
                 Some(ShapeHit { t, normal, local, local_normal: normal })

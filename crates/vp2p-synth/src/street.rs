@@ -142,15 +142,45 @@ impl Street {
         let mut lanes = Vec::new();
         for k in 0..lanes_per_dir {
             let d = (k as f64 + 0.5) * cross.lane_w;
-            lanes.push(Lane { d, oncoming: true, speed: rng.uniform_in(6.0, 14.0), gap: rng.uniform_in(18.0, 60.0), phase: rng.uniform_in(0.0, 60.0), presence: params.traffic_density });
+            lanes.push(Lane {
+                d,
+                oncoming: true,
+                speed: rng.uniform_in(6.0, 14.0),
+                gap: rng.uniform_in(18.0, 60.0),
+                phase: rng.uniform_in(0.0, 60.0),
+                presence: params.traffic_density,
+            });
             if k as f64 != ego_lane {
-                lanes.push(Lane { d: -d, oncoming: false, speed: rng.uniform_in(4.0, 15.0), gap: rng.uniform_in(20.0, 60.0), phase: rng.uniform_in(0.0, 60.0), presence: params.traffic_density });
+                lanes.push(Lane {
+                    d: -d,
+                    oncoming: false,
+                    speed: rng.uniform_in(4.0, 15.0),
+                    gap: rng.uniform_in(20.0, 60.0),
+                    phase: rng.uniform_in(0.0, 60.0),
+                    presence: params.traffic_density,
+                });
             }
         }
-        let needed = START_S + frames as f64 * ego_speed * FRAME_PERIOD_S + params.radius_m + 2.0 * params.block_m;
+        let needed = START_S
+            + frames as f64 * ego_speed * FRAME_PERIOD_S
+            + params.radius_m
+            + 2.0 * params.block_m;
         let (samples, curvature) = centre_line(&mut seq_rng(seed, sequence, "route"), needed);
         let variety = Variety::of(params, seed, sequence);
-        Street { seed, sequence: sequence.to_string(), params: params.clone(), cross, lighting, variety, ego_speed, ego_d, lead_gap, samples, curvature, lanes }
+        Street {
+            seed,
+            sequence: sequence.to_string(),
+            params: params.clone(),
+            cross,
+            lighting,
+            variety,
+            ego_speed,
+            ego_d,
+            lead_gap,
+            samples,
+            curvature,
+            lanes,
+        }
     }
 
     /// Length of the stored centre line.
@@ -197,7 +227,10 @@ impl Street {
         let s = self.ego_s(frame);
         let (_, h) = self.at(s);
         let p = self.point(s, self.ego_d, lidar_height_m);
-        Rigid3::from_parts(Translation3::new(p.x, p.y, p.z), UnitQuaternion::from_axis_angle(&V3::z_axis(), h))
+        Rigid3::from_parts(
+            Translation3::new(p.x, p.y, p.z),
+            UnitQuaternion::from_axis_angle(&V3::z_axis(), h),
+        )
     }
 
     /// The moving cars within `radius` of arc length `s_centre` at time `t`.
@@ -211,7 +244,12 @@ impl Street {
             let k1 = ((s_centre + radius - base) / lane.gap).ceil() as i64;
             for k in k0..=k1 {
                 let id = (li as u64) << 48 ^ (k as u64 & 0xFFFF_FFFF_FFFF);
-                let mut r = Rng::from_parts(&[&self.seed.to_le_bytes(), self.sequence.as_bytes(), b"car", &id.to_le_bytes()]);
+                let mut r = Rng::from_parts(&[
+                    &self.seed.to_le_bytes(),
+                    self.sequence.as_bytes(),
+                    b"car",
+                    &id.to_le_bytes(),
+                ]);
                 if r.uniform() >= lane.presence {
                     continue;
                 }
@@ -315,15 +353,28 @@ mod tests {
         use crate::material::Material;
         let plain = SceneParams::default();
         let randomised = SceneParams { randomise: true, ..plain.clone() };
-        let foliage = |street: &Street| street.scene(0).materials.iter().filter(|m| matches!(m, Material::Foliage { .. })).count();
+        let foliage = |street: &Street| {
+            street
+                .scene(0)
+                .materials
+                .iter()
+                .filter(|m| matches!(m, Material::Foliage { .. }))
+                .count()
+        };
         let mut drawn = Vec::new();
         for seed in 0..12 {
             let p = Street::new(&plain, seed, "00", 4);
-            assert_eq!(p.variety, Variety { greenery: 0.0, parked_car_prob: plain.parked_car_prob });
+            assert_eq!(
+                p.variety,
+                Variety { greenery: 0.0, parked_car_prob: plain.parked_car_prob }
+            );
             let r = Street::new(&randomised, seed, "00", 4);
             // The variety has a stream of its own: the street's other draws are unchanged.
             assert_eq!((r.cross, r.lighting, r.ego_speed), (p.cross, p.lighting, p.ego_speed));
-            assert!((0.0..=1.0).contains(&r.variety.greenery) && (0.3..=0.95).contains(&r.variety.parked_car_prob));
+            assert!(
+                (0.0..=1.0).contains(&r.variety.greenery)
+                    && (0.3..=0.95).contains(&r.variety.parked_car_prob)
+            );
             drawn.push((r.variety.greenery, foliage(&r) as f64 - foliage(&p) as f64));
         }
         drawn.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -332,7 +383,10 @@ mod tests {
         // Green streets carry many more trees and bushes than plain ones; the least green few
         // barely more.
         let mean = |v: &[(f64, f64)]| v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64;
-        assert!(mean(high) > 50.0 && mean(high) > 3.0 * mean(low).max(1.0), "extra foliage by greenery {drawn:?}");
+        assert!(
+            mean(high) > 50.0 && mean(high) > 3.0 * mean(low).max(1.0),
+            "extra foliage by greenery {drawn:?}"
+        );
     }
 
     #[test]

@@ -5,7 +5,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3x4, Point3, Vector4};
-use vp2p_synth::{generate_frame, scan_lidar, with_threads, write_sequence, LidarParams, SceneParams, Street, SynthParams};
+use vp2p_synth::{
+    generate_frame, scan_lidar, with_threads, write_sequence, LidarParams, SceneParams, Street,
+    SynthParams,
+};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vp2p-synth-{name}-{}", std::process::id()));
@@ -32,7 +35,10 @@ fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 
 /// `name: 12 numbers` lines of a KITTI calib.txt, parsed independently of the library.
 fn calib_matrix(text: &str, name: &str) -> Matrix3x4<f64> {
-    let line = text.lines().find(|l| l.starts_with(&format!("{name}:"))).unwrap_or_else(|| panic!("no {name} line"));
+    let line = text
+        .lines()
+        .find(|l| l.starts_with(&format!("{name}:")))
+        .unwrap_or_else(|| panic!("no {name} line"));
     let v: Vec<f64> = line.split_whitespace().skip(1).map(|s| s.parse().unwrap()).collect();
     assert_eq!(v.len(), 12);
     Matrix3x4::from_row_slice(&v)
@@ -41,7 +47,11 @@ fn calib_matrix(text: &str, name: &str) -> Matrix3x4<f64> {
 fn read_bin(path: &Path) -> Vec<[f32; 4]> {
     let b = std::fs::read(path).unwrap();
     assert_eq!(b.len() % 16, 0);
-    b.chunks_exact(16).map(|c| std::array::from_fn(|k| f32::from_le_bytes(c[k * 4..k * 4 + 4].try_into().unwrap()))).collect()
+    b.chunks_exact(16)
+        .map(|c| {
+            std::array::from_fn(|k| f32::from_le_bytes(c[k * 4..k * 4 + 4].try_into().unwrap()))
+        })
+        .collect()
 }
 
 #[test]
@@ -104,7 +114,11 @@ fn projected_points_land_on_pixels_rendered_from_the_same_surface() {
     }
     assert!(inside > 8_000, "{inside} points in view");
     let share = close as f64 / inside as f64;
-    assert!(share > 0.93, "only {:.1}% of {inside} projected points match the rendered depth", 100.0 * share);
+    assert!(
+        share > 0.93,
+        "only {:.1}% of {inside} projected points match the rendered depth",
+        100.0 * share
+    );
     assert!(rel_sum / (inside as f64) < 0.03);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -117,17 +131,27 @@ fn same_seed_gives_byte_identical_files_on_any_thread_count() {
     write_sequence(&c, "00", 2, 10, |_| {}).unwrap();
     let (fa, fb, fc) = (files(&a), files(&b), files(&c));
     let names: Vec<_> = fa.keys().map(|p| p.to_string_lossy().into_owned()).collect();
-    for want in ["sequences/00/calib.txt", "sequences/00/times.txt", "poses/00.txt", "sequences/00/image_2/000001.png", "sequences/00/velodyne/000001.bin"] {
+    for want in [
+        "sequences/00/calib.txt",
+        "sequences/00/times.txt",
+        "poses/00.txt",
+        "sequences/00/image_2/000001.png",
+        "sequences/00/velodyne/000001.bin",
+    ] {
         assert!(names.iter().any(|n| n == want), "{want} missing from {names:?}");
     }
     assert_eq!(fa.len(), 7);
     for (k, v) in &fa {
         assert!(fb[k] == *v, "{} differs between runs", k.display());
     }
-    assert_ne!(fa[Path::new("sequences/00/image_2/000000.png")], fc[Path::new("sequences/00/image_2/000000.png")]);
+    assert_ne!(
+        fa[Path::new("sequences/00/image_2/000000.png")],
+        fc[Path::new("sequences/00/image_2/000000.png")]
+    );
     // Consecutive frames drive forward: the cam0 z axis is the direction of travel.
     let poses = String::from_utf8(fa[Path::new("poses/00.txt")].clone()).unwrap();
-    let rows: Vec<Vec<f64>> = poses.lines().map(|l| l.split_whitespace().map(|s| s.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> =
+        poses.lines().map(|l| l.split_whitespace().map(|s| s.parse().unwrap()).collect()).collect();
     assert_eq!(rows.len(), 2);
     assert!(rows[0][3].abs() < 1e-9 && rows[0][11].abs() < 1e-9 && (rows[0][0] - 1.0).abs() < 1e-9);
     assert!(rows[1][11] > 0.3 && rows[1][11] < 1.3, "a 10 Hz step at 5-12 m/s: {:?}", rows[1]);
@@ -144,7 +168,11 @@ fn scenes_of_different_seeds_differ() {
     let scenes: Vec<_> = (0..6u64).map(|s| Street::new(&p, s, "00", 1)).collect();
     // Street layouts differ: cross-sections and the course of long streets...
     let long: Vec<_> = (0..6u64).map(|s| Street::new(&p, s, "00", 2000)).collect();
-    let differ = |a: &Street, b: &Street| (0..a.length().min(b.length()) as usize).step_by(10).any(|s| a.at(s as f64) != b.at(s as f64));
+    let differ = |a: &Street, b: &Street| {
+        (0..a.length().min(b.length()) as usize)
+            .step_by(10)
+            .any(|s| a.at(s as f64) != b.at(s as f64))
+    };
     for i in 0..scenes.len() {
         for j in 0..i {
             assert_ne!(scenes[i].cross, scenes[j].cross);
@@ -157,7 +185,15 @@ fn scenes_of_different_seeds_differ() {
     let params = SynthParams::default();
     let a = generate_frame(&scenes[0], &params, 0);
     let b = generate_frame(&scenes[1], &params, 0);
-    let diff: f64 = a.images[0].1.image.as_raw().iter().zip(b.images[0].1.image.as_raw()).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / a.images[0].1.image.as_raw().len() as f64;
+    let diff: f64 = a.images[0]
+        .1
+        .image
+        .as_raw()
+        .iter()
+        .zip(b.images[0].1.image.as_raw())
+        .map(|(x, y)| (*x as f64 - *y as f64).abs())
+        .sum::<f64>()
+        / a.images[0].1.image.as_raw().len() as f64;
     assert!(diff > 10.0, "mean absolute difference {diff}");
     // Sequences of one seed differ too.
     let c = Street::new(&p, 0, "01", 2000);
@@ -168,8 +204,14 @@ fn scenes_of_different_seeds_differ() {
 #[test]
 fn bad_arguments_are_typed_errors() {
     let dir = temp_dir("bad");
-    assert!(matches!(write_sequence(&dir, "00", 0, 1, |_| {}), Err(vp2p_synth::SynthError::InvalidParams { .. })));
-    assert!(matches!(write_sequence(&dir, "../x", 1, 1, |_| {}), Err(vp2p_synth::SynthError::InvalidParams { .. })));
+    assert!(matches!(
+        write_sequence(&dir, "00", 0, 1, |_| {}),
+        Err(vp2p_synth::SynthError::InvalidParams { .. })
+    ));
+    assert!(matches!(
+        write_sequence(&dir, "../x", 1, 1, |_| {}),
+        Err(vp2p_synth::SynthError::InvalidParams { .. })
+    ));
     // A file where a folder must go.
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("sequences"), b"x").unwrap();

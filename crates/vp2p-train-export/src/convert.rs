@@ -2,7 +2,6 @@
 //! float64 matrices, intrinsics as 3x3, images as HxWx3 uint8, points as Nx3 float32, plans
 //! and pairs as dicts of arrays by name.
 
-
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyReadonlyArray2};
 use pyo3::prelude::*;
@@ -46,7 +45,10 @@ pub(crate) fn k_to_numpy<'py>(py: Python<'py>, k: &Intrinsics) -> Bound<'py, PyA
 
 pub(crate) fn image_to_numpy<'py>(py: Python<'py>, img: &image::RgbImage) -> Bound<'py, PyAny> {
     let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone()).expect("HxWx3").into_pyarray(py).into_any()
+    Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone())
+        .expect("HxWx3")
+        .into_pyarray(py)
+        .into_any()
 }
 
 pub(crate) fn points_to_numpy<'py>(py: Python<'py>, pts: &[[f32; 3]]) -> Bound<'py, PyAny> {
@@ -63,18 +65,25 @@ pub(crate) fn points_from_numpy(points: &PyReadonlyArray2<f32>) -> PyResult<Vec<
 }
 
 /// The plan as a dict `name -> array` (names, shapes and dtypes of `GeometryPlan::arrays()`).
-pub(crate) fn plan_to_dict<'py>(py: Python<'py>, plan: &GeometryPlan) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn plan_to_dict<'py>(
+    py: Python<'py>,
+    plan: &GeometryPlan,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for a in plan.arrays() {
         let arr = match a.data {
-            ArrayData::I64(v) => numpy::ndarray::ArrayD::from_shape_vec(a.shape.clone(), v.into_owned())
-                .map_err(|e| invalid(format!("plan array {}: {e}", a.name)))?
-                .into_pyarray(py)
-                .into_any(),
-            ArrayData::F32(v) => numpy::ndarray::ArrayD::from_shape_vec(a.shape.clone(), v.into_owned())
-                .map_err(|e| invalid(format!("plan array {}: {e}", a.name)))?
-                .into_pyarray(py)
-                .into_any(),
+            ArrayData::I64(v) => {
+                numpy::ndarray::ArrayD::from_shape_vec(a.shape.clone(), v.into_owned())
+                    .map_err(|e| invalid(format!("plan array {}: {e}", a.name)))?
+                    .into_pyarray(py)
+                    .into_any()
+            }
+            ArrayData::F32(v) => {
+                numpy::ndarray::ArrayD::from_shape_vec(a.shape.clone(), v.into_owned())
+                    .map_err(|e| invalid(format!("plan array {}: {e}", a.name)))?
+                    .into_pyarray(py)
+                    .into_any()
+            }
         };
         d.set_item(a.name, arr)?;
     }
@@ -86,10 +95,16 @@ pub(crate) fn pair_to_dict<'py>(py: Python<'py>, pair: &Pair) -> PyResult<Bound<
     let n = pair.points.len();
     d.set_item("image", image_to_numpy(py, &pair.image))?;
     d.set_item("points", points_to_numpy(py, &pair.points))?;
-    d.set_item("features", Array2::from_shape_vec((n, 7), pair.point_features()).expect("Nx7").into_pyarray(py))?;
+    d.set_item(
+        "features",
+        Array2::from_shape_vec((n, 7), pair.point_features()).expect("Nx7").into_pyarray(py),
+    )?;
     d.set_item("intensity", Array1::from_vec(pair.intensity.clone()).into_pyarray(py))?;
     d.set_item("normals", points_to_numpy(py, &pair.normals))?;
-    d.set_item("point_cell", Array1::from_iter(pair.point_cell.iter().map(|&c| c as i64)).into_pyarray(py))?;
+    d.set_item(
+        "point_cell",
+        Array1::from_iter(pair.point_cell.iter().map(|&c| c as i64)).into_pyarray(py),
+    )?;
     d.set_item("cell_in_overlap", Array1::from_vec(pair.cell_in_overlap.clone()).into_pyarray(py))?;
     d.set_item("cam_from_perturbed", rigid_to_numpy(py, &pair.cam_from_perturbed))?;
     d.set_item("K", k_to_numpy(py, &pair.intrinsics))?;

@@ -6,9 +6,12 @@ use pyo3::exceptions::PyException;
 
 use pyo3::prelude::*;
 
-
-
-create_exception!(_native, Vp2pError, PyException, "An error of the vp2p library (bad input, unreadable file, invalid option).");
+create_exception!(
+    _native,
+    Vp2pError,
+    PyException,
+    "An error of the vp2p library (bad input, unreadable file, invalid option)."
+);
 
 pub(crate) fn err<E: std::error::Error>(e: E) -> PyErr {
     let mut msg = e.to_string();

@@ -42,7 +42,8 @@ impl PyFrame {
     #[getter]
     fn cloud<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
         let c = &self.inner.cloud;
-        let flat: Vec<f32> = c.xyz.iter().zip(&c.intensity).flat_map(|(p, i)| [p[0], p[1], p[2], *i]).collect();
+        let flat: Vec<f32> =
+            c.xyz.iter().zip(&c.intensity).flat_map(|(p, i)| [p[0], p[1], p[2], *i]).collect();
         Array2::from_shape_vec((c.xyz.len(), 4), flat).expect("Mx4").into_pyarray(py).into_any()
     }
     /// `float64 [3 x 3]`.
@@ -61,12 +62,24 @@ impl PyFrame {
     /// ground (`vp2p_core::ground`).
     fn ground_plane(&self) -> Option<[f64; 4]> {
         let f = &self.inner;
-        let p = vp2p_core::ground::camera_ground_plane(&f.cloud.xyz, f.cam_from_lidar.as_ref()?, &Default::default())?;
+        let p = vp2p_core::ground::camera_ground_plane(
+            &f.cloud.xyz,
+            f.cam_from_lidar.as_ref()?,
+            &Default::default(),
+        )?;
         Some([p.normal[0], p.normal[1], p.normal[2], p.offset_m])
     }
     fn __repr__(&self) -> String {
         let f = &self.inner;
-        format!("Frame(sequence={:?}, name={:?}, camera={:?}, image={}x{}, points={})", f.sequence, f.name, f.camera, f.image.width(), f.image.height(), f.cloud.len())
+        format!(
+            "Frame(sequence={:?}, name={:?}, camera={:?}, image={}x{}, points={})",
+            f.sequence,
+            f.name,
+            f.camera,
+            f.image.width(),
+            f.image.height(),
+            f.cloud.len()
+        )
     }
 }
 
@@ -124,22 +137,42 @@ impl PyDataset {
     #[pyo3(signature = (index, camera=None))]
     fn load(&self, py: Python<'_>, index: usize, camera: Option<String>) -> PyResult<PyFrame> {
         let frames = self.inner.frames();
-        let f = frames.get(index).ok_or_else(|| invalid(format!("frame {index} out of range ({} frames)", frames.len())))?;
+        let f = frames.get(index).ok_or_else(|| {
+            invalid(format!("frame {index} out of range ({} frames)", frames.len()))
+        })?;
         let camera = camera.unwrap_or_else(|| self.inner.kind.default_camera().to_string());
         let inner = py.allow_threads(|| self.inner.load(f, &camera)).map_err(err)?;
         Ok(PyFrame { inner })
     }
     fn __repr__(&self) -> String {
-        format!("Dataset(kind={:?}, root={:?}, frames={})", self.inner.kind.name(), self.inner.root, self.inner.frames().len())
+        format!(
+            "Dataset(kind={:?}, root={:?}, frames={})",
+            self.inner.kind.name(),
+            self.inner.root,
+            self.inner.frames().len()
+        )
     }
 }
 
 /// A frame from an image, a cloud and a calibration file.
 #[pyfunction]
 #[pyo3(signature = (image_path, cloud_path, calib_path, camera=None))]
-pub(crate) fn load_frame_files(py: Python<'_>, image_path: PathBuf, cloud_path: PathBuf, calib_path: PathBuf, camera: Option<String>) -> PyResult<PyFrame> {
+pub(crate) fn load_frame_files(
+    py: Python<'_>,
+    image_path: PathBuf,
+    cloud_path: PathBuf,
+    calib_path: PathBuf,
+    camera: Option<String>,
+) -> PyResult<PyFrame> {
     let inner = py
-        .allow_threads(|| vp2p_core::io::dataset::load_frame_files(&image_path, &cloud_path, &calib_path, camera.as_deref()))
+        .allow_threads(|| {
+            vp2p_core::io::dataset::load_frame_files(
+                &image_path,
+                &cloud_path,
+                &calib_path,
+                camera.as_deref(),
+            )
+        })
         .map_err(err)?;
     Ok(PyFrame { inner })
 }

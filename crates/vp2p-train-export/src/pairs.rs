@@ -1,7 +1,6 @@
 //! Pairs and geometry plans: `make_pair`, `build_plan`, `plan_array_names`,
 //! `resolve_plan_options`.
 
-
 use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -55,7 +54,11 @@ pub(crate) fn make_pair<'py>(
 /// The geometry plan of `points` (`float32 [N x 3]`) as a dict `name -> array`.
 #[pyfunction]
 #[pyo3(signature = (points, plan_options_json=None))]
-pub(crate) fn build_plan<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f32>, plan_options_json: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn build_plan<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    plan_options_json: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
     let opts = plan_options(plan_options_json)?;
     let pts = points_from_numpy(&points)?;
     let plan = py.allow_threads(|| core_build_plan(&pts, &opts)).map_err(err)?;

@@ -1,6 +1,5 @@
 //! Metrics, matching and PnP: `pose_error`, `match_descriptors`, `estimate_pose`.
 
-
 use nalgebra::{Point2, Point3};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyReadonlyArray2};
@@ -18,8 +17,15 @@ use crate::errors::{err, invalid};
 /// RTE (m), RRE (published Euler-sum form, degrees), geodesic RRE and success of `pred`
 /// against `gt` (4x4 matrices, both `a_from_b` of the same frames).
 #[pyfunction]
-pub(crate) fn pose_error<'py>(py: Python<'py>, pred: PyReadonlyArray2<'py, f64>, gt: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
-    let e = vp2p_core::metrics::pose_error(&rigid_from_numpy(&pred, "pred")?, &rigid_from_numpy(&gt, "gt")?);
+pub(crate) fn pose_error<'py>(
+    py: Python<'py>,
+    pred: PyReadonlyArray2<'py, f64>,
+    gt: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let e = vp2p_core::metrics::pose_error(
+        &rigid_from_numpy(&pred, "pred")?,
+        &rigid_from_numpy(&gt, "gt")?,
+    );
     let d = PyDict::new(py);
     d.set_item("rte_m", e.rte_m)?;
     d.set_item("rre_deg", e.rre_deg)?;
@@ -51,29 +57,45 @@ pub(crate) fn match_descriptors<'py>(
     settings: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let opts = match settings {
-        Some(_) if options.is_some() => return Err(invalid("match options or inference settings, not both")),
+        Some(_) if options.is_some() => {
+            return Err(invalid("match options or inference settings, not both"))
+        }
         Some(text) => InferenceSettings::from_json(text).map_err(err)?.matcher,
         None => match_options(options)?,
     };
     let (pd, pdd) = (pixel_desc.as_array(), point_desc.as_array());
     let c = pd.shape()[1];
     if pdd.shape()[1] != c || points.as_array().shape()[1] != 3 {
-        return Err(invalid(format!("descriptor widths {} and {} must agree and points be [N x 3]", c, pdd.shape()[1])));
+        return Err(invalid(format!(
+            "descriptor widths {} and {} must agree and points be [N x 3]",
+            c,
+            pdd.shape()[1]
+        )));
     }
     let owned = |a: numpy::ndarray::ArrayView2<f32>| a.iter().copied().collect::<Vec<f32>>();
     let (pd, pdd) = (owned(pd), owned(pdd));
     let (ps, qs) = (pixel_scores.as_array().to_vec(), point_scores.as_array().to_vec());
     let xyz: Vec<[f32; 3]> = points.as_array().outer_iter().map(|r| [r[0], r[1], r[2]]).collect();
     let m = py
-        .allow_threads(|| vp2p_core::matcher::match_pixels_to_points(&pd, &ps, grid_width, &pdd, &qs, &xyz, c, &opts))
+        .allow_threads(|| {
+            vp2p_core::matcher::match_pixels_to_points(
+                &pd, &ps, grid_width, &pdd, &qs, &xyz, c, &opts,
+            )
+        })
         .map_err(err)?;
     let d = PyDict::new(py);
     let n = m.len();
     let flat2: Vec<f32> = m.pixel_xy.iter().flatten().copied().collect();
     let flat3: Vec<f32> = m.points.iter().flatten().copied().collect();
     d.set_item("pixel_xy", Array2::from_shape_vec((n, 2), flat2).expect("shape").into_pyarray(py))?;
-    d.set_item("pixel_index", Array1::from_vec(m.pixel_index.iter().map(|&i| i as i64).collect()).into_pyarray(py))?;
-    d.set_item("point_index", Array1::from_vec(m.point_index.iter().map(|&i| i as i64).collect()).into_pyarray(py))?;
+    d.set_item(
+        "pixel_index",
+        Array1::from_vec(m.pixel_index.iter().map(|&i| i as i64).collect()).into_pyarray(py),
+    )?;
+    d.set_item(
+        "point_index",
+        Array1::from_vec(m.point_index.iter().map(|&i| i as i64).collect()).into_pyarray(py),
+    )?;
     d.set_item("points", Array2::from_shape_vec((n, 3), flat3).expect("shape").into_pyarray(py))?;
     d.set_item("similarity", Array1::from_vec(m.similarity).into_pyarray(py))?;
     Ok(d)
@@ -81,15 +103,20 @@ pub(crate) fn match_descriptors<'py>(
 
 /// [`MatchOptions`]: the defaults overlaid with the keys of the JSON object `options`.
 fn match_options(options: Option<&str>) -> PyResult<MatchOptions> {
-    let mut given = serde_json::to_value(MatchOptions::default()).map_err(|e| invalid(e.to_string()))?;
+    let mut given =
+        serde_json::to_value(MatchOptions::default()).map_err(|e| invalid(e.to_string()))?;
     if let Some(text) = options {
-        let over: serde_json::Value = serde_json::from_str(text).map_err(|e| invalid(format!("match options: {e}")))?;
+        let over: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| invalid(format!("match options: {e}")))?;
         let (Some(base), Some(over)) = (given.as_object_mut(), over.as_object()) else {
             return Err(invalid("match options must be a JSON object"));
         };
         for (k, v) in over {
             if !base.contains_key(k) {
-                return Err(invalid(format!("unknown match option {k:?}; known: {:?}", base.keys().collect::<Vec<_>>())));
+                return Err(invalid(format!(
+                    "unknown match option {k:?}; known: {:?}",
+                    base.keys().collect::<Vec<_>>()
+                )));
             }
             base.insert(k.clone(), v.clone());
         }
@@ -115,7 +142,11 @@ pub(crate) fn estimate_pose<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let (px, pt) = (pixels.as_array(), points.as_array());
     if px.shape()[1] != 2 || pt.shape()[1] != 3 || px.shape()[0] != pt.shape()[0] {
-        return Err(invalid(format!("pixels must be [M x 2] and points [M x 3], not {:?} and {:?}", px.shape(), pt.shape())));
+        return Err(invalid(format!(
+            "pixels must be [M x 2] and points [M x 3], not {:?} and {:?}",
+            px.shape(),
+            pt.shape()
+        )));
     }
     let (fx, fy, cx, cy, w, h) = intrinsics;
     let k = Intrinsics::new(fx, fy, cx, cy, w, h).map_err(err)?;
@@ -124,7 +155,9 @@ pub(crate) fn estimate_pose<'py>(
     let mut opts = match preset {
         "published_epnp" => PnpRansacOptions::published_epnp(),
         "default" => PnpRansacOptions::default(),
-        p => return Err(invalid(format!("preset must be 'published_epnp' or 'default', not {p:?}"))),
+        p => {
+            return Err(invalid(format!("preset must be 'published_epnp' or 'default', not {p:?}")))
+        }
     }
     .with_threshold_px(threshold_px);
     opts.ransac.seed = seed;

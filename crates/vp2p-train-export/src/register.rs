@@ -69,7 +69,12 @@ pub fn register_outputs<'py>(
     let (pd, qd) = (pixel_desc.as_array(), point_desc.as_array());
     let pts = points.as_array();
     if pts.shape()[1] != 3 || pd.shape()[1] != qd.shape()[1] {
-        return Err(invalid(format!("points must be [N x 3] and the descriptors of one width, not {:?}, {:?} and {:?}", pts.shape(), pd.shape(), qd.shape())));
+        return Err(invalid(format!(
+            "points must be [N x 3] and the descriptors of one width, not {:?}, {:?} and {:?}",
+            pts.shape(),
+            pd.shape(),
+            qd.shape()
+        )));
     }
     let out = NetworkOutput {
         pixel_descriptors: pd.iter().copied().collect(),
@@ -80,7 +85,11 @@ pub fn register_outputs<'py>(
     };
     let pts: Vec<[f32; 3]> = pts.outer_iter().map(|r| [r[0], r[1], r[2]]).collect();
     let opts = RegisterOptions { seed, ..Default::default() };
-    let outcome = py.allow_threads(|| register_network_output(out, &pts, &k, &settings, &opts, Default::default())).map_err(err)?;
+    let outcome = py
+        .allow_threads(|| {
+            register_network_output(out, &pts, &k, &settings, &opts, Default::default())
+        })
+        .map_err(err)?;
     outcome_dict(py, &outcome)
 }
 
@@ -105,7 +114,11 @@ pub fn register_prepared<'py>(
     let shape = img.shape().to_vec();
     let (h, w) = match shape.as_slice() {
         [1, 3, h, w] | [3, h, w] => (*h, *w),
-        _ => return Err(invalid(format!("image must be [1 x 3 x H x W] or [3 x H x W], not {shape:?}"))),
+        _ => {
+            return Err(invalid(format!(
+                "image must be [1 x 3 x H x W] or [3 x H x W], not {shape:?}"
+            )))
+        }
     };
     let flat: Vec<f32> = img.iter().copied().collect();
     let plane = h * w;
@@ -122,7 +135,10 @@ pub fn register_prepared<'py>(
     let normals: Vec<[f32; 3]> = f.outer_iter().map(|r| [r[4], r[5], r[6]]).collect();
     let outcome = py
         .allow_threads(|| -> vp2p_core::Result<RegisterOutcome> {
-            let registrar = Registrar::new(Model::load(&model)?, RegisterOptions { seed, ..Default::default() });
+            let registrar = Registrar::new(
+                Model::load(&model)?,
+                RegisterOptions { seed, ..Default::default() },
+            );
             registrar.register_prepared(&rgb, &k, &points, &intensity, &normals)
         })
         .map_err(err)?;

@@ -1,9 +1,7 @@
 //! Synthetic scenes in memory: `SynthSequence`, vp2p-synth's frames as the KITTI odometry
 //! reader would load them once written.
 
-
 use pyo3::prelude::*;
-
 
 use crate::errors::invalid;
 use crate::frames::PyFrame;
@@ -30,8 +28,12 @@ impl PySynthSequence {
         if frames == 0 {
             return Err(invalid("a synthetic sequence needs at least one frame"));
         }
-        if sequence.is_empty() || !sequence.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-            return Err(invalid(format!("sequence name {sequence:?} must be letters, digits, '-' or '_'")));
+        if sequence.is_empty()
+            || !sequence.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return Err(invalid(format!(
+                "sequence name {sequence:?} must be letters, digits, '-' or '_'"
+            )));
         }
         let mut params = vp2p_synth::SynthParams::default();
         params.scene.randomise = randomise;
@@ -54,7 +56,9 @@ impl PySynthSequence {
         if index >= self.frames {
             return Err(invalid(format!("frame {index} out of range ({} frames)", self.frames)));
         }
-        let inner = py.allow_threads(|| vp2p_synth::generate_core_frame(&self.street, &self.params, index, 2));
+        let inner = py.allow_threads(|| {
+            vp2p_synth::generate_core_frame(&self.street, &self.params, index, 2)
+        });
         Ok(PyFrame { inner })
     }
 }

@@ -120,15 +120,22 @@ pub fn from_line(line: &str) -> std::result::Result<PairRecord, String> {
         Ok(_) => Err(format!("{} '{}' is not a finite, non-negative number", COLUMNS[i], f[i])),
         Err(_) => Err(format!("{} '{}' is not a number", COLUMNS[i], f[i])),
     };
-    let count = |i: usize| f[i].parse::<usize>().map_err(|_| format!("{} '{}' is not a count", COLUMNS[i], f[i]));
-    let status = Status::parse(&f[4]).ok_or_else(|| format!("status '{}' is not posed, no_pose or error", f[4]))?;
+    let count = |i: usize| {
+        f[i].parse::<usize>().map_err(|_| format!("{} '{}' is not a count", COLUMNS[i], f[i]))
+    };
+    let status = Status::parse(&f[4])
+        .ok_or_else(|| format!("status '{}' is not posed, no_pose or error", f[4]))?;
     let pose_error = if f[5].is_empty() && f[6].is_empty() && f[7].is_empty() {
         None
     } else {
         Some(PoseError { rte_m: num(5)?, rre_deg: num(6)?, rre_geodesic_deg: num(7)? })
     };
     if (status == Status::Posed) != pose_error.is_some() {
-        return Err(format!("status '{}' with{} errors", f[4], if pose_error.is_some() { "" } else { "out" }));
+        return Err(format!(
+            "status '{}' with{} errors",
+            f[4],
+            if pose_error.is_some() { "" } else { "out" }
+        ));
     }
     let mut times = [0.0; 8];
     for (k, t) in times.iter_mut().enumerate() {
@@ -157,7 +164,11 @@ pub fn check_header(path: &std::path::Path, line: &str) -> Result<()> {
     if line.trim_end_matches('\r') == COLUMNS.join(",") {
         Ok(())
     } else {
-        Err(Error::Header { path: path.to_path_buf(), line: 1, what: format!("not a vp2p bench CSV: expected the columns {}", COLUMNS.join(",")) })
+        Err(Error::Header {
+            path: path.to_path_buf(),
+            line: 1,
+            what: format!("not a vp2p bench CSV: expected the columns {}", COLUMNS.join(",")),
+        })
     }
 }
 
@@ -172,11 +183,28 @@ mod tests {
             frame: "000042".into(),
             camera: "2".into(),
             status,
-            pose_error: (status == Status::Posed).then_some(PoseError { rte_m: 0.1 + 0.2, rre_deg: 1.0 / 3.0, rre_geodesic_deg: 1e-300 }),
+            pose_error: (status == Status::Posed).then_some(PoseError {
+                rte_m: 0.1 + 0.2,
+                rre_deg: 1.0 / 3.0,
+                rre_geodesic_deg: 1e-300,
+            }),
             inliers: 17,
             correspondences: 2800,
-            times: StageTimes::from_array([1.5, 2.25, 3.0, 4.0, 5.0, 6.0, 0.0, std::f64::consts::PI]),
-            message: if status == Status::Error { "a.bin: size 3, \"bad\"\nsecond line".into() } else { String::new() },
+            times: StageTimes::from_array([
+                1.5,
+                2.25,
+                3.0,
+                4.0,
+                5.0,
+                6.0,
+                0.0,
+                std::f64::consts::PI,
+            ]),
+            message: if status == Status::Error {
+                "a.bin: size 3, \"bad\"\nsecond line".into()
+            } else {
+                String::new()
+            },
         }
     }
 

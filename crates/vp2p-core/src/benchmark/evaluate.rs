@@ -24,7 +24,10 @@ pub struct BenchModel {
 
 impl std::fmt::Debug for BenchModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("BenchModel").field("label", &self.label).field("pair_options", &self.pair_options).finish_non_exhaustive()
+        f.debug_struct("BenchModel")
+            .field("label", &self.label)
+            .field("pair_options", &self.pair_options)
+            .finish_non_exhaustive()
     }
 }
 
@@ -37,8 +40,19 @@ fn ms_since(t: Instant) -> f64 {
 /// pair protocol runs once per distinct set of pair options, and its time is each model's
 /// `preprocess` stage unless the registrar measured its own. Errors and panics of the protocol
 /// or a registrar become [`Status::Error`] records; nothing here aborts the run.
-pub fn evaluate_frame(job: &PairJob, seed: u64, frame: Result<Frame>, load_ms: f64, models: &[BenchModel]) -> Vec<PairRecord> {
-    let key = PairKey { seed, sequence: &job.frame.sequence, frame: &job.frame.name, camera: &job.camera };
+pub fn evaluate_frame(
+    job: &PairJob,
+    seed: u64,
+    frame: Result<Frame>,
+    load_ms: f64,
+    models: &[BenchModel],
+) -> Vec<PairRecord> {
+    let key = PairKey {
+        seed,
+        sequence: &job.frame.sequence,
+        frame: &job.frame.name,
+        camera: &job.camera,
+    };
     let mut pairs: Vec<(PairOptions, std::result::Result<Pair, String>, f64)> = Vec::new();
     models
         .iter()
@@ -68,7 +82,8 @@ pub fn evaluate_frame(job: &PairJob, seed: u64, frame: Result<Frame>, load_ms: f
                 Some(i) => i,
                 None => {
                     let t = Instant::now();
-                    let made = guarded(|| make_pair(frame, &key, &model.pair_options, PairMode::Eval));
+                    let made =
+                        guarded(|| make_pair(frame, &key, &model.pair_options, PairMode::Eval));
                     pairs.push((model.pair_options.clone(), made, ms_since(t)));
                     pairs.len() - 1
                 }
@@ -128,7 +143,10 @@ fn guarded<T>(f: impl FnOnce() -> Result<T>) -> std::result::Result<T, String> {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(e.to_string()),
         Err(panic) => {
-            let what = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned());
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned());
             Err(format!("panicked: {}", what.unwrap_or_else(|| "(no message)".into())))
         }
     }
@@ -166,18 +184,29 @@ mod tests {
             image: image::RgbImage::new(1242, 375),
             cloud,
             intrinsics: Intrinsics::new(721.5, 721.5, 609.6, 172.9, 1242, 375).unwrap(),
-            cam_from_lidar: Some(rigid_from_parts(&lidar_to_cam, &Vector3::new(0.06, -0.08, -0.27))),
+            cam_from_lidar: Some(rigid_from_parts(
+                &lidar_to_cam,
+                &Vector3::new(0.06, -0.08, -0.27),
+            )),
             image_path: "frame.png".into(),
             cloud_path: "frame.bin".into(),
         }
     }
 
     fn job() -> PairJob {
-        PairJob { pair: 0, frame: FrameId { sequence: "b00".into(), name: "000000".into(), index: 0, source: 0 }, camera: "2".into() }
+        PairJob {
+            pair: 0,
+            frame: FrameId { sequence: "b00".into(), name: "000000".into(), index: 0, source: 0 },
+            camera: "2".into(),
+        }
     }
 
     fn model(label: &str, registrar: impl PairRegistrar + 'static) -> BenchModel {
-        BenchModel { label: label.into(), pair_options: PairOptions { num_points: 4096, ..Default::default() }, registrar: Arc::new(registrar) }
+        BenchModel {
+            label: label.into(),
+            pair_options: PairOptions { num_points: 4096, ..Default::default() },
+            registrar: Arc::new(registrar),
+        }
     }
 
     #[test]
@@ -185,19 +214,40 @@ mod tests {
         // The truth moved by 0.5 m, a registrar that finds nothing, one that fails, one that panics.
         let shifted = |pair: &Pair| -> Result<Estimate> {
             Ok(Estimate {
-                cam_from_perturbed: Some(Rigid3::translation(0.3, 0.0, 0.4) * pair.cam_from_perturbed),
+                cam_from_perturbed: Some(
+                    Rigid3::translation(0.3, 0.0, 0.4) * pair.cam_from_perturbed,
+                ),
                 inliers: 5,
                 correspondences: 9,
                 times: StageTimes { network_ms: 2.0, pnp_ms: 1.0, ..Default::default() },
                 message: String::new(),
             })
         };
-        let nothing = |_: &Pair| -> Result<Estimate> { Ok(Estimate { cam_from_perturbed: None, inliers: 0, correspondences: 0, times: StageTimes::default(), message: "3 inliers".into() }) };
-        let failing = |_: &Pair| -> Result<Estimate> { Err(Error::InvalidInput { what: "no matches".into() }) };
+        let nothing = |_: &Pair| -> Result<Estimate> {
+            Ok(Estimate {
+                cam_from_perturbed: None,
+                inliers: 0,
+                correspondences: 0,
+                times: StageTimes::default(),
+                message: "3 inliers".into(),
+            })
+        };
+        let failing = |_: &Pair| -> Result<Estimate> {
+            Err(Error::InvalidInput { what: "no matches".into() })
+        };
         let panicking = |_: &Pair| -> Result<Estimate> { panic!("index out of bounds") };
-        let models = vec![model("shifted", shifted), model("nothing", nothing), model("failing", failing), model("panicking", panicking), model("oracle", OracleRegistrar::default())];
+        let models = vec![
+            model("shifted", shifted),
+            model("nothing", nothing),
+            model("failing", failing),
+            model("panicking", panicking),
+            model("oracle", OracleRegistrar::default()),
+        ];
         let recs = evaluate_frame(&job(), 0, Ok(street_frame()), 7.0, &models);
-        assert_eq!(recs.iter().map(|r| r.status).collect::<Vec<_>>(), [Status::Posed, Status::NoPose, Status::Error, Status::Error, Status::Posed]);
+        assert_eq!(
+            recs.iter().map(|r| r.status).collect::<Vec<_>>(),
+            [Status::Posed, Status::NoPose, Status::Error, Status::Error, Status::Posed]
+        );
         let e = recs[0].pose_error.unwrap();
         assert!((e.rte_m - 0.5).abs() < 1e-9 && e.rre_deg < 1e-9, "{e:?}");
         // The protocol's time is charged as preprocess and is in the total; load is not.
@@ -215,16 +265,21 @@ mod tests {
 
     #[test]
     fn a_frame_that_fails_to_load_is_recorded_for_every_model() {
-        let models = vec![model("a", OracleRegistrar::default()), model("b", OracleRegistrar::default())];
+        let models =
+            vec![model("a", OracleRegistrar::default()), model("b", OracleRegistrar::default())];
         let err = Error::EmptyCloud { path: "x/000000.bin".into() };
         let recs = evaluate_frame(&job(), 0, Err(err), 1.0, &models);
         assert_eq!(recs.len(), 2);
-        assert!(recs.iter().all(|r| r.status == Status::Error && r.message.contains("x/000000.bin")));
+        assert!(recs
+            .iter()
+            .all(|r| r.status == Status::Error && r.message.contains("x/000000.bin")));
         // A frame the protocol rejects (no ground truth): an error record, not an abort.
         let mut f = street_frame();
         f.cam_from_lidar = None;
         let recs = evaluate_frame(&job(), 0, Ok(f), 1.0, &models);
-        assert!(recs.iter().all(|r| r.status == Status::Error && r.message.contains("no ground-truth extrinsic")));
+        assert!(recs
+            .iter()
+            .all(|r| r.status == Status::Error && r.message.contains("no ground-truth extrinsic")));
     }
 
     #[test]

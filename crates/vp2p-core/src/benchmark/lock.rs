@@ -43,7 +43,8 @@ impl LockHolder {
         if lines.next()? != "vp2p bench lock" {
             return None;
         }
-        let mut field = |name: &str| lines.next()?.strip_prefix(name)?.strip_prefix(' ').map(str::to_string);
+        let mut field =
+            |name: &str| lines.next()?.strip_prefix(name)?.strip_prefix(' ').map(str::to_string);
         let pid = field("pid")?.parse().ok()?;
         let host = field("host")?;
         let started = field("started")?.parse().ok()?;
@@ -55,13 +56,20 @@ impl LockHolder {
     fn is_gone(&self) -> bool {
         let here = host_name();
         let proc_fs = Path::new("/proc/self").exists();
-        proc_fs && here.is_some_and(|h| !h.is_empty() && h == self.host) && !Path::new("/proc").join(self.pid.to_string()).exists()
+        proc_fs
+            && here.is_some_and(|h| !h.is_empty() && h == self.host)
+            && !Path::new("/proc").join(self.pid.to_string()).exists()
     }
 
     fn describe(&self) -> String {
         let now = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
-        let host = if self.host.is_empty() { "an unknown host".to_string() } else { self.host.clone() };
-        format!("process {} on {host}, started {} s ago", self.pid, now.saturating_sub(self.started))
+        let host =
+            if self.host.is_empty() { "an unknown host".to_string() } else { self.host.clone() };
+        format!(
+            "process {} on {host}, started {} s ago",
+            self.pid,
+            now.saturating_sub(self.started)
+        )
     }
 }
 
@@ -176,7 +184,14 @@ mod tests {
         let e = RunLock::acquire(&d).unwrap_err();
         assert!(matches!(e, Error::Locked { .. }), "{e}");
         let msg = e.to_string();
-        assert!(msg.starts_with(&format!("{}: another vp2p bench is writing this folder (process {}", d.join(LOCK_FILE).display(), std::process::id())), "{msg}");
+        assert!(
+            msg.starts_with(&format!(
+                "{}: another vp2p bench is writing this folder (process {}",
+                d.join(LOCK_FILE).display(),
+                std::process::id()
+            )),
+            "{msg}"
+        );
         drop(lock);
         assert!(!d.join(LOCK_FILE).exists());
         let again = RunLock::acquire(&d).unwrap();
@@ -188,24 +203,35 @@ mod tests {
     fn stale_locks_of_this_host_are_taken_over_others_named() {
         let d = tmp_dir("stale");
         let path = d.join(LOCK_FILE);
-        let gone = LockHolder { pid: 2_147_483_646, host: host_name().unwrap_or_default(), started: 1 };
+        let gone =
+            LockHolder { pid: 2_147_483_646, host: host_name().unwrap_or_default(), started: 1 };
         std::fs::write(&path, gone.to_text()).unwrap();
         if gone.is_gone() {
             let lock = RunLock::acquire(&d).unwrap();
             assert_eq!(lock.replaced(), Some(&gone));
-            assert_eq!(std::fs::read_to_string(&path).unwrap(), LockHolder { started: lock.holder.started, ..LockHolder::current() }.to_text());
+            assert_eq!(
+                std::fs::read_to_string(&path).unwrap(),
+                LockHolder { started: lock.holder.started, ..LockHolder::current() }.to_text()
+            );
             drop(lock);
             assert!(!path.exists());
             let names: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
             assert!(names.is_empty(), "nothing left aside");
         }
         // Another host's lock, and a file that is no lock: refused, the file named and kept.
-        std::fs::write(&path, LockHolder { host: "elsewhere".into(), ..gone.clone() }.to_text()).unwrap();
+        std::fs::write(&path, LockHolder { host: "elsewhere".into(), ..gone.clone() }.to_text())
+            .unwrap();
         let e = RunLock::acquire(&d).unwrap_err().to_string();
-        assert!(e.contains("process 2147483646 on elsewhere") && e.contains("remove this file"), "{e}");
+        assert!(
+            e.contains("process 2147483646 on elsewhere") && e.contains("remove this file"),
+            "{e}"
+        );
         std::fs::write(&path, "garbage").unwrap();
         let e = RunLock::acquire(&d).unwrap_err().to_string();
-        assert!(e.starts_with(&path.display().to_string()) && e.contains("names no process"), "{e}");
+        assert!(
+            e.starts_with(&path.display().to_string()) && e.contains("names no process"),
+            "{e}"
+        );
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "garbage");
         std::fs::remove_dir_all(&d).ok();
     }

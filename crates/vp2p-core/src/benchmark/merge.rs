@@ -73,19 +73,38 @@ fn pair_name(j: &PairJob) -> String {
 
 /// Checks that one shard holds exactly its own pairs and a record of each under every model.
 fn check_shard(s: &ShardRun, plan: &ShardPlan) -> Result<()> {
-    let own = plan.jobs.len() == plan.shard.len_of(plan.selected) && plan.jobs.iter().all(|j| j.pair < plan.selected && plan.shard.holds(j.pair));
+    let own = plan.jobs.len() == plan.shard.len_of(plan.selected)
+        && plan.jobs.iter().all(|j| j.pair < plan.selected && plan.shard.holds(j.pair));
     if !own {
-        return Err(shard_error(&s.dir, format!("run.json: the pairs recorded are not those of shard {} of a run of {} pairs", plan.shard, plan.selected)));
+        return Err(shard_error(
+            &s.dir,
+            format!(
+                "run.json: the pairs recorded are not those of shard {} of a run of {} pairs",
+                plan.shard, plan.selected
+            ),
+        ));
     }
     let mut seen = HashSet::new();
     if let Some(r) = s.records.iter().find(|r| !seen.insert(r.key())) {
-        return Err(shard_error(&s.dir, format!("pairs.csv holds pair {}/{} camera {} of model '{}' twice", r.sequence, r.frame, r.camera, r.model)));
-    }
-    let keys: HashSet<RecordKey> = plan.jobs.iter().flat_map(|j| plan.labels.iter().map(move |l| key_of(j, l))).collect();
-    if let Some(r) = s.records.iter().find(|r| plan.labels.contains(&r.model) && !keys.contains(&r.key())) {
         return Err(shard_error(
             &s.dir,
-            format!("pairs.csv holds pair {}/{} camera {}, which is not one of shard {}'s pairs", r.sequence, r.frame, r.camera, plan.shard),
+            format!(
+                "pairs.csv holds pair {}/{} camera {} of model '{}' twice",
+                r.sequence, r.frame, r.camera, r.model
+            ),
+        ));
+    }
+    let keys: HashSet<RecordKey> =
+        plan.jobs.iter().flat_map(|j| plan.labels.iter().map(move |l| key_of(j, l))).collect();
+    if let Some(r) =
+        s.records.iter().find(|r| plan.labels.contains(&r.model) && !keys.contains(&r.key()))
+    {
+        return Err(shard_error(
+            &s.dir,
+            format!(
+                "pairs.csv holds pair {}/{} camera {}, which is not one of shard {}'s pairs",
+                r.sequence, r.frame, r.camera, plan.shard
+            ),
         ));
     }
     let have = s.records.iter().filter(|r| keys.contains(&r.key())).count();
@@ -100,34 +119,61 @@ pub fn merge(shards: &[ShardRun]) -> Result<MergedRun> {
     let Some(first) = shards.first() else {
         return Err(Error::InvalidInput { what: "no shard folder to merge".into() });
     };
-    let plan_of = |s: &ShardRun| s.identity.shard.clone().ok_or_else(|| shard_error(&s.dir, "not a shard: its run.json records no --shard K/N".into()));
+    let plan_of = |s: &ShardRun| {
+        s.identity.shard.clone().ok_or_else(|| {
+            shard_error(&s.dir, "not a shard: its run.json records no --shard K/N".into())
+        })
+    };
     let p0 = plan_of(first)?;
     let mut slots: Vec<Option<(&ShardRun, ShardPlan)>> = vec![None; p0.shard.count];
     for s in shards {
         let p = plan_of(s)?;
         if let Some(what) = difference(&first.identity, &p0, &s.identity, &p) {
-            return Err(shard_error(&s.dir, format!("a shard of another run than {}: {what}", first.dir.shown())));
+            return Err(shard_error(
+                &s.dir,
+                format!("a shard of another run than {}: {what}", first.dir.shown()),
+            ));
         }
         let slot = &mut slots[p.shard.index - 1];
         if let Some((other, _)) = slot {
-            return Err(shard_error(&s.dir, format!("shard {} is given twice (also {})", p.shard, other.dir.shown())));
+            return Err(shard_error(
+                &s.dir,
+                format!("shard {} is given twice (also {})", p.shard, other.dir.shown()),
+            ));
         }
         *slot = Some((s, p));
     }
-    let missing: Vec<String> = (1..=p0.shard.count).filter(|k| slots[k - 1].is_none()).map(|k| format!("{k}/{}", p0.shard.count)).collect();
+    let missing: Vec<String> = (1..=p0.shard.count)
+        .filter(|k| slots[k - 1].is_none())
+        .map(|k| format!("{k}/{}", p0.shard.count))
+        .collect();
     if !missing.is_empty() {
-        return Err(Error::InvalidInput { what: format!("shard {} missing: a run of {} shards merges from all of them", missing.join(", "), p0.shard.count) });
+        return Err(Error::InvalidInput {
+            what: format!(
+                "shard {} missing: a run of {} shards merges from all of them",
+                missing.join(", "),
+                p0.shard.count
+            ),
+        });
     }
     let mut owner: HashMap<(String, String, String), &Path> = HashMap::new();
     let mut jobs = Vec::with_capacity(p0.selected);
     let mut by_key: HashMap<RecordKey, &PairRecord> = HashMap::new();
     for (s, plan) in slots.iter().flatten() {
         for j in &plan.jobs {
-            if let Some(other) = owner.insert((j.frame.sequence.clone(), j.frame.name.clone(), j.camera.clone()), &s.dir) {
+            if let Some(other) = owner
+                .insert((j.frame.sequence.clone(), j.frame.name.clone(), j.camera.clone()), &s.dir)
+            {
                 if other == s.dir {
-                    return Err(shard_error(&s.dir, format!("run.json: pair {} is listed twice", pair_name(j))));
+                    return Err(shard_error(
+                        &s.dir,
+                        format!("run.json: pair {} is listed twice", pair_name(j)),
+                    ));
                 }
-                return Err(shard_error(&s.dir, format!("pair {} is also in {}", pair_name(j), other.shown())));
+                return Err(shard_error(
+                    &s.dir,
+                    format!("pair {} is also in {}", pair_name(j), other.shown()),
+                ));
             }
         }
         check_shard(s, plan)?;
@@ -135,7 +181,10 @@ pub fn merge(shards: &[ShardRun]) -> Result<MergedRun> {
         by_key.extend(s.records.iter().map(|r| (r.key(), r)));
     }
     jobs.sort_by_key(|j| j.pair);
-    let records = jobs.iter().flat_map(|j| p0.labels.iter().map(|l| by_key[&key_of(j, l)].clone()).collect::<Vec<_>>()).collect();
+    let records = jobs
+        .iter()
+        .flat_map(|j| p0.labels.iter().map(|l| by_key[&key_of(j, l)].clone()).collect::<Vec<_>>())
+        .collect();
     let threads = slots.iter().flatten().map(|(_, p)| p.threads).max().unwrap_or(1);
     Ok(MergedRun {
         identity: RunIdentity { shard: None, ..first.identity.clone() },
@@ -157,7 +206,11 @@ mod tests {
     use super::*;
 
     fn job(i: usize) -> PairJob {
-        PairJob { pair: i, frame: FrameId { sequence: "00".into(), name: format!("{i:06}"), index: i, source: i }, camera: "2".into() }
+        PairJob {
+            pair: i,
+            frame: FrameId { sequence: "00".into(), name: format!("{i:06}"), index: i, source: i },
+            camera: "2".into(),
+        }
     }
 
     fn record(j: &PairJob, model: &str) -> PairRecord {
@@ -181,9 +234,21 @@ mod tests {
         let s = Shard::new(k, n).unwrap();
         let jobs = s.take(&all);
         let labels = vec!["a".to_string(), "b".to_string()];
-        let mut records: Vec<PairRecord> = jobs.iter().flat_map(|j| labels.iter().map(|l| record(j, l)).collect::<Vec<_>>()).collect();
+        let mut records: Vec<PairRecord> = jobs
+            .iter()
+            .flat_map(|j| labels.iter().map(|l| record(j, l)).collect::<Vec<_>>())
+            .collect();
         records.reverse();
-        let plan = ShardPlan { shard: s, selection: "all".into(), selected: total, cameras: vec!["2".into()], labels, latency: false, threads: k, jobs };
+        let plan = ShardPlan {
+            shard: s,
+            selection: "all".into(),
+            selected: total,
+            cameras: vec!["2".into()],
+            labels,
+            latency: false,
+            threads: k,
+            jobs,
+        };
         let identity = RunIdentity {
             dataset: "synthetic".into(),
             source: "b00".into(),
@@ -200,7 +265,8 @@ mod tests {
     fn shards_merge_into_the_run_in_its_order() {
         let m = merge(&[shard(3, 3, 10), shard(1, 3, 10), shard(2, 3, 10)]).unwrap();
         assert_eq!(m.jobs, (0..10).map(job).collect::<Vec<_>>());
-        let order: Vec<(usize, &str)> = m.records.iter().map(|r| (r.inliers, r.model.as_str())).collect();
+        let order: Vec<(usize, &str)> =
+            m.records.iter().map(|r| (r.inliers, r.model.as_str())).collect();
         assert_eq!(order[..4], [(0, "a"), (0, "b"), (1, "a"), (1, "b")]);
         assert_eq!((m.records.len(), m.threads, m.identity.shard.is_none()), (20, 3, true));
         // One shard is the whole run.
@@ -217,7 +283,10 @@ mod tests {
         let mut seed = shard(2, 2, 10);
         seed.identity.seed = 4;
         let e = err(&[shard(1, 2, 10), seed]);
-        assert!(e.contains("out/shard-2: a shard of another run than out/shard-1: seed 0, not 4"), "{e}");
+        assert!(
+            e.contains("out/shard-2: a shard of another run than out/shard-1: seed 0, not 4"),
+            "{e}"
+        );
         let e = err(&[shard(1, 2, 10), shard(2, 2, 12)]);
         assert!(e.contains("pairs in the run 10, not 12"), "{e}");
         let e = err(&[shard(1, 2, 10), shard(2, 3, 10)]);
@@ -230,16 +299,22 @@ mod tests {
         // A record of another shard's pair, an incomplete shard, a folder of a whole run.
         let mut foreign = shard(2, 2, 10);
         foreign.records.push(record(&job(0), "a"));
-        assert!(err(&[shard(1, 2, 10), foreign]).contains("pairs.csv holds pair 00/000000 camera 2, which is not one of shard 2/2's pairs"));
+        assert!(err(&[shard(1, 2, 10), foreign]).contains(
+            "pairs.csv holds pair 00/000000 camera 2, which is not one of shard 2/2's pairs"
+        ));
         let mut part = shard(2, 2, 10);
         part.records.truncate(3);
-        assert!(err(&[shard(1, 2, 10), part]).contains("out/shard-2: shard 2/2 is incomplete: 3 of 10 records"));
+        assert!(err(&[shard(1, 2, 10), part])
+            .contains("out/shard-2: shard 2/2 is incomplete: 3 of 10 records"));
         // A shard holding one pair twice: in its records, in its run.json.
         let mut doubled = shard(2, 2, 10);
         let again = doubled.records[0].clone();
         doubled.records.push(again);
         let e = err(&[shard(1, 2, 10), doubled]);
-        assert!(e.contains("out/shard-2") && e.contains("pairs.csv holds pair") && e.contains("twice"), "{e}");
+        assert!(
+            e.contains("out/shard-2") && e.contains("pairs.csv holds pair") && e.contains("twice"),
+            "{e}"
+        );
         let mut listed = shard(2, 2, 10);
         let jobs = &mut listed.identity.shard.as_mut().unwrap().jobs;
         jobs[1] = jobs[0].clone();

@@ -33,9 +33,9 @@ pub mod shard;
 pub mod summary;
 
 pub use evaluate::{evaluate_frame, BenchModel};
+pub use merge::{merge, MergedRun, ShardRun};
 pub use record::{PairRecord, RecordKey, Status};
 pub use resume::{ResumeState, RunIdentity};
-pub use merge::{merge, MergedRun, ShardRun};
 pub use select::{select_pairs, FrameId, FrameRange, PairJob, Selection};
 pub use shard::{Shard, ShardPlan};
 pub use summary::{summarise, MetricStats, ModelSummary, TimeMedians};

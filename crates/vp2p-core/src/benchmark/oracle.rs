@@ -38,18 +38,29 @@ impl PairRegistrar for OracleRegistrar {
                 break;
             }
             if let Ok(cell) = u32::try_from(cell) {
-                pixels.push(Point2::new((cell % g.width()) as f64 + 0.5, (cell / g.width()) as f64 + 0.5));
+                pixels.push(Point2::new(
+                    (cell % g.width()) as f64 + 0.5,
+                    (cell / g.width()) as f64 + 0.5,
+                ));
                 points.push(Point3::new(p[0] as f64, p[1] as f64, p[2] as f64));
             }
         }
         let correspondences = pixels.len();
         let match_ms = t0.elapsed().as_secs_f64() * 1e3;
         let t1 = Instant::now();
-        let pose = if correspondences >= 4 { estimate_pose(&PnpProblem::new(g, pixels, points)?, &self.pnp)?.pose } else { None };
+        let pose = if correspondences >= 4 {
+            estimate_pose(&PnpProblem::new(g, pixels, points)?, &self.pnp)?.pose
+        } else {
+            None
+        };
         let pnp_ms = t1.elapsed().as_secs_f64() * 1e3;
         Ok(Estimate {
             inliers: pose.as_ref().map_or(0, |p| p.num_inliers),
-            message: if pose.is_none() { format!("no pose from {correspondences} ground-truth matches") } else { String::new() },
+            message: if pose.is_none() {
+                format!("no pose from {correspondences} ground-truth matches")
+            } else {
+                String::new()
+            },
             cam_from_perturbed: pose.map(|p| p.cam_from_world),
             correspondences,
             times: StageTimes { match_ms, pnp_ms, ..Default::default() },

@@ -63,7 +63,12 @@ pub struct PairRecord {
 
 impl PairRecord {
     pub fn key(&self) -> RecordKey {
-        RecordKey { model: self.model.clone(), sequence: self.sequence.clone(), frame: self.frame.clone(), camera: self.camera.clone() }
+        RecordKey {
+            model: self.model.clone(),
+            sequence: self.sequence.clone(),
+            frame: self.frame.clone(),
+            camera: self.camera.clone(),
+        }
     }
 
     /// Whether the pair counts as registered under the published thresholds.

@@ -33,15 +33,24 @@ impl ResumeState {
     /// Reads `path` (at most [`crate::io::Limits::max_records_bytes`]); a missing file is an
     /// empty state.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = match crate::io::file::read_file(path, crate::io::Limits::DEFAULT.max_records_bytes, "a bench's records") {
+        let text = match crate::io::file::read_file(
+            path,
+            crate::io::Limits::DEFAULT.max_records_bytes,
+            "a bench's records",
+        ) {
             Ok(bytes) => bytes,
-            Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => return Ok(Self::default()),
+            Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(Self::default())
+            }
             Err(e) => return Err(e),
         };
         let valid_len = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
         let torn_tail = valid_len < text.len();
-        let text = std::str::from_utf8(&text[..valid_len])
-            .map_err(|e| Error::Malformed { path: path.to_path_buf(), line: 0, what: format!("not UTF-8: {e}") })?;
+        let text = std::str::from_utf8(&text[..valid_len]).map_err(|e| Error::Malformed {
+            path: path.to_path_buf(),
+            line: 0,
+            what: format!("not UTF-8: {e}"),
+        })?;
         let mut lines = text.lines();
         let mut state = Self { records: Vec::new(), valid_len: valid_len as u64, torn_tail };
         match lines.next() {
@@ -54,9 +63,16 @@ impl ResumeState {
             if line.is_empty() {
                 continue;
             }
-            let r = csv::from_line(line).map_err(|what| Error::Malformed { path: path.to_path_buf(), line: i + 2, what })?;
+            let r = csv::from_line(line).map_err(|what| Error::Malformed {
+                path: path.to_path_buf(),
+                line: i + 2,
+                what,
+            })?;
             if let Some(&first) = at.get(&r.key()) {
-                let what = format!("pair {}/{} camera {} of model '{}' is recorded twice (also line {first})", r.sequence, r.frame, r.camera, r.model);
+                let what = format!(
+                    "pair {}/{} camera {} of model '{}' is recorded twice (also line {first})",
+                    r.sequence, r.frame, r.camera, r.model
+                );
                 return Err(Error::Malformed { path: path.to_path_buf(), line: i + 2, what });
             }
             at.insert(r.key(), i + 2);
@@ -70,7 +86,10 @@ impl ResumeState {
         if !self.torn_tail {
             return Ok(());
         }
-        let f = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
         f.set_len(self.valid_len).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
     }
 
@@ -80,11 +99,16 @@ impl ResumeState {
 
     /// The jobs still to run, each with the indices (into `models`) of the models that have
     /// no record of it yet; jobs every model has done are left out.
-    pub fn pending<'a>(&self, jobs: &'a [PairJob], models: &[String]) -> Vec<(&'a PairJob, Vec<usize>)> {
+    pub fn pending<'a>(
+        &self,
+        jobs: &'a [PairJob],
+        models: &[String],
+    ) -> Vec<(&'a PairJob, Vec<usize>)> {
         let done = self.done();
         jobs.iter()
             .filter_map(|j| {
-                let todo: Vec<usize> = (0..models.len()).filter(|&m| !done.contains(&key_of(j, &models[m]))).collect();
+                let todo: Vec<usize> =
+                    (0..models.len()).filter(|&m| !done.contains(&key_of(j, &models[m]))).collect();
                 (!todo.is_empty()).then_some((j, todo))
             })
             .collect()
@@ -93,7 +117,12 @@ impl ResumeState {
 
 /// The key of `job` under `model`.
 pub fn key_of(job: &PairJob, model: &str) -> RecordKey {
-    RecordKey { model: model.to_string(), sequence: job.frame.sequence.clone(), frame: job.frame.name.clone(), camera: job.camera.clone() }
+    RecordKey {
+        model: model.to_string(),
+        sequence: job.frame.sequence.clone(),
+        frame: job.frame.name.clone(),
+        camera: job.camera.clone(),
+    }
 }
 
 /// What a resumed run must share with the run it continues (`run.json` of the output folder).
@@ -130,7 +159,12 @@ impl RunIdentity {
     /// error names the file and what differs. New models may join.
     pub fn check_continues(&self, recorded: &RunIdentity, path: &Path) -> Result<()> {
         let differ = |what: &str, was: &str, now: &str| {
-            Err(Error::InvalidInput { what: format!("{}: cannot resume: the run was made with {what} {was}, not {now}", path.shown()) })
+            Err(Error::InvalidInput {
+                what: format!(
+                    "{}: cannot resume: the run was made with {what} {was}, not {now}",
+                    path.shown()
+                ),
+            })
         };
         if self.dataset != recorded.dataset {
             return differ("dataset", &recorded.dataset, &self.dataset);
@@ -144,8 +178,15 @@ impl RunIdentity {
         if self.solver != recorded.solver {
             return differ("the PnP solver", &recorded.solver, &self.solver);
         }
-        let share = |id: &RunIdentity| id.shard.as_ref().map_or_else(|| "the whole run".to_string(), |p| format!("shard {} of {}", p.shard, p.selection));
-        if share(self) != share(recorded) || self.shard.as_ref().map(|p| &p.jobs) != recorded.shard.as_ref().map(|p| &p.jobs) {
+        let share = |id: &RunIdentity| {
+            id.shard.as_ref().map_or_else(
+                || "the whole run".to_string(),
+                |p| format!("shard {} of {}", p.shard, p.selection),
+            )
+        };
+        if share(self) != share(recorded)
+            || self.shard.as_ref().map(|p| &p.jobs) != recorded.shard.as_ref().map(|p| &p.jobs)
+        {
             return differ("the pairs of", &share(recorded), &share(self));
         }
         for (label, opts) in &self.models {
@@ -158,7 +199,11 @@ impl RunIdentity {
         for (label, settings) in &self.settings {
             if let Some(was) = recorded.settings.get(label) {
                 if was != settings {
-                    return differ(&format!("model '{label}' under the inference settings"), &was.to_string(), &settings.to_string());
+                    return differ(
+                        &format!("model '{label}' under the inference settings"),
+                        &was.to_string(),
+                        &settings.to_string(),
+                    );
                 }
             }
         }
@@ -205,7 +250,11 @@ mod tests {
     }
 
     fn job(i: usize) -> PairJob {
-        PairJob { pair: i, frame: FrameId { sequence: "b00".into(), name: format!("{i:06}"), index: i, source: i }, camera: "2".into() }
+        PairJob {
+            pair: i,
+            frame: FrameId { sequence: "b00".into(), name: format!("{i:06}"), index: i, source: i },
+            camera: "2".into(),
+        }
     }
 
     #[test]
@@ -214,7 +263,12 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("pairs.csv");
         assert_eq!(ResumeState::read(&path).unwrap(), ResumeState::default());
-        let full = format!("{}{}{}", csv::header(), csv::to_line(&rec("a", "000000")), csv::to_line(&rec("b", "000000")));
+        let full = format!(
+            "{}{}{}",
+            csv::header(),
+            csv::to_line(&rec("a", "000000")),
+            csv::to_line(&rec("b", "000000"))
+        );
         let torn = csv::to_line(&rec("a", "000001"));
         std::fs::write(&path, format!("{full}{}", &torn[..torn.len() - 5])).unwrap();
         let state = ResumeState::read(&path).unwrap();
@@ -240,20 +294,29 @@ mod tests {
         let posed = |rte: &str| {
             let mut r = rec("a", "000009");
             r.status = super::super::record::Status::Posed;
-            r.pose_error = Some(crate::metrics::PoseError { rte_m: 0.5, rre_deg: 1.0, rre_geodesic_deg: 1.0 });
+            r.pose_error =
+                Some(crate::metrics::PoseError { rte_m: 0.5, rre_deg: 1.0, rre_geodesic_deg: 1.0 });
             csv::to_line(&r).replacen("0.5", rte, 1)
         };
         for bad in ["NaN", "inf", "-0.5", "-inf"] {
             std::fs::write(&path, format!("{full}{}", posed(bad))).unwrap();
             let err = ResumeState::read(&path).unwrap_err().to_string();
-            assert!(err.contains("pairs.csv") && err.contains("line 4") && err.contains("rte_m"), "{bad}: {err}");
+            assert!(
+                err.contains("pairs.csv") && err.contains("line 4") && err.contains("rte_m"),
+                "{bad}: {err}"
+            );
         }
         let negative_time = csv::to_line(&with_load_time(-1.0));
         std::fs::write(&path, format!("{full}{negative_time}")).unwrap();
         assert!(ResumeState::read(&path).unwrap_err().to_string().contains("line 4"));
         std::fs::write(&path, format!("{full}{}", csv::to_line(&rec("b", "000000")))).unwrap();
         let err = ResumeState::read(&path).unwrap_err().to_string();
-        assert!(err.contains("pairs.csv") && err.contains("line 4") && err.contains("recorded twice (also line 3)"), "{err}");
+        assert!(
+            err.contains("pairs.csv")
+                && err.contains("line 4")
+                && err.contains("recorded twice (also line 3)"),
+            "{err}"
+        );
         std::fs::write(&path, "model,foo\n").unwrap();
         assert!(ResumeState::read(&path).unwrap_err().to_string().contains("not a vp2p bench CSV"));
         std::fs::remove_dir_all(&dir).ok();
@@ -281,14 +344,25 @@ mod tests {
         assert!(other.check_continues(&id(0, "x"), p).is_ok());
         assert_eq!(other.merged(&id(0, "x")).models.len(), 2);
         // The same pair options under other inference settings.
-        let resettled = RunIdentity { settings: [("m".to_string(), serde_json::json!({"pnp": "z"}))].into(), ..id(0, "x") };
+        let resettled = RunIdentity {
+            settings: [("m".to_string(), serde_json::json!({"pnp": "z"}))].into(),
+            ..id(0, "x")
+        };
         let e = resettled.check_continues(&id(0, "x"), p).unwrap_err().to_string();
-        assert!(e.contains("model 'm' under the inference settings {\"pnp\":\"x\"}, not {\"pnp\":\"z\"}"), "{e}");
+        assert!(
+            e.contains(
+                "model 'm' under the inference settings {\"pnp\":\"x\"}, not {\"pnp\":\"z\"}"
+            ),
+            "{e}"
+        );
         let p3p = RunIdentity { solver: "P3p".into(), ..id(0, "x") };
         let e = id(0, "x").check_continues(&p3p, p).unwrap_err().to_string();
         assert!(e.contains("PnP solver P3p, not UprightP2p"), "{e}");
         // A run file from before the solver was recorded: P3P.
-        let old: RunIdentity = serde_json::from_str(r#"{"dataset": "synthetic", "source": "b00", "seed": 0, "models": {}}"#).unwrap();
+        let old: RunIdentity = serde_json::from_str(
+            r#"{"dataset": "synthetic", "source": "b00", "seed": 0, "models": {}}"#,
+        )
+        .unwrap();
         assert_eq!(old.solver, "P3p");
         // A shard continues only as the same shard of the same pairs.
         let plan = |k: usize| super::super::shard::ShardPlan {

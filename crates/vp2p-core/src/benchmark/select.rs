@@ -28,7 +28,12 @@ impl FrameId {
         frames
             .iter()
             .enumerate()
-            .map(|(source, f)| FrameId { sequence: f.sequence.clone(), name: f.name.clone(), index: f.index, source })
+            .map(|(source, f)| FrameId {
+                sequence: f.sequence.clone(),
+                name: f.name.clone(),
+                index: f.index,
+                source,
+            })
             .collect()
     }
 }
@@ -49,8 +54,12 @@ impl FrameRange {
 impl FromStr for FrameRange {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        let bad = |what: &str| Error::InvalidInput { what: format!("frame range '{s}': {what} (expected a..b, a.., ..b or a)") };
-        let num = |t: &str| t.trim().parse::<usize>().map_err(|_| bad(&format!("'{t}' is not a frame index")));
+        let bad = |what: &str| Error::InvalidInput {
+            what: format!("frame range '{s}': {what} (expected a..b, a.., ..b or a)"),
+        };
+        let num = |t: &str| {
+            t.trim().parse::<usize>().map_err(|_| bad(&format!("'{t}' is not a frame index")))
+        };
         let range = match s.split_once("..") {
             None => {
                 let a = num(s)?;
@@ -111,14 +120,20 @@ pub fn select_pairs(frames: &[FrameId], sel: &Selection) -> Result<Vec<PairJob>>
             if !frames.iter().any(|f| sequence_matches(s, &f.sequence)) {
                 let mut known: Vec<&str> = frames.iter().map(|f| f.sequence.as_str()).collect();
                 known.dedup();
-                return Err(Error::InvalidInput { what: format!("no sequence '{s}' (there are: {})", known.join(", ")) });
+                return Err(Error::InvalidInput {
+                    what: format!("no sequence '{s}' (there are: {})", known.join(", ")),
+                });
             }
         }
     }
     let mut jobs = Vec::new();
     let limit = sel.limit.unwrap_or(usize::MAX);
     'frames: for f in frames {
-        if !sel.sequences.as_ref().is_none_or(|seqs| seqs.iter().any(|s| sequence_matches(s, &f.sequence))) {
+        if !sel
+            .sequences
+            .as_ref()
+            .is_none_or(|seqs| seqs.iter().any(|s| sequence_matches(s, &f.sequence)))
+        {
             continue;
         }
         if !sel.frames.is_none_or(|r| r.contains(f.index)) {
@@ -142,7 +157,12 @@ mod tests {
         let mut v = Vec::new();
         for seq in ["09", "10"] {
             for i in 0..5 {
-                v.push(FrameId { sequence: seq.into(), name: format!("{i:06}"), index: i, source: v.len() });
+                v.push(FrameId {
+                    sequence: seq.into(),
+                    name: format!("{i:06}"),
+                    index: i,
+                    source: v.len(),
+                });
             }
         }
         v
@@ -167,12 +187,33 @@ mod tests {
 
     #[test]
     fn filters_by_sequence_and_frame_range() {
-        let sel = Selection { sequences: Some(vec!["10".into()]), frames: Some("1..3".parse().unwrap()), ..Default::default() };
+        let sel = Selection {
+            sequences: Some(vec!["10".into()]),
+            frames: Some("1..3".parse().unwrap()),
+            ..Default::default()
+        };
         assert_eq!(keys(&select_pairs(&frames(), &sel).unwrap()), ["10/000001/2", "10/000002/2"]);
-        let err = select_pairs(&frames(), &Selection { sequences: Some(vec!["11".into()]), ..Default::default() }).unwrap_err();
+        let err = select_pairs(
+            &frames(),
+            &Selection { sequences: Some(vec!["11".into()]), ..Default::default() },
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("no sequence '11' (there are: 09, 10)"), "{err}");
-        let raw = vec![FrameId { sequence: "2011_09_26_drive_0001_sync".into(), name: "0000000000".into(), index: 0, source: 0 }];
-        assert_eq!(select_pairs(&raw, &Selection { sequences: Some(vec!["0001".into()]), ..Default::default() }).unwrap().len(), 1);
+        let raw = vec![FrameId {
+            sequence: "2011_09_26_drive_0001_sync".into(),
+            name: "0000000000".into(),
+            index: 0,
+            source: 0,
+        }];
+        assert_eq!(
+            select_pairs(
+                &raw,
+                &Selection { sequences: Some(vec!["0001".into()]), ..Default::default() }
+            )
+            .unwrap()
+            .len(),
+            1
+        );
     }
 
     #[test]

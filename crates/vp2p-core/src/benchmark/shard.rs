@@ -29,7 +29,11 @@ impl Shard {
     /// Shard `index` of `count`: `1 <= index <= count <= MAX_SHARDS`.
     pub fn new(index: usize, count: usize) -> Result<Self> {
         if !(1..=MAX_SHARDS).contains(&count) || !(1..=count).contains(&index) {
-            return Err(Error::InvalidInput { what: format!("shard {index}/{count}: expected K/N with 1 <= K <= N <= {MAX_SHARDS}") });
+            return Err(Error::InvalidInput {
+                what: format!(
+                    "shard {index}/{count}: expected K/N with 1 <= K <= N <= {MAX_SHARDS}"
+                ),
+            });
         }
         Ok(Self { index, count })
     }
@@ -59,9 +63,16 @@ impl fmt::Display for Shard {
 impl FromStr for Shard {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        let bad = || Error::InvalidInput { what: format!("shard '{s}': expected K/N, two whole numbers with 1 <= K <= N <= {MAX_SHARDS}") };
+        let bad = || Error::InvalidInput {
+            what: format!(
+                "shard '{s}': expected K/N, two whole numbers with 1 <= K <= N <= {MAX_SHARDS}"
+            ),
+        };
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
-        let (k, n) = (k.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
+        let (k, n) = (
+            k.trim().parse::<usize>().map_err(|_| bad())?,
+            n.trim().parse::<usize>().map_err(|_| bad())?,
+        );
         Self::new(k, n)
     }
 }
@@ -92,7 +103,18 @@ mod tests {
     use super::*;
 
     fn jobs(n: usize) -> Vec<PairJob> {
-        (0..n).map(|i| PairJob { pair: i, frame: FrameId { sequence: "00".into(), name: format!("{i:06}"), index: i, source: i }, camera: "2".into() }).collect()
+        (0..n)
+            .map(|i| PairJob {
+                pair: i,
+                frame: FrameId {
+                    sequence: "00".into(),
+                    name: format!("{i:06}"),
+                    index: i,
+                    source: i,
+                },
+                camera: "2".into(),
+            })
+            .collect()
     }
 
     #[test]
@@ -104,7 +126,10 @@ mod tests {
                 let shard = Shard::new(k, n).unwrap();
                 let part = shard.take(&all);
                 assert_eq!(part.len(), shard.len_of(all.len()), "{shard}");
-                assert!(part.len() <= all.len().div_ceil(n) && part.len() >= all.len() / n, "{shard}");
+                assert!(
+                    part.len() <= all.len().div_ceil(n) && part.len() >= all.len() / n,
+                    "{shard}"
+                );
                 part.iter().for_each(|j| seen[j.pair] += 1);
                 assert!(part.windows(2).all(|w| w[0].pair < w[1].pair), "in the run's order");
             }

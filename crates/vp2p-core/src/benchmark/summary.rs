@@ -74,7 +74,12 @@ pub struct ModelSummary {
     pub time_ms: TimeMedians,
 }
 
-fn metric(errors: &[PoseError], pairs: usize, threshold: f64, f: fn(&PoseError) -> f64) -> MetricStats {
+fn metric(
+    errors: &[PoseError],
+    pairs: usize,
+    threshold: f64,
+    f: fn(&PoseError) -> f64,
+) -> MetricStats {
     let values: Vec<f64> = errors.iter().map(f).collect();
     let under = values.iter().filter(|&&v| v < threshold).count();
     let stats = metrics::Stats::of(&values);
@@ -94,15 +99,33 @@ pub fn summarise(records: &[PairRecord], jobs: &[PairJob], models: &[String]) ->
     models
         .iter()
         .map(|model| {
-            let recs: Vec<&PairRecord> = jobs.iter().filter_map(|j| by_key.get(&key_of(j, model)).copied()).collect();
+            let recs: Vec<&PairRecord> =
+                jobs.iter().filter_map(|j| by_key.get(&key_of(j, model)).copied()).collect();
             let results: Vec<Option<PoseError>> = recs.iter().map(|r| r.pose_error).collect();
             let summary = Summary::of(&results);
             let posed: Vec<PoseError> = results.iter().flatten().copied().collect();
             let any_posed = recs.iter().any(|r| r.status == Status::Posed);
-            let ran: Vec<&PairRecord> =
-                recs.iter().copied().filter(|r| if any_posed { r.status == Status::Posed } else { r.status != Status::Error }).collect();
-            let low: Vec<&PairRecord> = recs.iter().copied().filter(|r| r.status == Status::Posed && is_low_support(r.inliers, r.correspondences)).collect();
-            let med = |k: usize| metrics::median(&ran.iter().map(|r| r.times.to_array()[k]).collect::<Vec<_>>());
+            let ran: Vec<&PairRecord> = recs
+                .iter()
+                .copied()
+                .filter(|r| {
+                    if any_posed {
+                        r.status == Status::Posed
+                    } else {
+                        r.status != Status::Error
+                    }
+                })
+                .collect();
+            let low: Vec<&PairRecord> = recs
+                .iter()
+                .copied()
+                .filter(|r| {
+                    r.status == Status::Posed && is_low_support(r.inliers, r.correspondences)
+                })
+                .collect();
+            let med = |k: usize| {
+                metrics::median(&ran.iter().map(|r| r.times.to_array()[k]).collect::<Vec<_>>())
+            };
             ModelSummary {
                 model: model.clone(),
                 pairs: summary.pairs,
@@ -113,10 +136,15 @@ pub fn summarise(records: &[PairRecord], jobs: &[PairJob], models: &[String]) ->
                 acc: summary.acc,
                 rte_m: metric(&posed, summary.pairs, ACC_MAX_RTE_M, |e| e.rte_m),
                 rre_deg: metric(&posed, summary.pairs, ACC_MAX_RRE_DEG, |e| e.rre_deg),
-                rre_geodesic_deg: metric(&posed, summary.pairs, ACC_MAX_RRE_DEG, |e| e.rre_geodesic_deg),
+                rre_geodesic_deg: metric(&posed, summary.pairs, ACC_MAX_RRE_DEG, |e| {
+                    e.rre_geodesic_deg
+                }),
                 successful_only: summary.successful_only,
                 low_support: low.len(),
-                low_support_successes: low.iter().filter(|r| r.pose_error.is_some_and(|e| e.success())).count(),
+                low_support_successes: low
+                    .iter()
+                    .filter(|r| r.pose_error.is_some_and(|e| e.success()))
+                    .count(),
                 time_ms: TimeMedians {
                     load: med(0),
                     preprocess: med(1),
@@ -139,7 +167,11 @@ mod tests {
     use super::*;
 
     fn job(i: usize) -> PairJob {
-        PairJob { pair: i, frame: FrameId { sequence: "b00".into(), name: format!("{i:06}"), index: i, source: i }, camera: "2".into() }
+        PairJob {
+            pair: i,
+            frame: FrameId { sequence: "b00".into(), name: format!("{i:06}"), index: i, source: i },
+            camera: "2".into(),
+        }
     }
 
     fn rec(model: &str, i: usize, status: Status, rte: f64, rre: f64, total: f64) -> PairRecord {
@@ -149,7 +181,11 @@ mod tests {
             frame: format!("{i:06}"),
             camera: "2".into(),
             status,
-            pose_error: (status == Status::Posed).then_some(PoseError { rte_m: rte, rre_deg: rre, rre_geodesic_deg: rre * 0.5 }),
+            pose_error: (status == Status::Posed).then_some(PoseError {
+                rte_m: rte,
+                rre_deg: rre,
+                rre_geodesic_deg: rre * 0.5,
+            }),
             inliers: 10,
             correspondences: 100,
             times: StageTimes { total_ms: total, preprocess_ms: total / 2.0, ..Default::default() },
@@ -161,7 +197,11 @@ mod tests {
     fn summary_equals_a_direct_computation() {
         let jobs: Vec<PairJob> = (0..6).map(job).collect();
         let data = [(0.5, 1.0), (3.0, 2.0), (1.0, 8.0), (0.2, 0.3)];
-        let mut records: Vec<PairRecord> = data.iter().enumerate().map(|(i, &(t, r))| rec("a", i, Status::Posed, t, r, 10.0 * (i + 1) as f64)).collect();
+        let mut records: Vec<PairRecord> = data
+            .iter()
+            .enumerate()
+            .map(|(i, &(t, r))| rec("a", i, Status::Posed, t, r, 10.0 * (i + 1) as f64))
+            .collect();
         records.push(rec("a", 4, Status::NoPose, 0.0, 0.0, 50.0));
         records.push(rec("a", 5, Status::Error, 0.0, 0.0, 999.0));
         // Another model's records and a pair outside the selection are left out.
@@ -175,7 +215,9 @@ mod tests {
         let mean = rte.iter().sum::<f64>() / 4.0;
         let std = (rte.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / 4.0).sqrt();
         assert_eq!((s.rte_m.mean, s.rte_m.std, s.rte_m.median), (mean, std, 0.75));
-        assert!((s.rte_m.acc - 3.0 / 6.0).abs() < 1e-15 && (s.rre_deg.acc - 3.0 / 6.0).abs() < 1e-15);
+        assert!(
+            (s.rte_m.acc - 3.0 / 6.0).abs() < 1e-15 && (s.rre_deg.acc - 3.0 / 6.0).abs() < 1e-15
+        );
         assert_eq!(s.rre_deg.median, 1.5);
         assert_eq!(s.rre_geodesic_deg.median, 0.75);
         // Every test record has 10 inliers of 100 matches: above the low-support share.
@@ -186,7 +228,11 @@ mod tests {
         // Times: over the posed pairs; medians of 10, 20, 30, 40.
         assert_eq!((s.time_ms.total, s.time_ms.preprocess), (25.0, 12.5));
         // Fewer records than pairs: counted as missing; no model record at all: NaN statistics.
-        let s = &summarise(&records, &(0..9).map(job).collect::<Vec<_>>(), &["a".to_string(), "z".to_string()]);
+        let s = &summarise(
+            &records,
+            &(0..9).map(job).collect::<Vec<_>>(),
+            &["a".to_string(), "z".to_string()],
+        );
         assert_eq!((s[0].pairs, s[0].missing), (7, 2));
         assert_eq!((s[1].pairs, s[1].missing, s[1].acc), (0, 9, 0.0));
         assert!(s[1].rte_m.mean.is_nan() && s[1].time_ms.total.is_nan());
@@ -195,7 +241,11 @@ mod tests {
     #[test]
     fn low_support_pairs_are_counted_with_their_successes() {
         let jobs: Vec<PairJob> = (0..4).map(job).collect();
-        let mut records: Vec<PairRecord> = [(0.5, 1.0), (3.0, 9.0), (0.4, 0.5), (0.1, 0.1)].iter().enumerate().map(|(i, &(t, r))| rec("a", i, Status::Posed, t, r, 1.0)).collect();
+        let mut records: Vec<PairRecord> = [(0.5, 1.0), (3.0, 9.0), (0.4, 0.5), (0.1, 0.1)]
+            .iter()
+            .enumerate()
+            .map(|(i, &(t, r))| rec("a", i, Status::Posed, t, r, 1.0))
+            .collect();
         // Pairs 0 and 1 low (5 and 7 % inliers), pair 2 at 8 % exactly (not low); pair 3 finds no pose.
         for (r, inliers) in records.iter_mut().zip([5, 7, 8]) {
             r.inliers = inliers;
@@ -209,8 +259,18 @@ mod tests {
     #[test]
     fn order_of_records_does_not_change_the_figures() {
         let jobs: Vec<PairJob> = (0..50).map(job).collect();
-        let mut records: Vec<PairRecord> =
-            (0..50).map(|i| rec("a", i, Status::Posed, (i as f64 * 0.37).sin().abs() * 3.0, (i as f64 * 1.7).cos().abs() * 9.0, 1.0)).collect();
+        let mut records: Vec<PairRecord> = (0..50)
+            .map(|i| {
+                rec(
+                    "a",
+                    i,
+                    Status::Posed,
+                    (i as f64 * 0.37).sin().abs() * 3.0,
+                    (i as f64 * 1.7).cos().abs() * 9.0,
+                    1.0,
+                )
+            })
+            .collect();
         let a = summarise(&records, &jobs, &["a".to_string()]);
         records.reverse();
         records.swap(3, 17);

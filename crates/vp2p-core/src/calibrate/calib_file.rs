@@ -52,7 +52,11 @@ fn replace_lines(text: &str, path: &Path, values: &[(&str, String)]) -> Result<S
 }
 
 /// The layout's own calibration files with the new extrinsic (module header).
-pub fn layout_files(calib: &Calibration, camera: &str, cam_from_lidar: &Rigid3) -> Result<Vec<(String, String)>> {
+pub fn layout_files(
+    calib: &Calibration,
+    camera: &str,
+    cam_from_lidar: &Rigid3,
+) -> Result<Vec<(String, String)>> {
     let cam = calib.camera(camera)?;
     let Some(old) = cam.cam_from_lidar else { return Ok(Vec::new()) };
     let read = |p: &Path| std::fs::read_to_string(p).map_err(|e| Error::io(p, e));
@@ -63,7 +67,8 @@ pub fn layout_files(calib: &Calibration, camera: &str, cam_from_lidar: &Rigid3) 
             let text = strip_bom(read(path)?);
             let tr_new = raw_tr(&text, path)? * old.inverse() * cam_from_lidar;
             let m = rigid_to_3x4(&tr_new);
-            let v: Vec<f64> = (0..3).flat_map(|i| (0..4).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect();
+            let v: Vec<f64> =
+                (0..3).flat_map(|i| (0..4).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect();
             Ok(vec![("calib.txt".into(), replace_lines(&text, path, &[("Tr", numbers(&v))])?)])
         }
         CalibKind::KittiRaw => {
@@ -74,7 +79,10 @@ pub fn layout_files(calib: &Calibration, camera: &str, cam_from_lidar: &Rigid3) 
             let velo_new = velo_old * old.inverse() * cam_from_lidar;
             let (r, t) = row_major(&velo_new);
             let new_text = replace_lines(&text, &v2c, &[("R", numbers(&r)), ("T", numbers(&t))])?;
-            Ok(vec![("calib_cam_to_cam.txt".into(), read(&c2c)?), ("calib_velo_to_cam.txt".into(), new_text)])
+            Ok(vec![
+                ("calib_cam_to_cam.txt".into(), read(&c2c)?),
+                ("calib_velo_to_cam.txt".into(), new_text),
+            ])
         }
         _ => Ok(Vec::new()),
     }
@@ -109,7 +117,8 @@ fn raw_velo(text: &str, path: &Path) -> Result<Rigid3> {
 /// The plain calibration format: the camera's intrinsics and the extrinsic (module header).
 pub fn plain_file(intrinsics: &Intrinsics, cam_from_lidar: &Rigid3) -> String {
     let m = rigid_to_3x4(cam_from_lidar);
-    let v: Vec<f64> = (0..3).flat_map(|i| (0..4).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect();
+    let v: Vec<f64> =
+        (0..3).flat_map(|i| (0..4).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect();
     format!(
         "fx: {:.9}\nfy: {:.9}\ncx: {:.9}\ncy: {:.9}\nwidth: {}\nheight: {}\ncam_from_lidar: {}\n",
         intrinsics.fx(),

@@ -44,14 +44,20 @@ impl PooledMatches {
                 self.correspondences.extend(reg.correspondences);
                 self.frames_used.push(name.to_string());
             }
-            RegisterOutcome::NoPose { reason, .. } => self.frames_without_pose.push((name.to_string(), reason.to_string())),
+            RegisterOutcome::NoPose { reason, .. } => {
+                self.frames_without_pose.push((name.to_string(), reason.to_string()))
+            }
         }
         Ok(())
     }
 }
 
 /// Registers every frame and pools the matches (module header).
-pub fn pool_frames(registrar: &Registrar, frames: &[Frame], mut progress: impl FnMut(usize)) -> Result<PooledMatches> {
+pub fn pool_frames(
+    registrar: &Registrar,
+    frames: &[Frame],
+    mut progress: impl FnMut(usize),
+) -> Result<PooledMatches> {
     let mut pooled = PooledMatches::default();
     for (i, f) in frames.iter().enumerate() {
         let outcome = registrar.register_frame(f)?;
@@ -71,13 +77,25 @@ pub struct CoarseReport {
 }
 
 /// One PnP-RANSAC over the pooled matches (module header); `None` without consensus.
-pub fn pooled_pose(pooled: &PooledMatches, threshold_px: f64, seed: u64) -> Result<Option<(Rigid3, CoarseReport)>> {
+pub fn pooled_pose(
+    pooled: &PooledMatches,
+    threshold_px: f64,
+    seed: u64,
+) -> Result<Option<(Rigid3, CoarseReport)>> {
     let Some(grid) = pooled.grid else { return Ok(None) };
     if pooled.correspondences.len() < 6 {
         return Ok(None);
     }
-    let pixels: Vec<Point2<f64>> = pooled.correspondences.iter().map(|c| Point2::new(c.grid_pixel[0] as f64, c.grid_pixel[1] as f64)).collect();
-    let points: Vec<Point3<f64>> = pooled.correspondences.iter().map(|c| Point3::new(c.point[0] as f64, c.point[1] as f64, c.point[2] as f64)).collect();
+    let pixels: Vec<Point2<f64>> = pooled
+        .correspondences
+        .iter()
+        .map(|c| Point2::new(c.grid_pixel[0] as f64, c.grid_pixel[1] as f64))
+        .collect();
+    let points: Vec<Point3<f64>> = pooled
+        .correspondences
+        .iter()
+        .map(|c| Point3::new(c.point[0] as f64, c.point[1] as f64, c.point[2] as f64))
+        .collect();
     let problem = PnpProblem::new(grid, pixels, points)?;
     let mut opts = PnpRansacOptions::default().with_threshold_px(threshold_px);
     opts.solver = MinimalSolver::P3p;

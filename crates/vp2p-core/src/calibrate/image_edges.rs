@@ -52,7 +52,10 @@ impl EdgeField {
 /// Grey levels in [0, 1].
 pub fn grey(image: &RgbImage) -> EdgeField {
     let (w, h) = (image.width() as usize, image.height() as usize);
-    let data = image.pixels().map(|p| (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0).collect();
+    let data = image
+        .pixels()
+        .map(|p| (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0)
+        .collect();
     EdgeField { width: w, height: h, data }
 }
 
@@ -90,7 +93,9 @@ fn standardise(v: &mut [f32]) {
 /// Separable Gaussian, kernel radius 3 sigma, edges clamped.
 pub fn gaussian_blur(f: &EdgeField, sigma: f64) -> EdgeField {
     let radius = (3.0 * sigma).ceil().max(1.0) as isize;
-    let kernel: Vec<f32> = (-radius..=radius).map(|k| (-(k * k) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+    let kernel: Vec<f32> = (-radius..=radius)
+        .map(|k| (-(k * k) as f64 / (2.0 * sigma * sigma)).exp() as f32)
+        .collect();
     let sum: f32 = kernel.iter().sum();
     let kernel: Vec<f32> = kernel.iter().map(|k| k / sum).collect();
     let (w, h) = (f.width as isize, f.height as isize);
@@ -136,7 +141,8 @@ fn box_mean(f: &EdgeField, r: usize) -> EdgeField {
         let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
         for x in 0..w {
             let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
-            let s = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0] + sat[y0 * (w + 1) + x0];
+            let s = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
+                + sat[y0 * (w + 1) + x0];
             data[y * w + x] = (s / ((y1 - y0) * (x1 - x0)) as f64) as f32;
         }
     }
@@ -149,7 +155,13 @@ mod tests {
 
     #[test]
     fn a_step_gives_an_edge_on_the_step_and_sampling_is_bilinear() {
-        let img = RgbImage::from_fn(64, 32, |x, _| if x < 32 { image::Rgb([0, 0, 0]) } else { image::Rgb([255, 255, 255]) });
+        let img = RgbImage::from_fn(64, 32, |x, _| {
+            if x < 32 {
+                image::Rgb([0, 0, 0])
+            } else {
+                image::Rgb([255, 255, 255])
+            }
+        });
         let e = edge_strength(&img).blurred(2.0);
         let at = |x: usize| e.data[16 * 64 + x];
         assert!(at(32) > at(20) && at(31) > at(10), "{} {}", at(32), at(20));

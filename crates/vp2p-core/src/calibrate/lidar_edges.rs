@@ -40,7 +40,17 @@ pub struct RangeImageOptions {
 
 impl Default for RangeImageOptions {
     fn default() -> Self {
-        Self { azimuth_step_deg: 0.2, elevation_step_deg: 0.4, min_jump_m: 0.3, relative_jump: 0.03, vertical_min_jump_m: 1.0, vertical_relative_jump: 0.5, max_jump_m: 10.0, min_range_m: 1.5, clutter_window: 10 }
+        Self {
+            azimuth_step_deg: 0.2,
+            elevation_step_deg: 0.4,
+            min_jump_m: 0.3,
+            relative_jump: 0.03,
+            vertical_min_jump_m: 1.0,
+            vertical_relative_jump: 0.5,
+            max_jump_m: 10.0,
+            min_range_m: 1.5,
+            clutter_window: 10,
+        }
     }
 }
 
@@ -73,7 +83,8 @@ pub fn depth_edges(xyz: &[[f32; 3]], opts: &RangeImageOptions) -> Vec<f32> {
         return weights;
     }
     // At most 180 degrees of elevation: the row count is bounded whatever the points.
-    let rows = (((el_max - el_min) / el_step).floor() as usize + 1).min((std::f64::consts::PI / el_step).ceil() as usize + 1);
+    let rows = (((el_max - el_min) / el_step).floor() as usize + 1)
+        .min((std::f64::consts::PI / el_step).ceil() as usize + 1);
     // Nearest point of each cell.
     let mut nearest = vec![u32::MAX; rows * cols];
     for (i, p) in xyz.iter().enumerate() {
@@ -119,7 +130,9 @@ pub fn depth_edges(xyz: &[[f32; 3]], opts: &RangeImageOptions) -> Vec<f32> {
         // Along the rings; across them (above and below) only a jump far larger than the
         // ground's ring spacing counts, so that the road does not read as steps.
         let vertical = opts.vertical_min_jump_m + opts.vertical_relative_jump * r;
-        for (dr, dc, t) in [(0, -1, threshold), (0, 1, threshold), (-1, 0, vertical), (1, 0, vertical)] {
+        for (dr, dc, t) in
+            [(0, -1, threshold), (0, 1, threshold), (-1, 0, vertical), (1, 0, vertical)]
+        {
             if let Some(rn) = neighbour_range(row, col, dr, dc) {
                 let d = rn - r;
                 if d > t {
@@ -190,7 +203,11 @@ mod tests {
                 let az = (col as f64 * 0.2 - 40.0).to_radians();
                 let on_pole = (-1.0..1.0).contains(&(col as f64 * 0.2 - 40.0));
                 let r = if on_pole { 8.0 } else { 20.0 };
-                xyz.push([(r * el.cos() * az.cos()) as f32, (r * el.cos() * az.sin()) as f32, (r * el.sin()) as f32]);
+                xyz.push([
+                    (r * el.cos() * az.cos()) as f32,
+                    (r * el.cos() * az.sin()) as f32,
+                    (r * el.sin()) as f32,
+                ]);
                 is_pole.push(on_pole);
             }
         }

@@ -12,9 +12,9 @@
 //! The fine stage knows nothing of the network: it stands alone on any rig with a LiDAR whose
 //! depth edges the camera sees. [`perturb`] draws the calibration benchmark's starting guesses.
 
+pub mod calib_file;
 #[cfg(feature = "onnx")]
 pub mod coarse;
-pub mod calib_file;
 pub mod image_edges;
 pub mod lidar_edges;
 pub mod perturb;
@@ -69,10 +69,16 @@ impl FineOptions {
     pub fn for_prior(max_rotation_deg: f64, max_translation_m: f64) -> Self {
         let grid_step_deg = (max_rotation_deg / 8.0).clamp(0.5, 1.0);
         let mut levels = Vec::new();
-        let (mut step_deg, mut step_m) = ((grid_step_deg / 2.0).max(0.3), (max_translation_m / 3.0).max(0.03));
+        let (mut step_deg, mut step_m) =
+            ((grid_step_deg / 2.0).max(0.3), (max_translation_m / 3.0).max(0.03));
         for (k, sigma_px) in [4.0, 2.0, 1.0].into_iter().enumerate() {
             // The first level polishes many starts briefly; the finer ones one start each.
-            levels.push(Level { sigma_px, step_deg, step_m, max_evaluations: if k == 0 { 200 } else { 400 } });
+            levels.push(Level {
+                sigma_px,
+                step_deg,
+                step_m,
+                max_evaluations: if k == 0 { 200 } else { 400 },
+            });
             step_deg = (step_deg / 2.0).max(0.1);
             step_m = (step_m / 2.0).max(0.01);
         }
@@ -100,7 +106,13 @@ impl FineOptions {
             && self.max_translation_m <= 10.0
             && !self.levels.is_empty()
             && self.keep >= 1
-            && self.levels.iter().all(|l| l.sigma_px >= 0.0 && l.sigma_px <= 200.0 && l.step_deg > 0.0 && l.step_m > 0.0 && l.max_evaluations > 0);
+            && self.levels.iter().all(|l| {
+                l.sigma_px >= 0.0
+                    && l.sigma_px <= 200.0
+                    && l.step_deg > 0.0
+                    && l.step_m > 0.0
+                    && l.max_evaluations > 0
+            });
         if ok {
             Ok(())
         } else {
@@ -156,7 +168,12 @@ pub struct FineResult {
 }
 
 /// The frames' samples around one guess.
-pub fn select_samples(frames: &[FrameData], guess: &Rigid3, opts: &SampleOptions, seed: u64) -> Vec<Samples> {
+pub fn select_samples(
+    frames: &[FrameData],
+    guess: &Rigid3,
+    opts: &SampleOptions,
+    seed: u64,
+) -> Vec<Samples> {
     use rayon::prelude::*;
     frames.par_iter().map(|f| Samples::select(f, guess, opts, seed)).collect()
 }
@@ -170,9 +187,16 @@ pub fn blurred_fields(frames: &[FrameData], sigma_px: f64) -> Vec<EdgeField> {
 /// The rotation grid (module header): every rotation offset of the grid inside the box, the
 /// translation at the guess's, scored on far samples; the best `grid_keep` cells that are local
 /// maxima of the grid, best first, and the evaluations made.
-fn rotation_grid(frames: &[FrameData], samples: &[Samples], intrinsics: &[Intrinsics], initial: &Rigid3, opts: &FineOptions) -> (Vec<([f64; 6], f64)>, usize) {
+fn rotation_grid(
+    frames: &[FrameData],
+    samples: &[Samples],
+    intrinsics: &[Intrinsics],
+    initial: &Rigid3,
+    opts: &FineOptions,
+) -> (Vec<([f64; 6], f64)>, usize) {
     use rayon::prelude::*;
-    let far: Vec<Samples> = samples.iter().map(|s| score::far_samples(s, opts.grid_min_range_m as f32)).collect();
+    let far: Vec<Samples> =
+        samples.iter().map(|s| score::far_samples(s, opts.grid_min_range_m as f32)).collect();
     let far_count: usize = far.iter().map(|s| s.xyz.len()).sum();
     let fields = blurred_fields(frames, opts.grid_sigma_px);
     let g = opts.grid_step_deg;
@@ -180,7 +204,9 @@ fn rotation_grid(frames: &[FrameData], samples: &[Samples], intrinsics: &[Intrin
     let side = (2 * n + 1) as usize;
     let cells: Vec<[i64; 3]> = (-n..=n)
         .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
-        .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() * g <= opts.max_rotation_deg)
+        .filter(|c| {
+            ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() * g <= opts.max_rotation_deg
+        })
         .collect();
     let values: Vec<f64> = cells
         .par_iter()
@@ -195,7 +221,9 @@ fn rotation_grid(frames: &[FrameData], samples: &[Samples], intrinsics: &[Intrin
         })
         .collect();
     let mut grid = vec![f64::NEG_INFINITY; side * side * side];
-    let at = |c: &[i64; 3]| ((c[0] + n) as usize * side + (c[1] + n) as usize) * side + (c[2] + n) as usize;
+    let at = |c: &[i64; 3]| {
+        ((c[0] + n) as usize * side + (c[1] + n) as usize) * side + (c[2] + n) as usize
+    };
     for (c, v) in cells.iter().zip(&values) {
         grid[at(c)] = *v;
     }
@@ -226,7 +254,8 @@ pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Res
         return Err(Error::InvalidInput { what: "calibration: no frames".into() });
     }
     let samples = select_samples(frames, initial, &opts.samples, opts.seed);
-    let edge_samples: usize = samples.iter().map(|s| s.edge.len() - s.edge.iter().filter(|&&e| e == 0.0).count()).sum();
+    let edge_samples: usize =
+        samples.iter().map(|s| s.edge.len() - s.edge.iter().filter(|&&e| e == 0.0).count()).sum();
     if edge_samples < 50 {
         return Err(Error::InvalidInput {
             what: format!(
@@ -235,11 +264,15 @@ pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Res
         });
     }
     let intrinsics: Vec<Intrinsics> = frames.iter().map(|f| f.intrinsics).collect();
-    let bounds = Bounds { max_rotation_deg: opts.max_rotation_deg, max_translation_m: opts.max_translation_m };
+    let bounds = Bounds {
+        max_rotation_deg: opts.max_rotation_deg,
+        max_translation_m: opts.max_translation_m,
+    };
     let mut rng = crate::rng::Rng::from_parts(&[&opts.seed.to_le_bytes(), b"calibrate", b"starts"]);
     let mut candidates: Vec<[f64; 6]> = vec![[0.0; 6]];
     for _ in 0..opts.starts {
-        let (a, b) = (opts.max_rotation_deg * rng.uniform(), opts.max_translation_m * rng.uniform());
+        let (a, b) =
+            (opts.max_rotation_deg * rng.uniform(), opts.max_translation_m * rng.uniform());
         candidates.push(perturb::random_offset(&mut rng, a, b));
     }
     let mut levels = Vec::new();
@@ -247,20 +280,41 @@ pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Res
     if opts.grid_step_deg > 0.0 {
         let (cells, evals) = rotation_grid(frames, &samples, &intrinsics, initial, opts);
         evaluations += evals;
-        levels.push(LevelReport { sigma_px: opts.grid_sigma_px, score: cells.first().map_or(f64::NAN, |c| c.1), evaluations: evals });
+        levels.push(LevelReport {
+            sigma_px: opts.grid_sigma_px,
+            score: cells.first().map_or(f64::NAN, |c| c.1),
+            evaluations: evals,
+        });
         candidates.extend(cells.iter().map(|c| c.0));
     }
     for (li, level) in opts.levels.iter().enumerate() {
         let fields = blurred_fields(frames, level.sigma_px);
-        let mut f = |x: &[f64; 6]| score::score(&samples, &fields, &intrinsics, &pose_at(initial, x)).0;
-        let step = [level.step_deg, level.step_deg, level.step_deg, level.step_m, level.step_m, level.step_m];
-        let stop = StopRule { max_evaluations: level.max_evaluations, f_tolerance: 1e-7, x_tolerance: 0.02 };
-        let mut results: Vec<SearchResult> = candidates.iter().map(|c| nelder_mead(&mut f, *c, step, &bounds, &stop)).collect();
+        let mut f =
+            |x: &[f64; 6]| score::score(&samples, &fields, &intrinsics, &pose_at(initial, x)).0;
+        let step = [
+            level.step_deg,
+            level.step_deg,
+            level.step_deg,
+            level.step_m,
+            level.step_m,
+            level.step_m,
+        ];
+        let stop = StopRule {
+            max_evaluations: level.max_evaluations,
+            f_tolerance: 1e-7,
+            x_tolerance: 0.02,
+        };
+        let mut results: Vec<SearchResult> =
+            candidates.iter().map(|c| nelder_mead(&mut f, *c, step, &bounds, &stop)).collect();
         evaluations += results.iter().map(|r| r.evaluations).sum::<usize>();
         results.sort_by(|a, b| b.value.partial_cmp(&a.value).unwrap_or(std::cmp::Ordering::Equal));
         let keep = if li == 0 { opts.keep } else { 1 };
         candidates = results.iter().take(keep).map(|r| r.x).collect();
-        levels.push(LevelReport { sigma_px: level.sigma_px, score: results[0].value, evaluations: results.iter().map(|r| r.evaluations).sum() });
+        levels.push(LevelReport {
+            sigma_px: level.sigma_px,
+            score: results[0].value,
+            evaluations: results.iter().map(|r| r.evaluations).sum(),
+        });
     }
     let best = candidates[0];
     let cam_from_lidar = pose_at(initial, &best);
@@ -279,5 +333,13 @@ pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Res
             edge_samples: s.edge.iter().filter(|&&e| e > 0.0).count(),
         })
         .collect();
-    Ok(FineResult { cam_from_lidar, initial: *initial, initial_score, score: final_score, frames: frame_scores, levels, evaluations })
+    Ok(FineResult {
+        cam_from_lidar,
+        initial: *initial,
+        initial_score,
+        score: final_score,
+        frames: frame_scores,
+        levels,
+        evaluations,
+    })
 }

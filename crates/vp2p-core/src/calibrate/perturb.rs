@@ -30,7 +30,12 @@ pub fn random_offset(rng: &mut Rng, theta_deg: f64, d_m: f64) -> [f64; 6] {
 
 /// The seeded starting guess of the benchmark for `truth` at level `(theta_deg, d_m)`.
 pub fn perturbed_guess(truth: &Rigid3, theta_deg: f64, d_m: f64, seed: u64) -> Rigid3 {
-    let mut rng = Rng::from_parts(&[&seed.to_le_bytes(), b"calibrate-bench", &theta_deg.to_le_bytes(), &d_m.to_le_bytes()]);
+    let mut rng = Rng::from_parts(&[
+        &seed.to_le_bytes(),
+        b"calibrate-bench",
+        &theta_deg.to_le_bytes(),
+        &d_m.to_le_bytes(),
+    ]);
     pose_at(truth, &random_offset(&mut rng, theta_deg, d_m))
 }
 
@@ -41,7 +46,10 @@ mod tests {
 
     #[test]
     fn guesses_are_at_the_level_and_seeded() {
-        let truth = crate::geometry::rigid_from_parts(&nalgebra::Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0), &Vector3::new(0.06, -0.08, -0.27));
+        let truth = crate::geometry::rigid_from_parts(
+            &nalgebra::Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0),
+            &Vector3::new(0.06, -0.08, -0.27),
+        );
         for seed in 0..20 {
             let g = perturbed_guess(&truth, 5.0, 0.25, seed);
             let e = pose_error(&g, &truth);

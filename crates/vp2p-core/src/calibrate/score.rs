@@ -38,7 +38,13 @@ pub struct FrameData {
 }
 
 impl FrameData {
-    pub fn new(name: &str, image: &RgbImage, intrinsics: &Intrinsics, cloud: &PointCloud, range_image: &RangeImageOptions) -> Self {
+    pub fn new(
+        name: &str,
+        image: &RgbImage,
+        intrinsics: &Intrinsics,
+        cloud: &PointCloud,
+        range_image: &RangeImageOptions,
+    ) -> Self {
         Self {
             name: name.to_string(),
             intrinsics: *intrinsics,
@@ -193,7 +199,12 @@ impl Moments {
 /// One frame's moments at `cam_from_lidar` against `field` (the frame's blurred edge field).
 /// The projection runs in single precision (a pixel's thousandth at these ranges), the sums
 /// in double.
-pub fn frame_moments(samples: &Samples, field: &EdgeField, k: &Intrinsics, cam_from_lidar: &Rigid3) -> Moments {
+pub fn frame_moments(
+    samples: &Samples,
+    field: &EdgeField,
+    k: &Intrinsics,
+    cam_from_lidar: &Rigid3,
+) -> Moments {
     let h = cam_from_lidar.to_homogeneous();
     let m: [f32; 12] = std::array::from_fn(|i| h[(i / 4, i % 4)] as f32);
     let (fx, fy, cx, cy) = (k.fx() as f32, k.fy() as f32, k.cx() as f32 - 0.5, k.cy() as f32 - 0.5);
@@ -233,8 +244,16 @@ pub fn frame_moments(samples: &Samples, field: &EdgeField, k: &Intrinsics, cam_f
 
 /// The pooled score at `cam_from_lidar` and each frame's moments (module header). `fields[i]`
 /// is frame i's blurred edge field.
-pub fn score(samples: &[Samples], fields: &[EdgeField], intrinsics: &[Intrinsics], cam_from_lidar: &Rigid3) -> (f64, Vec<Moments>) {
-    let per: Vec<Moments> = (0..samples.len()).into_par_iter().map(|i| frame_moments(&samples[i], &fields[i], &intrinsics[i], cam_from_lidar)).collect();
+pub fn score(
+    samples: &[Samples],
+    fields: &[EdgeField],
+    intrinsics: &[Intrinsics],
+    cam_from_lidar: &Rigid3,
+) -> (f64, Vec<Moments>) {
+    let per: Vec<Moments> = (0..samples.len())
+        .into_par_iter()
+        .map(|i| frame_moments(&samples[i], &fields[i], &intrinsics[i], cam_from_lidar))
+        .collect();
     let mut total = Moments::default();
     for m in &per {
         total.add(m);

@@ -61,7 +61,13 @@ pub struct SearchResult {
 }
 
 /// Maximises `f` inside `bounds` from `start` (module header).
-pub fn nelder_mead(f: &mut dyn FnMut(&[f64; 6]) -> f64, start: [f64; 6], step: [f64; 6], bounds: &Bounds, stop: &StopRule) -> SearchResult {
+pub fn nelder_mead(
+    f: &mut dyn FnMut(&[f64; 6]) -> f64,
+    start: [f64; 6],
+    step: [f64; 6],
+    bounds: &Bounds,
+    stop: &StopRule,
+) -> SearchResult {
     let mut evals = 0usize;
     let mut eval = |x: &[f64; 6], evals: &mut usize| -> f64 {
         *evals += 1;
@@ -92,10 +98,18 @@ pub fn nelder_mead(f: &mut dyn FnMut(&[f64; 6]) -> f64, start: [f64; 6], step: [
         let (best, worst) = (simplex[0].1, simplex[6].1);
         let size = simplex[1..]
             .iter()
-            .map(|(x, _)| x.iter().zip(&simplex[0].0).zip(&step).map(|((a, b), s)| (a - b).abs() / s.abs().max(1e-12)).fold(0.0, f64::max))
+            .map(|(x, _)| {
+                x.iter()
+                    .zip(&simplex[0].0)
+                    .zip(&step)
+                    .map(|((a, b), s)| (a - b).abs() / s.abs().max(1e-12))
+                    .fold(0.0, f64::max)
+            })
             .fold(0.0, f64::max);
-        let spread_small = best.is_finite() && worst.is_finite() && (best - worst).abs() <= stop.f_tolerance;
-        if evals >= stop.max_evaluations || spread_small || size * size0 <= stop.x_tolerance * size0 {
+        let spread_small =
+            best.is_finite() && worst.is_finite() && (best - worst).abs() <= stop.f_tolerance;
+        if evals >= stop.max_evaluations || spread_small || size * size0 <= stop.x_tolerance * size0
+        {
             break;
         }
         let mut centroid = [0.0; 6];
@@ -153,7 +167,8 @@ mod tests {
     fn finds_the_peak_of_a_smooth_bowl_inside_the_bounds() {
         let peak = [1.5, -0.7, 0.3, 0.12, -0.05, 0.2];
         let scale = [1.0, 1.0, 1.0, 0.1, 0.1, 0.1];
-        let mut f = |x: &[f64; 6]| -(0..6).map(|a| ((x[a] - peak[a]) / scale[a]).powi(2)).sum::<f64>();
+        let mut f =
+            |x: &[f64; 6]| -(0..6).map(|a| ((x[a] - peak[a]) / scale[a]).powi(2)).sum::<f64>();
         let bounds = Bounds { max_rotation_deg: 5.0, max_translation_m: 0.5 };
         let stop = StopRule { max_evaluations: 4000, f_tolerance: 1e-14, x_tolerance: 1e-7 };
         let r = nelder_mead(&mut f, [0.0; 6], [1.0, 1.0, 1.0, 0.1, 0.1, 0.1], &bounds, &stop);
@@ -169,7 +184,9 @@ mod tests {
     #[test]
     fn offsets_and_poses_are_inverse() {
         let centre = crate::geometry::rigid_from_parts(
-            &UnitQuaternion::from_scaled_axis(Vector3::new(1.2, -0.4, 0.3)).to_rotation_matrix().into_inner(),
+            &UnitQuaternion::from_scaled_axis(Vector3::new(1.2, -0.4, 0.3))
+                .to_rotation_matrix()
+                .into_inner(),
             &Vector3::new(0.3, -0.1, 1.0),
         );
         let x = [2.0, -1.0, 0.5, 0.1, 0.2, -0.3];

@@ -38,7 +38,12 @@ pub struct AxisCurvature {
 }
 
 /// Curvature along each axis at `result` (module header).
-pub fn curvature(samples: &[Samples], fields: &[EdgeField], intrinsics: &[Intrinsics], result: &Rigid3) -> Vec<AxisCurvature> {
+pub fn curvature(
+    samples: &[Samples],
+    fields: &[EdgeField],
+    intrinsics: &[Intrinsics],
+    result: &Rigid3,
+) -> Vec<AxisCurvature> {
     let at = |x: &[f64; 6]| score(samples, fields, intrinsics, &pose_at(result, x)).0;
     let f0 = at(&[0.0; 6]);
     let drops: Vec<f64> = (0..6)
@@ -57,7 +62,12 @@ pub fn curvature(samples: &[Samples], fields: &[EdgeField], intrinsics: &[Intrin
             let mut others: Vec<f64> = kind.filter(|&b| b != a).map(|b| drops[b]).collect();
             others.sort_by(|x, y| x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal));
             let median = others.iter().sum::<f64>() / others.len() as f64;
-            AxisCurvature { axis: AXES[a], drop: drops[a], flat: drops[a] < FLAT_DROP && drops[a] < FLAT_SHARE * median.max(0.0) || drops[a] <= 0.0 }
+            AxisCurvature {
+                axis: AXES[a],
+                drop: drops[a],
+                flat: drops[a] < FLAT_DROP && drops[a] < FLAT_SHARE * median.max(0.0)
+                    || drops[a] <= 0.0,
+            }
         })
         .collect()
 }
@@ -86,14 +96,22 @@ pub fn bootstrap(
         let f: Vec<EdgeField> = pick.iter().map(|&i| fields[i].clone()).collect();
         let k: Vec<Intrinsics> = pick.iter().map(|&i| frames[i].intrinsics).collect();
         let mut obj = |x: &[f64; 6]| score(&s, &f, &k, &pose_at(result, x)).0;
-        let r = nelder_mead(&mut obj, [0.0; 6], [step_deg, step_deg, step_deg, step_m, step_m, step_m], &bounds, &stop);
+        let r = nelder_mead(
+            &mut obj,
+            [0.0; 6],
+            [step_deg, step_deg, step_deg, step_m, step_m, step_m],
+            &bounds,
+            &stop,
+        );
         offsets.push(r.x);
     }
     let mut std = [0.0; 6];
     if offsets.len() >= 2 {
         for (a, s) in std.iter_mut().enumerate() {
             let mean = offsets.iter().map(|o| o[a]).sum::<f64>() / offsets.len() as f64;
-            *s = (offsets.iter().map(|o| (o[a] - mean).powi(2)).sum::<f64>() / (offsets.len() - 1) as f64).sqrt();
+            *s = (offsets.iter().map(|o| (o[a] - mean).powi(2)).sum::<f64>()
+                / (offsets.len() - 1) as f64)
+                .sqrt();
         }
     }
     (std, offsets)

@@ -78,14 +78,23 @@ impl CameraCalib {
     /// 1242-pixel image) is refused instead of registering nonsense.
     pub fn intrinsics_for_image(&self, width: u32, height: u32) -> Result<Intrinsics> {
         let k = self.intrinsics(width, height)?;
-        let bad = |what: String| Err(Error::InvalidIntrinsics { what: format!("{what} for a {width}x{height} image") });
+        let bad = |what: String| {
+            Err(Error::InvalidIntrinsics { what: format!("{what} for a {width}x{height} image") })
+        };
         if !((0.0..=width as f64).contains(&self.cx) && (0.0..=height as f64).contains(&self.cy)) {
-            return bad(format!("principal point ({}, {}) lies outside the image", self.cx, self.cy));
+            return bad(format!(
+                "principal point ({}, {}) lies outside the image",
+                self.cx, self.cy
+            ));
         }
         let side = width.max(height) as f64;
         for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
             if !(MIN_FOCAL_SHARE * side..=MAX_FOCAL_SHARE * side).contains(&f) {
-                return bad(format!("focal length {name} = {f} px is implausible (outside {}..{} px)", MIN_FOCAL_SHARE * side, MAX_FOCAL_SHARE * side));
+                return bad(format!(
+                    "focal length {name} = {f} px is implausible (outside {}..{} px)",
+                    MIN_FOCAL_SHARE * side,
+                    MAX_FOCAL_SHARE * side
+                ));
             }
         }
         Ok(k)
@@ -109,12 +118,18 @@ impl Calibration {
             if path.join("calib_cam_to_cam.txt").is_file() {
                 return read_kitti_raw(path);
             }
-            for (name, f) in [("calib.json", read_nuscenes as fn(&Path) -> Result<Self>), ("calib.txt", read_text)] {
+            for (name, f) in [
+                ("calib.json", read_nuscenes as fn(&Path) -> Result<Self>),
+                ("calib.txt", read_text),
+            ] {
                 if path.join(name).is_file() {
                     return f(&path.join(name));
                 }
             }
-            return Err(Error::calib(path, "folder holds no calib_cam_to_cam.txt, calib.json or calib.txt"));
+            return Err(Error::calib(
+                path,
+                "folder holds no calib_cam_to_cam.txt, calib.json or calib.txt",
+            ));
         }
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
         if name == "calib_cam_to_cam.txt" || name == "calib_velo_to_cam.txt" {
@@ -130,7 +145,10 @@ impl Calibration {
     pub fn camera(&self, name: &str) -> Result<&CameraCalib> {
         self.cameras.iter().find(|c| c.name == name).ok_or_else(|| {
             let names: Vec<&str> = self.cameras.iter().map(|c| c.name.as_str()).collect();
-            Error::calib(&self.source, format!("no camera '{name}' (cameras: {})", names.join(", ")))
+            Error::calib(
+                &self.source,
+                format!("no camera '{name}' (cameras: {})", names.join(", ")),
+            )
         })
     }
 
@@ -147,15 +165,23 @@ impl Calibration {
 /// The files [`Calibration::read`] reads for `path`: a KITTI raw date folder's two files, a
 /// folder's `calib.json` or `calib.txt`, or `path` itself (what an output must not overwrite).
 pub fn calibration_files(path: &Path) -> Vec<PathBuf> {
-    let raw = |dir: &Path| vec![dir.join("calib_cam_to_cam.txt"), dir.join("calib_velo_to_cam.txt")];
+    let raw =
+        |dir: &Path| vec![dir.join("calib_cam_to_cam.txt"), dir.join("calib_velo_to_cam.txt")];
     if path.is_dir() {
         if path.join("calib_cam_to_cam.txt").is_file() {
             return raw(path);
         }
-        return ["calib.json", "calib.txt"].iter().map(|n| path.join(n)).filter(|p| p.is_file()).take(1).collect();
+        return ["calib.json", "calib.txt"]
+            .iter()
+            .map(|n| path.join(n))
+            .filter(|p| p.is_file())
+            .take(1)
+            .collect();
     }
     match path.file_name().and_then(|n| n.to_str()) {
-        Some("calib_cam_to_cam.txt" | "calib_velo_to_cam.txt") => raw(path.parent().unwrap_or(Path::new("."))),
+        Some("calib_cam_to_cam.txt" | "calib_velo_to_cam.txt") => {
+            raw(path.parent().unwrap_or(Path::new(".")))
+        }
         _ => vec![path.to_path_buf()],
     }
 }
@@ -182,7 +208,8 @@ fn read_to_string(path: &Path) -> Result<String> {
 
 /// The calibration's JSON, duplicate object keys refused.
 fn read_json(path: &Path) -> Result<serde_json::Value> {
-    parse_json_strict(&read_to_string(path)?).map_err(|err| Error::calib(path, format!("invalid JSON: {err}")))
+    parse_json_strict(&read_to_string(path)?)
+        .map_err(|err| Error::calib(path, format!("invalid JSON: {err}")))
 }
 
 /// Refuses a matrix that is not a rotation (module header); `what` names it in the error.
@@ -199,7 +226,10 @@ fn check_rotation(path: &Path, what: &str, r: &Matrix3<f64>) -> Result<()> {
     }
     let det = r.determinant();
     if (det - 1.0).abs() > ROTATION_TOLERANCE {
-        return Err(Error::calib(path, format!("{what} is not a rotation: its determinant is {det:.6}, not +1 (a reflection)")));
+        return Err(Error::calib(
+            path,
+            format!("{what} is not a rotation: its determinant is {det:.6}, not +1 (a reflection)"),
+        ));
     }
     Ok(())
 }
@@ -226,7 +256,13 @@ fn check_intrinsics(path: &Path, what: &str, fx: f64, fy: f64, cx: f64, cy: f64)
     let (lo, hi) = FOCAL_RANGE_PX;
     for (name, f) in [("fx", fx), ("fy", fy)] {
         if !(f.is_finite() && (lo..=hi).contains(&f)) {
-            return Err(Error::calib(path, format!("{what}: focal length {name} = {} pixels is outside [{lo}, {hi:e}]", num(f))));
+            return Err(Error::calib(
+                path,
+                format!(
+                    "{what}: focal length {name} = {} pixels is outside [{lo}, {hi:e}]",
+                    num(f)
+                ),
+            ));
         }
     }
     for (name, c) in [("cx", cx), ("cy", cy)] {
@@ -297,7 +333,10 @@ fn read_text(path: &Path) -> Result<Calibration> {
     } else if e.has("fx") {
         read_plain_entries(&e)
     } else if e.has("P_rect_02") {
-        Err(Error::calib(path, "a KITTI raw calib_cam_to_cam.txt must be read with its folder's calib_velo_to_cam.txt"))
+        Err(Error::calib(
+            path,
+            "a KITTI raw calib_cam_to_cam.txt must be read with its folder's calib_velo_to_cam.txt",
+        ))
     } else {
         Err(Error::calib(path, "not a known calibration (no 'Tr', 'Tr_velo_to_cam' or 'fx' entry)"))
     }
@@ -307,11 +346,16 @@ fn read_text(path: &Path) -> Result<Calibration> {
 /// `K^-1 P[:, 3]`.
 fn split_projection(path: &Path, key: &str, p: &[f64; 12]) -> Result<(CameraCalib, Vector3<f64>)> {
     let k = Matrix3::new(p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]);
-    let ok = k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && (k[(2, 2)] - 1.0).abs() < 1e-9;
+    let ok =
+        k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && (k[(2, 2)] - 1.0).abs() < 1e-9;
     if !ok {
-        return Err(Error::calib(path, format!("'{key}' is not of the form K [I | t] with K upper triangular")));
+        return Err(Error::calib(
+            path,
+            format!("'{key}' is not of the form K [I | t] with K upper triangular"),
+        ));
     }
-    let kinv = k.try_inverse().ok_or_else(|| Error::calib(path, format!("'{key}' has a singular K")))?;
+    let kinv =
+        k.try_inverse().ok_or_else(|| Error::calib(path, format!("'{key}' has a singular K")))?;
     let t = kinv * Vector3::new(p[3], p[7], p[11]);
     let cam = CameraCalib {
         name: String::new(),
@@ -332,7 +376,11 @@ fn translation(t: Vector3<f64>) -> Rigid3 {
 }
 
 /// KITTI cameras 0-3 from `P{prefix}i` projections and the rectified-cam0-from-LiDAR transform.
-fn kitti_cameras(e: &Entries, key_of: impl Fn(usize) -> String, cam0_from_lidar: Rigid3) -> Result<Vec<CameraCalib>> {
+fn kitti_cameras(
+    e: &Entries,
+    key_of: impl Fn(usize) -> String,
+    cam0_from_lidar: Rigid3,
+) -> Result<Vec<CameraCalib>> {
     (0..4)
         .map(|i| {
             let key = key_of(i);
@@ -368,7 +416,8 @@ fn read_kitti_object_entries(e: &Entries) -> Result<Calibration> {
 pub fn read_kitti_raw(dir: &Path) -> Result<Calibration> {
     let c2c = Entries::read(&dir.join("calib_cam_to_cam.txt"))?;
     let v2c = Entries::read(&dir.join("calib_velo_to_cam.txt"))?;
-    let velo = rigid_from_parts(&rotation9(&v2c, "R")?, &Vector3::from_row_slice(&v2c.floats("T", 3)?));
+    let velo =
+        rigid_from_parts(&rotation9(&v2c, "R")?, &Vector3::from_row_slice(&v2c.floats("T", 3)?));
     let rect = rigid_from_parts(&rotation9(&c2c, "R_rect_00")?, &Vector3::zeros());
     let mut cameras = kitti_cameras(&c2c, |i| format!("P_rect_0{i}"), rect * velo)?;
     for (i, cam) in cameras.iter_mut().enumerate() {
@@ -392,7 +441,10 @@ fn read_plain_entries(e: &Entries) -> Result<Calibration> {
         if v >= 1.0 && v.fract() == 0.0 && v < MAX_IMAGE_SIDE {
             Ok(v as u32)
         } else {
-            Err(Error::calib(&e.path, format!("'{k}' must be a positive whole number of pixels, got {v}")))
+            Err(Error::calib(
+                &e.path,
+                format!("'{k}' must be a positive whole number of pixels, got {v}"),
+            ))
         }
     };
     let cam = CameraCalib {
@@ -402,7 +454,11 @@ fn read_plain_entries(e: &Entries) -> Result<Calibration> {
         cx: one("cx")?,
         cy: one("cy")?,
         image_size: Some((size("width")?, size("height")?)),
-        cam_from_lidar: if e.has("cam_from_lidar") { Some(e.rigid("cam_from_lidar")?) } else { None },
+        cam_from_lidar: if e.has("cam_from_lidar") {
+            Some(e.rigid("cam_from_lidar")?)
+        } else {
+            None
+        },
     };
     check_intrinsics(&e.path, "camera", cam.fx, cam.fy, cam.cx, cam.cy)?;
     let (w, h) = cam.image_size.unwrap();
@@ -417,8 +473,14 @@ pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
         .get("cameras")
         .and_then(|c| c.as_object())
         .ok_or_else(|| Error::calib(path, "no 'cameras' object"))?;
-    let matrix = |name: &str, key: &str, rows: usize, cols: usize, cam: &serde_json::Value| -> Result<Vec<f64>> {
-        let bad = || Error::calib(path, format!("{name}.{key} is not a {rows}x{cols} matrix of numbers"));
+    let matrix = |name: &str,
+                  key: &str,
+                  rows: usize,
+                  cols: usize,
+                  cam: &serde_json::Value|
+     -> Result<Vec<f64>> {
+        let bad =
+            || Error::calib(path, format!("{name}.{key} is not a {rows}x{cols} matrix of numbers"));
         let m = cam.get(key).and_then(|m| m.as_array()).ok_or_else(bad)?;
         if m.len() < rows {
             return Err(bad());
@@ -437,15 +499,26 @@ pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
         let k = matrix(name, "cam2img", 3, 3, cam)?;
         let m = matrix(name, "lidar2cam", 3, 4, cam)?;
         if [k[3], k[6], k[7]] != [0.0; 3] || k[8] != 1.0 {
-            return Err(Error::calib(path, format!("{name}.cam2img is not of the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")));
+            return Err(Error::calib(
+                path,
+                format!("{name}.cam2img is not of the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"),
+            ));
         }
         check_intrinsics(path, name, k[0], k[4], k[2], k[5])?;
         if let Some(row) = cam.get("lidar2cam").and_then(|m| m.as_array()).and_then(|m| m.get(3)) {
-            if row.as_array().and_then(|r| r.iter().map(|x| x.as_f64()).collect::<Option<Vec<f64>>>()) != Some(vec![0.0, 0.0, 0.0, 1.0]) {
-                return Err(Error::calib(path, format!("{name}.lidar2cam's last row is not [0, 0, 0, 1]")));
+            if row
+                .as_array()
+                .and_then(|r| r.iter().map(|x| x.as_f64()).collect::<Option<Vec<f64>>>())
+                != Some(vec![0.0, 0.0, 0.0, 1.0])
+            {
+                return Err(Error::calib(
+                    path,
+                    format!("{name}.lidar2cam's last row is not [0, 0, 0, 1]"),
+                ));
             }
         }
-        let cam_from_lidar = checked_rigid_3x4(path, &format!("{name}.lidar2cam"), &m.try_into().unwrap())?;
+        let cam_from_lidar =
+            checked_rigid_3x4(path, &format!("{name}.lidar2cam"), &m.try_into().unwrap())?;
         let c = CameraCalib {
             name: name.clone(),
             fx: k[0],
@@ -468,21 +541,30 @@ pub fn read_nuscenes(path: &Path) -> Result<Calibration> {
 pub fn nuscenes_image_name(path: &Path, camera: &str) -> Result<String> {
     let v = read_json(path)?;
     let key = format!("cameras.{camera}.img_path");
-    let name = v.pointer(&format!("/cameras/{camera}/img_path")).and_then(|p| p.as_str()).ok_or_else(|| Error::calib(path, format!("no {key}")))?;
+    let name = v
+        .pointer(&format!("/cameras/{camera}/img_path"))
+        .and_then(|p| p.as_str())
+        .ok_or_else(|| Error::calib(path, format!("no {key}")))?;
     inside_dataset(path, &key, name)
 }
 
 /// The LiDAR file name of a nuScenes calib.json.
 pub fn nuscenes_lidar_name(path: &Path) -> Result<String> {
     let v = read_json(path)?;
-    let name = v.get("lidar_path").and_then(|p| p.as_str()).ok_or_else(|| Error::calib(path, "no 'lidar_path'"))?;
+    let name = v
+        .get("lidar_path")
+        .and_then(|p| p.as_str())
+        .ok_or_else(|| Error::calib(path, "no 'lidar_path'"))?;
     inside_dataset(path, "lidar_path", name)
 }
 
 /// A file name a dataset file gives (`key` of `path`), which must stay inside the dataset's
 /// folder: relative, without `..` (an absolute path or `../../..` would read any file).
 fn inside_dataset(path: &Path, key: &str, name: &str) -> Result<String> {
-    let inside = !name.is_empty() && Path::new(name).components().all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir));
+    let inside = !name.is_empty()
+        && Path::new(name)
+            .components()
+            .all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir));
     if !inside {
         return Err(Error::calib(path, format!("'{key}' = {:?} leaves the dataset's folder: a path relative to it, without '..', is expected", name)));
     }
@@ -544,19 +626,33 @@ mod tests {
     #[test]
     fn calibrations_without_meaning_are_refused() {
         let odo = |tr: &str, p2: &str| {
-            format!("P0: {}\nP1: {}\nP2: {p2}\nP3: {}\nTr: {tr}\n", P.replace("{T}", "0"), P.replace("{T}", "0"), P.replace("{T}", "0"))
+            format!(
+                "P0: {}\nP1: {}\nP2: {p2}\nP3: {}\nTr: {tr}\n",
+                P.replace("{T}", "0"),
+                P.replace("{T}", "0"),
+                P.replace("{T}", "0")
+            )
         };
         let good_p = P.replace("{T}", "0");
         // A rotation printed with a few digits passes (and is made exact)...
-        let rounded = "0.0004 -0.99997 -0.0072 0.1 0.0105 0.0072 -0.99992 -0.2 0.99994 0.0003 0.0105 -0.3";
+        let rounded =
+            "0.0004 -0.99997 -0.0072 0.1 0.0105 0.0072 -0.99992 -0.2 0.99994 0.0003 0.0105 -0.3";
         let c = Calibration::read(&tmp("rounded.txt", &odo(rounded, &good_p))).unwrap();
         let r = c.camera("0").unwrap().cam_from_lidar.unwrap().rotation.to_rotation_matrix();
         assert!((r.matrix().transpose() * r.matrix() - Matrix3::identity()).abs().max() < 1e-12);
         // ...a scaled or sheared one, or a reflection, is refused, naming the key.
         for (name, tr, what) in [
-            ("scaled.txt", "0 -2 0 0.1 0 0 -1 -0.2 1 0 0 -0.3", "'Tr' is not a rotation: R^T R differs from the identity by 3.000e0"),
+            (
+                "scaled.txt",
+                "0 -2 0 0.1 0 0 -1 -0.2 1 0 0 -0.3",
+                "'Tr' is not a rotation: R^T R differs from the identity by 3.000e0",
+            ),
             ("shear.txt", "0 -1 0.1 0.1 0 0 -1 -0.2 1 0 0 -0.3", "'Tr' is not a rotation"),
-            ("mirror.txt", "0 1 0 0.1 0 0 -1 -0.2 1 0 0 -0.3", "'Tr' is not a rotation: its determinant is -1.000000, not +1"),
+            (
+                "mirror.txt",
+                "0 1 0 0.1 0 0 -1 -0.2 1 0 0 -0.3",
+                "'Tr' is not a rotation: its determinant is -1.000000, not +1",
+            ),
             ("zero.txt", "0 0 0 0.1 0 0 0 -0.2 0 0 0 -0.3", "'Tr' is not a rotation"),
         ] {
             let e = Calibration::read(&tmp(name, &odo(tr, &good_p))).unwrap_err();
@@ -572,10 +668,22 @@ mod tests {
             let e = Calibration::read(&tmp(name, &odo(TR, p2))).unwrap_err();
             assert!(e.to_string().contains(name) && e.to_string().contains("'P2'"), "{e}");
         }
-        let p = tmp("plain-f.txt", "fx: 1e-300\nfy: 1e-300\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n");
-        assert!(Calibration::read(&p).unwrap_err().to_string().contains("focal length fx = 1e-300 pixels is outside [1, 1e6]"), "plain files too");
+        let p = tmp(
+            "plain-f.txt",
+            "fx: 1e-300\nfy: 1e-300\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n",
+        );
+        assert!(
+            Calibration::read(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("focal length fx = 1e-300 pixels is outside [1, 1e6]"),
+            "plain files too"
+        );
         let p = tmp("plain-r.txt", "fx: 500\nfy: 500\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\ncam_from_lidar: 1 0 0 0 0 1 0 0 0 0 2 0\n");
-        assert!(Calibration::read(&p).unwrap_err().to_string().contains("'cam_from_lidar' is not a rotation"));
+        assert!(Calibration::read(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("'cam_from_lidar' is not a rotation"));
         // A key given twice.
         let twice = format!("{}Tr: {TR}\n", odo(TR, &good_p));
         let e = Calibration::read(&tmp("twice.txt", &twice)).unwrap_err();
@@ -591,18 +699,35 @@ mod tests {
         let k = "[[1266, 0, 816], [0, 1266, 491], [0, 0, 1]]";
         let m = "[[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]]";
         let json = |cams: &str| format!("{{\"cameras\": {{{cams}}}}}");
-        assert!(Calibration::read(&tmp("nu.json", &json(&format!("\"CAM_FRONT\": {}", cam(k, m))))).is_ok());
+        assert!(Calibration::read(&tmp(
+            "nu.json",
+            &json(&format!("\"CAM_FRONT\": {}", cam(k, m)))
+        ))
+        .is_ok());
         let dup = json(&format!("\"CAM_FRONT\": {}, \"CAM_FRONT\": {}", cam(k, m), cam(k, m)));
         let e = Calibration::read(&tmp("nu-dup.json", &dup)).unwrap_err().to_string();
         assert!(e.contains("invalid JSON: the key 'CAM_FRONT' is given twice"), "{e}");
         let scaled = "[[0, -3, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]]";
-        let e = Calibration::read(&tmp("nu-r.json", &json(&format!("\"CAM_FRONT\": {}", cam(k, scaled))))).unwrap_err().to_string();
+        let e = Calibration::read(&tmp(
+            "nu-r.json",
+            &json(&format!("\"CAM_FRONT\": {}", cam(k, scaled))),
+        ))
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("CAM_FRONT.lidar2cam is not a rotation"), "{e}");
         let row = "[[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 1, 1]]";
-        let e = Calibration::read(&tmp("nu-row.json", &json(&format!("\"CAM_FRONT\": {}", cam(k, row))))).unwrap_err().to_string();
+        let e = Calibration::read(&tmp(
+            "nu-row.json",
+            &json(&format!("\"CAM_FRONT\": {}", cam(k, row))),
+        ))
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("last row is not [0, 0, 0, 1]"), "{e}");
         let k2 = "[[1266, 0, 816], [0, 1266, 491], [0, 0, 2]]";
-        let e = Calibration::read(&tmp("nu-k.json", &json(&format!("\"CAM_FRONT\": {}", cam(k2, m))))).unwrap_err().to_string();
+        let e =
+            Calibration::read(&tmp("nu-k.json", &json(&format!("\"CAM_FRONT\": {}", cam(k2, m)))))
+                .unwrap_err()
+                .to_string();
         assert!(e.contains("CAM_FRONT.cam2img is not of the form"), "{e}");
     }
 
@@ -627,7 +752,11 @@ mod tests {
         f.set_len(Limits::DEFAULT.max_text_bytes + 1).unwrap(); // sparse: no disk used
         let e = Calibration::read(&p).unwrap_err();
         assert!(matches!(e, Error::TooLarge { .. }), "{e}");
-        assert!(e.to_string().contains("huge.txt: too large") && e.to_string().contains("a calibration"), "{e}");
+        assert!(
+            e.to_string().contains("huge.txt: too large")
+                && e.to_string().contains("a calibration"),
+            "{e}"
+        );
         let e = Calibration::read(Path::new("/dev/zero")).unwrap_err();
         assert!(matches!(e, Error::NotRegularFile { .. }), "{e}");
         std::fs::remove_file(&p).ok();
@@ -644,15 +773,31 @@ mod tests {
 
     #[test]
     fn intrinsics_checked_against_the_image_and_s_rect_not_saturated() {
-        let cam = CameraCalib { name: "2".into(), fx: 721.5, fy: 721.5, cx: 1e5, cy: 172.9, image_size: None, cam_from_lidar: None };
+        let cam = CameraCalib {
+            name: "2".into(),
+            fx: 721.5,
+            fy: 721.5,
+            cx: 1e5,
+            cy: 172.9,
+            image_size: None,
+            cam_from_lidar: None,
+        };
         let e = cam.intrinsics_for_image(1242, 375).unwrap_err().to_string();
         assert!(e.contains("principal point") && e.contains("1242x375"), "{e}");
         let tiny = CameraCalib { cx: 600.0, fx: 2.0, ..cam.clone() };
-        assert!(tiny.intrinsics_for_image(1242, 375).unwrap_err().to_string().contains("focal length fx"));
+        assert!(tiny
+            .intrinsics_for_image(1242, 375)
+            .unwrap_err()
+            .to_string()
+            .contains("focal length fx"));
         let good = CameraCalib { cx: 609.6, ..cam };
         assert!(good.intrinsics_for_image(1242, 375).is_ok());
         // A plain file stating its size is checked on reading.
-        let e = Calibration::read(&tmp("far-cx-sized.txt", "fx: 721.5\nfy: 721.5\ncx: 100000\ncy: 172.9\nwidth: 1242\nheight: 375\n")).unwrap_err();
+        let e = Calibration::read(&tmp(
+            "far-cx-sized.txt",
+            "fx: 721.5\nfy: 721.5\ncx: 100000\ncy: 172.9\nwidth: 1242\nheight: 375\n",
+        ))
+        .unwrap_err();
         assert!(e.to_string().contains("principal point"), "{e}");
         // S_rect of 1e12: refused, not cast to 4294967295 pixels.
         let dir = tmp_raw("s-rect", "R: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n");
@@ -665,12 +810,26 @@ mod tests {
 
     #[test]
     fn nuscenes_paths_outside_the_dataset_are_refused() {
-        for (bad, ok) in [("../../../etc/passwd", false), ("/etc/passwd", false), ("samples/../../x.bin", false), ("", false), ("samples/LIDAR_TOP/x.bin", true)] {
-            let p = tmp("nu-paths.json", &format!(r#"{{"lidar_path": {bad:?}, "cameras": {{"CAM_FRONT": {{"img_path": {bad:?}}}}}}}"#));
+        for (bad, ok) in [
+            ("../../../etc/passwd", false),
+            ("/etc/passwd", false),
+            ("samples/../../x.bin", false),
+            ("", false),
+            ("samples/LIDAR_TOP/x.bin", true),
+        ] {
+            let p = tmp(
+                "nu-paths.json",
+                &format!(
+                    r#"{{"lidar_path": {bad:?}, "cameras": {{"CAM_FRONT": {{"img_path": {bad:?}}}}}}}"#
+                ),
+            );
             for r in [nuscenes_lidar_name(&p), nuscenes_image_name(&p, "CAM_FRONT")] {
                 match r {
                     Ok(name) => assert!(ok, "{bad:?} accepted as {name}"),
-                    Err(e) => assert!(!ok && e.to_string().contains("leaves the dataset's folder"), "{bad:?}: {e}"),
+                    Err(e) => assert!(
+                        !ok && e.to_string().contains("leaves the dataset's folder"),
+                        "{bad:?}: {e}"
+                    ),
                 }
             }
         }

@@ -84,7 +84,9 @@ pub fn read_cloud_as_with(path: &Path, format: CloudFormat, limits: &Limits) -> 
     let bytes = read_file(path, limits.max_cloud_bytes, "a cloud")?;
     match format {
         CloudFormat::KittiBin => parse_f32_records_within(path, &bytes, 4, limits.max_cloud_points),
-        CloudFormat::NuScenesBin => parse_f32_records_within(path, &bytes, 5, limits.max_cloud_points),
+        CloudFormat::NuScenesBin => {
+            parse_f32_records_within(path, &bytes, 5, limits.max_cloud_points)
+        }
         CloudFormat::Pcd => super::pcd::parse(path, &bytes, limits),
         CloudFormat::Ply => super::ply::parse(path, &bytes, limits.max_cloud_points),
     }
@@ -109,7 +111,12 @@ pub fn parse_f32_records(path: &Path, bytes: &[u8], fields: usize) -> Result<Poi
 }
 
 /// [`parse_f32_records`] of at most `max_points` records.
-pub fn parse_f32_records_within(path: &Path, bytes: &[u8], fields: usize, max_points: u64) -> Result<PointCloud> {
+pub fn parse_f32_records_within(
+    path: &Path,
+    bytes: &[u8],
+    fields: usize,
+    max_points: u64,
+) -> Result<PointCloud> {
     let record = fields * 4;
     let n = check_record_count(path, bytes.len() as u64, record, max_points)? as usize;
     let mut cloud = PointCloud { xyz: Vec::with_capacity(n), intensity: Vec::with_capacity(n) };
@@ -155,16 +162,26 @@ mod tests {
         assert_eq!(c.xyz, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
         assert_eq!(c.intensity, vec![0.5, 0.25]);
         // nuScenes: 5 floats, the fifth (ring) ignored.
-        let nu: Vec<u8> = [1.0f32, 2.0, 3.0, 9.0, 31.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let nu: Vec<u8> =
+            [1.0f32, 2.0, 3.0, 9.0, 31.0].iter().flat_map(|v| v.to_le_bytes()).collect();
         assert_eq!(parse_f32_records(p, &nu, 5).unwrap().intensity, vec![9.0]);
-        assert!(matches!(parse_f32_records(p, &bytes[..30], 4), Err(Error::RecordSize { len: 30, record: 16, .. })));
+        assert!(matches!(
+            parse_f32_records(p, &bytes[..30], 4),
+            Err(Error::RecordSize { len: 30, record: 16, .. })
+        ));
         assert!(matches!(parse_f32_records(p, &[], 4), Err(Error::EmptyCloud { .. })));
         let nan = records(&[[1.0, 2.0, 3.0, 0.5], [4.0, f32::NAN, 6.0, 0.25]]);
-        assert!(matches!(parse_f32_records(p, &nan, 4), Err(Error::NonFinite { index: 1, offset: 16, .. })));
+        assert!(matches!(
+            parse_f32_records(p, &nan, 4),
+            Err(Error::NonFinite { index: 1, offset: 16, .. })
+        ));
         let inf = records(&[[f32::INFINITY, 2.0, 3.0, 0.5]]);
         assert!(matches!(parse_f32_records(p, &inf, 4), Err(Error::NonFinite { index: 0, .. })));
         // More points than the cap: refused, whether parsed or read from a file.
-        assert!(matches!(parse_f32_records_within(p, &bytes, 4, 1), Err(Error::TooManyPoints { count: 2, limit: 1, .. })));
+        assert!(matches!(
+            parse_f32_records_within(p, &bytes, 4, 1),
+            Err(Error::TooManyPoints { count: 2, limit: 1, .. })
+        ));
     }
 
     #[test]
@@ -172,26 +189,47 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("vp2p-cloud-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let bin = dir.join("000000.bin");
-        std::fs::write(&bin, records(&[[1.0, 2.0, 3.0, 0.5], [4.0, 5.0, 6.0, 0.25], [7.0, 8.0, 9.0, 1.0]])).unwrap();
+        std::fs::write(
+            &bin,
+            records(&[[1.0, 2.0, 3.0, 0.5], [4.0, 5.0, 6.0, 0.25], [7.0, 8.0, 9.0, 1.0]]),
+        )
+        .unwrap();
         assert_eq!(read_cloud(&bin).unwrap().len(), 3);
         let two = Limits { max_cloud_points: 2, ..Limits::DEFAULT };
         let e = read_cloud_with(&bin, &two).unwrap_err();
-        assert!(e.to_string().ends_with("000000.bin: 3 points, more than the 2 points a cloud may hold"), "{e}");
+        assert!(
+            e.to_string()
+                .ends_with("000000.bin: 3 points, more than the 2 points a cloud may hold"),
+            "{e}"
+        );
         let small = Limits { max_cloud_bytes: 40, ..Limits::DEFAULT };
-        assert!(matches!(read_cloud_with(&bin, &small), Err(Error::TooLarge { len: 48, limit: 40, .. })));
+        assert!(matches!(
+            read_cloud_with(&bin, &small),
+            Err(Error::TooLarge { len: 48, limit: 40, .. })
+        ));
         // A folder (or a FIFO, a device) under a cloud's name.
         let folder = dir.join("folder.bin");
         std::fs::create_dir_all(&folder).unwrap();
         assert!(matches!(read_cloud(&folder), Err(Error::NotRegularFile { .. })));
         let pcd = dir.join("big.pcd");
-        std::fs::write(&pcd, "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 3\nDATA ascii\n1 2 3\n4 5 6\n7 8 9\n").unwrap();
-        assert!(matches!(read_cloud_with(&pcd, &two), Err(Error::TooManyPoints { count: 3, limit: 2, .. })));
+        std::fs::write(
+            &pcd,
+            "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 3\nDATA ascii\n1 2 3\n4 5 6\n7 8 9\n",
+        )
+        .unwrap();
+        assert!(matches!(
+            read_cloud_with(&pcd, &two),
+            Err(Error::TooManyPoints { count: 3, limit: 2, .. })
+        ));
         std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
     fn format_from_name() {
-        assert_eq!(CloudFormat::from_path(Path::new("a/b__LIDAR_TOP__1.pcd.bin")), Some(CloudFormat::NuScenesBin));
+        assert_eq!(
+            CloudFormat::from_path(Path::new("a/b__LIDAR_TOP__1.pcd.bin")),
+            Some(CloudFormat::NuScenesBin)
+        );
         assert_eq!(CloudFormat::from_path(Path::new("000001.bin")), Some(CloudFormat::KittiBin));
         assert_eq!(CloudFormat::from_path(Path::new("x.PLY")), Some(CloudFormat::Ply));
         assert_eq!(CloudFormat::from_path(Path::new("x.png")), None);

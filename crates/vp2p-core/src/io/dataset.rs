@@ -80,11 +80,16 @@ impl FrameRef {
         match &self.image_of {
             ImageNaming::Kitti { dir, prefix, suffix } => {
                 if !matches!(camera, "0" | "1" | "2" | "3") {
-                    return Err(Error::layout(dir, format!("KITTI cameras are 0-3, not '{camera}'")));
+                    return Err(Error::layout(
+                        dir,
+                        format!("KITTI cameras are 0-3, not '{camera}'"),
+                    ));
                 }
                 Ok(dir.join(format!("{prefix}{camera}{suffix}")).join(format!("{}.png", self.name)))
             }
-            ImageNaming::NuScenes { dir } => Ok(dir.join(nuscenes_image_name(&self.calib_path, camera)?)),
+            ImageNaming::NuScenes { dir } => {
+                Ok(dir.join(nuscenes_image_name(&self.calib_path, camera)?))
+            }
         }
     }
 }
@@ -107,7 +112,12 @@ pub struct Frame {
 
 /// Loads a frame from an image, a cloud and a calibration (anything [`Calibration::read`]
 /// takes). The calibration's image size, when it states one, must match the image.
-pub fn load_frame_files(image_path: &Path, cloud_path: &Path, calib_path: &Path, camera: Option<&str>) -> Result<Frame> {
+pub fn load_frame_files(
+    image_path: &Path,
+    cloud_path: &Path,
+    calib_path: &Path,
+    camera: Option<&str>,
+) -> Result<Frame> {
     let calib = Calibration::read(calib_path)?;
     let camera = camera.unwrap_or(calib.default_camera()).to_string();
     let cam = calib.camera(&camera)?;
@@ -125,7 +135,9 @@ pub fn load_frame_files(image_path: &Path, cloud_path: &Path, calib_path: &Path,
             ));
         }
     }
-    let intrinsics = cam.intrinsics_for_image(image.width(), image.height()).map_err(|e| Error::calib(calib_path, format!("camera {camera}: {e}")))?;
+    let intrinsics = cam
+        .intrinsics_for_image(image.width(), image.height())
+        .map_err(|e| Error::calib(calib_path, format!("camera {camera}: {e}")))?;
     let cloud = read_cloud(cloud_path)?;
     Ok(Frame {
         sequence: String::new(),
@@ -170,7 +182,10 @@ impl Dataset {
             ));
         };
         if frames.is_empty() {
-            return Err(Error::layout(root, format!("{} layout found, but it holds no frames", kind.name())));
+            return Err(Error::layout(
+                root,
+                format!("{} layout found, but it holds no frames", kind.name()),
+            ));
         }
         Ok(Self { kind, root: root.to_path_buf(), frames })
     }
@@ -193,9 +208,17 @@ impl Dataset {
 
     /// Loads a frame with the image of `camera` (KITTI `2` / `3`, nuScenes channel).
     pub fn load(&self, frame: &FrameRef, camera: &str) -> Result<Frame> {
-        let mut f = load_frame_files(&frame.image_path(camera)?, &frame.cloud_path, &frame.calib_path, Some(camera))?;
+        let mut f = load_frame_files(
+            &frame.image_path(camera)?,
+            &frame.cloud_path,
+            &frame.calib_path,
+            Some(camera),
+        )?;
         if f.cam_from_lidar.is_none() {
-            return Err(Error::calib(&frame.calib_path, format!("no extrinsic for camera {camera}")));
+            return Err(Error::calib(
+                &frame.calib_path,
+                format!("no extrinsic for camera {camera}"),
+            ));
         }
         f.sequence = frame.sequence.clone();
         f.name = frame.name.clone();
@@ -213,7 +236,12 @@ fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>> {
 }
 
 /// `*.bin` files of `dir` as frames.
-fn bin_frames(dir: &Path, sequence: &str, calib: impl Fn(&str) -> PathBuf, image_of: ImageNaming) -> Result<Vec<FrameRef>> {
+fn bin_frames(
+    dir: &Path,
+    sequence: &str,
+    calib: impl Fn(&str) -> PathBuf,
+    image_of: ImageNaming,
+) -> Result<Vec<FrameRef>> {
     let mut frames = Vec::new();
     for path in sorted_entries(dir)? {
         if path.extension().and_then(|e| e.to_str()) != Some("bin") || !path.is_file() {
@@ -247,7 +275,8 @@ fn detect_odometry(root: &Path) -> Result<Option<Vec<FrameRef>>> {
     if is_seq(root) {
         return Ok(Some(odometry_sequence(root)?));
     }
-    let seqs = if root.join("sequences").is_dir() { root.join("sequences") } else { root.to_path_buf() };
+    let seqs =
+        if root.join("sequences").is_dir() { root.join("sequences") } else { root.to_path_buf() };
     let mut frames = Vec::new();
     let mut found = false;
     for p in sorted_entries(&seqs)? {
@@ -260,8 +289,14 @@ fn detect_odometry(root: &Path) -> Result<Option<Vec<FrameRef>>> {
 }
 
 fn raw_drive(date_dir: &Path, drive: &Path) -> Result<Vec<FrameRef>> {
-    let image_of = ImageNaming::Kitti { dir: drive.to_path_buf(), prefix: "image_0", suffix: "/data" };
-    bin_frames(&drive.join("velodyne_points").join("data"), &dir_name(drive), |_| date_dir.to_path_buf(), image_of)
+    let image_of =
+        ImageNaming::Kitti { dir: drive.to_path_buf(), prefix: "image_0", suffix: "/data" };
+    bin_frames(
+        &drive.join("velodyne_points").join("data"),
+        &dir_name(drive),
+        |_| date_dir.to_path_buf(),
+        image_of,
+    )
 }
 
 fn detect_raw(root: &Path) -> Result<Option<Vec<FrameRef>>> {
@@ -270,7 +305,10 @@ fn detect_raw(root: &Path) -> Result<Option<Vec<FrameRef>>> {
         let date = root.parent().filter(|d| d.join("calib_cam_to_cam.txt").is_file());
         return match date {
             Some(d) => Ok(Some(raw_drive(d, root)?)),
-            None => Err(Error::layout(root, "a KITTI raw drive folder, but its parent has no calib_cam_to_cam.txt")),
+            None => Err(Error::layout(
+                root,
+                "a KITTI raw drive folder, but its parent has no calib_cam_to_cam.txt",
+            )),
         };
     }
     if !root.join("calib_cam_to_cam.txt").is_file() {
@@ -287,7 +325,8 @@ fn detect_raw(root: &Path) -> Result<Option<Vec<FrameRef>>> {
 
 fn detect_object(root: &Path) -> Result<Option<Vec<FrameRef>>> {
     let is_split = |p: &Path| p.join("velodyne").is_dir() && p.join("calib").is_dir();
-    let mut splits: Vec<PathBuf> = ["training", "testing"].iter().map(|s| root.join(s)).filter(|p| is_split(p)).collect();
+    let mut splits: Vec<PathBuf> =
+        ["training", "testing"].iter().map(|s| root.join(s)).filter(|p| is_split(p)).collect();
     if splits.is_empty() && is_split(root) {
         splits.push(root.to_path_buf());
     }
@@ -298,7 +337,12 @@ fn detect_object(root: &Path) -> Result<Option<Vec<FrameRef>>> {
     for split in splits {
         let calib_dir = split.join("calib");
         let image_of = ImageNaming::Kitti { dir: split.clone(), prefix: "image_", suffix: "" };
-        frames.extend(bin_frames(&split.join("velodyne"), &dir_name(&split), |n| calib_dir.join(format!("{n}.txt")), image_of)?);
+        frames.extend(bin_frames(
+            &split.join("velodyne"),
+            &dir_name(&split),
+            |n| calib_dir.join(format!("{n}.txt")),
+            image_of,
+        )?);
     }
     Ok(Some(frames))
 }

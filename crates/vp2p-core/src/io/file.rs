@@ -101,7 +101,8 @@ pub fn check_regular(path: &Path) -> Result<Metadata> {
 /// The whole of the regular file `path`, at most `limit` bytes; `what` says what the file is
 /// for, in the error (`"a calibration"`).
 pub fn read_file(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>> {
-    let too_large = |len: u64| Error::TooLarge { path: path.to_path_buf(), len, limit, what: what.to_string() };
+    let too_large =
+        |len: u64| Error::TooLarge { path: path.to_path_buf(), len, limit, what: what.to_string() };
     let meta = check_regular(path)?;
     if meta.len() > limit {
         return Err(too_large(meta.len()));
@@ -116,7 +117,10 @@ pub fn read_file(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>> {
         return Err(too_large(meta.len()));
     }
     let mut bytes = Vec::with_capacity(meta.len() as usize);
-    Read::by_ref(&mut file).take(limit.saturating_add(1)).read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
+    Read::by_ref(&mut file)
+        .take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
     if bytes.len() as u64 > limit {
         return Err(too_large(bytes.len() as u64));
     }
@@ -138,11 +142,12 @@ pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String> {
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let fail = |source: std::io::Error| Error::Write { path: path.to_path_buf(), source };
-    let name = path
-        .file_name()
-        .ok_or_else(|| fail(std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path names no file")))?;
+    let name = path.file_name().ok_or_else(|| {
+        fail(std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path names no file"))
+    })?;
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let tmp = dir.join(temp_name(name, std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
+    let tmp =
+        dir.join(temp_name(name, std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
     let written = (|| {
         let mut f = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
         f.write_all(bytes)?;
@@ -169,7 +174,9 @@ fn temp_name(name: &std::ffi::OsStr, pid: u32, n: u64) -> std::ffi::OsString {
         std::ffi::OsStr::from_bytes(&b[..b.len().min(TEMP_NAME_KEEP)]).to_os_string()
     };
     #[cfg(not(unix))]
-    let kept = std::ffi::OsString::from(name.to_string_lossy().chars().take(TEMP_NAME_KEEP / 4).collect::<String>());
+    let kept = std::ffi::OsString::from(
+        name.to_string_lossy().chars().take(TEMP_NAME_KEEP / 4).collect::<String>(),
+    );
     let mut t = std::ffi::OsString::from(".");
     t.push(kept);
     t.push(format!(".tmp-{pid}-{n}"));
@@ -180,9 +187,10 @@ fn temp_name(name: &std::ffi::OsStr, pid: u32, n: u64) -> std::ffi::OsString {
 /// replaced by a rename): written through, a link would land outside the chosen output.
 pub fn refuse_link(path: &Path) -> Result<()> {
     match std::fs::symlink_metadata(path) {
-        Ok(m) if m.file_type().is_symlink() => {
-            Err(Error::Write { path: path.to_path_buf(), source: std::io::Error::other("it is a symbolic link: refusing to write through it") })
-        }
+        Ok(m) if m.file_type().is_symlink() => Err(Error::Write {
+            path: path.to_path_buf(),
+            source: std::io::Error::other("it is a symbolic link: refusing to write through it"),
+        }),
         _ => Ok(()),
     }
 }
@@ -190,7 +198,10 @@ pub fn refuse_link(path: &Path) -> Result<()> {
 /// Opens the existing file `path` for appending, never through a symbolic link.
 pub fn open_append(path: &Path) -> Result<std::fs::File> {
     refuse_link(path)?;
-    OpenOptions::new().append(true).open(path).map_err(|e| Error::Write { path: path.to_path_buf(), source: e })
+    OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(|e| Error::Write { path: path.to_path_buf(), source: e })
 }
 
 /// Creates `path` empty (a regular file there is replaced), never through a symbolic link:
@@ -214,16 +225,24 @@ const ELOOP: i32 = 62;
 /// Creates the folder `path` (and its parents); a path that exists but is no folder, a
 /// symbolic link loop among them, is named as such (not "File exists").
 pub fn create_folder(path: &Path) -> Result<()> {
-    let fail = |what: String| Error::Write { path: path.to_path_buf(), source: std::io::Error::other(what) };
+    let fail = |what: String| Error::Write {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(what),
+    };
     match std::fs::create_dir_all(path) {
         Ok(()) => Ok(()),
         Err(e) => match (std::fs::symlink_metadata(path), std::fs::metadata(path)) {
-            (Ok(l), Err(m)) if l.file_type().is_symlink() => Err(fail(if m.raw_os_error() == Some(ELOOP) {
-                "a symbolic link loop, not a folder".into()
-            } else {
-                format!("a symbolic link to nothing usable ({m}), not a folder")
-            })),
-            (_, Ok(m)) if !m.is_dir() => Err(fail(format!("{}, not a folder", if m.is_file() { "a file".into() } else { kind_of(&m) }))),
+            (Ok(l), Err(m)) if l.file_type().is_symlink() => {
+                Err(fail(if m.raw_os_error() == Some(ELOOP) {
+                    "a symbolic link loop, not a folder".into()
+                } else {
+                    format!("a symbolic link to nothing usable ({m}), not a folder")
+                }))
+            }
+            (_, Ok(m)) if !m.is_dir() => Err(fail(format!(
+                "{}, not a folder",
+                if m.is_file() { "a file".into() } else { kind_of(&m) }
+            ))),
             _ => Err(fail(format!("cannot create the folder: {e}"))),
         },
     }
@@ -286,7 +305,11 @@ mod tests {
         assert_eq!(read_text(&p, 10, "a test").unwrap(), "0123456789");
         let e = read_file(&p, 9, "a calibration").unwrap_err();
         assert!(matches!(e, Error::TooLarge { len: 10, limit: 9, .. }), "{e}");
-        assert!(e.to_string().contains("a.txt: too large: 10 bytes") && e.to_string().contains("a calibration"), "{e}");
+        assert!(
+            e.to_string().contains("a.txt: too large: 10 bytes")
+                && e.to_string().contains("a calibration"),
+            "{e}"
+        );
         let e = read_file(&d, 100, "a test").unwrap_err();
         assert!(matches!(&e, Error::NotRegularFile { kind, .. } if kind == "a folder"), "{e}");
         assert!(matches!(read_file(&d.join("missing"), 100, "a test"), Err(Error::Io { .. })));
@@ -300,16 +323,26 @@ mod tests {
     fn devices_fifos_and_endless_files_are_refused_without_blocking() {
         let d = tmp_dir("special");
         let fifo = d.join("fifo");
-        let made = std::process::Command::new("mkfifo").arg(&fifo).status().map(|s| s.success()).unwrap_or(false);
+        let made = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false);
         if made {
             let e = read_file(&fifo, 100, "a test").unwrap_err();
             assert!(e.to_string().contains("not a regular file (a FIFO)"), "{e}");
         }
         let e = read_file(Path::new("/dev/zero"), 100, "a test").unwrap_err();
-        assert!(e.to_string().contains("/dev/zero: not a regular file (a character device)"), "{e}");
+        assert!(
+            e.to_string().contains("/dev/zero: not a regular file (a character device)"),
+            "{e}"
+        );
         // A regular file that reports no size and reads on: stopped at the limit.
         if Path::new("/proc/self/status").is_file() {
-            assert!(matches!(read_file(Path::new("/proc/self/status"), 10, "a test"), Err(Error::TooLarge { len: 11, .. })));
+            assert!(matches!(
+                read_file(Path::new("/proc/self/status"), 10, "a test"),
+                Err(Error::TooLarge { len: 11, .. })
+            ));
         }
         std::fs::remove_dir_all(&d).ok();
     }
@@ -325,8 +358,14 @@ mod tests {
         let sub = d.join("sub");
         std::fs::create_dir_all(&sub).unwrap();
         assert!(matches!(write_atomic(&sub, b"x"), Err(Error::Write { .. })));
-        assert!(matches!(write_atomic(&d.join("no-such-folder/x.json"), b"x"), Err(Error::Write { .. })));
-        let names: Vec<String> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        assert!(matches!(
+            write_atomic(&d.join("no-such-folder/x.json"), b"x"),
+            Err(Error::Write { .. })
+        ));
+        let names: Vec<String> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
         assert_eq!(names.len(), 2, "{names:?}");
         std::fs::remove_dir_all(&d).ok();
     }
@@ -383,7 +422,10 @@ mod tests {
         std::fs::create_dir_all(d.join("sub")).unwrap();
         assert!(same_file(&a, &d.join("sub/../a.png")));
         assert!(!same_file(&a, &d.join("b.png")));
-        assert!(same_file(&d.join("new.json"), &d.join("sub/../new.json")), "two outputs yet to be written");
+        assert!(
+            same_file(&d.join("new.json"), &d.join("sub/../new.json")),
+            "two outputs yet to be written"
+        );
         #[cfg(unix)]
         {
             std::os::unix::fs::symlink(&a, d.join("link.png")).unwrap();

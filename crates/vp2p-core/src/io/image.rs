@@ -23,7 +23,8 @@ pub fn read_image(path: &Path) -> Result<RgbImage> {
 pub fn read_image_with(path: &Path, limits: &Limits) -> Result<RgbImage> {
     let bytes = read_file(path, limits.max_image_bytes, "an image")?;
     let decoder = checked_decoder(path, &bytes, limits)?;
-    let img = DynamicImage::from_decoder(decoder).map_err(|source| Error::Image { path: path.to_path_buf(), source })?;
+    let img = DynamicImage::from_decoder(decoder)
+        .map_err(|source| Error::Image { path: path.to_path_buf(), source })?;
     Ok(img.into_rgb8())
 }
 
@@ -36,7 +37,11 @@ pub fn read_image_size(path: &Path) -> Result<(u32, u32)> {
 }
 
 /// The decoder of a complete PNG or JPEG whose size is within `limits`; nothing decoded yet.
-fn checked_decoder<'a>(path: &Path, bytes: &'a [u8], limits: &Limits) -> Result<impl ImageDecoder + 'a> {
+fn checked_decoder<'a>(
+    path: &Path,
+    bytes: &'a [u8],
+    limits: &Limits,
+) -> Result<impl ImageDecoder + 'a> {
     let image_err = |source| Error::Image { path: path.to_path_buf(), source };
     // The content decides; the name (`.png`, `.jpg`) only when the content is no known format,
     // so that a damaged file gets the decoder's word on it.
@@ -47,7 +52,10 @@ fn checked_decoder<'a>(path: &Path, bytes: &'a [u8], limits: &Limits) -> Result<
     let reader = reader.with_guessed_format().map_err(|e| Error::io(path, e))?;
     let format = reader.format();
     if !matches!(format, Some(ImageFormat::Png | ImageFormat::Jpeg)) {
-        return Err(Error::Unsupported { path: path.to_path_buf(), what: "not a PNG or JPEG image".into() });
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            what: "not a PNG or JPEG image".into(),
+        });
     }
     // The crate's limits too (width, height, memory), should a header lie about the size.
     let mut decoder_limits = image::Limits::default();
@@ -58,11 +66,13 @@ fn checked_decoder<'a>(path: &Path, bytes: &'a [u8], limits: &Limits) -> Result<
     let (width, height) = decoder.dimensions();
     check_size(path, width, height, limits)?;
     match format {
-        Some(ImageFormat::Jpeg) => jpeg_end(bytes).map(|_| ()).map_err(|offset| Error::Truncated {
-            path: path.to_path_buf(),
-            offset: offset as u64,
-            what: "the JPEG data end before their end-of-image marker".into(),
-        })?,
+        Some(ImageFormat::Jpeg) => {
+            jpeg_end(bytes).map(|_| ()).map_err(|offset| Error::Truncated {
+                path: path.to_path_buf(),
+                offset: offset as u64,
+                what: "the JPEG data end before their end-of-image marker".into(),
+            })?
+        }
         _ => png_end(bytes).map(|_| ()).map_err(|offset| Error::Truncated {
             path: path.to_path_buf(),
             offset: offset as u64,
@@ -76,7 +86,8 @@ fn checked_decoder<'a>(path: &Path, bytes: &'a [u8], limits: &Limits) -> Result<
 
 /// Refuses an image beyond `limits`' pixels a side or in all.
 fn check_size(path: &Path, width: u32, height: u32, limits: &Limits) -> Result<()> {
-    let too_large = |what: String| Err(Error::ImageTooLarge { path: path.to_path_buf(), width, height, what });
+    let too_large =
+        |what: String| Err(Error::ImageTooLarge { path: path.to_path_buf(), width, height, what });
     if width > limits.max_image_side || height > limits.max_image_side {
         return too_large(format!("the {} pixels a side an image may have", limits.max_image_side));
     }
@@ -125,7 +136,9 @@ fn jpeg_end(bytes: &[u8]) -> std::result::Result<usize, usize> {
                 }
                 if code == 0xDA {
                     loop {
-                        let Some(k) = bytes[i..].iter().position(|&b| b == 0xFF) else { return Err(len) };
+                        let Some(k) = bytes[i..].iter().position(|&b| b == 0xFF) else {
+                            return Err(len);
+                        };
                         i += k;
                         match bytes.get(i + 1) {
                             None => return Err(len),
@@ -206,7 +219,9 @@ mod tests {
     /// A noisy image, so that the compressed data are not trivially short.
     fn noise(w: u32, h: u32) -> RgbImage {
         let mut rng = crate::rng::Rng::new(3);
-        RgbImage::from_fn(w, h, |_, _| image::Rgb([rng.below(256) as u8, rng.below(256) as u8, rng.below(256) as u8]))
+        RgbImage::from_fn(w, h, |_, _| {
+            image::Rgb([rng.below(256) as u8, rng.below(256) as u8, rng.below(256) as u8])
+        })
     }
 
     #[test]
@@ -219,11 +234,16 @@ mod tests {
             image::RgbImage::new(8, 8).write_to(&mut out, ImageFormat::Jpeg).unwrap();
             out.into_inner()
         };
-        for (name, bytes) in [("empty.jpg", &[][..]), ("cut.jpg", &jpeg[..4]), ("empty.png", &[][..])] {
+        for (name, bytes) in
+            [("empty.jpg", &[][..]), ("cut.jpg", &jpeg[..4]), ("empty.png", &[][..])]
+        {
             let path = dir.join(name);
             std::fs::write(&path, bytes).unwrap();
             let e = read_image(&path).unwrap_err().to_string();
-            assert!(e.starts_with(&path.display().to_string()) && !e.contains('\n'), "{name}: {e:?}");
+            assert!(
+                e.starts_with(&path.display().to_string()) && !e.contains('\n'),
+                "{name}: {e:?}"
+            );
         }
         std::fs::remove_dir_all(&dir).ok();
     }
@@ -232,7 +252,8 @@ mod tests {
     fn errors_quoting_json_keys_are_one_line() {
         // Found by fuzzing (target `contract`): a metadata JSON key holding an escaped line
         // break was quoted raw; calib.json keys (camera names) go the same way.
-        let e = Error::Model { path: "m.onnx".into(), what: "unknown pair option 'a\nb'".into() }.to_string();
+        let e = Error::Model { path: "m.onnx".into(), what: "unknown pair option 'a\nb'".into() }
+            .to_string();
         assert_eq!(e, "m.onnx: unknown pair option 'a b'");
         let e = Error::calib("calib.json", "CAM\n_FRONT.cam2img is not a 3x3 matrix").to_string();
         assert_eq!(e, "calib.json: bad calibration: CAM _FRONT.cam2img is not a 3x3 matrix");
@@ -270,7 +291,9 @@ mod tests {
         let mut jpeg = Vec::new();
         img.write_to(&mut Cursor::new(&mut jpeg), ImageFormat::Jpeg).unwrap();
         let mut png = Vec::new();
-        DynamicImage::ImageRgb8(img.clone()).write_to(&mut Cursor::new(&mut png), ImageFormat::Png).unwrap();
+        DynamicImage::ImageRgb8(img.clone())
+            .write_to(&mut Cursor::new(&mut png), ImageFormat::Png)
+            .unwrap();
         for (name, bytes) in [("t.jpg", &jpeg), ("t.png", &png)] {
             let p = dir.join(name);
             std::fs::write(&p, bytes).unwrap();
@@ -288,7 +311,10 @@ mod tests {
             std::fs::write(&p, &bytes[..bytes.len() - 2]).unwrap();
             let e = read_image(&p).unwrap_err();
             assert!(matches!(e, Error::Truncated { .. }), "{e}");
-            assert!(e.to_string().contains(name) && e.to_string().contains("truncated at byte"), "{e}");
+            assert!(
+                e.to_string().contains(name) && e.to_string().contains("truncated at byte"),
+                "{e}"
+            );
         }
         std::fs::remove_dir_all(&dir).ok();
     }
@@ -319,7 +345,12 @@ mod tests {
         let t = std::time::Instant::now();
         let e = read_image(&p).unwrap_err();
         assert!(matches!(e, Error::ImageTooLarge { width: 20_000, height: 20_000, .. }), "{e}");
-        assert!(e.to_string().contains("huge.png: image is 20000 x 20000 pixels, more than the 16384 pixels a side"), "{e}");
+        assert!(
+            e.to_string().contains(
+                "huge.png: image is 20000 x 20000 pixels, more than the 16384 pixels a side"
+            ),
+            "{e}"
+        );
         assert!(matches!(read_image_size(&p), Err(Error::ImageTooLarge { .. })));
         assert!(t.elapsed().as_secs_f64() < 5.0, "refused from the header");
         // Within the sides but beyond the pixel count, and a custom limit.
@@ -328,8 +359,11 @@ mod tests {
         let tight = Limits { max_image_pixels: 599, ..Limits::DEFAULT };
         let e = read_image_with(&small, &tight).unwrap_err();
         assert!(e.to_string().contains("more than the 599 pixels an image may have"), "{e}");
-        assert!(read_image_with(&small, &Limits { max_image_pixels: 600, ..Limits::DEFAULT }).is_ok());
-        let e = read_image_with(&small, &Limits { max_image_bytes: 10, ..Limits::DEFAULT }).unwrap_err();
+        assert!(
+            read_image_with(&small, &Limits { max_image_pixels: 600, ..Limits::DEFAULT }).is_ok()
+        );
+        let e = read_image_with(&small, &Limits { max_image_bytes: 10, ..Limits::DEFAULT })
+            .unwrap_err();
         assert!(matches!(e, Error::TooLarge { .. }), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }

@@ -16,8 +16,8 @@ pub mod ply;
 mod scalar;
 mod text;
 
-pub use calib::{CameraCalib, Calibration};
+pub use self::image::{read_image, read_image_with};
+pub use calib::{Calibration, CameraCalib};
 pub use cloud::{read_cloud, read_cloud_with};
 pub use dataset::{Dataset, DatasetKind, Frame, FrameRef};
 pub use file::{write_atomic, Limits};
-pub use self::image::{read_image, read_image_with};

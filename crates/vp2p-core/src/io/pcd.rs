@@ -19,14 +19,18 @@ use crate::error::{Error, Result};
 /// point is stored).
 pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointCloud> {
     let max_points = limits.max_cloud_points;
-    let header_err = |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
-    let (mut fields, mut sizes, mut types, mut counts) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let header_err =
+        |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
+    let (mut fields, mut sizes, mut types, mut counts) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut width, mut height, mut points) = (None::<usize>, None::<usize>, None::<usize>);
     let mut last_line = 0;
     let mut seen: Vec<(String, usize)> = Vec::new();
     for (n, raw, next) in lines_with_offsets(bytes) {
         last_line = n;
-        let line = std::str::from_utf8(raw).map_err(|_| header_err(n, "header is not text".into()))?.trim();
+        let line = std::str::from_utf8(raw)
+            .map_err(|_| header_err(n, "header is not text".into()))?
+            .trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
@@ -39,7 +43,9 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointC
         seen.push((key.clone(), n));
         let rest: Vec<&str> = toks.collect();
         let num = |what: &str| -> Result<usize> {
-            rest.first().and_then(|t| t.parse().ok()).ok_or_else(|| header_err(n, format!("{what} needs a count")))
+            rest.first()
+                .and_then(|t| t.parse().ok())
+                .ok_or_else(|| header_err(n, format!("{what} needs a count")))
         };
         match key.as_str() {
             "VERSION" | "VIEWPOINT" => {}
@@ -64,7 +70,10 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointC
                 if counts.is_empty() {
                     counts = vec![1; fields.len()];
                 }
-                if sizes.len() != fields.len() || types.len() != fields.len() || counts.len() != fields.len() {
+                if sizes.len() != fields.len()
+                    || types.len() != fields.len()
+                    || counts.len() != fields.len()
+                {
                     return Err(header_err(
                         n,
                         format!(
@@ -79,30 +88,73 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], limits: &Limits) -> Result<PointC
                 let mut layout_fields = Vec::with_capacity(fields.len());
                 for i in 0..fields.len() {
                     let scalar = Scalar::from_pcd(&types[i], sizes[i]).ok_or_else(|| {
-                        header_err(n, format!("field '{}' has unsupported TYPE {} SIZE {}", fields[i], types[i], sizes[i]))
+                        header_err(
+                            n,
+                            format!(
+                                "field '{}' has unsupported TYPE {} SIZE {}",
+                                fields[i], types[i], sizes[i]
+                            ),
+                        )
                     })?;
                     layout_fields.push((fields[i].clone(), scalar, counts[i]));
                 }
-                let layout = XyzILayout::from_fields(&layout_fields).map_err(|w| header_err(n, w.into()))?;
+                let layout =
+                    XyzILayout::from_fields(&layout_fields).map_err(|w| header_err(n, w.into()))?;
                 let count = match (points, width, height) {
                     (Some(p), Some(w), Some(h)) if w.checked_mul(h) != Some(p) => {
-                        return Err(header_err(n, format!("WIDTH {w} x HEIGHT {h} disagrees with POINTS {p}")));
+                        return Err(header_err(
+                            n,
+                            format!("WIDTH {w} x HEIGHT {h} disagrees with POINTS {p}"),
+                        ));
                     }
                     (Some(p), _, _) => p,
-                    (None, Some(w), Some(h)) => {
-                        w.checked_mul(h).ok_or_else(|| header_err(n, format!("WIDTH {w} x HEIGHT {h} overflows")))?
+                    (None, Some(w), Some(h)) => w.checked_mul(h).ok_or_else(|| {
+                        header_err(n, format!("WIDTH {w} x HEIGHT {h} overflows"))
+                    })?,
+                    _ => {
+                        return Err(header_err(n, "neither POINTS nor WIDTH x HEIGHT given".into()))
                     }
-                    _ => return Err(header_err(n, "neither POINTS nor WIDTH x HEIGHT given".into())),
                 };
                 let body = &bytes[next.min(bytes.len())..];
                 if !compressed {
-                    return read_records(path, body, next, n + 1, &layout, count, encoding, max_points, NanPoints::SkipNoReturn);
+                    return read_records(
+                        path,
+                        body,
+                        next,
+                        n + 1,
+                        &layout,
+                        count,
+                        encoding,
+                        max_points,
+                        NanPoints::SkipNoReturn,
+                    );
                 }
                 if count as u64 > max_points {
-                    return Err(Error::TooManyPoints { path: path.to_path_buf(), count: count as u64, limit: max_points });
+                    return Err(Error::TooManyPoints {
+                        path: path.to_path_buf(),
+                        count: count as u64,
+                        limit: max_points,
+                    });
                 }
-                let packed = super::pcd_compressed::unpack(path, body, next, &layout, count, limits.max_cloud_bytes)?;
-                return read_records(path, &packed.records, next, n + 1, &packed.layout, count, encoding, max_points, NanPoints::SkipNoReturn);
+                let packed = super::pcd_compressed::unpack(
+                    path,
+                    body,
+                    next,
+                    &layout,
+                    count,
+                    limits.max_cloud_bytes,
+                )?;
+                return read_records(
+                    path,
+                    &packed.records,
+                    next,
+                    n + 1,
+                    &packed.layout,
+                    count,
+                    encoding,
+                    max_points,
+                    NanPoints::SkipNoReturn,
+                );
             }
             other => return Err(header_err(n, format!("unknown header line '{other}'"))),
         }
@@ -165,14 +217,30 @@ mod tests {
             other => panic!("{text:?}: {other:?}"),
         };
         // FIELDS x x y z: which x is the point's?
-        header_err(header("x x y z", "4 4 4 4", "F F F F", 1, "ascii") + "1 2 3 4\n", "named twice");
+        header_err(
+            header("x x y z", "4 4 4 4", "F F F F", 1, "ascii") + "1 2 3 4\n",
+            "named twice",
+        );
         // WIDTH x HEIGHT disagreeing with POINTS.
-        header_err(header("x y z", "4 4 4", "F F F", 2, "ascii").replace("WIDTH 2", "WIDTH 5") + "1 2 3\n4 5 6\n", "disagrees with POINTS");
+        header_err(
+            header("x y z", "4 4 4", "F F F", 2, "ascii").replace("WIDTH 2", "WIDTH 5")
+                + "1 2 3\n4 5 6\n",
+            "disagrees with POINTS",
+        );
         // A header line twice.
-        header_err(header("x y z", "4 4 4", "F F F", 1, "ascii").replace("HEIGHT 1\n", "HEIGHT 1\nHEIGHT 1\n") + "1 2 3\n", "HEIGHT is given twice");
+        header_err(
+            header("x y z", "4 4 4", "F F F", 1, "ascii")
+                .replace("HEIGHT 1\n", "HEIGHT 1\nHEIGHT 1\n")
+                + "1 2 3\n",
+            "HEIGHT is given twice",
+        );
         // More values on an ASCII row than the header declares.
         let a = header("x y z", "4 4 4", "F F F", 1, "ascii") + "1 2 3 4\n";
-        assert!(matches!(parse(p, a.as_bytes()), Err(Error::Malformed { line: 12, .. })), "{:?}", parse(p, a.as_bytes()));
+        assert!(
+            matches!(parse(p, a.as_bytes()), Err(Error::Malformed { line: 12, .. })),
+            "{:?}",
+            parse(p, a.as_bytes())
+        );
     }
 
     #[test]
@@ -234,17 +302,35 @@ mod tests {
     /// An LZF stream of literal runs only (valid LZF, as liblzf decodes it): control byte
     /// `len - 1`, then up to 32 bytes.
     fn lzf_literals(bytes: &[u8]) -> Vec<u8> {
-        bytes.chunks(32).flat_map(|c| std::iter::once(c.len() as u8 - 1).chain(c.iter().copied())).collect()
+        bytes
+            .chunks(32)
+            .flat_map(|c| std::iter::once(c.len() as u8 - 1).chain(c.iter().copied()))
+            .collect()
     }
 
     /// PCL's fields of an Ouster / Velodyne driver cloud: intensity after others, a u16 ring, a
     /// f64 timestamp, a packed rgb float, a field of COUNT 3; and the same `n` points in the three
     /// DATA forms.
     fn pcl_cloud(n: usize) -> [Vec<u8>; 3] {
-        let fields: [(&str, &str, usize, usize); 7] =
-            [("rgb", "F", 4, 1), ("x", "F", 4, 1), ("ring", "U", 2, 1), ("y", "F", 4, 1), ("z", "F", 8, 1), ("timestamp", "F", 8, 1), ("intensity", "U", 1, 1)];
+        let fields: [(&str, &str, usize, usize); 7] = [
+            ("rgb", "F", 4, 1),
+            ("x", "F", 4, 1),
+            ("ring", "U", 2, 1),
+            ("y", "F", 4, 1),
+            ("z", "F", 8, 1),
+            ("timestamp", "F", 8, 1),
+            ("intensity", "U", 1, 1),
+        ];
         let fields = fields.iter().chain(&[("normal", "F", 4, 3)]).collect::<Vec<_>>();
-        let col = |k: usize| fields.iter().map(|f| [f.0.to_string(), f.1.to_string(), f.2.to_string(), f.3.to_string()][k].clone()).collect::<Vec<_>>().join(" ");
+        let col = |k: usize| {
+            fields
+                .iter()
+                .map(|f| {
+                    [f.0.to_string(), f.1.to_string(), f.2.to_string(), f.3.to_string()][k].clone()
+                })
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
         let head = |data: &str| {
             format!("VERSION .7\nFIELDS {}\nSIZE {}\nTYPE {}\nCOUNT {}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n", col(0), col(2), col(1), col(3))
         };
@@ -254,14 +340,30 @@ mod tests {
             let f = |v: f32| (format!("{v:?}"), v.to_le_bytes().to_vec());
             let d = |v: f64| (format!("{v:?}"), v.to_le_bytes().to_vec());
             let normal = [0.0f32, 0.6, 0.8].iter().flat_map(|v| v.to_le_bytes()).collect();
-            vec![f(rgb), f(i as f32 * 0.5), ((i % 64).to_string(), ((i % 64) as u16).to_le_bytes().to_vec()), f(-1.25), d(i as f64 / 3.0), d(1.6e9 + i as f64 * 1e-5), ((i % 200).to_string(), vec![(i % 200) as u8]), ("0 0.6 0.8".into(), normal)]
+            vec![
+                f(rgb),
+                f(i as f32 * 0.5),
+                ((i % 64).to_string(), ((i % 64) as u16).to_le_bytes().to_vec()),
+                f(-1.25),
+                d(i as f64 / 3.0),
+                d(1.6e9 + i as f64 * 1e-5),
+                ((i % 200).to_string(), vec![(i % 200) as u8]),
+                ("0 0.6 0.8".into(), normal),
+            ]
         };
         let mut ascii = head("ascii").into_bytes();
         let mut binary = head("binary").into_bytes();
         let mut columns = vec![Vec::new(); fields.len()];
         for i in 0..n {
             let v = values(i);
-            ascii.extend(v.iter().map(|(t, _)| t.as_str()).collect::<Vec<_>>().join(" ").bytes().chain(*b"\n"));
+            ascii.extend(
+                v.iter()
+                    .map(|(t, _)| t.as_str())
+                    .collect::<Vec<_>>()
+                    .join(" ")
+                    .bytes()
+                    .chain(*b"\n"),
+            );
             for (k, (_, b)) in v.iter().enumerate() {
                 binary.extend(b);
                 columns[k].extend(b);
@@ -297,7 +399,10 @@ mod tests {
         assert_eq!(c, parse(Path::new("pcl_compressed_ascii.pcd"), ascii).unwrap());
         assert_eq!(c.len(), 50);
         for (i, (xyz, intensity)) in c.xyz.iter().zip(&c.intensity).enumerate() {
-            assert_eq!((*xyz, *intensity), ([i as f32 * 0.25, 2.0, -1.0 + (i % 5) as f32 * 0.5], (i % 7) as f32));
+            assert_eq!(
+                (*xyz, *intensity),
+                ([i as f32 * 0.25, 2.0, -1.0 + (i % 5) as f32 * 0.5], (i % 7) as f32)
+            );
         }
     }
 
@@ -320,8 +425,15 @@ mod tests {
         let err = |b: &[u8]| parse(p, b).unwrap_err();
         // The announced size is not points x record.
         let e = err(&with([c, u - 1], data));
-        assert!(matches!(e, Error::Corrupt { .. }) && e.to_string().starts_with("bad.pcd: corrupt data at byte"), "{e}");
-        assert!(e.to_string().contains("the header announces 4 points of 43 bytes (172 bytes)"), "{e}");
+        assert!(
+            matches!(e, Error::Corrupt { .. })
+                && e.to_string().starts_with("bad.pcd: corrupt data at byte"),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("the header announces 4 points of 43 bytes (172 bytes)"),
+            "{e}"
+        );
         // The compressed block runs past the file's end; the two sizes are missing.
         assert!(matches!(err(&with([c + 1, u], data)), Error::Truncated { .. }));
         assert!(matches!(err(head), Error::Truncated { .. }));
@@ -331,7 +443,9 @@ mod tests {
         assert!(matches!(err(&with([c - 1, u], &data[..data.len() - 1])), Error::Corrupt { .. }));
         assert!(matches!(err(&with([3, u], &[0x20, 0x05, 0x00])), Error::Corrupt { .. }));
         // A bomb: more than LZF can expand so few bytes to, refused before reserving it.
-        let mut b = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 300000000\nDATA binary_compressed\n".to_vec();
+        let mut b =
+            b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 300000000\nDATA binary_compressed\n"
+                .to_vec();
         b.extend(4u32.to_le_bytes());
         b.extend(3_600_000_000u32.to_le_bytes());
         b.extend([0u8; 4]);
@@ -339,9 +453,13 @@ mod tests {
         assert!(matches!(e, Error::TooManyPoints { .. }), "{e}");
         let e = parse_within(p, &b, u64::MAX).unwrap_err();
         assert!(matches!(e, Error::TooLarge { .. }), "{e}");
-        let limits = Limits { max_cloud_points: u64::MAX, max_cloud_bytes: u64::MAX, ..Limits::DEFAULT };
+        let limits =
+            Limits { max_cloud_points: u64::MAX, max_cloud_bytes: u64::MAX, ..Limits::DEFAULT };
         let e = super::parse(p, &b, &limits).unwrap_err();
-        assert!(e.to_string().contains("4 compressed bytes cannot decompress to 3600000000"), "{e}");
+        assert!(
+            e.to_string().contains("4 compressed bytes cannot decompress to 3600000000"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -360,15 +478,24 @@ mod tests {
             assert!(e.to_string().contains("hold at most 2"), "{e}");
         }
         // WIDTH x HEIGHT that overflows, COUNT that overflows the record, a coordinate of COUNT 0.
-        let a = format!("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH {}\nHEIGHT 3\nDATA ascii\n1 2 3\n", usize::MAX);
+        let a = format!(
+            "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH {}\nHEIGHT 3\nDATA ascii\n1 2 3\n",
+            usize::MAX
+        );
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::Header { .. })));
-        let a = format!("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 {}\nPOINTS 1\nDATA binary\n", usize::MAX / 2);
+        let a = format!(
+            "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 {}\nPOINTS 1\nDATA binary\n",
+            usize::MAX / 2
+        );
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::Header { .. })));
         let a = "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 0\nPOINTS 1\nDATA ascii\n1 2\n";
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::Header { .. })));
         // The cap on points per cloud.
         let a = header("x y z", "4 4 4", "F F F", 2, "ascii") + "1 2 3\n4 5 6\n";
-        assert!(matches!(parse_within(p, a.as_bytes(), 1), Err(Error::TooManyPoints { count: 2, limit: 1, .. })));
+        assert!(matches!(
+            parse_within(p, a.as_bytes(), 1),
+            Err(Error::TooManyPoints { count: 2, limit: 1, .. })
+        ));
         assert_eq!(parse_within(p, a.as_bytes(), 2).unwrap().len(), 2);
         // An ascii body exactly as short as the count allows, the last line without a break.
         let a = header("x y z", "4 4 4", "F F F", 2, "ascii") + "1 2 3\n4 5 6";

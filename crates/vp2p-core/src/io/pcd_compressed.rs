@@ -23,8 +23,19 @@ pub(crate) struct Unpacked {
 /// Decompresses the block `data` (at byte `offset` of the file) holding `count` points of
 /// `layout`, and gathers their x, y, z and intensity. `count` must already be within the cap on
 /// points; `max_bytes` bounds the decompressed block.
-pub(crate) fn unpack(path: &Path, data: &[u8], offset: usize, layout: &XyzILayout, count: usize, max_bytes: u64) -> Result<Unpacked> {
-    let corrupt = |at: usize, what: String| Error::Corrupt { path: path.to_path_buf(), offset: (offset + at) as u64, what };
+pub(crate) fn unpack(
+    path: &Path,
+    data: &[u8],
+    offset: usize,
+    layout: &XyzILayout,
+    count: usize,
+    max_bytes: u64,
+) -> Result<Unpacked> {
+    let corrupt = |at: usize, what: String| Error::Corrupt {
+        path: path.to_path_buf(),
+        offset: (offset + at) as u64,
+        what,
+    };
     let (Some(c), Some(u)) = (data.get(0..4), data.get(4..8)) else {
         return Err(Error::Truncated {
             path: path.to_path_buf(),
@@ -58,11 +69,17 @@ pub(crate) fn unpack(path: &Path, data: &[u8], offset: usize, layout: &XyzILayou
         return Err(Error::Truncated {
             path: path.to_path_buf(),
             offset: (offset + data.len()) as u64,
-            what: format!("the compressed block announces {compressed} bytes, {} remain", body.len()),
+            what: format!(
+                "the compressed block announces {compressed} bytes, {} remain",
+                body.len()
+            ),
         });
     }
     if uncompressed > compressed.saturating_mul(LZF_MAX_RATIO) {
-        return Err(corrupt(0, format!("{compressed} compressed bytes cannot decompress to {uncompressed}")));
+        return Err(corrupt(
+            0,
+            format!("{compressed} compressed bytes cannot decompress to {uncompressed}"),
+        ));
     }
     let mut soa = Vec::new();
     soa.try_reserve_exact(uncompressed as usize).map_err(|_| Error::TooLarge {
@@ -74,7 +91,14 @@ pub(crate) fn unpack(path: &Path, data: &[u8], offset: usize, layout: &XyzILayou
     soa.resize(uncompressed as usize, 0);
     match lzf_rust::decompress(&body[..compressed as usize], &mut soa) {
         Ok(n) if n as u64 == uncompressed => {}
-        Ok(n) => return Err(corrupt(8, format!("the LZF block decompresses to {n} bytes, not the {uncompressed} announced"))),
+        Ok(n) => {
+            return Err(corrupt(
+                8,
+                format!(
+                    "the LZF block decompresses to {n} bytes, not the {uncompressed} announced"
+                ),
+            ))
+        }
         Err(e) => return Err(corrupt(8, format!("the LZF block does not decompress ({e})"))),
     }
     gather(&soa, layout, count).map_err(|w| corrupt(8, w.into()))

@@ -15,7 +15,8 @@ use crate::error::{Error, Result};
 /// Parses a PLY file of at most `max_points` vertices (the header's count is checked against
 /// the cap and the file's size before any point is stored).
 pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointCloud> {
-    let header_err = |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
+    let header_err =
+        |line: usize, what: String| Error::Header { path: path.to_path_buf(), line, what };
     let mut encoding = None;
     let mut vertex_count = None::<usize>;
     let mut in_vertex = false;
@@ -24,7 +25,9 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
     let mut last_line = 0;
     for (n, raw, next) in lines_with_offsets(bytes) {
         last_line = n;
-        let line = std::str::from_utf8(raw).map_err(|_| header_err(n, "header is not text".into()))?.trim();
+        let line = std::str::from_utf8(raw)
+            .map_err(|_| header_err(n, "header is not text".into()))?
+            .trim();
         if n == 1 {
             if line != "ply" {
                 return Err(header_err(1, "does not start with 'ply'".into()));
@@ -34,16 +37,27 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
         let toks: Vec<&str> = line.split_whitespace().collect();
         match toks.as_slice() {
             [] | ["comment", ..] | ["obj_info", ..] => {}
-            ["format", ..] if encoding.is_some() => return Err(header_err(n, "a second format line".into())),
-            ["format", _, version] if *version != "1.0" => return Err(header_err(n, format!("PLY version {version}, not 1.0"))),
+            ["format", ..] if encoding.is_some() => {
+                return Err(header_err(n, "a second format line".into()))
+            }
+            ["format", _, version] if *version != "1.0" => {
+                return Err(header_err(n, format!("PLY version {version}, not 1.0")))
+            }
             ["format", "ascii", _] => encoding = Some(Encoding::Ascii),
-            ["format", "binary_little_endian", _] => encoding = Some(Encoding::Binary(ByteOrder::Little)),
+            ["format", "binary_little_endian", _] => {
+                encoding = Some(Encoding::Binary(ByteOrder::Little))
+            }
             ["format", "binary_big_endian", _] => encoding = Some(Encoding::Binary(ByteOrder::Big)),
             ["format", other, ..] => {
-                return Err(Error::Unsupported { path: path.to_path_buf(), what: format!("PLY format {other}") })
+                return Err(Error::Unsupported {
+                    path: path.to_path_buf(),
+                    what: format!("PLY format {other}"),
+                })
             }
             ["element", name, count] => {
-                let count: usize = count.parse().map_err(|_| header_err(n, format!("bad element count '{count}'")))?;
+                let count: usize = count
+                    .parse()
+                    .map_err(|_| header_err(n, format!("bad element count '{count}'")))?;
                 if *name == "vertex" {
                     if vertex_count.is_some() {
                         return Err(header_err(n, "a second vertex element".into()));
@@ -62,21 +76,41 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], max_points: u64) -> Result<PointC
                 seen_element = true;
             }
             ["property", "list", ..] if in_vertex => {
-                return Err(Error::Unsupported { path: path.to_path_buf(), what: "list property on vertices".into() })
+                return Err(Error::Unsupported {
+                    path: path.to_path_buf(),
+                    what: "list property on vertices".into(),
+                })
             }
             ["property", ty, name] if in_vertex => {
-                let scalar = Scalar::from_ply(ty).ok_or_else(|| header_err(n, format!("unknown property type '{ty}'")))?;
+                let scalar = Scalar::from_ply(ty)
+                    .ok_or_else(|| header_err(n, format!("unknown property type '{ty}'")))?;
                 props.push((name.to_string(), scalar, 1));
             }
-            ["property", ..] if !seen_element => return Err(header_err(n, "a property before any element".into())),
+            ["property", ..] if !seen_element => {
+                return Err(header_err(n, "a property before any element".into()))
+            }
             ["property", "list", _, _, _] => {}
-            ["property", "list", ..] => return Err(header_err(n, format!("unexpected header line '{line}'"))),
+            ["property", "list", ..] => {
+                return Err(header_err(n, format!("unexpected header line '{line}'")))
+            }
             ["property", _, _] => {}
             ["end_header"] => {
                 let encoding = encoding.ok_or_else(|| header_err(n, "no format line".into()))?;
-                let count = vertex_count.ok_or_else(|| header_err(n, "no vertex element".into()))?;
-                let layout = XyzILayout::from_fields(&props).map_err(|w| header_err(n, w.into()))?;
-                return read_records(path, &bytes[next.min(bytes.len())..], next, n + 1, &layout, count, encoding, max_points, NanPoints::Refuse);
+                let count =
+                    vertex_count.ok_or_else(|| header_err(n, "no vertex element".into()))?;
+                let layout =
+                    XyzILayout::from_fields(&props).map_err(|w| header_err(n, w.into()))?;
+                return read_records(
+                    path,
+                    &bytes[next.min(bytes.len())..],
+                    next,
+                    n + 1,
+                    &layout,
+                    count,
+                    encoding,
+                    max_points,
+                    NanPoints::Refuse,
+                );
             }
             _ => return Err(header_err(n, format!("unexpected header line '{line}'"))),
         }
@@ -102,11 +136,19 @@ mod tests {
         let rows = "1 2 3 10\n4 5 6 20\n";
         for (from, to, what) in [
             ("property float y\n", "property float x\n", "named twice"),
-            ("format ascii 1.0\n", "format ascii 1.0\nformat binary_little_endian 1.0\n", "second format"),
+            (
+                "format ascii 1.0\n",
+                "format ascii 1.0\nformat binary_little_endian 1.0\n",
+                "second format",
+            ),
             ("format ascii 1.0\n", "format ascii 2.0\n", "version 2.0"),
             ("element face 0\n", "element vertex 2\n", "second vertex element"),
             ("format ascii 1.0\n", "format ascii 1.0\nproperty float w\n", "before any element"),
-            ("property list uchar int vertex_indices\n", "property list uchar\n", "unexpected header line"),
+            (
+                "property list uchar int vertex_indices\n",
+                "property list uchar\n",
+                "unexpected header line",
+            ),
         ] {
             let text = ascii.replacen(from, to, 1) + rows;
             match parse(p, text.as_bytes()) {
@@ -115,7 +157,10 @@ mod tests {
             }
         }
         // A vertex row with more values than the header's properties.
-        assert!(matches!(parse(p, (ascii + "1 2 3 10 99\n4 5 6 20\n").as_bytes()), Err(Error::Malformed { .. })));
+        assert!(matches!(
+            parse(p, (ascii + "1 2 3 10 99\n4 5 6 20\n").as_bytes()),
+            Err(Error::Malformed { .. })
+        ));
     }
 
     #[test]
@@ -197,7 +242,11 @@ mod tests {
                 b.extend(enc(intensity));
             }
             let c = parse(Path::new("cc.ply"), &b).unwrap();
-            assert_eq!((c.xyz[1], c.intensity.clone()), ([-4.0, 0.25, 6.5], vec![0.5, 0.75]), "{format}");
+            assert_eq!(
+                (c.xyz[1], c.intensity.clone()),
+                ([-4.0, 0.25, 6.5], vec![0.5, 0.75]),
+                "{format}"
+            );
             assert!(cloud.as_ref().is_none_or(|first| *first == c));
             cloud = Some(c);
         }
@@ -212,7 +261,10 @@ mod tests {
         assert!(matches!(parse(p, b"plx\n"), Err(Error::Header { line: 1, .. })));
         let other = HEAD.replace("{F}", "binary_middle_endian");
         assert!(matches!(parse(p, other.as_bytes()), Err(Error::Unsupported { .. })));
-        assert!(matches!(parse(p, b"ply\nformat ascii 1.0\nelement vertex 1\n"), Err(Error::Header { .. })));
+        assert!(matches!(
+            parse(p, b"ply\nformat ascii 1.0\nelement vertex 1\n"),
+            Err(Error::Header { .. })
+        ));
         let a = HEAD.replace("{F}", "ascii") + "1 2 3 10\n4 inf 6 20\n";
         assert!(matches!(parse(p, a.as_bytes()), Err(Error::NonFinite { index: 1, .. })));
         let noz = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n";
@@ -223,12 +275,19 @@ mod tests {
     fn huge_vertex_counts_are_refused_before_anything_is_reserved() {
         let p = Path::new("t.ply");
         for format in ["ascii", "binary_little_endian"] {
-            let head = HEAD.replace("{F}", format).replace("element vertex 2", &format!("element vertex {}", usize::MAX));
+            let head = HEAD
+                .replace("{F}", format)
+                .replace("element vertex 2", &format!("element vertex {}", usize::MAX));
             let e = super::parse(p, (head + "1 2 3 4\n").as_bytes(), u64::MAX).unwrap_err();
             assert!(matches!(e, Error::Truncated { .. }), "{format}: {e}");
-            let head = HEAD.replace("{F}", format).replace("element vertex 2", "element vertex 3000000000");
+            let head = HEAD
+                .replace("{F}", format)
+                .replace("element vertex 2", "element vertex 3000000000");
             let e = parse(p, (head + "1 2 3 4\n").as_bytes()).unwrap_err();
-            assert!(matches!(e, Error::TooManyPoints { count: 3_000_000_000, .. }), "{format}: {e}");
+            assert!(
+                matches!(e, Error::TooManyPoints { count: 3_000_000_000, .. }),
+                "{format}: {e}"
+            );
         }
     }
 }

@@ -99,7 +99,8 @@ pub(crate) enum Encoding {
 }
 
 /// Names under which formats store intensity.
-pub(crate) const INTENSITY_NAMES: [&str; 5] = ["intensity", "reflectance", "scalar_intensity", "remission", "i"];
+pub(crate) const INTENSITY_NAMES: [&str; 5] =
+    ["intensity", "reflectance", "scalar_intensity", "remission", "i"];
 
 /// One field of a record layout: its byte offset in the record, its token index in ascii and
 /// the bytes of the whole field (`size x count`).
@@ -162,16 +163,26 @@ impl XyzILayout {
     /// Decodes x, y, z, intensity (0 when absent) from a binary record.
     pub(crate) fn decode_binary(&self, rec: &[u8], order: ByteOrder) -> [f32; 4] {
         let get = |f: &FieldAt| f.scalar.decode(&rec[f.byte..f.byte + f.scalar.size()], order);
-        [get(&self.xyz[0]), get(&self.xyz[1]), get(&self.xyz[2]), self.intensity.as_ref().map_or(0.0, get)]
+        [
+            get(&self.xyz[0]),
+            get(&self.xyz[1]),
+            get(&self.xyz[2]),
+            self.intensity.as_ref().map_or(0.0, get),
+        ]
     }
 
     /// Decodes from whitespace-separated ascii tokens; `Err(token)` on an unparsable token.
     pub(crate) fn decode_ascii<'a>(&self, tokens: &[&'a str]) -> Result<[f32; 4], &'a str> {
         let get = |f: &FieldAt| tokens[f.token].parse::<f32>().map_err(|_| tokens[f.token]);
-        Ok([get(&self.xyz[0])?, get(&self.xyz[1])?, get(&self.xyz[2])?, match &self.intensity {
-            Some(f) => get(f)?,
-            None => 0.0,
-        }])
+        Ok([
+            get(&self.xyz[0])?,
+            get(&self.xyz[1])?,
+            get(&self.xyz[2])?,
+            match &self.intensity {
+                Some(f) => get(f)?,
+                None => 0.0,
+            },
+        ])
     }
 }
 
@@ -207,7 +218,11 @@ pub(crate) fn read_records(
     let ascii = encoding == Encoding::Ascii;
     use crate::error::Error;
     if count as u64 > max_points {
-        return Err(Error::TooManyPoints { path: path.to_path_buf(), count: count as u64, limit: max_points });
+        return Err(Error::TooManyPoints {
+            path: path.to_path_buf(),
+            count: count as u64,
+            limit: max_points,
+        });
     }
     let end = (body_offset + body.len()) as u64;
     if ascii {
@@ -235,7 +250,8 @@ pub(crate) fn read_records(
             });
         }
     }
-    let mut cloud = crate::PointCloud { xyz: Vec::with_capacity(count), intensity: Vec::with_capacity(count) };
+    let mut cloud =
+        crate::PointCloud { xyz: Vec::with_capacity(count), intensity: Vec::with_capacity(count) };
     let mut push = |i: usize, offset: usize, v: [f32; 4]| -> crate::Result<()> {
         if nan_points == NanPoints::SkipNoReturn && v[..3].iter().all(|c| c.is_nan()) {
             return Ok(());
@@ -246,7 +262,8 @@ pub(crate) fn read_records(
         Ok(())
     };
     if ascii {
-        let mut rows = super::text::lines_with_offsets(body).filter(|(_, l, _)| !l.iter().all(u8::is_ascii_whitespace));
+        let mut rows = super::text::lines_with_offsets(body)
+            .filter(|(_, l, _)| !l.iter().all(u8::is_ascii_whitespace));
         let mut offset = body_offset;
         for i in 0..count {
             let Some((n, line, next)) = rows.next() else {
@@ -268,7 +285,11 @@ pub(crate) fn read_records(
                 return Err(Error::Malformed {
                     path: path.to_path_buf(),
                     line: line_no,
-                    what: format!("{} values where the header declares {}", tokens.len(), layout.record_tokens),
+                    what: format!(
+                        "{} values where the header declares {}",
+                        tokens.len(),
+                        layout.record_tokens
+                    ),
                 });
             }
             let v = layout.decode_ascii(&tokens).map_err(|tok| Error::Malformed {

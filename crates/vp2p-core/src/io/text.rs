@@ -84,7 +84,8 @@ impl<'de> serde::de::Visitor<'de> for StrictVisitor {
         Ok(v.into())
     }
     fn visit_f64<E>(self, v: f64) -> std::result::Result<Self::Value, E> {
-        Ok(serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number))
+        Ok(serde_json::Number::from_f64(v)
+            .map_or(serde_json::Value::Null, serde_json::Value::Number))
     }
     fn visit_str<E>(self, v: &str) -> std::result::Result<Self::Value, E> {
         Ok(v.into())
@@ -95,14 +96,20 @@ impl<'de> serde::de::Visitor<'de> for StrictVisitor {
     fn visit_unit<E>(self) -> std::result::Result<Self::Value, E> {
         Ok(serde_json::Value::Null)
     }
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+        self,
+        mut seq: A,
+    ) -> std::result::Result<Self::Value, A::Error> {
         let mut v = Vec::new();
         while let Some(StrictJson(x)) = seq.next_element()? {
             v.push(x);
         }
         Ok(serde_json::Value::Array(v))
     }
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Self::Value, A::Error> {
+    fn visit_map<A: serde::de::MapAccess<'de>>(
+        self,
+        mut map: A,
+    ) -> std::result::Result<Self::Value, A::Error> {
         let mut m = serde_json::Map::new();
         while let Some(key) = map.next_key::<String>()? {
             if m.contains_key(&key) {
@@ -126,6 +133,9 @@ mod tests {
         let e = parse_json_strict("{\"a\": 1,\n \"a\": 2}").unwrap_err().to_string();
         assert!(e.contains("the key 'a' is given twice") && e.contains("line 2"), "{e}");
         assert!(parse_json_strict(r#"{"a": [{"b": 1, "b": 1}]}"#).is_err());
-        assert!(parse_json_strict(r#"{"a": 1, "b": {"a": 2}}"#).is_ok(), "the same key in two objects");
+        assert!(
+            parse_json_strict(r#"{"a": 1, "b": {"a": 2}}"#).is_ok(),
+            "the same key in two objects"
+        );
     }
 }

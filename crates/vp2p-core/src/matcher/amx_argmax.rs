@@ -119,7 +119,14 @@ struct Row {
 
 impl Row {
     fn new(window: f32) -> Self {
-        Self { best: f32::NEG_INFINITY, window, len: 0, overflow: false, index: [0; CANDIDATES], approx: [0.0; CANDIDATES] }
+        Self {
+            best: f32::NEG_INFINITY,
+            window,
+            len: 0,
+            overflow: false,
+            index: [0; CANDIDATES],
+            approx: [0.0; CANDIDATES],
+        }
     }
 
     /// Folds one block row of approximations (`j0 + n` for `n < vals.len()`).
@@ -210,7 +217,16 @@ struct Packed<'a> {
 /// `bi`, `bv` (module header). AVX-512 for the folds and the exact re-scoring.
 #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx512f"))]
 #[allow(clippy::too_many_arguments)]
-unsafe fn screen_rows(p: &Packed, a: &[f32], b: &[f32], c: usize, r_start: usize, windows: &[f32], bi: &mut [u32], bv: &mut [f32]) {
+unsafe fn screen_rows(
+    p: &Packed,
+    a: &[f32],
+    b: &[f32],
+    c: usize,
+    r_start: usize,
+    windows: &[f32],
+    bi: &mut [u32],
+    bv: &mut [f32],
+) {
     let rows = windows.len();
     let mut state: Vec<Row> = windows.iter().map(|&w| Row::new(w)).collect();
     {
@@ -221,7 +237,13 @@ unsafe fn screen_rows(p: &Packed, a: &[f32], b: &[f32], c: usize, r_start: usize
             for r0 in (0..rows).step_by(32) {
                 let a_blk = &p.a[(r_start + r0) * p.row_stride..(r_start + r0 + 32) * p.row_stride];
                 for g0 in (q0..q1).step_by(32) {
-                    tiles.block_32x32(a_blk, p.row_stride * 2, p.chunks, &p.b[g0 / 16 * p.chunks * 512..], &mut out);
+                    tiles.block_32x32(
+                        a_blk,
+                        p.row_stride * 2,
+                        p.chunks,
+                        &p.b[g0 / 16 * p.chunks * 512..],
+                        &mut out,
+                    );
                     let cols = 32.min(p.tb.saturating_sub(g0));
                     for (r, st) in state[r0..(r0 + 32).min(rows)].iter_mut().enumerate() {
                         st.fold(&out[r * 32..r * 32 + cols], g0);
@@ -258,12 +280,16 @@ pub fn argmax_dot_amx(a: &[f32], b: &[f32], c: usize) -> Option<(Vec<u32>, Vec<f
     let mut best_idx = vec![0u32; ta];
     let mut best_val = vec![f32::NEG_INFINITY; ta];
     let packed = Packed { a: &ap, b: &bp, chunks, row_stride, cols_pad, tb };
-    best_idx.par_chunks_mut(ROW_TASK).zip(best_val.par_chunks_mut(ROW_TASK)).enumerate().for_each(|(task, (bi, bv))| {
-        let r_start = task * ROW_TASK;
-        let windows: Vec<f32> = (r_start..r_start + bi.len()).map(|i| w_rel * norm(&a[i * c..(i + 1) * c]) * b_max + 1e-30).collect();
-        // SAFETY: `amx_available` (checked above) implies AVX-512F.
-        unsafe { screen_rows(&packed, a, b, c, r_start, &windows, bi, bv) };
-    });
+    best_idx.par_chunks_mut(ROW_TASK).zip(best_val.par_chunks_mut(ROW_TASK)).enumerate().for_each(
+        |(task, (bi, bv))| {
+            let r_start = task * ROW_TASK;
+            let windows: Vec<f32> = (r_start..r_start + bi.len())
+                .map(|i| w_rel * norm(&a[i * c..(i + 1) * c]) * b_max + 1e-30)
+                .collect();
+            // SAFETY: `amx_available` (checked above) implies AVX-512F.
+            unsafe { screen_rows(&packed, a, b, c, r_start, &windows, bi, bv) };
+        },
+    );
     Some((best_idx, best_val))
 }
 
@@ -319,7 +345,14 @@ mod tests {
             return;
         }
         let mut rng = Rng::new(11);
-        for (ta, tb, c) in [(1usize, 1usize, 64usize), (37, 70, 64), (300, 1500, 64), (33, 1100, 32), (20, 90, 5), (64, 64, 128)] {
+        for (ta, tb, c) in [
+            (1usize, 1usize, 64usize),
+            (37, 70, 64),
+            (300, 1500, 64),
+            (33, 1100, 32),
+            (20, 90, 5),
+            (64, 64, 128),
+        ] {
             let a = unit_rows(&mut rng, ta, c);
             let mut b = unit_rows(&mut rng, tb, c);
             // Near-ties: copies of a's rows nudged by less than the bfloat16 resolution.
@@ -329,7 +362,11 @@ mod tests {
                     b[j * c + k] = a[i * c + k] * (1.0 + 1e-6 * rng.normal() as f32);
                 }
             }
-            assert_eq!(argmax_dot_amx(&a, &b, c).unwrap(), brute_force(&a, &b, c), "{ta} x {tb} x {c}");
+            assert_eq!(
+                argmax_dot_amx(&a, &b, c).unwrap(),
+                brute_force(&a, &b, c),
+                "{ta} x {tb} x {c}"
+            );
         }
         // Equal columns (every row overflows its candidates) and a zero row.
         let c = 64;

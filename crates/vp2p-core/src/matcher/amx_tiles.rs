@@ -87,7 +87,9 @@ impl Tiles {
             }
             // SAFETY: the process holds the tile permission (`available`); the configuration
             // is a valid palette-1 layout, 64-byte aligned.
-            unsafe { std::arch::asm!("ldtilecfg [{0}]", in(reg) cfg.0.as_ptr(), options(nostack, readonly)) };
+            unsafe {
+                std::arch::asm!("ldtilecfg [{0}]", in(reg) cfg.0.as_ptr(), options(nostack, readonly))
+            };
             Some(Self { _not_send: std::marker::PhantomData })
         }
         #[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
@@ -97,7 +99,14 @@ impl Tiles {
     /// The kernel (module header). `a` holds at least `32` rows of stride `a_stride` bytes,
     /// each `64 * chunks` bytes long; `b` at least two groups of `chunks` packed tiles;
     /// `out` 1,024 values.
-    pub fn block_32x32(&self, a: &[u16], a_stride: usize, chunks: usize, b: &[u16], out: &mut [f32; 1024]) {
+    pub fn block_32x32(
+        &self,
+        a: &[u16],
+        a_stride: usize,
+        chunks: usize,
+        b: &[u16],
+        out: &mut [f32; 1024],
+    ) {
         assert!(chunks > 0 && a_stride >= 64 * chunks && a_stride % 2 == 0);
         assert!(a.len() * 2 >= 31 * a_stride + 64 * chunks, "a: 32 rows");
         assert!(b.len() >= 2 * chunks * 512, "b: two groups of packed tiles");
@@ -108,7 +117,13 @@ impl Tiles {
         // within `out` (row stride 128 bytes).
         unsafe {
             use std::arch::asm;
-            asm!("tilezero tmm0", "tilezero tmm1", "tilezero tmm2", "tilezero tmm3", options(nostack, nomem));
+            asm!(
+                "tilezero tmm0",
+                "tilezero tmm1",
+                "tilezero tmm2",
+                "tilezero tmm3",
+                options(nostack, nomem)
+            );
             let a0 = a.as_ptr() as *const u8;
             let a1 = a0.add(16 * a_stride);
             let b0 = b.as_ptr() as *const u8;

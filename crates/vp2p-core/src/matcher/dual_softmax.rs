@@ -35,7 +35,10 @@ fn exp_nonpositive(x: f32) -> f32 {
     let f = t - k as f32;
     // 2^f on [-1/2, 1/2): degree-6 Taylor polynomial of exp(f ln 2) (remainder below 2e-7).
     let y = f * std::f32::consts::LN_2;
-    let p = 1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (1.0 / 720.0))))));
+    let p = 1.0
+        + y * (1.0
+            + y * (0.5
+                + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (1.0 / 720.0))))));
     p * f32::from_bits(((k + 127) as u32) << 23)
 }
 
@@ -110,7 +113,9 @@ fn column_logsumexp_amx(a: &[f32], b: &[f32], c: usize, tau: f32) -> Option<Vec<
     let ap = pack_rows(a, c, rows_pad, chunks);
     let bp = pack_columns(b, c, cols_pad, chunks);
     // The bfloat16 products may exceed |a| |b| by a hair: a margin keeps the exponents <= 0.
-    let shift = a.chunks_exact(c).map(norm).fold(0.0, f32::max) * b.chunks_exact(c).map(norm).fold(0.0, f32::max) * 1.02;
+    let shift = a.chunks_exact(c).map(norm).fold(0.0, f32::max)
+        * b.chunks_exact(c).map(norm).fold(0.0, f32::max)
+        * 1.02;
     let inv_tau = 1.0 / tau;
     let row_stride = chunks * 32;
     let mut lse = vec![0f32; cols_pad];
@@ -119,7 +124,13 @@ fn column_logsumexp_amx(a: &[f32], b: &[f32], c: usize, tau: f32) -> Option<Vec<
         let g0 = blk * 32;
         let mut s = [0f32; 1024];
         for r0 in (0..rows_pad).step_by(32) {
-            tiles.block_32x32(&ap[r0 * row_stride..(r0 + 32) * row_stride], row_stride * 2, chunks, &bp[g0 / 16 * chunks * 512..], &mut s);
+            tiles.block_32x32(
+                &ap[r0 * row_stride..(r0 + 32) * row_stride],
+                row_stride * 2,
+                chunks,
+                &bp[g0 / 16 * chunks * 512..],
+                &mut s,
+            );
             accumulate(out, &s[..32 * 32.min(ta - r0)], shift, inv_tau);
         }
         for v in out.iter_mut() {
@@ -139,7 +150,8 @@ fn column_logsumexp_gemm(a: &[f32], b: &[f32], c: usize, tau: f32) -> Vec<f32> {
     let ta = a.len() / c;
     let tb = b.len() / c;
     // Every similarity is at most |a|max |b|max: shifting by it keeps every exponent <= 0.
-    let shift = a.chunks_exact(c).map(norm).fold(0.0, f32::max) * b.chunks_exact(c).map(norm).fold(0.0, f32::max);
+    let shift = a.chunks_exact(c).map(norm).fold(0.0, f32::max)
+        * b.chunks_exact(c).map(norm).fold(0.0, f32::max);
     let inv_tau = 1.0 / tau;
     let mut lse = vec![0f32; tb];
     lse.par_chunks_mut(POINT_BLOCK).enumerate().for_each_init(
@@ -147,13 +159,21 @@ fn column_logsumexp_gemm(a: &[f32], b: &[f32], c: usize, tau: f32) -> Vec<f32> {
         |buf, (blk, out)| {
             let q0 = blk * POINT_BLOCK;
             let cols = out.len();
-            let rhs = MatRef::from_row_major_slice(&b[q0 * c..(q0 + cols) * c], cols, c).transpose();
+            let rhs =
+                MatRef::from_row_major_slice(&b[q0 * c..(q0 + cols) * c], cols, c).transpose();
             out.iter_mut().for_each(|v| *v = 0.0);
             for r0 in (0..ta).step_by(PIXEL_BLOCK) {
                 let rows = PIXEL_BLOCK.min(ta - r0);
                 let lhs = MatRef::from_row_major_slice(&a[r0 * c..(r0 + rows) * c], rows, c);
                 let s = &mut buf[..rows * cols];
-                matmul(MatMut::from_row_major_slice_mut(s, rows, cols), Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
+                matmul(
+                    MatMut::from_row_major_slice_mut(s, rows, cols),
+                    Accum::Replace,
+                    lhs,
+                    rhs,
+                    1.0f32,
+                    Par::Seq,
+                );
                 accumulate(out, s, shift, inv_tau);
             }
             for v in out.iter_mut() {
@@ -183,7 +203,11 @@ pub fn dual_softmax_argmax(a: &[f32], b: &[f32], c: usize, tau: f32) -> (Vec<u32
     let a1 = aug(a, ta, &|_| 1.0);
     let b1 = aug(b, tb, &|j| -0.5 * lse[j]);
     let (idx, _) = super::argmax_dot(&a1, &b1, c + 1);
-    let sim = idx.iter().enumerate().map(|(i, &j)| exact_dot(&a[i * c..(i + 1) * c], &b[j as usize * c..(j as usize + 1) * c])).collect();
+    let sim = idx
+        .iter()
+        .enumerate()
+        .map(|(i, &j)| exact_dot(&a[i * c..(i + 1) * c], &b[j as usize * c..(j as usize + 1) * c]))
+        .collect();
     (idx, sim)
 }
 
@@ -198,7 +222,10 @@ mod tests {
         for i in 0..=20_000 {
             let x = -87.0 * i as f32 / 20_000.0;
             let (got, want) = (exp_nonpositive(x) as f64, (x as f64).exp());
-            assert!((got - want).abs() <= (5e-7 + 1.5e-7 * x.abs() as f64) * want, "exp({x}) = {got}, want {want}");
+            assert!(
+                (got - want).abs() <= (5e-7 + 1.5e-7 * x.abs() as f64) * want,
+                "exp({x}) = {got}, want {want}"
+            );
         }
         assert!(exp_nonpositive(-1000.0) < 1e-37);
     }
@@ -210,8 +237,12 @@ mod tests {
         let (ta, tb, tau) = (300, 1100, 0.1f32); // several blocks on both sides
         let a = unit_rows(&mut rng, ta, c);
         let b = unit_rows(&mut rng, tb, c);
-        let dot = |i: usize, j: usize| (0..c).map(|k| a[i * c + k] as f64 * b[j * c + k] as f64).sum::<f64>();
-        let lse: Vec<f64> = (0..tb).map(|j| tau as f64 * (0..ta).map(|i| (dot(i, j) / tau as f64).exp()).sum::<f64>().ln()).collect();
+        let dot = |i: usize, j: usize| {
+            (0..c).map(|k| a[i * c + k] as f64 * b[j * c + k] as f64).sum::<f64>()
+        };
+        let lse: Vec<f64> = (0..tb)
+            .map(|j| tau as f64 * (0..ta).map(|i| (dot(i, j) / tau as f64).exp()).sum::<f64>().ln())
+            .collect();
         let got = column_logsumexp_gemm(&a, &b, c, tau);
         for j in 0..tb {
             assert!((got[j] as f64 - lse[j]).abs() < 2e-5, "lse {j}: {} vs {}", got[j], lse[j]);
@@ -219,7 +250,12 @@ mod tests {
         // The tile unit's, where the CPU has it: bfloat16 descriptors.
         if let Some(amx) = column_logsumexp_amx(&a, &b, c, tau) {
             for j in 0..tb {
-                assert!((amx[j] as f64 - lse[j]).abs() < 4e-3, "AMX lse {j}: {} vs {}", amx[j], lse[j]);
+                assert!(
+                    (amx[j] as f64 - lse[j]).abs() < 4e-3,
+                    "AMX lse {j}: {} vs {}",
+                    amx[j],
+                    lse[j]
+                );
             }
         }
         let (idx, sim) = dual_softmax_argmax(&a, &b, c, tau);
@@ -228,7 +264,10 @@ mod tests {
             let score = |j: usize| dot(i, j) - 0.5 * lse[j];
             let best = (0..tb).max_by(|&x, &y| score(x).total_cmp(&score(y))).unwrap();
             if idx[i] as usize != best {
-                assert!((score(idx[i] as usize) - score(best)).abs() < 1e-5, "row {i}: only a near-tie may differ");
+                assert!(
+                    (score(idx[i] as usize) - score(best)).abs() < 1e-5,
+                    "row {i}: only a near-tie may differ"
+                );
                 differ += 1;
             }
             assert!((sim[i] as f64 - dot(i, idx[i] as usize)).abs() < 1e-5);

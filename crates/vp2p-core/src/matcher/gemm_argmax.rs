@@ -24,29 +24,41 @@ pub fn argmax_dot_gemm(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
     if ta == 0 || tb == 0 {
         return (best_idx, best_val);
     }
-    best_idx.par_chunks_mut(PIXEL_BLOCK).zip(best_val.par_chunks_mut(PIXEL_BLOCK)).enumerate().for_each_init(
-        || vec![0f32; PIXEL_BLOCK * POINT_BLOCK],
-        |buf, (blk, (bi, bv))| {
-            let r0 = blk * PIXEL_BLOCK;
-            let rows = bi.len();
-            let lhs = MatRef::from_row_major_slice(&a[r0 * c..(r0 + rows) * c], rows, c);
-            for q0 in (0..tb).step_by(POINT_BLOCK) {
-                let cols = POINT_BLOCK.min(tb - q0);
-                let rhs = MatRef::from_row_major_slice(&b[q0 * c..(q0 + cols) * c], cols, c).transpose();
-                let out = &mut buf[..rows * cols];
-                matmul(MatMut::from_row_major_slice_mut(out, rows, cols), Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
-                for (r, row) in out.chunks_exact(cols).enumerate() {
-                    // The position is looked for only when the row's maximum beats the best so
-                    // far (rarely, after the first blocks): the first position holding it.
-                    let m = row_max(row);
-                    if m > bv[r] {
-                        bv[r] = m;
-                        bi[r] = (q0 + row.iter().position(|&v| v == m).unwrap_or(0)) as u32;
+    best_idx
+        .par_chunks_mut(PIXEL_BLOCK)
+        .zip(best_val.par_chunks_mut(PIXEL_BLOCK))
+        .enumerate()
+        .for_each_init(
+            || vec![0f32; PIXEL_BLOCK * POINT_BLOCK],
+            |buf, (blk, (bi, bv))| {
+                let r0 = blk * PIXEL_BLOCK;
+                let rows = bi.len();
+                let lhs = MatRef::from_row_major_slice(&a[r0 * c..(r0 + rows) * c], rows, c);
+                for q0 in (0..tb).step_by(POINT_BLOCK) {
+                    let cols = POINT_BLOCK.min(tb - q0);
+                    let rhs = MatRef::from_row_major_slice(&b[q0 * c..(q0 + cols) * c], cols, c)
+                        .transpose();
+                    let out = &mut buf[..rows * cols];
+                    matmul(
+                        MatMut::from_row_major_slice_mut(out, rows, cols),
+                        Accum::Replace,
+                        lhs,
+                        rhs,
+                        1.0f32,
+                        Par::Seq,
+                    );
+                    for (r, row) in out.chunks_exact(cols).enumerate() {
+                        // The position is looked for only when the row's maximum beats the best so
+                        // far (rarely, after the first blocks): the first position holding it.
+                        let m = row_max(row);
+                        if m > bv[r] {
+                            bv[r] = m;
+                            bi[r] = (q0 + row.iter().position(|&v| v == m).unwrap_or(0)) as u32;
+                        }
                     }
                 }
-            }
-        },
-    );
+            },
+        );
     (best_idx, best_val)
 }
 
@@ -114,7 +126,11 @@ mod tests {
             assert_eq!(row_max(&row), want, "n = {n}");
             if n > 3 {
                 row[2] = f32::NAN;
-                assert_eq!(row_max(&row), row.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v)), "NaN ignored");
+                assert_eq!(
+                    row_max(&row),
+                    row.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v)),
+                    "NaN ignored"
+                );
             }
         }
     }

@@ -55,7 +55,9 @@ pub fn argmax_dot(a: &[f32], b: &[f32], c: usize) -> (Vec<u32>, Vec<f32>) {
 /// `VP2P_NO_AMX` is unset, empty or `0`. Read once per process.
 pub fn amx_in_use() -> bool {
     static WANTED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *WANTED.get_or_init(|| std::env::var_os("VP2P_NO_AMX").is_none_or(|v| v.is_empty() || v == "0") && amx_available())
+    *WANTED.get_or_init(|| {
+        std::env::var_os("VP2P_NO_AMX").is_none_or(|v| v.is_empty() || v == "0") && amx_available()
+    })
 }
 
 /// Correspondences, one entry per kept pixel (that survived the mutual check).
@@ -83,12 +85,15 @@ impl Matches {
 
 /// Indices of the kept items.
 pub fn select(scores: &[f32], threshold: f32, cap: usize, selection: Selection) -> Vec<u32> {
-    let mut kept: Vec<u32> = (0..scores.len() as u32).filter(|&i| scores[i as usize] > threshold).collect();
+    let mut kept: Vec<u32> =
+        (0..scores.len() as u32).filter(|&i| scores[i as usize] > threshold).collect();
     if kept.len() > cap {
         match selection {
             Selection::FirstInOrder => kept.truncate(cap),
             Selection::TopScore => {
-                kept.sort_by(|&a, &b| scores[b as usize].total_cmp(&scores[a as usize]).then(a.cmp(&b)));
+                kept.sort_by(|&a, &b| {
+                    scores[b as usize].total_cmp(&scores[a as usize]).then(a.cmp(&b))
+                });
                 kept.truncate(cap);
                 kept.sort_unstable();
             }
@@ -118,7 +123,13 @@ pub fn match_pixels_to_points(
     opts: &MatchOptions,
 ) -> Result<Matches> {
     let (t, n) = (pixel_scores.len(), point_scores.len());
-    if c == 0 || pixel_desc.len() != t * c || point_desc.len() != n * c || points.len() != n || grid_width == 0 || t % grid_width != 0 {
+    if c == 0
+        || pixel_desc.len() != t * c
+        || point_desc.len() != n * c
+        || points.len() != n
+        || grid_width == 0
+        || t % grid_width != 0
+    {
         return Err(Error::InvalidInput {
             what: format!(
                 "matcher shapes disagree: pixel descriptors {} for {t} x {c}, point descriptors {} for {n} x {c}, {} points, grid width {grid_width}",
@@ -144,8 +155,14 @@ pub fn match_pixels_to_points(
     let a = gather(pixel_desc, c, &px);
     let b = gather(point_desc, c, &pt);
     let (best, sim) = match opts.dual_softmax {
-        Some(tau) if tau > 0.0 && tau.is_finite() => dual_softmax::dual_softmax_argmax(&a, &b, c, tau),
-        Some(tau) => return Err(Error::InvalidInput { what: format!("dual-softmax temperature {tau}: must be finite and positive") }),
+        Some(tau) if tau > 0.0 && tau.is_finite() => {
+            dual_softmax::dual_softmax_argmax(&a, &b, c, tau)
+        }
+        Some(tau) => {
+            return Err(Error::InvalidInput {
+                what: format!("dual-softmax temperature {tau}: must be finite and positive"),
+            })
+        }
         None => argmax_dot(&a, &b, c),
     };
     let back = if opts.mutual { Some(argmax_dot(&b, &a, c).0) } else { None };
@@ -158,7 +175,10 @@ pub fn match_pixels_to_points(
         }
         let cell = px[i];
         let point = pt[j as usize];
-        m.pixel_xy.push([(cell as usize % grid_width) as f32 + 0.5, (cell as usize / grid_width) as f32 + 0.5]);
+        m.pixel_xy.push([
+            (cell as usize % grid_width) as f32 + 0.5,
+            (cell as usize / grid_width) as f32 + 0.5,
+        ]);
         m.pixel_index.push(cell);
         m.point_index.push(point);
         m.points.push(points[point as usize]);
@@ -192,11 +212,22 @@ mod tests {
         // The GEMM path, and the dispatch (the AMX path where the CPU has it).
         for (idx, val) in [argmax_dot_gemm(&a, &b, c), argmax_dot(&a, &b, c)] {
             for i in 0..ta {
-                let dots: Vec<f32> = (0..tb).map(|j| (0..c).map(|k| a[i * c + k] * b[j * c + k]).sum()).collect();
-                let (bj, bv) = dots.iter().enumerate().fold((0, f32::NEG_INFINITY), |acc, (j, &d)| if d > acc.1 { (j, d) } else { acc });
+                let dots: Vec<f32> =
+                    (0..tb).map(|j| (0..c).map(|k| a[i * c + k] * b[j * c + k]).sum()).collect();
+                let (bj, bv) =
+                    dots.iter().enumerate().fold((0, f32::NEG_INFINITY), |acc, (j, &d)| {
+                        if d > acc.1 {
+                            (j, d)
+                        } else {
+                            acc
+                        }
+                    });
                 assert!((val[i] - bv).abs() < 1e-5);
                 if idx[i] as usize != bj {
-                    assert!((dots[idx[i] as usize] - bv).abs() < 1e-5, "only a numerical near-tie may differ");
+                    assert!(
+                        (dots[idx[i] as usize] - bv).abs() < 1e-5,
+                        "only a numerical near-tie may differ"
+                    );
                 }
             }
         }
@@ -216,16 +247,47 @@ mod tests {
         // The plain arg-max (dual softmax would give the second pixel point 1).
         let opts = MatchOptions { mutual: false, dual_softmax: None, ..Default::default() };
         let m = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &opts).unwrap();
-        let dual = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &MatchOptions { mutual: false, ..Default::default() }).unwrap();
+        let dual = match_pixels_to_points(
+            &pix,
+            &ones,
+            2,
+            &pts,
+            &ones,
+            &xyz,
+            2,
+            &MatchOptions { mutual: false, ..Default::default() },
+        )
+        .unwrap();
         assert_eq!(dual.point_index, vec![0, 1]);
         assert_eq!(m.point_index, vec![0, 0]);
         assert_eq!(m.pixel_xy, vec![[0.5, 0.5], [1.5, 0.5]]);
         assert_eq!(m.points[1], [1.0, 2.0, 3.0]);
-        let m = match_pixels_to_points(&pix, &ones, 2, &pts, &ones, &xyz, 2, &MatchOptions { mutual: true, ..opts }).unwrap();
+        let m = match_pixels_to_points(
+            &pix,
+            &ones,
+            2,
+            &pts,
+            &ones,
+            &xyz,
+            2,
+            &MatchOptions { mutual: true, ..opts },
+        )
+        .unwrap();
         assert_eq!((m.pixel_index.clone(), m.point_index.clone()), (vec![0], vec![0]));
-        assert!(match_pixels_to_points(&pix, &ones, 3, &pts, &ones, &xyz, 2, &MatchOptions::default()).is_err());
+        assert!(match_pixels_to_points(
+            &pix,
+            &ones,
+            3,
+            &pts,
+            &ones,
+            &xyz,
+            2,
+            &MatchOptions::default()
+        )
+        .is_err());
         let published = MatchOptions { min_kept: 0, ..Default::default() };
-        let none = match_pixels_to_points(&pix, &[0.1, 0.2], 2, &pts, &ones, &xyz, 2, &published).unwrap();
+        let none =
+            match_pixels_to_points(&pix, &[0.1, 0.2], 2, &pts, &ones, &xyz, 2, &published).unwrap();
         assert!(none.is_empty());
     }
 
@@ -237,10 +299,21 @@ mod tests {
         let pts = vec![1.0, 0.0, 0.0, 1.0];
         let xyz = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
         let opts = MatchOptions { min_kept: 3, ..Default::default() };
-        let m = match_pixels_to_points(&pix, &pix_scores, 3, &pts, &[0.9, 0.99], &xyz, 2, &opts).unwrap();
+        let m = match_pixels_to_points(&pix, &pix_scores, 3, &pts, &[0.9, 0.99], &xyz, 2, &opts)
+            .unwrap();
         assert_eq!(m.pixel_index, vec![1, 3, 4]);
         // Enough above the threshold: the threshold alone decides.
-        let m = match_pixels_to_points(&pix, &pix_scores, 3, &pts, &[0.9, 0.99], &xyz, 2, &MatchOptions { min_kept: 1, ..opts }).unwrap();
+        let m = match_pixels_to_points(
+            &pix,
+            &pix_scores,
+            3,
+            &pts,
+            &[0.9, 0.99],
+            &xyz,
+            2,
+            &MatchOptions { min_kept: 1, ..opts },
+        )
+        .unwrap();
         assert_eq!(m.pixel_index, vec![1]);
     }
 }

@@ -107,7 +107,10 @@ pub fn plan_input_specs(opts: &PlanOptions) -> Vec<InputSpec> {
                 vec![None, Some(27)]
             } else if suffix("_kmap_offsets") {
                 vec![Some(28)]
-            } else if suffix("_children") || suffix("_trilinear_index") || suffix("_trilinear_weight") {
+            } else if suffix("_children")
+                || suffix("_trilinear_index")
+                || suffix("_trilinear_weight")
+            {
                 vec![None, Some(8)]
             } else if name == "sa1_groups" {
                 vec![None, Some(opts.sa1_neighbors as u64)]
@@ -126,7 +129,8 @@ pub fn plan_input_specs(opts: &PlanOptions) -> Vec<InputSpec> {
 }
 
 /// The output names, in order.
-pub const OUTPUT_NAMES: [&str; 4] = ["pixel_descriptors", "pixel_scores", "point_descriptors", "point_scores"];
+pub const OUTPUT_NAMES: [&str; 4] =
+    ["pixel_descriptors", "pixel_scores", "point_descriptors", "point_scores"];
 
 /// What a model that passed [`check_contract`] was trained with, and how to use it.
 #[derive(Clone, Debug, PartialEq)]
@@ -151,12 +155,16 @@ pub struct ModelContract {
 impl ModelContract {
     /// The feature grid, `(width, height)` in cells.
     pub fn grid_size(&self) -> (u32, u32) {
-        (self.pair.crop_width / self.pair.grid_stride, self.pair.crop_height / self.pair.grid_stride)
+        (
+            self.pair.crop_width / self.pair.grid_stride,
+            self.pair.crop_height / self.pair.grid_stride,
+        )
     }
 }
 
 fn dims_text(dims: &[Option<u64>]) -> String {
-    let d: Vec<String> = dims.iter().map(|d| d.map_or("?".to_string(), |n| n.to_string())).collect();
+    let d: Vec<String> =
+        dims.iter().map(|d| d.map_or("?".to_string(), |n| n.to_string())).collect();
     format!("[{}]", d.join(" x "))
 }
 
@@ -170,12 +178,23 @@ fn shape_fits(got: &[Dim], want: &[Option<u64>]) -> bool {
         })
 }
 
-fn check_tensor(diffs: &mut Vec<String>, kind: &str, got: &TensorInfo, dtype: &DType, dims: &[Option<u64>]) {
+fn check_tensor(
+    diffs: &mut Vec<String>,
+    kind: &str,
+    got: &TensorInfo,
+    dtype: &DType,
+    dims: &[Option<u64>],
+) {
     if &got.dtype != dtype {
         diffs.push(format!("{kind} '{}' is {}, expected {dtype}", got.name, got.dtype));
     }
     if !shape_fits(&got.shape, dims) {
-        diffs.push(format!("{kind} '{}' has shape {}, expected {}", got.name, got.shape_text(), dims_text(dims)));
+        diffs.push(format!(
+            "{kind} '{}' has shape {}, expected {}",
+            got.name,
+            got.shape_text(),
+            dims_text(dims)
+        ));
     }
 }
 
@@ -193,53 +212,93 @@ fn list_difference(diffs: &mut Vec<String>, kind: &str, got: &[&str], want: &[&s
     }
 }
 
-
 /// Checks a model's inputs, outputs and metadata against the contract (module header).
 /// `path` names the model in the error.
-pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo], metadata: &BTreeMap<String, String>) -> Result<ModelContract> {
+pub fn check_contract(
+    path: &Path,
+    inputs: &[TensorInfo],
+    outputs: &[TensorInfo],
+    metadata: &BTreeMap<String, String>,
+) -> Result<ModelContract> {
     let fail = |what: String| Error::Model { path: path.to_path_buf(), what };
-    let meta = |key: &str| metadata.get(key).ok_or_else(|| fail(format!("metadata has no '{key}': not a vp2p model (export it with vp2p-train export)")));
+    let meta = |key: &str| {
+        metadata.get(key).ok_or_else(|| {
+            fail(format!(
+                "metadata has no '{key}': not a vp2p model (export it with vp2p-train export)"
+            ))
+        })
+    };
     let parse = |key: &str| -> Result<f64> {
         let v = meta(key)?;
-        v.trim().parse::<f64>().map_err(|_| fail(format!("metadata '{key}' = {v:?} is not a number")))
+        v.trim()
+            .parse::<f64>()
+            .map_err(|_| fail(format!("metadata '{key}' = {v:?} is not a number")))
     };
 
     // Version first: another plan layout makes every other comparison meaningless.
     let version = meta("vp2p.plan_version")?;
-    let plan_version: u32 = version.trim().parse().map_err(|_| fail(format!("metadata 'vp2p.plan_version' = {version:?} is not a number")))?;
+    let plan_version: u32 = version
+        .trim()
+        .parse()
+        .map_err(|_| fail(format!("metadata 'vp2p.plan_version' = {version:?} is not a number")))?;
     if plan_version != PLAN_VERSION {
         return Err(fail(format!("the model was exported for plan version {plan_version}, this build uses plan version {PLAN_VERSION}")));
     }
     let options = |key: &str, what: &str| -> Result<serde_json::Map<String, serde_json::Value>> {
         json_object(Some(meta(key)?), what).map_err(|e| fail(format!("metadata '{key}': {e}")))
     };
-    let pair = pair_options_from_json(&options("vp2p.pair_options", "pair options")?).map_err(|e| fail(format!("metadata 'vp2p.pair_options': {e}")))?;
-    let plan = plan_options_from_json(&options("vp2p.plan_options", "plan options")?).map_err(|e| fail(format!("metadata 'vp2p.plan_options': {e}")))?;
+    let pair = pair_options_from_json(&options("vp2p.pair_options", "pair options")?)
+        .map_err(|e| fail(format!("metadata 'vp2p.pair_options': {e}")))?;
+    let plan = plan_options_from_json(&options("vp2p.plan_options", "plan options")?)
+        .map_err(|e| fail(format!("metadata 'vp2p.plan_options': {e}")))?;
     let descriptor_dim = parse("vp2p.descriptor_dim")?;
     let count = |key: &str| -> Result<usize> {
         let v = parse(key)?;
-        if v >= 0.0 && v.fract() == 0.0 { Ok(v as usize) } else { Err(fail(format!("metadata '{key}' = {v} is not a count"))) }
+        if v >= 0.0 && v.fract() == 0.0 {
+            Ok(v as usize)
+        } else {
+            Err(fail(format!("metadata '{key}' = {v} is not a count")))
+        }
     };
-    let (score_threshold, max_pixels, max_points) = (parse("vp2p.score_threshold")? as f32, count("vp2p.max_pixels")?, count("vp2p.max_points")?);
+    let (score_threshold, max_pixels, max_points) = (
+        parse("vp2p.score_threshold")? as f32,
+        count("vp2p.max_pixels")?,
+        count("vp2p.max_points")?,
+    );
     let ransac_threshold_px = parse("vp2p.ransac_threshold_px")?;
     if !(ransac_threshold_px.is_finite() && ransac_threshold_px > 0.0) {
-        return Err(fail(format!("metadata 'vp2p.ransac_threshold_px' = {ransac_threshold_px} must be positive")));
+        return Err(fail(format!(
+            "metadata 'vp2p.ransac_threshold_px' = {ransac_threshold_px} must be positive"
+        )));
     }
-    let legacy = InferenceSettings::legacy(score_threshold, max_pixels, max_points, ransac_threshold_px);
+    let legacy =
+        InferenceSettings::legacy(score_threshold, max_pixels, max_points, ransac_threshold_px);
     let inference = match metadata.get("vp2p.inference") {
         // The older keys, checked as a flag or `vp2p.inference` would be.
         None => {
             legacy.validate().map_err(|e| fail(format!("metadata (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px): {e}")))?;
             legacy.clone()
         }
-        Some(text) => InferenceSettings::from_json(text).map_err(|e| fail(format!("metadata 'vp2p.inference': {e}")))?,
+        Some(text) => InferenceSettings::from_json(text)
+            .map_err(|e| fail(format!("metadata 'vp2p.inference': {e}")))?,
     };
     let ground_plane = match metadata.get("vp2p.ground_plane") {
         None => None,
-        Some(v) => Some(GroundPlane::parse_target(v, true).map_err(|e| fail(format!("metadata 'vp2p.ground_plane' = {v:?}: {e}")))?),
+        Some(v) => Some(
+            GroundPlane::parse_target(v, true)
+                .map_err(|e| fail(format!("metadata 'vp2p.ground_plane' = {v:?}: {e}")))?,
+        ),
     };
     let inference_recorded = metadata.contains_key("vp2p.inference");
-    let contract = ModelContract { plan_version, pair, plan, descriptor_dim: descriptor_dim as usize, inference, inference_recorded, ground_plane };
+    let contract = ModelContract {
+        plan_version,
+        pair,
+        plan,
+        descriptor_dim: descriptor_dim as usize,
+        inference,
+        inference_recorded,
+        ground_plane,
+    };
 
     let mut diffs = Vec::new();
     // The older keys restate the recorded settings' threshold and caps.
@@ -251,7 +310,8 @@ pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo]
         ("vp2p.ransac_threshold_px", ransac_threshold_px, contract.inference.pnp.threshold_px),
     ] {
         if (got - want).abs() > 1e-6 * want.abs().max(1.0) {
-            diffs.push(format!("metadata '{key}' = {got} disagrees with 'vp2p.inference' ({want})"));
+            diffs
+                .push(format!("metadata '{key}' = {got} disagrees with 'vp2p.inference' ({want})"));
         }
     }
     // The redundant sizes must agree with the options they restate.
@@ -270,12 +330,15 @@ pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo]
         if let Some(v) = metadata.get(key) {
             match v.trim().parse::<f64>() {
                 Ok(got) if (got - want).abs() <= 1e-6 * want.abs().max(1.0) => {}
-                _ => diffs.push(format!("metadata '{key}' = {v} disagrees with the options ({want})")),
+                _ => diffs
+                    .push(format!("metadata '{key}' = {v} disagrees with the options ({want})")),
             }
         }
     }
     if contract.descriptor_dim == 0 || descriptor_dim.fract() != 0.0 {
-        diffs.push(format!("metadata 'vp2p.descriptor_dim' = {descriptor_dim} is not a positive count"));
+        diffs.push(format!(
+            "metadata 'vp2p.descriptor_dim' = {descriptor_dim} is not a positive count"
+        ));
     }
 
     // Inputs: names and order, then each one's type and shape.
@@ -294,7 +357,10 @@ pub fn check_contract(path: &Path, inputs: &[TensorInfo], outputs: &[TensorInfo]
     list_difference(&mut diffs, "inputs", &got_names, &want_names);
     if let Some(listed) = metadata.get("vp2p.plan_inputs") {
         if listed.split(',').map(str::trim).ne(want_names[2..].iter().copied()) {
-            diffs.push("metadata 'vp2p.plan_inputs' differs from the plan arrays of 'vp2p.plan_options'".into());
+            diffs.push(
+                "metadata 'vp2p.plan_inputs' differs from the plan arrays of 'vp2p.plan_options'"
+                    .into(),
+            );
         }
     }
     for w in &want_inputs {
@@ -332,7 +398,10 @@ mod tests {
     use crate::plan::ArrayData;
 
     /// A signature and metadata that fit the contract for `plan` and `pair`.
-    pub(crate) fn good_model(pair: &PairOptions, plan: &PlanOptions) -> (Vec<TensorInfo>, Vec<TensorInfo>, BTreeMap<String, String>) {
+    pub(crate) fn good_model(
+        pair: &PairOptions,
+        plan: &PlanOptions,
+    ) -> (Vec<TensorInfo>, Vec<TensorInfo>, BTreeMap<String, String>) {
         let sym = |s: &str| Dim::Symbolic(s.into());
         let spec = |s: &InputSpec| TensorInfo {
             name: s.name.clone(),
@@ -340,12 +409,27 @@ mod tests {
             shape: s.dims.iter().map(|d| d.map_or(sym("n"), Dim::Fixed)).collect(),
         };
         let mut inputs = vec![
-            TensorInfo { name: "image".into(), dtype: DType::F32, shape: [1, 3, pair.crop_height as u64, pair.crop_width as u64].map(Dim::Fixed).to_vec() },
-            TensorInfo { name: "point_features".into(), dtype: DType::F32, shape: vec![sym("num_points"), Dim::Fixed(7)] },
+            TensorInfo {
+                name: "image".into(),
+                dtype: DType::F32,
+                shape: [1, 3, pair.crop_height as u64, pair.crop_width as u64]
+                    .map(Dim::Fixed)
+                    .to_vec(),
+            },
+            TensorInfo {
+                name: "point_features".into(),
+                dtype: DType::F32,
+                shape: vec![sym("num_points"), Dim::Fixed(7)],
+            },
         ];
         inputs.extend(plan_input_specs(plan).iter().map(spec));
-        let cells = (pair.crop_width / pair.grid_stride * (pair.crop_height / pair.grid_stride)) as u64;
-        let t = |name: &str, shape: Vec<Dim>| TensorInfo { name: name.into(), dtype: DType::F32, shape };
+        let cells =
+            (pair.crop_width / pair.grid_stride * (pair.crop_height / pair.grid_stride)) as u64;
+        let t = |name: &str, shape: Vec<Dim>| TensorInfo {
+            name: name.into(),
+            dtype: DType::F32,
+            shape,
+        };
         let outputs = vec![
             t("pixel_descriptors", vec![Dim::Fixed(cells), Dim::Fixed(32)]),
             t("pixel_scores", vec![Dim::Fixed(cells)]),
@@ -371,13 +455,31 @@ mod tests {
     }
 
     fn tiny_plan() -> PlanOptions {
-        PlanOptions { voxel_size_m: 0.4, levels: 3, trilinear_levels: vec![0, 1, 2], sa1_centers: 256, sa1_neighbors: 16, sa2_centers: 64, sa2_neighbors: 16, attention_neighbors: 8, ..Default::default() }
+        PlanOptions {
+            voxel_size_m: 0.4,
+            levels: 3,
+            trilinear_levels: vec![0, 1, 2],
+            sa1_centers: 256,
+            sa1_neighbors: 16,
+            sa2_centers: 64,
+            sa2_neighbors: 16,
+            attention_neighbors: 8,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn specs_match_a_built_plan() {
         let mut rng = crate::rng::Rng::new(1);
-        let pts: Vec<[f32; 3]> = (0..2000).map(|_| [rng.uniform_in(-20.0, 20.0) as f32, rng.uniform_in(-2.0, 2.0) as f32, rng.uniform_in(-20.0, 20.0) as f32]).collect();
+        let pts: Vec<[f32; 3]> = (0..2000)
+            .map(|_| {
+                [
+                    rng.uniform_in(-20.0, 20.0) as f32,
+                    rng.uniform_in(-2.0, 2.0) as f32,
+                    rng.uniform_in(-20.0, 20.0) as f32,
+                ]
+            })
+            .collect();
         for opts in [tiny_plan(), PlanOptions::default()] {
             let plan = crate::plan::build_plan(&pts, &opts).unwrap();
             let specs = plan_input_specs(&opts);
@@ -385,7 +487,10 @@ mod tests {
             assert_eq!(specs.len(), arrays.len());
             for (s, a) in specs.iter().zip(&arrays) {
                 assert_eq!(s.name, a.name);
-                let dtype = match a.data { ArrayData::I64(_) => DType::I64, ArrayData::F32(_) => DType::F32 };
+                let dtype = match a.data {
+                    ArrayData::I64(_) => DType::I64,
+                    ArrayData::F32(_) => DType::F32,
+                };
                 assert_eq!(s.dtype, dtype, "{}", s.name);
                 assert_eq!(s.dims.len(), a.shape.len(), "{}", s.name);
                 for (d, &n) in s.dims.iter().zip(&a.shape) {
@@ -399,7 +504,8 @@ mod tests {
 
     #[test]
     fn model_metadata_out_of_the_flags_ranges_is_refused_naming_the_key() {
-        let (i, o, m) = good_model(&PairOptions { num_points: 4096, ..Default::default() }, &tiny_plan());
+        let (i, o, m) =
+            good_model(&PairOptions { num_points: 4096, ..Default::default() }, &tiny_plan());
         let refused = |key: &str, value: &str, what: &str| {
             let mut bad = m.clone();
             bad.insert(key.into(), value.into());
@@ -430,7 +536,10 @@ mod tests {
         assert_eq!(c.plan, tiny_plan());
         assert_eq!((c.descriptor_dim, c.grid_size()), (32, (128, 40)));
         // No 'vp2p.inference': the pipeline of the older keys.
-        assert_eq!((c.inference.clone(), c.inference_recorded), (InferenceSettings::legacy(0.95, 2800, 8500, 1.0), false));
+        assert_eq!(
+            (c.inference.clone(), c.inference_recorded),
+            (InferenceSettings::legacy(0.95, 2800, 8500, 1.0), false)
+        );
         assert_eq!(c.ground_plane, None);
         // Recorded settings are read; the older keys must restate their threshold and caps.
         let mut recorded = InferenceSettings::published(c.inference.ground.clone());
@@ -442,10 +551,17 @@ mod tests {
         recorded.matcher.max_points = 4000;
         m3.insert("vp2p.inference".into(), recorded.to_json().to_string());
         let e = check_contract(Path::new("m.onnx"), &i, &o, &m3).unwrap_err().to_string();
-        assert!(e.contains("'vp2p.max_points' = 8500 disagrees with 'vp2p.inference' (4000)"), "{e}");
+        assert!(
+            e.contains("'vp2p.max_points' = 8500 disagrees with 'vp2p.inference' (4000)"),
+            "{e}"
+        );
         m3.insert("vp2p.inference".into(), r#"{"matcher": {}}"#.into());
         let e = check_contract(Path::new("m.onnx"), &i, &o, &m3).unwrap_err().to_string();
-        assert!(e.starts_with("m.onnx: metadata 'vp2p.inference': ") && e.contains("missing field `kind`"), "{e}");
+        assert!(
+            e.starts_with("m.onnx: metadata 'vp2p.inference': ")
+                && e.contains("missing field `kind`"),
+            "{e}"
+        );
         // The optional training ground plane.
         let mut m2 = m.clone();
         m2.insert("vp2p.ground_plane".into(), "0.0,0.6,0.8,1.65".into());
@@ -461,7 +577,9 @@ mod tests {
     #[test]
     fn mismatches_name_the_file_and_the_difference() {
         let pair = PairOptions::default();
-        let check = |i: &[TensorInfo], o: &[TensorInfo], m: &BTreeMap<String, String>| check_contract(Path::new("bad.onnx"), i, o, m).unwrap_err().to_string();
+        let check = |i: &[TensorInfo], o: &[TensorInfo], m: &BTreeMap<String, String>| {
+            check_contract(Path::new("bad.onnx"), i, o, m).unwrap_err().to_string()
+        };
         let (i, o, m) = good_model(&pair, &tiny_plan());
 
         let mut m2 = m.clone();
@@ -478,7 +596,10 @@ mod tests {
         i3[0].shape[3] = Dim::Fixed(320);
         i3[1].dtype = DType::Other("float64".into());
         let e = check(&i3, &o, &m);
-        assert!(e.contains("input 'image' has shape [1 x 3 x 160 x 320], expected [1 x 3 x 160 x 512]"), "{e}");
+        assert!(
+            e.contains("input 'image' has shape [1 x 3 x 160 x 320], expected [1 x 3 x 160 x 512]"),
+            "{e}"
+        );
         assert!(e.contains("input 'point_features' is float64, expected float32"), "{e}");
 
         // The plan options say 3 levels; a model with the default plan's inputs does not fit.
@@ -497,7 +618,11 @@ mod tests {
         o2[0].shape[1] = Dim::Fixed(64);
         o2.swap(2, 3);
         let e = check(&i, &o2, &m);
-        assert!(e.contains("output 'pixel_descriptors' has shape [5120 x 64], expected [5120 x 32]") && e.contains("outputs are out of order"), "{e}");
+        assert!(
+            e.contains("output 'pixel_descriptors' has shape [5120 x 64], expected [5120 x 32]")
+                && e.contains("outputs are out of order"),
+            "{e}"
+        );
 
         let mut m6 = m.clone();
         m6.insert("vp2p.pair_options".into(), r#"{"crop_widht": 3}"#.into());

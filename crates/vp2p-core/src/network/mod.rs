@@ -12,10 +12,10 @@
 //!   `cuda` registers the CUDA execution provider and fails loudly when it cannot.
 
 pub mod contract;
-#[doc(hidden)]
-pub mod onnx_writer;
 #[cfg(feature = "onnx")]
 mod model;
+#[doc(hidden)]
+pub mod onnx_writer;
 #[cfg(feature = "onnx")]
 pub mod runtime;
 

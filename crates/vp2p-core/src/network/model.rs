@@ -65,7 +65,10 @@ pub struct Model {
 
 impl std::fmt::Debug for Model {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Model").field("source", &self.info.source).field("contract", &self.contract).finish()
+        f.debug_struct("Model")
+            .field("source", &self.info.source)
+            .field("contract", &self.contract)
+            .finish()
     }
 }
 
@@ -88,10 +91,20 @@ fn tensor_info(name: &str, ty: &ValueType) -> TensorInfo {
             shape: shape
                 .iter()
                 .enumerate()
-                .map(|(i, &d)| if d >= 0 { Dim::Fixed(d as u64) } else { Dim::Symbolic(dimension_symbols.get(i).cloned().unwrap_or_default()) })
+                .map(|(i, &d)| {
+                    if d >= 0 {
+                        Dim::Fixed(d as u64)
+                    } else {
+                        Dim::Symbolic(dimension_symbols.get(i).cloned().unwrap_or_default())
+                    }
+                })
                 .collect(),
         },
-        other => TensorInfo { name: name.to_string(), dtype: DType::Other(format!("{other:?}")), shape: Vec::new() },
+        other => TensorInfo {
+            name: name.to_string(),
+            dtype: DType::Other(format!("{other:?}")),
+            shape: Vec::new(),
+        },
     }
 }
 
@@ -103,7 +116,11 @@ impl Model {
 
     /// Loads and checks the model at `path`.
     pub fn load_with(path: &Path, opts: &ModelOptions) -> Result<Self> {
-        let bytes = crate::io::file::read_file(path, crate::io::Limits::DEFAULT.max_model_bytes, "an ONNX model")?;
+        let bytes = crate::io::file::read_file(
+            path,
+            crate::io::Limits::DEFAULT.max_model_bytes,
+            "an ONNX model",
+        )?;
         Self::from_bytes_with(&bytes, path, opts)
     }
 
@@ -116,26 +133,41 @@ impl Model {
     pub fn from_bytes_with(bytes: &[u8], name: &Path, opts: &ModelOptions) -> Result<Self> {
         let fail = |what: String| Error::Model { path: name.to_path_buf(), what };
         let (lib, env) = runtime::environment()?;
-        let mut builder = Session::builder(env).map_err(|e| fail(format!("ONNX Runtime session options: {e}")))?;
+        let mut builder = Session::builder(env)
+            .map_err(|e| fail(format!("ONNX Runtime session options: {e}")))?;
         if let Some(t) = opts.threads {
             if t == 0 {
                 return Err(Error::InvalidInput { what: "threads must be at least 1".into() });
             }
-            builder = builder.with_intra_threads(t).map_err(|e| fail(format!("setting {t} threads: {e}")))?;
-            builder = builder.with_inter_threads(1).map_err(|e| fail(format!("setting inter-op threads: {e}")))?;
+            builder = builder
+                .with_intra_threads(t)
+                .map_err(|e| fail(format!("setting {t} threads: {e}")))?;
+            builder = builder
+                .with_inter_threads(1)
+                .map_err(|e| fail(format!("setting inter-op threads: {e}")))?;
         }
         // Idle intra-op threads sleep instead of spinning: the plan, matcher and PnP that
         // follow a run share the same cores.
-        builder = builder.with_intra_op_spinning(false).map_err(|e| fail(format!("disabling thread spinning: {e}")))?;
+        builder = builder
+            .with_intra_op_spinning(false)
+            .map_err(|e| fail(format!("disabling thread spinning: {e}")))?;
         #[cfg(feature = "cuda")]
         {
             builder = builder
                 .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])
-                .map_err(|e| fail(format!("the CUDA execution provider could not be registered (feature `cuda`): {e}")))?;
+                .map_err(|e| {
+                    fail(format!(
+                        "the CUDA execution provider could not be registered (feature `cuda`): {e}"
+                    ))
+                })?;
         }
-        let session = builder.commit_from_memory(bytes).map_err(|e| fail(format!("ONNX Runtime cannot load it: {e}")))?;
-        let inputs: Vec<TensorInfo> = session.inputs().iter().map(|o| tensor_info(o.name(), o.dtype())).collect();
-        let outputs: Vec<TensorInfo> = session.outputs().iter().map(|o| tensor_info(o.name(), o.dtype())).collect();
+        let session = builder
+            .commit_from_memory(bytes)
+            .map_err(|e| fail(format!("ONNX Runtime cannot load it: {e}")))?;
+        let inputs: Vec<TensorInfo> =
+            session.inputs().iter().map(|o| tensor_info(o.name(), o.dtype())).collect();
+        let outputs: Vec<TensorInfo> =
+            session.outputs().iter().map(|o| tensor_info(o.name(), o.dtype())).collect();
         let mut metadata = BTreeMap::new();
         let md = session.metadata().map_err(|e| fail(format!("reading the metadata: {e}")))?;
         for key in md.custom_keys().map_err(|e| fail(format!("reading the metadata: {e}")))? {
@@ -148,7 +180,13 @@ impl Model {
         }
         drop(md);
         let contract = check_contract(name, &inputs, &outputs, &metadata)?;
-        let info = ModelInfo { source: name.to_path_buf(), inputs, outputs, metadata, runtime_library: lib.to_path_buf() };
+        let info = ModelInfo {
+            source: name.to_path_buf(),
+            inputs,
+            outputs,
+            metadata,
+            runtime_library: lib.to_path_buf(),
+        };
         Ok(Self { info, contract, session: Mutex::new(session) })
     }
 
@@ -163,33 +201,59 @@ impl Model {
     }
 
     /// Runs the network on one prepared pair (module header).
-    pub fn run(&self, image: &RgbImage, point_features: &[f32], plan: &GeometryPlan) -> Result<NetworkOutput> {
+    pub fn run(
+        &self,
+        image: &RgbImage,
+        point_features: &[f32],
+        plan: &GeometryPlan,
+    ) -> Result<NetworkOutput> {
         let fail = |what: String| Error::Model { path: self.info.source.clone(), what };
         let c = &self.contract;
         let (w, h) = image.dimensions();
         if (w, h) != (c.pair.crop_width, c.pair.crop_height) {
-            return Err(Error::InvalidInput { what: format!("the model takes {}x{} images, not {w}x{h}", c.pair.crop_width, c.pair.crop_height) });
+            return Err(Error::InvalidInput {
+                what: format!(
+                    "the model takes {}x{} images, not {w}x{h}",
+                    c.pair.crop_width, c.pair.crop_height
+                ),
+            });
         }
         let n = point_features.len() / 7;
         if n == 0 || point_features.len() != n * 7 || plan.num_points != n {
             return Err(Error::InvalidInput {
-                what: format!("{} point features for a plan of {} points: expected [N x 7] with N > 0", point_features.len(), plan.num_points),
+                what: format!(
+                    "{} point features for a plan of {} points: expected [N x 7] with N > 0",
+                    point_features.len(),
+                    plan.num_points
+                ),
             });
         }
         let image_chw = image_tensor(image);
         let shape4 = [1usize, 3, h as usize, w as usize];
-        let mut feed: Vec<(String, SessionInputValue<'_>)> = Vec::with_capacity(self.info.inputs.len());
+        let mut feed: Vec<(String, SessionInputValue<'_>)> =
+            Vec::with_capacity(self.info.inputs.len());
         let tensor_err = |name: &str, e: ort::Error| fail(format!("input '{name}': {e}"));
-        feed.push(("image".into(), TensorRef::from_array_view((shape4, image_chw.as_slice())).map_err(|e| tensor_err("image", e))?.into()));
+        feed.push((
+            "image".into(),
+            TensorRef::from_array_view((shape4, image_chw.as_slice()))
+                .map_err(|e| tensor_err("image", e))?
+                .into(),
+        ));
         feed.push((
             "point_features".into(),
-            TensorRef::from_array_view(([n, 7usize], point_features)).map_err(|e| tensor_err("point_features", e))?.into(),
+            TensorRef::from_array_view(([n, 7usize], point_features))
+                .map_err(|e| tensor_err("point_features", e))?
+                .into(),
         ));
         let arrays = plan.arrays();
         for a in &arrays {
             let v: SessionInputValue<'_> = match &a.data {
-                ArrayData::I64(d) => TensorRef::from_array_view((a.shape.clone(), d.as_ref())).map_err(|e| tensor_err(&a.name, e))?.into(),
-                ArrayData::F32(d) => TensorRef::from_array_view((a.shape.clone(), d.as_ref())).map_err(|e| tensor_err(&a.name, e))?.into(),
+                ArrayData::I64(d) => TensorRef::from_array_view((a.shape.clone(), d.as_ref()))
+                    .map_err(|e| tensor_err(&a.name, e))?
+                    .into(),
+                ArrayData::F32(d) => TensorRef::from_array_view((a.shape.clone(), d.as_ref()))
+                    .map_err(|e| tensor_err(&a.name, e))?
+                    .into(),
             };
             feed.push((a.name.clone(), v));
         }
@@ -197,7 +261,8 @@ impl Model {
         let outputs = session.run(feed).map_err(|e| fail(format!("inference failed: {e}")))?;
         let take = |name: &str| -> Result<(Vec<i64>, Vec<f32>)> {
             let v = outputs.get(name).ok_or_else(|| fail(format!("no output '{name}'")))?;
-            let (shape, data) = v.try_extract_tensor::<f32>().map_err(|e| fail(format!("output '{name}': {e}")))?;
+            let (shape, data) =
+                v.try_extract_tensor::<f32>().map_err(|e| fail(format!("output '{name}': {e}")))?;
             Ok((shape.to_vec(), data.to_vec()))
         };
         let [pd, ps, qd, qs] = OUTPUT_NAMES;
@@ -210,14 +275,24 @@ impl Model {
         let (gw, gh) = c.grid_size();
         let cells = (gw * gh) as usize;
         let d = c.descriptor_dim;
-        if pd_shape != [cells as i64, d as i64] || pixel_scores.len() != cells || qd_shape != [n as i64, d as i64] || point_scores.len() != n {
+        if pd_shape != [cells as i64, d as i64]
+            || pixel_scores.len() != cells
+            || qd_shape != [n as i64, d as i64]
+            || point_scores.len() != n
+        {
             return Err(fail(format!(
                 "outputs of unexpected shapes: {pd} {pd_shape:?}, {ps} [{}], {qd} {qd_shape:?}, {qs} [{}] for {cells} cells, {n} points, D = {d}",
                 pixel_scores.len(),
                 point_scores.len()
             )));
         }
-        Ok(NetworkOutput { pixel_descriptors, pixel_scores, point_descriptors, point_scores, descriptor_dim: d })
+        Ok(NetworkOutput {
+            pixel_descriptors,
+            pixel_scores,
+            point_descriptors,
+            point_scores,
+            descriptor_dim: d,
+        })
     }
 }
 

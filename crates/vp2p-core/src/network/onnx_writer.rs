@@ -51,7 +51,11 @@ fn value_info(name: &str, dtype: &DType, dims: &[Dim]) -> Vec<u8> {
 
 /// An ONNX model (IR 8, opset 17) whose output `k` is `Identity(inputs[outputs[k].1])`, named
 /// `outputs[k].0`, with the given metadata.
-pub fn identity_model(inputs: &[(&str, DType, Vec<Dim>)], outputs: &[(&str, usize)], metadata: &[(&str, &str)]) -> Vec<u8> {
+pub fn identity_model(
+    inputs: &[(&str, DType, Vec<Dim>)],
+    outputs: &[(&str, usize)],
+    metadata: &[(&str, &str)],
+) -> Vec<u8> {
     let mut graph = Vec::new();
     for (k, (out, from)) in outputs.iter().enumerate() {
         let mut node = Vec::new();

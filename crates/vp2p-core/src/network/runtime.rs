@@ -110,7 +110,9 @@ pub fn locate_library() -> Result<PathBuf> {
         return if p.is_file() {
             Ok(p)
         } else {
-            Err(Error::Runtime { what: format!("ORT_DYLIB_PATH={} is not a file; {}", p.shown(), install_hint()) })
+            Err(Error::Runtime {
+                what: format!("ORT_DYLIB_PATH={} is not a file; {}", p.shown(), install_hint()),
+            })
         };
     }
     let dirs = search_dirs();
@@ -141,7 +143,9 @@ pub fn disable_telemetry() {
     }
 }
 
-static ENVIRONMENT: OnceLock<std::result::Result<(PathBuf, ort::environment::Environment), String>> = OnceLock::new();
+static ENVIRONMENT: OnceLock<
+    std::result::Result<(PathBuf, ort::environment::Environment), String>,
+> = OnceLock::new();
 
 /// Loads the library (first call) and returns the process's ONNX Runtime environment and the
 /// library's path.
@@ -152,8 +156,13 @@ pub fn environment() -> Result<(&'static Path, &'static ort::environment::Enviro
             Error::Runtime { what } => what,
             other => other.to_string(),
         })?;
-        let builder = ort::init_from(&path).map_err(|e| format!("{}: cannot load: {e}; {}", path.shown(), install_hint()))?;
-        let env = builder.with_name("vp2p").with_telemetry(false).build().map_err(|e| format!("{}: cannot start: {e}", path.shown()))?;
+        let builder = ort::init_from(&path)
+            .map_err(|e| format!("{}: cannot load: {e}; {}", path.shown(), install_hint()))?;
+        let env = builder
+            .with_name("vp2p")
+            .with_telemetry(false)
+            .build()
+            .map_err(|e| format!("{}: cannot start: {e}", path.shown()))?;
         Ok((path, env))
     });
     match entry {
@@ -170,10 +179,18 @@ mod tests {
     fn picks_the_plain_name_then_the_newest_version() {
         let d = std::env::temp_dir().join(format!("vp2p-ort-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
-        for n in ["libonnxruntime.so.1.9.0", "libonnxruntime.so.1.31.1", "libonnxruntime.so.1.31.1.bak", "libonnxruntime_providers_shared.so"] {
+        for n in [
+            "libonnxruntime.so.1.9.0",
+            "libonnxruntime.so.1.31.1",
+            "libonnxruntime.so.1.31.1.bak",
+            "libonnxruntime_providers_shared.so",
+        ] {
             std::fs::write(d.join(n), b"").unwrap();
         }
-        assert_eq!(libraries_in(&d), vec![d.join("libonnxruntime.so.1.31.1"), d.join("libonnxruntime.so.1.9.0")]);
+        assert_eq!(
+            libraries_in(&d),
+            vec![d.join("libonnxruntime.so.1.31.1"), d.join("libonnxruntime.so.1.9.0")]
+        );
         std::fs::write(d.join("libonnxruntime.so"), b"").unwrap();
         assert_eq!(libraries_in(&d)[0], d.join("libonnxruntime.so"));
         std::fs::remove_dir_all(&d).ok();

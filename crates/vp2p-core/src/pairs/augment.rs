@@ -89,7 +89,11 @@ impl Augmentation {
 
     /// Whether any LiDAR augmentation is on.
     pub fn lidar(&self) -> bool {
-        self.point_dropout > 0.0 || self.ring_dropout > 0.0 || self.range_noise_m > 0.0 || self.intensity_scale > 0.0 || self.intensity_noise > 0.0
+        self.point_dropout > 0.0
+            || self.ring_dropout > 0.0
+            || self.range_noise_m > 0.0
+            || self.intensity_scale > 0.0
+            || self.intensity_noise > 0.0
     }
 
     /// The strength of option `key` (one of [`AUGMENT_KEYS`]).
@@ -115,7 +119,9 @@ impl Augmentation {
     /// Sets option `key` to `v`, refusing values out of range; Ok(false) for a key that is
     /// not an augmentation's.
     pub fn set(&mut self, key: &str, v: f64) -> Result<bool> {
-        let bad = |range: &str| Error::InvalidInput { what: format!("pair option '{key}' = {v}: must be {range}") };
+        let bad = |range: &str| Error::InvalidInput {
+            what: format!("pair option '{key}' = {v}: must be {range}"),
+        };
         let unit = |v: f64| {
             if v.is_finite() && (0.0..=1.0).contains(&v) {
                 Ok(v as f32)
@@ -174,7 +180,9 @@ impl Augmentation {
         if self.gamma > 0.0 {
             let mut rng = rng_of("aug_gamma");
             let g = ((1.0 + self.gamma as f64).ln() * rng.uniform_in(-1.0, 1.0)).exp();
-            let lut: Vec<u8> = (0..256).map(|i| ((i as f64 / 255.0).powf(g) * 255.0).round().clamp(0.0, 255.0) as u8).collect();
+            let lut: Vec<u8> = (0..256)
+                .map(|i| ((i as f64 / 255.0).powf(g) * 255.0).round().clamp(0.0, 255.0) as u8)
+                .collect();
             image.pixels_mut().for_each(|p| p.0.iter_mut().for_each(|c| *c = lut[*c as usize]));
         }
         if self.blur_prob > 0.0 && self.blur_sigma_px > 0.0 {
@@ -187,7 +195,11 @@ impl Augmentation {
         if self.noise_std > 0.0 {
             let mut rng = rng_of("aug_noise");
             let std = self.noise_std as f64 * rng.uniform();
-            image.pixels_mut().for_each(|p| p.0.iter_mut().for_each(|c| *c = (*c as f64 + std * rng.normal()).round().clamp(0.0, 255.0) as u8));
+            image.pixels_mut().for_each(|p| {
+                p.0.iter_mut().for_each(|c| {
+                    *c = (*c as f64 + std * rng.normal()).round().clamp(0.0, 255.0) as u8
+                })
+            });
         }
         if self.jpeg_prob > 0.0 {
             let mut rng = rng_of("aug_jpeg");
@@ -212,13 +224,17 @@ impl Augmentation {
         }
         if self.ring_dropout > 0.0 {
             let mut rng = rng_of("aug_ring_dropout");
-            let elevation: Vec<f32> = cloud.xyz.iter().map(|p| p[2].atan2((p[0] * p[0] + p[1] * p[1]).sqrt())).collect();
+            let elevation: Vec<f32> =
+                cloud.xyz.iter().map(|p| p[2].atan2((p[0] * p[0] + p[1] * p[1]).sqrt())).collect();
             let finite = elevation.iter().copied().filter(|e| e.is_finite());
-            let (lo, hi) = finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), e| (lo.min(e), hi.max(e)));
+            let (lo, hi) = finite
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), e| (lo.min(e), hi.max(e)));
             if hi > lo {
-                let dropped: Vec<bool> = (0..RINGS).map(|_| rng.uniform() < self.ring_dropout as f64).collect();
+                let dropped: Vec<bool> =
+                    (0..RINGS).map(|_| rng.uniform() < self.ring_dropout as f64).collect();
                 for (k, e) in keep.iter_mut().zip(&elevation) {
-                    let ring = (((e - lo) / (hi - lo)) * RINGS as f32).clamp(0.0, (RINGS - 1) as f32) as usize;
+                    let ring = (((e - lo) / (hi - lo)) * RINGS as f32)
+                        .clamp(0.0, (RINGS - 1) as f32) as usize;
                     *k &= !dropped[ring];
                 }
             }
@@ -228,7 +244,13 @@ impl Augmentation {
         }
         let mut out = PointCloud {
             xyz: cloud.xyz.iter().zip(&keep).filter(|(_, k)| **k).map(|(p, _)| *p).collect(),
-            intensity: cloud.intensity.iter().zip(&keep).filter(|(_, k)| **k).map(|(i, _)| *i).collect(),
+            intensity: cloud
+                .intensity
+                .iter()
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(i, _)| *i)
+                .collect(),
         };
         if self.range_noise_m > 0.0 {
             let mut rng = rng_of("aug_range_noise");
@@ -256,7 +278,8 @@ impl Augmentation {
 /// 1), the borders clamped.
 fn gaussian_blur(image: &mut RgbImage, sigma: f32) {
     let r = (3.0 * sigma).ceil().max(1.0) as i64;
-    let mut k: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let mut k: Vec<f32> =
+        (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
     let sum: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= sum);
     let (w, h) = (image.width() as i64, image.height() as i64);
@@ -277,7 +300,11 @@ fn gaussian_blur(image: &mut RgbImage, sigma: f32) {
     for y in 0..h {
         for x in 0..w {
             for c in 0..3 {
-                let v: f32 = k.iter().enumerate().map(|(j, kv)| kv * tmp[at(x, (y + j as i64 - r).clamp(0, h - 1)) + c]).sum();
+                let v: f32 = k
+                    .iter()
+                    .enumerate()
+                    .map(|(j, kv)| kv * tmp[at(x, (y + j as i64 - r).clamp(0, h - 1)) + c])
+                    .sum();
                 out[at(x, y) + c] = v.round().clamp(0.0, 255.0) as u8;
             }
         }
@@ -288,7 +315,8 @@ fn jpeg_roundtrip(image: &RgbImage, quality: u8) -> Option<RgbImage> {
     use image::codecs::jpeg::JpegEncoder;
     let mut buf = Vec::new();
     JpegEncoder::new_with_quality(&mut buf, quality).encode_image(image).ok()?;
-    let decoded = image::load_from_memory_with_format(&buf, image::ImageFormat::Jpeg).ok()?.to_rgb8();
+    let decoded =
+        image::load_from_memory_with_format(&buf, image::ImageFormat::Jpeg).ok()?.to_rgb8();
     (decoded.dimensions() == image.dimensions()).then_some(decoded)
 }
 
@@ -336,8 +364,14 @@ mod tests {
 
     #[test]
     fn photometric_augmentations_change_the_image_and_are_seeded() {
-        for (key, v) in [("aug_gamma", 0.5), ("aug_blur_prob", 1.0), ("aug_noise_std", 8.0), ("aug_jpeg_prob", 1.0)] {
-            let mut a = Augmentation { blur_sigma_px: 2.0, jpeg_quality_min: 10, ..Default::default() };
+        for (key, v) in [
+            ("aug_gamma", 0.5),
+            ("aug_blur_prob", 1.0),
+            ("aug_noise_std", 8.0),
+            ("aug_jpeg_prob", 1.0),
+        ] {
+            let mut a =
+                Augmentation { blur_sigma_px: 2.0, jpeg_quality_min: 10, ..Default::default() };
             assert!(a.set(key, v).unwrap());
             let (mut x, mut y) = (gradient(), gradient());
             a.apply_photometric(&mut x, rng_of(7));
@@ -363,11 +397,19 @@ mod tests {
     #[test]
     fn range_noise_moves_points_along_their_rays_and_intensity_stays_in_range() {
         let scan = ring_scan();
-        let a = Augmentation { range_noise_m: 0.05, intensity_scale: 0.5, intensity_noise: 0.2, ..Default::default() };
+        let a = Augmentation {
+            range_noise_m: 0.05,
+            intensity_scale: 0.5,
+            intensity_noise: 0.2,
+            ..Default::default()
+        };
         let out = a.apply_lidar(&scan, rng_of(5));
         let mut moved = 0.0f64;
         for (p, q) in scan.xyz.iter().zip(&out.xyz) {
-            let (rp, rq) = (p.iter().map(|c| c * c).sum::<f32>().sqrt(), q.iter().map(|c| c * c).sum::<f32>().sqrt());
+            let (rp, rq) = (
+                p.iter().map(|c| c * c).sum::<f32>().sqrt(),
+                q.iter().map(|c| c * c).sum::<f32>().sqrt(),
+            );
             let cos = p.iter().zip(q).map(|(a, b)| a * b).sum::<f32>() / (rp * rq);
             assert!(cos > 0.999_999, "direction kept");
             moved += ((rq - rp) as f64).powi(2);
@@ -381,7 +423,12 @@ mod tests {
     #[test]
     fn out_of_range_strengths_are_refused() {
         let mut a = Augmentation::default();
-        for (key, v) in [("aug_blur_prob", 1.5), ("aug_point_dropout", 0.95), ("aug_gamma", f64::NAN), ("aug_jpeg_quality_min", 0.0)] {
+        for (key, v) in [
+            ("aug_blur_prob", 1.5),
+            ("aug_point_dropout", 0.95),
+            ("aug_gamma", f64::NAN),
+            ("aug_jpeg_quality_min", 0.0),
+        ] {
             let e = a.set(key, v).unwrap_err().to_string();
             assert!(e.contains(key), "{e}");
         }

@@ -25,7 +25,12 @@ pub fn resize_bilinear(img: &RgbImage, width: u32, height: u32) -> RgbImage {
     let mut out = RgbImage::new(width, height);
     for (y, &(y0, y1, wy)) in ys.iter().enumerate() {
         for (x, &(x0, x1, wx)) in xs.iter().enumerate() {
-            let (a, b, c, d) = (img.get_pixel(x0, y0), img.get_pixel(x1, y0), img.get_pixel(x0, y1), img.get_pixel(x1, y1));
+            let (a, b, c, d) = (
+                img.get_pixel(x0, y0),
+                img.get_pixel(x1, y0),
+                img.get_pixel(x0, y1),
+                img.get_pixel(x1, y1),
+            );
             let mut px = [0u8; 3];
             for ch in 0..3 {
                 let top = a[ch] as f32 * (1.0 - wx) + b[ch] as f32 * wx;
@@ -58,7 +63,12 @@ impl ColorJitter {
     pub fn draw(rng: &mut Rng, spread: f32, hue: f32) -> Self {
         let mut f = || rng.uniform_in((1.0 - spread) as f64, (1.0 + spread) as f64) as f32;
         let (brightness, contrast, saturation) = (f(), f(), f());
-        Self { brightness, contrast, saturation, hue: rng.uniform_in(-hue as f64, hue as f64) as f32 }
+        Self {
+            brightness,
+            contrast,
+            saturation,
+            hue: rng.uniform_in(-hue as f64, hue as f64) as f32,
+        }
     }
 
     /// Applies brightness, contrast (about the mean grey), saturation (about each pixel's grey)
@@ -66,9 +76,15 @@ impl ColorJitter {
     pub fn apply(&self, img: &mut RgbImage) {
         let grey = |p: [f32; 3]| 0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2];
         let n = (img.width() * img.height()).max(1) as f32;
-        let mean = img.pixels().map(|p| grey([p[0] as f32, p[1] as f32, p[2] as f32])).sum::<f32>() / n * self.brightness;
+        let mean = img.pixels().map(|p| grey([p[0] as f32, p[1] as f32, p[2] as f32])).sum::<f32>()
+            / n
+            * self.brightness;
         for px in img.pixels_mut() {
-            let mut p = [px[0] as f32 * self.brightness, px[1] as f32 * self.brightness, px[2] as f32 * self.brightness];
+            let mut p = [
+                px[0] as f32 * self.brightness,
+                px[1] as f32 * self.brightness,
+                px[2] as f32 * self.brightness,
+            ];
             for v in &mut p {
                 *v = (*v - mean) * self.contrast + mean;
             }
@@ -139,7 +155,9 @@ mod tests {
         ColorJitter { brightness: 1.0, contrast: 1.0, saturation: 1.0, hue: 0.0 }.apply(&mut img);
         assert_eq!(img, orig);
         let p = rotate_hue(rotate_hue([200.0, 50.0, 30.0], 0.1), -0.1);
-        assert!((p[0] - 200.0).abs() < 0.5 && (p[1] - 50.0).abs() < 0.5 && (p[2] - 30.0).abs() < 0.5);
+        assert!(
+            (p[0] - 200.0).abs() < 0.5 && (p[1] - 50.0).abs() < 0.5 && (p[2] - 30.0).abs() < 0.5
+        );
         let q = rotate_hue([255.0, 0.0, 0.0], 1.0 / 3.0);
         assert!(q[1] > 254.0 && q[0] < 1.0);
     }

@@ -110,7 +110,12 @@ impl PairOptions {
     /// Whether `self` and `other` make the same evaluation pairs: every option but the
     /// training-only ones (tilt, height, augmentation) equal.
     pub fn same_eval_pairs(&self, other: &PairOptions) -> bool {
-        let eval = |o: &PairOptions| PairOptions { train_tilt_rad: 0.0, train_height_m: 0.0, augment: Augmentation::default(), ..o.clone() };
+        let eval = |o: &PairOptions| PairOptions {
+            train_tilt_rad: 0.0,
+            train_height_m: 0.0,
+            augment: Augmentation::default(),
+            ..o.clone()
+        };
         eval(self) == eval(other)
     }
 }
@@ -127,7 +132,13 @@ pub struct PairKey<'a> {
 impl PairKey<'_> {
     /// The generator of one named step of this pair.
     pub fn rng(&self, stream: &str) -> Rng {
-        Rng::from_parts(&[&self.seed.to_le_bytes(), self.sequence.as_bytes(), self.frame.as_bytes(), self.camera.as_bytes(), stream.as_bytes()])
+        Rng::from_parts(&[
+            &self.seed.to_le_bytes(),
+            self.sequence.as_bytes(),
+            self.frame.as_bytes(),
+            self.camera.as_bytes(),
+            stream.as_bytes(),
+        ])
     }
 }
 
@@ -180,7 +191,8 @@ pub fn draw_tilt(rng: &mut Rng, max_tilt_rad: f64, max_height_m: f64) -> Rigid3 
     let pitch = rng.uniform_in(-max_tilt_rad, max_tilt_rad);
     let roll = rng.uniform_in(-max_tilt_rad, max_tilt_rad);
     let dy = rng.uniform_in(-max_height_m, max_height_m);
-    let rotation = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), pitch) * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
+    let rotation = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), pitch)
+        * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
     Rigid3::from_parts(nalgebra::Translation3::new(0.0, dy, 0.0), rotation)
 }
 
@@ -246,13 +258,22 @@ pub const MAX_POINT_RANGE_M: f32 = 10_000.0;
 /// whole downsampled cloud (the same normals as estimating all of them, for less work).
 /// Points beyond [`MAX_POINT_RANGE_M`] are left out; a cloud with no point left is
 /// [`Error::NoPointsLeft`]. `cloud_path` names the cloud in errors.
-pub fn prepare_cloud(cloud: &PointCloud, sensor: [f32; 3], opts: &PairOptions, rng: &mut Rng, cloud_path: &Path) -> Result<PreparedCloud> {
+pub fn prepare_cloud(
+    cloud: &PointCloud,
+    sensor: [f32; 3],
+    opts: &PairOptions,
+    rng: &mut Rng,
+    cloud_path: &Path,
+) -> Result<PreparedCloud> {
     if cloud.is_empty() {
         return Err(Error::EmptyCloud { path: cloud_path.to_path_buf() });
     }
     if opts.num_points == 0 || !(opts.voxel_size_m > 0.0) {
         return Err(Error::InvalidInput {
-            what: format!("pair options: num_points {} and voxel size {} must be positive", opts.num_points, opts.voxel_size_m),
+            what: format!(
+                "pair options: num_points {} and voxel size {} must be positive",
+                opts.num_points, opts.voxel_size_m
+            ),
         });
     }
     let in_range = |p: &[f32; 3]| p.iter().all(|c| c.abs() <= MAX_POINT_RANGE_M);
@@ -261,7 +282,10 @@ pub fn prepare_cloud(cloud: &PointCloud, sensor: [f32; 3], opts: &PairOptions, r
         cloud
     } else {
         let keep: Vec<usize> = (0..cloud.len()).filter(|&i| in_range(&cloud.xyz[i])).collect();
-        kept = PointCloud { xyz: keep.iter().map(|&i| cloud.xyz[i]).collect(), intensity: keep.iter().map(|&i| cloud.intensity[i]).collect() };
+        kept = PointCloud {
+            xyz: keep.iter().map(|&i| cloud.xyz[i]).collect(),
+            intensity: keep.iter().map(|&i| cloud.intensity[i]).collect(),
+        };
         &kept
     };
     let down = voxel_downsample::voxel_downsample(cloud, opts.voxel_size_m);
@@ -272,8 +296,18 @@ pub fn prepare_cloud(cloud: &PointCloud, sensor: [f32; 3], opts: &PairOptions, r
         });
     }
     let pick = sample_indices(rng, down.len(), opts.num_points);
-    let normals = normals::estimate_normals_at(&down.xyz, &pick, opts.normal_radius_m, opts.normal_max_neighbors, sensor);
-    Ok(PreparedCloud { points: pick.iter().map(|&i| down.xyz[i]).collect(), intensity: pick.iter().map(|&i| down.intensity[i]).collect(), normals })
+    let normals = normals::estimate_normals_at(
+        &down.xyz,
+        &pick,
+        opts.normal_radius_m,
+        opts.normal_max_neighbors,
+        sensor,
+    );
+    Ok(PreparedCloud {
+        points: pick.iter().map(|&i| down.xyz[i]).collect(),
+        intensity: pick.iter().map(|&i| down.intensity[i]).collect(),
+        normals,
+    })
 }
 
 /// Where the crop of step 5 sits in the resized image.
@@ -300,21 +334,47 @@ pub struct PreparedImage {
 /// Step 5: the image resized by `resize_scale` (bilinear) and cropped to
 /// `crop_width x crop_height`; the intrinsics follow, the grid's are K/`grid_stride`. An image
 /// too small for the crop is an error naming `image_path`.
-pub fn prepare_image(image: &RgbImage, intrinsics: &Intrinsics, opts: &PairOptions, crop: CropPlacement, image_path: &Path) -> Result<PreparedImage> {
+pub fn prepare_image(
+    image: &RgbImage,
+    intrinsics: &Intrinsics,
+    opts: &PairOptions,
+    crop: CropPlacement,
+    image_path: &Path,
+) -> Result<PreparedImage> {
     let (iw, ih) = image.dimensions();
     if (iw, ih) != (intrinsics.width(), intrinsics.height()) {
-        return Err(Error::layout(image_path, format!("image is {iw}x{ih} but its intrinsics are for {}x{}", intrinsics.width(), intrinsics.height())));
+        return Err(Error::layout(
+            image_path,
+            format!(
+                "image is {iw}x{ih} but its intrinsics are for {}x{}",
+                intrinsics.width(),
+                intrinsics.height()
+            ),
+        ));
     }
     if opts.grid_stride == 0 || !(opts.resize_scale.is_finite() && opts.resize_scale > 0.0) {
         return Err(Error::InvalidInput {
-            what: format!("pair options: grid stride {} and resize scale {} must be positive", opts.grid_stride, opts.resize_scale),
+            what: format!(
+                "pair options: grid stride {} and resize scale {} must be positive",
+                opts.grid_stride, opts.resize_scale
+            ),
         });
     }
-    let (rw, rh) = ((iw as f64 * opts.resize_scale).round() as u32, (ih as f64 * opts.resize_scale).round() as u32);
-    if rw < opts.crop_width || rh < opts.crop_height || opts.crop_width < opts.grid_stride || opts.crop_height < opts.grid_stride {
+    let (rw, rh) = (
+        (iw as f64 * opts.resize_scale).round() as u32,
+        (ih as f64 * opts.resize_scale).round() as u32,
+    );
+    if rw < opts.crop_width
+        || rh < opts.crop_height
+        || opts.crop_width < opts.grid_stride
+        || opts.crop_height < opts.grid_stride
+    {
         return Err(Error::layout(
             image_path,
-            format!("image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop", opts.resize_scale, opts.crop_width, opts.crop_height),
+            format!(
+                "image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop",
+                opts.resize_scale, opts.crop_width, opts.crop_height
+            ),
         ));
     }
     let resized = image_ops::resize_bilinear(image, rw, rh);
@@ -327,16 +387,20 @@ pub fn prepare_image(image: &RgbImage, intrinsics: &Intrinsics, opts: &PairOptio
         }
     };
     let image = image_ops::crop(&resized, x0, y0, opts.crop_width, opts.crop_height);
-    let intrinsics = intrinsics.resized(rw, rh)?.cropped(x0, y0, opts.crop_width, opts.crop_height)?;
+    let intrinsics =
+        intrinsics.resized(rw, rh)?.cropped(x0, y0, opts.crop_width, opts.crop_height)?;
     let grid_intrinsics = intrinsics.downsampled(opts.grid_stride)?;
     Ok(PreparedImage { image, intrinsics, grid_intrinsics, crop_offset: (x0, y0) })
 }
 
 /// Builds the pair of `frame` for `key` under `opts`.
 pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMode) -> Result<Pair> {
-    let cam_from_lidar = frame
-        .cam_from_lidar
-        .ok_or_else(|| Error::InvalidInput { what: format!("frame {} has no ground-truth extrinsic: the pair protocol needs one", frame.name) })?;
+    let cam_from_lidar = frame.cam_from_lidar.ok_or_else(|| Error::InvalidInput {
+        what: format!(
+            "frame {} has no ground-truth extrinsic: the pair protocol needs one",
+            frame.name
+        ),
+    })?;
     if frame.cloud.is_empty() {
         return Err(Error::EmptyCloud { path: frame.cloud_path.clone() });
     }
@@ -360,7 +424,10 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         }
         p
     };
-    let cam = PointCloud { xyz: scan.xyz.iter().map(|p| mirror(to_f32(&(cam_from_lidar * to_point(p))))).collect(), intensity: scan.intensity.clone() };
+    let cam = PointCloud {
+        xyz: scan.xyz.iter().map(|p| mirror(to_f32(&(cam_from_lidar * to_point(p))))).collect(),
+        intensity: scan.intensity.clone(),
+    };
     let sensor = mirror(to_f32(&Point3::from(cam_from_lidar.translation.vector)));
     let cloud = prepare_cloud(&cam, sensor, opts, &mut key.rng("points"), &frame.cloud_path)?;
 
@@ -374,7 +441,17 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
     let (source_image, source_intrinsics) = if flip {
         let k = &frame.intrinsics;
         flipped = image::imageops::flip_horizontal(&frame.image);
-        (&flipped, Intrinsics::new(k.fx(), k.fy(), k.width() as f64 - k.cx(), k.cy(), k.width(), k.height())?)
+        (
+            &flipped,
+            Intrinsics::new(
+                k.fx(),
+                k.fy(),
+                k.width() as f64 - k.cx(),
+                k.cy(),
+                k.width(),
+                k.height(),
+            )?,
+        )
     } else {
         (&frame.image, frame.intrinsics)
     };
@@ -382,8 +459,12 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
     let image_opts = if mode == PairMode::Train && opts.augment.zoom > 0.0 {
         let (iw, ih) = frame.image.dimensions();
         // The smallest factor whose resized image still holds the crop (rounding included).
-        let fits = ((opts.crop_width as f64 + 0.5) / (iw as f64 * opts.resize_scale)).max((opts.crop_height as f64 + 0.5) / (ih as f64 * opts.resize_scale));
-        zoomed = PairOptions { resize_scale: opts.resize_scale * opts.augment.draw_zoom(fits, |s| key.rng(s)), ..opts.clone() };
+        let fits = ((opts.crop_width as f64 + 0.5) / (iw as f64 * opts.resize_scale))
+            .max((opts.crop_height as f64 + 0.5) / (ih as f64 * opts.resize_scale));
+        zoomed = PairOptions {
+            resize_scale: opts.resize_scale * opts.augment.draw_zoom(fits, |s| key.rng(s)),
+            ..opts.clone()
+        };
         &zoomed
     } else {
         opts
@@ -391,7 +472,8 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
     let PreparedImage { mut image, intrinsics, grid_intrinsics, crop_offset } =
         prepare_image(source_image, &source_intrinsics, image_opts, placement, &frame.image_path)?;
     if mode == PairMode::Train {
-        ColorJitter::draw(&mut key.rng("jitter"), opts.jitter_spread, opts.jitter_hue).apply(&mut image);
+        ColorJitter::draw(&mut key.rng("jitter"), opts.jitter_spread, opts.jitter_hue)
+            .apply(&mut image);
         opts.augment.apply_photometric(&mut image, |s| key.rng(s));
     }
 
@@ -402,7 +484,8 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         .points
         .iter()
         .map(|p| {
-            let cell = grid_intrinsics.project(&to_point(p)).and_then(|uv| grid_intrinsics.pixel_of(&uv));
+            let cell =
+                grid_intrinsics.project(&to_point(p)).and_then(|uv| grid_intrinsics.pixel_of(&uv));
             match cell {
                 Some((c, r)) => {
                     let idx = (r * gw + c) as usize;
@@ -415,9 +498,11 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
         .collect();
 
     // 7. Mis-registration.
-    let mut perturbed_from_cam = draw_perturbation(&mut key.rng("perturbation"), opts.max_yaw_rad, opts.max_translation_m);
+    let mut perturbed_from_cam =
+        draw_perturbation(&mut key.rng("perturbation"), opts.max_yaw_rad, opts.max_translation_m);
     if mode == PairMode::Train && (opts.train_tilt_rad > 0.0 || opts.train_height_m > 0.0) {
-        perturbed_from_cam = perturbed_from_cam * draw_tilt(&mut key.rng("tilt"), opts.train_tilt_rad, opts.train_height_m);
+        perturbed_from_cam = perturbed_from_cam
+            * draw_tilt(&mut key.rng("tilt"), opts.train_tilt_rad, opts.train_height_m);
     }
     let rot = perturbed_from_cam.rotation;
     let points = cloud.points.iter().map(|p| to_f32(&(perturbed_from_cam * to_point(p)))).collect();
@@ -513,7 +598,10 @@ mod tests {
             image: RgbImage::new(1242, 375),
             cloud,
             intrinsics: Intrinsics::new(721.5, 721.5, 609.6, 172.9, 1242, 375).unwrap(),
-            cam_from_lidar: Some(crate::geometry::rigid_from_parts(&lidar_to_cam, &Vector3::new(0.06, -0.08, -0.27))),
+            cam_from_lidar: Some(crate::geometry::rigid_from_parts(
+                &lidar_to_cam,
+                &Vector3::new(0.06, -0.08, -0.27),
+            )),
             image_path: "frame.png".into(),
             cloud_path: "frame.bin".into(),
         }
@@ -524,15 +612,30 @@ mod tests {
         // Coordinates all huge but finite: every point beyond the voxel grid. Until now the
         // downsampling kept none and the draw of points panicked (`Rng::below(0)`).
         let mut frame = wall_frame();
-        frame.cloud.xyz = frame.cloud.xyz.iter().enumerate().map(|(i, _)| [3e38, -1e30 * i as f32, 1e37]).collect();
+        frame.cloud.xyz = frame
+            .cloud
+            .xyz
+            .iter()
+            .enumerate()
+            .map(|(i, _)| [3e38, -1e30 * i as f32, 1e37])
+            .collect();
         let key = PairKey { seed: 0, sequence: "s", frame: "000000", camera: "2" };
         let opts = PairOptions { num_points: 512, ..Default::default() };
         let e = make_pair(&frame, &key, &opts, PairMode::Eval).unwrap_err();
         assert!(matches!(e, Error::NoPointsLeft { .. }), "{e}");
-        assert!(e.to_string().starts_with("frame.bin: no point left: every one of its points lies beyond 10000 m"), "{e}");
+        assert!(
+            e.to_string().starts_with(
+                "frame.bin: no point left: every one of its points lies beyond 10000 m"
+            ),
+            "{e}"
+        );
         // The same through prepare_cloud, with points that a transform made infinite or NaN.
-        let weird = PointCloud { xyz: vec![[f32::INFINITY, 0.0, 1.0], [f32::NAN, 1.0, 2.0], [2e4, 0.0, 0.0]], intensity: vec![0.0; 3] };
-        let e = prepare_cloud(&weird, [0.0; 3], &opts, &mut Rng::new(1), Path::new("c.bin")).unwrap_err();
+        let weird = PointCloud {
+            xyz: vec![[f32::INFINITY, 0.0, 1.0], [f32::NAN, 1.0, 2.0], [2e4, 0.0, 0.0]],
+            intensity: vec![0.0; 3],
+        };
+        let e = prepare_cloud(&weird, [0.0; 3], &opts, &mut Rng::new(1), Path::new("c.bin"))
+            .unwrap_err();
         assert!(matches!(e, Error::NoPointsLeft { .. }), "{e}");
         // A few such points among good ones are left out; the rest is the pair it was.
         let good = wall_frame();
@@ -552,10 +655,26 @@ mod tests {
         // and each point's intensity saying on which side of the camera it lies.
         let mut frame = wall_frame();
         let cx = frame.intrinsics.cx();
-        frame.image = RgbImage::from_fn(1242, 375, |x, _| if (x as f64 + 0.5) < cx { image::Rgb([255, 0, 0]) } else { image::Rgb([0, 0, 255]) });
+        frame.image = RgbImage::from_fn(1242, 375, |x, _| {
+            if (x as f64 + 0.5) < cx {
+                image::Rgb([255, 0, 0])
+            } else {
+                image::Rgb([0, 0, 255])
+            }
+        });
         let lidar_y_of_camera = 0.06; // camera x = -(y_lidar - 0.06)
-        frame.cloud.intensity = frame.cloud.xyz.iter().map(|p| if p[1] > lidar_y_of_camera { 1.0 } else { 0.0 }).collect();
-        let base = PairOptions { num_points: 4096, jitter_spread: 0.0, jitter_hue: 0.0, ..Default::default() };
+        frame.cloud.intensity = frame
+            .cloud
+            .xyz
+            .iter()
+            .map(|p| if p[1] > lidar_y_of_camera { 1.0 } else { 0.0 })
+            .collect();
+        let base = PairOptions {
+            num_points: 4096,
+            jitter_spread: 0.0,
+            jitter_hue: 0.0,
+            ..Default::default()
+        };
         for (flip_prob, zoom) in [(1.0, 0.0), (0.0, 0.4), (1.0, 0.4)] {
             let mut opts = base.clone();
             opts.augment.flip_prob = flip_prob;
@@ -580,7 +699,11 @@ mod tests {
                         continue;
                     }
                     let red = pair.image.get_pixel(c, r).0[0] > 127;
-                    assert_eq!(red, *i == 1.0, "flip {flip_prob} zoom {zoom} seed {seed}: point {p:?} at {uv}");
+                    assert_eq!(
+                        red,
+                        *i == 1.0,
+                        "flip {flip_prob} zoom {zoom} seed {seed}: point {p:?} at {uv}"
+                    );
                     checked += 1;
                     left_of_camera_on_right += (*i == 1.0 && uv.x > k.cx()) as usize;
                 }
@@ -590,11 +713,15 @@ mod tests {
             }
             // The zoom changes the focal length from pair to pair; without it every pair has
             // the published half-size focal length.
-            let spread = scales.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - scales.iter().cloned().fold(f64::INFINITY, f64::min);
+            let spread = scales.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+                - scales.iter().cloned().fold(f64::INFINITY, f64::min);
             assert_eq!(spread > 1.0, zoom > 0.0, "focal lengths {scales:?}");
             // Evaluation pairs never see either.
             let key = PairKey { seed: 0, sequence: "s", frame: "000000", camera: "2" };
-            let (a, b) = (make_pair(&frame, &key, &opts, PairMode::Eval).unwrap(), make_pair(&frame, &key, &base, PairMode::Eval).unwrap());
+            let (a, b) = (
+                make_pair(&frame, &key, &opts, PairMode::Eval).unwrap(),
+                make_pair(&frame, &key, &base, PairMode::Eval).unwrap(),
+            );
             assert!(a.points == b.points && a.image == b.image && a.intrinsics == b.intrinsics);
         }
     }

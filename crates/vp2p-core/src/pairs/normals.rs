@@ -12,7 +12,12 @@ use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 
 /// Unit normals, one per point.
-pub fn estimate_normals(points: &[[f32; 3]], radius_m: f32, max_neighbors: usize, viewpoint: [f32; 3]) -> Vec<[f32; 3]> {
+pub fn estimate_normals(
+    points: &[[f32; 3]],
+    radius_m: f32,
+    max_neighbors: usize,
+    viewpoint: [f32; 3],
+) -> Vec<[f32; 3]> {
     let all: Vec<usize> = (0..points.len()).collect();
     estimate_normals_at(points, &all, radius_m, max_neighbors, viewpoint)
 }
@@ -20,7 +25,13 @@ pub fn estimate_normals(points: &[[f32; 3]], radius_m: f32, max_neighbors: usize
 /// The unit normals of `points[i]` for each `i` of `at` (repeats allowed), neighbours searched
 /// among all `points`: entry `k` equals `estimate_normals(points, ..)[at[k]]`, for the work of
 /// `at.len()` queries. Indices must be in range.
-pub fn estimate_normals_at(points: &[[f32; 3]], at: &[usize], radius_m: f32, max_neighbors: usize, viewpoint: [f32; 3]) -> Vec<[f32; 3]> {
+pub fn estimate_normals_at(
+    points: &[[f32; 3]],
+    at: &[usize],
+    radius_m: f32,
+    max_neighbors: usize,
+    viewpoint: [f32; 3],
+) -> Vec<[f32; 3]> {
     if points.is_empty() || at.is_empty() {
         return Vec::new();
     }
@@ -33,7 +44,12 @@ pub fn estimate_normals_at(points: &[[f32; 3]], at: &[usize], radius_m: f32, max
     at.par_iter()
         .map(|&i| {
             let p = &points[i];
-            let nn = tree.query(p).nearest_n::<SquaredEuclidean<f32>>(k).within(r_sq).unsorted().execute();
+            let nn = tree
+                .query(p)
+                .nearest_n::<SquaredEuclidean<f32>>(k)
+                .within(r_sq)
+                .unsorted()
+                .execute();
             if nn.len() < 3 {
                 return towards(p, &viewpoint);
             }
@@ -50,9 +66,17 @@ pub fn estimate_normals_at(points: &[[f32; 3]], at: &[usize], radius_m: f32, max
                 cov += d * d.transpose();
             }
             let eig = SymmetricEigen::new(cov);
-            let (imin, _) = eig.eigenvalues.iter().enumerate().fold((0, f64::INFINITY), |b, (i, &v)| if v < b.1 { (i, v) } else { b });
+            let (imin, _) = eig
+                .eigenvalues
+                .iter()
+                .enumerate()
+                .fold((0, f64::INFINITY), |b, (i, &v)| if v < b.1 { (i, v) } else { b });
             let mut n = eig.eigenvectors.column(imin).into_owned();
-            let to_view = Vector3::new((viewpoint[0] - p[0]) as f64, (viewpoint[1] - p[1]) as f64, (viewpoint[2] - p[2]) as f64);
+            let to_view = Vector3::new(
+                (viewpoint[0] - p[0]) as f64,
+                (viewpoint[1] - p[1]) as f64,
+                (viewpoint[2] - p[2]) as f64,
+            );
             if n.dot(&to_view) < 0.0 {
                 n = -n;
             }
@@ -111,7 +135,11 @@ mod tests {
             }
         }
         for _ in 0..500 {
-            pts.push([rng.uniform_in(0.0, 9.0) as f32, rng.uniform_in(-1.0, 2.0) as f32, rng.uniform_in(2.0, 11.0) as f32]);
+            pts.push([
+                rng.uniform_in(0.0, 9.0) as f32,
+                rng.uniform_in(-1.0, 2.0) as f32,
+                rng.uniform_in(2.0, 11.0) as f32,
+            ]);
         }
         let full = estimate_normals(&pts, 0.6, 30, [0.0, 0.0, 0.0]);
         let at: Vec<usize> = (0..900).map(|_| rng.below(pts.len() as u64) as usize).collect();

@@ -59,7 +59,8 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
         stale_blocks(&lo, &hi, &block_max, c, &mut stale);
         for b in (0..blocks).filter(|&b| stale[b]) {
             let r = b * BLOCK..(b + 1) * BLOCK;
-            let (vals, chunks) = update_pass(&mut dist_sq[r.clone()], &xs[r.clone()], &ys[r.clone()], &zs[r], c);
+            let (vals, chunks) =
+                update_pass(&mut dist_sq[r.clone()], &xs[r.clone()], &ys[r.clone()], &zs[r], c);
             let m = lane_max(&vals);
             // The lowest original index among the block's positions holding the maximum.
             let mut arg = usize::MAX;
@@ -95,7 +96,13 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], m: usize) -> Vec<usize> {
 
 /// `stale[b]`: whether block `b`'s box is nearer to `c` than its largest distance (squared
 /// gaps, summed x, y, z). Written on whole lanes with plain comparisons so that it vectorises.
-fn stale_blocks(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f32], c: [f32; 3], stale: &mut [bool]) {
+fn stale_blocks(
+    lo: &[Vec<f32>; 3],
+    hi: &[Vec<f32>; 3],
+    block_max: &[f32],
+    c: [f32; 3],
+    stale: &mut [bool],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
@@ -108,12 +115,24 @@ fn stale_blocks(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f32], c: [f
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn stale_blocks_avx2(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f32], c: [f32; 3], stale: &mut [bool]) {
+unsafe fn stale_blocks_avx2(
+    lo: &[Vec<f32>; 3],
+    hi: &[Vec<f32>; 3],
+    block_max: &[f32],
+    c: [f32; 3],
+    stale: &mut [bool],
+) {
     stale_blocks_portable(lo, hi, block_max, c, stale)
 }
 
 #[inline(always)]
-fn stale_blocks_portable(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f32], c: [f32; 3], stale: &mut [bool]) {
+fn stale_blocks_portable(
+    lo: &[Vec<f32>; 3],
+    hi: &[Vec<f32>; 3],
+    block_max: &[f32],
+    c: [f32; 3],
+    stale: &mut [bool],
+) {
     let n = stale.len();
     let (lx, ly, lz) = (&lo[0][..n], &lo[1][..n], &lo[2][..n]);
     let (hx, hy, hz) = (&hi[0][..n], &hi[1][..n], &hi[2][..n]);
@@ -128,7 +147,8 @@ fn stale_blocks_portable(lo: &[Vec<f32>; 3], hi: &[Vec<f32>; 3], block_max: &[f3
         }
     };
     for b in 0..n {
-        let (gx, gy, gz) = (gap(lx[b], hx[b], c[0]), gap(ly[b], hy[b], c[1]), gap(lz[b], hz[b], c[2]));
+        let (gx, gy, gz) =
+            (gap(lx[b], hx[b], c[0]), gap(ly[b], hy[b], c[1]), gap(lz[b], hz[b], c[2]));
         stale[b] = gx * gx + gy * gy + gz * gz < bm[b];
     }
 }
@@ -147,7 +167,13 @@ fn lane_max(v: &[f32]) -> f32 {
 /// One pick's pass: folds the distances to `p` into `dist_sq` and returns, per lane, the largest
 /// distance and the first chunk holding it. Uses AVX2 where the CPU has it (the same
 /// arithmetic, no fused multiply-add: results are identical on every machine).
-fn update_pass(dist_sq: &mut [f32], xs: &[f32], ys: &[f32], zs: &[f32], p: [f32; 3]) -> ([f32; LANES], [u32; LANES]) {
+fn update_pass(
+    dist_sq: &mut [f32],
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    p: [f32; 3],
+) -> ([f32; LANES], [u32; LANES]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
@@ -160,18 +186,34 @@ fn update_pass(dist_sq: &mut [f32], xs: &[f32], ys: &[f32], zs: &[f32], p: [f32;
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn update_pass_avx2(dist_sq: &mut [f32], xs: &[f32], ys: &[f32], zs: &[f32], p: [f32; 3]) -> ([f32; LANES], [u32; LANES]) {
+unsafe fn update_pass_avx2(
+    dist_sq: &mut [f32],
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    p: [f32; 3],
+) -> ([f32; LANES], [u32; LANES]) {
     update_pass_portable(dist_sq, xs, ys, zs, p)
 }
 
 /// Written with plain comparisons on fixed-size arrays so that the loop vectorises.
 #[inline(always)]
-fn update_pass_portable(dist_sq: &mut [f32], xs: &[f32], ys: &[f32], zs: &[f32], p: [f32; 3]) -> ([f32; LANES], [u32; LANES]) {
+fn update_pass_portable(
+    dist_sq: &mut [f32],
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    p: [f32; 3],
+) -> ([f32; LANES], [u32; LANES]) {
     let [px, py, pz] = p;
     let mut best_val = [f32::NEG_INFINITY; LANES];
     let mut best_chunk = [0u32; LANES];
-    for (ci, (((d, x), y), z)) in
-        dist_sq.chunks_exact_mut(LANES).zip(xs.chunks_exact(LANES)).zip(ys.chunks_exact(LANES)).zip(zs.chunks_exact(LANES)).enumerate()
+    for (ci, (((d, x), y), z)) in dist_sq
+        .chunks_exact_mut(LANES)
+        .zip(xs.chunks_exact(LANES))
+        .zip(ys.chunks_exact(LANES))
+        .zip(zs.chunks_exact(LANES))
+        .enumerate()
     {
         for l in 0..LANES {
             let (dx, dy, dz) = (x[l] - px, y[l] - py, z[l] - pz);
@@ -209,13 +251,21 @@ mod tests {
     #[test]
     fn agrees_with_brute_force() {
         let mut rng = crate::rng::Rng::new(5);
-        let pts: Vec<[f32; 3]> = (0..300).map(|_| [rng.uniform() as f32 * 10.0, rng.uniform() as f32 * 10.0, rng.uniform() as f32]).collect();
+        let pts: Vec<[f32; 3]> = (0..300)
+            .map(|_| {
+                [rng.uniform() as f32 * 10.0, rng.uniform() as f32 * 10.0, rng.uniform() as f32]
+            })
+            .collect();
         assert_eq!(farthest_point_sampling(&pts, 40), brute(&pts, 40));
         // A larger, clustered cloud: many blocks, most of them skipped per pick.
         let street: Vec<[f32; 3]> = (0..3000)
             .map(|i| {
                 let c = (i % 7) as f32 * 9.0;
-                [c + rng.uniform() as f32, rng.uniform() as f32 * 0.2, (i % 3) as f32 * 15.0 + rng.uniform() as f32 * 4.0]
+                [
+                    c + rng.uniform() as f32,
+                    rng.uniform() as f32 * 0.2,
+                    (i % 3) as f32 * 15.0 + rng.uniform() as f32 * 4.0,
+                ]
             })
             .collect();
         assert_eq!(farthest_point_sampling(&street, 120), brute(&street, 120));

@@ -132,8 +132,14 @@ impl<'a> GridKnn<'a> {
             // plus the query's distance to its own cell's border.
             if r > 0 {
                 if let Some(worst) = found.worst_if_full() {
-                    let inner = [fx - cx as f32, (cx + 1) as f32 - fx, fz - cz as f32, (cz + 1) as f32 - fz];
-                    let gap = (r - 1) as f32 + inner.iter().fold(f32::INFINITY, |a, &b| a.min(b.max(0.0)));
+                    let inner = [
+                        fx - cx as f32,
+                        (cx + 1) as f32 - fx,
+                        fz - cz as f32,
+                        (cz + 1) as f32 - fz,
+                    ];
+                    let gap = (r - 1) as f32
+                        + inner.iter().fold(f32::INFINITY, |a, &b| a.min(b.max(0.0)));
                     let bound = gap * self.cell_m;
                     if bound * bound > worst {
                         break;
@@ -276,8 +282,15 @@ mod tests {
     fn exact_against_brute_force() {
         let mut rng = Rng::new(4);
         // A flat street-like set plus a tall column (not flat), and queries inside and outside.
-        let mut pts: Vec<[f32; 3]> =
-            (0..800).map(|_| [rng.uniform_in(-40.0, 40.0) as f32, rng.uniform_in(-3.0, 2.0) as f32, rng.uniform_in(-40.0, 40.0) as f32]).collect();
+        let mut pts: Vec<[f32; 3]> = (0..800)
+            .map(|_| {
+                [
+                    rng.uniform_in(-40.0, 40.0) as f32,
+                    rng.uniform_in(-3.0, 2.0) as f32,
+                    rng.uniform_in(-40.0, 40.0) as f32,
+                ]
+            })
+            .collect();
         pts.extend((0..50).map(|i| [5.0, -(i as f32), 5.0]));
         let grid = GridKnn::new(&pts, 2.0);
         let mut out = Vec::new();
@@ -285,11 +298,23 @@ mod tests {
             let q = if qi < 200 {
                 pts[qi * 4]
             } else {
-                [rng.uniform_in(-80.0, 80.0) as f32, rng.uniform_in(-30.0, 5.0) as f32, rng.uniform_in(-80.0, 80.0) as f32]
+                [
+                    rng.uniform_in(-80.0, 80.0) as f32,
+                    rng.uniform_in(-30.0, 5.0) as f32,
+                    rng.uniform_in(-80.0, 80.0) as f32,
+                ]
             };
             grid.nearest(&q, 5, &mut out);
-            let mut all: Vec<(f32, u32)> =
-                pts.iter().enumerate().map(|(i, p)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2), i as u32)).collect();
+            let mut all: Vec<(f32, u32)> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    (
+                        (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2),
+                        i as u32,
+                    )
+                })
+                .collect();
             all.sort_by(|a, b| a.partial_cmp(b).unwrap());
             let want: Vec<u32> = all[..5].iter().map(|x| x.1).collect();
             let got: Vec<u32> = out.iter().map(|x| x.0).collect();
@@ -312,8 +337,13 @@ mod tests {
 
     /// Brute-force `k` nearest of `q`, ties to the lower index.
     fn brute(pts: &[[f32; 3]], q: &[f32; 3], k: usize) -> Vec<u32> {
-        let mut all: Vec<(f32, u32)> =
-            pts.iter().enumerate().map(|(i, p)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2), i as u32)).collect();
+        let mut all: Vec<(f32, u32)> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2), i as u32)
+            })
+            .collect();
         all.sort_by(|a, b| a.partial_cmp(b).unwrap());
         all.iter().take(k).map(|x| x.1).collect()
     }
@@ -327,7 +357,14 @@ mod tests {
             ("collinear z 2..50 m", (0..n).map(|i| [0.0, 1.5, 2.0 + 48.0 * t(i)]).collect()),
             ("vertical column", (0..n).map(|i| [3.0, -50.0 * t(i), 7.0]).collect()),
             ("one spot", vec![[1.0, 2.0, 3.0]; n]),
-            ("strip 10 km by 1 cm", (0..n).map(|i| [-5000.0 + 10000.0 * t(i), 0.0, 0.01 * ((i * 7919) % n) as f32 / n as f32]).collect()),
+            (
+                "strip 10 km by 1 cm",
+                (0..n)
+                    .map(|i| {
+                        [-5000.0 + 10000.0 * t(i), 0.0, 0.01 * ((i * 7919) % n) as f32 / n as f32]
+                    })
+                    .collect(),
+            ),
         ]
     }
 
@@ -338,10 +375,18 @@ mod tests {
             for (per_cell, k) in [(8.0f32, 64usize), (2.0, 16), (0.4, 3)] {
                 let grid = GridKnn::new(&pts, per_cell);
                 let target = n as f32 / per_cell;
-                assert!(grid.cell_count() as f32 <= 2.0 * target + 4.0, "{name}: {} cells for {target}", grid.cell_count());
+                assert!(
+                    grid.cell_count() as f32 <= 2.0 * target + 4.0,
+                    "{name}: {} cells for {target}",
+                    grid.cell_count()
+                );
                 // A query visits few cells: about k / per_cell, with a wide margin, never the grid.
-                let worst = (0..50).map(|i| grid.cells_visited(&pts[i * (n / 50)], k)).max().unwrap();
-                assert!(worst as f32 <= 20.0 * (k as f32 / per_cell + 8.0), "{name}, k {k}: {worst} cells visited");
+                let worst =
+                    (0..50).map(|i| grid.cells_visited(&pts[i * (n / 50)], k)).max().unwrap();
+                assert!(
+                    worst as f32 <= 20.0 * (k as f32 / per_cell + 8.0),
+                    "{name}, k {k}: {worst} cells visited"
+                );
             }
         }
     }
@@ -353,7 +398,8 @@ mod tests {
             let grid = GridKnn::new(&pts, 2.0);
             let mut out = Vec::new();
             for qi in 0..40 {
-                let q = if qi % 2 == 0 { pts[qi * 37] } else { [qi as f32 * 100.0, 1.0, -(qi as f32)] };
+                let q =
+                    if qi % 2 == 0 { pts[qi * 37] } else { [qi as f32 * 100.0, 1.0, -(qi as f32)] };
                 grid.nearest(&q, 7, &mut out);
                 let got: Vec<u32> = out.iter().map(|x| x.0).collect();
                 assert_eq!(got, brute(&pts, &q, 7), "{name}, query {qi}");

@@ -24,14 +24,17 @@ pub fn knn_groups(points: &[[f32; 3]], queries: &[[f32; 3]], k: usize, radius_m:
     let grid = super::grid_knn::GridKnn::new(points, (k as f32 / 8.0).max(1.0));
     let r_sq = if radius_m.is_finite() { radius_m * radius_m } else { f32::INFINITY };
     let mut out = vec![0i64; queries.len() * k];
-    out.par_chunks_mut(k).zip(queries.par_iter()).with_min_len(16).for_each_init(Vec::new, |nn, (row, q)| {
-        grid.nearest(q, k, nn);
-        // Within the radius, padded with the nearest (which is kept even beyond the radius).
-        let within = nn.iter().take_while(|&&(_, d)| d <= r_sq).count().max(1);
-        for (j, slot) in row.iter_mut().enumerate() {
-            *slot = nn[if j < within { j } else { 0 }].0 as i64;
-        }
-    });
+    out.par_chunks_mut(k).zip(queries.par_iter()).with_min_len(16).for_each_init(
+        Vec::new,
+        |nn, (row, q)| {
+            grid.nearest(q, k, nn);
+            // Within the radius, padded with the nearest (which is kept even beyond the radius).
+            let within = nn.iter().take_while(|&&(_, d)| d <= r_sq).count().max(1);
+            for (j, slot) in row.iter_mut().enumerate() {
+                *slot = nn[if j < within { j } else { 0 }].0 as i64;
+            }
+        },
+    );
     out
 }
 
@@ -97,13 +100,22 @@ mod tests {
     #[test]
     fn knn_agrees_with_brute_force() {
         let mut rng = crate::rng::Rng::new(9);
-        let pts: Vec<[f32; 3]> = (0..500).map(|_| [rng.uniform() as f32 * 20.0, rng.uniform() as f32 * 20.0, rng.uniform() as f32 * 2.0]).collect();
+        let pts: Vec<[f32; 3]> = (0..500)
+            .map(|_| {
+                [
+                    rng.uniform() as f32 * 20.0,
+                    rng.uniform() as f32 * 20.0,
+                    rng.uniform() as f32 * 2.0,
+                ]
+            })
+            .collect();
         let queries = &pts[..50];
         let g = knn_groups(&pts, queries, 16, f32::INFINITY);
         for (qi, q) in queries.iter().enumerate() {
             let mut all: Vec<f32> = pts.iter().map(|p| d2(p, q)).collect();
             all.sort_by(|a, b| a.total_cmp(b));
-            let got: Vec<f32> = g[qi * 16..(qi + 1) * 16].iter().map(|&i| d2(&pts[i as usize], q)).collect();
+            let got: Vec<f32> =
+                g[qi * 16..(qi + 1) * 16].iter().map(|&i| d2(&pts[i as usize], q)).collect();
             for (a, b) in got.iter().zip(&all[..16]) {
                 assert!((a - b).abs() < 1e-4, "{got:?} vs {:?}", &all[..16]);
             }

@@ -93,14 +93,18 @@ impl PlanOptions {
     /// finite and positive.
     pub fn check(&self) -> Result<()> {
         let bad = |what: String| Err(Error::InvalidInput { what: format!("plan options: {what}") });
-        if !(self.voxel_size_m.is_finite() && self.voxel_size_m > 0.0 && self.voxel_size_m <= 100.0) {
+        if !(self.voxel_size_m.is_finite() && self.voxel_size_m > 0.0 && self.voxel_size_m <= 100.0)
+        {
             return bad(format!("voxel size {} m must be in (0, 100]", self.voxel_size_m));
         }
         if !(1..=MAX_PLAN_LEVELS).contains(&self.levels) {
             return bad(format!("levels {} must be in 1..={MAX_PLAN_LEVELS}", self.levels));
         }
         if self.trilinear_levels.len() > MAX_PLAN_LEVELS {
-            return bad(format!("{} trilinear levels: at most {MAX_PLAN_LEVELS}", self.trilinear_levels.len()));
+            return bad(format!(
+                "{} trilinear levels: at most {MAX_PLAN_LEVELS}",
+                self.trilinear_levels.len()
+            ));
         }
         if let Some(l) = self.trilinear_levels.iter().find(|&&l| l >= self.levels) {
             return bad(format!("trilinear level {l} does not exist ({} levels)", self.levels));
@@ -110,12 +114,17 @@ impl PlanOptions {
                 return bad(format!("{name} {v} must be in 1..={MAX_PLAN_CENTERS}"));
             }
         }
-        for (name, v) in [("sa1_neighbors", self.sa1_neighbors), ("sa2_neighbors", self.sa2_neighbors), ("attention_neighbors", self.attention_neighbors)] {
+        for (name, v) in [
+            ("sa1_neighbors", self.sa1_neighbors),
+            ("sa2_neighbors", self.sa2_neighbors),
+            ("attention_neighbors", self.attention_neighbors),
+        ] {
             if !(1..=MAX_PLAN_NEIGHBORS).contains(&v) {
                 return bad(format!("{name} {v} must be in 1..={MAX_PLAN_NEIGHBORS}"));
             }
         }
-        for (name, v) in [("sa1_radius_m", self.sa1_radius_m), ("sa2_radius_m", self.sa2_radius_m)] {
+        for (name, v) in [("sa1_radius_m", self.sa1_radius_m), ("sa2_radius_m", self.sa2_radius_m)]
+        {
             if !(v.is_finite() && v > 0.0) {
                 return bad(format!("{name} {v} must be finite and positive"));
             }
@@ -235,26 +244,42 @@ pub fn build_plan(points: &[[f32; 3]], opts: &PlanOptions) -> Result<GeometryPla
 }
 
 /// [`build_plan`], with the time each stage took.
-pub fn build_plan_timed(points: &[[f32; 3]], opts: &PlanOptions) -> Result<(GeometryPlan, PlanTimings)> {
+pub fn build_plan_timed(
+    points: &[[f32; 3]],
+    opts: &PlanOptions,
+) -> Result<(GeometryPlan, PlanTimings)> {
     let start = std::time::Instant::now();
     let bad = |what: String| Err(Error::InvalidInput { what });
     if points.is_empty() {
         return bad("the plan needs at least one point".into());
     }
     opts.check()?;
-    if let Some((i, p)) =
-        points.iter().enumerate().find(|(_, p)| p.iter().any(|c| !c.is_finite() || (c / opts.voxel_size_m).abs() >= (voxel_key::MAX_COORD - 1) as f32))
-    {
-        return bad(format!("point {i} {p:?} is not finite or too far for {} m voxels", opts.voxel_size_m));
+    if let Some((i, p)) = points.iter().enumerate().find(|(_, p)| {
+        p.iter().any(|c| {
+            !c.is_finite() || (c / opts.voxel_size_m).abs() >= (voxel_key::MAX_COORD - 1) as f32
+        })
+    }) {
+        return bad(format!(
+            "point {i} {p:?} is not finite or too far for {} m voxels",
+            opts.voxel_size_m
+        ));
     }
 
     let mut timings = PlanTimings::default();
     let (tv, tp) = (&mut timings.clone(), &mut timings.clone());
-    let (voxel_part, point_part) = rayon::join(|| build_voxel_part(points, opts, tv), || build_point_part(points, opts, tp));
+    let (voxel_part, point_part) =
+        rayon::join(|| build_voxel_part(points, opts, tv), || build_point_part(points, opts, tp));
     let (levels, point_voxels, down, trilinear) = voxel_part;
-    let (sa1_centers, sa1_groups, attn1_knn, sa2_centers, sa2_groups, attn2_knn, fp2, fp1) = point_part;
-    timings =
-        PlanTimings { voxel_levels: tv.voxel_levels, trilinear: tv.trilinear, fps: tp.fps, groups: tp.groups, three_nn: tp.three_nn, total: ms_since(start) };
+    let (sa1_centers, sa1_groups, attn1_knn, sa2_centers, sa2_groups, attn2_knn, fp2, fp1) =
+        point_part;
+    timings = PlanTimings {
+        voxel_levels: tv.voxel_levels,
+        trilinear: tv.trilinear,
+        fps: tp.fps,
+        groups: tp.groups,
+        three_nn: tp.three_nn,
+        total: ms_since(start),
+    };
     let plan = GeometryPlan {
         version: PLAN_VERSION,
         num_points: points.len(),
@@ -278,10 +303,17 @@ pub fn build_plan_timed(points: &[[f32; 3]], opts: &PlanOptions) -> Result<(Geom
 
 type VoxelPart = (Vec<SparseLevel>, Vec<PointVoxels>, Vec<DownStep>, Vec<Trilinear>);
 
-fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanTimings) -> VoxelPart {
+fn build_voxel_part(
+    points: &[[f32; 3]],
+    opts: &PlanOptions,
+    timings: &mut PlanTimings,
+) -> VoxelPart {
     let t = std::time::Instant::now();
     // Level 0: the points' voxel keys, sorted and made distinct.
-    let keys: Vec<u64> = points.iter().map(|p| voxel_key::pack(voxel_key::voxel_of(p, opts.voxel_size_m)).expect("range checked")).collect();
+    let keys: Vec<u64> = points
+        .iter()
+        .map(|p| voxel_key::pack(voxel_key::voxel_of(p, opts.voxel_size_m)).expect("range checked"))
+        .collect();
     let (keys, point_index) = voxel_key::sorted_unique(&keys);
     // Every level's keys and down step first (a short chain), then the levels themselves, the
     // costly part, side by side.
@@ -290,7 +322,8 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
     let mut point_indices = vec![point_index];
     for _ in 1..opts.levels {
         let (coarse, step) = sparse_levels::coarsen(level_keys.last().unwrap());
-        let pi: Vec<i64> = point_indices.last().unwrap().iter().map(|&v| step.parent[v as usize]).collect();
+        let pi: Vec<i64> =
+            point_indices.last().unwrap().iter().map(|&v| step.parent[v as usize]).collect();
         point_indices.push(pi);
         down.push(step);
         level_keys.push(coarse);
@@ -306,9 +339,17 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
             let level = sparse_levels::build_level(keys, opts.voxel_size_m * (1u32 << l) as f32);
             let (point_order, segment_offsets) = segments(&point_index, keys.len());
             let t = std::time::Instant::now();
-            let weights = opts.trilinear_levels.contains(&l).then(|| trilinear::trilinear_weights(points, &level, &point_index));
+            let weights = opts
+                .trilinear_levels
+                .contains(&l)
+                .then(|| trilinear::trilinear_weights(points, &level, &point_index));
             let trilinear_ms = if weights.is_some() { ms_since(t) } else { 0.0 };
-            (level, PointVoxels { point_index, point_order, segment_offsets }, weights, trilinear_ms)
+            (
+                level,
+                PointVoxels { point_index, point_order, segment_offsets },
+                weights,
+                trilinear_ms,
+            )
         })
         .collect();
     let (mut levels, mut point_voxels, mut weights) = (Vec::new(), Vec::new(), Vec::new());
@@ -323,7 +364,11 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
     for &l in &opts.trilinear_levels {
         let (index, weight) = match weights[l].take() {
             Some(w) => w,
-            None => trilinear.iter().find(|t| t.level == l).map(|t| (t.index.clone(), t.weight.clone())).expect("computed once"),
+            None => trilinear
+                .iter()
+                .find(|t| t.level == l)
+                .map(|t| (t.index.clone(), t.weight.clone()))
+                .expect("computed once"),
         };
         trilinear.push(Trilinear { level: l, index, weight });
     }
@@ -331,9 +376,22 @@ fn build_voxel_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
     (levels, point_voxels, down, trilinear)
 }
 
-type PointPart = (Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, Vec<i64>, (Vec<i64>, Vec<f32>), (Vec<i64>, Vec<f32>));
+type PointPart = (
+    Vec<i64>,
+    Vec<i64>,
+    Vec<i64>,
+    Vec<i64>,
+    Vec<i64>,
+    Vec<i64>,
+    (Vec<i64>, Vec<f32>),
+    (Vec<i64>, Vec<f32>),
+);
 
-fn build_point_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanTimings) -> PointPart {
+fn build_point_part(
+    points: &[[f32; 3]],
+    opts: &PlanOptions,
+    timings: &mut PlanTimings,
+) -> PointPart {
     let t = std::time::Instant::now();
     let c1 = fps::farthest_point_sampling(points, opts.sa1_centers);
     let p1: Vec<[f32; 3]> = c1.iter().map(|&i| points[i]).collect();
@@ -342,12 +400,23 @@ fn build_point_part(points: &[[f32; 3]], opts: &PlanOptions, timings: &mut PlanT
     timings.fps = ms_since(t);
     let t = std::time::Instant::now();
     let ((sa1_groups, attn1), (sa2_groups, attn2)) = rayon::join(
-        || (grouping::knn_groups(points, &p1, opts.sa1_neighbors, opts.sa1_radius_m), grouping::knn_groups(&p1, &p1, opts.attention_neighbors, f32::INFINITY)),
-        || (grouping::knn_groups(&p1, &p2, opts.sa2_neighbors, opts.sa2_radius_m), grouping::knn_groups(&p2, &p2, opts.attention_neighbors, f32::INFINITY)),
+        || {
+            (
+                grouping::knn_groups(points, &p1, opts.sa1_neighbors, opts.sa1_radius_m),
+                grouping::knn_groups(&p1, &p1, opts.attention_neighbors, f32::INFINITY),
+            )
+        },
+        || {
+            (
+                grouping::knn_groups(&p1, &p2, opts.sa2_neighbors, opts.sa2_radius_m),
+                grouping::knn_groups(&p2, &p2, opts.attention_neighbors, f32::INFINITY),
+            )
+        },
     );
     timings.groups = ms_since(t);
     let t = std::time::Instant::now();
-    let (fp2, fp1) = rayon::join(|| grouping::three_nn(&p2, &p1), || grouping::three_nn(&p1, points));
+    let (fp2, fp1) =
+        rayon::join(|| grouping::three_nn(&p2, &p1), || grouping::three_nn(&p1, points));
     timings.three_nn = ms_since(t);
     let to_i64 = |v: Vec<usize>| v.into_iter().map(|i| i as i64).collect::<Vec<_>>();
     (to_i64(c1), sa1_groups, attn1, to_i64(c2), sa2_groups, attn2, fp2, fp1)
@@ -402,7 +471,15 @@ impl GeometryPlan {
     pub fn array_names(opts: &PlanOptions) -> Vec<String> {
         let mut names = Vec::new();
         for l in 0..opts.levels {
-            for s in ["point_index", "point_order", "segment_offsets", "neighbors", "kmap_in", "kmap_out", "kmap_offsets"] {
+            for s in [
+                "point_index",
+                "point_order",
+                "segment_offsets",
+                "neighbors",
+                "kmap_in",
+                "kmap_out",
+                "kmap_offsets",
+            ] {
                 names.push(format!("v{l}_{s}"));
             }
         }
@@ -415,7 +492,18 @@ impl GeometryPlan {
             names.push(format!("v{l}_trilinear_index"));
             names.push(format!("v{l}_trilinear_weight"));
         }
-        for s in ["sa1_centers", "sa1_groups", "attn1_knn", "sa2_centers", "sa2_groups", "attn2_knn", "fp2_index", "fp2_weight", "fp1_index", "fp1_weight"] {
+        for s in [
+            "sa1_centers",
+            "sa1_groups",
+            "attn1_knn",
+            "sa2_centers",
+            "sa2_groups",
+            "attn2_knn",
+            "fp2_index",
+            "fp2_weight",
+            "fp1_index",
+            "fp1_weight",
+        ] {
             names.push(s.into());
         }
         names

@@ -105,7 +105,10 @@ pub(crate) fn build_level(keys: &[u64], voxel_size_m: f32) -> SparseLevel {
     let sentinel = v as i64;
     // Forward offsets k = 14..27 by merge walks; offset 26 - k is the same list with the roles
     // swapped, and k = 13 is every voxel itself.
-    let forward: Vec<Vec<(u32, u32)>> = FORWARD_GROUPS.par_iter().flat_map_iter(|&(first, count)| merge_matches(keys, first, count)).collect();
+    let forward: Vec<Vec<(u32, u32)>> = FORWARD_GROUPS
+        .par_iter()
+        .flat_map_iter(|&(first, count)| merge_matches(keys, first, count))
+        .collect();
     let pairs_of = |k: usize| -> usize {
         match k {
             13 => v,
@@ -122,7 +125,8 @@ pub(crate) fn build_level(keys: &[u64], voxel_size_m: f32) -> SparseLevel {
     let mut neighbors = vec![sentinel; v * 27];
     for k in 0..27 {
         let base = kmap_offsets[k] as usize;
-        let (ins, outs) = (&mut kmap_in[base..base + pairs_of(k)], &mut kmap_out[base..base + pairs_of(k)]);
+        let (ins, outs) =
+            (&mut kmap_in[base..base + pairs_of(k)], &mut kmap_out[base..base + pairs_of(k)]);
         match k {
             13 => {
                 for o in 0..v {
@@ -159,10 +163,17 @@ pub(crate) fn build_level(keys: &[u64], voxel_size_m: f32) -> SparseLevel {
 /// any level is built.
 pub(crate) fn coarsen(fine: &[u64]) -> (Vec<u64>, DownStep) {
     let coords: Vec<[i32; 3]> = fine.iter().map(|&k| unpack(k)).collect();
-    let parent_keys: Vec<u64> = coords.iter().map(|c| super::voxel_key::pack([c[0] >> 1, c[1] >> 1, c[2] >> 1]).expect("coarse keys are in range")).collect();
+    let parent_keys: Vec<u64> = coords
+        .iter()
+        .map(|c| {
+            super::voxel_key::pack([c[0] >> 1, c[1] >> 1, c[2] >> 1])
+                .expect("coarse keys are in range")
+        })
+        .collect();
     let (coarse, parent) = sorted_unique(&parent_keys);
     // Arithmetic shift and `& 1` are floor division and its remainder, negatives included.
-    let slot: Vec<i64> = coords.iter().map(|c| ((c[0] & 1) * 4 + (c[1] & 1) * 2 + (c[2] & 1)) as i64).collect();
+    let slot: Vec<i64> =
+        coords.iter().map(|c| ((c[0] & 1) * 4 + (c[1] & 1) * 2 + (c[2] & 1)) as i64).collect();
     let mut children = vec![fine.len() as i64; coarse.len() * 8];
     for (f, (&p, &s)) in parent.iter().zip(&slot).enumerate() {
         children[p as usize * 8 + s as usize] = f as i64;
@@ -187,7 +198,8 @@ mod tests {
     #[test]
     fn negative_coordinates_coarsen_by_floor() {
         use super::super::voxel_key::pack;
-        let keys: Vec<u64> = [[-1, -2, 3], [0, -1, 2], [1, 1, 1]].iter().map(|&k| pack(k).unwrap()).collect();
+        let keys: Vec<u64> =
+            [[-1, -2, 3], [0, -1, 2], [1, 1, 1]].iter().map(|&k| pack(k).unwrap()).collect();
         let lvl = build_level(&keys, 0.05);
         let (coarse, down) = coarsen(&keys);
         let coarse: Vec<[i32; 3]> = coarse.iter().map(|&k| unpack(k)).collect();

@@ -17,7 +17,14 @@ fn street(n: usize, seed: u64) -> Vec<[f32; 3]> {
 }
 
 fn small_opts() -> PlanOptions {
-    PlanOptions { sa1_centers: 128, sa1_neighbors: 16, sa2_centers: 32, sa2_neighbors: 8, attention_neighbors: 4, ..Default::default() }
+    PlanOptions {
+        sa1_centers: 128,
+        sa1_neighbors: 16,
+        sa2_centers: 32,
+        sa2_neighbors: 8,
+        attention_neighbors: 4,
+        ..Default::default()
+    }
 }
 
 #[test]
@@ -36,7 +43,10 @@ fn every_index_in_range_and_shapes_as_specified() {
         let bound = |name: &str| -> usize {
             // The largest index (inclusive) each array may hold.
             let lvl = |s: &str| s[1..].split('_').next().unwrap().parse::<usize>().unwrap();
-            if name.ends_with("_point_index") || name.ends_with("_neighbors") || name.ends_with("_trilinear_index") {
+            if name.ends_with("_point_index")
+                || name.ends_with("_neighbors")
+                || name.ends_with("_trilinear_index")
+            {
                 v[lvl(name)]
             } else if name.ends_with("_point_order") {
                 n - 1
@@ -48,10 +58,20 @@ fn every_index_in_range_and_shapes_as_specified() {
                 v[lvl(name)] * 27
             } else if name.starts_with("down") {
                 let l: usize = name[4..].split('_').next().unwrap().parse().unwrap();
-                if name.ends_with("_parent") { v[l + 1] - 1 } else if name.ends_with("_slot") { 7 } else { v[l] }
+                if name.ends_with("_parent") {
+                    v[l + 1] - 1
+                } else if name.ends_with("_slot") {
+                    7
+                } else {
+                    v[l]
+                }
             } else if name == "sa1_centers" || name == "sa1_groups" {
                 n - 1
-            } else if name == "attn1_knn" || name == "sa2_centers" || name == "sa2_groups" || name == "fp1_index" {
+            } else if name == "attn1_knn"
+                || name == "sa2_centers"
+                || name == "sa2_groups"
+                || name == "fp1_index"
+            {
                 m1 - 1
             } else {
                 m2 - 1
@@ -78,7 +98,11 @@ fn neighbor_tables_symmetric_and_kernel_maps_match() {
     for lvl in &plan.levels {
         let v = lvl.len() as i64;
         for o in 0..lvl.len() {
-            assert_eq!(lvl.neighbors[o * 27 + 13], o as i64, "the centre offset is the voxel itself");
+            assert_eq!(
+                lvl.neighbors[o * 27 + 13],
+                o as i64,
+                "the centre offset is the voxel itself"
+            );
             for k in 0..27 {
                 let i = lvl.neighbors[o * 27 + k];
                 if i != v {
@@ -90,7 +114,8 @@ fn neighbor_tables_symmetric_and_kernel_maps_match() {
             }
         }
         // Complete: every occupied neighbour is found (the table against a map of the voxels).
-        let at: std::collections::HashMap<[i32; 3], i64> = lvl.coords.iter().enumerate().map(|(i, &c)| (c, i as i64)).collect();
+        let at: std::collections::HashMap<[i32; 3], i64> =
+            lvl.coords.iter().enumerate().map(|(i, &c)| (c, i as i64)).collect();
         for (o, c) in lvl.coords.iter().enumerate() {
             for k in 0..27 {
                 let d = neighbor_offset(k);
@@ -99,8 +124,12 @@ fn neighbor_tables_symmetric_and_kernel_maps_match() {
             }
         }
         for k in 0..27 {
-            let outs = &lvl.kmap_out[lvl.kmap_offsets[k] as usize..lvl.kmap_offsets[k + 1] as usize];
-            assert!(outs.windows(2).all(|w| w[0] < w[1]), "offset {k}: pairs sorted by output voxel");
+            let outs =
+                &lvl.kmap_out[lvl.kmap_offsets[k] as usize..lvl.kmap_offsets[k + 1] as usize];
+            assert!(
+                outs.windows(2).all(|w| w[0] < w[1]),
+                "offset {k}: pairs sorted by output voxel"
+            );
         }
         // Kernel maps list exactly the existing pairs, grouped by offset.
         let existing = lvl.neighbors.iter().filter(|&&i| i != v).count();
@@ -121,7 +150,10 @@ fn coarsening_consistent_across_levels() {
         let (fine, coarse) = (&plan.levels[l], &plan.levels[l + 1]);
         for (f, c) in fine.coords.iter().enumerate() {
             let p = d.parent[f] as usize;
-            assert_eq!(coarse.coords[p], [c[0].div_euclid(2), c[1].div_euclid(2), c[2].div_euclid(2)]);
+            assert_eq!(
+                coarse.coords[p],
+                [c[0].div_euclid(2), c[1].div_euclid(2), c[2].div_euclid(2)]
+            );
             assert_eq!(d.children[p * 8 + d.slot[f] as usize], f as i64);
         }
         let filled = d.children.iter().filter(|&&c| c != fine.len() as i64).count();
@@ -132,7 +164,8 @@ fn coarsening_consistent_across_levels() {
             let pv = plan.point_voxels[l + 1].point_index[i] as usize;
             assert_eq!(pv as i64, d.parent[plan.point_voxels[l].point_index[i] as usize]);
             let s = coarse.voxel_size_m;
-            let key = [(p[0] / s).floor() as i32, (p[1] / s).floor() as i32, (p[2] / s).floor() as i32];
+            let key =
+                [(p[0] / s).floor() as i32, (p[1] / s).floor() as i32, (p[2] / s).floor() as i32];
             assert_eq!(coarse.coords[pv], key);
         }
     }
@@ -171,7 +204,11 @@ fn trilinear_reproduces_linear_fields_and_handles_missing_corners() {
     let mut pts = Vec::new();
     let mut rng = Rng::new(6);
     for _ in 0..4000 {
-        pts.push([rng.uniform_in(0.0, 0.5) as f32, rng.uniform_in(0.0, 0.5) as f32, rng.uniform_in(0.0, 0.5) as f32]);
+        pts.push([
+            rng.uniform_in(0.0, 0.5) as f32,
+            rng.uniform_in(0.0, 0.5) as f32,
+            rng.uniform_in(0.0, 0.5) as f32,
+        ]);
     }
     pts.push([5.0, 5.0, 5.0]); // isolated: only its own voxel
     let opts = PlanOptions { levels: 2, trilinear_levels: vec![0, 1], ..small_opts() };
@@ -179,7 +216,11 @@ fn trilinear_reproduces_linear_fields_and_handles_missing_corners() {
     for t in &plan.trilinear {
         let lvl = &plan.levels[t.level];
         let s = lvl.voxel_size_m as f64;
-        let field = |c: &[i32; 3]| 2.0 * (c[0] as f64 + 0.5) * s - 3.0 * (c[1] as f64 + 0.5) * s + 0.5 * (c[2] as f64 + 0.5) * s + 1.0;
+        let field = |c: &[i32; 3]| {
+            2.0 * (c[0] as f64 + 0.5) * s - 3.0 * (c[1] as f64 + 0.5) * s
+                + 0.5 * (c[2] as f64 + 0.5) * s
+                + 1.0
+        };
         let mut full = 0;
         for (i, p) in pts.iter().enumerate() {
             let idx = &t.index[i * 8..i * 8 + 8];
@@ -192,7 +233,8 @@ fn trilinear_reproduces_linear_fields_and_handles_missing_corners() {
             }
             if idx.iter().all(|&c| c < lvl.len() as i64) {
                 full += 1;
-                let interp: f64 = (0..8).map(|j| w[j] as f64 * field(&lvl.coords[idx[j] as usize])).sum();
+                let interp: f64 =
+                    (0..8).map(|j| w[j] as f64 * field(&lvl.coords[idx[j] as usize])).sum();
                 let exact = 2.0 * p[0] as f64 - 3.0 * p[1] as f64 + 0.5 * p[2] as f64 + 1.0;
                 assert!((interp - exact).abs() < 1e-4, "{interp} vs {exact}");
             }
@@ -245,14 +287,38 @@ fn degenerate_clouds_plan_quickly() {
         ("collinear 2..50 m", (0..n).map(|i| [2.0 + 48.0 * t(i), 0.0, 0.0]).collect()),
         ("collinear along z", (0..n).map(|i| [0.0, 1.0, 2.0 + 9988.0 * t(i)]).collect()),
         ("vertical", (0..n).map(|i| [1.0, -100.0 * t(i), 5.0]).collect()),
-        ("one voxel", (0..n).map(|i| [1.0 + 0.04 * t(i), 1.0 + 0.04 * t((i * 31) % n), 1.0 + 0.04 * t((i * 97) % n)]).collect()),
-        ("coplanar wall", (0..n).map(|i| [3.0, -20.0 * t((i * 53) % n), 2.0 + 60.0 * t(i)]).collect()),
+        (
+            "one voxel",
+            (0..n)
+                .map(|i| {
+                    [1.0 + 0.04 * t(i), 1.0 + 0.04 * t((i * 31) % n), 1.0 + 0.04 * t((i * 97) % n)]
+                })
+                .collect(),
+        ),
+        (
+            "coplanar wall",
+            (0..n).map(|i| [3.0, -20.0 * t((i * 53) % n), 2.0 + 60.0 * t(i)]).collect(),
+        ),
         // All in a 70 micrometre spot, and all exactly one point (a scan of one return,
         // duplicated by the pair protocol's sampling): every neighbour ties.
-        ("one spot", (0..n).map(|i| [1.0 + 7e-5 * t(i), 1.0 + 7e-5 * t((i * 31) % n), 1.0]).collect()),
+        (
+            "one spot",
+            (0..n).map(|i| [1.0 + 7e-5 * t(i), 1.0 + 7e-5 * t((i * 31) % n), 1.0]).collect(),
+        ),
         ("one point", vec![[1.0, 2.0, 0.5]; n]),
         // A few hundred distinct points in that spot, each repeated (what the fuzzer found).
-        ("repeated points in one spot", (0..n).map(|i| [1.0 + 1e-6 * ((i * 7) % 70) as f32, 1.0 + 1e-6 * ((i * 13) % 70) as f32, 1.0 + 1e-6 * ((i * 3) % 70) as f32]).collect()),
+        (
+            "repeated points in one spot",
+            (0..n)
+                .map(|i| {
+                    [
+                        1.0 + 1e-6 * ((i * 7) % 70) as f32,
+                        1.0 + 1e-6 * ((i * 13) % 70) as f32,
+                        1.0 + 1e-6 * ((i * 3) % 70) as f32,
+                    ]
+                })
+                .collect(),
+        ),
     ];
     let street_ms = {
         let pts = street(n, 3);
@@ -266,7 +332,9 @@ fn degenerate_clouds_plan_quickly() {
         let ms = start.elapsed().as_secs_f64() * 1e3;
         eprintln!("{name}: {ms:.0} ms (a street: {street_ms:.0} ms)");
         assert_eq!(plan.sa1_groups.len(), 1024 * 64, "{name}");
-        assert!(ms < 10_000.0_f64.max(20.0 * street_ms), "{name}: plan took {ms:.0} ms (a street: {street_ms:.0} ms)");
+        assert!(
+            ms < 10_000.0_f64.max(20.0 * street_ms),
+            "{name}: plan took {ms:.0} ms (a street: {street_ms:.0} ms)"
+        );
     }
 }
-

@@ -20,7 +20,11 @@ use super::sparse_levels::SparseLevel;
 /// Points are visited in input order, so the outputs are written in order (scattering them
 /// instead costs a cache miss per row); the neighbour rows read at the coarse levels stay in
 /// cache. Sequential per level: the plan runs its levels side by side.
-pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_index: &[i64]) -> (Vec<i64>, Vec<f32>) {
+pub(crate) fn trilinear_weights(
+    points: &[[f32; 3]],
+    level: &SparseLevel,
+    point_index: &[i64],
+) -> (Vec<i64>, Vec<f32>) {
     let num_voxels = level.len();
     let size = level.voxel_size_m;
     let n = points.len();
@@ -29,8 +33,12 @@ pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_
     // Points arrive in random voxel order: the neighbour row of the point PREFETCH ahead is
     // requested early, so its cache misses overlap this point's work.
     const PREFETCH: usize = 16;
-    index.chunks_exact_mut(8).zip(weight.chunks_exact_mut(8)).zip(points.iter().zip(point_index)).enumerate().for_each(
-        |(n_i, ((idx, w), (p, &own)))| {
+    index
+        .chunks_exact_mut(8)
+        .zip(weight.chunks_exact_mut(8))
+        .zip(points.iter().zip(point_index))
+        .enumerate()
+        .for_each(|(n_i, ((idx, w), (p, &own)))| {
             #[cfg(target_arch = "x86_64")]
             if let Some(&ahead) = point_index.get(n_i + PREFETCH) {
                 let row = level.neighbors[ahead as usize * 27..].as_ptr() as *const i8;
@@ -87,7 +95,6 @@ pub(crate) fn trilinear_weights(points: &[[f32; 3]], level: &SparseLevel, point_
                 idx[0] = own;
                 w[0] = 1.0;
             }
-        },
-    );
+        });
     (index, weight)
 }

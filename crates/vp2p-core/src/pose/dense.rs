@@ -66,12 +66,19 @@ fn finite(v: &[f64]) -> Result<(), DenseError> {
 /// Eigen-decomposition of the symmetric `n x n` matrix `a` (column-major; only its lower
 /// triangle is read): the eigenvalues ascending into `values[..n]`, the unit eigenvector of
 /// `values[k]` into column `k` of `vectors` (column-major `n x n`).
-pub fn symmetric_eigen(a: &[f64], n: usize, values: &mut [f64], vectors: &mut [f64]) -> Result<(), DenseError> {
+pub fn symmetric_eigen(
+    a: &[f64],
+    n: usize,
+    values: &mut [f64],
+    vectors: &mut [f64],
+) -> Result<(), DenseError> {
     let a = MatRef::from_column_major_slice(&a[..n * n], n, n);
     let u = MatMut::from_column_major_slice_mut(&mut vectors[..n * n], n, n);
     let s = ColMut::from_slice_mut(&mut values[..n]).as_diagonal_mut();
-    let req = self_adjoint_evd_scratch::<f64>(n, ComputeEigenvectors::Yes, Par::Seq, Default::default());
-    with_stack(req, |stack| self_adjoint_evd(a, s, Some(u), Par::Seq, stack, Default::default())).map_err(|_| DenseError::NoConvergence)?;
+    let req =
+        self_adjoint_evd_scratch::<f64>(n, ComputeEigenvectors::Yes, Par::Seq, Default::default());
+    with_stack(req, |stack| self_adjoint_evd(a, s, Some(u), Par::Seq, stack, Default::default()))
+        .map_err(|_| DenseError::NoConvergence)?;
     finite(&values[..n])?;
     finite(&vectors[..n * n])
 }
@@ -81,7 +88,9 @@ pub fn symmetric_eigen(a: &[f64], n: usize, values: &mut [f64], vectors: &mut [f
 fn cholesky_in_place(a: &mut [f64], n: usize) -> Result<(), DenseError> {
     let a = MatMut::from_column_major_slice_mut(&mut a[..n * n], n, n);
     let req = llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default());
-    match with_stack(req, |stack| llt::factor::cholesky_in_place(a, Default::default(), Par::Seq, stack, Default::default())) {
+    match with_stack(req, |stack| {
+        llt::factor::cholesky_in_place(a, Default::default(), Par::Seq, stack, Default::default())
+    }) {
         Ok(_) => Ok(()),
         Err(_) => Err(DenseError::NotPositiveDefinite),
     }
@@ -95,7 +104,9 @@ pub fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> Result<(), Dens
     let l = MatRef::from_column_major_slice(&a[..n * n], n, n);
     let rhs = MatMut::from_column_major_slice_mut(&mut b[..n], n, 1);
     let req = llt::solve::solve_in_place_scratch::<f64>(n, 1, Par::Seq);
-    with_stack(req, |stack| llt::solve::solve_in_place_with_conj(l, Conj::No, rhs, Par::Seq, stack));
+    with_stack(req, |stack| {
+        llt::solve::solve_in_place_with_conj(l, Conj::No, rhs, Par::Seq, stack)
+    });
     finite(&b[..n])
 }
 
@@ -112,7 +123,14 @@ pub fn lu_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> Result<(), DenseError
     ]);
     with_stack(req, |stack| {
         let m = MatMut::from_column_major_slice_mut(&mut a[..n * n], n, n);
-        let (_, p) = lu::factor::lu_in_place(m, &mut perm[..n], &mut perm_inv[..n], Par::Seq, stack, Default::default());
+        let (_, p) = lu::factor::lu_in_place(
+            m,
+            &mut perm[..n],
+            &mut perm_inv[..n],
+            Par::Seq,
+            stack,
+            Default::default(),
+        );
         let m = MatRef::from_column_major_slice(&a[..n * n], n, n);
         let rhs = MatMut::from_column_major_slice_mut(&mut b[..n], n, 1);
         lu::solve::solve_in_place_with_conj(m, m, p, Conj::No, rhs, Par::Seq, stack);
@@ -155,7 +173,12 @@ mod tests {
         let stack = MemStack::new(&mut buf);
         for n in 1..=MAX_DIM {
             let reqs = [
-                self_adjoint_evd_scratch::<f64>(n, ComputeEigenvectors::Yes, Par::Seq, Default::default()),
+                self_adjoint_evd_scratch::<f64>(
+                    n,
+                    ComputeEigenvectors::Yes,
+                    Par::Seq,
+                    Default::default(),
+                ),
                 llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default()),
                 llt::solve::solve_in_place_scratch::<f64>(n, 1, Par::Seq),
                 llt::inverse::inverse_scratch::<f64>(n, Par::Seq),
@@ -176,14 +199,23 @@ mod tests {
                 let a = spd(&mut rng, n, 0.0) - DMatrix::<f64>::identity(n, n) * 0.5 * n as f64;
                 let (mut vals, mut vecs) = ([0.0; MAX_DIM], [0.0; MAX_DIM * MAX_DIM]);
                 symmetric_eigen(a.as_slice(), n, &mut vals, &mut vecs).expect("converged");
-                let mut reference: Vec<f64> = a.clone().symmetric_eigen().eigenvalues.iter().copied().collect();
+                let mut reference: Vec<f64> =
+                    a.clone().symmetric_eigen().eigenvalues.iter().copied().collect();
                 reference.sort_by(f64::total_cmp);
                 let scale = a.norm();
                 for k in 0..n {
-                    assert!((vals[k] - reference[k]).abs() < 1e-12 * scale, "n {n} k {k}: {} vs {}", vals[k], reference[k]);
+                    assert!(
+                        (vals[k] - reference[k]).abs() < 1e-12 * scale,
+                        "n {n} k {k}: {} vs {}",
+                        vals[k],
+                        reference[k]
+                    );
                     let v = DVector::from_column_slice(&vecs[k * n..(k + 1) * n]);
                     assert!((v.norm() - 1.0).abs() < 1e-12);
-                    assert!((&a * &v - &v * vals[k]).norm() < 1e-12 * scale, "n {n} k {k}: A v != lambda v");
+                    assert!(
+                        (&a * &v - &v * vals[k]).norm() < 1e-12 * scale,
+                        "n {n} k {k}: A v != lambda v"
+                    );
                 }
                 assert!(vals[..n].windows(2).all(|w| w[0] <= w[1]), "ascending");
             }
@@ -209,7 +241,10 @@ mod tests {
                 spd_inverse(a.clone().as_mut_slice(), n, &mut inv).unwrap();
                 let inv = DMatrix::from_column_slice(n, n, &inv);
                 let want_inv = a.clone().cholesky().unwrap().inverse();
-                assert!((&inv - &want_inv).norm() < 1e-9 * (1.0 + want_inv.norm()), "inverse n {n}");
+                assert!(
+                    (&inv - &want_inv).norm() < 1e-9 * (1.0 + want_inv.norm()),
+                    "inverse n {n}"
+                );
                 assert!((&inv - inv.transpose()).norm() == 0.0);
             }
         }
@@ -232,4 +267,3 @@ mod tests {
         assert!(symmetric_eigen(&a.clone(), 3, &mut [0.0; 3], &mut a).is_err());
     }
 }
-

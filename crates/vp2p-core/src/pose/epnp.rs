@@ -26,7 +26,10 @@
 //!   eigen-decomposition, a few 6x10 least-squares and Gauss-Newton steps, O(n) per candidate
 //!   to score; small heap buffers (alphas) of O(n).
 
-use nalgebra::{DMatrix, DVector, Matrix3, Point2, Point3, Rotation3, SymmetricEigen, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    DMatrix, DVector, Matrix3, Point2, Point3, Rotation3, SymmetricEigen, Translation3,
+    UnitQuaternion, Vector3,
+};
 
 use super::dense::{self, DenseError};
 use crate::geometry::Rigid3;
@@ -44,7 +47,10 @@ pub fn epnp(normalized: &[Point2<f64>], points_world: &[Point3<f64>]) -> Option<
 }
 
 /// As [`epnp`] but rotation matrix and translation.
-pub fn epnp_raw(normalized: &[Point2<f64>], points_world: &[Point3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+pub fn epnp_raw(
+    normalized: &[Point2<f64>],
+    points_world: &[Point3<f64>],
+) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     if normalized.len() != points_world.len() {
         return None;
     }
@@ -60,7 +66,10 @@ pub fn epnp_with<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F) -
 }
 
 /// As [`epnp_with`], returning `(R, t)` of `cam_from_world`.
-pub fn epnp_with_raw<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+pub fn epnp_with_raw<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(
+    n: usize,
+    get: F,
+) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     epnp_impl(n, get, dense::symmetric_eigen)
 }
 
@@ -68,7 +77,11 @@ pub fn epnp_with_raw<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: 
 /// swap in a reference).
 type EigenFn = fn(&[f64], usize, &mut [f64], &mut [f64]) -> Result<(), DenseError>;
 
-fn epnp_impl<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F, eigen: EigenFn) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+fn epnp_impl<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(
+    n: usize,
+    get: F,
+    eigen: EigenFn,
+) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     if n < 4 {
         return None;
     }
@@ -94,7 +107,8 @@ fn epnp_impl<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F, eigen
     let eig = SymmetricEigen::new(cov);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-    let lam: [f64; 3] = [eig.eigenvalues[order[0]], eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]];
+    let lam: [f64; 3] =
+        [eig.eigenvalues[order[0]], eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]];
     if !(lam[0] > 0.0 && lam[1] > 1e-12 * lam[0]) {
         return None; // all points coincide or are collinear
     }
@@ -166,11 +180,25 @@ fn epnp_impl<F: Fn(usize) -> (Point2<f64>, Point3<f64>)>(n: usize, get: F, eigen
 
     // L (eq. 13): one row per control-point pair, one column per product beta_i beta_j
     // (order 11, 12, 22, 13, 23, 33, 14, 24, 34, 44), and rho the world distances.
-    let pairs: &[(usize, usize)] = if planar { &[(0, 1), (0, 2), (1, 2)] } else { &[(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)] };
-    let mut sys = BetaSystem { l: [[0.0; 10]; 6], rho: [0.0; 6], rows: pairs.len(), cols: if planar { 6 } else { 10 } };
+    let pairs: &[(usize, usize)] = if planar {
+        &[(0, 1), (0, 2), (1, 2)]
+    } else {
+        &[(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+    };
+    let mut sys = BetaSystem {
+        l: [[0.0; 10]; 6],
+        rho: [0.0; 6],
+        rows: pairs.len(),
+        cols: if planar { 6 } else { 10 },
+    };
     for (row, &(a, b)) in pairs.iter().enumerate() {
-        let dv: [Vector3<f64>; 4] =
-            std::array::from_fn(|k| Vector3::new(v[k][3 * a] - v[k][3 * b], v[k][3 * a + 1] - v[k][3 * b + 1], v[k][3 * a + 2] - v[k][3 * b + 2]));
+        let dv: [Vector3<f64>; 4] = std::array::from_fn(|k| {
+            Vector3::new(
+                v[k][3 * a] - v[k][3 * b],
+                v[k][3 * a + 1] - v[k][3 * b + 1],
+                v[k][3 * a + 2] - v[k][3 * b + 2],
+            )
+        });
         for (c, &(i, j)) in PRODUCTS[..sys.cols].iter().enumerate() {
             sys.l[row][c] = if i == j { dv[i].dot(&dv[i]) } else { 2.0 * dv[i].dot(&dv[j]) };
         }
@@ -264,7 +292,8 @@ fn two_betas(b: &DVector<f64>) -> [f64; 4] {
 }
 
 /// The products `beta_i beta_j` of L's columns, in order (11, 12, 22, 13, 23, 33, 14, 24, 34, 44).
-const PRODUCTS: [(usize, usize); 10] = [(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2), (0, 3), (1, 3), (2, 3), (3, 3)];
+const PRODUCTS: [(usize, usize); 10] =
+    [(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2), (0, 3), (1, 3), (2, 3), (3, 3)];
 
 /// The rigidity system `L products(beta) = rho` (eq. 13) in fixed storage: `rows` control-point
 /// pairs (6, planar 3), `cols` products (10, planar 6).
@@ -292,7 +321,9 @@ fn beta_residual(sys: &BetaSystem, row: usize, beta: &[f64; 4]) -> (f64, [f64; 4
 /// normal equations by Cholesky on faer, LU where `J^T J` is not positive definite.
 fn gauss_newton_betas(sys: &BetaSystem, nv: usize, init: [f64; 4]) -> [f64; 4] {
     let mut beta = init;
-    let residual = |beta: &[f64; 4]| -> f64 { (0..sys.rows).map(|r| beta_residual(sys, r, beta).0.powi(2)).sum() };
+    let residual = |beta: &[f64; 4]| -> f64 {
+        (0..sys.rows).map(|r| beta_residual(sys, r, beta).0.powi(2)).sum()
+    };
     let mut cost = residual(&beta);
     for _ in 0..20 {
         let mut jtj = [0.0f64; 16]; // column-major nv x nv
@@ -332,7 +363,10 @@ fn gauss_newton_betas(sys: &BetaSystem, nv: usize, init: [f64; 4]) -> [f64; 4] {
 }
 
 /// Rigid `(R, t)` with `cam ~ R world + t` in the least-squares sense (Umeyama 1991, no scale).
-pub(crate) fn absolute_orientation(world: &[Vector3<f64>], cam: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+pub(crate) fn absolute_orientation(
+    world: &[Vector3<f64>],
+    cam: &[Vector3<f64>],
+) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     let n = world.len() as f64;
     let cw = world.iter().sum::<Vector3<f64>>() / n;
     let cc = cam.iter().sum::<Vector3<f64>>() / n;
@@ -359,24 +393,44 @@ mod tests {
     fn random_pose(rng: &mut Rng) -> Rigid3 {
         let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
         let q = UnitQuaternion::from_scaled_axis(axis * rng.uniform_in(-3.0, 3.0));
-        Rigid3::from_parts(Translation3::new(rng.uniform_in(-3.0, 3.0), rng.uniform_in(-3.0, 3.0), rng.uniform_in(-3.0, 3.0)), q)
+        Rigid3::from_parts(
+            Translation3::new(
+                rng.uniform_in(-3.0, 3.0),
+                rng.uniform_in(-3.0, 3.0),
+                rng.uniform_in(-3.0, 3.0),
+            ),
+            q,
+        )
     }
 
     /// `n` points in front of the camera; `planar` puts them on a random world plane.
-    fn scene(rng: &mut Rng, n: usize, planar: bool, noise: f64) -> (Rigid3, Vec<Point2<f64>>, Vec<Point3<f64>>) {
+    fn scene(
+        rng: &mut Rng,
+        n: usize,
+        planar: bool,
+        noise: f64,
+    ) -> (Rigid3, Vec<Point2<f64>>, Vec<Point3<f64>>) {
         loop {
             let gt = random_pose(rng);
             let world_from_cam = gt.inverse();
             let mut img = Vec::new();
             let mut pw = Vec::new();
             // Plane through a point 8 m ahead with a random normal facing the camera.
-            let normal = Vector3::new(rng.uniform_in(-0.5, 0.5), rng.uniform_in(-0.5, 0.5), -1.0).normalize();
+            let normal = Vector3::new(rng.uniform_in(-0.5, 0.5), rng.uniform_in(-0.5, 0.5), -1.0)
+                .normalize();
             let p0 = Vector3::new(0.0, 0.0, 8.0);
             for _ in 0..n {
                 let dir = Vector3::new(rng.uniform_in(-0.7, 0.7), rng.uniform_in(-0.5, 0.5), 1.0);
-                let depth = if planar { p0.dot(&normal) / dir.dot(&normal) } else { rng.uniform_in(2.0, 20.0) };
+                let depth = if planar {
+                    p0.dot(&normal) / dir.dot(&normal)
+                } else {
+                    rng.uniform_in(2.0, 20.0)
+                };
                 let p_cam = dir * depth;
-                img.push(Point2::new(p_cam.x / p_cam.z + noise * rng.normal(), p_cam.y / p_cam.z + noise * rng.normal()));
+                img.push(Point2::new(
+                    p_cam.x / p_cam.z + noise * rng.normal(),
+                    p_cam.y / p_cam.z + noise * rng.normal(),
+                ));
                 pw.push(world_from_cam * Point3::from(p_cam));
             }
             if img.iter().all(|p| p.x.is_finite()) {
@@ -445,8 +499,13 @@ mod tests {
                     let (mut bp, mut bm) = (beta, beta);
                     bp[k] += 1e-6;
                     bm[k] -= 1e-6;
-                    let fd = (beta_residual(&sys, row, &bp).0 - beta_residual(&sys, row, &bm).0) / 2e-6;
-                    assert!((fd - j[k]).abs() < 1e-6 * (1.0 + fd.abs()), "row {row} beta {k}: {fd} vs {}", j[k]);
+                    let fd =
+                        (beta_residual(&sys, row, &bp).0 - beta_residual(&sys, row, &bm).0) / 2e-6;
+                    assert!(
+                        (fd - j[k]).abs() < 1e-6 * (1.0 + fd.abs()),
+                        "row {row} beta {k}: {fd} vs {}",
+                        j[k]
+                    );
                 }
             }
         }
@@ -454,7 +513,12 @@ mod tests {
 
     /// The null-space step on nalgebra's symmetric eigen-decomposition (the implementation
     /// before faer), eigenvalues sorted ascending: the reference of the faer path.
-    fn nalgebra_eigen(a: &[f64], n: usize, values: &mut [f64], vectors: &mut [f64]) -> Result<(), DenseError> {
+    fn nalgebra_eigen(
+        a: &[f64],
+        n: usize,
+        values: &mut [f64],
+        vectors: &mut [f64],
+    ) -> Result<(), DenseError> {
         let eig = SymmetricEigen::new(DMatrix::from_column_slice(n, n, a));
         let mut idx: Vec<usize> = (0..n).collect();
         idx.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
@@ -466,7 +530,12 @@ mod tests {
     }
 
     /// Sum of squared reprojection errors (normalised coordinates) of a pose.
-    fn reprojection_cost(r: &Matrix3<f64>, t: &Vector3<f64>, img: &[Point2<f64>], pw: &[Point3<f64>]) -> f64 {
+    fn reprojection_cost(
+        r: &Matrix3<f64>,
+        t: &Vector3<f64>,
+        img: &[Point2<f64>],
+        pw: &[Point3<f64>],
+    ) -> f64 {
         img.iter()
             .zip(pw)
             .map(|(x, p)| {
@@ -479,7 +548,9 @@ mod tests {
     #[test]
     fn faer_null_space_matches_the_nalgebra_reference() {
         let mut rng = Rng::new(8);
-        let solve = |img: &[Point2<f64>], pw: &[Point3<f64>], eigen: EigenFn| epnp_impl(img.len(), |i| (img[i], pw[i]), eigen);
+        let solve = |img: &[Point2<f64>], pw: &[Point3<f64>], eigen: EigenFn| {
+            epnp_impl(img.len(), |i| (img[i], pw[i]), eigen)
+        };
         // Well-posed problems: the same pose to round-off.
         let mut worst = (0.0f64, 0.0f64);
         for planar in [false, true] {
@@ -493,7 +564,12 @@ mod tests {
                 }
             }
         }
-        assert!(worst.0 < 1e-8 && worst.1 < 1e-8, "largest difference: rotation {:e}, translation {:e}", worst.0, worst.1);
+        assert!(
+            worst.0 < 1e-8 && worst.1 < 1e-8,
+            "largest difference: rotation {:e}, translation {:e}",
+            worst.0,
+            worst.1
+        );
 
         // Near-degenerate problems, where the pose itself is ill-determined: nearly collinear
         // points (the second principal variance ~1e-9 of the first), points a hair off a plane
@@ -512,7 +588,8 @@ mod tests {
                         let mut pw = Vec::new();
                         for _ in 0..20 {
                             let s = rng.uniform_in(-1.0, 1.0);
-                            let p_cam = Vector3::new(2.0 * s, 0.5 * s, 10.0 + 3.0 * s) + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 3e-5;
+                            let p_cam = Vector3::new(2.0 * s, 0.5 * s, 10.0 + 3.0 * s)
+                                + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 3e-5;
                             img.push(Point2::new(p_cam.x / p_cam.z, p_cam.y / p_cam.z));
                             pw.push(inv * Point3::from(p_cam));
                         }
@@ -538,18 +615,29 @@ mod tests {
                 let r = solve(&img, &pw, nalgebra_eigen);
                 assert_eq!(f.is_some(), r.is_some(), "case {case}");
                 if let (Some((rf, tf)), Some((rr, tr))) = (f, r) {
-                    let (cf, cr) = (reprojection_cost(&rf, &tf, &img, &pw), reprojection_cost(&rr, &tr, &img, &pw));
+                    let (cf, cr) = (
+                        reprojection_cost(&rf, &tf, &img, &pw),
+                        reprojection_cost(&rr, &tr, &img, &pw),
+                    );
                     if case == 2 {
                         let best = cf.min(cr);
                         four[0] += (cf <= 10.0 * best + 1e-12) as usize;
                         four[1] += (cr <= 10.0 * best + 1e-12) as usize;
                     } else {
-                        assert!(cf <= cr * 1.01 + 1e-12, "case {case}: faer cost {cf:e}, reference {cr:e}");
+                        assert!(
+                            cf <= cr * 1.01 + 1e-12,
+                            "case {case}: faer cost {cf:e}, reference {cr:e}"
+                        );
                     }
                 }
             }
         }
-        assert!(four[0] + 3 >= four[1], "four points: faer fits {} of 30, the reference {}", four[0], four[1]);
+        assert!(
+            four[0] + 3 >= four[1],
+            "four points: faer fits {} of 30, the reference {}",
+            four[0],
+            four[1]
+        );
     }
 
     #[test]
@@ -562,7 +650,8 @@ mod tests {
         assert!(epnp(&img, &pw).is_none()); // collinear
         let pw_same = vec![Point3::new(1.0, 2.0, 3.0); 6];
         assert!(epnp(&img, &pw_same).is_none()); // coincident
-        let mut pw_nan: Vec<_> = (0..6).map(|i| Point3::new(i as f64, (i * i) as f64, 5.0 + i as f64)).collect();
+        let mut pw_nan: Vec<_> =
+            (0..6).map(|i| Point3::new(i as f64, (i * i) as f64, 5.0 + i as f64)).collect();
         pw_nan[2].x = f64::NAN;
         assert!(epnp(&img, &pw_nan).is_none());
         assert!(epnp(&img[..5], &pw_nan).is_none()); // length mismatch

@@ -79,17 +79,25 @@ pub struct PnpProblem {
 impl PnpProblem {
     /// Builds a problem; `Err(InvalidInput)` when the lengths differ or a coordinate is not
     /// finite. Any count is accepted here: [`estimate_pose`] needs at least 4.
-    pub fn new(intrinsics: Intrinsics, pixels: Vec<Point2<f64>>, points_world: Vec<Point3<f64>>) -> Result<Self> {
+    pub fn new(
+        intrinsics: Intrinsics,
+        pixels: Vec<Point2<f64>>,
+        points_world: Vec<Point3<f64>>,
+    ) -> Result<Self> {
         if pixels.len() != points_world.len() {
             return Err(Error::InvalidInput {
                 what: format!("{} pixels but {} points", pixels.len(), points_world.len()),
             });
         }
         if let Some(i) = pixels.iter().position(|p| !(p.x.is_finite() && p.y.is_finite())) {
-            return Err(Error::InvalidInput { what: format!("pixel {i} is not finite ({:?})", pixels[i]) });
+            return Err(Error::InvalidInput {
+                what: format!("pixel {i} is not finite ({:?})", pixels[i]),
+            });
         }
         if let Some(i) = points_world.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
-            return Err(Error::InvalidInput { what: format!("point {i} is not finite ({:?})", points_world[i]) });
+            return Err(Error::InvalidInput {
+                what: format!("point {i} is not finite ({:?})", points_world[i]),
+            });
         }
         Ok(Self { intrinsics, pixels, points_world })
     }

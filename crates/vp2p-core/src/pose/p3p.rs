@@ -38,7 +38,11 @@ pub const MAX_SOLUTIONS: usize = 4;
 
 /// Poses `cam_from_world` consistent with three bearing/point pairs, appended to `out` (which is
 /// not cleared). Returns how many were appended (0..=4).
-pub fn p3p(bearings: &[Vector3<f64>; 3], points_world: &[Point3<f64>; 3], out: &mut Vec<Rigid3>) -> usize {
+pub fn p3p(
+    bearings: &[Vector3<f64>; 3],
+    points_world: &[Point3<f64>; 3],
+    out: &mut Vec<Rigid3>,
+) -> usize {
     let mut sols = [(Matrix3::zeros(), Vector3::zeros()); MAX_SOLUTIONS];
     let n = p3p_raw(bearings, points_world, &mut sols);
     for (r, t) in &sols[..n] {
@@ -177,7 +181,9 @@ pub fn p3p_raw(
                 continue;
             }
             // Reject duplicates (double roots seen from both planes).
-            if out[..n].iter().any(|(r0, t0)| (r0 - r).abs().max() < 1e-9 && (t0 - t).abs().max() < 1e-9 * (1.0 + t.norm())) {
+            if out[..n].iter().any(|(r0, t0)| {
+                (r0 - r).abs().max() < 1e-9 && (t0 - t).abs().max() < 1e-9 * (1.0 + t.norm())
+            }) {
                 continue;
             }
             if n < MAX_SOLUTIONS {
@@ -259,7 +265,15 @@ fn depth_residuals(lam: &Vector3<f64>, b: [f64; 3], a: [f64; 3]) -> (Vector3<f64
 }
 
 /// Gauss-Newton on the three depth equations (paper sec. 3.5), at most 5 steps.
-fn refine_depths(lam: &mut Vector3<f64>, b12: f64, b13: f64, b23: f64, a12: f64, a13: f64, a23: f64) {
+fn refine_depths(
+    lam: &mut Vector3<f64>,
+    b12: f64,
+    b13: f64,
+    b23: f64,
+    a12: f64,
+    a13: f64,
+    a23: f64,
+) {
     for _ in 0..5 {
         let (r, j) = depth_residuals(lam, [b12, b13, b23], [a12, a13, a23]);
         if r.abs().max() < 1e-14 * (a12 + a13 + a23) {
@@ -358,7 +372,11 @@ mod tests {
     /// A random pose and three points in front of it (depths 1-20).
     fn scene(rng: &mut Rng) -> (Rigid3, [Vector3<f64>; 3], [Point3<f64>; 3]) {
         let q = random_rotation(rng);
-        let t = Vector3::new(rng.uniform_in(-5.0, 5.0), rng.uniform_in(-5.0, 5.0), rng.uniform_in(-5.0, 5.0));
+        let t = Vector3::new(
+            rng.uniform_in(-5.0, 5.0),
+            rng.uniform_in(-5.0, 5.0),
+            rng.uniform_in(-5.0, 5.0),
+        );
         let cam_from_world = Rigid3::from_parts(Translation3::from(t), q);
         let world_from_cam = cam_from_world.inverse();
         let mut b = [Vector3::zeros(); 3];
@@ -392,7 +410,10 @@ mod tests {
                 for i in 0..3 {
                     let p = s * x[i];
                     assert!(p.z > 0.0);
-                    assert!((p.coords.normalize() - b[i]).norm() < 1e-5, "solution does not fit bearing");
+                    assert!(
+                        (p.coords.normalize() - b[i]).norm() < 1e-5,
+                        "solution does not fit bearing"
+                    );
                 }
             }
             if out.iter().any(|s| pose_close(s, &gt, 1e-6)) {
@@ -406,15 +427,19 @@ mod tests {
     #[test]
     fn degenerate_inputs_give_no_solution() {
         let mut out = Vec::new();
-        let b = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0), Vector3::new(0.0, 0.1, 1.0)];
+        let b =
+            [Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0), Vector3::new(0.0, 0.1, 1.0)];
         // Collinear world points.
-        let x = [Point3::new(0.0, 0.0, 5.0), Point3::new(1.0, 1.0, 5.0), Point3::new(2.0, 2.0, 5.0)];
+        let x =
+            [Point3::new(0.0, 0.0, 5.0), Point3::new(1.0, 1.0, 5.0), Point3::new(2.0, 2.0, 5.0)];
         assert_eq!(p3p(&b, &x, &mut out), 0);
         // Coincident points.
-        let x = [Point3::new(0.0, 0.0, 5.0), Point3::new(0.0, 0.0, 5.0), Point3::new(2.0, 2.0, 5.0)];
+        let x =
+            [Point3::new(0.0, 0.0, 5.0), Point3::new(0.0, 0.0, 5.0), Point3::new(2.0, 2.0, 5.0)];
         assert_eq!(p3p(&b, &x, &mut out), 0);
         // NaN bearing or point.
-        let x = [Point3::new(0.0, 0.0, 5.0), Point3::new(1.0, 0.0, 5.0), Point3::new(0.0, 1.0, 5.0)];
+        let x =
+            [Point3::new(0.0, 0.0, 5.0), Point3::new(1.0, 0.0, 5.0), Point3::new(0.0, 1.0, 5.0)];
         let bn = [Vector3::new(f64::NAN, 0.0, 1.0), b[1], b[2]];
         assert_eq!(p3p(&bn, &x, &mut out), 0);
         let xn = [Point3::new(f64::NAN, 0.0, 5.0), x[1], x[2]];
@@ -429,14 +454,22 @@ mod tests {
     fn depth_jacobian_matches_finite_differences() {
         let mut rng = Rng::new(12);
         for _ in 0..50 {
-            let lam = Vector3::new(rng.uniform_in(1.0, 20.0), rng.uniform_in(1.0, 20.0), rng.uniform_in(1.0, 20.0));
-            let b = [rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0)];
-            let a = [rng.uniform_in(1.0, 50.0), rng.uniform_in(1.0, 50.0), rng.uniform_in(1.0, 50.0)];
+            let lam = Vector3::new(
+                rng.uniform_in(1.0, 20.0),
+                rng.uniform_in(1.0, 20.0),
+                rng.uniform_in(1.0, 20.0),
+            );
+            let b =
+                [rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0)];
+            let a =
+                [rng.uniform_in(1.0, 50.0), rng.uniform_in(1.0, 50.0), rng.uniform_in(1.0, 50.0)];
             let (_, j) = depth_residuals(&lam, b, a);
             for k in 0..3 {
                 let mut d = Vector3::zeros();
                 d[k] = 1e-6;
-                let fd = (depth_residuals(&(lam + d), b, a).0 - depth_residuals(&(lam - d), b, a).0) / 2e-6;
+                let fd = (depth_residuals(&(lam + d), b, a).0
+                    - depth_residuals(&(lam - d), b, a).0)
+                    / 2e-6;
                 assert!((fd - j.column(k)).norm() < 1e-6 * (1.0 + fd.norm()), "column {k}");
             }
         }
@@ -449,7 +482,9 @@ mod tests {
         assert_eq!(n, 3);
         let mut r = r.to_vec();
         r.sort_by(f64::total_cmp);
-        assert!((r[0] + 3.0).abs() < 1e-12 && (r[1] - 1.0).abs() < 1e-12 && (r[2] - 2.0).abs() < 1e-12);
+        assert!(
+            (r[0] + 3.0).abs() < 1e-12 && (r[1] - 1.0).abs() < 1e-12 && (r[2] - 2.0).abs() < 1e-12
+        );
         // x^3 + x + 1: one real root.
         let (r, n) = solve_cubic(2.0, 0.0, 2.0, 2.0);
         assert_eq!(n, 1);

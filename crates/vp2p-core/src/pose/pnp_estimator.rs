@@ -75,7 +75,10 @@ impl Default for PnpRansacOptions {
             lo_max_iterations: 10,
             min_num_inliers: 6,
             final_epnp_refit: false,
-            final_refinement: Some(RefineOptions { loss: RobustLoss::Cauchy { scale_px: 1.0 }, ..Default::default() }),
+            final_refinement: Some(RefineOptions {
+                loss: RobustLoss::Cauchy { scale_px: 1.0 },
+                ..Default::default()
+            }),
         }
     }
 }
@@ -88,7 +91,12 @@ impl PnpRansacOptions {
         Self {
             max_reproj_error_px: 1.0,
             solver: MinimalSolver::Epnp { sample_size: 5 },
-            ransac: RansacOptions { max_iterations: 500, confidence: 0.99, local_optimization: false, ..Default::default() },
+            ransac: RansacOptions {
+                max_iterations: 500,
+                confidence: 0.99,
+                local_optimization: false,
+                ..Default::default()
+            },
             lo_max_iterations: 0,
             min_num_inliers: 6,
             final_epnp_refit: true,
@@ -119,7 +127,12 @@ pub struct PnpEstimator<'a> {
 }
 
 impl<'a> PnpEstimator<'a> {
-    pub fn new(data: &'a PnpData, solver: MinimalSolver, max_reproj_error_px: f64, lo_max_iterations: usize) -> Self {
+    pub fn new(
+        data: &'a PnpData,
+        solver: MinimalSolver,
+        max_reproj_error_px: f64,
+        lo_max_iterations: usize,
+    ) -> Self {
         Self {
             data,
             solver,
@@ -176,7 +189,9 @@ impl Estimator for PnpEstimator<'_> {
                 models.extend(sols[..n].iter().map(|&(rot, t)| PoseRt { rot, t }));
             }
             MinimalSolver::Epnp { .. } => {
-                if let Some((rot, t)) = epnp_with_raw(sample.len(), |k| (d.normalized(sample[k]), d.point(sample[k]))) {
+                if let Some((rot, t)) =
+                    epnp_with_raw(sample.len(), |k| (d.normalized(sample[k]), d.point(sample[k])))
+                {
                     models.push(PoseRt { rot, t });
                 }
             }
@@ -200,7 +215,11 @@ impl Estimator for PnpEstimator<'_> {
         if self.lo_max_iterations == 0 || score.num_inliers < 4 {
             return None;
         }
-        let problem = ReprojectionProblem { data: self.data, indices: None, loss: RobustLoss::Truncated { threshold_px: self.thr } };
+        let problem = ReprojectionProblem {
+            data: self.data,
+            indices: None,
+            loss: RobustLoss::Truncated { threshold_px: self.thr },
+        };
         let opts = RefineOptions {
             loss: problem.loss,
             max_iterations: self.lo_max_iterations,

@@ -20,7 +20,9 @@ use nalgebra::Matrix6;
 use super::epnp::epnp_with_raw;
 use super::pnp_estimator::{MinimalSolver, PnpEstimator, PnpRansacOptions};
 use super::ransac::{ransac, Estimator, RansacStats};
-use super::refine::{covariance_from_hessian, levenberg_marquardt, PoseRt, RefineStats, ReprojectionProblem};
+use super::refine::{
+    covariance_from_hessian, levenberg_marquardt, PoseRt, RefineStats, ReprojectionProblem,
+};
 use super::{PnpData, PnpProblem};
 use crate::error::{Error, Result};
 use crate::geometry::Rigid3;
@@ -55,7 +57,10 @@ pub fn estimate_pose(problem: &PnpProblem, opts: &PnpRansacOptions) -> Result<Pn
         return bad(format!("PnP needs at least 4 correspondences, got {}", problem.len()));
     }
     if !(opts.max_reproj_error_px.is_finite() && opts.max_reproj_error_px > 0.0) {
-        return bad(format!("max_reproj_error_px must be finite and positive ({})", opts.max_reproj_error_px));
+        return bad(format!(
+            "max_reproj_error_px must be finite and positive ({})",
+            opts.max_reproj_error_px
+        ));
     }
     if !(opts.ransac.confidence > 0.0 && opts.ransac.confidence < 1.0) {
         return bad(format!("confidence must lie in (0, 1) ({})", opts.ransac.confidence));
@@ -71,7 +76,8 @@ pub fn estimate_pose(problem: &PnpProblem, opts: &PnpRansacOptions) -> Result<Pn
 
 /// [`estimate_pose`] on prepared data (validated by the caller).
 pub fn estimate_pose_data(data: &PnpData, opts: &PnpRansacOptions) -> PnpOutcome {
-    let mut est = PnpEstimator::new(data, opts.solver, opts.max_reproj_error_px, opts.lo_max_iterations);
+    let mut est =
+        PnpEstimator::new(data, opts.solver, opts.max_reproj_error_px, opts.lo_max_iterations);
     let (best, stats) = ransac(&mut est, &opts.ransac);
     let Some((mut pose, score)) = best else { return PnpOutcome { pose: None, ransac: stats } };
     if score.num_inliers < opts.min_num_inliers.max(est.sample_size()) {
@@ -81,7 +87,9 @@ pub fn estimate_pose_data(data: &PnpData, opts: &PnpRansacOptions) -> PnpOutcome
     est.collect_inliers(&pose, &mut inliers);
 
     if opts.final_epnp_refit && inliers.len() >= 4 {
-        if let Some((rot, t)) = epnp_with_raw(inliers.len(), |k| (data.normalized(inliers[k]), data.point(inliers[k]))) {
+        if let Some((rot, t)) =
+            epnp_with_raw(inliers.len(), |k| (data.normalized(inliers[k]), data.point(inliers[k])))
+        {
             pose = PoseRt { rot, t };
         }
     }
@@ -91,7 +99,8 @@ pub fn estimate_pose_data(data: &PnpData, opts: &PnpRansacOptions) -> PnpOutcome
         // Refine on the inliers, re-select them at the refined pose, refine once more.
         let mut total = RefineStats::default();
         for round in 0..2 {
-            let problem = ReprojectionProblem { data, indices: Some(&inliers), loss: ref_opts.loss };
+            let problem =
+                ReprojectionProblem { data, indices: Some(&inliers), loss: ref_opts.loss };
             let (p, s, h) = levenberg_marquardt(&problem, &pose, ref_opts);
             if round == 0 {
                 total.initial_cost = s.initial_cost;
@@ -112,14 +121,22 @@ pub fn estimate_pose_data(data: &PnpData, opts: &PnpRansacOptions) -> PnpOutcome
     } else {
         est.collect_inliers(&pose, &mut inliers);
     }
-    if !(pose.rot.iter().all(|v| v.is_finite()) && pose.t.iter().all(|v| v.is_finite())) || inliers.len() < opts.min_num_inliers {
+    if !(pose.rot.iter().all(|v| v.is_finite()) && pose.t.iter().all(|v| v.is_finite()))
+        || inliers.len() < opts.min_num_inliers
+    {
         return PnpOutcome { pose: None, ransac: stats };
     }
     let mut mask = vec![false; data.len()];
     for &i in &inliers {
         mask[i] = true;
     }
-    let estimate = PoseEstimate { cam_from_world: pose.to_rigid(), inliers: mask, num_inliers: inliers.len(), covariance, refinement };
+    let estimate = PoseEstimate {
+        cam_from_world: pose.to_rigid(),
+        inliers: mask,
+        num_inliers: inliers.len(),
+        covariance,
+        refinement,
+    };
     PnpOutcome { pose: Some(estimate), ransac: stats }
 }
 
@@ -139,7 +156,14 @@ pub(crate) mod tests {
     fn random_pose(rng: &mut Rng) -> Rigid3 {
         let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
         let q = UnitQuaternion::from_scaled_axis(axis * rng.uniform_in(-3.0, 3.0));
-        Rigid3::from_parts(Translation3::new(rng.uniform_in(-5.0, 5.0), rng.uniform_in(-5.0, 5.0), rng.uniform_in(-5.0, 5.0)), q)
+        Rigid3::from_parts(
+            Translation3::new(
+                rng.uniform_in(-5.0, 5.0),
+                rng.uniform_in(-5.0, 5.0),
+                rng.uniform_in(-5.0, 5.0),
+            ),
+            q,
+        )
     }
 
     /// `n` correspondences on a 640x480 camera, depths 2-30 m, pixel noise, a share of outliers
@@ -167,7 +191,10 @@ pub(crate) mod tests {
     }
 
     fn errors(a: &Rigid3, b: &Rigid3) -> (f64, f64) {
-        ((a.rotation.inverse() * b.rotation).angle().to_degrees(), (a.translation.vector - b.translation.vector).norm())
+        (
+            (a.rotation.inverse() * b.rotation).angle().to_degrees(),
+            (a.translation.vector - b.translation.vector).norm(),
+        )
     }
 
     #[test]
@@ -178,8 +205,15 @@ pub(crate) mod tests {
             let trials = 20;
             for s in 0..trials {
                 let sc = scene(&mut rng, 400, 0.5, ratio);
-                let opts = PnpRansacOptions { ransac: RansacOptions { seed: s, max_iterations: 100_000, ..Default::default() }, ..Default::default() }
-                    .with_threshold_px(2.0);
+                let opts = PnpRansacOptions {
+                    ransac: RansacOptions {
+                        seed: s,
+                        max_iterations: 100_000,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                }
+                .with_threshold_px(2.0);
                 let out = estimate_pose(&sc.problem, &opts).unwrap();
                 if let Some(p) = out.pose {
                     let (r, t) = errors(&p.cam_from_world, &sc.gt);
@@ -188,7 +222,11 @@ pub(crate) mod tests {
                     }
                     assert!(p.covariance.is_some());
                     let expect = ((1.0 - ratio) * 400.0) as usize;
-                    assert!(p.num_inliers + 20 >= expect && p.num_inliers <= expect + 10, "{} vs {expect}", p.num_inliers);
+                    assert!(
+                        p.num_inliers + 20 >= expect && p.num_inliers <= expect + 10,
+                        "{} vs {expect}",
+                        p.num_inliers
+                    );
                 }
             }
             assert!(ok >= trials - 1, "ratio {ratio}: {ok}/{trials}");
@@ -196,15 +234,32 @@ pub(crate) mod tests {
     }
 
     /// An upright scene: the pose a yaw about y plus a shift, then tilted by `tilt_deg` about x.
-    fn upright_scene(rng: &mut Rng, n: usize, noise_px: f64, outlier_ratio: f64, tilt_deg: f64) -> Scene {
+    fn upright_scene(
+        rng: &mut Rng,
+        n: usize,
+        noise_px: f64,
+        outlier_ratio: f64,
+        tilt_deg: f64,
+    ) -> Scene {
         let mut sc = scene(rng, n, noise_px, outlier_ratio);
-        let yaw = crate::geometry::yaw_about_y(rng.uniform_in(-3.1, 3.1), Vector3::new(rng.uniform_in(-5.0, 5.0), rng.uniform_in(-1.0, 1.0), rng.uniform_in(-5.0, 5.0)));
-        let tilt = Rigid3::from_parts(Translation3::identity(), UnitQuaternion::from_scaled_axis(Vector3::x() * tilt_deg.to_radians()));
+        let yaw = crate::geometry::yaw_about_y(
+            rng.uniform_in(-3.1, 3.1),
+            Vector3::new(
+                rng.uniform_in(-5.0, 5.0),
+                rng.uniform_in(-1.0, 1.0),
+                rng.uniform_in(-5.0, 5.0),
+            ),
+        );
+        let tilt = Rigid3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_scaled_axis(Vector3::x() * tilt_deg.to_radians()),
+        );
         let gt = tilt * yaw;
         // The same observations, the points moved so that `gt` maps them to the same camera points.
         let cam: Vec<Point3<f64>> = sc.problem.points_world().iter().map(|p| sc.gt * p).collect();
         let world = cam.iter().map(|p| gt.inverse() * p).collect();
-        sc.problem = PnpProblem::new(*sc.problem.intrinsics(), sc.problem.pixels().to_vec(), world).unwrap();
+        sc.problem =
+            PnpProblem::new(*sc.problem.intrinsics(), sc.problem.pixels().to_vec(), world).unwrap();
         sc.gt = gt;
         sc
     }
@@ -217,8 +272,12 @@ pub(crate) mod tests {
             for s in 0..20 {
                 // 5 % inliers: P3P's stopping rule asks for ~37,000 samples, upright P2P's ~1,800.
                 let sc = upright_scene(&mut rng, 1000, 0.3, 0.95, tilt_deg);
-                let opts = PnpRansacOptions { solver: MinimalSolver::UprightP2p, ransac: RansacOptions { seed: s, ..Default::default() }, ..Default::default() }
-                    .with_threshold_px(2.0);
+                let opts = PnpRansacOptions {
+                    solver: MinimalSolver::UprightP2p,
+                    ransac: RansacOptions { seed: s, ..Default::default() },
+                    ..Default::default()
+                }
+                .with_threshold_px(2.0);
                 let out = estimate_pose(&sc.problem, &opts).unwrap();
                 iterations.push(out.ransac.iterations);
                 if let Some(p) = out.pose {
@@ -228,7 +287,11 @@ pub(crate) mod tests {
             }
             iterations.sort();
             assert!(ok >= 19, "tilt {tilt_deg}: {ok}/20");
-            assert!(iterations[10] < 5_000, "tilt {tilt_deg}: median {} iterations", iterations[10]);
+            assert!(
+                iterations[10] < 5_000,
+                "tilt {tilt_deg}: median {} iterations",
+                iterations[10]
+            );
         }
     }
 
@@ -240,8 +303,11 @@ pub(crate) mod tests {
             let mut rot = Vec::new();
             for s in 0..15 {
                 let sc = scene(&mut rng, 200, noise, 0.2);
-                let opts = PnpRansacOptions { ransac: RansacOptions { seed: s, ..Default::default() }, ..Default::default() }
-                    .with_threshold_px(3.0 * noise.max(0.3));
+                let opts = PnpRansacOptions {
+                    ransac: RansacOptions { seed: s, ..Default::default() },
+                    ..Default::default()
+                }
+                .with_threshold_px(3.0 * noise.max(0.3));
                 let p = estimate_pose(&sc.problem, &opts).unwrap().pose.expect("pose");
                 rot.push(errors(&p.cam_from_world, &sc.gt).0);
             }
@@ -259,8 +325,11 @@ pub(crate) mod tests {
         let mut ok = 0;
         for s in 0..20 {
             let sc = scene(&mut rng, 300, 0.5, 0.3);
-            let opts = PnpRansacOptions { ransac: RansacOptions { seed: s, ..PnpRansacOptions::published_epnp().ransac }, ..PnpRansacOptions::published_epnp() }
-                .with_threshold_px(2.0);
+            let opts = PnpRansacOptions {
+                ransac: RansacOptions { seed: s, ..PnpRansacOptions::published_epnp().ransac },
+                ..PnpRansacOptions::published_epnp()
+            }
+            .with_threshold_px(2.0);
             let out = estimate_pose(&sc.problem, &opts).unwrap();
             assert!(out.ransac.iterations <= 500);
             assert_eq!(out.ransac.local_optimizations, 0);
@@ -281,7 +350,10 @@ pub(crate) mod tests {
         let pix = vec![Point2::new(1.0, 2.0); 3];
         let pts = vec![Point3::new(1.0, 2.0, 3.0); 3];
         let pr = PnpProblem::new(k, pix, pts).unwrap();
-        assert!(matches!(estimate_pose(&pr, &PnpRansacOptions::default()), Err(Error::InvalidInput { .. })));
+        assert!(matches!(
+            estimate_pose(&pr, &PnpRansacOptions::default()),
+            Err(Error::InvalidInput { .. })
+        ));
         let pr0 = PnpProblem::new(k, vec![], vec![]).unwrap();
         assert!(estimate_pose(&pr0, &PnpRansacOptions::default()).is_err());
     }
@@ -305,9 +377,15 @@ pub(crate) mod tests {
         let sc = scene(&mut rng, 20, 0.0, 0.0);
         let bad_thr = PnpRansacOptions { max_reproj_error_px: -1.0, ..Default::default() };
         assert!(estimate_pose(&sc.problem, &bad_thr).is_err());
-        let bad_conf = PnpRansacOptions { ransac: RansacOptions { confidence: 1.0, ..Default::default() }, ..Default::default() };
+        let bad_conf = PnpRansacOptions {
+            ransac: RansacOptions { confidence: 1.0, ..Default::default() },
+            ..Default::default()
+        };
         assert!(estimate_pose(&sc.problem, &bad_conf).is_err());
-        let bad_sample = PnpRansacOptions { solver: MinimalSolver::Epnp { sample_size: 3 }, ..Default::default() };
+        let bad_sample = PnpRansacOptions {
+            solver: MinimalSolver::Epnp { sample_size: 3 },
+            ..Default::default()
+        };
         assert!(estimate_pose(&sc.problem, &bad_sample).is_err());
     }
 
@@ -317,7 +395,10 @@ pub(crate) mod tests {
         for s in 0..5 {
             let sc = scene(&mut rng, 100, 0.0, 1.0);
             for opts in [PnpRansacOptions::default(), PnpRansacOptions::published_epnp()] {
-                let opts = PnpRansacOptions { ransac: RansacOptions { seed: s, max_iterations: 2000, ..opts.ransac }, ..opts };
+                let opts = PnpRansacOptions {
+                    ransac: RansacOptions { seed: s, max_iterations: 2000, ..opts.ransac },
+                    ..opts
+                };
                 let out = estimate_pose(&sc.problem, &opts).unwrap();
                 assert!(out.pose.is_none(), "seed {s}: {:?}", out.ransac);
             }
@@ -327,8 +408,13 @@ pub(crate) mod tests {
     #[test]
     fn collinear_and_coincident_points_give_no_pose() {
         let k = Intrinsics::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap();
-        let gt = Rigid3::from_parts(Translation3::new(0.1, 0.2, 3.0), UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, 0.3)));
-        let line: Vec<Point3<f64>> = (0..50).map(|i| Point3::new(i as f64 * 0.1, i as f64 * 0.05, i as f64 * 0.02)).collect();
+        let gt = Rigid3::from_parts(
+            Translation3::new(0.1, 0.2, 3.0),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, 0.3)),
+        );
+        let line: Vec<Point3<f64>> = (0..50)
+            .map(|i| Point3::new(i as f64 * 0.1, i as f64 * 0.05, i as f64 * 0.02))
+            .collect();
         let pix: Vec<Point2<f64>> = line.iter().map(|p| k.project(&(gt * p)).unwrap()).collect();
         let pr = PnpProblem::new(k, pix, line).unwrap();
         for opts in [PnpRansacOptions::default(), PnpRansacOptions::published_epnp()] {
@@ -350,7 +436,8 @@ pub(crate) mod tests {
             let gt = random_pose(&mut rng);
             let inv = gt.inverse();
             // A world plane z = 0 seen by the camera: build camera points on a plane.
-            let normal = Vector3::new(rng.uniform_in(-0.4, 0.4), rng.uniform_in(-0.4, 0.4), -1.0).normalize();
+            let normal = Vector3::new(rng.uniform_in(-0.4, 0.4), rng.uniform_in(-0.4, 0.4), -1.0)
+                .normalize();
             let mut pix = Vec::new();
             let mut pts = Vec::new();
             for _ in 0..100 {
@@ -362,7 +449,11 @@ pub(crate) mod tests {
             }
             let pr = PnpProblem::new(k, pix, pts).unwrap();
             for base in [PnpRansacOptions::default(), PnpRansacOptions::published_epnp()] {
-                let opts = PnpRansacOptions { ransac: RansacOptions { seed: s, ..base.ransac.clone() }, ..base }.with_threshold_px(1.5);
+                let opts = PnpRansacOptions {
+                    ransac: RansacOptions { seed: s, ..base.ransac.clone() },
+                    ..base
+                }
+                .with_threshold_px(1.5);
                 let p = estimate_pose(&pr, &opts).unwrap().pose.expect("pose");
                 let (r, t) = errors(&p.cam_from_world, &gt);
                 assert!(r < 1.0 && t < 0.3, "{r} deg {t} m");
@@ -380,8 +471,15 @@ pub(crate) mod tests {
         let mut pix = Vec::new();
         let mut pts = Vec::new();
         for _ in 0..100 {
-            let p_cam = Point3::new(rng.uniform_in(-3.0, 3.0), rng.uniform_in(-2.0, 2.0), -rng.uniform_in(2.0, 20.0));
-            pix.push(Point2::new(k.fx() * p_cam.x / p_cam.z + k.cx(), k.fy() * p_cam.y / p_cam.z + k.cy()));
+            let p_cam = Point3::new(
+                rng.uniform_in(-3.0, 3.0),
+                rng.uniform_in(-2.0, 2.0),
+                -rng.uniform_in(2.0, 20.0),
+            );
+            pix.push(Point2::new(
+                k.fx() * p_cam.x / p_cam.z + k.cx(),
+                k.fy() * p_cam.y / p_cam.z + k.cy(),
+            ));
             pts.push(inv * p_cam);
         }
         let pr = PnpProblem::new(k, pix.clone(), pts.clone()).unwrap();
@@ -393,7 +491,11 @@ pub(crate) mod tests {
         }
         // Half behind: those are outliers, the pose is still found.
         for i in 0..50 {
-            let p_cam = Point3::new(rng.uniform_in(-3.0, 3.0), rng.uniform_in(-2.0, 2.0), rng.uniform_in(2.0, 20.0));
+            let p_cam = Point3::new(
+                rng.uniform_in(-3.0, 3.0),
+                rng.uniform_in(-2.0, 2.0),
+                rng.uniform_in(2.0, 20.0),
+            );
             pix[i] = k.project(&p_cam).unwrap();
             pts[i] = inv * p_cam;
         }

@@ -29,13 +29,20 @@ impl MsacKernels {
     pub(super) fn detect() -> Self {
         Self {
             #[cfg(target_arch = "x86_64")]
-            avx2: std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
+            avx2: std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma"),
         }
     }
 
     /// MSAC score and inlier count at the projection `p` (threshold `thr_sq` in px^2), `None`
     /// once the partial score reaches `bound`.
-    pub(super) fn score(&self, d: &PnpData, p: &[f64; 12], thr_sq: f64, bound: f64) -> Option<Score> {
+    pub(super) fn score(
+        &self,
+        d: &PnpData,
+        p: &[f64; 12],
+        thr_sq: f64,
+        bound: f64,
+    ) -> Option<Score> {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: the CPU supports AVX2 and FMA (checked in `detect`).
@@ -156,14 +163,23 @@ unsafe fn score_avx2(d: &PnpData, p: &[f64; 12], thr_sq: f64, bound: f64) -> Opt
             let x = _mm256_loadu_pd(xs.as_ptr().add(i));
             let y = _mm256_loadu_pd(ys.as_ptr().add(i));
             let z = _mm256_loadu_pd(zs.as_ptr().add(i));
-            let w = _mm256_fmadd_pd(c[8], x, _mm256_fmadd_pd(c[9], y, _mm256_fmadd_pd(c[10], z, c[11])));
-            let pu = _mm256_fmadd_pd(c[0], x, _mm256_fmadd_pd(c[1], y, _mm256_fmadd_pd(c[2], z, c[3])));
-            let pv = _mm256_fmadd_pd(c[4], x, _mm256_fmadd_pd(c[5], y, _mm256_fmadd_pd(c[6], z, c[7])));
+            let w = _mm256_fmadd_pd(
+                c[8],
+                x,
+                _mm256_fmadd_pd(c[9], y, _mm256_fmadd_pd(c[10], z, c[11])),
+            );
+            let pu =
+                _mm256_fmadd_pd(c[0], x, _mm256_fmadd_pd(c[1], y, _mm256_fmadd_pd(c[2], z, c[3])));
+            let pv =
+                _mm256_fmadd_pd(c[4], x, _mm256_fmadd_pd(c[5], y, _mm256_fmadd_pd(c[6], z, c[7])));
             let du = _mm256_fnmadd_pd(_mm256_loadu_pd(us.as_ptr().add(i)), w, pu);
             let dv = _mm256_fnmadd_pd(_mm256_loadu_pd(vs.as_ptr().add(i)), w, pv);
             let num = _mm256_fmadd_pd(du, du, _mm256_mul_pd(dv, dv));
             let w2 = _mm256_mul_pd(w, w);
-            let ok = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(num, _mm256_mul_pd(thr, w2)), _mm256_cmp_pd::<_CMP_GT_OQ>(w, zero));
+            let ok = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(num, _mm256_mul_pd(thr, w2)),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(w, zero),
+            );
             let mask = _mm256_movemask_pd(ok);
             if mask == 0 {
                 acc = _mm256_add_pd(acc, thr);

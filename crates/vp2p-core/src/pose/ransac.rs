@@ -43,7 +43,11 @@ pub trait Estimator {
     fn score(&self, model: &Self::Model, bound: f64) -> Option<Score>;
     /// Local optimisation of a model that just became the best (score `score`): a refined model
     /// with its score, or `None` to keep the model as it is. The default does nothing.
-    fn local_optimize(&mut self, _model: &Self::Model, _score: &Score) -> Option<(Self::Model, Score)> {
+    fn local_optimize(
+        &mut self,
+        _model: &Self::Model,
+        _score: &Score,
+    ) -> Option<(Self::Model, Score)> {
         None
     }
 }
@@ -67,7 +71,14 @@ pub struct RansacOptions {
 
 impl Default for RansacOptions {
     fn default() -> Self {
-        Self { max_iterations: 10_000, min_iterations: 0, confidence: 0.99, dyn_num_trials_mult: 1.0, local_optimization: true, seed: 0 }
+        Self {
+            max_iterations: 10_000,
+            min_iterations: 0,
+            confidence: 0.99,
+            dyn_num_trials_mult: 1.0,
+            local_optimization: true,
+            seed: 0,
+        }
     }
 }
 
@@ -107,7 +118,10 @@ pub fn required_iterations(inlier_ratio: f64, sample_size: usize, confidence: f6
 
 /// Runs LO-RANSAC; returns the best model with its score, or `None` when no model was generated
 /// (too few data, degenerate samples, everything rejected), and the statistics either way.
-pub fn ransac<E: Estimator>(estimator: &mut E, opts: &RansacOptions) -> (Option<(E::Model, Score)>, RansacStats) {
+pub fn ransac<E: Estimator>(
+    estimator: &mut E,
+    opts: &RansacOptions,
+) -> (Option<(E::Model, Score)>, RansacStats) {
     let mut stats = RansacStats { best_score: f64::INFINITY, ..Default::default() };
     let n = estimator.num_data();
     let m = estimator.sample_size();
@@ -151,7 +165,11 @@ pub fn ransac<E: Estimator>(estimator: &mut E, opts: &RansacOptions) -> (Option<
         }
         let w = best.as_ref().map_or(0.0, |b| b.1.num_inliers as f64 / n as f64);
         let k = required_iterations(w, m, opts.confidence) * opts.dyn_num_trials_mult.max(0.0);
-        budget = if k.is_finite() && k < opts.max_iterations as f64 { k.ceil() as usize } else { opts.max_iterations };
+        budget = if k.is_finite() && k < opts.max_iterations as f64 {
+            k.ceil() as usize
+        } else {
+            opts.max_iterations
+        };
         stats.required_iterations = budget;
     }
     if let Some((_, s)) = &best {
@@ -218,7 +236,8 @@ mod tests {
         fn local_optimize(&mut self, model: &f64, _: &Score) -> Option<(f64, Score)> {
             self.lo_calls += 1;
             // The mean of the inliers.
-            let inl: Vec<f64> = self.data.iter().copied().filter(|x| (x - model).powi(2) < 1.0).collect();
+            let inl: Vec<f64> =
+                self.data.iter().copied().filter(|x| (x - model).powi(2) < 1.0).collect();
             let mean = inl.iter().sum::<f64>() / inl.len() as f64;
             let s = self.score(&mean, f64::INFINITY)?;
             Some((mean, s))
@@ -283,14 +302,19 @@ mod tests {
         assert!(stats.iterations >= 13);
         // Multiplier and min_iterations.
         let mut est = mock(30, 70);
-        let (_, stats) = ransac(&mut est, &RansacOptions { seed: 3, dyn_num_trials_mult: 2.0, ..Default::default() });
+        let (_, stats) = ransac(
+            &mut est,
+            &RansacOptions { seed: 3, dyn_num_trials_mult: 2.0, ..Default::default() },
+        );
         assert_eq!(stats.required_iterations, 26);
         assert!(stats.iterations >= 26);
         let mut est = mock(30, 70);
-        let (_, stats) = ransac(&mut est, &RansacOptions { seed: 3, min_iterations: 50, ..Default::default() });
+        let (_, stats) =
+            ransac(&mut est, &RansacOptions { seed: 3, min_iterations: 50, ..Default::default() });
         assert_eq!(stats.iterations, 50);
         let mut est = mock(30, 70);
-        let (_, stats) = ransac(&mut est, &RansacOptions { seed: 3, max_iterations: 5, ..Default::default() });
+        let (_, stats) =
+            ransac(&mut est, &RansacOptions { seed: 3, max_iterations: 5, ..Default::default() });
         assert!(stats.iterations <= 5);
     }
 
@@ -307,7 +331,10 @@ mod tests {
     fn deterministic_per_seed() {
         let run = |seed| {
             let mut est = mock(20, 80);
-            let (b, s) = ransac(&mut est, &RansacOptions { seed, local_optimization: false, ..Default::default() });
+            let (b, s) = ransac(
+                &mut est,
+                &RansacOptions { seed, local_optimization: false, ..Default::default() },
+            );
             (b.map(|b| b.0), s.iterations)
         };
         assert_eq!(run(9), run(9));
@@ -335,7 +362,8 @@ mod tests {
                 unreachable!()
             }
         }
-        let (best, stats) = ransac(&mut Nothing, &RansacOptions { max_iterations: 100, ..Default::default() });
+        let (best, stats) =
+            ransac(&mut Nothing, &RansacOptions { max_iterations: 100, ..Default::default() });
         assert!(best.is_none());
         assert_eq!(stats.iterations, 100);
         assert_eq!(stats.num_inliers, 0);

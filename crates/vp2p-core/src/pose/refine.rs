@@ -29,7 +29,9 @@
 //!   tens of microseconds, less than a parallel fold/reduce costs to start, and callers run one
 //!   problem per thread (benchmarks compare single-threaded solvers).
 
-use nalgebra::{Matrix2x6, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
+use nalgebra::{
+    Matrix2x6, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6,
+};
 
 use super::dense::{self, DenseError};
 use super::PnpData;
@@ -189,7 +191,9 @@ pub fn reprojection_residual(
     // Row u: (a, 0, -a x) times [-[p]_x | I].
     let ju = [a * (-x * py), a * (pz + x * px), a * (-py), a, 0.0, -a * x];
     let jv = [b * (-pz - y * py), b * (y * px), b * px, 0.0, b, -b * y];
-    let j = Matrix2x6::new(ju[0], ju[1], ju[2], ju[3], ju[4], ju[5], jv[0], jv[1], jv[2], jv[3], jv[4], jv[5]);
+    let j = Matrix2x6::new(
+        ju[0], ju[1], ju[2], ju[3], ju[4], ju[5], jv[0], jv[1], jv[2], jv[3], jv[4], jv[5],
+    );
     Some((r, j))
 }
 
@@ -241,7 +245,8 @@ impl PoseProblem for ReprojectionProblem<'_> {
 
     fn linearize(&self, pose: &PoseRt, h: &mut Matrix6<f64>, g: &mut Vector6<f64>) -> f64 {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
             // SAFETY: the CPU supports AVX2 and FMA (just checked).
             return unsafe { self.linearize_avx2(pose, h, g) };
         }
@@ -253,7 +258,12 @@ impl ReprojectionProblem<'_> {
     /// [`PoseProblem::linearize`] compiled for AVX2 + FMA (same arithmetic, wider registers).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn linearize_avx2(&self, pose: &PoseRt, h: &mut Matrix6<f64>, g: &mut Vector6<f64>) -> f64 {
+    unsafe fn linearize_avx2(
+        &self,
+        pose: &PoseRt,
+        h: &mut Matrix6<f64>,
+        g: &mut Vector6<f64>,
+    ) -> f64 {
         self.linearize_impl(pose, h, g)
     }
 
@@ -314,7 +324,11 @@ fn solve_spd6(a: &Matrix6<f64>, b: &Vector6<f64>) -> Result<Vector6<f64>, DenseE
 
 /// Levenberg-Marquardt (or Gauss-Newton) on a [`PoseProblem`]; returns the pose, what the loop
 /// did, and the Gauss-Newton Hessian `H` at the returned pose.
-pub fn levenberg_marquardt<P: PoseProblem>(problem: &P, initial: &PoseRt, opts: &RefineOptions) -> (PoseRt, RefineStats, Matrix6<f64>) {
+pub fn levenberg_marquardt<P: PoseProblem>(
+    problem: &P,
+    initial: &PoseRt,
+    opts: &RefineOptions,
+) -> (PoseRt, RefineStats, Matrix6<f64>) {
     levenberg_marquardt_with(problem, initial, opts, solve_spd6)
 }
 
@@ -426,7 +440,14 @@ mod tests {
     fn random_pose(rng: &mut Rng) -> Rigid3 {
         let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
         let q = UnitQuaternion::from_scaled_axis(axis * rng.uniform_in(-3.0, 3.0));
-        Rigid3::from_parts(Translation3::new(rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0), rng.uniform_in(-2.0, 2.0)), q)
+        Rigid3::from_parts(
+            Translation3::new(
+                rng.uniform_in(-2.0, 2.0),
+                rng.uniform_in(-2.0, 2.0),
+                rng.uniform_in(-2.0, 2.0),
+            ),
+            q,
+        )
     }
 
     fn scene(rng: &mut Rng, n: usize, noise_px: f64, outliers: usize) -> (Rigid3, PnpData) {
@@ -436,7 +457,11 @@ mod tests {
         let mut pix = Vec::new();
         let mut pts = Vec::new();
         for i in 0..n {
-            let p_cam = Point3::new(rng.uniform_in(-4.0, 4.0), rng.uniform_in(-3.0, 3.0), rng.uniform_in(4.0, 20.0));
+            let p_cam = Point3::new(
+                rng.uniform_in(-4.0, 4.0),
+                rng.uniform_in(-3.0, 3.0),
+                rng.uniform_in(4.0, 20.0),
+            );
             let mut uv = k.project(&p_cam).unwrap();
             uv.x += noise_px * rng.normal();
             uv.y += noise_px * rng.normal();
@@ -458,17 +483,40 @@ mod tests {
             for i in 0..data.len() {
                 let pw = data.point(i).coords;
                 let uv = Vector2::new(data.u[i], data.v[i]);
-                let (r0, j) = reprojection_residual(data.fx, data.fy, data.cx, data.cy, &pose, &pw, &uv).unwrap();
+                let (r0, j) =
+                    reprojection_residual(data.fx, data.fy, data.cx, data.cy, &pose, &pw, &uv)
+                        .unwrap();
                 for k in 0..6 {
                     let h = 1e-6;
                     let mut d = Vector6::zeros();
                     d[k] = h;
-                    let (rp, _) = reprojection_residual(data.fx, data.fy, data.cx, data.cy, &pose.retract(&d), &pw, &uv).unwrap();
+                    let (rp, _) = reprojection_residual(
+                        data.fx,
+                        data.fy,
+                        data.cx,
+                        data.cy,
+                        &pose.retract(&d),
+                        &pw,
+                        &uv,
+                    )
+                    .unwrap();
                     d[k] = -h;
-                    let (rm, _) = reprojection_residual(data.fx, data.fy, data.cx, data.cy, &pose.retract(&d), &pw, &uv).unwrap();
+                    let (rm, _) = reprojection_residual(
+                        data.fx,
+                        data.fy,
+                        data.cx,
+                        data.cy,
+                        &pose.retract(&d),
+                        &pw,
+                        &uv,
+                    )
+                    .unwrap();
                     let fd = (rp - rm) / (2.0 * h);
                     let an = j.column(k);
-                    assert!((fd - an).norm() < 1e-4 * (1.0 + an.norm()), "column {k}: fd {fd:?} analytic {an:?}");
+                    assert!(
+                        (fd - an).norm() < 1e-4 * (1.0 + an.norm()),
+                        "column {k}: fd {fd:?} analytic {an:?}"
+                    );
                 }
                 let _ = r0;
             }
@@ -501,7 +549,11 @@ mod tests {
                 d[k] = -e;
                 let cm = problem.cost(&pose.retract(&d));
                 let fd = (cp - cm) / (2.0 * e) * 0.5;
-                assert!((fd - g[k]).abs() < 1e-3 * (1.0 + g[k].abs()), "{loss:?} k={k}: fd {fd} g {}", g[k]);
+                assert!(
+                    (fd - g[k]).abs() < 1e-3 * (1.0 + g[k].abs()),
+                    "{loss:?} k={k}: fd {fd} g {}",
+                    g[k]
+                );
             }
         }
     }
@@ -533,7 +585,8 @@ mod tests {
                 Translation3::from(gt.translation.vector + Vector3::new(0.2, -0.1, 0.3)),
                 UnitQuaternion::from_scaled_axis(Vector3::new(0.03, -0.02, 0.04)) * gt.rotation,
             );
-            for loss in [RobustLoss::Huber { scale_px: 1.0 }, RobustLoss::Cauchy { scale_px: 1.0 }] {
+            for loss in [RobustLoss::Huber { scale_px: 1.0 }, RobustLoss::Cauchy { scale_px: 1.0 }]
+            {
                 let opts = RefineOptions { loss, max_iterations: 50, ..Default::default() };
                 let (est, stats, cov) = refine_pose(&data, None, &start, &opts);
                 assert!(stats.final_cost < stats.initial_cost);
@@ -556,7 +609,12 @@ mod tests {
         let mut rng = Rng::new(21);
         let (gt, data0) = scene(&mut rng, 100, 0.0, 0);
         let sigma = 0.5;
-        let opts = RefineOptions { loss: RobustLoss::Trivial, pixel_sigma_px: sigma, max_iterations: 30, ..Default::default() };
+        let opts = RefineOptions {
+            loss: RobustLoss::Trivial,
+            pixel_sigma_px: sigma,
+            max_iterations: 30,
+            ..Default::default()
+        };
         let (_, _, cov) = refine_pose(&data0, None, &gt, &opts);
         let cov = cov.unwrap();
         let runs = 300;
@@ -572,12 +630,17 @@ mod tests {
             let (est, _, _) = refine_pose(&d, None, &gt, &opts);
             // Left increment: nu = t_est - Exp(omega) t_gt ~ t_est - t_gt for small omega.
             let omega = (est.rotation * gt.rotation.inverse()).scaled_axis();
-            let nu = est.translation.vector - UnitQuaternion::from_scaled_axis(omega) * gt.translation.vector;
+            let nu = est.translation.vector
+                - UnitQuaternion::from_scaled_axis(omega) * gt.translation.vector;
             var_tz += nu.z * nu.z;
         }
         let var_tz = var_tz / runs as f64;
         let ratio = var_tz / cov[(5, 5)];
-        assert!((0.7..1.4).contains(&ratio), "empirical {var_tz} predicted {} ratio {ratio}", cov[(5, 5)]);
+        assert!(
+            (0.7..1.4).contains(&ratio),
+            "empirical {var_tz} predicted {} ratio {ratio}",
+            cov[(5, 5)]
+        );
     }
 
     /// The normal-equation solve before faer: nalgebra's Cholesky.
@@ -602,7 +665,9 @@ mod tests {
             if case % 4 == 3 {
                 for i in 1..data.len() {
                     let s = rng.uniform_in(-3.0, 3.0);
-                    let p = data.point(0).coords + Vector3::new(1.0, 0.3, 0.5) * s + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 1e-6;
+                    let p = data.point(0).coords
+                        + Vector3::new(1.0, 0.3, 0.5) * s
+                        + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 1e-6;
                     (data.px[i], data.py[i], data.pz[i]) = (p.x, p.y, p.z);
                 }
             }
@@ -610,12 +675,19 @@ mod tests {
                 Translation3::from(gt.translation.vector + Vector3::new(0.1, -0.05, 0.2)),
                 UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.01, -0.03)) * gt.rotation,
             ));
-            for loss in [RobustLoss::Cauchy { scale_px: 1.0 }, RobustLoss::Truncated { threshold_px: 2.0 }] {
+            for loss in
+                [RobustLoss::Cauchy { scale_px: 1.0 }, RobustLoss::Truncated { threshold_px: 2.0 }]
+            {
                 let problem = ReprojectionProblem { data: &data, indices: None, loss };
                 let opts = RefineOptions { loss, ..Default::default() };
                 let (pf, sf, hf) = levenberg_marquardt(&problem, &start, &opts);
-                let (pr, sr, hr) = levenberg_marquardt_with(&problem, &start, &opts, nalgebra_solve);
-                assert_eq!((sf.iterations, sf.accepted_steps), (sr.iterations, sr.accepted_steps), "case {case} {loss:?}");
+                let (pr, sr, hr) =
+                    levenberg_marquardt_with(&problem, &start, &opts, nalgebra_solve);
+                assert_eq!(
+                    (sf.iterations, sf.accepted_steps),
+                    (sr.iterations, sr.accepted_steps),
+                    "case {case} {loss:?}"
+                );
                 let scale = 1.0 + pr.t.norm();
                 if case % 4 != 3 {
                     worst.0 = worst.0.max((pf.rot - pr.rot).norm() + (pf.t - pr.t).norm() / scale);
@@ -626,9 +698,17 @@ mod tests {
                     // H is singular to round-off: the pose along the unobservable direction is
                     // round-off too, so the paths agree in cost; either may or may not factor H,
                     // and a covariance it gives must show that direction.
-                    assert!((sf.final_cost - sr.final_cost).abs() <= 1e-9 * sr.final_cost, "case {case}: cost {} vs {}", sf.final_cost, sr.final_cost);
+                    assert!(
+                        (sf.final_cost - sr.final_cost).abs() <= 1e-9 * sr.final_cost,
+                        "case {case}: cost {} vs {}",
+                        sf.final_cost,
+                        sr.final_cost
+                    );
                     for cov in [cf, cr].into_iter().flatten() {
-                        assert!(cov.diagonal().max() > 1e3, "case {case}: degenerate covariance {cov}");
+                        assert!(
+                            cov.diagonal().max() > 1e3,
+                            "case {case}: degenerate covariance {cov}"
+                        );
                     }
                     continue;
                 }
@@ -641,7 +721,12 @@ mod tests {
             }
         }
         assert!(compared >= 30, "{compared} covariances compared");
-        assert!(worst.0 < 1e-9 && worst.1 < 1e-6, "largest difference: pose {:e}, covariance (relative) {:e}", worst.0, worst.1);
+        assert!(
+            worst.0 < 1e-9 && worst.1 < 1e-6,
+            "largest difference: pose {:e}, covariance (relative) {:e}",
+            worst.0,
+            worst.1
+        );
     }
 
     #[test]
@@ -649,7 +734,10 @@ mod tests {
         let mut rng = Rng::new(9);
         let (gt, data) = scene(&mut rng, 50, 0.0, 0);
         let opts = RefineOptions { damped: false, loss: RobustLoss::Trivial, ..Default::default() };
-        let start = Rigid3::from_parts(Translation3::from(gt.translation.vector + Vector3::new(0.05, 0.0, 0.0)), gt.rotation);
+        let start = Rigid3::from_parts(
+            Translation3::from(gt.translation.vector + Vector3::new(0.05, 0.0, 0.0)),
+            gt.rotation,
+        );
         let (est, _, _) = refine_pose(&data, None, &start, &opts);
         assert!((est.translation.vector - gt.translation.vector).norm() < 1e-8);
         // No points: nothing to do, no covariance, no NaN.

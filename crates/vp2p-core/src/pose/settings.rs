@@ -27,7 +27,8 @@ impl PnpSettings {
         let mut o = base.with_threshold_px(self.threshold_px);
         o.ransac.max_iterations = self.max_iterations;
         o.ransac.local_optimization = self.local_optimization;
-        o.lo_max_iterations = if self.local_optimization { PnpRansacOptions::default().lo_max_iterations } else { 0 };
+        o.lo_max_iterations =
+            if self.local_optimization { PnpRansacOptions::default().lo_max_iterations } else { 0 };
         o.final_refinement = None;
         o.ransac.seed = seed;
         o
@@ -44,7 +45,22 @@ mod tests {
         let published = InferenceSettings::published(GroundSettings { level: true, band_m: 0.03 });
         assert_eq!(published.pnp.ransac_options(0), PnpRansacOptions::published_epnp());
         let legacy = InferenceSettings::default().pnp.ransac_options(7);
-        assert_eq!((legacy.solver, legacy.ransac.local_optimization, legacy.lo_max_iterations, legacy.ransac.seed), (MinimalSolver::UprightP2p, false, 0, 7));
-        assert_eq!((legacy.ransac.max_iterations, legacy.final_refinement.is_none(), legacy.min_num_inliers), (10_000, true, 6));
+        assert_eq!(
+            (
+                legacy.solver,
+                legacy.ransac.local_optimization,
+                legacy.lo_max_iterations,
+                legacy.ransac.seed
+            ),
+            (MinimalSolver::UprightP2p, false, 0, 7)
+        );
+        assert_eq!(
+            (
+                legacy.ransac.max_iterations,
+                legacy.final_refinement.is_none(),
+                legacy.min_num_inliers
+            ),
+            (10_000, true, 6)
+        );
     }
 }

@@ -31,7 +31,11 @@ pub const MAX_SOLUTIONS: usize = 2;
 
 /// Poses `(R, t)` with `R` a rotation about y consistent with two (normalised coordinates,
 /// world point) pairs, written to `out`; returns how many (0..=2).
-pub fn upright_p2p(n: &[Point2<f64>; 2], x: &[Point3<f64>; 2], out: &mut [(Matrix3<f64>, Vector3<f64>); MAX_SOLUTIONS]) -> usize {
+pub fn upright_p2p(
+    n: &[Point2<f64>; 2],
+    x: &[Point3<f64>; 2],
+    out: &mut [(Matrix3<f64>, Vector3<f64>); MAX_SOLUTIONS],
+) -> usize {
     let (a1, b1, a2, b2) = (n[0].x, n[0].y, n[1].x, n[1].y);
     // Coefficients of (c, s) per equation, and the right-hand sides.
     let m = [
@@ -71,7 +75,11 @@ pub fn upright_p2p(n: &[Point2<f64>; 2], x: &[Point3<f64>; 2], out: &mut [(Matri
         let e: [f64; 4] = std::array::from_fn(|k| r[k] - m[k][0] * c - m[k][1] * s);
         // tx - a_i tz = e_{2i}, ty - b_i tz = e_{2i+1}: differences give tz (least squares).
         let tz = -(da * (e[2] - e[0]) + db * (e[3] - e[1])) / den;
-        let t = Vector3::new(0.5 * (e[0] + a1 * tz + e[2] + a2 * tz), 0.5 * (e[1] + b1 * tz + e[3] + b2 * tz), tz);
+        let t = Vector3::new(
+            0.5 * (e[0] + a1 * tz + e[2] + a2 * tz),
+            0.5 * (e[1] + b1 * tz + e[3] + b2 * tz),
+            tz,
+        );
         let rot = Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c);
         if t.iter().all(|v| v.is_finite()) {
             out[count] = (rot, t);
@@ -99,10 +107,18 @@ mod tests {
             let theta = rng.uniform_in(-3.1, 3.1);
             let (s, c) = theta.sin_cos();
             let rot = Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c);
-            let t = Vector3::new(rng.uniform_in(-10.0, 10.0), rng.uniform_in(-2.0, 2.0), rng.uniform_in(-10.0, 10.0));
+            let t = Vector3::new(
+                rng.uniform_in(-10.0, 10.0),
+                rng.uniform_in(-2.0, 2.0),
+                rng.uniform_in(-10.0, 10.0),
+            );
             // Two world points in front of the camera.
             let x: [Point3<f64>; 2] = std::array::from_fn(|_| {
-                let cam = Vector3::new(rng.uniform_in(-8.0, 8.0), rng.uniform_in(-2.0, 2.0), rng.uniform_in(3.0, 40.0));
+                let cam = Vector3::new(
+                    rng.uniform_in(-8.0, 8.0),
+                    rng.uniform_in(-2.0, 2.0),
+                    rng.uniform_in(3.0, 40.0),
+                );
                 Point3::from(rot.transpose() * (cam - t))
             });
             let n = [project(&rot, &t, &x[0]), project(&rot, &t, &x[1])];
@@ -113,10 +129,15 @@ mod tests {
             for (r, tt) in &out[..k] {
                 for i in 0..2 {
                     let q = r * x[i].coords + tt;
-                    assert!(((q.x / q.z - n[i].x).abs() + (q.y / q.z - n[i].y).abs()) < 1e-7 || q.z.abs() < 1e-9);
+                    assert!(
+                        ((q.x / q.z - n[i].x).abs() + (q.y / q.z - n[i].y).abs()) < 1e-7
+                            || q.z.abs() < 1e-9
+                    );
                 }
             }
-            found += out[..k].iter().any(|(r, tt)| (r - rot).norm() < 1e-8 && (tt - t).norm() < 1e-7) as usize;
+            found +=
+                out[..k].iter().any(|(r, tt)| (r - rot).norm() < 1e-8 && (tt - t).norm() < 1e-7)
+                    as usize;
         }
         assert_eq!(found, 500);
     }
@@ -125,8 +146,14 @@ mod tests {
     fn degenerate_samples_give_no_solution_and_no_panic() {
         let mut out = [(Matrix3::zeros(), Vector3::zeros()); MAX_SOLUTIONS];
         let same = [Point2::new(0.1, 0.2), Point2::new(0.1, 0.2)];
-        assert_eq!(upright_p2p(&same, &[Point3::new(1.0, 2.0, 5.0), Point3::new(2.0, 1.0, 7.0)], &mut out), 0);
+        assert_eq!(
+            upright_p2p(&same, &[Point3::new(1.0, 2.0, 5.0), Point3::new(2.0, 1.0, 7.0)], &mut out),
+            0
+        );
         let nan = [Point2::new(f64::NAN, 0.2), Point2::new(0.3, 0.2)];
-        assert_eq!(upright_p2p(&nan, &[Point3::new(1.0, 2.0, 5.0), Point3::new(2.0, 1.0, 7.0)], &mut out), 0);
+        assert_eq!(
+            upright_p2p(&nan, &[Point3::new(1.0, 2.0, 5.0), Point3::new(2.0, 1.0, 7.0)], &mut out),
+            0
+        );
     }
 }
