@@ -254,7 +254,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             let (guess, _) = network_guess(&args.pipeline, &drive.frames)?;
             let opts =
                 FineOptions { seed: 0, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
-            let r = calibrate::refine(&data, &guess, &opts)?;
+            let r = calibrate::refine_from(&data, &calibrate::network_starts(&guess), &opts)?;
             let secs = t.elapsed().as_secs_f64();
             let (e0, e) = (pose_error(&guess, &truth), pose_error(&r.cam_from_lidar, &truth));
             writeln!(

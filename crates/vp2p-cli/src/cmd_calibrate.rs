@@ -342,11 +342,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         args.every as usize,
     )?;
     let load_s = start.elapsed().as_secs_f64();
-    let (initial, source) = match &args.initial {
-        Some(p) => (read_initial(p, &drive.camera)?, Start::Given(p.clone())),
+    let (starts, source) = match &args.initial {
+        Some(p) => (vec![read_initial(p, &drive.camera)?], Start::Given(p.clone())),
         None => {
             let (pose, report) = network_guess(&args.pipeline, &drive.frames)?;
-            (pose, Start::Network(report))
+            (calibrate::network_starts(&pose).to_vec(), Start::Network(report))
         }
     };
     let coarse_s = start.elapsed().as_secs_f64() - load_s;
@@ -359,11 +359,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         seed: args.pipeline.seed,
         ..FineOptions::for_prior(args.prior_deg, args.prior_m)
     };
-    let result = calibrate::refine(&data, &initial, &opts)
+    let result = calibrate::refine_from(&data, &starts, &opts)
         .with_context(|| format!("calibrating {}", args.root.shown()))?;
     let fine_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let samples = calibrate::select_samples(&data, &initial, &opts.samples, opts.seed);
+    let samples = calibrate::select_samples(&data, &result.initial, &opts.samples, opts.seed);
     let finest = calibrate::blurred_fields(&data, opts.levels.last().map_or(2.0, |l| l.sigma_px));
     let intr: Vec<_> = data.iter().map(|d| d.intrinsics).collect();
     let curv = uncertainty::curvature(&samples, &finest, &intr, &result.cam_from_lidar);
@@ -422,7 +422,16 @@ fn summary_text(
     );
     let _ = match source {
         Start::Given(p) => writeln!(s, "start: {}", p.shown()),
-        Start::Network(r) => writeln!(s, "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree)", r.frames_used, r.frames_without_pose, r.inliers, r.correspondences),
+        Start::Network(r) => writeln!(
+            s,
+            "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree), searched from {} (grid scores {})",
+            r.frames_used,
+            r.frames_without_pose,
+            r.inliers,
+            r.correspondences,
+            if result.start_index == 0 { "its estimate" } else { "its rotation with the LiDAR at the camera" },
+            result.start_scores.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(" / ")
+        ),
     };
     let _ = writeln!(
         s,
@@ -473,7 +482,13 @@ fn write_outputs(
         "initial": rigid_to_rows(&result.initial),
         "start": match source {
             Start::Given(p) => json!({ "kind": "given", "path": path_json(p) }),
-            Start::Network(r) => json!({ "kind": "network", "pooled": r }),
+            Start::Network(r) => json!({
+                "kind": "network",
+                "pooled": r,
+                "starts": ["the network's estimate", "its rotation, the LiDAR at the camera"],
+                "start_scores": result.start_scores,
+                "chosen": result.start_index,
+            }),
         },
         "score": { "kind": "depth-edge / image-edge correlation", "initial": result.initial_score, "result": result.score },
         "standard_deviation": axes_json(std),

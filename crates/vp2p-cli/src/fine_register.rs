@@ -39,7 +39,11 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         ..FineOptions::for_prior(args.prior_deg, args.prior_m)
     };
     let t = std::time::Instant::now();
-    let result = calibrate::refine(&data, &start, &opts)
+    let starts = match source {
+        FineStart::Given(_) => vec![start],
+        FineStart::Network => calibrate::network_starts(&start).to_vec(),
+    };
+    let result = calibrate::refine_from(&data, &starts, &opts)
         .with_context(|| format!("aligning {} with {}", args.cloud.shown(), args.image.shown()))?;
     let secs = t.elapsed().as_secs_f64();
     let mut text = String::new();
@@ -79,7 +83,7 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         let mut v = json!({
             "image": path_json(&frame.image_path), "cloud": path_json(&frame.cloud_path), "camera": frame.camera,
             "cam_from_lidar": rigid_to_rows(&result.cam_from_lidar),
-            "start": match &source { FineStart::Given(p) => json!({ "kind": "given", "path": path_json(p) }), FineStart::Network => json!({ "kind": "network" }) },
+            "start": match &source { FineStart::Given(p) => json!({ "kind": "given", "path": path_json(p) }), FineStart::Network => json!({ "kind": "network", "start_scores": result.start_scores, "chosen": if result.start_index == 0 { "its estimate" } else { "its rotation, the LiDAR at the camera" } }) },
             "start_cam_from_lidar": rigid_to_rows(&start),
             "fine": { "score_start": result.initial_score, "score": result.score, "prior_deg": args.prior_deg, "prior_m": args.prior_m, "evaluations": result.evaluations, "seconds": secs },
         });

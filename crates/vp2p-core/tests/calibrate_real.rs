@@ -49,3 +49,39 @@ fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
         }
     }
 }
+
+/// Two starts, as a network's estimate gives them: its translation 1.2 m off along the optical
+/// axis (as on a day it never saw), and its rotation with the LiDAR at the camera. The grids'
+/// scores choose the second, whose box holds the truth, and the search reaches it.
+#[test]
+fn of_two_starts_the_one_near_the_truth_is_chosen() {
+    use vp2p_core::calibrate::{network_starts, refine_from, FineOptions};
+    use vp2p_core::metrics::pose_error;
+    let root =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
+    if !root.is_dir() {
+        eprintln!("skipped: ../shared/data is absent");
+        return;
+    }
+    let ds = Dataset::open(&root).unwrap();
+    let frames: Vec<_> = ds.frames().iter().step_by(6).map(|r| ds.load(r, "2").unwrap()).collect();
+    let truth = frames[0].cam_from_lidar.unwrap();
+    let data: Vec<FrameData> = frames
+        .iter()
+        .map(|f| {
+            FrameData::new(
+                &f.name,
+                &f.image,
+                &f.intrinsics,
+                &f.cloud,
+                &RangeImageOptions::default(),
+            )
+        })
+        .collect();
+    let estimate = pose_at(&truth, &[0.0, 0.0, 0.0, 0.0, 0.0, 1.2]);
+    let starts = network_starts(&estimate);
+    let r = refine_from(&data, &starts, &FineOptions::for_prior(2.0, 0.5)).unwrap();
+    assert_eq!(r.start_index, 1, "grid scores {:?}", r.start_scores);
+    let e = pose_error(&r.cam_from_lidar, &truth);
+    assert!(e.rre_deg < 0.5 && e.rte_m < 0.15, "{e:?}");
+}

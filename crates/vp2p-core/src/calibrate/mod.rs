@@ -3,9 +3,14 @@
 //! A rig's extrinsic is fixed, so the frames of a drive are pooled:
 //! 1. **coarse** ([`coarse`], feature `onnx`): every frame's network matches pooled into one
 //!    robust PnP, or a given guess;
-//! 2. **fine** ([`refine`]): a training-free score of the scans' depth edges against the
-//!    images' edges ([`score`]), summed over frames, maximised coarse to fine (blur levels of
-//!    the image edge field) from several starts inside the prior's bounds ([`search`]);
+//! 2. **fine** ([`refine`], [`refine_from`]): a training-free score of the scans' depth edges
+//!    against the images' edges ([`score`]), summed over frames. A rotation grid over the
+//!    prior, scored on far points (which hardly feel the translation), keeps its best local
+//!    maxima; each then tries a lattice of translations over the prior; the best go through
+//!    bounded Nelder-Mead ([`search`]) at three blurs of the image edge field. The box that
+//!    bounds the search is the prior widened by half, so that a truth on the prior's edge is
+//!    inside it. From a network's estimate, two starts ([`network_starts`]) go through the
+//!    grids and the better one goes on;
 //! 3. **report** ([`uncertainty`]): per-axis spread over a bootstrap of the frames, the score's
 //!    curvature along each axis, and the axes along which it is too flat to be trusted.
 //!
@@ -44,9 +49,12 @@ pub struct Level {
 /// The fine stage's settings.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FineOptions {
-    /// The search box around the starting guess (the prior).
+    /// The prior: how far from the starting guess the truth may lie.
     pub max_rotation_deg: f64,
     pub max_translation_m: f64,
+    /// The search box is the prior widened by this factor, so that a truth on the prior's
+    /// edge lies inside the box, not on the wall that stops the simplex.
+    pub box_margin: f64,
     /// Random starts inside the box at the first level, besides the guess and the grid's.
     pub starts: usize,
     /// The rotation grid that comes first: its step (degrees), the blur it is scored at, the
@@ -56,6 +64,10 @@ pub struct FineOptions {
     pub grid_sigma_px: f64,
     pub grid_min_range_m: f64,
     pub grid_keep: usize,
+    /// The translation lattice each kept rotation then tries (the rotation held): this many
+    /// steps each way along each axis, spanning the prior's translation, scored on all samples
+    /// at the grid's blur; 0 for none.
+    pub translation_steps: usize,
     /// How many of the first level's best results go on to the next levels.
     pub keep: usize,
     pub levels: Vec<Level>,
@@ -85,11 +97,13 @@ impl FineOptions {
         Self {
             max_rotation_deg,
             max_translation_m,
+            box_margin: 1.5,
             starts: 0,
             grid_step_deg,
             grid_sigma_px: 4.0,
             grid_min_range_m: 15.0,
             grid_keep: 16,
+            translation_steps: (max_translation_m / 0.25).round().clamp(2.0, 4.0) as usize,
             keep: 3,
             levels,
             samples: SampleOptions::default(),
@@ -104,6 +118,8 @@ impl FineOptions {
             && self.max_translation_m.is_finite()
             && self.max_translation_m > 0.0
             && self.max_translation_m <= 10.0
+            && self.box_margin >= 1.0
+            && self.box_margin <= 4.0
             && !self.levels.is_empty()
             && self.keep >= 1
             && self.levels.iter().all(|l| {
@@ -158,7 +174,11 @@ pub struct LevelReport {
 #[derive(Clone, Debug, PartialEq)]
 pub struct FineResult {
     pub cam_from_lidar: Rigid3,
+    /// The starting guess whose box the result lies in, its index among the starts given, and
+    /// each start's best grid score (NaN for one whose samples missed the images).
     pub initial: Rigid3,
+    pub start_index: usize,
+    pub start_scores: Vec<f64>,
     /// Pooled score at the finest level, at the initial guess and at the result.
     pub initial_score: f64,
     pub score: f64,
@@ -200,13 +220,13 @@ fn rotation_grid(
     let far_count: usize = far.iter().map(|s| s.xyz.len()).sum();
     let fields = blurred_fields(frames, opts.grid_sigma_px);
     let g = opts.grid_step_deg;
-    let n = (opts.max_rotation_deg / g).floor() as i64;
+    // Cells up to half a step beyond the prior, so that a truth on its edge has a cell beside it.
+    let reach = opts.max_rotation_deg + g / 2.0;
+    let n = (reach / g).floor() as i64;
     let side = (2 * n + 1) as usize;
     let cells: Vec<[i64; 3]> = (-n..=n)
         .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
-        .filter(|c| {
-            ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() * g <= opts.max_rotation_deg
-        })
+        .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() * g <= reach)
         .collect();
     let values: Vec<f64> = cells
         .par_iter()
@@ -247,12 +267,60 @@ fn rotation_grid(
     (maxima, cells.len())
 }
 
-/// The fine stage: maximises the pooled score over `frames` from `initial` (module header).
-pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Result<FineResult> {
-    opts.check()?;
-    if frames.is_empty() {
-        return Err(Error::InvalidInput { what: "calibration: no frames".into() });
-    }
+/// The translation lattice (field doc of `translation_steps`) for each of `cells`: each cell's
+/// best translation, and the evaluations made.
+fn translation_grid(
+    frames: &[FrameData],
+    samples: &[Samples],
+    intrinsics: &[Intrinsics],
+    initial: &Rigid3,
+    cells: &[([f64; 6], f64)],
+    opts: &FineOptions,
+) -> (Vec<([f64; 6], f64)>, usize) {
+    use rayon::prelude::*;
+    let fields = blurred_fields(frames, opts.grid_sigma_px);
+    let n = opts.translation_steps as i64;
+    let step = opts.max_translation_m / n as f64;
+    let offsets: Vec<[f64; 3]> = (-n..=n)
+        .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
+        .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() <= n as f64 + 0.5)
+        .map(|c| [c[0] as f64 * step, c[1] as f64 * step, c[2] as f64 * step])
+        .collect();
+    let moved = cells
+        .par_iter()
+        .map(|(x, _)| {
+            offsets
+                .iter()
+                .map(|t| {
+                    let y = [x[0], x[1], x[2], t[0], t[1], t[2]];
+                    let v = score::score(samples, &fields, intrinsics, &pose_at(initial, &y)).0;
+                    (y, v)
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("the lattice holds the origin")
+        })
+        .collect();
+    (moved, cells.len() * offsets.len())
+}
+
+/// One starting guess, taken through the grids: its samples and the candidates that the
+/// levels then polish, with what the grids scored and cost.
+struct Start {
+    initial: Rigid3,
+    samples: Vec<Samples>,
+    candidates: Vec<[f64; 6]>,
+    /// The grids' best score (the guess's own where there is no grid).
+    score: f64,
+    levels: Vec<LevelReport>,
+    evaluations: usize,
+}
+
+fn start_from(
+    frames: &[FrameData],
+    intrinsics: &[Intrinsics],
+    initial: &Rigid3,
+    opts: &FineOptions,
+) -> Result<Start> {
     let samples = select_samples(frames, initial, &opts.samples, opts.seed);
     let edge_samples: usize =
         samples.iter().map(|s| s.edge.len() - s.edge.iter().filter(|&&e| e == 0.0).count()).sum();
@@ -263,11 +331,6 @@ pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Res
             ),
         });
     }
-    let intrinsics: Vec<Intrinsics> = frames.iter().map(|f| f.intrinsics).collect();
-    let bounds = Bounds {
-        max_rotation_deg: opts.max_rotation_deg,
-        max_translation_m: opts.max_translation_m,
-    };
     let mut rng = crate::rng::Rng::from_parts(&[&opts.seed.to_le_bytes(), b"calibrate", b"starts"]);
     let mut candidates: Vec<[f64; 6]> = vec![[0.0; 6]];
     for _ in 0..opts.starts {
@@ -277,16 +340,99 @@ pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Res
     }
     let mut levels = Vec::new();
     let mut evaluations = 0;
+    let mut best = f64::NEG_INFINITY;
     if opts.grid_step_deg > 0.0 {
-        let (cells, evals) = rotation_grid(frames, &samples, &intrinsics, initial, opts);
+        let (cells, evals) = rotation_grid(frames, &samples, intrinsics, initial, opts);
         evaluations += evals;
         levels.push(LevelReport {
             sigma_px: opts.grid_sigma_px,
             score: cells.first().map_or(f64::NAN, |c| c.1),
             evaluations: evals,
         });
+        let cells = if opts.translation_steps > 0 {
+            let (moved, evals) =
+                translation_grid(frames, &samples, intrinsics, initial, &cells, opts);
+            evaluations += evals;
+            levels.push(LevelReport {
+                sigma_px: opts.grid_sigma_px,
+                score: moved.iter().map(|c| c.1).fold(f64::NEG_INFINITY, f64::max),
+                evaluations: evals,
+            });
+            moved
+        } else {
+            cells
+        };
+        best = cells.iter().map(|c| c.1).fold(best, f64::max);
         candidates.extend(cells.iter().map(|c| c.0));
     }
+    if !best.is_finite() {
+        let fields = blurred_fields(frames, opts.grid_sigma_px);
+        best = score::score(&samples, &fields, intrinsics, initial).0;
+    }
+    Ok(Start { initial: *initial, samples, candidates, score: best, levels, evaluations })
+}
+
+/// The starts that a network's estimate gives the fine stage: the estimate itself, and its
+/// rotation with the LiDAR at the camera's centre. A network's translation is its weakest
+/// part (on a day it never saw, the pooled estimate of KITTI odometry 04 was 0.7 deg but
+/// 1.4 m off, along the optical axis), while a rig's sensors sit within a prior's reach of
+/// each other; the grids' scores choose between the two ([`refine_from`]).
+pub fn network_starts(estimate: &Rigid3) -> [Rigid3; 2] {
+    let mut together = *estimate;
+    together.translation.vector = nalgebra::Vector3::zeros();
+    [*estimate, together]
+}
+
+/// The fine stage: maximises the pooled score over `frames` from `initial` (module header).
+pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Result<FineResult> {
+    refine_from(frames, std::slice::from_ref(initial), opts)
+}
+
+/// The fine stage from several starting guesses: each goes through the grids, and the levels
+/// polish the candidates of the one whose grids scored best (its box, its samples); the result
+/// says which ([`FineResult::start_index`]). A start whose samples miss the images is skipped
+/// while another remains.
+pub fn refine_from(
+    frames: &[FrameData],
+    starts: &[Rigid3],
+    opts: &FineOptions,
+) -> Result<FineResult> {
+    opts.check()?;
+    if frames.is_empty() {
+        return Err(Error::InvalidInput { what: "calibration: no frames".into() });
+    }
+    if starts.is_empty() {
+        return Err(Error::InvalidInput { what: "calibration: no starting guess".into() });
+    }
+    let intrinsics: Vec<Intrinsics> = frames.iter().map(|f| f.intrinsics).collect();
+    let bounds = Bounds {
+        max_rotation_deg: opts.max_rotation_deg * opts.box_margin,
+        max_translation_m: opts.max_translation_m * opts.box_margin,
+    };
+    let mut tried: Vec<(usize, Start)> = Vec::new();
+    let mut first_error = None;
+    let mut start_scores = Vec::new();
+    for (i, s) in starts.iter().enumerate() {
+        match start_from(frames, &intrinsics, s, opts) {
+            Ok(st) => {
+                start_scores.push(st.score);
+                tried.push((i, st));
+            }
+            Err(e) => {
+                start_scores.push(f64::NAN);
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    let evaluations_before: usize = tried.iter().map(|(_, s)| s.evaluations).sum();
+    let Some((start_index, chosen)) =
+        tried.into_iter().max_by(|a, b| a.1.score.total_cmp(&b.1.score))
+    else {
+        return Err(first_error.expect("every start failed with an error"));
+    };
+    let Start { initial, samples, mut candidates, mut levels, .. } = chosen;
+    let initial = &initial;
+    let mut evaluations = evaluations_before;
     for (li, level) in opts.levels.iter().enumerate() {
         let fields = blurred_fields(frames, level.sigma_px);
         let mut f =
@@ -336,6 +482,8 @@ pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Res
     Ok(FineResult {
         cam_from_lidar,
         initial: *initial,
+        start_index,
+        start_scores,
         initial_score,
         score: final_score,
         frames: frame_scores,
