@@ -15,7 +15,13 @@ use vp2p_core::{Model, RegisterOptions, RegisterOutcome, Registrar};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(root) = args.first().map(PathBuf::from) else {
-        return Err("usage: frame_accuracy ROOT [MODEL.onnx] [EVERY]".into());
+        eprintln!(
+            "usage: cargo run --release --example frame_accuracy -- ROOT [MODEL.onnx] [EVERY]
+  ROOT   a dataset folder (KITTI odometry, raw, object, nuScenes sample)
+  MODEL  the ONNX model (default models/vp2p-small.onnx)
+  EVERY  every EVERY-th frame (default 1)"
+        );
+        std::process::exit(2);
     };
     let model_path = PathBuf::from(args.get(1).map_or("models/vp2p-small.onnx", String::as_str));
     let every: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(1).max(1);

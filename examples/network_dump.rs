@@ -26,7 +26,11 @@ fn f32s(v: &[f32]) -> Vec<u8> {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<PathBuf> = std::env::args_os().skip(1).map(PathBuf::from).collect();
     let [model_path, out] = args.as_slice() else {
-        return Err("usage: network_dump MODEL.onnx OUT_DIR".into());
+        eprintln!(
+            "usage: cargo run --release --example network_dump -- MODEL.onnx OUT_DIR
+  writes OUT_DIR/manifest.json and one .bin per input and output of MODEL on a generated input"
+        );
+        std::process::exit(2);
     };
     std::fs::create_dir_all(out)?;
     let model = Model::load_with(model_path, &ModelOptions { threads: Some(1) })?;

@@ -13,10 +13,20 @@ use vp2p_core::io::dataset::load_frame_files;
 use vp2p_core::pairs::{make_pair, PairKey, PairMode};
 use vp2p_core::{metrics, Model, RegisterOptions, RegisterOutcome, Registrar};
 
+const USAGE: &str = "usage: cargo run --release --example register_pair -- IMAGE CLOUD CALIB [MODEL.onnx]
+  IMAGE  the camera image (PNG or JPEG)
+  CLOUD  the LiDAR scan in the LiDAR frame (.bin, .pcd.bin, .pcd, .ply)
+  CALIB  its calibration (a KITTI raw date folder, calib.txt, calib.json, ...)
+  MODEL  the ONNX model (default models/vp2p-small.onnx)
+e.g. from the repository's root, with the KITTI raw drive DATE/DRIVE_sync:
+  cargo run --release --example register_pair -- \\
+    DATE/DRIVE_sync/image_02/data/0000000000.png DATE/DRIVE_sync/velodyne_points/data/0000000000.bin DATE";
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<PathBuf> = std::env::args_os().skip(1).map(PathBuf::from).collect();
     let [image, cloud, calib, rest @ ..] = args.as_slice() else {
-        return Err("usage: register_pair IMAGE CLOUD CALIB [MODEL.onnx]".into());
+        eprintln!("{USAGE}");
+        std::process::exit(2);
     };
     let model_path = rest.first().cloned().unwrap_or_else(|| "models/vp2p-small.onnx".into());
 
@@ -35,10 +45,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 reg.times.total_ms
             );
             if let Some(gt) = &frame.cam_from_lidar {
-                println!(
-                    "against the calibration: {:?}",
-                    metrics::pose_error(&reg.cam_from_lidar, gt)
-                );
+                let e = metrics::pose_error(&reg.cam_from_lidar, gt);
+                println!("against the calibration: RTE {:.3} m, RRE {:.3} deg", e.rte_m, e.rre_deg);
             }
         }
         // The inputs were fine but no pose was found: why, and the stages' times.
@@ -52,10 +60,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         PairKey { seed: 0, sequence: &frame.sequence, frame: &frame.name, camera: &frame.camera };
     let pair = make_pair(&frame, &key, &registrar.model().contract().pair, PairMode::Eval)?;
     match registrar.register_pair(&pair)? {
-        RegisterOutcome::Registered(reg) => println!(
-            "seeded pair: {:?}",
-            metrics::pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed)
-        ),
+        RegisterOutcome::Registered(reg) => {
+            let e = metrics::pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed);
+            println!("seeded pair: RTE {:.3} m, RRE {:.3} deg", e.rte_m, e.rre_deg)
+        }
         RegisterOutcome::NoPose { reason, .. } => println!("seeded pair: no pose: {reason}"),
     }
     Ok(())

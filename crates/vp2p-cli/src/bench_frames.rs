@@ -129,6 +129,27 @@ impl FrameSource {
         }
     }
 
+    /// The cameras of `cameras` that have no image in the first frame of any sequence, each
+    /// with the image it looked for (the first sequence's); none for synthetic frames, which
+    /// render every camera asked for.
+    pub fn cameras_without_images(&self, cameras: &[String]) -> Vec<(String, std::path::PathBuf)> {
+        let Self::Dataset(ds) = self else { return Vec::new() };
+        let mut firsts: Vec<&vp2p_core::io::FrameRef> = Vec::new();
+        for f in ds.frames() {
+            if firsts.last().is_none_or(|l| l.sequence != f.sequence) {
+                firsts.push(f);
+            }
+        }
+        cameras
+            .iter()
+            .filter_map(|c| {
+                let paths: Vec<_> = firsts.iter().filter_map(|f| f.image_path(c).ok()).collect();
+                let absent = paths.len() == firsts.len() && paths.iter().all(|p| !p.exists());
+                (absent && !paths.is_empty()).then(|| (c.clone(), paths[0].clone()))
+            })
+            .collect()
+    }
+
     /// What a resumed run must share: the dataset's folder, or the generator's settings.
     pub fn identity(&self) -> String {
         match self {

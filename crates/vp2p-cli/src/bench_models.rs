@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
 use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
 use vp2p_core::pairs::{Pair, PairOptions};
-use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
+use vp2p_core::pose::PnpRansacOptions;
 use vp2p_core::register::{RegisterOptions, RegisterOutcome, Registrar};
 use vp2p_core::settings::{InferenceSettings, Pipeline, PnpSettings, PnpSolver};
 
@@ -138,9 +138,7 @@ fn onnx_model(
 pub fn solver_text(entries: &[Entry]) -> String {
     let each: Vec<(String, String)> = entries
         .iter()
-        .map(|e| {
-            (e.model.label.clone(), format!("{:?}", MinimalSolver::from(e.settings.pnp.solver)))
-        })
+        .map(|e| (e.model.label.clone(), solver_name(e.settings.pnp.solver)))
         .collect();
     if each.windows(2).all(|w| w[0].1 == w[1].1) {
         each.first().map(|e| e.1.clone()).unwrap_or_default()
@@ -176,7 +174,16 @@ impl PairRegistrar for OnnxRegistrar {
     }
 }
 
-/// The pair options of a model, as the text `run.json` records.
+/// The solver's name as the settings and `--solver` spell it (`upright`, `p3p`, `epnp`).
+pub fn solver_name(solver: PnpSolver) -> String {
+    serde_json::to_value(solver)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
+}
+
+/// The pair options of a model, as the text `run.json` records: the JSON of the model's
+/// `vp2p.pair_options` (names with their units).
 pub fn options_text(o: &PairOptions) -> String {
-    format!("{o:?}")
+    vp2p_core::options::pair_options_to_json(o).to_string()
 }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use serde_json::{json, Value};
-use vp2p_core::benchmark::{ModelSummary, PairRecord, Shard, StageTimes};
+use vp2p_core::benchmark::{ModelSummary, PairRecord, Shard, StageTimes, Status};
 use vp2p_core::metrics::{ACC_MAX_RRE_DEG, ACC_MAX_RTE_M};
 
 use crate::plot::{self, Series};
@@ -42,8 +42,63 @@ fn pm(mean: f64, std: f64) -> String {
     }
 }
 
+/// The failed pairs of one model that share a cause: their messages alike but for the numbers
+/// in them (frame names, counts), with the first such pair's message.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct FailureCause {
+    pub model: String,
+    /// `no pose` (the registrar ran and found none) or `error` (the frame, the pair or the
+    /// registrar failed).
+    pub kind: &'static str,
+    pub pairs: usize,
+    pub example: String,
+}
+
+/// A message with every run of digits as `N`: the cause it names, whatever the frame.
+fn cause_key(message: &str) -> String {
+    let mut out = String::new();
+    for c in message.chars() {
+        if c.is_ascii_digit() {
+            if !out.ends_with('N') {
+                out.push('N');
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The causes of the failed pairs, per model (`selected`: each model's records, in `models`'
+/// order), the most frequent first.
+pub fn failure_causes(models: &[String], selected: &[Vec<&PairRecord>]) -> Vec<FailureCause> {
+    let mut causes = Vec::new();
+    for (model, recs) in models.iter().zip(selected) {
+        let mut groups: Vec<(String, FailureCause)> = Vec::new();
+        for r in recs.iter().filter(|r| r.status != Status::Posed) {
+            let kind = if r.status == Status::NoPose { "no pose" } else { "error" };
+            let key = format!("{kind}\u{0}{}", cause_key(&r.message));
+            match groups.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, g)) => g.pairs += 1,
+                None => groups.push((
+                    key,
+                    FailureCause {
+                        model: model.clone(),
+                        kind,
+                        pairs: 1,
+                        example: r.message.clone(),
+                    },
+                )),
+            }
+        }
+        groups.sort_by(|a, b| b.1.pairs.cmp(&a.1.pairs));
+        causes.extend(groups.into_iter().map(|(_, g)| g));
+    }
+    causes
+}
+
 /// The tables, as Markdown (which also reads well in a terminal).
-pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
+pub fn markdown(info: &RunInfo, summaries: &[ModelSummary], causes: &[FailureCause]) -> String {
     let mut s = format!(
         "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs{}; {} threads{}; PnP-RANSAC with {}.\n\n",
         info.dataset,
@@ -77,6 +132,19 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
         "\nRTE and RRE (published form: sum of absolute 'xzy' Euler angles) mean +- std over the pairs with a pose; \
          Acc: share of all pairs with RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg; failed: no pose or an error.\n"
     );
+    if !causes.is_empty() {
+        s += "\nFailed pairs by cause (messages alike but for their numbers; the first such pair's message):\n\n";
+        s += "| model | pairs | failure | cause |\n|---|---:|---|---|\n";
+        for c in causes {
+            s += &format!(
+                "| {} | {} | {} | {} |\n",
+                c.model,
+                c.pairs,
+                c.kind,
+                c.example.replace('|', "\\|").replace('\n', " ")
+            );
+        }
+    }
     let low: Vec<String> = summaries
         .iter()
         .filter(|m| m.low_support > 0)
@@ -141,7 +209,11 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary]) -> String {
 
 /// `summary.json`: the run, the first model's figures at the top level (so a one-model run
 /// reads as `pairs`, `failed`, `rte_m.mean`...), and every model's under `models`.
-pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value> {
+pub fn summary_json(
+    info: &RunInfo,
+    summaries: &[ModelSummary],
+    causes: &[FailureCause],
+) -> Result<Value> {
     let mut top = match summaries.first() {
         Some(first) => serde_json::to_value(first)?,
         None => json!({}),
@@ -164,13 +236,49 @@ pub fn summary_json(info: &RunInfo, summaries: &[ModelSummary]) -> Result<Value>
             "rte_m / rre_deg / rre_geodesic_deg": "mean, std (population) and median over the pairs with a pose; acc: share of all pairs under `threshold`",
             "acc": format!("share of all pairs with RTE < {ACC_MAX_RTE_M} m and RRE < {ACC_MAX_RRE_DEG} deg (published form)"),
             "failed": "pairs without a pose: no_pose + errors",
+            "failure_causes": "the failed pairs grouped by their message (alike but for the numbers in it), per model: kind, pairs, the first such pair's message",
             "low_support": "pairs whose pose has under vp2p_core::support::LOW_SUPPORT_SHARE of the matches as inliers; low_support_successes: how many of those poses are successes",
             "successful_only": "statistics over the successful pairs only; not the published figures",
             "time_ms": "medians per stage over the pairs the registrar ran on; total = preprocess + registrar stages, without load",
         }),
     );
+    obj.insert("failure_causes".into(), serde_json::to_value(causes)?);
     obj.insert("models".into(), serde_json::to_value(summaries)?);
     Ok(top)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failures_are_grouped_by_cause_whatever_their_numbers() {
+        let rec = |status, message: &str| PairRecord {
+            model: "m".into(),
+            sequence: "00".into(),
+            frame: "000001".into(),
+            camera: "2".into(),
+            status,
+            pose_error: None,
+            inliers: 0,
+            correspondences: 0,
+            times: Default::default(),
+            message: message.into(),
+        };
+        let recs = [
+            rec(Status::NoPose, "no pose found: 3 matches, at least 6 needed"),
+            rec(Status::Error, "seq/image_3/000001.png: not found"),
+            rec(Status::NoPose, "no pose found: 12 matches, at least 6 needed"),
+            rec(Status::Posed, ""),
+            rec(Status::Error, "seq/image_3/000002.png: not found"),
+            rec(Status::Error, "seq/image_3/000003.png: not found"),
+        ];
+        let causes = failure_causes(&["m".into()], &[recs.iter().collect()]);
+        let counts: Vec<(&str, usize)> = causes.iter().map(|c| (c.kind, c.pairs)).collect();
+        assert_eq!(counts, [("error", 3), ("no pose", 2)]);
+        assert_eq!(causes[0].example, "seq/image_3/000001.png: not found");
+        assert_eq!(cause_key("frame 000042: 3.5 m"), "frame N: N.N m");
+    }
 }
 
 fn file_label(label: &str) -> String {

@@ -251,7 +251,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         bar.finish_and_clear();
         if b.network {
             let t = Instant::now();
-            let (guess, _) = network_guess(&args.pipeline, &drive.frames)?;
+            let (guess, _) = network_guess(&args.pipeline, &drive)?;
             let opts =
                 FineOptions { seed: 0, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
             let r = calibrate::refine(&data, &guess, &opts)?;

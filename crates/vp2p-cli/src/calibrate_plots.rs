@@ -8,7 +8,6 @@ use vp2p_core::calibrate::score::FrameData;
 use vp2p_core::calibrate::search::pose_at;
 use vp2p_core::calibrate::{blurred_fields, select_samples};
 use vp2p_core::io::Frame;
-use vp2p_core::overlay::{draw_projection, stack_vertical};
 use vp2p_core::Rigid3;
 
 use crate::plot::{profile_figure, Profile};
@@ -25,9 +24,17 @@ pub fn write_overlays(
     picks.dedup();
     for i in picks {
         let f = &frames[i];
-        let before = draw_projection(&f.image, &f.intrinsics, &f.cloud.xyz, initial, 60.0);
-        let after = draw_projection(&f.image, &f.intrinsics, &f.cloud.xyz, result, 60.0);
-        let img = stack_vertical(&[&before, &after], 6);
+        let img = crate::overlay_figure::overlay_figure(
+            f,
+            &[
+                (
+                    format!("start: the guess calibration began from (frame {})", f.name).as_str(),
+                    initial,
+                ),
+                ("result: the calibrated cam_from_lidar", result),
+            ],
+            60.0,
+        )?;
         crate::output::write_image(&out.join(format!("overlay_{}.png", f.name)), &img)?;
     }
     Ok(())

@@ -264,6 +264,52 @@ fn all_failed(selected: &[&PairRecord]) -> Option<String> {
     })
 }
 
+/// The cameras to run: a default camera without images in the dataset (camera 3 of a `vp2p
+/// synth` drive written without `--image-3`) is left out, saying so; one named in `--cameras`
+/// stays, with a warning that its pairs will fail.
+fn usable_cameras(source: &FrameSource, cameras: Vec<String>, named: bool) -> Vec<String> {
+    let absent = source.cameras_without_images(&cameras);
+    if absent.is_empty() {
+        return cameras;
+    }
+    let drop = !named && absent.len() < cameras.len();
+    for (c, image) in &absent {
+        if drop {
+            eline!(
+                "camera {}: no images (no {}): left out; --cameras {} counts its pairs as failures",
+                vp2p_core::names::shown_text(c),
+                image.shown(),
+                cameras.join(",")
+            );
+        } else {
+            eline!(
+                "warning: camera {}: no images (no {}): its pairs will fail",
+                vp2p_core::names::shown_text(c),
+                image.shown()
+            );
+        }
+    }
+    if drop {
+        cameras.into_iter().filter(|c| absent.iter().all(|(a, _)| a != c)).collect()
+    } else {
+        cameras
+    }
+}
+
+/// The selection as `run.json` records it: which sequences, frames and cameras, and the limit.
+fn selection_text(s: &Selection) -> String {
+    let frames = s.frames.map_or_else(
+        || "all".to_string(),
+        |r| format!("{}..{}", r.start, r.end.map_or_else(String::new, |e| e.to_string())),
+    );
+    format!(
+        "sequences {}; frames {frames}; cameras {}; limit {}",
+        s.sequences.as_ref().map_or_else(|| "all".to_string(), |q| q.join(",")),
+        s.cameras.join(","),
+        s.limit.map_or_else(|| "none".to_string(), |n| n.to_string())
+    )
+}
+
 pub fn run(args: &BenchArgs) -> Result<()> {
     // Required by clap unless `merge` is given.
     let dataset = args.dataset.context("--dataset is required")?;
@@ -287,6 +333,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         bail!("--dataset synthetic generates its frames: drop --root");
     }
     let source = FrameSource::open(dataset, args.root.as_deref(), &spec, &cameras)?;
+    let cameras = usable_cameras(&source, cameras, args.cameras.is_some());
     let frames: Option<FrameRange> =
         args.frames.as_deref().map(str::parse).transpose().context("--frames")?;
     let selection = Selection {
@@ -330,7 +377,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         settings,
         shard: args.shard.map(|shard| ShardPlan {
             shard,
-            selection: format!("{selection:?}"),
+            selection: selection_text(&selection),
             selected,
             cameras: cameras.clone(),
             labels: labels.clone(),
@@ -410,15 +457,6 @@ pub(crate) fn write_reports(
     ran: &str,
 ) -> Result<()> {
     let summaries = benchmark::summarise(records, jobs, labels);
-    let md = bench_report::markdown(info, &summaries);
-    let summary_path = out.join("summary.json");
-    output::write_file(
-        &summary_path,
-        (serde_json::to_string_pretty(&bench_report::summary_json(info, &summaries)?)? + "\n")
-            .as_bytes(),
-    )?;
-    output::write_file(&out.join("summary.md"), md.as_bytes())?;
-    written.extend([summary_path, out.join("summary.md")]);
     let by_key: std::collections::HashMap<_, &PairRecord> =
         records.iter().map(|r| (r.key(), r)).collect();
     let selected: Vec<Vec<&PairRecord>> = labels
@@ -429,6 +467,13 @@ pub(crate) fn write_reports(
                 .collect()
         })
         .collect();
+    let causes = bench_report::failure_causes(labels, &selected);
+    let md = bench_report::markdown(info, &summaries, &causes);
+    let summary_path = out.join("summary.json");
+    let summary = bench_report::summary_json(info, &summaries, &causes)?;
+    output::write_file(&summary_path, (serde_json::to_string_pretty(&summary)? + "\n").as_bytes())?;
+    output::write_file(&out.join("summary.md"), md.as_bytes())?;
+    written.extend([summary_path, out.join("summary.md")]);
     if plots {
         written.extend(bench_report::write_plots(out, labels, &selected)?);
     }

@@ -298,9 +298,10 @@ pub enum Start {
 /// The network's pooled estimate over the drive's frames.
 pub fn network_guess(
     pipeline: &PipelineArgs,
-    frames: &[Frame],
+    drive: &Drive,
 ) -> Result<(Rigid3, calibrate::coarse::CoarseReport)> {
-    let registrar = pipeline.registrar()?;
+    let frames = &drive.frames;
+    let registrar = pipeline.registrar(pipeline.axes_for(drive.calib.kind, &drive.calib.source))?;
     let bar = progress(frames.len(), "network");
     let pooled = calibrate::coarse::pool_frames(&registrar, frames, |_| bar.inc(1))?;
     bar.finish_and_clear();
@@ -345,7 +346,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let (initial, source) = match &args.initial {
         Some(p) => (read_initial(p, &drive.camera)?, Start::Given(p.clone())),
         None => {
-            let (pose, report) = network_guess(&args.pipeline, &drive.frames)?;
+            let (pose, report) = network_guess(&args.pipeline, &drive)?;
             (pose, Start::Network(report))
         }
     };

@@ -49,7 +49,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             &[("the model", m)],
         )?;
     }
-    let mut registrar = args.pipeline.registrar()?;
+    // The synthetic rig's LiDAR points as KITTI's: x forward, y left, z up.
+    let axes = args.pipeline.lidar_axes.unwrap_or(crate::cmd_register::Axes::ForwardLeftUp);
+    let mut registrar = args.pipeline.registrar(axes)?;
     if args.pipeline.ground_plane.is_none() && registrar.settings().ground.level {
         // A synthetic frame levels onto the synthetic rig's ground, whatever rig the model records.
         let target = vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default());
@@ -68,21 +70,18 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let reg = report::registration_of(registrar.register_frame(&frame)?, || {
         format!("registering the synthetic frame (street seed {})", args.scene_seed)
     })?;
-    crate::output::print(&report::to_text(&reg, &frame))?;
+    crate::output::print(&report::to_text(&reg, &frame, registrar.settings()))?;
     if let Some(w) = report::support_warning(&reg) {
         eline!("{w}");
     }
     let overlay = args.out.join("overlay.png");
     let json = args.out.join("registration.json");
-    report::write_overlay(&overlay, &reg, &frame)?;
+    let panels =
+        report::write_overlay(&overlay, &reg.cam_from_lidar, report::ESTIMATE_TITLE, &frame)?;
     report::write_json(
         &json,
         &report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings()),
     )?;
-    crate::output::print(&format!(
-        "wrote {} (estimate above, ground truth below) and {}\n",
-        overlay.shown(),
-        json.shown()
-    ))?;
+    crate::output::print(&format!("wrote {} ({panels}) and {}\n", overlay.shown(), json.shown()))?;
     Ok(())
 }

@@ -8,7 +8,9 @@ use std::path::PathBuf;
 use vp2p_core::names::Shown;
 
 use anyhow::{Context, Result};
+use vp2p_core::io::calib::CalibKind;
 use vp2p_core::io::dataset::load_frame_files;
+use vp2p_core::io::Calibration;
 use vp2p_core::{LidarAxes, RegisterOptions, Registrar};
 
 use crate::model_source::{init_threads, load_model, thread_count};
@@ -48,9 +50,10 @@ pub struct PipelineArgs {
     /// Seed of the point draw and of RANSAC.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Axes of the LiDAR frame.
-    #[arg(long, value_enum, default_value = "forward-left-up")]
-    pub lidar_axes: Axes,
+    /// Axes of the LiDAR frame (default: the calibration's convention: KITTI's forward-left-up,
+    /// nuScenes' right-forward-up; forward-left-up, with a warning, where it has none).
+    #[arg(long, value_enum)]
+    pub lidar_axes: Option<Axes>,
     /// The inference settings: the model's, a named pipeline's, flags changing one field each.
     #[command(flatten)]
     pub settings: SettingsArgs,
@@ -69,16 +72,55 @@ fn parse_ground_plane(text: &str) -> Result<vp2p_core::ground::GroundPlane> {
         .map_err(|e| anyhow::anyhow!("--ground-plane {}: {e}", vp2p_core::names::shown_text(text)))
 }
 
+impl Axes {
+    /// The name, as `--lidar-axes` takes it and the JSON records it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Axes::ForwardLeftUp => "forward-left-up",
+            Axes::RightForwardUp => "right-forward-up",
+            Axes::Camera => "camera",
+        }
+    }
+
+    /// The LiDAR axes a calibration of `kind` is written for; `None` where the format does not
+    /// say (a plain intrinsics file).
+    pub fn of_calibration(kind: CalibKind) -> Option<Axes> {
+        match kind {
+            CalibKind::KittiOdometry | CalibKind::KittiRaw | CalibKind::KittiObject => {
+                Some(Axes::ForwardLeftUp)
+            }
+            CalibKind::NuScenes => Some(Axes::RightForwardUp),
+            CalibKind::Plain => None,
+        }
+    }
+}
+
 impl PipelineArgs {
-    /// The registrar these options describe.
-    pub fn registrar(&self) -> Result<Registrar> {
+    /// The LiDAR axes to use with the calibration `calib` (of kind `kind`): `--lidar-axes`,
+    /// else the calibration's convention, else forward-left-up with a warning that they were
+    /// assumed.
+    pub fn axes_for(&self, kind: CalibKind, calib: &std::path::Path) -> Axes {
+        if let Some(a) = self.lidar_axes {
+            return a;
+        }
+        Axes::of_calibration(kind).unwrap_or_else(|| {
+            eline!(
+                "warning: {}: the calibration does not say how the LiDAR's axes point; assumed x forward, y left, z up (KITTI's; --lidar-axes for others)",
+                calib.shown()
+            );
+            Axes::ForwardLeftUp
+        })
+    }
+
+    /// The registrar these options describe, for a LiDAR of `axes`.
+    pub fn registrar(&self, axes: Axes) -> Result<Registrar> {
         let ground_target = self.ground_plane.as_deref().map(parse_ground_plane).transpose()?;
         let threads = thread_count(self.threads)?;
         init_threads(threads)?;
         let model = load_model(self.model.as_deref(), threads)?;
         let inference = Some(self.settings.settings(&model.contract().inference, None)?);
         let opts = RegisterOptions {
-            lidar_axes: self.lidar_axes.into(),
+            lidar_axes: axes.into(),
             seed: self.seed,
             inference,
             ground_target,
@@ -136,7 +178,7 @@ fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
     crate::output::check_outputs(&outputs, &inputs)
 }
 
-#[derive(clap::Args)]
+#[derive(clap::Args, Clone)]
 pub struct RegisterArgs {
     /// The camera image (PNG or JPEG).
     #[arg(long)]
@@ -144,8 +186,8 @@ pub struct RegisterArgs {
     /// The LiDAR scan (.bin, .pcd.bin, .pcd, .ply), in the LiDAR frame.
     #[arg(long)]
     pub cloud: PathBuf,
-    /// A calibration: KITTI odometry calib.txt, KITTI object calib, a KITTI raw date folder,
-    /// nuScenes calib.json or a plain intrinsics file.
+    /// A calibration: KITTI odometry calib.txt, KITTI object calib, a KITTI raw date folder
+    /// (or one of its `*_sync` drive folders), nuScenes calib.json or a plain intrinsics file.
     #[arg(long)]
     pub calib: PathBuf,
     /// Camera of the calibration (KITTI: 2 or 3; default: the calibration's colour camera).
@@ -174,7 +216,27 @@ pub struct RegisterArgs {
     pub pipeline: PipelineArgs,
 }
 
+/// The calibration `--calib` names: a KITTI raw drive folder (`DATE/DRIVE_sync`) stands for its
+/// date folder, which holds the drive's calibration files, as `vp2p inspect` and `vp2p bench`
+/// take it; anything else as it is.
+pub fn calibration_path(calib: &std::path::Path) -> PathBuf {
+    let is_drive = calib.join("velodyne_points").is_dir() || calib.join("image_02").is_dir();
+    match calib.parent() {
+        Some(date)
+            if calib.is_dir()
+                && is_drive
+                && !calib.join("calib_cam_to_cam.txt").exists()
+                && date.join("calib_cam_to_cam.txt").is_file() =>
+        {
+            date.to_path_buf()
+        }
+        _ => calib.to_path_buf(),
+    }
+}
+
 pub fn run(args: &RegisterArgs) -> Result<()> {
+    let calib = calibration_path(&args.calib);
+    let args = &RegisterArgs { calib, ..args.clone() };
     check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)]
     {
@@ -192,7 +254,8 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             crate::fine_register::FineStart::Given(initial.clone()),
         );
     }
-    let registrar = args.pipeline.registrar()?;
+    let axes = args.pipeline.axes_for(Calibration::read(&args.calib)?.kind, &args.calib);
+    let registrar = args.pipeline.registrar(axes)?;
     let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
@@ -204,11 +267,16 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             crate::fine_register::FineStart::Network,
         );
     }
-    let json = || report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings());
+    let json = || {
+        let mut v =
+            report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings());
+        v["lidar_axes"] = axes.name().into();
+        v
+    };
     if json_to_stdout(args) {
         crate::output::print(&(serde_json::to_string_pretty(&json())? + "\n"))?;
     } else {
-        crate::output::print(&report::to_text(&reg, &frame))?;
+        crate::output::print(&report::to_text(&reg, &frame, registrar.settings()))?;
     }
     if let Some(w) = report::support_warning(&reg) {
         eline!("{w}");
@@ -217,7 +285,13 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         report::write_json(p, &json())?;
     }
     if let Some(p) = &args.overlay {
-        report::write_overlay(p, &reg, &frame)?;
+        let panels = report::write_overlay(p, &reg.cam_from_lidar, report::ESTIMATE_TITLE, &frame)?;
+        let line = format!("wrote the overlay {}: {panels}\n", p.shown());
+        if json_to_stdout(args) {
+            eline!("{}", line.trim_end());
+        } else {
+            crate::output::print(&line)?;
+        }
     }
     Ok(())
 }

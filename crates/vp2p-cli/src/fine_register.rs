@@ -15,7 +15,6 @@ use vp2p_core::geometry::rigid_to_rows;
 use vp2p_core::io::Frame;
 use vp2p_core::metrics::pose_error;
 use vp2p_core::names::{path_json, Shown};
-use vp2p_core::overlay::{draw_projection, stack_vertical};
 use vp2p_core::Rigid3;
 
 use crate::cmd_register::RegisterArgs;
@@ -49,8 +48,8 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
     };
     let _ = writeln!(
         text,
-        "cam_from_lidar (camera {}), depth edges aligned with image edges from {from}:",
-        frame.camera
+        "cam_from_lidar ({}), depth edges aligned with image edges from {from}:",
+        crate::registration_report::camera_label(&frame.camera)
     );
     for r in rigid_to_rows(&result.cam_from_lidar) {
         let _ = writeln!(
@@ -91,24 +90,10 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         crate::registration_report::write_json(p, &v)?;
     }
     if let Some(p) = &args.overlay {
-        let est = draw_projection(
-            &frame.image,
-            &frame.intrinsics,
-            &frame.cloud.xyz,
-            &result.cam_from_lidar,
-            80.0,
-        );
-        let img = match &frame.cam_from_lidar {
-            Some(gt) => stack_vertical(
-                &[
-                    &est,
-                    &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0),
-                ],
-                6,
-            ),
-            None => est,
-        };
-        crate::output::write_image(p, &img)?;
+        let title = format!("estimate: depth edges aligned with image edges from {from}");
+        let panels =
+            crate::registration_report::write_overlay(p, &result.cam_from_lidar, &title, frame)?;
+        crate::output::print(&format!("wrote the overlay {}: {panels}\n", p.shown()))?;
     }
     Ok(())
 }

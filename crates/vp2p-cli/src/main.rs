@@ -34,6 +34,7 @@ mod fine_register;
 mod model_source;
 mod option_ranges;
 mod output;
+mod overlay_figure;
 mod plot;
 mod registration_report;
 mod settings_args;

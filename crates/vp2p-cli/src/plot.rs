@@ -15,7 +15,7 @@ use plotters::prelude::*;
 /// DejaVu Sans 2.37, unmodified (Bitstream Vera licence, DejaVu changes in the public domain).
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 /// The family the bundled font is registered under; plotters' default text style asks for it.
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 
 /// Model colours, in `--models` order (cycled).
 const PALETTE: [RGBColor; 6] = [
@@ -96,7 +96,7 @@ fn short(v: f64) -> String {
     s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
-fn register_font() -> Result<(), PlotError> {
+pub(crate) fn register_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED
         .get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());

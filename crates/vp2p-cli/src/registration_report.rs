@@ -10,7 +10,8 @@ use vp2p_core::geometry::rigid_to_rows;
 use vp2p_core::io::Frame;
 use vp2p_core::metrics::{pose_error, PoseError};
 use vp2p_core::names::path_json;
-use vp2p_core::overlay::{draw_projection, stack_vertical};
+use vp2p_core::overlay::OVERLAY_MAX_DEPTH_M;
+use vp2p_core::settings::InferenceSettings;
 use vp2p_core::{RegisterOutcome, Registration, Rigid3, StageTimes};
 
 /// The error of the estimate against the frame's ground truth, when it has one.
@@ -24,7 +25,7 @@ pub fn to_json(
     reg: &Registration,
     frame: &Frame,
     model: &str,
-    settings: &vp2p_core::settings::InferenceSettings,
+    settings: &InferenceSettings,
 ) -> Value {
     let t = &reg.times;
     let correspondences: Vec<Value> = reg
@@ -72,24 +73,64 @@ fn rows_text(t: &Rigid3) -> String {
         .join("\n")
 }
 
+/// The camera as a reader names it: `camera 2` for KITTI's numbered ones, the name itself
+/// otherwise (`CAM_FRONT`, a plain intrinsics file's `camera`).
+pub fn camera_label(name: &str) -> String {
+    if !name.is_empty() && name.bytes().all(|b| b.is_ascii_digit()) {
+        format!("camera {name}")
+    } else {
+        name.to_string()
+    }
+}
+
+/// How many feature-grid cells and points scored above the overlap threshold, and what the
+/// matcher did when too few did (it keeps the `min_kept` highest on that side instead).
+fn kept_text(reg: &Registration, settings: &InferenceSettings) -> String {
+    let m = &settings.matcher;
+    let cells = reg.grid_intrinsics.width() as usize * reg.grid_intrinsics.height() as usize;
+    let mut text = format!(
+        "overlap score above {}: {} of the {} cells of the {}x{} feature grid (rows x columns), {} points",
+        m.score_threshold,
+        reg.num_pixels_kept,
+        cells,
+        reg.grid_intrinsics.height(),
+        reg.grid_intrinsics.width(),
+        reg.num_points_kept
+    );
+    let short: Vec<&str> = [("cells", reg.num_pixels_kept), ("points", reg.num_points_kept)]
+        .iter()
+        .filter(|(_, n)| *n < m.min_kept)
+        .map(|(what, _)| *what)
+        .collect();
+    if !short.is_empty() {
+        let _ = write!(
+            text,
+            " (under {} {}: the {} highest-scoring were matched instead)",
+            m.min_kept,
+            short.join(" and "),
+            m.min_kept
+        );
+    }
+    text
+}
+
 /// The text report.
-pub fn to_text(reg: &Registration, frame: &Frame) -> String {
+pub fn to_text(reg: &Registration, frame: &Frame, settings: &InferenceSettings) -> String {
     let mut out = String::new();
     let t = &reg.times;
     let _ = writeln!(
         out,
-        "cam_from_lidar (camera {}):\n{}",
-        frame.camera,
+        "cam_from_lidar ({}):\n{}",
+        camera_label(&frame.camera),
         rows_text(&reg.cam_from_lidar)
     );
     let _ = writeln!(
         out,
-        "inliers: {} of {} correspondences ({} cells and {} points kept)",
+        "inliers: {} of {} correspondences (pixel-point matches)",
         reg.num_inliers,
         reg.correspondences.len(),
-        reg.num_pixels_kept,
-        reg.num_points_kept
     );
+    let _ = writeln!(out, "{}", kept_text(reg, settings));
     let _ = writeln!(
         out,
         "support: {:.1} % of the correspondences are inliers{}",
@@ -157,24 +198,28 @@ pub fn registration_of(
     }
 }
 
-/// Writes the overlay: the cloud projected with the estimate, above its projection with the
-/// ground truth when the frame has one.
-pub fn write_overlay(path: &Path, reg: &Registration, frame: &Frame) -> Result<()> {
-    let est = draw_projection(
-        &frame.image,
-        &frame.intrinsics,
-        &frame.cloud.xyz,
-        &reg.cam_from_lidar,
-        80.0,
-    );
-    let img = match &frame.cam_from_lidar {
-        Some(gt) => stack_vertical(
-            &[&est, &draw_projection(&frame.image, &frame.intrinsics, &frame.cloud.xyz, gt, 80.0)],
-            6,
-        ),
-        None => est,
-    };
-    crate::output::write_image(path, &img)
+/// The overlay panels' titles: the estimate, and the ground truth when the frame has one.
+pub const ESTIMATE_TITLE: &str = "estimate: cam_from_lidar found by vp2p";
+pub const TRUTH_TITLE: &str = "ground truth: cam_from_lidar of the calibration";
+
+/// Writes the overlay ([`crate::overlay_figure`]): the cloud projected with `estimate` (titled
+/// `title`), above its projection with the ground truth when the frame has one; returns which
+/// panel is which, for the report.
+pub fn write_overlay(
+    path: &Path,
+    estimate: &Rigid3,
+    title: &str,
+    frame: &Frame,
+) -> Result<&'static str> {
+    let mut panels = vec![(title, estimate)];
+    panels.extend(frame.cam_from_lidar.as_ref().map(|gt| (TRUTH_TITLE, gt)));
+    let img = crate::overlay_figure::overlay_figure(frame, &panels, OVERLAY_MAX_DEPTH_M)?;
+    crate::output::write_image(path, &img)?;
+    Ok(if frame.cam_from_lidar.is_some() {
+        "the estimate above, the ground truth of the calibration below"
+    } else {
+        "the estimate (the calibration holds no ground truth to compare with)"
+    })
 }
 
 /// Writes `v` as pretty JSON (atomically).

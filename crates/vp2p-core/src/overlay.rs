@@ -4,7 +4,8 @@
 //! `cam_from_lidar` and the image's intrinsics, and paints it as a small square coloured by its
 //! depth (near red, through yellow and green, to far blue at `max_depth_m`), far points first so
 //! near ones stay visible. [`stack_vertical`] puts pictures one above the other (the estimate
-//! above the ground truth, in `vp2p register --overlay`).
+//! above the ground truth, in `vp2p register --overlay`); [`depth_bar`] is the colour map's key,
+//! which the tool sets under the panels with their titles and its depth marks.
 
 use image::{Rgb, RgbImage};
 use nalgebra::Point3;
@@ -17,6 +18,16 @@ pub fn depth_colour(t: f32) -> Rgb<u8> {
     let x = 0.875 - 0.75 * t.clamp(0.0, 1.0);
     let ch = |c: f32| ((1.5 - (4.0 * x - c).abs()).clamp(0.0, 1.0) * 255.0).round() as u8;
     Rgb([ch(3.0), ch(2.0), ch(1.0)])
+}
+
+/// The depth at which [`draw_projection`]'s colours reach blue in the tool's overlays, metres.
+pub const OVERLAY_MAX_DEPTH_M: f32 = 80.0;
+
+/// The key of [`depth_colour`]: `width` x `height` pixels, near (red) on the left to far (blue)
+/// on the right, column `x` the colour of depth `x / (width - 1)` of the range.
+pub fn depth_bar(width: u32, height: u32) -> RgbImage {
+    let span = width.saturating_sub(1).max(1) as f32;
+    RgbImage::from_fn(width.max(1), height.max(1), |x, _| depth_colour(x as f32 / span))
 }
 
 /// The image with `points` (LiDAR frame) projected by `cam_from_lidar` (module header).
@@ -100,5 +111,9 @@ mod tests {
         assert_eq!(s.dimensions(), (100, 104));
         assert_eq!(*s.get_pixel(3, 51), Rgb([255, 255, 255]));
         assert_eq!(*s.get_pixel(3, 60), Rgb([200, 200, 200]));
+        let bar = depth_bar(81, 3);
+        assert_eq!(*bar.get_pixel(0, 2), near);
+        assert_eq!(*bar.get_pixel(80, 0), far);
+        assert_eq!(*bar.get_pixel(5, 1), depth_colour(5.0 / 80.0));
     }
 }

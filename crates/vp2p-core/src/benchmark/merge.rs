@@ -254,7 +254,7 @@ mod tests {
             source: "b00".into(),
             seed: 0,
             models: [("a".to_string(), "o".to_string()), ("b".to_string(), "o".to_string())].into(),
-            solver: "UprightP2p".into(),
+            solver: "upright".into(),
             settings: Default::default(),
             shard: Some(plan),
         };

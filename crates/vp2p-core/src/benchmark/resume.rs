@@ -151,7 +151,7 @@ pub struct RunIdentity {
 }
 
 fn solver_of_older_runs() -> String {
-    "P3p".into()
+    "p3p".into()
 }
 
 impl RunIdentity {
@@ -329,7 +329,7 @@ mod tests {
             source: "b00".into(),
             seed,
             models: [("m".to_string(), opts.to_string())].into(),
-            solver: "UprightP2p".into(),
+            solver: "upright".into(),
             settings: [("m".to_string(), serde_json::json!({"pnp": opts}))].into(),
             shard: None,
         };
@@ -355,15 +355,15 @@ mod tests {
             ),
             "{e}"
         );
-        let p3p = RunIdentity { solver: "P3p".into(), ..id(0, "x") };
+        let p3p = RunIdentity { solver: "p3p".into(), ..id(0, "x") };
         let e = id(0, "x").check_continues(&p3p, p).unwrap_err().to_string();
-        assert!(e.contains("PnP solver P3p, not UprightP2p"), "{e}");
+        assert!(e.contains("PnP solver p3p, not upright"), "{e}");
         // A run file from before the solver was recorded: P3P.
         let old: RunIdentity = serde_json::from_str(
             r#"{"dataset": "synthetic", "source": "b00", "seed": 0, "models": {}}"#,
         )
         .unwrap();
-        assert_eq!(old.solver, "P3p");
+        assert_eq!(old.solver, "p3p");
         // A shard continues only as the same shard of the same pairs.
         let plan = |k: usize| super::super::shard::ShardPlan {
             shard: super::super::shard::Shard::new(k, 3).unwrap(),
