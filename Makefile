@@ -1,6 +1,7 @@
 # vp2p: two commands on a fresh machine.
 #   make test   builds everything and runs every test suite (Rust, then the trainer's pytest)
 #   make demo   runs the main job end to end on a generated frame
+# and `make install PREFIX=...` puts `vp2p` on PATH.
 # Everything here bootstraps itself (cargo builds; Python environments where a target needs one).
 
 CARGO ?= cargo
@@ -8,7 +9,7 @@ VP2P := target/release/vp2p
 SHARED ?= ../shared/data
 DEMO_DIR := target/demo
 
-.PHONY: all build test demo clean ort
+.PHONY: all build test demo clean ort install
 
 all: build
 
@@ -42,6 +43,7 @@ disk-check:
 TEST_TMP := $(abspath target/test-tmp)
 .PHONY: test-rust
 test-rust:
+	$(CARGO) fmt --all --check
 	MAKEFLAGS= $(CARGO) build --release --workspace --all-targets
 	MAKEFLAGS= $(CARGO) build --release -p vp2p-core --no-default-features
 	rm -rf $(TEST_TMP) && mkdir -p $(TEST_TMP)
@@ -58,6 +60,16 @@ demo: ort build
 	  $(VP2P) register --image $$d/image_02/data/0000000000.png --cloud $$d/velodyne_points/data/0000000000.bin \
 	    --calib $(SHARED)/kitti-raw/2011_09_26 --json $(DEMO_DIR)/kitti-raw.json --overlay $(DEMO_DIR)/kitti-raw.png || [ $$? -eq 3 ]; \
 	  else echo "($(SHARED) is absent: skipped)"; fi
+
+# `vp2p` on PATH: the binary into PREFIX/bin and ONNX Runtime's library into PREFIX/lib, where
+# the binary looks for it (beside itself, then ../lib); the default model is built in.
+PREFIX ?= $(HOME)/.local
+
+install: ort build
+	install -d $(PREFIX)/bin $(PREFIX)/lib
+	install -m 755 $(VP2P) $(PREFIX)/bin/vp2p
+	install -m 644 target/release/libonnxruntime.so.$(ORT_VERSION) $(PREFIX)/lib/
+	@echo "installed $(PREFIX)/bin/vp2p and $(PREFIX)/lib/libonnxruntime.so.$(ORT_VERSION); $(PREFIX)/bin must be on PATH"
 
 clean:
 	$(CARGO) clean

@@ -294,3 +294,31 @@ fn lidar_axes_come_from_the_calibration_or_are_said_to_be_assumed() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn an_installed_binary_finds_onnx_runtime_in_the_lib_folder_beside_its_bin() {
+    if !have_runtime() {
+        return;
+    }
+    let lib = vp2p_core::network::runtime::locate_library().unwrap();
+    let d = tmp_dir("install");
+    let prefix = d.join("prefix");
+    std::fs::create_dir_all(prefix.join("bin")).unwrap();
+    std::fs::create_dir_all(prefix.join("lib")).unwrap();
+    std::fs::copy(env!("CARGO_BIN_EXE_vp2p"), prefix.join("bin/vp2p")).unwrap();
+    std::fs::copy(&lib, prefix.join("lib").join(lib.file_name().unwrap())).unwrap();
+    let elsewhere = d.join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let out = Command::new(prefix.join("bin/vp2p"))
+        .args(["model", "info"])
+        .current_dir(&elsewhere)
+        .env_remove("ORT_DYLIB_PATH")
+        .output()
+        .unwrap();
+    let (stdout, stderr) =
+        (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    let want = format!("run by {}", prefix.join("lib").join(lib.file_name().unwrap()).display());
+    assert!(stdout.contains(&want), "expected '{want}' in: {stdout}");
+    std::fs::remove_dir_all(&d).ok();
+}

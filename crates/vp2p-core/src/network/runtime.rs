@@ -4,7 +4,9 @@
 //! 1. `ORT_DYLIB_PATH`, when set (it must name a file);
 //! 2. beside the executable: `libonnxruntime.so` or the newest `libonnxruntime.so.1.*` in the
 //!    executable's folder, and in its parent when that folder is `deps` or `examples` (test and
-//!    example binaries of a cargo target folder);
+//!    example binaries of a cargo target folder), and in `../lib` when that folder is a `bin`
+//!    (an installed `PREFIX/bin/vp2p` with `PREFIX/lib/libonnxruntime.so.*`, as `make install`
+//!    lays them out);
 //! 3. the project's environments, in every ancestor of the executable's folder and of the
 //!    working directory, in this order: `target/ort/onnxruntime/capi/` (a wheel unpacked with
 //!    `pip install --target target/ort`) and `.venv/lib/python3*/site-packages/onnxruntime/capi/`
@@ -85,6 +87,11 @@ pub fn search_dirs() -> Vec<PathBuf> {
         if d.file_name().is_some_and(|n| n == "deps" || n == "examples") {
             if let Some(p) = d.parent() {
                 dirs.push(p.to_path_buf());
+            }
+        }
+        if d.file_name().is_some_and(|n| n == "bin") {
+            if let Some(p) = d.parent() {
+                dirs.push(p.join("lib"));
             }
         }
     }
