@@ -264,36 +264,38 @@ fn all_failed(selected: &[&PairRecord]) -> Option<String> {
     })
 }
 
-/// The cameras to run: a default camera without images in the dataset (camera 3 of a `vp2p
-/// synth` drive written without `--image-3`) is left out, saying so; one named in `--cameras`
-/// stays, with a warning that its pairs will fail.
-fn usable_cameras(source: &FrameSource, cameras: Vec<String>, named: bool) -> Vec<String> {
+/// The cameras to run, and what to say of them once the run's options and folder are checked: a default
+/// camera without images in the dataset (camera 3 of a `vp2p synth` drive written without
+/// `--image-3`) is left out, saying so; one named in `--cameras` stays, with a warning that its
+/// pairs will fail.
+fn usable_cameras(
+    source: &FrameSource,
+    cameras: Vec<String>,
+    named: bool,
+) -> (Vec<String>, Vec<String>) {
     let absent = source.cameras_without_images(&cameras);
-    if absent.is_empty() {
-        return cameras;
-    }
-    let drop = !named && absent.len() < cameras.len();
-    for (c, image) in &absent {
-        if drop {
-            eline!(
-                "camera {}: no images (no {}): left out; --cameras {} counts its pairs as failures",
-                vp2p_core::names::shown_text(c),
-                image.shown(),
-                cameras.join(",")
-            );
-        } else {
-            eline!(
-                "warning: camera {}: no images (no {}): its pairs will fail",
-                vp2p_core::names::shown_text(c),
-                image.shown()
-            );
-        }
-    }
-    if drop {
+    let drop = !named && !absent.is_empty() && absent.len() < cameras.len();
+    let notes = absent
+        .iter()
+        .map(|(c, image)| {
+            let c = vp2p_core::names::shown_text(c);
+            if drop {
+                format!(
+                    "camera {c}: no images (no {}): left out; --cameras {} counts its pairs as failures",
+                    image.shown(),
+                    cameras.join(",")
+                )
+            } else {
+                format!("warning: camera {c}: no images (no {}): its pairs will fail", image.shown())
+            }
+        })
+        .collect();
+    let cameras = if drop {
         cameras.into_iter().filter(|c| absent.iter().all(|(a, _)| a != c)).collect()
     } else {
         cameras
-    }
+    };
+    (cameras, notes)
 }
 
 /// The selection as `run.json` records it: which sequences, frames and cameras, and the limit.
@@ -333,7 +335,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         bail!("--dataset synthetic generates its frames: drop --root");
     }
     let source = FrameSource::open(dataset, args.root.as_deref(), &spec, &cameras)?;
-    let cameras = usable_cameras(&source, cameras, args.cameras.is_some());
+    let (cameras, camera_notes) = usable_cameras(&source, cameras, args.cameras.is_some());
     let frames: Option<FrameRange> =
         args.frames.as_deref().map(str::parse).transpose().context("--frames")?;
     let selection = Selection {
@@ -411,6 +413,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         ))?;
     }
 
+    for note in &camera_notes {
+        eline!("{note}");
+    }
     let start = Instant::now();
     drop(state);
     run_pending(&pending, &source, &models, args.seed, threads, args.latency, &mut sink)?;

@@ -219,7 +219,7 @@ pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
             return pose_from_json(&v).with_context(|| format!("{}: not a pose", path.shown()));
         }
     }
-    let calib = Calibration::read(path)?;
+    let calib = Calibration::read(&crate::cmd_register::calibration_path(path))?;
     let cam = calib.camera(camera).or_else(|_| calib.camera(calib.default_camera()))?;
     cam.cam_from_lidar.with_context(|| {
         format!("{}: the calibration holds no extrinsic for camera {camera}", path.shown())
@@ -301,7 +301,11 @@ pub fn network_guess(
     drive: &Drive,
 ) -> Result<(Rigid3, calibrate::coarse::CoarseReport)> {
     let frames = &drive.frames;
-    let registrar = pipeline.registrar(pipeline.axes_for(drive.calib.kind, &drive.calib.source))?;
+    let (axes, axes_warning) = pipeline.axes_for(drive.calib.kind, &drive.calib.source);
+    if let Some(w) = axes_warning {
+        eline!("{w}");
+    }
+    let registrar = pipeline.registrar(axes)?;
     let bar = progress(frames.len(), "network");
     let pooled = calibrate::coarse::pool_frames(&registrar, frames, |_| bar.inc(1))?;
     bar.finish_and_clear();

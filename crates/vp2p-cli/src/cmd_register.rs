@@ -97,19 +97,22 @@ impl Axes {
 
 impl PipelineArgs {
     /// The LiDAR axes to use with the calibration `calib` (of kind `kind`): `--lidar-axes`,
-    /// else the calibration's convention, else forward-left-up with a warning that they were
-    /// assumed.
-    pub fn axes_for(&self, kind: CalibKind, calib: &std::path::Path) -> Axes {
+    /// else the calibration's convention, else forward-left-up with the warning that they were
+    /// assumed (for the caller to print).
+    pub fn axes_for(&self, kind: CalibKind, calib: &std::path::Path) -> (Axes, Option<String>) {
         if let Some(a) = self.lidar_axes {
-            return a;
+            return (a, None);
         }
-        Axes::of_calibration(kind).unwrap_or_else(|| {
-            eline!(
-                "warning: {}: the calibration does not say how the LiDAR's axes point; assumed x forward, y left, z up (KITTI's; --lidar-axes for others)",
-                calib.shown()
-            );
-            Axes::ForwardLeftUp
-        })
+        match Axes::of_calibration(kind) {
+            Some(a) => (a, None),
+            None => (
+                Axes::ForwardLeftUp,
+                Some(format!(
+                    "warning: {}: the calibration does not say how the LiDAR's axes point; assumed x forward, y left, z up (KITTI's; --lidar-axes for others)",
+                    calib.shown()
+                )),
+            ),
+        }
     }
 
     /// The registrar these options describe, for a LiDAR of `axes`.
@@ -254,7 +257,10 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             crate::fine_register::FineStart::Given(initial.clone()),
         );
     }
-    let axes = args.pipeline.axes_for(Calibration::read(&args.calib)?.kind, &args.calib);
+    // The warning of assumed axes comes with the report, after a pose was found (an error is
+    // one line).
+    let (axes, axes_warning) =
+        args.pipeline.axes_for(Calibration::read(&args.calib)?.kind, &args.calib);
     let registrar = args.pipeline.registrar(axes)?;
     let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
@@ -271,12 +277,16 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         let mut v =
             report::to_json(&reg, &frame, &args.pipeline.model_name(), registrar.settings());
         v["lidar_axes"] = axes.name().into();
+        v["lidar_axes_assumed"] = axes_warning.is_some().into();
         v
     };
     if json_to_stdout(args) {
         crate::output::print(&(serde_json::to_string_pretty(&json())? + "\n"))?;
     } else {
         crate::output::print(&report::to_text(&reg, &frame, registrar.settings()))?;
+    }
+    if let Some(w) = &axes_warning {
+        eline!("{w}");
     }
     if let Some(w) = report::support_warning(&reg) {
         eline!("{w}");

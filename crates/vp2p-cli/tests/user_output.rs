@@ -287,9 +287,10 @@ fn lidar_axes_come_from_the_calibration_or_are_said_to_be_assumed() {
         "--calib",
         s(&plain),
     ]);
+    // With the report (an error or no pose is one line).
     assert!(code == 0 || code == 3, "{err}");
-    assert!(err.contains("assumed x forward, y left, z up"), "{err}");
     if code == 0 {
+        assert!(err.contains("assumed x forward, y left, z up"), "{err}");
         assert!(out.contains("cam_from_lidar (camera):"), "the plain file's camera, once: {out}");
     }
     std::fs::remove_dir_all(&d).ok();
