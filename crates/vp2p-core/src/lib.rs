@@ -53,7 +53,8 @@
 //!         println!("{}", reg.cam_from_lidar.to_homogeneous());
 //!         println!("{} inliers, {:.0} ms in all", reg.num_inliers, reg.times.total_ms);
 //!         if let Some(gt) = &frame.cam_from_lidar {
-//!             println!("{:?}", metrics::pose_error(&reg.cam_from_lidar, gt));
+//!             let e = metrics::pose_error(&reg.cam_from_lidar, gt);
+//!             println!("RTE {:.3} m, RRE {:.3} deg", e.rte_m, e.rre_deg);
 //!         }
 //!     }
 //!     // The inputs were fine, but no pose was found: why, and what the stages that ran took.

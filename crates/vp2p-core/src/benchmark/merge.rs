@@ -50,7 +50,10 @@ fn shard_error(dir: &Path, what: String) -> Error {
 
 /// The first setting in which two shards differ, as `what WAS, not NOW`.
 fn difference(a: &RunIdentity, pa: &ShardPlan, b: &RunIdentity, pb: &ShardPlan) -> Option<String> {
-    let text = |v: &dyn std::fmt::Debug| format!("{v:?}");
+    // As JSON: names and values, the way run.json records them.
+    fn text(v: &impl serde::Serialize) -> String {
+        serde_json::to_string(v).unwrap_or_default()
+    }
     let pairs: [(&str, String, String); 11] = [
         ("dataset", a.dataset.clone(), b.dataset.clone()),
         ("frames from", a.source.clone(), b.source.clone()),
