@@ -219,7 +219,7 @@ pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
             return pose_from_json(&v).with_context(|| format!("{}: not a pose", path.shown()));
         }
     }
-    let calib = Calibration::read(path)?;
+    let calib = Calibration::read(&crate::cmd_register::calibration_path(path))?;
     let cam = calib.camera(camera).or_else(|_| calib.camera(calib.default_camera()))?;
     cam.cam_from_lidar.with_context(|| {
         format!("{}: the calibration holds no extrinsic for camera {camera}", path.shown())
@@ -298,9 +298,14 @@ pub enum Start {
 /// The network's pooled estimate over the drive's frames.
 pub fn network_guess(
     pipeline: &PipelineArgs,
-    frames: &[Frame],
+    drive: &Drive,
 ) -> Result<(Rigid3, calibrate::coarse::CoarseReport)> {
-    let registrar = pipeline.registrar()?;
+    let frames = &drive.frames;
+    let (axes, axes_warning) = pipeline.axes_for(drive.calib.kind, &drive.calib.source);
+    if let Some(w) = axes_warning {
+        eline!("{w}");
+    }
+    let registrar = pipeline.registrar(axes)?;
     let bar = progress(frames.len(), "network");
     let pooled = calibrate::coarse::pool_frames(&registrar, frames, |_| bar.inc(1))?;
     bar.finish_and_clear();
@@ -345,7 +350,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let (starts, source) = match &args.initial {
         Some(p) => (vec![read_initial(p, &drive.camera)?], Start::Given(p.clone())),
         None => {
-            let (pose, report) = network_guess(&args.pipeline, &drive.frames)?;
+            let (pose, report) = network_guess(&args.pipeline, &drive)?;
             (calibrate::network_starts(&pose).to_vec(), Start::Network(report))
         }
     };
