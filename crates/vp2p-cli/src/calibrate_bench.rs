@@ -4,7 +4,8 @@
 //! `0..--seeds` and each frame count of `--frame-counts`, the starting guess is the layout's
 //! own calibration turned by `theta` about a random axis (uniform on the sphere) and moved by
 //! `d` in a random direction (`vp2p_core::calibrate::perturb`); the frames are the drive's
-//! first N of a seeded shuffle (all of them for `all`); the search box is the level times 1.5.
+//! first N of a seeded shuffle (all of them for `all`); the prior is the level (the search box
+//! is the prior times `FineOptions::box_margin`, 1.5).
 //! The result's geodesic rotation error (RRE) and translation error (RTE) against the layout's
 //! calibration are recorded, one CSV row per run, streamed; `--network` adds one row per camera
 //! started from the network's pooled matches (no guess). `summary.json` and `summary.md` give,
@@ -204,8 +205,8 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
                     let opts = FineOptions {
                         seed,
                         ..FineOptions::for_prior(
-                            (level.theta_deg * 1.5).max(1.0),
-                            (level.d_m * 1.5).max(0.05),
+                            level.theta_deg.max(1.0),
+                            level.d_m.max(0.05),
                         )
                     };
                     let t = Instant::now();
