@@ -17,6 +17,7 @@ use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
 use vp2p_core::calibrate::score::FrameData;
 use vp2p_core::calibrate::{self, calib_file, uncertainty, FineOptions, FineResult};
 use vp2p_core::geometry::rigid_to_rows;
+use vp2p_core::io::calib::check_rotation;
 use vp2p_core::io::{Calibration, Dataset, Frame};
 use vp2p_core::metrics::pose_error;
 use vp2p_core::names::{path_json, Shown};
@@ -216,7 +217,8 @@ pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
         if v.get("cam2img").is_none()
             && (v.get("cam_from_lidar").is_some() || v.get("rotation").is_some())
         {
-            return pose_from_json(&v).with_context(|| format!("{}: not a pose", path.shown()));
+            return pose_from_json(path, &v)
+                .with_context(|| format!("{}: not a pose", path.shown()));
         }
     }
     let calib = Calibration::read(path)?;
@@ -226,7 +228,7 @@ pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
     })
 }
 
-fn pose_from_json(v: &Value) -> Result<Rigid3> {
+fn pose_from_json(path: &Path, v: &Value) -> Result<Rigid3> {
     let rows = |v: &Value, n: usize, m: usize| -> Result<Vec<f64>> {
         let r = v.as_array().filter(|r| r.len() == n).context("wrong number of rows")?;
         let mut out = Vec::new();
@@ -261,13 +263,7 @@ fn pose_from_json(v: &Value) -> Result<Rigid3> {
         (r, t)
     };
     let rot = nalgebra::Matrix3::from_row_slice(&r);
-    let det = rot.determinant();
-    let ortho = (rot.transpose() * rot - nalgebra::Matrix3::identity()).abs().max();
-    if !(det > 0.0) || ortho > 1e-3 {
-        bail!(
-            "not a rotation (R^T R differs from the identity by {ortho:.3e}, determinant {det:.6})"
-        );
-    }
+    check_rotation(path, "the pose's rotation", &rot)?;
     Ok(vp2p_core::geometry::rigid_from_parts(&rot, &nalgebra::Vector3::new(t[0], t[1], t[2])))
 }
 
