@@ -1,13 +1,15 @@
 //! What `vp2p bench` reports: the table (printed and `summary.md`), `summary.json`, and the
-//! error-distribution plots.
+//! error-distribution plots; [`write_reports`] writes them all (a run's and a merge's).
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use serde_json::{json, Value};
-use vp2p_core::benchmark::{ModelSummary, PairRecord, Shard, StageTimes};
+use vp2p_core::benchmark::{self, ModelSummary, PairJob, PairRecord, Shard, StageTimes, Status};
 use vp2p_core::metrics::{ACC_MAX_RRE_DEG, ACC_MAX_RTE_M};
+use vp2p_core::names::Shown;
 
+use crate::output;
 use crate::plot::{self, Series};
 
 /// What the run was, for the reports' headings.
@@ -229,4 +231,62 @@ pub fn write_plots(
         written.push(path);
     }
     Ok(written)
+}
+
+/// When every record of the selection is an error (no pair ran at all: a bad camera, a
+/// missing folder...), the one line saying why.
+fn all_failed(selected: &[&PairRecord]) -> Option<String> {
+    let first = selected.first()?;
+    if !selected.iter().all(|r| r.status == Status::Error) {
+        return None;
+    }
+    let n = selected.len();
+    Some(if selected.iter().all(|r| r.message == first.message) {
+        format!("every pair failed ({n} of {n}), for one cause: {}", first.message)
+    } else {
+        format!("every pair failed ({n} of {n}); the first error: {}", first.message)
+    })
+}
+
+/// Writes `summary.json`, `summary.md` and (`plots`) the plots of a run's `records` over its
+/// `jobs` into `out`, prints the table and what was done (`ran`) and the files (`written`
+/// first); when every pair failed, the error saying why.
+pub(crate) fn write_reports(
+    out: &Path,
+    info: &RunInfo,
+    records: &[PairRecord],
+    jobs: &[PairJob],
+    labels: &[String],
+    plots: bool,
+    mut written: Vec<PathBuf>,
+    ran: &str,
+) -> Result<()> {
+    let summaries = benchmark::summarise(records, jobs, labels);
+    let md = markdown(info, &summaries);
+    let summary_path = out.join("summary.json");
+    output::write_file(
+        &summary_path,
+        (serde_json::to_string_pretty(&summary_json(info, &summaries)?)? + "\n").as_bytes(),
+    )?;
+    output::write_file(&out.join("summary.md"), md.as_bytes())?;
+    written.extend([summary_path, out.join("summary.md")]);
+    let by_key: std::collections::HashMap<_, &PairRecord> =
+        records.iter().map(|r| (r.key(), r)).collect();
+    let selected: Vec<Vec<&PairRecord>> = labels
+        .iter()
+        .map(|l| {
+            jobs.iter()
+                .filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied())
+                .collect()
+        })
+        .collect();
+    if plots {
+        written.extend(write_plots(out, labels, &selected)?);
+    }
+    let files: Vec<String> = written.iter().map(|p| p.shown().to_string()).collect();
+    output::print(&format!("{md}\n{ran}; wrote {}\n", files.join(", ")))?;
+    if let Some(why) = all_failed(&selected.concat()) {
+        bail!("{why}");
+    }
+    Ok(())
 }

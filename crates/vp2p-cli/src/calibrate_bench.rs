@@ -25,29 +25,6 @@ use vp2p_core::rng::Rng;
 
 use crate::cmd_calibrate::{network_guess, CalibrateArgs, Drive};
 
-#[derive(clap::Args, Clone, Debug)]
-pub struct BenchOptions {
-    /// Run the calibration benchmark (module `calibrate_bench`).
-    #[arg(long)]
-    pub bench: bool,
-    /// Levels `THETA_DEG:D_M`, comma-separated.
-    #[arg(long, default_value = "2:0.1,5:0.25,10:0.5,20:1.5")]
-    pub levels: String,
-    /// Seeds per level.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10_000))]
-    pub seeds: u64,
-    /// Frame counts, comma-separated whole numbers, `all`, or `each` (every frame alone, with
-    /// its index as the seed: `vp2p register --initial` on each frame).
-    #[arg(long, default_value = "all")]
-    pub frame_counts: String,
-    /// Cameras, comma-separated (default: --camera, or the layout's colour camera).
-    #[arg(long)]
-    pub cameras: Option<String>,
-    /// Add a row per camera started from the network's pooled matches.
-    #[arg(long)]
-    pub network: bool,
-}
-
 /// One level of the protocol.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BenchLevel {

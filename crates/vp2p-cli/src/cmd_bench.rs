@@ -24,14 +24,14 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use vp2p_core::benchmark::lock::RunLock;
 use vp2p_core::benchmark::{
-    self, csv, evaluate_frame, BenchModel, FrameRange, PairJob, PairRecord, ResumeState,
-    RunIdentity, Selection, Shard, ShardPlan, Status,
+    self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity,
+    Selection, Shard, ShardPlan,
 };
 
 use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
 use crate::bench_report::{self, RunInfo};
 use crate::settings_args::SettingsArgs;
-use crate::{bench_models, cmd_bench_merge, option_ranges, output};
+use crate::{bench_folder, bench_models, cmd_bench_merge, option_ranges, output};
 
 /// `vp2p bench`: a run (the options of [`BenchArgs`]), or `vp2p bench merge` of a run's shards.
 #[derive(clap::Args)]
@@ -136,69 +136,7 @@ impl CsvSink {
     }
 }
 
-/// The files a run writes into its folder, other than its plots (`errors_*.png`).
-pub(crate) const RUN_FILES: [&str; 4] = ["pairs.csv", "run.json", "summary.json", "summary.md"];
-
-/// The results of a run that `out` holds: its files and plots.
-fn previous_results(out: &Path) -> Result<Vec<PathBuf>> {
-    // A link counts (even a dangling one): it is removed, never written through.
-    let mut found: Vec<PathBuf> =
-        RUN_FILES.iter().map(|n| out.join(n)).filter(|p| p.symlink_metadata().is_ok()).collect();
-    for entry in std::fs::read_dir(out)
-        .with_context(|| format!("{}: cannot list the output folder", out.shown()))?
-    {
-        let path = entry
-            .with_context(|| format!("{}: cannot list the output folder", out.shown()))?
-            .path();
-        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if name.starts_with("errors_") && name.ends_with(".png") {
-            found.push(path);
-        }
-    }
-    Ok(found)
-}
-
-/// Takes the output folder: created, its lock taken; another run's results refused (the error
-/// ends with `remedy`) or removed (`force`) unless `resume`.
-pub(crate) fn claim_folder(out: &Path, resume: bool, force: bool, remedy: &str) -> Result<RunLock> {
-    vp2p_core::io::file::create_folder(out)?;
-    let lock = RunLock::acquire(out)?;
-    if let Some(stale) = lock.replaced() {
-        eline!(
-            "note: {}: took over a stale lock (process {} is no longer running)",
-            lock.path().shown(),
-            stale.pid
-        );
-    }
-    if !resume {
-        let previous = previous_results(out)?;
-        if !previous.is_empty() && !force {
-            let names: Vec<String> = previous
-                .iter()
-                .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-                .collect();
-            bail!("{}: holds another run's results ({}): {remedy}", out.shown(), names.join(", "));
-        }
-        for p in previous {
-            std::fs::remove_file(&p)
-                .with_context(|| format!("{}: cannot remove the previous run's file", p.shown()))?;
-        }
-    }
-    Ok(lock)
-}
-
-/// The identity a run's `run.json` records.
-pub(crate) fn read_identity(run_path: &Path) -> Result<RunIdentity> {
-    let text = vp2p_core::io::file::read_text(
-        run_path,
-        vp2p_core::io::Limits::DEFAULT.max_text_bytes,
-        "a bench's run file",
-    )?;
-    serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a vp2p bench run file", run_path.shown()))
-}
-
-/// Prepares the output folder: taken ([`claim_folder`]); `run.json` checked (resume) and
+/// Prepares the output folder: taken ([`bench_folder::claim_folder`]); `run.json` checked (resume) and
 /// written; the CSV opened for appending; the records already there.
 fn open_run(
     out: &Path,
@@ -206,7 +144,7 @@ fn open_run(
     resume: bool,
     force: bool,
 ) -> Result<(CsvSink, ResumeState, RunLock)> {
-    let lock = claim_folder(
+    let lock = bench_folder::claim_folder(
         out,
         resume,
         force,
@@ -218,7 +156,7 @@ fn open_run(
         // Records are appended in place: never through a link to another run's file.
         vp2p_core::io::file::refuse_link(&csv_path)?;
         if run_path.is_file() {
-            let recorded = read_identity(&run_path)?;
+            let recorded = bench_folder::read_identity(&run_path)?;
             identity.check_continues(&recorded, &run_path)?;
             identity = identity.merged(&recorded);
         } else if csv_path.symlink_metadata().is_ok() {
@@ -247,21 +185,6 @@ fn open_run(
             .with_context(|| format!("writing {}", csv_path.shown()))?;
     }
     Ok((CsvSink { path: csv_path, file }, state, lock))
-}
-
-/// When every record of the selection is an error (no pair ran at all: a bad camera, a
-/// missing folder...), the one line saying why.
-fn all_failed(selected: &[&PairRecord]) -> Option<String> {
-    let first = selected.first()?;
-    if !selected.iter().all(|r| r.status == Status::Error) {
-        return None;
-    }
-    let n = selected.len();
-    Some(if selected.iter().all(|r| r.message == first.message) {
-        format!("every pair failed ({n} of {n}), for one cause: {}", first.message)
-    } else {
-        format!("every pair failed ({n} of {n}); the first error: {}", first.message)
-    })
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
@@ -347,7 +270,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         .map(|m| PathBuf::from(m.rsplit_once('@').map_or(m.as_str(), |(name, _)| name)))
         .filter(|p| p.is_file())
         .collect();
-    let outputs: Vec<PathBuf> = RUN_FILES.iter().map(|n| out.join(n)).collect();
+    let outputs: Vec<PathBuf> = bench_folder::RUN_FILES.iter().map(|n| out.join(n)).collect();
     output::check_outputs(
         &outputs.iter().map(|p| ("the run's output", p.as_path())).collect::<Vec<_>>(),
         &model_files.iter().map(|p| ("the model", p.as_path())).collect::<Vec<_>>(),
@@ -384,7 +307,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         shard: args.shard,
     };
     let ran = format!("{} pairs run in {elapsed:.1} s", pending.len());
-    write_reports(
+    bench_report::write_reports(
         &out,
         &info,
         &records,
@@ -394,50 +317,6 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         vec![sink.path.clone()],
         &ran,
     )
-}
-
-/// Writes `summary.json`, `summary.md` and (`plots`) the plots of a run's `records` over its
-/// `jobs` into `out`, prints the table and what was done (`ran`) and the files (`written`
-/// first); when every pair failed, the error saying why.
-pub(crate) fn write_reports(
-    out: &Path,
-    info: &RunInfo,
-    records: &[PairRecord],
-    jobs: &[PairJob],
-    labels: &[String],
-    plots: bool,
-    mut written: Vec<PathBuf>,
-    ran: &str,
-) -> Result<()> {
-    let summaries = benchmark::summarise(records, jobs, labels);
-    let md = bench_report::markdown(info, &summaries);
-    let summary_path = out.join("summary.json");
-    output::write_file(
-        &summary_path,
-        (serde_json::to_string_pretty(&bench_report::summary_json(info, &summaries)?)? + "\n")
-            .as_bytes(),
-    )?;
-    output::write_file(&out.join("summary.md"), md.as_bytes())?;
-    written.extend([summary_path, out.join("summary.md")]);
-    let by_key: std::collections::HashMap<_, &PairRecord> =
-        records.iter().map(|r| (r.key(), r)).collect();
-    let selected: Vec<Vec<&PairRecord>> = labels
-        .iter()
-        .map(|l| {
-            jobs.iter()
-                .filter_map(|j| by_key.get(&benchmark::resume::key_of(j, l)).copied())
-                .collect()
-        })
-        .collect();
-    if plots {
-        written.extend(bench_report::write_plots(out, labels, &selected)?);
-    }
-    let files: Vec<String> = written.iter().map(|p| p.shown().to_string()).collect();
-    output::print(&format!("{md}\n{ran}; wrote {}\n", files.join(", ")))?;
-    if let Some(why) = all_failed(&selected.concat()) {
-        bail!("{why}");
-    }
-    Ok(())
 }
 
 /// Runs the pending pairs on `threads` workers (one pair at a time on all of them when

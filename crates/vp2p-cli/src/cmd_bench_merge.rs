@@ -12,8 +12,8 @@ use anyhow::{bail, Result};
 use vp2p_core::benchmark::{self, csv, ResumeState, ShardRun};
 use vp2p_core::io::file::same_file;
 
-use crate::bench_report::RunInfo;
-use crate::{cmd_bench, output};
+use crate::bench_report::{self, RunInfo};
+use crate::{bench_folder, output};
 
 #[derive(clap::Subcommand)]
 pub enum BenchCommand {
@@ -47,7 +47,7 @@ fn read_shard(dir: &Path) -> Result<ShardRun> {
     if !run_path.is_file() {
         bail!("{}: not a vp2p bench folder (no run.json)", dir.shown());
     }
-    let identity = cmd_bench::read_identity(&run_path)?;
+    let identity = bench_folder::read_identity(&run_path)?;
     let records = ResumeState::read(&dir.join("pairs.csv"))?.records;
     Ok(ShardRun { dir: dir.to_path_buf(), identity, records })
 }
@@ -63,7 +63,7 @@ pub fn run(args: &MergeArgs) -> Result<()> {
     let shards = args.dirs.iter().map(|d| read_shard(d)).collect::<Result<Vec<_>>>()?;
     let merged = benchmark::merge(&shards)?;
     let _lock =
-        cmd_bench::claim_folder(&args.out, false, args.force, "pass --force to replace it")?;
+        bench_folder::claim_folder(&args.out, false, args.force, "pass --force to replace it")?;
     let csv_path = args.out.join("pairs.csv");
     let mut text = csv::header();
     merged.records.iter().for_each(|r| text += &csv::to_line(r));
@@ -85,7 +85,7 @@ pub fn run(args: &MergeArgs) -> Result<()> {
         shard: None,
     };
     let ran = format!("{} shards merged ({} pairs)", shards.len(), merged.jobs.len());
-    cmd_bench::write_reports(
+    bench_report::write_reports(
         &args.out,
         &info,
         &merged.records,

@@ -17,7 +17,6 @@ use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
 use vp2p_core::calibrate::score::FrameData;
 use vp2p_core::calibrate::{self, calib_file, uncertainty, FineOptions, FineResult};
 use vp2p_core::geometry::rigid_to_rows;
-use vp2p_core::io::calib::check_rotation;
 use vp2p_core::io::{Calibration, Dataset, Frame};
 use vp2p_core::metrics::pose_error;
 use vp2p_core::names::{path_json, Shown};
@@ -67,9 +66,33 @@ pub struct CalibrateArgs {
     pub no_plots: bool,
     /// Run the calibration benchmark instead (see `calibrate_bench`).
     #[command(flatten)]
-    pub bench: crate::calibrate_bench::BenchOptions,
+    pub bench: BenchOptions,
     #[command(flatten)]
     pub pipeline: PipelineArgs,
+}
+
+/// The calibration benchmark's options (`vp2p calibrate --bench`; run by `calibrate_bench`).
+#[derive(clap::Args, Clone, Debug)]
+pub struct BenchOptions {
+    /// Run the calibration benchmark (module `calibrate_bench`).
+    #[arg(long)]
+    pub bench: bool,
+    /// Levels `THETA_DEG:D_M`, comma-separated.
+    #[arg(long, default_value = "2:0.1,5:0.25,10:0.5,20:1.5")]
+    pub levels: String,
+    /// Seeds per level.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub seeds: u64,
+    /// Frame counts, comma-separated whole numbers, `all`, or `each` (every frame alone, with
+    /// its index as the seed: `vp2p register --initial` on each frame).
+    #[arg(long, default_value = "all")]
+    pub frame_counts: String,
+    /// Cameras, comma-separated (default: --camera, or the layout's colour camera).
+    #[arg(long)]
+    pub cameras: Option<String>,
+    /// Add a row per camera started from the network's pooled matches.
+    #[arg(long)]
+    pub network: bool,
 }
 
 /// The drive's frames for `camera`, loaded, checked to share one image size and one
@@ -206,67 +229,6 @@ pub fn progress(n: usize, what: &str) -> ProgressBar {
     bar
 }
 
-/// Reads `--initial`: a calibration's extrinsic for `camera`, or a JSON pose.
-pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
-    let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
-    if is_json {
-        let text = vp2p_core::io::file::read_text(path, 1 << 20, "pose")?;
-        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-        let v: Value =
-            serde_json::from_str(text).with_context(|| format!("{}: not JSON", path.shown()))?;
-        if v.get("cam2img").is_none()
-            && (v.get("cam_from_lidar").is_some() || v.get("rotation").is_some())
-        {
-            return pose_from_json(path, &v)
-                .with_context(|| format!("{}: not a pose", path.shown()));
-        }
-    }
-    let calib = Calibration::read(path)?;
-    let cam = calib.camera(camera).or_else(|_| calib.camera(calib.default_camera()))?;
-    cam.cam_from_lidar.with_context(|| {
-        format!("{}: the calibration holds no extrinsic for camera {camera}", path.shown())
-    })
-}
-
-fn pose_from_json(path: &Path, v: &Value) -> Result<Rigid3> {
-    let rows = |v: &Value, n: usize, m: usize| -> Result<Vec<f64>> {
-        let r = v.as_array().filter(|r| r.len() == n).context("wrong number of rows")?;
-        let mut out = Vec::new();
-        for row in r {
-            let row = row.as_array().filter(|c| c.len() == m).context("wrong number of columns")?;
-            for x in row {
-                out.push(
-                    x.as_f64()
-                        .filter(|x| x.is_finite())
-                        .context("a value that is not a finite number")?,
-                );
-            }
-        }
-        Ok(out)
-    };
-    let (r, t) = if let Some(m) = v.get("cam_from_lidar") {
-        let m = rows(m, 4, 4)
-            .or_else(|_| rows(m, 3, 4))
-            .context("cam_from_lidar: expected 4x4 (or 3x4) rows")?;
-        (vec![m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]], vec![m[3], m[7], m[11]])
-    } else {
-        let r = rows(&v["rotation"], 3, 3).context("rotation: expected 3x3 rows")?;
-        let t = v["translation"]
-            .as_array()
-            .filter(|t| t.len() == 3)
-            .context("translation: expected 3 numbers")?;
-        let t: Vec<f64> = t
-            .iter()
-            .map(|x| x.as_f64().filter(|x| x.is_finite()))
-            .collect::<Option<_>>()
-            .context("translation: a value that is not a finite number")?;
-        (r, t)
-    };
-    let rot = nalgebra::Matrix3::from_row_slice(&r);
-    check_rotation(path, "the pose's rotation", &rot)?;
-    Ok(vp2p_core::geometry::rigid_from_parts(&rot, &nalgebra::Vector3::new(t[0], t[1], t[2])))
-}
-
 /// Creates the output folder: new, or empty, or with --force.
 pub fn create_out(out: &Path, force: bool) -> Result<()> {
     if let Ok(meta) = std::fs::symlink_metadata(out) {
@@ -316,10 +278,8 @@ fn axes_json(x: &[f64; 6]) -> Value {
     json!({ "rot_x_deg": x[0], "rot_y_deg": x[1], "rot_z_deg": x[2], "t_x_m": x[3], "t_y_m": x[4], "t_z_m": x[5] })
 }
 
+/// `vp2p calibrate` without `--bench` (main runs `calibrate_bench` with it).
 pub fn run(args: &CalibrateArgs) -> Result<()> {
-    if args.bench.bench {
-        return crate::calibrate_bench::run(args);
-    }
     let inputs: Vec<PathBuf> =
         [Some(args.root.clone()), args.initial.clone()].into_iter().flatten().collect();
     if inputs.iter().any(|p| {
@@ -339,7 +299,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     )?;
     let load_s = start.elapsed().as_secs_f64();
     let (initial, source) = match &args.initial {
-        Some(p) => (read_initial(p, &drive.camera)?, Start::Given(p.clone())),
+        Some(p) => (crate::initial_pose::read_initial(p, &drive.camera)?, Start::Given(p.clone())),
         None => {
             let (pose, report) = network_guess(&args.pipeline, &drive.frames)?;
             (pose, Start::Network(report))

@@ -174,6 +174,19 @@ pub struct RegisterArgs {
     pub pipeline: PipelineArgs,
 }
 
+/// The fine stage's part of `args`.
+fn fine_request(args: &RegisterArgs) -> crate::fine_register::FineRequest<'_> {
+    crate::fine_register::FineRequest {
+        image: &args.image,
+        cloud: &args.cloud,
+        json: args.json.as_deref(),
+        overlay: args.overlay.as_deref(),
+        prior_deg: args.prior_deg,
+        prior_m: args.prior_m,
+        seed: args.pipeline.seed,
+    }
+}
+
 pub fn run(args: &RegisterArgs) -> Result<()> {
     check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)]
@@ -184,9 +197,9 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     }
     let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
     if let Some(initial) = &args.initial {
-        let guess = crate::cmd_calibrate::read_initial(initial, &frame.camera)?;
+        let guess = crate::initial_pose::read_initial(initial, &frame.camera)?;
         return crate::fine_register::run(
-            args,
+            &fine_request(args),
             &frame,
             guess,
             crate::fine_register::FineStart::Given(initial.clone()),
@@ -198,7 +211,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let reg = report::registration_of(outcome, what)?;
     if args.fine {
         return crate::fine_register::run(
-            args,
+            &fine_request(args),
             &frame,
             reg.cam_from_lidar,
             crate::fine_register::FineStart::Network,

@@ -4,7 +4,7 @@
 //! one, writes the JSON (which says where the start came from) and the overlay.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use serde_json::json;
@@ -18,7 +18,17 @@ use vp2p_core::names::{path_json, Shown};
 use vp2p_core::overlay::{draw_projection, stack_vertical};
 use vp2p_core::Rigid3;
 
-use crate::cmd_register::RegisterArgs;
+/// What `vp2p register --initial` (or `--fine`) asks of the fine stage: the frame's files (for
+/// messages), the outputs, the search box and the seed.
+pub struct FineRequest<'a> {
+    pub image: &'a Path,
+    pub cloud: &'a Path,
+    pub json: Option<&'a Path>,
+    pub overlay: Option<&'a Path>,
+    pub prior_deg: f64,
+    pub prior_m: f64,
+    pub seed: u64,
+}
 
 /// Where the fine stage started.
 pub enum FineStart {
@@ -26,7 +36,7 @@ pub enum FineStart {
     Network,
 }
 
-pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart) -> Result<()> {
+pub fn run(args: &FineRequest, frame: &Frame, start: Rigid3, source: FineStart) -> Result<()> {
     let data = [FrameData::new(
         &frame.name,
         &frame.image,
@@ -34,10 +44,8 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         &frame.cloud,
         &RangeImageOptions::default(),
     )];
-    let opts = FineOptions {
-        seed: args.pipeline.seed,
-        ..FineOptions::for_prior(args.prior_deg, args.prior_m)
-    };
+    let opts =
+        FineOptions { seed: args.seed, ..FineOptions::for_prior(args.prior_deg, args.prior_m) };
     let t = std::time::Instant::now();
     let result = calibrate::refine(&data, &start, &opts)
         .with_context(|| format!("aligning {} with {}", args.cloud.shown(), args.image.shown()))?;
@@ -75,7 +83,7 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         );
     }
     crate::output::print(&text)?;
-    if let Some(p) = &args.json {
+    if let Some(p) = args.json {
         let mut v = json!({
             "image": path_json(&frame.image_path), "cloud": path_json(&frame.cloud_path), "camera": frame.camera,
             "cam_from_lidar": rigid_to_rows(&result.cam_from_lidar),
@@ -90,7 +98,7 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         }
         crate::registration_report::write_json(p, &v)?;
     }
-    if let Some(p) = &args.overlay {
+    if let Some(p) = args.overlay {
         let est = draw_projection(
             &frame.image,
             &frame.intrinsics,

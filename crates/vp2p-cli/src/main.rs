@@ -17,6 +17,7 @@ macro_rules! eline {
     }};
 }
 
+mod bench_folder;
 mod bench_frames;
 mod bench_models;
 mod bench_report;
@@ -31,6 +32,7 @@ mod cmd_model;
 mod cmd_register;
 mod cmd_synth;
 mod fine_register;
+mod initial_pose;
 mod model_source;
 mod option_ranges;
 mod output;
@@ -88,6 +90,7 @@ fn main() -> ExitCode {
     };
     let result = match &cli.command {
         Command::Register(args) => cmd_register::run(args),
+        Command::Calibrate(args) if args.bench.bench => calibrate_bench::run(args),
         Command::Calibrate(args) => cmd_calibrate::run(args),
         Command::Model(cmd) => cmd_model::run(cmd),
         Command::Demo(args) => cmd_demo::run(args),

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use vp2p_core::rng::Rng;
 use vp2p_core::PointCloud;
 
-use crate::scene::Scene;
+use crate::scene::{Scene, DEFAULT_LIDAR_HEIGHT_M};
 use crate::shapes::{Ray, V3};
 
 /// Options of the LiDAR simulator.
@@ -42,7 +42,7 @@ impl Default for LidarParams {
             azimuth_step_deg: 0.17,
             max_range_m: 120.0,
             min_range_m: 1.0,
-            mount_height_m: 1.73,
+            mount_height_m: DEFAULT_LIDAR_HEIGHT_M,
             range_noise_m: 0.015,
             dropout: true,
             base_dropout: 0.03,

@@ -11,6 +11,10 @@ use crate::shapes::{Ray, Shape, P3, V3};
 use crate::street::{Lighting, Street, FRAME_PERIOD_S};
 use crate::SceneParams;
 
+/// The Velodyne's height above the road when nothing else is said: KITTI's mounting, 1.73 m
+/// (`LidarParams::default`'s).
+pub const DEFAULT_LIDAR_HEIGHT_M: f64 = 1.73;
+
 /// Height of the open ground (grass, dirt) beyond the street: just below the road surface.
 pub const GROUND_Z: f64 = -0.02;
 
@@ -109,6 +113,6 @@ impl Street {
 
     /// The scene of `frame` with the default Velodyne mounting height.
     pub fn scene(&self, frame: usize) -> Scene {
-        self.scene_with_height(frame, crate::lidar::LidarParams::default().mount_height_m)
+        self.scene_with_height(frame, DEFAULT_LIDAR_HEIGHT_M)
     }
 }

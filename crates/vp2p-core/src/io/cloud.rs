@@ -10,6 +10,7 @@
 use std::path::Path;
 
 use super::file::{check_regular, read_file, Limits};
+use super::point_checks::{check_finite, non_empty};
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 
@@ -128,22 +129,6 @@ pub fn parse_f32_records_within(
         cloud.intensity.push(vals[3]);
     }
     non_empty(path, cloud)
-}
-
-/// Errors on the first non-finite value of a point.
-pub(crate) fn check_finite(path: &Path, index: usize, offset: u64, vals: &[f32]) -> Result<()> {
-    match vals.iter().find(|v| !v.is_finite()) {
-        Some(&value) => Err(Error::NonFinite { path: path.to_path_buf(), index, offset, value }),
-        None => Ok(()),
-    }
-}
-
-pub(crate) fn non_empty(path: &Path, cloud: PointCloud) -> Result<PointCloud> {
-    if cloud.is_empty() {
-        Err(Error::EmptyCloud { path: path.to_path_buf() })
-    } else {
-        Ok(cloud)
-    }
 }
 
 #[cfg(test)]

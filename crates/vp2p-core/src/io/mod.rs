@@ -13,6 +13,7 @@ pub mod image;
 pub mod pcd;
 mod pcd_compressed;
 pub mod ply;
+mod point_checks;
 mod scalar;
 mod text;
 

@@ -256,7 +256,7 @@ pub(crate) fn read_records(
         if nan_points == NanPoints::SkipNoReturn && v[..3].iter().all(|c| c.is_nan()) {
             return Ok(());
         }
-        super::cloud::check_finite(path, i, offset as u64, &v)?;
+        super::point_checks::check_finite(path, i, offset as u64, &v)?;
         cloud.xyz.push([v[0], v[1], v[2]]);
         cloud.intensity.push(v[3]);
         Ok(())
@@ -306,5 +306,5 @@ pub(crate) fn read_records(
             push(i, body_offset + i * layout.record_bytes, layout.decode_binary(rec, order))?;
         }
     }
-    super::cloud::non_empty(path, cloud)
+    super::point_checks::non_empty(path, cloud)
 }

@@ -52,6 +52,8 @@ mod pnp_scoring;
 pub mod ransac;
 pub mod refine;
 mod settings;
+#[cfg(test)]
+mod test_scene;
 pub mod upright_p2p;
 
 pub use pnp_estimator::{MinimalSolver, PnpEstimator, PnpRansacOptions};

@@ -215,7 +215,7 @@ unsafe fn score_avx2(d: &PnpData, p: &[f64; 12], thr_sq: f64, bound: f64) -> Opt
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pose::pnp_pipeline::tests::scene;
+    use crate::pose::test_scene::scene;
     use crate::rng::Rng;
 
     #[test]
