@@ -11,7 +11,7 @@ use vp2p_core::io::Frame;
 use vp2p_core::matcher::MatchOptions;
 use vp2p_core::metrics::{median, pose_error, PoseError};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode};
-use vp2p_core::pose::{self, MinimalSolver, PnpProblem, PnpRansacOptions};
+use vp2p_core::pose::{self, PnpProblem, PnpRansacOptions, PnpSolver};
 use vp2p_core::settings::InferenceSettings;
 use vp2p_core::{Model, RegisterOptions, RegisterOutcome, Registrar};
 
@@ -26,7 +26,7 @@ fn solve(
     reg: &vp2p_core::Registration,
     keep: &[usize],
     threshold: f64,
-    solver: MinimalSolver,
+    solver: PnpSolver,
 ) -> Result<Option<vp2p_core::geometry::Rigid3>, vp2p_core::Error> {
     if keep.len() < 6 {
         return Ok(None);
@@ -76,11 +76,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         vec![("default".into(), Registrar::new(model, RegisterOptions::default()))];
     let base = variants[0].1.model().contract().inference.clone();
     for (name, dual, solver, t, lo) in [
-        ("published matcher, P3P LO 1 px", None, MinimalSolver::P3p, 1.0, true),
-        ("dual softmax, P3P LO 1 px", Some(0.1), MinimalSolver::P3p, 1.0, true),
-        ("dual softmax, upright LO 1 px", Some(0.1), MinimalSolver::UprightP2p, 1.0, true),
-        ("dual softmax, upright 1.5 px", Some(0.1), MinimalSolver::UprightP2p, 1.5, false),
-        ("dual 0.07, upright 1 px", Some(0.07), MinimalSolver::UprightP2p, 1.0, false),
+        ("published matcher, P3P LO 1 px", None, PnpSolver::P3p, 1.0, true),
+        ("dual softmax, P3P LO 1 px", Some(0.1), PnpSolver::P3p, 1.0, true),
+        ("dual softmax, upright LO 1 px", Some(0.1), PnpSolver::Upright, 1.0, true),
+        ("dual softmax, upright 1.5 px", Some(0.1), PnpSolver::Upright, 1.5, false),
+        ("dual 0.07, upright 1 px", Some(0.07), PnpSolver::Upright, 1.0, false),
     ] {
         let mut pnp =
             PnpRansacOptions { solver, ..PnpRansacOptions::default().with_threshold_px(t) };
@@ -170,15 +170,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut keep: Vec<usize> = best.into_values().collect();
             keep.sort_unstable();
             e.push(
-                solve(&reg, &keep, threshold, MinimalSolver::UprightP2p)?
-                    .map(|p| pose_error(&p, &truth)),
+                solve(&reg, &keep, threshold, PnpSolver::Upright)?.map(|p| pose_error(&p, &truth)),
             );
             // PnP on the true inliers only.
             let good: Vec<usize> =
                 (0..reproj.len()).filter(|&i| reproj[i] <= threshold.max(1.0)).collect();
-            e.push(
-                solve(&reg, &good, threshold, MinimalSolver::P3p)?.map(|p| pose_error(&p, &truth)),
-            );
+            e.push(solve(&reg, &good, threshold, PnpSolver::P3p)?.map(|p| pose_error(&p, &truth)));
             println!(
                 "{}/{}: {:5} matches ({} points), {:4} inliers (others {:?}); true <=1/2/4 px {:4.1} {:4.1} {:4.1} %; {}",
                 f.sequence,

@@ -23,7 +23,7 @@ use vp2p_core::io::Frame;
 use vp2p_core::matcher::MatchOptions;
 use vp2p_core::metrics::{median, pose_error, PoseError};
 use vp2p_core::pairs::{make_pair, PairKey, PairMode, PairOptions};
-use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
+use vp2p_core::pose::{PnpRansacOptions, PnpSolver};
 use vp2p_core::settings::InferenceSettings;
 use vp2p_core::{LidarAxes, Model, RegisterOptions, RegisterOutcome, Registrar};
 
@@ -32,13 +32,13 @@ struct Variant {
     name: &'static str,
     temperature: f32,
     score_threshold: Option<f32>,
-    solver: MinimalSolver,
+    solver: PnpSolver,
     threshold_px: Option<f64>,
     lo: bool,
 }
 
 fn variants() -> Vec<Variant> {
-    use MinimalSolver::{P3p, UprightP2p};
+    use PnpSolver::{P3p, Upright};
     let v = |name, solver, lo| Variant {
         name,
         temperature: 0.1,
@@ -48,13 +48,13 @@ fn variants() -> Vec<Variant> {
         lo,
     };
     vec![
-        v("default", UprightP2p, false),
-        Variant { threshold_px: Some(0.75), ..v("upright 0.75 px", UprightP2p, false) },
-        Variant { threshold_px: Some(1.5), ..v("upright 1.5 px", UprightP2p, false) },
-        v("upright LO", UprightP2p, true),
+        v("default", Upright, false),
+        Variant { threshold_px: Some(0.75), ..v("upright 0.75 px", Upright, false) },
+        Variant { threshold_px: Some(1.5), ..v("upright 1.5 px", Upright, false) },
+        v("upright LO", Upright, true),
         v("P3P LO", P3p, true),
-        Variant { temperature: 0.05, ..v("temperature 0.05", UprightP2p, false) },
-        Variant { score_threshold: Some(0.8), ..v("scores > 0.8", UprightP2p, false) },
+        Variant { temperature: 0.05, ..v("temperature 0.05", Upright, false) },
+        Variant { score_threshold: Some(0.8), ..v("scores > 0.8", Upright, false) },
     ]
 }
 

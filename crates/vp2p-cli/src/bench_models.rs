@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
 use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
 use vp2p_core::pairs::{Pair, PairOptions};
-use vp2p_core::pose::{MinimalSolver, PnpRansacOptions};
+use vp2p_core::pose::PnpRansacOptions;
 use vp2p_core::register::{RegisterOptions, RegisterOutcome, Registrar};
 use vp2p_core::settings::{InferenceSettings, Pipeline, PnpSettings, PnpSolver};
 
@@ -138,9 +138,7 @@ fn onnx_model(
 pub fn solver_text(entries: &[Entry]) -> String {
     let each: Vec<(String, String)> = entries
         .iter()
-        .map(|e| {
-            (e.model.label.clone(), format!("{:?}", MinimalSolver::from(e.settings.pnp.solver)))
-        })
+        .map(|e| (e.model.label.clone(), e.settings.pnp.solver.name().to_string()))
         .collect();
     if each.windows(2).all(|w| w[0].1 == w[1].1) {
         each.first().map(|e| e.1.clone()).unwrap_or_default()

@@ -5,26 +5,6 @@
 use anyhow::Result;
 use vp2p_core::settings::{InferenceSettings, MatcherKind, Pipeline, PnpSolver, SettingsOverrides};
 
-/// The matcher, on the command line.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum Matcher {
-    /// Each pixel's point of highest cosine similarity (the published matcher).
-    ArgMax,
-    /// Each pixel's point of highest dual-softmax score (`--temperature`).
-    DualSoftmax,
-}
-
-/// The PnP-RANSAC minimal solver, on the command line.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum Solver {
-    /// Two points, the camera's rotation about its y axis in the hypotheses.
-    Upright,
-    /// Three points, no assumption.
-    P3p,
-    /// Five-point EPnP samples and a refit on the inliers (the published evaluation).
-    Epnp,
-}
-
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct SettingsArgs {
     /// The inference settings to start from: `default` (the model's own, from its metadata) or
@@ -34,7 +14,7 @@ pub struct SettingsArgs {
     pub pipeline: Option<Pipeline>,
     /// Matcher [default: the pipeline's].
     #[arg(long, value_enum)]
-    pub matcher: Option<Matcher>,
+    pub matcher: Option<MatcherKind>,
     /// Dual-softmax temperature [default: the pipeline's].
     #[arg(long, allow_negative_numbers = true)]
     pub temperature: Option<f32>,
@@ -53,7 +33,7 @@ pub struct SettingsArgs {
     pub min_kept: Option<usize>,
     /// Minimal solver of PnP-RANSAC [default: the pipeline's].
     #[arg(long, value_enum)]
-    pub solver: Option<Solver>,
+    pub solver: Option<PnpSolver>,
     /// Most RANSAC iterations [default: the pipeline's].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::ransac_iterations)]
     pub ransac_iterations: Option<usize>,
@@ -85,20 +65,13 @@ impl SettingsArgs {
     /// The flags' changes, field by field.
     pub fn overrides(&self) -> SettingsOverrides {
         SettingsOverrides {
-            matcher: self.matcher.map(|m| match m {
-                Matcher::ArgMax => MatcherKind::ArgMax,
-                Matcher::DualSoftmax => MatcherKind::DualSoftmax,
-            }),
+            matcher: self.matcher,
             temperature: self.temperature,
             score_threshold: self.score_threshold,
             max_pixels: self.max_pixels,
             max_points: self.max_points,
             min_kept: self.min_kept,
-            solver: self.solver.map(|s| match s {
-                Solver::Upright => PnpSolver::Upright,
-                Solver::P3p => PnpSolver::P3p,
-                Solver::Epnp => PnpSolver::Epnp,
-            }),
+            solver: self.solver,
             max_iterations: self.ransac_iterations,
             threshold_px: self.ransac_threshold_px,
             local_optimization: self.local_optimization,

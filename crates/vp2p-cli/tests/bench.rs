@@ -206,11 +206,11 @@ fn resume_gives_the_same_summary_as_an_uninterrupted_run() {
     assert_eq!(code, 2);
     assert!(err.contains("run.json") && err.contains("seed 5, not 6"), "{err}");
     // ...and so is resuming with another PnP solver (the summary names the one used).
-    assert_eq!(summary(&part)["solver"], "UprightP2p");
+    assert_eq!(summary(&part)["solver"], "upright");
     let (code, _, err) =
         vp2p(&[&common[..], &["--out", s(&part), "--resume", "--solver", "p3p"]].concat());
     assert_eq!(code, 2);
-    assert!(err.contains("run.json") && err.contains("PnP solver UprightP2p, not P3p"), "{err}");
+    assert!(err.contains("run.json") && err.contains("PnP solver upright, not p3p"), "{err}");
     for d in [root, full, part] {
         std::fs::remove_dir_all(d).ok();
     }

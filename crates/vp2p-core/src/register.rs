@@ -49,9 +49,7 @@ use crate::matcher;
 use crate::network::{Model, NetworkOutput};
 use crate::pairs::{self, CropPlacement, Pair};
 use crate::plan;
-use crate::pose::{
-    self, refine::RefineOptions, refine::RobustLoss, PnpData, PnpProblem, PnpRansacOptions,
-};
+use crate::pose::{self, refine::RefineOptions, PnpProblem, PnpRansacOptions, PoseEstimate};
 use crate::rng::Rng;
 pub use crate::settings::InferenceSettings;
 use crate::support;
@@ -701,25 +699,17 @@ pub fn register_network_output(
         };
         return Ok(RegisterOutcome::NoPose { reason, times });
     };
-    let (mut cam_from_points, mut inliers, mut covariance) =
-        (found.cam_from_world, found.inliers, found.covariance);
-
     // 6. Optional refinement, with the covariance.
-    if settings.pnp.refine {
+    let found = if settings.pnp.refine {
         let t = Instant::now();
-        let data = PnpData::new(&problem);
-        let idx: Vec<usize> =
-            inliers.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| i).collect();
         let thr = pnp_opts.max_reproj_error_px;
-        let r_opts =
-            RefineOptions { loss: RobustLoss::Cauchy { scale_px: thr }, ..Default::default() };
-        let (refined, _, cov) =
-            pose::refine::refine_pose(&data, Some(&idx), &cam_from_points, &r_opts);
-        cam_from_points = refined;
-        covariance = cov;
-        inliers = reprojection_inliers(&problem, &cam_from_points, thr);
+        let refined = pose::refine_found_pose(&problem, &found, &RefineOptions::cauchy(thr), thr);
         times.refine_ms = ms_since(t);
-    }
+        refined
+    } else {
+        found
+    };
+    let PoseEstimate { cam_from_world: cam_from_points, inliers, covariance, .. } = found;
     let num_inliers = inliers.iter().filter(|&&b| b).count();
     let correspondences = (0..matches.len())
         .map(|i| Correspondence {
@@ -745,23 +735,6 @@ pub fn register_network_output(
         grid_intrinsics: *grid_intrinsics,
         times,
     }))
-}
-
-/// Per correspondence: in front of the camera and reprojected within `threshold_px`.
-fn reprojection_inliers(
-    problem: &PnpProblem,
-    cam_from_world: &Rigid3,
-    threshold_px: f64,
-) -> Vec<bool> {
-    let k = problem.intrinsics();
-    problem
-        .pixels()
-        .iter()
-        .zip(problem.points_world())
-        .map(|(uv, p)| {
-            k.project(&(cam_from_world * p)).is_some_and(|q| (q - uv).norm() <= threshold_px)
-        })
-        .collect()
 }
 
 #[cfg(test)]

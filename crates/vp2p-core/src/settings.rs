@@ -33,43 +33,17 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::ground::GroundOptions;
 use crate::options::{MatchOptions, Selection};
+pub use crate::pose::{PnpSettings, PnpSolver};
 
-/// The matcher's rule for each kept pixel ([`crate::matcher`]).
+/// The matcher's rule for each kept pixel ([`crate::matcher`]); the command line's `--matcher`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum MatcherKind {
-    /// The point of highest cosine similarity (the published matcher).
+    /// Each pixel's point of highest cosine similarity (the published matcher)
     ArgMax,
-    /// The point of highest dual-softmax score at a temperature.
+    /// Each pixel's point of highest dual-softmax score (`--temperature`)
     DualSoftmax,
-}
-
-/// The minimal solver inside RANSAC.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PnpSolver {
-    /// Two-point samples, hypotheses rotating about the camera's y axis only.
-    Upright,
-    /// Lambda Twist P3P on three-point samples.
-    P3p,
-    /// EPnP on five-point samples with a refit on the inliers (OpenCV's `solvePnPRansac` with
-    /// `SOLVEPNP_EPNP`, the published evaluation).
-    Epnp,
-}
-
-/// PnP-RANSAC on the feature grid, then the optional refinement.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PnpSettings {
-    pub solver: PnpSolver,
-    /// At most this many RANSAC iterations (fewer when the confidence, 0.99, is reached).
-    pub max_iterations: usize,
-    /// Inlier threshold on the reprojection error, pixels of the feature grid.
-    pub threshold_px: f64,
-    /// Local optimisation (6-DoF, truncated loss) whenever the best model improves.
-    pub local_optimization: bool,
-    /// Robust Levenberg-Marquardt on the inliers after RANSAC, with the covariance.
-    pub refine: bool,
 }
 
 /// The ground levelling of the registration's first stage ([`crate::ground`]).
@@ -477,6 +451,7 @@ fn set<T>(field: &mut T, value: Option<T>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pose::PnpRansacOptions;
 
     #[test]
     fn json_round_trip_and_refusals() {
@@ -561,5 +536,29 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("band_m"));
+    }
+
+    #[test]
+    fn published_settings_give_the_published_ransac() {
+        let published = InferenceSettings::published(GroundSettings { level: true, band_m: 0.03 });
+        assert_eq!(published.pnp.ransac_options(0), PnpRansacOptions::published_epnp());
+        let legacy = InferenceSettings::default().pnp.ransac_options(7);
+        assert_eq!(
+            (
+                legacy.solver,
+                legacy.ransac.local_optimization,
+                legacy.lo_max_iterations,
+                legacy.ransac.seed
+            ),
+            (PnpSolver::Upright, false, 0, 7)
+        );
+        assert_eq!(
+            (
+                legacy.ransac.max_iterations,
+                legacy.final_refinement.is_none(),
+                legacy.min_num_inliers
+            ),
+            (10_000, true, 6)
+        );
     }
 }

@@ -14,7 +14,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Rigid3};
 use crate::io::Frame;
-use crate::pose::{self, MinimalSolver, PnpProblem, PnpRansacOptions};
+use crate::pose::{self, PnpProblem, PnpRansacOptions, PnpSolver};
 use crate::register::{Correspondence, RegisterOutcome, Registrar};
 
 /// Correspondences of many frames on one feature grid.
@@ -98,7 +98,7 @@ pub fn pooled_pose(
         .collect();
     let problem = PnpProblem::new(grid, pixels, points)?;
     let mut opts = PnpRansacOptions::default().with_threshold_px(threshold_px);
-    opts.solver = MinimalSolver::P3p;
+    opts.solver = PnpSolver::P3p;
     opts.ransac.seed = seed;
     opts.ransac.max_iterations = 20_000;
     let outcome = pose::estimate_pose(&problem, &opts)?;

@@ -56,15 +56,16 @@ mod settings;
 mod test_scene;
 pub mod upright_p2p;
 
-pub use pnp_estimator::{MinimalSolver, PnpEstimator, PnpRansacOptions};
-pub use pnp_pipeline::{estimate_pose, PnpOutcome, PoseEstimate};
+pub use pnp_estimator::{PnpEstimator, PnpRansacOptions, PnpSolver};
+pub use pnp_pipeline::{estimate_pose, refine_found_pose, PnpOutcome, PoseEstimate};
 pub use ransac::{ransac, Estimator, RansacOptions, RansacStats, Score};
 pub use refine::{refine_pose, RefineOptions, RefineStats, RobustLoss};
+pub use settings::PnpSettings;
 
 use nalgebra::{Point2, Point3, Vector3};
 
 use crate::error::{Error, Result};
-use crate::geometry::Intrinsics;
+use crate::geometry::{Intrinsics, Rigid3};
 
 /// A validated PnP problem: pixel coordinates (`u`, `v` as in [`Intrinsics::project`]) and the
 /// world points they observe, pairwise, with the camera's intrinsics.
@@ -118,6 +119,19 @@ impl PnpProblem {
     }
     pub fn is_empty(&self) -> bool {
         self.pixels.is_empty()
+    }
+
+    /// Per correspondence: in front of the camera at `cam_from_world` and reprojected within
+    /// `threshold_px` of its pixel.
+    pub fn inliers_at(&self, cam_from_world: &Rigid3, threshold_px: f64) -> Vec<bool> {
+        let k = &self.intrinsics;
+        self.pixels
+            .iter()
+            .zip(&self.points_world)
+            .map(|(uv, p)| {
+                k.project(&(cam_from_world * p)).is_some_and(|q| (q - uv).norm() <= threshold_px)
+            })
+            .collect()
     }
 }
 

@@ -1,9 +1,9 @@
 //! # The PnP estimator of [`super::ransac`]: its options and the estimator itself
 //!
 //! **Turns** samples of 2D-3D correspondences into scored `cam_from_world` models for the
-//! generic loop: minimal samples into [`MinimalSolver::P3p`] ([`super::p3p`], 3 points, up to 4
-//! models), [`MinimalSolver::Epnp`] ([`super::epnp`], `sample_size >= 4` points, one model) or
-//! [`MinimalSolver::UprightP2p`] ([`super::upright_p2p`], 2 points, up to 2 models); MSAC score
+//! generic loop: minimal samples into [`PnpSolver::P3p`] ([`super::p3p`], 3 points, up to 4
+//! models), [`PnpSolver::Epnp`] ([`super::epnp`], `epnp_sample_size >= 4` points, one model) or
+//! [`PnpSolver::Upright`] ([`super::upright_p2p`], 2 points, up to 2 models); MSAC score
 //! `sum_i min(e_i^2, tau^2)` with `e_i` the reprojection error in pixels and
 //! `tau = max_reproj_error_px` (points behind the camera score `tau^2`; kernels in
 //! `super::pnp_scoring`); local optimisation by Levenberg-Marquardt with the truncated loss (the
@@ -30,18 +30,38 @@ use super::refine::{levenberg_marquardt, PoseRt, RefineOptions, ReprojectionProb
 use super::upright_p2p;
 use super::PnpData;
 
-/// The solver that turns a sample into models.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum MinimalSolver {
-    /// Lambda Twist P3P on 3-point samples (up to 4 models per sample).
+/// The minimal solver inside RANSAC: the one choice of solver, from the inference settings
+/// (`pnp.solver`, named as in their JSON) and the command line (`--solver`) to the estimator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "snake_case")]
+pub enum PnpSolver {
+    /// Two points, the camera's rotation about its y axis in the hypotheses
+    ///
+    /// Upright P2P, up to 2 models a sample; the local optimisation and the refinement are
+    /// 6-DoF and absorb a small tilt. For gravity-aligned frames, where it needs far fewer
+    /// samples than P3P at a low inlier ratio.
+    Upright,
+    /// Three points, no assumption
+    ///
+    /// Lambda Twist P3P, up to 4 models a sample.
     P3p,
-    /// EPnP on samples of `sample_size` (>= 4) points, one model per sample.
-    Epnp { sample_size: usize },
-    /// Upright P2P on 2-point samples (up to 2 models): hypotheses rotate about the camera's
-    /// y axis only; the local optimisation and the refinement are 6-DoF (they absorb a small
-    /// tilt). For gravity-aligned frames, where it needs far fewer samples than P3P at a low
-    /// inlier ratio.
-    UprightP2p,
+    /// Five-point EPnP samples and a refit on the inliers (the published evaluation)
+    ///
+    /// Samples of [`PnpRansacOptions::epnp_sample_size`] points, one model each: OpenCV's
+    /// `solvePnPRansac` with `SOLVEPNP_EPNP`.
+    Epnp,
+}
+
+impl PnpSolver {
+    /// Its name in the settings' JSON and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            PnpSolver::Upright => "upright",
+            PnpSolver::P3p => "p3p",
+            PnpSolver::Epnp => "epnp",
+        }
+    }
 }
 
 /// Options of [`super::estimate_pose`].
@@ -51,7 +71,9 @@ pub struct PnpRansacOptions {
     /// threshold on the 40x128 feature grid); scale it with the image.
     pub max_reproj_error_px: f64,
     /// Default P3P.
-    pub solver: MinimalSolver,
+    pub solver: PnpSolver,
+    /// Points of an EPnP sample (at least 4; default 5), when the solver is EPnP.
+    pub epnp_sample_size: usize,
     /// The generic loop's options (iterations, confidence 0.99, LO on, seed).
     pub ransac: RansacOptions,
     /// Levenberg-Marquardt steps of one local optimisation. Default 10.
@@ -70,7 +92,8 @@ impl Default for PnpRansacOptions {
     fn default() -> Self {
         Self {
             max_reproj_error_px: 1.0,
-            solver: MinimalSolver::P3p,
+            solver: PnpSolver::P3p,
+            epnp_sample_size: 5,
             ransac: RansacOptions::default(),
             lo_max_iterations: 10,
             min_num_inliers: 6,
@@ -90,7 +113,8 @@ impl PnpRansacOptions {
     pub fn published_epnp() -> Self {
         Self {
             max_reproj_error_px: 1.0,
-            solver: MinimalSolver::Epnp { sample_size: 5 },
+            solver: PnpSolver::Epnp,
+            epnp_sample_size: 5,
             ransac: RansacOptions {
                 max_iterations: 500,
                 confidence: 0.99,
@@ -119,7 +143,8 @@ impl PnpRansacOptions {
 /// The estimator of the generic loop (layer 2): samples -> models -> MSAC scores -> LO.
 pub struct PnpEstimator<'a> {
     data: &'a PnpData,
-    solver: MinimalSolver,
+    solver: PnpSolver,
+    epnp_sample_size: usize,
     thr_sq: f64,
     thr: f64,
     lo_max_iterations: usize,
@@ -129,13 +154,15 @@ pub struct PnpEstimator<'a> {
 impl<'a> PnpEstimator<'a> {
     pub fn new(
         data: &'a PnpData,
-        solver: MinimalSolver,
+        solver: PnpSolver,
+        epnp_sample_size: usize,
         max_reproj_error_px: f64,
         lo_max_iterations: usize,
     ) -> Self {
         Self {
             data,
             solver,
+            epnp_sample_size,
             thr_sq: max_reproj_error_px * max_reproj_error_px,
             thr: max_reproj_error_px,
             lo_max_iterations,
@@ -168,9 +195,9 @@ impl Estimator for PnpEstimator<'_> {
 
     fn sample_size(&self) -> usize {
         match self.solver {
-            MinimalSolver::P3p => 3,
-            MinimalSolver::Epnp { sample_size } => sample_size,
-            MinimalSolver::UprightP2p => 2,
+            PnpSolver::P3p => 3,
+            PnpSolver::Epnp => self.epnp_sample_size,
+            PnpSolver::Upright => 2,
         }
     }
 
@@ -181,21 +208,21 @@ impl Estimator for PnpEstimator<'_> {
     fn generate(&mut self, sample: &[usize], models: &mut Vec<PoseRt>) {
         let d = self.data;
         match self.solver {
-            MinimalSolver::P3p => {
+            PnpSolver::P3p => {
                 let b = [d.bearing(sample[0]), d.bearing(sample[1]), d.bearing(sample[2])];
                 let x = [d.point(sample[0]), d.point(sample[1]), d.point(sample[2])];
                 let mut sols = [(Matrix3::zeros(), Vector3::zeros()); MAX_SOLUTIONS];
                 let n = p3p_raw(&b, &x, &mut sols);
                 models.extend(sols[..n].iter().map(|&(rot, t)| PoseRt { rot, t }));
             }
-            MinimalSolver::Epnp { .. } => {
+            PnpSolver::Epnp => {
                 if let Some((rot, t)) =
                     epnp_with_raw(sample.len(), |k| (d.normalized(sample[k]), d.point(sample[k])))
                 {
                     models.push(PoseRt { rot, t });
                 }
             }
-            MinimalSolver::UprightP2p => {
+            PnpSolver::Upright => {
                 let n = [d.normalized(sample[0]), d.normalized(sample[1])];
                 let x = [d.point(sample[0]), d.point(sample[1])];
                 let mut sols = [(Matrix3::zeros(), Vector3::zeros()); upright_p2p::MAX_SOLUTIONS];

@@ -18,10 +18,11 @@
 use nalgebra::Matrix6;
 
 use super::epnp::epnp_with_raw;
-use super::pnp_estimator::{MinimalSolver, PnpEstimator, PnpRansacOptions};
+use super::pnp_estimator::{PnpEstimator, PnpRansacOptions, PnpSolver};
 use super::ransac::{ransac, Estimator, RansacStats};
 use super::refine::{
-    covariance_from_hessian, levenberg_marquardt, PoseRt, RefineStats, ReprojectionProblem,
+    covariance_from_hessian, levenberg_marquardt, refine_pose, PoseRt, RefineOptions, RefineStats,
+    ReprojectionProblem,
 };
 use super::{PnpData, PnpProblem};
 use crate::error::{Error, Result};
@@ -65,10 +66,8 @@ pub fn estimate_pose(problem: &PnpProblem, opts: &PnpRansacOptions) -> Result<Pn
     if !(opts.ransac.confidence > 0.0 && opts.ransac.confidence < 1.0) {
         return bad(format!("confidence must lie in (0, 1) ({})", opts.ransac.confidence));
     }
-    if let MinimalSolver::Epnp { sample_size } = opts.solver {
-        if sample_size < 4 {
-            return bad(format!("EPnP samples need at least 4 points ({sample_size})"));
-        }
+    if opts.solver == PnpSolver::Epnp && opts.epnp_sample_size < 4 {
+        return bad(format!("EPnP samples need at least 4 points ({})", opts.epnp_sample_size));
     }
     let data = PnpData::new(problem);
     Ok(estimate_pose_data(&data, opts))
@@ -76,8 +75,13 @@ pub fn estimate_pose(problem: &PnpProblem, opts: &PnpRansacOptions) -> Result<Pn
 
 /// [`estimate_pose`] on prepared data (validated by the caller).
 pub fn estimate_pose_data(data: &PnpData, opts: &PnpRansacOptions) -> PnpOutcome {
-    let mut est =
-        PnpEstimator::new(data, opts.solver, opts.max_reproj_error_px, opts.lo_max_iterations);
+    let mut est = PnpEstimator::new(
+        data,
+        opts.solver,
+        opts.epnp_sample_size,
+        opts.max_reproj_error_px,
+        opts.lo_max_iterations,
+    );
     let (best, stats) = ransac(&mut est, &opts.ransac);
     let Some((mut pose, score)) = best else { return PnpOutcome { pose: None, ransac: stats } };
     if score.num_inliers < opts.min_num_inliers.max(est.sample_size()) {
@@ -138,6 +142,28 @@ pub fn estimate_pose_data(data: &PnpData, opts: &PnpRansacOptions) -> PnpOutcome
         refinement,
     };
     PnpOutcome { pose: Some(estimate), ransac: stats }
+}
+
+/// Refines a pose [`estimate_pose`] found, for a caller that runs the refinement as a stage of
+/// its own (the registration's `refine`, timed apart from the search): one robust
+/// Levenberg-Marquardt on `found`'s inliers with `opts` ([`refine_pose`]), its covariance, and
+/// the inliers re-selected at the refined pose ([`PnpProblem::inliers_at`] within
+/// `threshold_px`). (The search's own final refinement,
+/// [`PnpRansacOptions::final_refinement`], runs inside [`estimate_pose`] instead.)
+pub fn refine_found_pose(
+    problem: &PnpProblem,
+    found: &PoseEstimate,
+    opts: &RefineOptions,
+    threshold_px: f64,
+) -> PoseEstimate {
+    let data = PnpData::new(problem);
+    let idx: Vec<usize> =
+        found.inliers.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| i).collect();
+    let (cam_from_world, stats, covariance) =
+        refine_pose(&data, Some(&idx), &found.cam_from_world, opts);
+    let inliers = problem.inliers_at(&cam_from_world, threshold_px);
+    let num_inliers = inliers.iter().filter(|&&b| b).count();
+    PoseEstimate { cam_from_world, inliers, num_inliers, covariance, refinement: Some(stats) }
 }
 
 #[cfg(test)]
@@ -232,7 +258,7 @@ mod tests {
                 // 5 % inliers: P3P's stopping rule asks for ~37,000 samples, upright P2P's ~1,800.
                 let sc = upright_scene(&mut rng, 1000, 0.3, 0.95, tilt_deg);
                 let opts = PnpRansacOptions {
-                    solver: MinimalSolver::UprightP2p,
+                    solver: PnpSolver::Upright,
                     ransac: RansacOptions { seed: s, ..Default::default() },
                     ..Default::default()
                 }
@@ -341,10 +367,8 @@ mod tests {
             ..Default::default()
         };
         assert!(estimate_pose(&sc.problem, &bad_conf).is_err());
-        let bad_sample = PnpRansacOptions {
-            solver: MinimalSolver::Epnp { sample_size: 3 },
-            ..Default::default()
-        };
+        let bad_sample =
+            PnpRansacOptions { solver: PnpSolver::Epnp, epnp_sample_size: 3, ..Default::default() };
         assert!(estimate_pose(&sc.problem, &bad_sample).is_err());
     }
 

@@ -115,6 +115,13 @@ pub struct RefineOptions {
     pub pixel_sigma_px: f64,
 }
 
+impl RefineOptions {
+    /// The defaults with a Cauchy loss of scale `scale_px` (the inlier threshold, as a rule).
+    pub fn cauchy(scale_px: f64) -> Self {
+        Self { loss: RobustLoss::Cauchy { scale_px }, ..Default::default() }
+    }
+}
+
 impl Default for RefineOptions {
     fn default() -> Self {
         Self {

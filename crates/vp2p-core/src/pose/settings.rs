@@ -1,16 +1,23 @@
-//! PnP-RANSAC options from the inference settings' PnP section ([`crate::settings::PnpSettings`]).
+//! The PnP section of the inference settings ([`PnpSettings`], part of
+//! [`crate::settings::InferenceSettings`]) and the PnP-RANSAC options it gives.
 
-use super::pnp_estimator::{MinimalSolver, PnpRansacOptions};
-use crate::settings::{PnpSettings, PnpSolver};
+use serde::{Deserialize, Serialize};
 
-impl From<PnpSolver> for MinimalSolver {
-    fn from(s: PnpSolver) -> Self {
-        match s {
-            PnpSolver::Upright => MinimalSolver::UprightP2p,
-            PnpSolver::P3p => MinimalSolver::P3p,
-            PnpSolver::Epnp => MinimalSolver::Epnp { sample_size: 5 },
-        }
-    }
+use super::pnp_estimator::{PnpRansacOptions, PnpSolver};
+
+/// PnP-RANSAC on the feature grid, then the optional refinement.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PnpSettings {
+    pub solver: PnpSolver,
+    /// At most this many RANSAC iterations (fewer when the confidence, 0.99, is reached).
+    pub max_iterations: usize,
+    /// Inlier threshold on the reprojection error, pixels of the feature grid.
+    pub threshold_px: f64,
+    /// Local optimisation (6-DoF, truncated loss) whenever the best model improves.
+    pub local_optimization: bool,
+    /// Robust Levenberg-Marquardt on the inliers after RANSAC, with the covariance.
+    pub refine: bool,
 }
 
 impl PnpSettings {
@@ -22,7 +29,7 @@ impl PnpSettings {
     pub fn ransac_options(&self, seed: u64) -> PnpRansacOptions {
         let base = match self.solver {
             PnpSolver::Epnp => PnpRansacOptions::published_epnp(),
-            solver => PnpRansacOptions { solver: solver.into(), ..PnpRansacOptions::default() },
+            solver => PnpRansacOptions { solver, ..PnpRansacOptions::default() },
         };
         let mut o = base.with_threshold_px(self.threshold_px);
         o.ransac.max_iterations = self.max_iterations;
@@ -32,35 +39,5 @@ impl PnpSettings {
         o.final_refinement = None;
         o.ransac.seed = seed;
         o
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::settings::{GroundSettings, InferenceSettings};
-
-    #[test]
-    fn published_settings_give_the_published_ransac() {
-        let published = InferenceSettings::published(GroundSettings { level: true, band_m: 0.03 });
-        assert_eq!(published.pnp.ransac_options(0), PnpRansacOptions::published_epnp());
-        let legacy = InferenceSettings::default().pnp.ransac_options(7);
-        assert_eq!(
-            (
-                legacy.solver,
-                legacy.ransac.local_optimization,
-                legacy.lo_max_iterations,
-                legacy.ransac.seed
-            ),
-            (MinimalSolver::UprightP2p, false, 0, 7)
-        );
-        assert_eq!(
-            (
-                legacy.ransac.max_iterations,
-                legacy.final_refinement.is_none(),
-                legacy.min_num_inliers
-            ),
-            (10_000, true, 6)
-        );
     }
 }
