@@ -138,7 +138,7 @@ fn onnx_model(
 pub fn solver_text(entries: &[Entry]) -> String {
     let each: Vec<(String, String)> = entries
         .iter()
-        .map(|e| (e.model.label.clone(), solver_name(e.settings.pnp.solver)))
+        .map(|e| (e.model.label.clone(), e.settings.pnp.solver.name().to_string()))
         .collect();
     if each.windows(2).all(|w| w[0].1 == w[1].1) {
         each.first().map(|e| e.1.clone()).unwrap_or_default()
@@ -172,14 +172,6 @@ impl PairRegistrar for OnnxRegistrar {
             },
         })
     }
-}
-
-/// The solver's name as the settings and `--solver` spell it (`upright`, `p3p`, `epnp`).
-pub fn solver_name(solver: PnpSolver) -> String {
-    serde_json::to_value(solver)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default()
 }
 
 /// The pair options of a model, as the text `run.json` records: the JSON of the model's

@@ -26,29 +26,6 @@ use vp2p_core::rng::Rng;
 
 use crate::cmd_calibrate::{network_guess, CalibrateArgs, Drive};
 
-#[derive(clap::Args, Clone, Debug)]
-pub struct BenchOptions {
-    /// Run the calibration benchmark (module `calibrate_bench`).
-    #[arg(long)]
-    pub bench: bool,
-    /// Levels `THETA_DEG:D_M`, comma-separated.
-    #[arg(long, default_value = "2:0.1,5:0.25,10:0.5,20:1.5")]
-    pub levels: String,
-    /// Seeds per level.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10_000))]
-    pub seeds: u64,
-    /// Frame counts, comma-separated whole numbers, `all`, or `each` (every frame alone, with
-    /// its index as the seed: `vp2p register --initial` on each frame).
-    #[arg(long, default_value = "all")]
-    pub frame_counts: String,
-    /// Cameras, comma-separated (default: --camera, or the layout's colour camera).
-    #[arg(long)]
-    pub cameras: Option<String>,
-    /// Add a row per camera started from the network's pooled matches.
-    #[arg(long)]
-    pub network: bool,
-}
-
 /// One level of the protocol.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BenchLevel {
@@ -204,10 +181,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
                     let guess = perturb::perturbed_guess(&truth, level.theta_deg, level.d_m, seed);
                     let opts = FineOptions {
                         seed,
-                        ..FineOptions::for_prior(
-                            level.theta_deg.max(1.0),
-                            level.d_m.max(0.05),
-                        )
+                        ..FineOptions::for_prior(level.theta_deg.max(1.0), level.d_m.max(0.05))
                     };
                     let t = Instant::now();
                     let (pose, score) = match calibrate::refine(&frames, &guess, &opts) {

@@ -237,6 +237,19 @@ pub fn calibration_path(calib: &std::path::Path) -> PathBuf {
     }
 }
 
+/// The fine stage's part of `args`.
+fn fine_request(args: &RegisterArgs) -> crate::fine_register::FineRequest<'_> {
+    crate::fine_register::FineRequest {
+        image: &args.image,
+        cloud: &args.cloud,
+        json: args.json.as_deref(),
+        overlay: args.overlay.as_deref(),
+        prior_deg: args.prior_deg,
+        prior_m: args.prior_m,
+        seed: args.pipeline.seed,
+    }
+}
+
 pub fn run(args: &RegisterArgs) -> Result<()> {
     let calib = calibration_path(&args.calib);
     let args = &RegisterArgs { calib, ..args.clone() };
@@ -249,9 +262,9 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     }
     let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
     if let Some(initial) = &args.initial {
-        let guess = crate::cmd_calibrate::read_initial(initial, &frame.camera)?;
+        let guess = crate::initial_pose::read_initial(initial, &frame.camera)?;
         return crate::fine_register::run(
-            args,
+            &fine_request(args),
             &frame,
             guess,
             crate::fine_register::FineStart::Given(initial.clone()),
@@ -267,7 +280,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let reg = report::registration_of(outcome, what)?;
     if args.fine {
         return crate::fine_register::run(
-            args,
+            &fine_request(args),
             &frame,
             reg.cam_from_lidar,
             crate::fine_register::FineStart::Network,
