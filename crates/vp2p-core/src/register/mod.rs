@@ -1,56 +1,61 @@
-//! The registration pipeline: one image and one LiDAR scan in, `cam_from_lidar` out.
+//! The registration: one image and one LiDAR scan in, `cam_from_lidar` out.
 //!
 //! **Contract.** Given an image, its intrinsics, a cloud in the LiDAR frame and a [`Model`],
 //! [`register`] returns a [`RegisterOutcome`]: the [`Registration`] when it finds a pose (the
 //! estimated `cam_from_lidar`, `p_cam = cam_from_lidar * p_lidar`, with its correspondences,
 //! inliers, overlap scores and the covariance when refined), or, when too few matches or inliers
 //! remain, why not ([`NoPoseReason`]); the time of each stage in either case
-//! ([`RegisterOutcome::times`]). Finding no pose is an outcome, not an error: the [`Error`]
+//! ([`RegisterOutcome::times`]). Finding no pose is an outcome, not an error: the [`Error`](crate::Error)
 //! of the `Result` around it is a failure of the input (a non-finite point, mismatched
-//! lengths), the model or ONNX Runtime. Stages, in order:
+//! lengths), the model or ONNX Runtime.
 //! Every choice after the network, and the ground levelling, is the [`InferenceSettings`] of
 //! [`RegisterOptions::inference`]: by default the model's own
 //! ([`crate::network::ModelContract::inference`], the settings it was validated with).
 //!
-//! 1. **preprocess**: the nominal axis change `nominal_from_lidar` ([`LidarAxes`]; default
-//!    KITTI's x forward / y left / z up to the camera's x right / y down / z forward) and, when
-//!    the settings ask for it and the model records its training ground plane, the ground levelling ([`crate::ground`]:
-//!    the fitted ground moved onto that plane), so that the unknown `cam_from_nominal` is in the
-//!    family the network was trained on (yaw about the camera's y axis plus a translation); then the pair protocol's own steps
-//!    ([`pairs::prepare_cloud`], [`pairs::prepare_image`], centred crop) with the model's
-//!    [`crate::pairs::PairOptions`], the point draw seeded by [`RegisterOptions::seed`];
-//! 2. **plan**: [`plan::build_plan`] with the model's plan options;
-//! 3. **network**: [`Model::run`];
-//! 4. **match**: [`matcher::match_pixels_to_points`] with the settings' matcher (kind,
-//!    temperature, threshold, caps, minimum kept);
-//! 5. **PnP**: [`pose::estimate_pose`] with the settings' solver, iterations, inlier threshold
-//!    and local optimisation ([`crate::settings::PnpSettings::ransac_options`]) on the feature grid;
-//! 6. **refine** (when the settings' `pnp.refine` is on): robust Levenberg-Marquardt on the
-//!    inliers ([`pose::refine`]), with the 6x6 covariance; inliers re-selected at the refined pose.
+//! The stages, in order, each a function of `stages` and named as [`StageTimes`] names its
+//! time:
+//! - **preprocess**: the nominal axis change `nominal_from_lidar` ([`LidarAxes`]; default
+//!   KITTI's x forward / y left / z up to the camera's x right / y down / z forward) and, when
+//!   the settings ask for it and the model records its training ground plane, the ground
+//!   levelling ([`crate::ground`]: the fitted ground moved onto that plane), so that the unknown
+//!   `cam_from_nominal` is in the family the network was trained on (yaw about the camera's y
+//!   axis plus a translation); then the pair protocol's own steps ([`crate::pairs::prepare_cloud`],
+//!   [`crate::pairs::prepare_image`], centred crop) with the model's [`crate::pairs::PairOptions`],
+//!   the point draw seeded by [`RegisterOptions::seed`];
+//! - **plan**: [`plan::build_plan`] with the model's plan options;
+//! - **network**: [`Model::run`];
+//! - **match**: [`crate::matcher::match_pixels_to_points`] with the settings' matcher (kind,
+//!   temperature, threshold, caps, minimum kept);
+//! - **pnp**: [`crate::pose::estimate_pose`] with the settings' solver, iterations, inlier
+//!   threshold and local optimisation ([`crate::settings::PnpSettings::ransac_options`]) on the
+//!   feature grid;
+//! - **refine** (when the settings' `pnp.refine` is on): robust Levenberg-Marquardt on the
+//!   inliers ([`crate::pose::refine_found_pose`]), with the 6x6 covariance; inliers re-selected
+//!   at the refined pose.
 //!
 //! `cam_from_lidar = cam_from_nominal * nominal_from_lidar`. [`Registrar::register_prepared`]
-//! starts at stage 2 with an already prepared pair (the benchmark's seeded pairs, whose points
-//! are in the perturbed camera frame) and returns the pose of the points' own frame.
-//! Deterministic: the same inputs, model and options give the same pose.
+//! starts at plan with an already prepared pair (the benchmark's seeded pairs, whose points
+//! are in the perturbed camera frame) and returns the pose of the points' own frame;
+//! [`register_network_output`] starts at match. Deterministic: the same inputs, model and
+//! options give the same pose.
 
-use crate::names::Shown;
+mod stages;
+
 use std::path::Path;
 use std::time::Instant;
 
 use image::RgbImage;
-use nalgebra::{Matrix3, Matrix6, Point2, Point3};
+use nalgebra::{Matrix3, Matrix6};
 
 use crate::cloud::PointCloud;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::geometry::{Intrinsics, Rigid3};
-use crate::ground::{self, GroundFit, GroundOptions, GroundPlane};
+use crate::ground::{GroundFit, GroundPlane};
 use crate::io::Frame;
-use crate::matcher;
 use crate::network::{Model, NetworkOutput};
-use crate::pairs::{self, CropPlacement, Pair};
+use crate::pairs::Pair;
 use crate::plan;
-use crate::pose::{self, refine::RefineOptions, PnpProblem, PnpRansacOptions, PoseEstimate};
-use crate::rng::Rng;
+use crate::pose::PnpRansacOptions;
 pub use crate::settings::InferenceSettings;
 use crate::support;
 pub use crate::times::StageTimes;
@@ -119,7 +124,7 @@ pub struct RegisterOptions {
     /// rig's, `vp2p_synth::rig_ground_plane`). Used only when the settings level the ground.
     pub ground_target: Option<GroundPlane>,
     /// Replaces the PnP-RANSAC options that the settings' PnP section gives, for experiments
-    /// with options the settings do not name (the settings' `pnp.refine` still decides stage 6).
+    /// with options the settings do not name (the settings' `pnp.refine` still decides refine).
     pub pnp: Option<PnpRansacOptions>,
 }
 
@@ -186,7 +191,7 @@ impl Registration {
 /// why there was none ([`NoPoseReason`]); the stage times in either case ([`Self::times`]).
 ///
 /// Finding no pose is an outcome of inputs that were fine (too few matches, or no RANSAC
-/// consensus), not an error: [`Error`] is kept for failures of the input, the model or the
+/// consensus), not an error: [`Error`](crate::Error) is kept for failures of the input, the model or the
 /// environment.
 #[derive(Clone, Debug, PartialEq)]
 #[must_use]
@@ -284,7 +289,7 @@ impl std::fmt::Display for NoPoseReason {
 
 impl std::error::Error for NoPoseReason {}
 
-/// What the ground levelling of stage 1 did.
+/// What the ground levelling of preprocess did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GroundLevelling {
     /// The ground fitted in the cloud after the nominal axis change.
@@ -306,6 +311,10 @@ impl GroundLevelling {
     }
 }
 
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
 /// A model and the options to register with it.
 #[derive(Debug)]
 pub struct Registrar {
@@ -313,16 +322,51 @@ pub struct Registrar {
     opts: RegisterOptions,
 }
 
-fn ms_since(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
+/// One registration's input: an image with its intrinsics and a cloud in the LiDAR frame, and
+/// the names of their files for errors.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameInput<'a> {
+    pub image: &'a RgbImage,
+    pub intrinsics: &'a Intrinsics,
+    pub cloud: &'a PointCloud,
+    pub image_path: &'a Path,
+    pub cloud_path: &'a Path,
 }
 
-fn to_f64(p: &[f32; 3]) -> Point3<f64> {
-    Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+impl<'a> FrameInput<'a> {
+    /// An input with no files behind it (errors name `<image>` and `<cloud>`).
+    pub fn new(image: &'a RgbImage, intrinsics: &'a Intrinsics, cloud: &'a PointCloud) -> Self {
+        Self {
+            image,
+            intrinsics,
+            cloud,
+            image_path: Path::new("<image>"),
+            cloud_path: Path::new("<cloud>"),
+        }
+    }
+
+    /// A loaded frame's image, intrinsics and cloud, named by its files.
+    pub fn of_frame(frame: &'a Frame) -> Self {
+        Self {
+            image: &frame.image,
+            intrinsics: &frame.intrinsics,
+            cloud: &frame.cloud,
+            image_path: &frame.image_path,
+            cloud_path: &frame.cloud_path,
+        }
+    }
 }
 
-fn to_f32(p: &Point3<f64>) -> [f32; 3] {
-    [p.x as f32, p.y as f32, p.z as f32]
+/// A prepared pair, the input of the stages after preprocess: the cropped image (the model's
+/// crop size), the feature grid's intrinsics, and the points with their intensities and
+/// normals.
+#[derive(Clone, Copy, Debug)]
+pub struct PreparedInput<'a> {
+    pub image: &'a RgbImage,
+    pub grid_intrinsics: &'a Intrinsics,
+    pub points: &'a [[f32; 3]],
+    pub intensity: &'a [f32],
+    pub normals: &'a [[f32; 3]],
 }
 
 impl Registrar {
@@ -355,33 +399,21 @@ impl Registrar {
         intrinsics: &Intrinsics,
         cloud: &PointCloud,
     ) -> Result<RegisterOutcome> {
-        register_named(
-            &self.model,
-            &self.opts,
-            image,
-            intrinsics,
-            cloud,
-            Path::new("<image>"),
-            Path::new("<cloud>"),
-        )
+        register_input(&self.model, &self.opts, &FrameInput::new(image, intrinsics, cloud))
     }
 
     /// Registers a loaded frame (its ground truth, if any, is not used); errors name its files.
     pub fn register_frame(&self, frame: &Frame) -> Result<RegisterOutcome> {
-        register_named(
-            &self.model,
-            &self.opts,
-            &frame.image,
-            &frame.intrinsics,
-            &frame.cloud,
-            &frame.image_path,
-            &frame.cloud_path,
-        )
+        register_input(&self.model, &self.opts, &FrameInput::of_frame(frame))
     }
 
-    /// Stages 2-6 on a prepared pair: the cropped image (the model's crop size), the feature
-    /// grid's intrinsics, and the points with their intensities and normals in any frame the
-    /// network was trained on (the perturbed camera frame of [`pairs::make_pair`]). The result's
+    /// Registers an input whose errors name its files (module header).
+    pub fn register_input(&self, input: &FrameInput) -> Result<RegisterOutcome> {
+        register_input(&self.model, &self.opts, input)
+    }
+
+    /// The stages after preprocess on a prepared pair whose points are in any frame the network
+    /// was trained on (the perturbed camera frame of [`crate::pairs::make_pair`]). The result's
     /// `cam_from_lidar` is `cam_from_points`; no axis change is applied.
     pub fn register_prepared(
         &self,
@@ -391,15 +423,8 @@ impl Registrar {
         intensity: &[f32],
         normals: &[[f32; 3]],
     ) -> Result<RegisterOutcome> {
-        register_prepared(
-            &self.model,
-            &self.opts,
-            image,
-            grid_intrinsics,
-            points,
-            intensity,
-            normals,
-        )
+        let input = PreparedInput { image, grid_intrinsics, points, intensity, normals };
+        register_prepared(&self.model, &self.opts, &input)
     }
 
     /// [`Registrar::register_prepared`] on a [`Pair`]: estimates `pair.cam_from_perturbed`.
@@ -422,54 +447,7 @@ pub fn register(
     cloud: &PointCloud,
     opts: &RegisterOptions,
 ) -> Result<RegisterOutcome> {
-    register_named(
-        model,
-        opts,
-        image,
-        intrinsics,
-        cloud,
-        Path::new("<image>"),
-        Path::new("<cloud>"),
-    )
-}
-
-fn register_named(
-    model: &Model,
-    opts: &RegisterOptions,
-    image: &RgbImage,
-    intrinsics: &Intrinsics,
-    cloud: &PointCloud,
-    image_path: &Path,
-    cloud_path: &Path,
-) -> Result<RegisterOutcome> {
-    let start = Instant::now();
-    let (cloud, prepared, nominal_from_lidar, ground) =
-        preprocess(model, opts, image, intrinsics, cloud, image_path, cloud_path)?;
-    let preprocess_ms = ms_since(start);
-    let mut outcome = register_prepared(
-        model,
-        opts,
-        &prepared.image,
-        &prepared.grid_intrinsics,
-        &cloud.points,
-        &cloud.intensity,
-        &cloud.normals,
-    )?;
-    if let RegisterOutcome::Registered(reg) = &mut outcome {
-        // From the nominal frame back to the LiDAR's.
-        let lidar_from_nominal = nominal_from_lidar.inverse();
-        reg.cam_from_nominal = reg.cam_from_lidar;
-        reg.cam_from_lidar = reg.cam_from_nominal * nominal_from_lidar;
-        reg.nominal_from_lidar = nominal_from_lidar;
-        reg.ground = ground;
-        for c in &mut reg.correspondences {
-            c.point = to_f32(&(lidar_from_nominal * to_f64(&c.point)));
-        }
-    }
-    let times = outcome.times_mut();
-    times.preprocess_ms = preprocess_ms;
-    times.total_ms = ms_since(start);
-    Ok(outcome)
+    register_input(model, opts, &FrameInput::new(image, intrinsics, cloud))
 }
 
 /// The inference settings of a registration: the options', or else the model's.
@@ -477,139 +455,64 @@ fn settings_of<'a>(model: &'a Model, opts: &'a RegisterOptions) -> &'a Inference
     opts.inference.as_ref().unwrap_or(&model.contract().inference)
 }
 
-/// Stage 1: the nominal axis change, the ground levelling, then the pair protocol's cloud and
-/// image steps.
-fn preprocess(
-    model: &Model,
-    opts: &RegisterOptions,
-    image: &RgbImage,
-    intrinsics: &Intrinsics,
-    cloud: &PointCloud,
-    image_path: &Path,
-    cloud_path: &Path,
-) -> Result<(pairs::PreparedCloud, pairs::PreparedImage, Rigid3, Option<GroundLevelling>)> {
-    let pair_opts = &model.contract().pair;
-    let mut nominal_from_lidar = opts.lidar_axes.nominal_from_lidar();
-    if let Some(i) = cloud.xyz.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-        return Err(Error::NonFinite {
-            path: cloud_path.to_path_buf(),
-            index: i,
-            offset: 0,
-            value: f32::NAN,
-        });
-    }
-    if cloud.intensity.len() != cloud.xyz.len() {
-        return Err(Error::InvalidInput {
-            what: format!(
-                "{}: {} points but {} intensities",
-                cloud_path.shown(),
-                cloud.xyz.len(),
-                cloud.intensity.len()
-            ),
-        });
-    }
-    let mut nominal = PointCloud {
-        xyz: cloud.xyz.iter().map(|p| to_f32(&(nominal_from_lidar * to_f64(p)))).collect(),
-        intensity: cloud.intensity.clone(),
-    };
-    let level = &settings_of(model, opts).ground;
-    let ground = match (level.level, opts.ground_target.or(model.contract().ground_plane)) {
-        (true, Some(target)) => ground::fit_ground_plane(
-            &nominal.xyz,
-            &GroundOptions {
-                seed: opts.seed,
-                inlier_threshold_m: level.band_m,
-                ..GroundOptions::default()
-            },
-        )
-        .map(|fitted| {
-            let transform = ground::levelling(&fitted.plane, &target);
-            GroundLevelling { fitted, target, transform }
-        }),
-        _ => None,
-    };
-    if let Some(g) = &ground {
-        for p in &mut nominal.xyz {
-            *p = to_f32(&(g.transform * to_f64(p)));
-        }
-        nominal_from_lidar = g.transform * nominal_from_lidar;
-    }
-    let sensor = to_f32(&Point3::from(nominal_from_lidar.translation.vector));
-    let mut rng = Rng::from_parts(&[&opts.seed.to_le_bytes(), b"register", b"points"]);
-    let prepared_cloud = pairs::prepare_cloud(&nominal, sensor, pair_opts, &mut rng, cloud_path)?;
-    let prepared_image =
-        pairs::prepare_image(image, intrinsics, pair_opts, CropPlacement::Centred, image_path)?;
-    Ok((prepared_cloud, prepared_image, nominal_from_lidar, ground))
-}
-
 /// The PnP options: the given ones, or those of the settings' PnP section, seeded.
 fn pnp_options(settings: &InferenceSettings, opts: &RegisterOptions) -> PnpRansacOptions {
     opts.pnp.clone().unwrap_or_else(|| settings.pnp.ransac_options(opts.seed))
 }
 
-/// Stages 2-6 (module header).
+/// Runs `stage`, adding its time to `ms`.
+fn timed<T>(ms: &mut f64, stage: impl FnOnce() -> T) -> T {
+    let t = Instant::now();
+    let out = stage();
+    *ms += ms_since(t);
+    out
+}
+
+/// The whole registration: preprocess, then the stages on the prepared pair, the pose taken
+/// back to the LiDAR's frame.
+fn register_input(
+    model: &Model,
+    opts: &RegisterOptions,
+    input: &FrameInput,
+) -> Result<RegisterOutcome> {
+    let start = Instant::now();
+    let pre = stages::preprocess(model, settings_of(model, opts), opts, input)?;
+    let preprocess_ms = ms_since(start);
+    let mut outcome = register_prepared(model, opts, &pre.input())?;
+    if let RegisterOutcome::Registered(reg) = &mut outcome {
+        stages::to_lidar_frame(reg, &pre);
+    }
+    let times = outcome.times_mut();
+    times.preprocess_ms = preprocess_ms;
+    times.total_ms = ms_since(start);
+    Ok(outcome)
+}
+
+/// Plan and network on a prepared pair, then the stages after the network.
 fn register_prepared(
     model: &Model,
     opts: &RegisterOptions,
-    image: &RgbImage,
-    grid_intrinsics: &Intrinsics,
-    points: &[[f32; 3]],
-    intensity: &[f32],
-    normals: &[[f32; 3]],
+    input: &PreparedInput,
 ) -> Result<RegisterOutcome> {
     let start = Instant::now();
-    let c = model.contract();
-    let (gw, gh) = c.grid_size();
-    if (grid_intrinsics.width(), grid_intrinsics.height()) != (gw, gh) {
-        return Err(Error::InvalidInput {
-            what: format!(
-                "the model's feature grid is {gw}x{gh} cells, the grid intrinsics are for {}x{}",
-                grid_intrinsics.width(),
-                grid_intrinsics.height()
-            ),
-        });
-    }
-    if points.is_empty() || intensity.len() != points.len() || normals.len() != points.len() {
-        return Err(Error::InvalidInput {
-            what: format!(
-                "{} points, {} intensities and {} normals: expected as many of each, at least one",
-                points.len(),
-                intensity.len(),
-                normals.len()
-            ),
-        });
-    }
+    stages::check_prepared(model, input)?;
     let mut times = StageTimes::default();
-
-    // 2. Plan.
-    let t = Instant::now();
-    let plan = plan::build_plan(points, &c.plan)?;
-    times.plan_ms = ms_since(t);
-
-    // 3. Network.
-    let t = Instant::now();
-    let out = model.run(image, &pairs::point_features(points, intensity, normals), &plan)?;
-    drop(plan);
-    times.network_ms = ms_since(t);
-
-    let mut outcome = register_network_output(
-        out,
-        points,
-        grid_intrinsics,
-        settings_of(model, opts),
-        opts,
-        times,
-    )?;
+    let plan =
+        timed(&mut times.plan_ms, || plan::build_plan(input.points, &model.contract().plan))?;
+    let out = timed(&mut times.network_ms, || stages::network(model, input, plan))?;
+    let settings = settings_of(model, opts);
+    let mut outcome =
+        register_network_output(out, input.points, input.grid_intrinsics, settings, opts, times)?;
     outcome.times_mut().total_ms = ms_since(start);
     Ok(outcome)
 }
 
-/// Stages 4-6 on the network's outputs for `points` (the cloud the network saw, on the feature
-/// grid of `grid_intrinsics`) with `settings` (a model's own in [`Registrar`]): selection and
-/// matching, PnP-RANSAC (seeded by `opts.seed`, or `opts.pnp` when given), then the refinement
-/// when the settings ask for it. `times` holds the stages before, to which these add theirs (not
-/// the total). The trainer's validation runs this on PyTorch's outputs at the settings its
-/// export records, so that a checkpoint is chosen by the very pipeline it is used with.
+/// The stages after the network on its outputs for `points` (the cloud the network saw, on the
+/// feature grid of `grid_intrinsics`) with `settings` (a model's own in [`Registrar`]): match,
+/// PnP-RANSAC (seeded by `opts.seed`, or `opts.pnp` when given), then refine when the settings
+/// ask for it. `times` holds the stages before, to which these add theirs (not the total). The
+/// trainer's validation runs this on PyTorch's outputs at the settings its export records, so
+/// that a checkpoint is chosen by the very pipeline it is used with.
 pub fn register_network_output(
     out: NetworkOutput,
     points: &[[f32; 3]],
@@ -618,128 +521,38 @@ pub fn register_network_output(
     opts: &RegisterOptions,
     mut times: StageTimes,
 ) -> Result<RegisterOutcome> {
-    let (gw, cells, n) = (
-        grid_intrinsics.width() as usize,
-        (grid_intrinsics.width() * grid_intrinsics.height()) as usize,
-        points.len(),
-    );
-    let d = out.descriptor_dim;
-    if d == 0
-        || out.pixel_scores.len() != cells
-        || out.pixel_descriptors.len() != cells * d
-        || out.point_scores.len() != n
-        || out.point_descriptors.len() != n * d
-    {
-        return Err(Error::InvalidInput {
-            what: format!(
-                "network outputs of {} cells and {} points ({}-d descriptors) for a grid of {cells} cells and {n} points",
-                out.pixel_scores.len(),
-                out.point_scores.len(),
-                d
-            ),
-        });
-    }
-
-    // 4. Select and match.
-    let t = Instant::now();
-    let m_opts = &settings.matcher;
-    let num_pixels_kept = matcher::select(
-        &out.pixel_scores,
-        m_opts.score_threshold,
-        m_opts.max_pixels,
-        m_opts.selection,
-    )
-    .len();
-    let num_points_kept = matcher::select(
-        &out.point_scores,
-        m_opts.score_threshold,
-        m_opts.max_points,
-        m_opts.selection,
-    )
-    .len();
-    let matches = matcher::match_pixels_to_points(
-        &out.pixel_descriptors,
-        &out.pixel_scores,
-        gw as usize,
-        &out.point_descriptors,
-        &out.point_scores,
-        points,
-        out.descriptor_dim,
-        m_opts,
-    )?;
-    times.match_ms = ms_since(t);
+    stages::check_network_output(&out, points, grid_intrinsics)?;
+    let grid_width = grid_intrinsics.width() as usize;
+    let matched = timed(&mut times.match_ms, || {
+        stages::matching(&out, points, grid_width, &settings.matcher)
+    })?;
     let pnp_opts = pnp_options(settings, opts);
-    let needed = pnp_opts.min_num_inliers.max(4);
-    if matches.len() < needed {
-        let reason = NoPoseReason::TooFewMatches {
-            matches: matches.len(),
-            needed,
-            cells_kept: num_pixels_kept,
-            cells: out.pixel_scores.len(),
-            points_kept: num_points_kept,
-            points: out.point_scores.len(),
-            score_threshold: m_opts.score_threshold,
-        };
+    if let Some(reason) = stages::too_few_matches(&matched, &out, &pnp_opts, &settings.matcher) {
         return Ok(RegisterOutcome::NoPose { reason, times });
     }
-
-    // 5. PnP-RANSAC on the feature grid.
-    let t = Instant::now();
-    let pixels: Vec<Point2<f64>> =
-        matches.pixel_xy.iter().map(|p| Point2::new(p[0] as f64, p[1] as f64)).collect();
-    let world: Vec<Point3<f64>> = matches.points.iter().map(to_f64).collect();
-    let problem = PnpProblem::new(*grid_intrinsics, pixels, world)?;
-    let outcome = pose::estimate_pose(&problem, &pnp_opts)?;
-    times.pnp_ms = ms_since(t);
-    let Some(found) = outcome.pose else {
-        let reason = NoPoseReason::NoConsensus {
-            needed,
-            matches: matches.len(),
-            iterations: outcome.ransac.iterations,
-        };
+    let (problem, searched) =
+        timed(&mut times.pnp_ms, || stages::pnp(&matched.matches, grid_intrinsics, &pnp_opts))?;
+    let Some(found) = searched.pose else {
+        let reason = stages::no_consensus(&matched, &pnp_opts, &searched);
         return Ok(RegisterOutcome::NoPose { reason, times });
     };
-    // 6. Optional refinement, with the covariance.
-    let found = if settings.pnp.refine {
-        let t = Instant::now();
-        let thr = pnp_opts.max_reproj_error_px;
-        let refined = pose::refine_found_pose(&problem, &found, &RefineOptions::cauchy(thr), thr);
-        times.refine_ms = ms_since(t);
-        refined
-    } else {
-        found
+    let found = match settings.pnp.refine {
+        true => timed(&mut times.refine_ms, || stages::refine(&problem, &found, &pnp_opts)),
+        false => found,
     };
-    let PoseEstimate { cam_from_world: cam_from_points, inliers, covariance, .. } = found;
-    let num_inliers = inliers.iter().filter(|&&b| b).count();
-    let correspondences = (0..matches.len())
-        .map(|i| Correspondence {
-            grid_pixel: matches.pixel_xy[i],
-            point: matches.points[i],
-            point_index: matches.point_index[i],
-            similarity: matches.similarity[i],
-        })
-        .collect();
-    Ok(RegisterOutcome::Registered(Registration {
-        cam_from_lidar: cam_from_points,
-        cam_from_nominal: cam_from_points,
-        nominal_from_lidar: Rigid3::identity(),
-        ground: None,
-        correspondences,
-        inliers,
-        num_inliers,
-        pixel_scores: out.pixel_scores,
-        point_scores: out.point_scores,
-        num_pixels_kept,
-        num_points_kept,
-        covariance,
-        grid_intrinsics: *grid_intrinsics,
+    Ok(RegisterOutcome::Registered(stages::registration(
+        out,
+        matched,
+        found,
+        grid_intrinsics,
         times,
-    }))
+    )))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Point3;
 
     #[test]
     fn nominal_axes_map_forward_to_the_optical_axis() {
