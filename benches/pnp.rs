@@ -8,8 +8,8 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::{Point2, Point3, Translation3, UnitQuaternion, Vector3};
 use std::hint::black_box;
 use vp2p_core::geometry::{Intrinsics, Rigid3};
-use vp2p_core::pose::epnp::epnp;
-use vp2p_core::pose::p3p::p3p;
+use vp2p_core::pose::solvers::epnp::epnp;
+use vp2p_core::pose::solvers::p3p::p3p;
 use vp2p_core::pose::{
     estimate_pose, refine_pose, PnpData, PnpProblem, PnpRansacOptions, RansacOptions, RefineOptions,
 };

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::pnp_estimator::{PnpRansacOptions, PnpSolver};
+use super::robust::estimator::{PnpRansacOptions, PnpSolver};
 
 /// PnP-RANSAC on the feature grid, then the optional refinement.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

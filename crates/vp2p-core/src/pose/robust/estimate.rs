@@ -1,10 +1,10 @@
 //! # The robust pose pipeline [`estimate_pose`]: validation, the search, and what runs after it
 //!
 //! **Estimates** `cam_from_world` from 2D-3D correspondences with outliers: checks the problem
-//! and the options, runs the LO-RANSAC search ([`super::ransac`] with
-//! [`super::pnp_estimator::PnpEstimator`]), then, on the best model's inliers, an optional EPnP
+//! and the options, runs the LO-RANSAC search ([`crate::pose::robust::ransac`] with
+//! [`crate::pose::robust::estimator::PnpEstimator`]), then, on the best model's inliers, an optional EPnP
 //! refit ([`PnpRansacOptions::final_epnp_refit`]) and an optional robust refinement
-//! ([`PnpRansacOptions::final_refinement`], [`super::refine`]: twice, the inliers re-selected at
+//! ([`PnpRansacOptions::final_refinement`], [`crate::pose::robust::refine`]: twice, the inliers re-selected at
 //! the refined pose in between) that also gives the 6x6 covariance; the inliers are selected
 //! once more at the final pose.
 //!
@@ -13,20 +13,20 @@
 //! - **Outcome:** `pose: None` when no model reaches [`PnpRansacOptions::min_num_inliers`]
 //!   (all outliers, degenerate points, everything behind the camera) or the final pose is not
 //!   finite: a normal outcome, not an error.
-//! - **Cost:** the search's (see [`super::pnp_estimator`]) plus O(n) per refinement step.
+//! - **Cost:** the search's (see [`crate::pose::robust::estimator`]) plus O(n) per refinement step.
 
 use nalgebra::Matrix6;
 
-use super::epnp::epnp_with_raw;
-use super::pnp_estimator::{PnpEstimator, PnpRansacOptions, PnpSolver};
-use super::ransac::{ransac, Estimator, RansacStats};
-use super::refine::{
+use crate::error::{Error, Result};
+use crate::geometry::Rigid3;
+use crate::pose::robust::estimator::{PnpEstimator, PnpRansacOptions, PnpSolver};
+use crate::pose::robust::ransac::{ransac, Estimator, RansacStats};
+use crate::pose::robust::refine::{
     covariance_from_hessian, levenberg_marquardt, refine_pose, PoseRt, RefineOptions, RefineStats,
     ReprojectionProblem,
 };
-use super::{PnpData, PnpProblem};
-use crate::error::{Error, Result};
-use crate::geometry::Rigid3;
+use crate::pose::solvers::epnp::epnp_with_raw;
+use crate::pose::{PnpData, PnpProblem};
 
 /// A pose found by [`estimate_pose`].
 #[derive(Clone, Debug)]
@@ -35,7 +35,7 @@ pub struct PoseEstimate {
     /// Per correspondence: reprojection error below the threshold at `cam_from_world`.
     pub inliers: Vec<bool>,
     pub num_inliers: usize,
-    /// 6x6 covariance of the final refinement (see [`super::refine`]), if it ran and `H` was
+    /// 6x6 covariance of the final refinement (see [`crate::pose::robust::refine`]), if it ran and `H` was
     /// invertible.
     pub covariance: Option<Matrix6<f64>>,
     /// What the final refinement did, if it ran.
@@ -170,7 +170,7 @@ pub fn refine_found_pose(
 mod tests {
     use super::*;
     use crate::geometry::Intrinsics;
-    use crate::pose::ransac::RansacOptions;
+    use crate::pose::robust::ransac::RansacOptions;
     use crate::pose::test_scene::{random_pose, scene, Scene};
     use crate::rng::Rng;
     use nalgebra::{Point2, Point3, Translation3, UnitQuaternion, Vector3};

@@ -1,13 +1,13 @@
-//! # The PnP estimator of [`super::ransac`]: its options and the estimator itself
+//! # The PnP estimator of [`crate::pose::robust::ransac`]: its options and the estimator itself
 //!
 //! **Turns** samples of 2D-3D correspondences into scored `cam_from_world` models for the
-//! generic loop: minimal samples into [`PnpSolver::P3p`] ([`super::p3p`], 3 points, up to 4
-//! models), [`PnpSolver::Epnp`] ([`super::epnp`], `epnp_sample_size >= 4` points, one model) or
-//! [`PnpSolver::Upright`] ([`super::upright_p2p`], 2 points, up to 2 models); MSAC score
+//! generic loop: minimal samples into [`PnpSolver::P3p`] ([`crate::pose::solvers::p3p`], 3 points, up to 4
+//! models), [`PnpSolver::Epnp`] ([`crate::pose::solvers::epnp`], `epnp_sample_size >= 4` points, one model) or
+//! [`PnpSolver::Upright`] ([`crate::pose::solvers::upright_p2p`], 2 points, up to 2 models); MSAC score
 //! `sum_i min(e_i^2, tau^2)` with `e_i` the reprojection error in pixels and
 //! `tau = max_reproj_error_px` (points behind the camera score `tau^2`; kernels in
-//! `super::pnp_scoring`); local optimisation by Levenberg-Marquardt with the truncated loss (the
-//! MSAC cost) over all points. What runs after the search is [`super::pnp_pipeline`].
+//! `crate::pose::robust::scoring`); local optimisation by Levenberg-Marquardt with the truncated loss (the
+//! MSAC cost) over all points. What runs after the search is [`crate::pose::robust::estimate`].
 //!
 //! [`PnpRansacOptions`] holds the options of the whole pipeline, with two presets:
 //! - [`PnpRansacOptions::default`]: P3P, LO-RANSAC, final Cauchy refinement (the better
@@ -16,19 +16,21 @@
 //!   confidence 0.99, no local optimisation, EPnP refit on the inliers and no nonlinear
 //!   refinement: the published evaluation's OpenCV `solvePnPRansac` (SOLVEPNP_EPNP) setting.
 //!
-//! - **Preconditions:** data validated by [`super::PnpProblem::new`], a positive finite
-//!   threshold (checked by [`super::estimate_pose`]).
+//! - **Preconditions:** data validated by [`crate::pose::PnpProblem::new`], a positive finite
+//!   threshold (checked by [`crate::pose::estimate_pose`]).
 //! - **Cost:** `iterations x (solver + models x n)` for the search; no allocation in the loop.
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::epnp::epnp_with_raw;
-use super::p3p::{p3p_raw, MAX_SOLUTIONS};
-use super::pnp_scoring::{projection, sq_error, MsacKernels};
-use super::ransac::{Estimator, RansacOptions, Score};
-use super::refine::{levenberg_marquardt, PoseRt, RefineOptions, ReprojectionProblem, RobustLoss};
-use super::upright_p2p;
-use super::PnpData;
+use crate::pose::robust::ransac::{Estimator, RansacOptions, Score};
+use crate::pose::robust::refine::{
+    levenberg_marquardt, PoseRt, RefineOptions, ReprojectionProblem, RobustLoss,
+};
+use crate::pose::robust::scoring::{projection, sq_error, MsacKernels};
+use crate::pose::solvers::epnp::epnp_with_raw;
+use crate::pose::solvers::p3p::{p3p_raw, MAX_SOLUTIONS};
+use crate::pose::solvers::upright_p2p;
+use crate::pose::PnpData;
 
 /// The minimal solver inside RANSAC: the one choice of solver, from the inference settings
 /// (`pnp.solver`, named as in their JSON) and the command line (`--solver`) to the estimator.
@@ -64,7 +66,7 @@ impl PnpSolver {
     }
 }
 
-/// Options of [`super::estimate_pose`].
+/// Options of [`crate::pose::estimate_pose`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct PnpRansacOptions {
     /// Inlier threshold on the reprojection error, pixels. Default 1 px (the published

@@ -22,7 +22,7 @@
 //! - **Minimum points:** 3 for a unique optimum; any count runs.
 //! - **Preconditions:** a pose with the points in front of the camera; points that fall behind
 //!   cost `rho(BEHIND_CAMERA_SQ_PX)` and give no gradient.
-//! - **Linear algebra:** the normal equations and the covariance on faer ([`super::dense`]:
+//! - **Linear algebra:** the normal equations and the covariance on faer ([`crate::pose::dense`]:
 //!   LL^T solve and inverse, workspace on the stack); nalgebra holds the pose and the 6x6 blocks.
 //! - **Cost:** O(n) per iteration (one pass computes residuals, cost and normal equations),
 //!   one 6x6 Cholesky; no allocation. The pass is serial on purpose: a few thousand points take
@@ -33,9 +33,9 @@ use nalgebra::{
     Matrix2x6, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6,
 };
 
-use super::dense::{self, DenseError};
-use super::PnpData;
 use crate::geometry::Rigid3;
+use crate::pose::dense::{self, DenseError};
+use crate::pose::PnpData;
 
 /// Squared pixel residual charged for a point behind the camera.
 pub const BEHIND_CAMERA_SQ_PX: f64 = 1e6;

@@ -14,9 +14,9 @@
 //!   whose best score is the bound.
 //! - **Cost:** O(n), no allocation.
 
-use super::ransac::Score;
-use super::refine::PoseRt;
-use super::PnpData;
+use crate::pose::robust::ransac::Score;
+use crate::pose::robust::refine::PoseRt;
+use crate::pose::PnpData;
 
 /// The scoring kernel for this CPU: the AVX2 + FMA one when the CPU has both, else the portable one.
 #[derive(Clone, Copy, Debug)]

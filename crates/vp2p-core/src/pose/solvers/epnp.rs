@@ -31,8 +31,8 @@ use nalgebra::{
     UnitQuaternion, Vector3,
 };
 
-use super::dense::{self, DenseError};
 use crate::geometry::Rigid3;
+use crate::pose::dense::{self, DenseError};
 
 /// Ratio of the smallest to the largest principal variance of the world points below which the
 /// configuration is treated as planar.
