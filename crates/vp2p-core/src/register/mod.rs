@@ -5,9 +5,9 @@
 //! estimated `cam_from_lidar`, `p_cam = cam_from_lidar * p_lidar`, with its correspondences,
 //! inliers, overlap scores and the covariance when refined), or, when too few matches or inliers
 //! remain, why not ([`NoPoseReason`]); the time of each stage in either case
-//! ([`RegisterOutcome::times`]). Finding no pose is an outcome, not an error: the [`Error`](crate::Error)
-//! of the `Result` around it is a failure of the input (a non-finite point, mismatched
-//! lengths), the model or ONNX Runtime.
+//! ([`RegisterOutcome::times`]). Finding no pose is an outcome, not an error: the
+//! [`Error`](crate::Error) of the `Result` around it is a failure of the input (a non-finite
+//! point, mismatched lengths), the model or ONNX Runtime.
 //! Every choice after the network, and the ground levelling, is the [`InferenceSettings`] of
 //! [`RegisterOptions::inference`]: by default the model's own
 //! ([`crate::network::ModelContract::inference`], the settings it was validated with).
@@ -191,8 +191,8 @@ impl Registration {
 /// why there was none ([`NoPoseReason`]); the stage times in either case ([`Self::times`]).
 ///
 /// Finding no pose is an outcome of inputs that were fine (too few matches, or no RANSAC
-/// consensus), not an error: [`Error`](crate::Error) is kept for failures of the input, the model or the
-/// environment.
+/// consensus), not an error: [`Error`](crate::Error) is kept for failures of the input, the
+/// model or the environment.
 #[derive(Clone, Debug, PartialEq)]
 #[must_use]
 pub enum RegisterOutcome {
