@@ -22,7 +22,13 @@ pub fn read_image(path: &Path) -> Result<RgbImage> {
 /// [`read_image`] within `limits` (file size, pixels a side and in all, decoder memory).
 pub fn read_image_with(path: &Path, limits: &Limits) -> Result<RgbImage> {
     let bytes = read_file(path, limits.max_image_bytes, "an image")?;
-    let decoder = checked_decoder(path, &bytes, limits)?;
+    decode_image(path, &bytes, limits)
+}
+
+/// A PNG or JPEG already in memory (a recording's compressed image) decoded as 8-bit RGB, with
+/// [`read_image_with`]'s checks; `path` names it in errors.
+pub fn decode_image(path: &Path, bytes: &[u8], limits: &Limits) -> Result<RgbImage> {
+    let decoder = checked_decoder(path, bytes, limits)?;
     let img = DynamicImage::from_decoder(decoder)
         .map_err(|source| Error::Image { path: path.to_path_buf(), source })?;
     Ok(img.into_rgb8())

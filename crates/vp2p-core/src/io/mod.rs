@@ -5,9 +5,11 @@
 //! Every one reads its file through [`file::read_file`]: regular files only, within the bounds
 //! of [`Limits`] (file size, points per cloud, image size), checked before memory is reserved.
 
+pub mod bag;
 pub mod calib;
 pub mod cloud;
 pub mod dataset;
+pub mod distortion;
 pub mod file;
 pub mod image;
 pub mod pcd;
