@@ -14,7 +14,8 @@ use vp2p_core::io::{read_cloud, Calibration, Dataset};
 #[derive(clap::Args)]
 pub struct InspectArgs {
     /// A cloud (.bin, .pcd.bin, .pcd, .ply), an image (.png, .jpg), a calibration
-    /// (calib.txt, KITTI object/raw calib, calib.json, plain intrinsics) or a dataset folder.
+    /// (calib.txt, KITTI object/raw calib, calib.json, plain intrinsics), a dataset folder or
+    /// a recording (ROS 2 bag, .mcap).
     pub path: PathBuf,
     /// Print JSON instead of text.
     #[arg(long)]
@@ -28,6 +29,8 @@ pub fn run(args: &InspectArgs) -> Result<()> {
     }
     let report = if path.is_dir() {
         inspect_folder(path)?
+    } else if vp2p_core::io::bag::is_mcap(path) {
+        crate::cmd_bag_inspect::report(path)?
     } else if let Some(format) = CloudFormat::from_path(path) {
         inspect_cloud(path, format)?
     } else if is_image_path(path) {
@@ -185,6 +188,7 @@ fn text_report(r: &Value) -> String {
             );
             line!(out, "    cam_from_lidar:\n{}", fmt_rows(&f["cam_from_lidar"]));
         }
+        Some("recording") => out = crate::cmd_bag_inspect::text(r),
         _ => line!(out, "{r}"),
     }
     out

@@ -119,9 +119,13 @@ fn check_outputs(args: &RegisterArgs) -> Result<()> {
 
 /// Refuses `--json` or `--overlay` naming an input or each other.
 fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
-    let calib_files = vp2p_core::io::calib::calibration_files(&args.calib);
+    let calib_files =
+        args.calib.as_deref().map(vp2p_core::io::calib::calibration_files).unwrap_or_default();
     let mut inputs: Vec<(&str, &std::path::Path)> =
-        vec![("the image", &args.image), ("the cloud", &args.cloud)];
+        [("the image", &args.image), ("the cloud", &args.cloud), ("the recording", &args.bag.bag)]
+            .into_iter()
+            .filter_map(|(w, p)| p.as_deref().map(|p| (w, p)))
+            .collect();
     inputs.extend(calib_files.iter().map(|p| ("the calibration", p.as_path())));
     if let Some(m) = &args.pipeline.model {
         inputs.push(("the model", m));
@@ -139,15 +143,24 @@ fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
 #[derive(clap::Args)]
 pub struct RegisterArgs {
     /// The camera image (PNG or JPEG).
-    #[arg(long)]
-    pub image: PathBuf,
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    pub image: Option<PathBuf>,
     /// The LiDAR scan (.bin, .pcd.bin, .pcd, .ply), in the LiDAR frame.
-    #[arg(long)]
-    pub cloud: PathBuf,
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    pub cloud: Option<PathBuf>,
     /// A calibration: KITTI odometry calib.txt, KITTI object calib, a KITTI raw date folder,
-    /// nuScenes calib.json or a plain intrinsics file.
-    #[arg(long)]
-    pub calib: PathBuf,
+    /// nuScenes calib.json or a plain intrinsics file (with `--bag`, optional: also a ROS or
+    /// OpenCV YAML, or JSON intrinsics, with distortion).
+    #[arg(long, required_unless_present = "bag")]
+    pub calib: Option<PathBuf>,
+    /// The recording's pair to register: the image topic's N-th message (from 0).
+    #[arg(long, requires = "bag", conflicts_with = "time")]
+    pub index: Option<usize>,
+    /// The recording's pair to register: the image nearest this many seconds from its start.
+    #[arg(long, requires = "bag")]
+    pub time: Option<f64>,
+    #[command(flatten)]
+    pub bag: crate::cmd_bag::BagArgs,
     /// Camera of the calibration (KITTI: 2 or 3; default: the calibration's colour camera).
     #[arg(long)]
     pub camera: Option<String>,
@@ -178,11 +191,16 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)]
     {
-        if !p.exists() {
+        if let Some(p) = p.as_deref().filter(|p| !p.exists()) {
             anyhow::bail!("{}: no such {what} file", p.shown());
         }
     }
-    let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
+    let frame = match (&args.image, &args.cloud, &args.calib) {
+        (Some(image), Some(cloud), Some(calib)) => {
+            load_frame_files(image, cloud, calib, args.camera.as_deref())?
+        }
+        _ => crate::cmd_bag::register_frame(args)?,
+    };
     if let Some(initial) = &args.initial {
         let guess = crate::cmd_calibrate::read_initial(initial, &frame.camera)?;
         return crate::fine_register::run(
@@ -193,7 +211,8 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         );
     }
     let registrar = args.pipeline.registrar()?;
-    let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
+    let what =
+        || format!("registering {} to {}", frame.image_path.shown(), frame.cloud_path.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
     if args.fine {

@@ -39,8 +39,9 @@ pub fn run(args: &RegisterArgs, frame: &Frame, start: Rigid3, source: FineStart)
         ..FineOptions::for_prior(args.prior_deg, args.prior_m)
     };
     let t = std::time::Instant::now();
-    let result = calibrate::refine(&data, &start, &opts)
-        .with_context(|| format!("aligning {} with {}", args.cloud.shown(), args.image.shown()))?;
+    let result = calibrate::refine(&data, &start, &opts).with_context(|| {
+        format!("aligning {} with {}", frame.cloud_path.shown(), frame.image_path.shown())
+    })?;
     let secs = t.elapsed().as_secs_f64();
     let mut text = String::new();
     let from = match &source {

@@ -22,6 +22,8 @@ mod bench_models;
 mod bench_report;
 mod calibrate_bench;
 mod calibrate_plots;
+mod cmd_bag;
+mod cmd_bag_inspect;
 mod cmd_bench;
 mod cmd_bench_merge;
 mod cmd_calibrate;

@@ -12,6 +12,7 @@ pub mod dataset;
 pub mod distortion;
 pub mod file;
 pub mod image;
+pub mod lens_calib;
 pub mod pcd;
 mod pcd_compressed;
 pub mod ply;

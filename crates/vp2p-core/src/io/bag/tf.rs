@@ -43,6 +43,13 @@ impl StaticTransforms {
         Ok(())
     }
 
+    /// The `(parent, child)` frame names of every transform, sorted.
+    pub fn edges(&self) -> Vec<(String, String)> {
+        let mut e: Vec<_> = self.edges.keys().cloned().collect();
+        e.sort();
+        e
+    }
+
     pub fn is_empty(&self) -> bool {
         self.edges.is_empty()
     }
