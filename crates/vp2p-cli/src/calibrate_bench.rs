@@ -148,6 +148,7 @@ fn median(v: &mut [f64]) -> f64 {
 
 pub fn run(args: &CalibrateArgs) -> Result<()> {
     let b = &args.bench;
+    let root = args.root.as_deref().context("--bench needs --root (a dataset folder)")?;
     let levels = parse_levels(&b.levels)?;
     let counts = parse_counts(&b.frame_counts)?;
     let cameras: Vec<String> = match (&b.cameras, &args.camera) {
@@ -156,7 +157,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         }
         (None, Some(c)) => vec![c.clone()],
         (None, None) => {
-            vec![vp2p_core::io::Dataset::open(&args.root)?.kind.default_camera().to_string()]
+            vec![vp2p_core::io::Dataset::open(root)?.kind.default_camera().to_string()]
         }
     };
     let mut seen = std::collections::BTreeSet::new();
@@ -174,7 +175,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let mut rows = Vec::new();
     for camera in &cameras {
         let drive = Drive::load(
-            &args.root,
+            root,
             args.sequence.as_deref(),
             Some(camera),
             args.frames.as_deref(),
@@ -183,7 +184,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         let Some(truth) = drive.layout_extrinsic() else {
             bail!(
                 "{}: the layout holds no single extrinsic for camera {camera} to benchmark against",
-                args.root.shown()
+                root.shown()
             )
         };
         let data = drive.prepare();
@@ -279,7 +280,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             });
         }
     }
-    write_summary(&args.out, &args.root, &rows)
+    write_summary(&args.out, root, &rows)
 }
 
 fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {

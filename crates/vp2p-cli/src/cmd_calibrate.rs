@@ -28,8 +28,20 @@ use crate::cmd_register::PipelineArgs;
 pub struct CalibrateArgs {
     /// The drive: any dataset folder `vp2p inspect` knows (KITTI odometry, raw date folder or
     /// drive folder, ...).
-    #[arg(long)]
-    pub root: PathBuf,
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    pub root: Option<PathBuf>,
+    /// A recording instead (`--bag`): its pairs whose image lies at or after this many seconds
+    /// from its start.
+    #[arg(long, requires = "bag")]
+    pub start: Option<f64>,
+    /// ... and at or before this many seconds from its start.
+    #[arg(long, requires = "bag")]
+    pub end: Option<f64>,
+    /// The recording's camera from a calibration file instead of its CameraInfo topic.
+    #[arg(long, requires = "bag")]
+    pub calib: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: crate::cmd_bag::BagArgs,
     /// The sequence (odometry `04`) or drive (raw `0009`) when the folder holds several.
     #[arg(long)]
     pub sequence: Option<String>,
@@ -74,7 +86,12 @@ pub struct CalibrateArgs {
 /// The drive's frames for `camera`, loaded, checked to share one image size and one
 /// ground-truth extrinsic when they have one.
 pub struct Drive {
-    pub dataset: Dataset,
+    /// The dataset folder or the recording.
+    pub root: PathBuf,
+    /// The layout's name (`recording` for a bag).
+    pub layout: String,
+    /// A recording's pairing and camera (for the report), and the `/tf_static` extrinsic.
+    pub recording: Option<(Value, std::result::Result<Rigid3, String>)>,
     pub sequence: String,
     pub camera: String,
     pub frames: Vec<Frame>,
@@ -161,7 +178,8 @@ impl Drive {
             }
         }
         let calib = Calibration::read(&refs[0].calib_path)?;
-        Ok(Self { dataset, sequence, camera, frames, calib })
+        let (root, layout) = (dataset.root.clone(), dataset.kind.name().to_string());
+        Ok(Self { root, layout, recording: None, sequence, camera, frames, calib })
     }
 
     /// The layout's own extrinsic (the ground truth of the benchmark), when the frames share one.
@@ -292,6 +310,8 @@ pub fn create_out(out: &Path, force: bool) -> Result<()> {
 /// Where the starting guess came from.
 pub enum Start {
     Given(PathBuf),
+    /// The recording's `/tf_static` transform from the scans' frame to the images'.
+    TfStatic,
     Network(calibrate::coarse::CoarseReport),
 }
 
@@ -325,7 +345,10 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         return crate::calibrate_bench::run(args);
     }
     let inputs: Vec<PathBuf> =
-        [Some(args.root.clone()), args.initial.clone()].into_iter().flatten().collect();
+        [args.root.clone(), args.bag.bag.clone(), args.calib.clone(), args.initial.clone()]
+            .into_iter()
+            .flatten()
+            .collect();
     if inputs.iter().any(|p| {
         vp2p_core::io::file::same_file(&args.out, p)
             || vp2p_core::io::file::resolved(p)
@@ -334,17 +357,22 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         bail!("{}: the output folder holds an input; choose another", args.out.shown());
     }
     let start = Instant::now();
-    let drive = Drive::load(
-        &args.root,
-        args.sequence.as_deref(),
-        args.camera.as_deref(),
-        args.frames.as_deref(),
-        args.every as usize,
-    )?;
+    let drive = match &args.root {
+        Some(root) => Drive::load(
+            root,
+            args.sequence.as_deref(),
+            args.camera.as_deref(),
+            args.frames.as_deref(),
+            args.every as usize,
+        )?,
+        None => crate::cmd_bag::calibrate_drive(args)?,
+    };
     let load_s = start.elapsed().as_secs_f64();
-    let (initial, source) = match &args.initial {
-        Some(p) => (read_initial(p, &drive.camera)?, Start::Given(p.clone())),
-        None => {
+    let tf_start = drive.recording.as_ref().and_then(|(_, tf)| tf.as_ref().ok().copied());
+    let (initial, source) = match (&args.initial, tf_start) {
+        (Some(p), _) => (read_initial(p, &drive.camera)?, Start::Given(p.clone())),
+        (None, Some(tf)) => (tf, Start::TfStatic),
+        (None, None) => {
             let (pose, report) = network_guess(&args.pipeline, &drive.frames)?;
             (pose, Start::Network(report))
         }
@@ -360,7 +388,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         ..FineOptions::for_prior(args.prior_deg, args.prior_m)
     };
     let result = calibrate::refine(&data, &initial, &opts)
-        .with_context(|| format!("calibrating {}", args.root.shown()))?;
+        .with_context(|| format!("calibrating {}", drive.root.shown()))?;
     let fine_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let samples = calibrate::select_samples(&data, &initial, &opts.samples, opts.seed);
@@ -422,6 +450,7 @@ fn summary_text(
     );
     let _ = match source {
         Start::Given(p) => writeln!(s, "start: {}", p.shown()),
+        Start::TfStatic => writeln!(s, "start: the recording's /tf_static"),
         Start::Network(r) => writeln!(s, "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree)", r.frames_used, r.frames_without_pose, r.inliers, r.correspondences),
     };
     let _ = writeln!(
@@ -468,11 +497,12 @@ fn write_outputs(
     let out = &args.out;
     let gt = drive.layout_extrinsic();
     let mut v = json!({
-        "root": path_json(&drive.dataset.root), "layout": drive.dataset.kind.name(), "sequence": drive.sequence, "camera": drive.camera,
+        "root": path_json(&drive.root), "layout": drive.layout, "sequence": drive.sequence, "camera": drive.camera,
         "cam_from_lidar": rigid_to_rows(&result.cam_from_lidar),
         "initial": rigid_to_rows(&result.initial),
         "start": match source {
             Start::Given(p) => json!({ "kind": "given", "path": path_json(p) }),
+            Start::TfStatic => json!({ "kind": "tf_static" }),
             Start::Network(r) => json!({ "kind": "network", "pooled": r }),
         },
         "score": { "kind": "depth-edge / image-edge correlation", "initial": result.initial_score, "result": result.score },
@@ -487,6 +517,9 @@ fn write_outputs(
         "accumulation": "none: each frame's own scan",
         "time_s": { "load": times[0], "coarse": times[1], "prepare": times[2], "fine": times[3], "uncertainty": times[4] },
     });
+    if let Some((report, _)) = &drive.recording {
+        v["recording"] = report.clone();
+    }
     if let Some(gt) = gt {
         let e = pose_error(&result.cam_from_lidar, &gt);
         v["layout_calibration"] = json!(rigid_to_rows(&gt));

@@ -2,7 +2,8 @@
 //! time ([`pairing`](super::pairing)), the camera from a `CameraInfo` topic or a calibration
 //! file, each image decoded (and undistorted to the pinhole camera of the same `K`, see
 //! [`crate::io::distortion`]) and each scan unpacked, the LiDAR-to-camera transform of
-//! `/tf_static` when the recording has one.
+//! `/tf_static` when the recording has one. Frames are named by their pair's place among the
+//! recording's pairs (`0000000000`, ...), as a KITTI drive names its frames by their file.
 
 use std::path::PathBuf;
 
@@ -25,6 +26,8 @@ pub const TF_STATIC_TOPIC: &str = "/tf_static";
 /// An image message and its scan message.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairRef {
+    /// The pair's place among the recording's pairs (what a frame is named after).
+    pub pair_index: usize,
     /// The image's place among the image topic's messages (what `--index` counts).
     pub image_index: usize,
     pub image: MessageRef,
@@ -90,7 +93,9 @@ impl BagPairs {
             pairs: p
                 .pairs
                 .iter()
-                .map(|q| PairRef {
+                .enumerate()
+                .map(|(k, q)| PairRef {
+                    pair_index: k,
                     image_index: q.image,
                     image: images[q.image],
                     scan: scans[q.scan],
@@ -322,7 +327,9 @@ pub fn load_pairs(
         out.push(LoadedPair {
             frame: Frame {
                 sequence: sequence.clone(),
-                name: format!("{:06}", p.image_index),
+                // The pair's place, as a KITTI drive names its frames: the fine stage's
+                // sampling is seeded by frame names, so a drive and its recording agree.
+                name: format!("{:010}", p.pair_index),
                 camera: camera_name.to_string(),
                 image,
                 cloud: cloud.cloud,
