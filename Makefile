@@ -41,13 +41,23 @@ disk-check:
 # when a run starts and removed when the suites pass, rather than piling up in /tmp.
 TEST_TMP := $(abspath target/test-tmp)
 .PHONY: test-rust
-test-rust:
+test-rust: bag-venv
 	MAKEFLAGS= $(CARGO) build --release --workspace --all-targets
 	MAKEFLAGS= $(CARGO) build --release -p vp2p-core --no-default-features
 	rm -rf $(TEST_TMP) && mkdir -p $(TEST_TMP)
-	MAKEFLAGS= TMPDIR=$(TEST_TMP) VP2P_REQUIRE_ORT=1 $(CARGO) test --release --workspace
+	MAKEFLAGS= TMPDIR=$(TEST_TMP) VP2P_REQUIRE_ORT=1 VP2P_REQUIRE_BAG_TOOLS=1 $(CARGO) test --release --workspace
 	MAKEFLAGS= TMPDIR=$(TEST_TMP) $(CARGO) test --release -p vp2p-core --no-default-features --lib
 	rm -rf $(TEST_TMP)
+
+# The recording tests' Python tools (tests/bag/*.py: a KITTI drive written as a ROS 2 bag, and
+# decoded again, by mcap-ros2-support), pinned, in a small environment under target/.
+BAG_VENV := target/bag-venv
+BAG_PIP := mcap==1.6.0 mcap-ros2-support==0.6.0 zstandard==0.26.0 lz4==4.4.5 numpy==2.2.6 pillow==11.3.0
+
+.PHONY: bag-venv
+bag-venv:
+	@test -x $(BAG_VENV)/bin/python || python3 -m venv $(BAG_VENV)
+	@test -f $(BAG_VENV)/.bag-pinned || { $(BAG_VENV)/bin/pip install -q $(BAG_PIP) && touch $(BAG_VENV)/.bag-pinned; }
 
 demo: ort build
 	@echo "== a synthetic KITTI-like frame, registered with the default model =="

@@ -236,16 +236,15 @@ pub fn register_frame(args: &crate::cmd_register::RegisterArgs) -> Result<vp2p_c
 /// `vp2p calibrate --bag`: the recording's pairs within `--start`/`--end`, every `--every`-th,
 /// as a drive; the camera named `camera` (a plain calibration of its pinhole, written beside
 /// the result).
-pub fn calibrate_drive(args: &crate::cmd_calibrate::CalibrateArgs) -> Result<crate::cmd_calibrate::Drive> {
+pub fn calibrate_drive(
+    args: &crate::cmd_calibrate::CalibrateArgs,
+) -> Result<crate::cmd_calibrate::Drive> {
     if let Some(f) = &args.frames {
         bail!("--frames {f}: with --bag, choose the pairs by --start and --end (seconds)");
     }
     let (bag, pairs) = args.bag.open()?;
-    let chosen: Vec<PairRef> = pairs
-        .within(args.start, args.end)
-        .into_iter()
-        .step_by(args.every as usize)
-        .collect();
+    let chosen: Vec<PairRef> =
+        pairs.within(args.start, args.end).into_iter().step_by(args.every as usize).collect();
     if chosen.is_empty() {
         bail!(
             "{}: no pair between {} and {} s (the pairs' images lie at {:.3}..{:.3} s)",

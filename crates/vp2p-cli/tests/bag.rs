@@ -1,0 +1,320 @@
+//! Recordings (ROS 2 bags, MCAP) as input. The shared KITTI raw drive is written as MCAP by
+//! the `mcap-ros2-support` writer (tests/bag/kitti_to_mcap.py), then: vp2p's reader agrees with
+//! the same package's decoder message for message (pixels and points by CRC-32,
+//! tests/bag/decode_mcap.py); the frames equal the KITTI layout's; `vp2p calibrate --bag`
+//! gives the same extrinsic as `vp2p calibrate --root`. Those cases skip when `../shared/data`
+//! is absent, or when the Python tools (target/bag-venv, made by `make bag-venv`, which
+//! `make test` runs) are, unless `VP2P_REQUIRE_BAG_TOOLS` is set (`make test` sets it).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+use vp2p_core::io::bag::frames::{self, BagPairs};
+use vp2p_core::io::bag::messages::{self, MessageKind};
+use vp2p_core::io::bag::{image_msg, pointcloud2, Bag};
+use vp2p_core::io::{Dataset, Limits};
+
+fn vp2p(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_vp2p")).args(args).output().expect("run vp2p");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vp2p-bag-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The Python of target/bag-venv, or `None` with a message (a failure when
+/// `VP2P_REQUIRE_BAG_TOOLS` is set).
+fn bag_python() -> Option<PathBuf> {
+    let p = repo().join("target/bag-venv/bin/python");
+    if p.is_file() {
+        return Some(p);
+    }
+    let why = "target/bag-venv is absent (`make bag-venv` installs mcap-ros2-support there)";
+    assert!(
+        std::env::var_os("VP2P_REQUIRE_BAG_TOOLS").is_none(),
+        "VP2P_REQUIRE_BAG_TOOLS is set but {why}"
+    );
+    eprintln!("skipped: {why}");
+    None
+}
+
+fn shared_raw() -> Option<PathBuf> {
+    let d = repo().join("../shared/data/kitti-raw/2011_09_26");
+    if d.is_dir() {
+        Some(d)
+    } else {
+        eprintln!("skipped: ../shared/data is absent");
+        None
+    }
+}
+
+const DRIVE: &str = "2011_09_26_drive_unknown_sync";
+const IMAGE: &str = "/kitti/camera_color_left/image_raw";
+const COMPRESSED: &str = "/kitti/camera_color_left/image_raw/compressed";
+const CLOUD: &str = "/kitti/velo/pointcloud";
+
+/// The shared drive as MCAP, written once for the tests of this file (`None`: skipped).
+fn kitti_bag() -> Option<&'static (PathBuf, PathBuf)> {
+    static BAG: OnceLock<Option<(PathBuf, PathBuf)>> = OnceLock::new();
+    BAG.get_or_init(|| {
+        let (raw, python) = (shared_raw()?, bag_python()?);
+        let d = tmp_dir("kitti");
+        let bag = d.join("drive.mcap");
+        let status = Command::new(&python)
+            .arg(repo().join("tests/bag/kitti_to_mcap.py"))
+            .args([&raw, &raw.join(DRIVE), &bag])
+            .status()
+            .unwrap();
+        assert!(status.success(), "kitti_to_mcap.py failed");
+        Some((bag, raw))
+    })
+    .as_ref()
+}
+
+fn crc(b: &[u8]) -> u64 {
+    crc32fast::hash(b) as u64
+}
+
+/// float64 values as their bit patterns, as decode_mcap.py writes them.
+fn bits(v: &[f64]) -> serde_json::Value {
+    serde_json::json!(v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>())
+}
+
+fn f32_bytes(v: impl IntoIterator<Item = f32>) -> Vec<u8> {
+    v.into_iter().flat_map(f32::to_le_bytes).collect()
+}
+
+/// Every message as vp2p decodes it against the Python decoder's record of it.
+fn agree_with_python(bag_path: &Path, python: &Path) -> usize {
+    let jsonl = bag_path.with_extension("jsonl");
+    let status = Command::new(python)
+        .arg(repo().join("tests/bag/decode_mcap.py"))
+        .args([bag_path, &jsonl])
+        .status()
+        .unwrap();
+    assert!(status.success(), "decode_mcap.py failed");
+    let records: Vec<serde_json::Value> = std::fs::read_to_string(&jsonl)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let bag = Bag::open(bag_path).unwrap();
+    assert_eq!(bag.messages.len(), records.len(), "message count");
+    let limits = Limits::DEFAULT;
+    let src = Path::new("m");
+    // A few hundred messages at a time, to bound memory.
+    for block in bag.messages.chunks(64) {
+        let idx: Vec<usize> = block.iter().map(|m| m.index).collect();
+        let payloads = bag.payloads(&idx).unwrap();
+        for m in block {
+            let r = &records[m.index];
+            let topic = &bag.topics[m.topic];
+            assert_eq!(r["topic"], topic.name.as_str());
+            assert_eq!(r["schema"], topic.schema.as_str());
+            assert_eq!(r["log_time"].as_u64(), Some(m.log_time_ns));
+            let data = &payloads[&m.index];
+            let at = format!("message {} ({})", m.index, topic.name);
+            match topic.kind.unwrap() {
+                MessageKind::Image => {
+                    let msg = messages::read_image(data).unwrap();
+                    assert_eq!(r["stamp"].as_u64(), msg.header.stamp_ns(), "{at}");
+                    assert_eq!(m.time_ns, msg.header.stamp_ns().unwrap(), "{at}");
+                    assert_eq!(
+                        (r["width"].as_u64(), r["height"].as_u64()),
+                        (Some(msg.width as u64), Some(msg.height as u64)),
+                        "{at}"
+                    );
+                    assert_eq!(r["encoding"], msg.encoding.as_str());
+                    assert_eq!(r["step"].as_u64(), Some(msg.step as u64));
+                    assert_eq!(r["data_crc"].as_u64(), Some(crc(msg.data)), "{at}");
+                    let rgb = image_msg::raw_to_rgb(&msg, src, &limits).unwrap();
+                    if msg.encoding == "rgb8" {
+                        assert_eq!(r["data_crc"].as_u64(), Some(crc(rgb.as_raw())), "{at}");
+                    }
+                }
+                MessageKind::CompressedImage => {
+                    let msg = messages::read_compressed_image(data).unwrap();
+                    assert_eq!(r["stamp"].as_u64(), msg.header.stamp_ns(), "{at}");
+                    assert_eq!(r["format"], msg.format.as_str());
+                    assert_eq!(r["data_crc"].as_u64(), Some(crc(msg.data)), "{at}");
+                    let rgb = image_msg::compressed_to_rgb(&msg, src, &limits).unwrap();
+                    assert_eq!(r["rgb_crc"].as_u64(), Some(crc(rgb.as_raw())), "{at}: pixels");
+                    assert_eq!(r["width"].as_u64(), Some(rgb.width() as u64));
+                }
+                MessageKind::PointCloud2 => {
+                    let msg = messages::read_point_cloud2(data).unwrap();
+                    assert_eq!(r["stamp"].as_u64(), msg.header.stamp_ns(), "{at}");
+                    assert_eq!(r["frame_id"], msg.header.frame_id.as_str());
+                    let u = pointcloud2::unpack(&msg, limits.max_cloud_points).unwrap();
+                    assert_eq!(r["points"].as_u64(), Some(u.cloud.len() as u64), "{at}");
+                    assert_eq!(r["dropped"].as_u64(), Some(u.dropped_non_finite as u64), "{at}");
+                    let xyz = f32_bytes(u.cloud.xyz.iter().flatten().copied());
+                    assert_eq!(r["xyz_crc"].as_u64(), Some(crc(&xyz)), "{at}: points");
+                    let i = f32_bytes(u.cloud.intensity.iter().copied());
+                    assert_eq!(r["intensity_crc"].as_u64(), Some(crc(&i)), "{at}: intensity");
+                }
+                MessageKind::CameraInfo => {
+                    let msg = messages::read_camera_info(data).unwrap();
+                    assert_eq!(r["k"], bits(&msg.k), "{at}");
+                    assert_eq!(r["d"], bits(&msg.d), "{at}");
+                    assert_eq!(r["model"], msg.distortion_model.as_str());
+                    assert_eq!(
+                        (r["width"].as_u64(), r["height"].as_u64()),
+                        (Some(msg.width as u64), Some(msg.height as u64))
+                    );
+                }
+                MessageKind::TfMessage => {
+                    let ts = messages::read_tf_message(data).unwrap();
+                    let want: Vec<serde_json::Value> = ts
+                        .iter()
+                        .map(|t| serde_json::json!({ "parent": t.header.frame_id, "child": t.child_frame_id, "t": bits(&t.translation), "q": bits(&t.rotation_xyzw) }))
+                        .collect();
+                    assert_eq!(r["transforms"], serde_json::json!(want), "{at}");
+                }
+            }
+        }
+    }
+    records.len()
+}
+
+#[test]
+fn the_kitti_drive_as_mcap_reads_as_pythons_decoder_reads_it() {
+    let Some((bag, _)) = kitti_bag() else { return };
+    let python = bag_python().unwrap();
+    let n = agree_with_python(bag, &python);
+    eprintln!("{n} messages agree with mcap-ros2-support's decoding");
+    assert_eq!(n, 2 + 79 + 79 + 78);
+}
+
+#[test]
+fn the_kitti_drive_as_mcap_gives_the_layouts_frames() {
+    let Some((bag_path, raw)) = kitti_bag() else { return };
+    let bag = Bag::open(bag_path).unwrap();
+    let dataset = Dataset::open(&raw.join(DRIVE)).unwrap();
+    let refs = dataset.frames();
+    let camera = frames::camera_from_topic(&bag, "/kitti/camera_color_left/camera_info").unwrap();
+    for topic in [IMAGE, COMPRESSED] {
+        let pairs = BagPairs::new(&bag, topic, CLOUD, 50_000_000).unwrap();
+        assert_eq!(pairs.pairs.len(), refs.len());
+        // The extra image, 1 s before the first scan, is reported, not dropped in silence.
+        assert_eq!(pairs.unpaired.len(), 1);
+        assert!(pairs.pairs.iter().all(|p| (1_000_000..=9_000_000).contains(&p.skew_ns)));
+        // In blocks, to bound memory.
+        for (block, refs) in pairs.pairs.chunks(13).zip(refs.chunks(13)) {
+            let loaded =
+                frames::load_pairs(&bag, block, &camera, "camera", &Limits::DEFAULT).unwrap();
+            for (l, r) in loaded.iter().zip(refs) {
+                let k = dataset.load(r, "2").unwrap();
+                let (a, b) = (&l.frame.intrinsics, &k.intrinsics);
+                for (x, y) in
+                    [(a.fx(), b.fx()), (a.fy(), b.fy()), (a.cx(), b.cx()), (a.cy(), b.cy())]
+                {
+                    assert!(
+                        (x - y).abs() <= 1e-9,
+                        "{topic} {}: intrinsics {x} against {y}",
+                        r.name
+                    );
+                }
+                assert_eq!((a.width(), a.height()), (b.width(), b.height()));
+                assert!(l.frame.image == k.image, "{topic} {}: pixels differ", r.name);
+                assert_eq!(l.frame.cloud, k.cloud, "{topic} {}: points differ", r.name);
+                assert_eq!(l.frame.name, r.name);
+            }
+        }
+    }
+}
+
+#[test]
+fn inspect_lists_the_recordings_topics_and_pairs() {
+    let Some((bag, _)) = kitti_bag() else { return };
+    let (code, out, err) = vp2p(&["inspect", bag.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    for t in [IMAGE, COMPRESSED, CLOUD, "/kitti/camera_color_left/camera_info", "/tf_static"] {
+        assert!(out.contains(&format!("    {t}  ")), "{t} missing:\n{out}");
+    }
+    assert!(
+        out.contains(&format!(
+            "pairs {IMAGE} + {CLOUD} within 50 ms: 78 pairs, 1 images without a scan"
+        )),
+        "{out}"
+    );
+    assert!(out.contains("/tf_static: camera_color_left -> velo_link"), "{out}");
+    let (code, out, _) = vp2p(&["inspect", "--json", bag.to_str().unwrap()]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["kind"], "recording");
+    assert_eq!(v["topics"].as_array().unwrap().len(), 5);
+}
+
+fn cam_from_lidar(dir: &Path) -> serde_json::Value {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("calibration.json")).unwrap())
+            .unwrap();
+    v["cam_from_lidar"].clone()
+}
+
+#[test]
+fn calibrate_bag_gives_the_layouts_extrinsic() {
+    let Some((bag, raw)) = kitti_bag() else { return };
+    let d = tmp_dir("calibrate");
+    let (raw_s, bag_s) = (raw.to_str().unwrap(), bag.to_str().unwrap());
+    let common = ["--every", "4", "--bootstrap", "0", "--no-plots"];
+    let out_k = d.join("layout");
+    let mut a =
+        vec!["calibrate", "--root", raw_s, "--initial", raw_s, "--out", out_k.to_str().unwrap()];
+    a.extend(common);
+    let (code, text_k, err) = vp2p(&a);
+    assert_eq!(code, 0, "{err}");
+    for (topic, name) in [(IMAGE, "bag"), (COMPRESSED, "bag-compressed")] {
+        let out_b = d.join(name);
+        let mut a = vec![
+            "calibrate",
+            "--bag",
+            bag_s,
+            "--image-topic",
+            topic,
+            "--initial",
+            raw_s,
+            "--out",
+            out_b.to_str().unwrap(),
+        ];
+        a.extend(common);
+        let (code, text_b, err) = vp2p(&a);
+        assert_eq!(code, 0, "{err}");
+        assert!(err.contains("78 of 79 images paired"), "{err}");
+        assert_eq!(
+            cam_from_lidar(&out_b),
+            cam_from_lidar(&out_k),
+            "{topic}:\n{text_b}\nagainst\n{text_k}"
+        );
+    }
+    // From the recording's /tf_static (the drive's own calibration, as a quaternion).
+    let out_t = d.join("tf");
+    let mut a =
+        vec!["calibrate", "--bag", bag_s, "--image-topic", IMAGE, "--out", out_t.to_str().unwrap()];
+    a.extend(common);
+    let (code, text, err) = vp2p(&a);
+    assert_eq!(code, 0, "{err}");
+    assert!(text.contains("start: the recording's /tf_static"), "{text}");
+    let (t, k) = (cam_from_lidar(&out_t), cam_from_lidar(&out_k));
+    let diff = (0..3)
+        .flat_map(|i| (0..4).map(move |j| (i, j)))
+        .map(|(i, j)| (t[i][j].as_f64().unwrap() - k[i][j].as_f64().unwrap()).abs())
+        .fold(0.0, f64::max);
+    eprintln!("calibrate from /tf_static against from the layout's file: largest entry difference {diff:.2e}");
+    assert!(diff < 1e-3, "{diff}");
+    let _ = std::fs::remove_dir_all(&d);
+}
