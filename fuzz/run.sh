@@ -12,7 +12,7 @@ out=target/fuzz
 cargo_fuzz_version=0.13.2
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-  targets=(cloud_bin cloud_pcd cloud_ply calib_text calib_kitti_raw calib_nuscenes image dataset contract resume plan_cost)
+  targets=(cloud_bin cloud_pcd cloud_ply calib_text calib_kitti_raw calib_nuscenes image dataset contract resume plan_cost bag cdr)
 fi
 if [ "$(cargo fuzz --version 2>/dev/null)" != "cargo-fuzz $cargo_fuzz_version" ]; then
   cargo install --locked "cargo-fuzz@$cargo_fuzz_version" || exit 2

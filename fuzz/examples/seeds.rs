@@ -423,6 +423,29 @@ fn plan_clouds() -> Vec<(String, Vec<u8>)> {
         .collect()
 }
 
+/// Recordings: the sample one in each chunk compression, and its messages alone (CDR).
+fn recordings() -> Vec<(String, Vec<u8>)> {
+    use vp2p_core::io::bag::write::{sample_recording, ChunkCompression};
+    [
+        ("zstd", ChunkCompression::Zstd),
+        ("lz4", ChunkCompression::Lz4),
+        ("none", ChunkCompression::None),
+    ]
+    .iter()
+    .map(|(n, c)| (format!("{n}.mcap"), sample_recording(*c)))
+    .collect()
+}
+
+fn cdr_messages() -> Vec<(String, Vec<u8>)> {
+    use vp2p_core::io::bag::write::{sample_recording, ChunkCompression};
+    let bytes = sample_recording(ChunkCompression::None);
+    let bag = vp2p_core::io::bag::Bag::from_bytes(Path::new("sample.mcap"), bytes)
+        .expect("the sample reads");
+    let all: Vec<usize> = (0..bag.messages.len()).collect();
+    let payloads = bag.payloads(&all).expect("the sample reads");
+    payloads.into_iter().map(|(i, d)| (format!("message{i}.cdr"), d)).collect()
+}
+
 fn main() {
     let out = std::env::args().nth(1).unwrap_or_else(|| "target/fuzz/seeds".into());
     let (cam, velo) = raw_calib();
@@ -451,6 +474,8 @@ fn main() {
         ("contract", contracts()),
         ("resume", pairs_csv()),
         ("plan_cost", plan_clouds()),
+        ("bag", recordings()),
+        ("cdr", cdr_messages()),
     ];
     for (target, seeds) in corpora {
         let dir = Path::new(&out).join(target);

@@ -318,3 +318,145 @@ fn calibrate_bag_gives_the_layouts_extrinsic() {
     assert!(diff < 1e-3, "{diff}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+// ---- Bad recordings: one line naming the file and the problem, exit code 2, nothing written.
+
+use vp2p_core::io::bag::messages::{CameraInfoMsg, Header, ImageMsg, PointCloud2Msg};
+use vp2p_core::io::bag::write::{xyzi_bytes, xyzi_fields, BagWriter, ChunkCompression};
+
+/// What to spoil in a small recording.
+#[derive(Clone, Copy, PartialEq)]
+enum Spoil {
+    Nothing,
+    Encoding,
+    K,
+    PointStep,
+}
+
+/// A recording of 3 pairs of 64 x 48 rgb8 images and 40-point scans (5 ms apart), a CameraInfo.
+fn small_recording(path: &Path, spoil: Spoil) {
+    let f = std::fs::File::create(path).unwrap();
+    let mut w = BagWriter::new(f, ChunkCompression::Lz4).unwrap();
+    let h = |t: u64, f: &str| Header {
+        sec: (t / 1_000_000_000) as i32,
+        nanosec: (t % 1_000_000_000) as u32,
+        frame_id: f.into(),
+    };
+    let t0 = 1_700_000_000_000_000_000u64;
+    let mut k = [50.0, 0.0, 32.0, 0.0, 50.0, 24.0, 0.0, 0.0, 1.0];
+    if spoil == Spoil::K {
+        k[4] = -50.0;
+    }
+    let info = CameraInfoMsg {
+        header: h(t0, "cam"),
+        height: 48,
+        width: 64,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k,
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [0.0; 12],
+        binning_x: 0,
+        binning_y: 0,
+    };
+    w.camera_info("/cam/camera_info", t0, &info).unwrap();
+    let pixels: Vec<u8> = (0..64 * 48 * 3).map(|i| (i * 7 % 251) as u8).collect();
+    let xyz: Vec<[f32; 3]> =
+        (0..40).map(|i| [5.0 + i as f32 * 0.1, (i % 5) as f32 - 2.0, -1.0]).collect();
+    let bytes = xyzi_bytes(&xyz, &vec![0.5; 40]);
+    for i in 0..3u64 {
+        let t = t0 + i * 100_000_000;
+        let img = ImageMsg {
+            header: h(t, "cam"),
+            height: 48,
+            width: 64,
+            encoding: if spoil == Spoil::Encoding { "yuv422".into() } else { "rgb8".into() },
+            is_bigendian: false,
+            step: 64 * 3,
+            data: &pixels,
+        };
+        w.image("/cam/image_raw", t, &img).unwrap();
+        let step = if spoil == Spoil::PointStep { 12 } else { 16 };
+        let scan = PointCloud2Msg {
+            header: h(t + 5_000_000, "velo"),
+            height: 1,
+            width: 40,
+            fields: xyzi_fields(),
+            is_bigendian: false,
+            point_step: step,
+            row_step: 40 * step,
+            data: &bytes,
+            is_dense: true,
+        };
+        w.point_cloud2("/velo", t + 5_000_000, &scan).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn bad_recordings_get_one_line_exit_2_and_nothing_written() {
+    let d = tmp_dir("bad");
+    let good = d.join("good.mcap");
+    small_recording(&good, Spoil::Nothing);
+    let bytes = std::fs::read(&good).unwrap();
+    let cut = d.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let corrupt = d.join("corrupt.mcap");
+    let mut c = bytes.clone();
+    for b in &mut c[200..260] {
+        *b ^= 0xa5;
+    }
+    std::fs::write(&corrupt, &c).unwrap();
+    let text = d.join("text.mcap");
+    std::fs::write(&text, "not a recording\n").unwrap();
+    let spoilt = |name: &str, s: Spoil| {
+        let p = d.join(name);
+        small_recording(&p, s);
+        p
+    };
+    let encoding = spoilt("encoding.mcap", Spoil::Encoding);
+    let k = spoilt("k.mcap", Spoil::K);
+    let step = spoilt("step.mcap", Spoil::PointStep);
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let json = d.join("out.json");
+    let cases: Vec<(Vec<String>, String, &str)> = vec![
+        (vec![s(&cut)], s(&cut), "truncated"),
+        (vec![s(&corrupt)], s(&corrupt), ""),
+        (vec![s(&text)], s(&text), "not an MCAP recording"),
+        (vec![s(&encoding)], s(&encoding), "image encoding 'yuv422'"),
+        (vec![s(&k)], s(&k), "not positive definite"),
+        (vec![s(&step)], s(&step), "point_step 12 is smaller than field 'intensity'"),
+        (vec![s(&good), "--image-topic".into(), "/nope".into()], s(&good), "no topic '/nope' (topics: /cam/camera_info, /cam/image_raw, /velo)"),
+        (vec![s(&good), "--max-skew-ms".into(), "1".into()], s(&good), "no image of '/cam/image_raw' has a scan of '/velo' within 1.0 ms (3 images; the nearest is 5.0 ms apart)"),
+        (vec![s(&good), "--index".into(), "7".into()], "--index 7".into(), "holds 3 images"),
+    ];
+    for (args, names, says) in &cases {
+        let mut a = vec!["register", "--bag"];
+        a.extend(args.iter().map(String::as_str));
+        a.extend(["--json", json.to_str().unwrap()]);
+        let (code, out, err) = vp2p(&a);
+        assert_eq!(code, 2, "{args:?}: {out}{err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(names.as_str()) && err.contains(says), "{args:?}: {err}");
+        assert!(!json.exists(), "{args:?} wrote its output");
+        // calibrate refuses it the same way, before its output folder exists.
+        let out_dir = d.join("calibrated");
+        let mut a = vec!["calibrate", "--bag"];
+        a.extend(args.iter().map(String::as_str).filter(|x| *x != "--index" && *x != "7"));
+        a.extend(["--out", out_dir.to_str().unwrap(), "--initial", json.to_str().unwrap()]);
+        let (code, _, err) = vp2p(&a);
+        if names != "--index 7" {
+            assert_eq!(code, 2, "calibrate {args:?}: {err}");
+            assert_eq!(err.lines().count(), 1, "calibrate {args:?}: {err}");
+            assert!(!out_dir.exists(), "calibrate {args:?} made its output folder");
+        }
+    }
+    // The good one reads: inspect lists it.
+    let (code, out, err) = vp2p(&["inspect", good.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("pairs /cam/image_raw + /velo within 50 ms: 3 pairs, 0 images without a scan"),
+        "{out}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -24,11 +24,20 @@ pub struct CameraParams {
     pub shadow_range_m: f64,
     /// Exposure: linear radiance is multiplied by this before the tone curve.
     pub exposure: f64,
+    /// The lens: each pixel's ray goes through the undistorted place of its centre (a
+    /// distorted image, as a real lens makes it; none by default).
+    pub distortion: vp2p_core::io::distortion::Distortion,
 }
 
 impl Default for CameraParams {
     fn default() -> Self {
-        Self { noise_sigma: 2.0, shadows: true, shadow_range_m: 80.0, exposure: 0.85 }
+        Self {
+            noise_sigma: 2.0,
+            shadows: true,
+            shadow_range_m: 80.0,
+            exposure: 0.85,
+            distortion: vp2p_core::io::distortion::Distortion::None,
+        }
     }
 }
 
@@ -114,7 +123,17 @@ pub fn render_camera(
             let mut rng =
                 Rng::from_parts(&[&noise_seed.to_le_bytes(), &(row as u64).to_le_bytes()]);
             for col in 0..w as usize {
-                let d_cam = k.unproject(&Point2::new(col as f64 + 0.5, row as f64 + 0.5));
+                let mut d_cam = k.unproject(&Point2::new(col as f64 + 0.5, row as f64 + 0.5));
+                if !params.distortion.is_none() {
+                    match params.distortion.undistort(d_cam.x, d_cam.y) {
+                        Some((x, y)) => (d_cam.x, d_cam.y) = (x, y),
+                        // Outside the lens's field: black, as a real sensor's corner.
+                        None => {
+                            rgb_row[col * 3..col * 3 + 3].fill(0);
+                            continue;
+                        }
+                    }
+                }
                 let norm = d_cam.norm();
                 let dir = rot * (d_cam / norm);
                 let ray = Ray { origin, dir };

@@ -206,7 +206,9 @@ impl LensCamera {
 }
 
 /// The map from an undistorted pinhole image to the distorted one it is resampled from, for one
-/// camera: made once, applied to each of its images.
+/// camera: made once, applied to each of its images. Pixel `(i, j)` covers `[i, i + 1) x
+/// [j, j + 1)` of the image plane (its centre at `i + 0.5`), as [`crate::geometry::Intrinsics`]
+/// has it.
 pub struct Undistorter {
     width: u32,
     height: u32,
@@ -227,9 +229,10 @@ impl Undistorter {
         let mut map = Vec::with_capacity(width as usize * height as usize);
         for v in 0..height {
             for u in 0..width {
-                let (x, y) = ((u as f64 - cx) / fx, (v as f64 - cy) / fy);
+                let (x, y) = ((u as f64 + 0.5 - cx) / fx, (v as f64 + 0.5 - cy) / fy);
                 let (xd, yd) = d.distort(x, y);
-                let (ud, vd) = (fx * xd + cx, fy * yd + cy);
+                // The source position in pixel indices (centres at whole numbers).
+                let (ud, vd) = (fx * xd + cx - 0.5, fy * yd + cy - 0.5);
                 let inside = ud > -0.5
                     && vd > -0.5
                     && ud < width as f64 - 0.5
@@ -361,7 +364,7 @@ mod tests {
         let ideal = |x: f64, y: f64| (127.5 + 120.0 * (3.0 * x).sin() * (2.0 * y).cos()) as u8;
         let mut distorted = image::RgbImage::new(w, h);
         for (u, v, p) in distorted.enumerate_pixels_mut() {
-            let (xd, yd) = ((u as f64 - k[2]) / k[0], (v as f64 - k[3]) / k[1]);
+            let (xd, yd) = ((u as f64 + 0.5 - k[2]) / k[0], (v as f64 + 0.5 - k[3]) / k[1]);
             let (x, y) = d.undistort(xd, yd).unwrap();
             p.0 = [ideal(x, y); 3];
         }
@@ -373,7 +376,7 @@ mod tests {
             if und.map[(v * w + u) as usize][0].is_nan() {
                 continue;
             }
-            let want = ideal((u as f64 - k[2]) / k[0], (v as f64 - k[3]) / k[1]) as i32;
+            let want = ideal((u as f64 + 0.5 - k[2]) / k[0], (v as f64 + 0.5 - k[3]) / k[1]) as i32;
             let e = (p.0[0] as i32 - want).abs();
             worst = worst.max(e);
             sum += e as i64;

@@ -1,6 +1,6 @@
 //! The MCAP container walked record by record with the `mcap` crate's sans-I/O reader, within
 //! bounds: every chunk's announced decompressed size is checked against [`MAX_CHUNK_BYTES`]
-//! before anything is decompressed, every record's length against the larger of the file's
+//! before anything is decompressed (an uncompressed chunk's records against its length), every record's length against the larger of the file's
 //! length and the largest chunk's (a record can be longer than neither), and chunk CRCs are
 //! checked. Schemas and channels are linked as they come; a message on a channel not yet
 //! defined is corrupt.
@@ -45,6 +45,25 @@ pub fn mcap_error(path: &Path, len: usize, e: mcap::McapError) -> Error {
     }
 }
 
+/// Whether `data` (an uncompressed chunk's records) is a run of whole records, each `opcode`,
+/// `u64` length and that many bytes: the `mcap` crate's reader trusts an uncompressed chunk's
+/// record lengths (one past the chunk's end underflows its count of the bytes left; found by
+/// fuzzing), so they are checked here first.
+fn records_fit(data: &[u8]) -> bool {
+    let mut rest = data;
+    while !rest.is_empty() {
+        let Some(len) = rest.get(1..9).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        else {
+            return false;
+        };
+        if len > (rest.len() - 9) as u64 {
+            return false;
+        }
+        rest = &rest[9 + len as usize..];
+    }
+    true
+}
+
 /// The largest chunk's decompressed size, each checked against [`MAX_CHUNK_BYTES`] (and an
 /// uncompressed chunk's against its own length), walking the top-level records only.
 fn largest_chunk(path: &Path, bytes: &[u8]) -> Result<u64> {
@@ -53,7 +72,8 @@ fn largest_chunk(path: &Path, bytes: &[u8]) -> Result<u64> {
     for r in mcap::read::LinearReader::new(bytes).map_err(err)? {
         if let Record::Chunk { header, data } = r.map_err(err)? {
             let n = header.uncompressed_size;
-            let plain_mismatch = header.compression.is_empty() && n != data.len() as u64;
+            let plain_mismatch =
+                header.compression.is_empty() && (n != data.len() as u64 || !records_fit(&data));
             if n > MAX_CHUNK_BYTES || plain_mismatch {
                 return Err(Error::Corrupt {
                     path: path.to_path_buf(),

@@ -109,6 +109,13 @@ impl Bag {
                 what: "not an MCAP recording (no MCAP magic at its start; ROS 1 .bag and ROS 2 .db3 are not read)".into(),
             });
         }
+        if bytes.len() < 2 * MCAP_MAGIC.len() || !bytes.ends_with(MCAP_MAGIC) {
+            return Err(Error::Truncated {
+                path: path.to_path_buf(),
+                offset: bytes.len() as u64,
+                what: "the recording does not end with MCAP's closing magic bytes (cut short, or still being written)".into(),
+            });
+        }
         let mut topics: Vec<Topic> = Vec::new();
         let mut by_channel: HashMap<u16, usize> = HashMap::new();
         let mut messages = Vec::new();
@@ -238,73 +245,13 @@ pub fn message_error(path: &Path, topic: &str, ordinal: usize, what: impl Into<S
 #[cfg(test)]
 mod tests {
     use super::messages::*;
-    use super::write::{xyzi_bytes, xyzi_fields, BagWriter, ChunkCompression};
+    use super::write::ChunkCompression;
     use super::*;
     use crate::io::file::Limits;
 
+    use super::write::sample_recording as small_bag;
+
     const S: u64 = 1_000_000_000;
-
-    fn header(t: u64, frame: &str) -> Header {
-        Header { sec: (t / S) as i32, nanosec: (t % S) as u32, frame_id: frame.into() }
-    }
-
-    /// A small recording: 4 images at 10 Hz (rgb8), 4 scans 3 ms after each (one scan's
-    /// message big-endian), a camera info, a static transform.
-    pub(crate) fn small_bag(c: ChunkCompression) -> Vec<u8> {
-        let mut w = BagWriter::new(std::io::Cursor::new(Vec::new()), c).unwrap();
-        let t0 = 1_317_000_000 * S;
-        let info = CameraInfoMsg {
-            header: header(t0, "cam"),
-            height: 4,
-            width: 6,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.0; 5],
-            k: [5.0, 0.0, 3.0, 0.0, 5.0, 2.0, 0.0, 0.0, 1.0],
-            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [5.0, 0.0, 3.0, 0.0, 0.0, 5.0, 2.0, 0.0, 0.0, 0.0, 1.0, 0.0],
-            binning_x: 0,
-            binning_y: 0,
-        };
-        w.camera_info("/cam/camera_info", t0, &info).unwrap();
-        let tf = TransformMsg {
-            header: header(0, "cam"),
-            child_frame_id: "velo".into(),
-            translation: [0.1, 0.2, 0.3],
-            rotation_xyzw: [0.5, -0.5, 0.5, -0.5],
-        };
-        w.tf_message("/tf_static", t0, &[tf]).unwrap();
-        for k in 0..4u64 {
-            let t = t0 + k * S / 10;
-            let pixels: Vec<u8> = (0..72).map(|i| (i as u64 * 3 + k) as u8).collect();
-            let m = ImageMsg {
-                header: header(t, "cam"),
-                height: 4,
-                width: 6,
-                encoding: "rgb8".into(),
-                is_bigendian: false,
-                step: 18,
-                data: &pixels,
-            };
-            w.image("/cam/image_raw", t + 1000, &m).unwrap();
-            let xyz = [[1.0, 2.0, k as f32], [f32::NAN, 0.0, 0.0], [3.0, 4.0, 5.0]];
-            let bytes = xyzi_bytes(&xyz, &[0.5, 0.0, 0.25]);
-            let m = PointCloud2Msg {
-                header: header(t + 3_000_000, "velo"),
-                height: 1,
-                width: 3,
-                fields: xyzi_fields(),
-                is_bigendian: false,
-                point_step: 16,
-                row_step: 48,
-                data: &bytes,
-                is_dense: false,
-            };
-            w.big_endian(k == 2);
-            w.point_cloud2("/velo", t + 5_000_000, &m).unwrap();
-            w.big_endian(false);
-        }
-        w.finish().unwrap().into_inner()
-    }
 
     #[test]
     fn indexes_topics_and_times_in_every_compression() {
@@ -357,6 +304,23 @@ mod tests {
         );
         assert!(e.contains("the nearest is 3.0 ms apart"), "{e}");
         assert!(frames::BagPairs::new(&bag, "/velo", "/velo", 1).is_err());
+    }
+
+    /// An uncompressed chunk whose first record claims more bytes than the chunk holds (the
+    /// `mcap` crate's reader underflows on it; fuzzing found it) is refused as corrupt.
+    #[test]
+    fn refuses_an_uncompressed_chunk_whose_record_runs_past_it() {
+        let mut b = small_bag(ChunkCompression::None);
+        let at = (8..b.len()).find(|&i| b[i] == 0x06).expect("a chunk record");
+        // Chunk body: start, end, uncompressed size (u64 each), CRC (u32), compression (u32
+        // length 0), records length (u64), then the records.
+        let body = at + 9;
+        assert_eq!(&b[body + 28..body + 32], &[0, 0, 0, 0], "compression ''");
+        b[body + 24..body + 28].fill(0); // no CRC
+        let first = body + 40;
+        b[first + 1..first + 9].copy_from_slice(&(1u64 << 20).to_le_bytes());
+        let e = Bag::from_bytes(Path::new("t.mcap"), b).err().expect("refused");
+        assert!(e.to_string().contains("or not its size"), "{e}");
     }
 
     #[test]

@@ -180,3 +180,67 @@ pub fn xyzi_bytes(xyz: &[[f32; 3]], intensity: &[f32]) -> Vec<u8> {
     }
     out
 }
+
+const S: u64 = 1_000_000_000;
+
+fn header(t: u64, frame: &str) -> super::messages::Header {
+    super::messages::Header { sec: (t / S) as i32, nanosec: (t % S) as u32, frame_id: frame.into() }
+}
+
+/// A small recording (the tests' and the fuzz seeds'): 4 images at 10 Hz (rgb8), 4 scans 3 ms after each (one scan's
+/// message big-endian), a camera info, a static transform.
+pub fn sample_recording(c: ChunkCompression) -> Vec<u8> {
+    let mut w = BagWriter::new(std::io::Cursor::new(Vec::new()), c).expect("a recording in memory");
+    let t0 = 1_317_000_000 * S;
+    let info = CameraInfoMsg {
+        header: header(t0, "cam"),
+        height: 4,
+        width: 6,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [5.0, 0.0, 3.0, 0.0, 5.0, 2.0, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [5.0, 0.0, 3.0, 0.0, 0.0, 5.0, 2.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+        binning_x: 0,
+        binning_y: 0,
+    };
+    w.camera_info("/cam/camera_info", t0, &info).expect("a recording in memory");
+    let tf = TransformMsg {
+        header: header(0, "cam"),
+        child_frame_id: "velo".into(),
+        translation: [0.1, 0.2, 0.3],
+        rotation_xyzw: [0.5, -0.5, 0.5, -0.5],
+    };
+    w.tf_message("/tf_static", t0, &[tf]).expect("a recording in memory");
+    for k in 0..4u64 {
+        let t = t0 + k * S / 10;
+        let pixels: Vec<u8> = (0..72).map(|i| (i as u64 * 3 + k) as u8).collect();
+        let m = ImageMsg {
+            header: header(t, "cam"),
+            height: 4,
+            width: 6,
+            encoding: "rgb8".into(),
+            is_bigendian: false,
+            step: 18,
+            data: &pixels,
+        };
+        w.image("/cam/image_raw", t + 1000, &m).expect("a recording in memory");
+        let xyz = [[1.0, 2.0, k as f32], [f32::NAN, 0.0, 0.0], [3.0, 4.0, 5.0]];
+        let bytes = xyzi_bytes(&xyz, &[0.5, 0.0, 0.25]);
+        let m = PointCloud2Msg {
+            header: header(t + 3_000_000, "velo"),
+            height: 1,
+            width: 3,
+            fields: xyzi_fields(),
+            is_bigendian: false,
+            point_step: 16,
+            row_step: 48,
+            data: &bytes,
+            is_dense: false,
+        };
+        w.big_endian(k == 2);
+        w.point_cloud2("/velo", t + 5_000_000, &m).expect("a recording in memory");
+        w.big_endian(false);
+    }
+    w.finish().expect("a recording in memory").into_inner()
+}
