@@ -64,30 +64,74 @@ fn records_fit(data: &[u8]) -> bool {
     true
 }
 
+/// Feeds `bytes` to a sans-I/O reader with `options`, calling `f` on each record's opcode and
+/// body, until `f` breaks.
+fn walk(
+    path: &Path,
+    bytes: &[u8],
+    options: LinearReaderOptions,
+    mut f: impl FnMut(u8, &[u8]) -> Result<ControlFlow<()>>,
+) -> Result<()> {
+    let err = |e| mcap_error(path, bytes.len(), e);
+    let mut reader = LinearReader::new_with_options(options);
+    let mut rest = bytes;
+    while let Some(event) = reader.next_event() {
+        match event.map_err(err)? {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = need.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                if f(opcode, data)?.is_break() {
+                    return Ok(());
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+// The records the walks parse; every other one (attachments, indexes, metadata...) is skipped
+// unparsed: `mcap::parse_record` panics on an attachment record shorter than its header says
+// (found by fuzzing), and vp2p needs none of them.
+const SCHEMA: u8 = 0x03;
+const CHANNEL: u8 = 0x04;
+const MESSAGE: u8 = 0x05;
+const CHUNK: u8 = 0x06;
+
 /// The largest chunk's decompressed size, each checked against [`MAX_CHUNK_BYTES`] (and an
-/// uncompressed chunk's against its own length), walking the top-level records only.
+/// uncompressed chunk's records against its length), walking the top-level records only.
 fn largest_chunk(path: &Path, bytes: &[u8]) -> Result<u64> {
     let err = |e| mcap_error(path, bytes.len(), e);
     let mut largest = 0;
-    for r in mcap::read::LinearReader::new(bytes).map_err(err)? {
-        if let Record::Chunk { header, data } = r.map_err(err)? {
-            let n = header.uncompressed_size;
-            let plain_mismatch =
-                header.compression.is_empty() && (n != data.len() as u64 || !records_fit(&data));
-            if n > MAX_CHUNK_BYTES || plain_mismatch {
-                return Err(Error::Corrupt {
-                    path: path.to_path_buf(),
-                    offset: 0,
-                    what: format!(
-                        "an MCAP chunk announces {n} bytes decompressed ({} stored, compression '{}'): more than the {MAX_CHUNK_BYTES} a chunk may hold, or not its size",
-                        data.len(),
-                        header.compression
-                    ),
-                });
-            }
-            largest = largest.max(n);
+    let options =
+        LinearReaderOptions::default().with_record_length_limit(bytes.len()).with_emit_chunks(true);
+    walk(path, bytes, options, |opcode, body| {
+        if opcode != CHUNK {
+            return Ok(ControlFlow::Continue(()));
         }
-    }
+        let Record::Chunk { header, data } = mcap::parse_record(opcode, body).map_err(err)? else {
+            unreachable!("a chunk's opcode parses as a chunk or fails");
+        };
+        let n = header.uncompressed_size;
+        let plain_mismatch =
+            header.compression.is_empty() && (n != data.len() as u64 || !records_fit(&data));
+        if n > MAX_CHUNK_BYTES || plain_mismatch {
+            return Err(Error::Corrupt {
+                path: path.to_path_buf(),
+                offset: 0,
+                what: format!(
+                    "an MCAP chunk announces {n} bytes decompressed ({} stored, compression '{}'): more than the {MAX_CHUNK_BYTES} a chunk may hold, or not its size",
+                    data.len(),
+                    header.compression
+                ),
+            });
+        }
+        largest = largest.max(n);
+        Ok(ControlFlow::Continue(()))
+    })?;
     Ok(largest)
 }
 
@@ -100,65 +144,53 @@ pub fn for_each_message(
     let limit = largest_chunk(path, bytes)?.max(bytes.len() as u64) as usize;
     let err = |e| mcap_error(path, bytes.len(), e);
     let corrupt = |what: String| Error::Corrupt { path: path.to_path_buf(), offset: 0, what };
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_record_length_limit(limit)
-            .with_validate_chunk_crcs(true),
-    );
+    let options = LinearReaderOptions::default()
+        .with_record_length_limit(limit)
+        .with_validate_chunk_crcs(true);
     let mut schemas: HashMap<u16, String> = HashMap::new();
     let mut channels: HashMap<u16, ChannelInfo> = HashMap::new();
-    let mut rest = bytes;
-    while let Some(event) = reader.next_event() {
-        match event.map_err(err)? {
-            LinearReadEvent::ReadRequest(need) => {
-                let n = need.min(rest.len());
-                reader.insert(n).copy_from_slice(&rest[..n]);
-                reader.notify_read(n);
-                rest = &rest[n..];
-            }
-            LinearReadEvent::Record { opcode, data } => {
-                match mcap::parse_record(opcode, data).map_err(err)? {
-                    Record::Schema { header, .. } => {
-                        if header.id == 0 {
-                            return Err(corrupt("MCAP: a schema with id 0".into()));
-                        }
-                        schemas.insert(header.id, header.name);
-                    }
-                    Record::Channel(c) => {
-                        let schema = match c.schema_id {
-                            0 => String::new(),
-                            id => schemas.get(&id).cloned().ok_or_else(|| {
-                                corrupt(format!(
-                                    "MCAP: channel '{}' names schema {id}, not defined before it",
-                                    c.topic
-                                ))
-                            })?,
-                        };
-                        channels.insert(
-                            c.id,
-                            ChannelInfo { topic: c.topic, schema, encoding: c.message_encoding },
-                        );
-                    }
-                    Record::Message { header, data } => {
-                        let Some(c) = channels.get(&header.channel_id) else {
-                            return Err(corrupt(format!(
-                                "MCAP: a message on channel {}, not defined before it",
-                                header.channel_id
-                            )));
-                        };
-                        let m = RawMessage {
-                            channel_id: header.channel_id,
-                            log_time: header.log_time,
-                            data: &data,
-                        };
-                        if f(c, m)?.is_break() {
-                            return Ok(());
-                        }
-                    }
-                    _ => {}
-                }
-            }
+    walk(path, bytes, options, |opcode, body| {
+        if !matches!(opcode, SCHEMA | CHANNEL | MESSAGE) {
+            return Ok(ControlFlow::Continue(()));
         }
-    }
-    Ok(())
+        match mcap::parse_record(opcode, body).map_err(err)? {
+            Record::Schema { header, .. } => {
+                if header.id == 0 {
+                    return Err(corrupt("MCAP: a schema with id 0".into()));
+                }
+                schemas.insert(header.id, header.name);
+            }
+            Record::Channel(c) => {
+                let schema = match c.schema_id {
+                    0 => String::new(),
+                    id => schemas.get(&id).cloned().ok_or_else(|| {
+                        corrupt(format!(
+                            "MCAP: channel '{}' names schema {id}, not defined before it",
+                            c.topic
+                        ))
+                    })?,
+                };
+                channels.insert(
+                    c.id,
+                    ChannelInfo { topic: c.topic, schema, encoding: c.message_encoding },
+                );
+            }
+            Record::Message { header, data } => {
+                let Some(c) = channels.get(&header.channel_id) else {
+                    return Err(corrupt(format!(
+                        "MCAP: a message on channel {}, not defined before it",
+                        header.channel_id
+                    )));
+                };
+                let m = RawMessage {
+                    channel_id: header.channel_id,
+                    log_time: header.log_time,
+                    data: &data,
+                };
+                return f(c, m);
+            }
+            _ => {}
+        }
+        Ok(ControlFlow::Continue(()))
+    })
 }

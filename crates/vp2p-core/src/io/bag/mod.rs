@@ -323,6 +323,23 @@ mod tests {
         assert!(e.to_string().contains("or not its size"), "{e}");
     }
 
+    /// An attachment record shorter than its own header says (`mcap::parse_record` panics on
+    /// it; fuzzing found it) is skipped unparsed: vp2p reads no attachment.
+    #[test]
+    fn a_short_attachment_record_is_skipped_not_a_panic() {
+        let b = small_bag(ChunkCompression::Zstd);
+        let header_end = 8 + 9 + u64::from_le_bytes(b[9..17].try_into().unwrap()) as usize;
+        // log and create times, empty name and media type, data length 0, no CRC.
+        let body = [0u8; 32];
+        let mut spoilt = b[..header_end].to_vec();
+        spoilt.push(0x09);
+        spoilt.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        spoilt.extend_from_slice(&body);
+        spoilt.extend_from_slice(&b[header_end..]);
+        let bag = Bag::from_bytes(Path::new("t.mcap"), spoilt).unwrap();
+        assert_eq!(bag.messages.len(), 10);
+    }
+
     #[test]
     fn refuses_truncated_corrupt_and_foreign_files() {
         let full = small_bag(ChunkCompression::Zstd);
