@@ -35,13 +35,18 @@ pub const MAX_BAG_BYTES: u64 = 8 << 30;
 /// The magic bytes an MCAP file starts (and ends) with.
 pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
-/// Whether `path` names an MCAP file (by its first bytes, or its `.mcap` name when unreadable).
+/// Whether `path` names an MCAP file: by its first bytes when it is a regular file (nothing else
+/// is opened, so that a FIFO cannot block), else by its `.mcap` name.
 pub fn is_mcap(path: &Path) -> bool {
     use std::io::Read;
+    let named = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if crate::io::file::check_regular(path).is_err() {
+        return named;
+    }
     let mut head = [0u8; 8];
     match std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)) {
-        Ok(()) if path.is_file() => head == MCAP_MAGIC,
-        _ => path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")),
+        Ok(()) => head == MCAP_MAGIC || named,
+        Err(_) => named,
     }
 }
 
