@@ -126,6 +126,7 @@ fn median(v: &mut [f64]) -> f64 {
 
 pub fn run(args: &CalibrateArgs) -> Result<()> {
     let b = &args.bench;
+    let root = args.root.as_deref().context("--bench needs --root (a dataset folder)")?;
     let levels = parse_levels(&b.levels)?;
     let counts = parse_counts(&b.frame_counts)?;
     let cameras: Vec<String> = match (&b.cameras, &args.camera) {
@@ -134,7 +135,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         }
         (None, Some(c)) => vec![c.clone()],
         (None, None) => {
-            vec![vp2p_core::io::Dataset::open(&args.root)?.kind.default_camera().to_string()]
+            vec![vp2p_core::io::Dataset::open(root)?.kind.default_camera().to_string()]
         }
     };
     let mut seen = std::collections::BTreeSet::new();
@@ -152,7 +153,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let mut rows = Vec::new();
     for camera in &cameras {
         let drive = Drive::load(
-            &args.root,
+            root,
             args.sequence.as_deref(),
             Some(camera),
             args.frames.as_deref(),
@@ -161,7 +162,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         let Some(truth) = drive.layout_extrinsic() else {
             bail!(
                 "{}: the layout holds no single extrinsic for camera {camera} to benchmark against",
-                args.root.shown()
+                root.shown()
             )
         };
         let data = drive.prepare();
@@ -254,7 +255,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             });
         }
     }
-    write_summary(&args.out, &args.root, &rows)
+    write_summary(&args.out, root, &rows)
 }
 
 fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {

@@ -164,9 +164,13 @@ fn check_outputs(args: &RegisterArgs) -> Result<()> {
 
 /// Refuses `--json` or `--overlay` naming an input or each other.
 fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
-    let calib_files = vp2p_core::io::calib::calibration_files(&args.calib);
+    let calib_files =
+        args.calib.as_deref().map(vp2p_core::io::calib::calibration_files).unwrap_or_default();
     let mut inputs: Vec<(&str, &std::path::Path)> =
-        vec![("the image", &args.image), ("the cloud", &args.cloud)];
+        [("the image", &args.image), ("the cloud", &args.cloud), ("the recording", &args.bag.bag)]
+            .into_iter()
+            .filter_map(|(w, p)| p.as_deref().map(|p| (w, p)))
+            .collect();
     inputs.extend(calib_files.iter().map(|p| ("the calibration", p.as_path())));
     if let Some(m) = &args.pipeline.model {
         inputs.push(("the model", m));
@@ -184,15 +188,24 @@ fn check_outputs_against_inputs(args: &RegisterArgs) -> Result<()> {
 #[derive(clap::Args, Clone)]
 pub struct RegisterArgs {
     /// The camera image (PNG or JPEG).
-    #[arg(long)]
-    pub image: PathBuf,
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    pub image: Option<PathBuf>,
     /// The LiDAR scan (.bin, .pcd.bin, .pcd, .ply), in the LiDAR frame.
-    #[arg(long)]
-    pub cloud: PathBuf,
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    pub cloud: Option<PathBuf>,
     /// A calibration: KITTI odometry calib.txt, KITTI object calib, a KITTI raw date folder
-    /// (or one of its `*_sync` drive folders), nuScenes calib.json or a plain intrinsics file.
-    #[arg(long)]
-    pub calib: PathBuf,
+    /// (or one of its `*_sync` drive folders), nuScenes calib.json or a plain intrinsics file (with `--bag`, optional: also a ROS or
+    /// OpenCV YAML, or JSON intrinsics, with distortion).
+    #[arg(long, required_unless_present = "bag")]
+    pub calib: Option<PathBuf>,
+    /// The recording's pair to register: the image topic's N-th message (from 0).
+    #[arg(long, requires = "bag", conflicts_with = "time")]
+    pub index: Option<usize>,
+    /// The recording's pair to register: the image nearest this many seconds from its start.
+    #[arg(long, requires = "bag")]
+    pub time: Option<f64>,
+    #[command(flatten)]
+    pub bag: crate::cmd_bag::BagArgs,
     /// Camera of the calibration (KITTI: 2 or 3; default: the calibration's colour camera).
     #[arg(long)]
     pub camera: Option<String>,
@@ -240,8 +253,6 @@ pub fn calibration_path(calib: &std::path::Path) -> PathBuf {
 /// The fine stage's part of `args`.
 fn fine_request(args: &RegisterArgs) -> crate::fine_register::FineRequest<'_> {
     crate::fine_register::FineRequest {
-        image: &args.image,
-        cloud: &args.cloud,
         json: args.json.as_deref(),
         overlay: args.overlay.as_deref(),
         prior_deg: args.prior_deg,
@@ -251,16 +262,21 @@ fn fine_request(args: &RegisterArgs) -> crate::fine_register::FineRequest<'_> {
 }
 
 pub fn run(args: &RegisterArgs) -> Result<()> {
-    let calib = calibration_path(&args.calib);
+    let calib = args.calib.as_deref().map(calibration_path);
     let args = &RegisterArgs { calib, ..args.clone() };
     check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)]
     {
-        if !p.exists() {
+        if let Some(p) = p.as_deref().filter(|p| !p.exists()) {
             anyhow::bail!("{}: no such {what} file", p.shown());
         }
     }
-    let frame = load_frame_files(&args.image, &args.cloud, &args.calib, args.camera.as_deref())?;
+    let frame = match (&args.image, &args.cloud, &args.calib) {
+        (Some(image), Some(cloud), Some(calib)) => {
+            load_frame_files(image, cloud, calib, args.camera.as_deref())?
+        }
+        _ => crate::cmd_bag::register_frame(args)?,
+    };
     if let Some(initial) = &args.initial {
         let guess = crate::initial_pose::read_initial(initial, &frame.camera)?;
         return crate::fine_register::run(
@@ -271,11 +287,15 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         );
     }
     // The warning of assumed axes comes with the report, after a pose was found (an error is
-    // one line).
-    let (axes, axes_warning) =
-        args.pipeline.axes_for(Calibration::read(&args.calib)?.kind, &args.calib);
+    // one line). A recording's LiDAR frame follows ROS's convention (REP 103: x forward, y
+    // left, z up) unless --lidar-axes says otherwise.
+    let (axes, axes_warning) = match (&args.calib, &args.bag.bag) {
+        (Some(c), None) => args.pipeline.axes_for(Calibration::read(c)?.kind, c),
+        _ => (args.pipeline.lidar_axes.unwrap_or(Axes::ForwardLeftUp), None),
+    };
     let registrar = args.pipeline.registrar(axes)?;
-    let what = || format!("registering {} to {}", args.image.shown(), args.cloud.shown());
+    let what =
+        || format!("registering {} to {}", frame.image_path.shown(), frame.cloud_path.shown());
     let outcome = registrar.register_frame(&frame).with_context(what)?;
     let reg = report::registration_of(outcome, what)?;
     if args.fine {

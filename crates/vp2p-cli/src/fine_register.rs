@@ -17,11 +17,9 @@ use vp2p_core::metrics::pose_error;
 use vp2p_core::names::{path_json, Shown};
 use vp2p_core::Rigid3;
 
-/// What `vp2p register --initial` (or `--fine`) asks of the fine stage: the frame's files (for
-/// messages), the outputs, the search box and the seed.
+/// What `vp2p register --initial` (or `--fine`) asks of the fine stage: the outputs, the
+/// search box and the seed.
 pub struct FineRequest<'a> {
-    pub image: &'a Path,
-    pub cloud: &'a Path,
     pub json: Option<&'a Path>,
     pub overlay: Option<&'a Path>,
     pub prior_deg: f64,
@@ -50,8 +48,9 @@ pub fn run(args: &FineRequest, frame: &Frame, start: Rigid3, source: FineStart) 
         FineStart::Given(_) => vec![start],
         FineStart::Network => calibrate::network_starts(&start).to_vec(),
     };
-    let result = calibrate::refine_from(&data, &starts, &opts)
-        .with_context(|| format!("aligning {} with {}", args.cloud.shown(), args.image.shown()))?;
+    let result = calibrate::refine_from(&data, &starts, &opts).with_context(|| {
+        format!("aligning {} with {}", frame.cloud_path.shown(), frame.image_path.shown())
+    })?;
     let secs = t.elapsed().as_secs_f64();
     let mut text = String::new();
     let from = match &source {
