@@ -320,7 +320,6 @@ fn start_from(
     intrinsics: &[Intrinsics],
     initial: &Rigid3,
     opts: &FineOptions,
-    grid_cache: &mut Option<(Rigid3, Vec<([f64; 6], f64)>)>,
 ) -> Result<Start> {
     let samples = select_samples(frames, initial, &opts.samples, opts.seed);
     let edge_samples: usize =
@@ -343,17 +342,7 @@ fn start_from(
     let mut evaluations = 0;
     let mut best = f64::NEG_INFINITY;
     if opts.grid_step_deg > 0.0 {
-        // The grid scores far points, which hardly feel the translation: a start that differs
-        // from the last only in its translation reuses its cells (offsets about the same
-        // rotation).
-        let cached = grid_cache
-            .as_ref()
-            .filter(|(at, _)| (at.rotation.inverse() * initial.rotation).angle() < 1e-9);
-        let (cells, evals) = match cached {
-            Some((_, cells)) => (cells.clone(), 0),
-            None => rotation_grid(frames, &samples, intrinsics, initial, opts),
-        };
-        *grid_cache = Some((*initial, cells.clone()));
+        let (cells, evals) = rotation_grid(frames, &samples, intrinsics, initial, opts);
         evaluations += evals;
         levels.push(LevelReport {
             sigma_px: opts.grid_sigma_px,
@@ -423,9 +412,8 @@ pub fn refine_from(
     let mut tried: Vec<(usize, Start)> = Vec::new();
     let mut first_error = None;
     let mut start_scores = Vec::new();
-    let mut grid_cache = None;
     for (i, s) in starts.iter().enumerate() {
-        match start_from(frames, &intrinsics, s, opts, &mut grid_cache) {
+        match start_from(frames, &intrinsics, s, opts) {
             Ok(st) => {
                 start_scores.push(st.score);
                 tried.push((i, st));
