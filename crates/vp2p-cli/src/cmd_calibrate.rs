@@ -326,7 +326,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             args.frames.as_deref(),
             args.every as usize,
         )?,
-        None => crate::cmd_bag::calibrate_drive(args)?,
+        None => bag_drive(args)?,
     };
     let load_s = start.elapsed().as_secs_f64();
     let tf_start = drive.recording.as_ref().and_then(|(_, tf)| tf.as_ref().ok().copied());
@@ -530,4 +530,47 @@ fn write_outputs(
         )?;
     }
     Ok(())
+}
+
+/// `vp2p calibrate --bag`: the recording's pairs within `--start`/`--end`, every `--every`-th,
+/// as a drive; the camera named `camera` (a plain calibration of its pinhole, written beside
+/// the result).
+fn bag_drive(args: &CalibrateArgs) -> Result<Drive> {
+    if let Some(f) = &args.frames {
+        bail!("--frames {f}: with --bag, choose the pairs by --start and --end (seconds)");
+    }
+    let (bag, pairs) = args.bag.open()?;
+    let chosen: Vec<vp2p_core::io::bag::frames::PairRef> =
+        pairs.within(args.start, args.end).into_iter().step_by(args.every as usize).collect();
+    if chosen.is_empty() {
+        bail!(
+            "{}: no pair between {} and {} s (the pairs' images lie at {:.3}..{:.3} s)",
+            bag.path.shown(),
+            args.start.map_or("the start".into(), |s| s.to_string()),
+            args.end.map_or("the end".into(), |s| s.to_string()),
+            pairs.seconds(&pairs.pairs[0].image),
+            pairs.seconds(&pairs.pairs[pairs.pairs.len() - 1].image),
+        );
+    }
+    let frames = args.bag.load(&bag, pairs, &chosen, args.calib.as_deref())?;
+    for line in frames.text().lines() {
+        eline!("{line}");
+    }
+    let camera = frames.loaded[0].frame.camera.clone();
+    let calib = vp2p_core::io::Calibration {
+        kind: vp2p_core::io::calib::CalibKind::Plain,
+        source: frames.bag_path.clone(),
+        cameras: vec![frames.camera.pinhole(&camera)],
+    };
+    let report = frames.report();
+    let tf = frames.tf_cam_from_lidar.clone();
+    Ok(Drive {
+        root: frames.bag_path.clone(),
+        layout: "recording".into(),
+        recording: Some((report, tf)),
+        sequence: frames.loaded[0].frame.sequence.clone(),
+        camera,
+        frames: frames.loaded.into_iter().map(|l| l.frame).collect(),
+        calib,
+    })
 }

@@ -232,24 +232,6 @@ pub struct RegisterArgs {
     pub pipeline: PipelineArgs,
 }
 
-/// The calibration `--calib` names: a KITTI raw drive folder (`DATE/DRIVE_sync`) stands for its
-/// date folder, which holds the drive's calibration files, as `vp2p inspect` and `vp2p bench`
-/// take it; anything else as it is.
-pub fn calibration_path(calib: &std::path::Path) -> PathBuf {
-    let is_drive = calib.join("velodyne_points").is_dir() || calib.join("image_02").is_dir();
-    match calib.parent() {
-        Some(date)
-            if calib.is_dir()
-                && is_drive
-                && !calib.join("calib_cam_to_cam.txt").exists()
-                && date.join("calib_cam_to_cam.txt").is_file() =>
-        {
-            date.to_path_buf()
-        }
-        _ => calib.to_path_buf(),
-    }
-}
-
 /// The fine stage's part of `args`.
 fn fine_request(args: &RegisterArgs) -> crate::fine_register::FineRequest<'_> {
     crate::fine_register::FineRequest {
@@ -262,7 +244,7 @@ fn fine_request(args: &RegisterArgs) -> crate::fine_register::FineRequest<'_> {
 }
 
 pub fn run(args: &RegisterArgs) -> Result<()> {
-    let calib = args.calib.as_deref().map(calibration_path);
+    let calib = args.calib.as_deref().map(crate::calib_path::calibration_path);
     let args = &RegisterArgs { calib, ..args.clone() };
     check_outputs(args)?;
     for (what, p) in [("image", &args.image), ("cloud", &args.cloud), ("calibration", &args.calib)]
@@ -275,7 +257,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         (Some(image), Some(cloud), Some(calib)) => {
             load_frame_files(image, cloud, calib, args.camera.as_deref())?
         }
-        _ => crate::cmd_bag::register_frame(args)?,
+        _ => bag_frame(args)?,
     };
     if let Some(initial) = &args.initial {
         let guess = crate::initial_pose::read_initial(initial, &frame.camera)?;
@@ -337,4 +319,15 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `vp2p register --bag`: the chosen pair as a frame; what was paired said on stderr.
+fn bag_frame(args: &RegisterArgs) -> Result<vp2p_core::io::Frame> {
+    let (bag, pairs) = args.bag.open()?;
+    let chosen = crate::cmd_bag::choose_one(&bag, &pairs, args.index, args.time)?;
+    let frames = args.bag.load(&bag, pairs, &[chosen], args.calib.as_deref())?;
+    for line in frames.text().lines() {
+        eline!("{line}");
+    }
+    Ok(frames.loaded.into_iter().next().expect("one pair loaded").frame)
 }

@@ -26,7 +26,7 @@ pub fn read_initial(path: &Path, camera: &str) -> Result<Rigid3> {
                 .with_context(|| format!("{}: not a pose", path.shown()));
         }
     }
-    let calib = Calibration::read(&crate::cmd_register::calibration_path(path))?;
+    let calib = Calibration::read(&crate::calib_path::calibration_path(path))?;
     let cam = calib.camera(camera).or_else(|_| calib.camera(calib.default_camera()))?;
     cam.cam_from_lidar.with_context(|| {
         format!("{}: the calibration holds no extrinsic for camera {camera}", path.shown())

@@ -21,6 +21,7 @@ mod bench_folder;
 mod bench_frames;
 mod bench_models;
 mod bench_report;
+mod calib_path;
 mod calibrate_bench;
 mod calibrate_plots;
 mod cmd_bag;
