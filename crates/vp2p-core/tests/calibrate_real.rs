@@ -9,18 +9,20 @@ use vp2p_core::calibrate::search::pose_at;
 use vp2p_core::calibrate::{blurred_fields, select_samples};
 use vp2p_core::io::Dataset;
 
-#[test]
-fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
+/// Every `step`-th frame of the shared drive, prepared, and the day's calibration; `None`
+/// (with a message) when `../shared/data` is absent.
+fn shared_drive(step: usize) -> Option<(Vec<FrameData>, vp2p_core::Rigid3)> {
     let root =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
     if !root.is_dir() {
         eprintln!("skipped: ../shared/data is absent");
-        return;
+        return None;
     }
     let ds = Dataset::open(&root).unwrap();
-    let frames: Vec<_> = ds.frames().iter().step_by(8).map(|r| ds.load(r, "2").unwrap()).collect();
+    let frames: Vec<_> =
+        ds.frames().iter().step_by(step).map(|r| ds.load(r, "2").unwrap()).collect();
     let truth = frames[0].cam_from_lidar.unwrap();
-    let data: Vec<FrameData> = frames
+    let data = frames
         .iter()
         .map(|f| {
             FrameData::new(
@@ -32,6 +34,12 @@ fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
             )
         })
         .collect();
+    Some((data, truth))
+}
+
+#[test]
+fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
+    let Some((data, truth)) = shared_drive(8) else { return };
     let samples = select_samples(&data, &truth, &Default::default(), 0);
     let fields = blurred_fields(&data, 2.0);
     let intr: Vec<_> = data.iter().map(|d| d.intrinsics).collect();
@@ -57,27 +65,7 @@ fn the_score_peaks_at_the_true_extrinsic_on_the_shared_drive() {
 fn of_two_starts_the_one_near_the_truth_is_chosen() {
     use vp2p_core::calibrate::{network_starts, refine_from, FineOptions};
     use vp2p_core::metrics::pose_error;
-    let root =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti-raw/2011_09_26");
-    if !root.is_dir() {
-        eprintln!("skipped: ../shared/data is absent");
-        return;
-    }
-    let ds = Dataset::open(&root).unwrap();
-    let frames: Vec<_> = ds.frames().iter().step_by(6).map(|r| ds.load(r, "2").unwrap()).collect();
-    let truth = frames[0].cam_from_lidar.unwrap();
-    let data: Vec<FrameData> = frames
-        .iter()
-        .map(|f| {
-            FrameData::new(
-                &f.name,
-                &f.image,
-                &f.intrinsics,
-                &f.cloud,
-                &RangeImageOptions::default(),
-            )
-        })
-        .collect();
+    let Some((data, truth)) = shared_drive(6) else { return };
     let estimate = pose_at(&truth, &[0.0, 0.0, 0.0, 0.0, 0.0, 1.2]);
     let starts = network_starts(&estimate);
     let r = refine_from(&data, &starts, &FineOptions::for_prior(2.0, 0.5)).unwrap();
