@@ -36,6 +36,11 @@ pub struct SynthArgs {
     /// Also render the right colour camera (`image_3`, P3).
     #[arg(long)]
     pub image_3: bool,
+    /// Cameras of this many times KITTI's focal length, at as many times its resolution (the
+    /// same view; 2: 2484 x 750, fx 1443 px): another rig's camera, for measuring what a focal
+    /// length the network was not trained on does.
+    #[arg(long, default_value_t = 1.0, value_parser = crate::option_ranges::focal_scale)]
+    pub focal_scale: f64,
     /// Domain randomisation, for training data: each street draws how green it is (groves
     /// instead of buildings, more street trees) and how densely cars are parked.
     #[arg(long)]
@@ -88,8 +93,9 @@ fn claim_dataset(out: &Path, seq: &str, force: bool) -> Result<RunLock> {
 }
 
 pub fn run(args: &SynthArgs) -> Result<()> {
-    let mut params = vp2p_synth::SynthParams { image_3: args.image_3, ..Default::default() };
+    let mut params = vp2p_synth::SynthOptions { image_3: args.image_3, ..Default::default() };
     params.scene.randomise = args.randomise;
+    params.rig = params.rig.with_focal_scale(args.focal_scale);
     let bar = ProgressBar::new(args.frames as u64);
     bar.set_style(
         ProgressStyle::with_template(

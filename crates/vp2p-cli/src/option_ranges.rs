@@ -77,6 +77,11 @@ pub fn sequence_frames(text: &str) -> Result<usize, String> {
     )
 }
 
+/// `--focal-scale` of `vp2p synth`: the synthetic camera's focal length against KITTI's.
+pub fn focal_scale(text: &str) -> Result<f64, String> {
+    within(text, |v: f64| (0.25..=4.0).contains(&v), "[0.25, 4]")
+}
+
 /// `--prior-deg` of `vp2p calibrate`: how far the search may turn from the guess.
 pub fn prior_deg(text: &str) -> Result<f64, String> {
     within(text, |v: f64| v > 0.0 && v <= 45.0, "(0, 45] degrees")

@@ -113,6 +113,7 @@ pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions>
             "normal_max_neighbors" => o.normal_max_neighbors = int()? as usize,
             "num_points" => o.num_points = int()? as usize,
             "resize_scale" => o.resize_scale = num()?,
+            "focal_px" => o.focal_px = num()?,
             "crop_height" => o.crop_height = int()? as u32,
             "crop_width" => o.crop_width = int()? as u32,
             "grid_stride" => o.grid_stride = int()? as u32,
@@ -156,6 +157,12 @@ pub fn pair_options_from_json(given: &Map<String, Value>) -> Result<PairOptions>
             o.resize_scale
         )));
     }
+    if !(o.focal_px.is_finite() && (0.0..=1e6).contains(&o.focal_px)) {
+        return Err(invalid(format!(
+            "pair options: focal_px {} must be 0 (off) or a focal length in pixels (at most 1e6)",
+            o.focal_px
+        )));
+    }
     Ok(o)
 }
 
@@ -169,9 +176,12 @@ pub fn pair_options_to_json(o: &PairOptions) -> Value {
         "jitter_spread": o.jitter_spread, "jitter_hue": o.jitter_hue,
         "train_tilt_rad": o.train_tilt_rad, "train_height_m": o.train_height_m,
     });
-    // The augmentations only where one is on: a model trained without any records the
-    // published protocol's keys alone, as before.
+    // The augmentations and the focal length only where one is on: a model trained without
+    // any records the published protocol's keys alone, as before.
     if let Value::Object(m) = &mut v {
+        if o.focal_px > 0.0 {
+            m.insert("focal_px".into(), o.focal_px.into());
+        }
         for k in AUGMENT_KEYS {
             let x = o.augment.get(k).unwrap_or(0.0);
             if x != 0.0 {
@@ -232,5 +242,19 @@ mod tests {
         assert!(plan_options_from_json(&json_object(Some(r#"{"levelz": 3}"#), "plan").unwrap())
             .is_err());
         assert!(json_object(Some("[1]"), "plan").is_err());
+    }
+
+    #[test]
+    fn the_focal_length_is_recorded_only_when_on_and_checked() {
+        let off = PairOptions::default();
+        let on = PairOptions { focal_px: 721.5377 / 2.0, ..Default::default() };
+        let json = pair_options_to_json(&on);
+        assert_eq!(json["focal_px"], 721.5377 / 2.0);
+        assert!(pair_options_to_json(&off).get("focal_px").is_none());
+        assert_eq!(pair_options_from_json(json.as_object().unwrap()).unwrap(), on);
+        let mut bad = json.as_object().unwrap().clone();
+        bad.insert("focal_px".into(), (-3.0).into());
+        let e = pair_options_from_json(&bad).unwrap_err().to_string();
+        assert!(e.contains("focal_px -3"), "{e}");
     }
 }

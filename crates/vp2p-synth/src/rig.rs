@@ -91,6 +91,21 @@ impl Rig {
         Rig { p: KITTI_P, cam0_from_velo, width: 1242, height: 375 }
     }
 
+    /// The same rig with cameras of `factor` times the focal length at `factor` times the
+    /// resolution: the same field of view, as another camera would see the same street
+    /// (`factor` in [0.25, 4]; the image size rounded).
+    pub fn with_focal_scale(mut self, factor: f64) -> Rig {
+        assert!((0.25..=4.0).contains(&factor), "focal scale {factor} out of [0.25, 4]");
+        for p in &mut self.p {
+            for i in [0, 2, 3, 5, 6, 7] {
+                p[i] *= factor;
+            }
+        }
+        self.width = (self.width as f64 * factor).round() as u32;
+        self.height = (self.height as f64 * factor).round() as u32;
+        self
+    }
+
     /// The 3x3 `K` of camera `cam`.
     fn k(&self, cam: usize) -> Matrix3<f64> {
         let p = &self.p[cam];
@@ -130,6 +145,17 @@ mod tests {
     use super::*;
     use nalgebra::Point3;
     use vp2p_core::geometry::rigid_from_3x4;
+
+    #[test]
+    fn a_scaled_camera_sees_the_same_view_at_another_resolution() {
+        let (rig, big) = (Rig::kitti(), Rig::kitti().with_focal_scale(2.0));
+        assert_eq!((big.width, big.height), (2484, 750));
+        assert_eq!(big.intrinsics(2).fx(), 2.0 * rig.intrinsics(2).fx());
+        let p_velo = Point3::new(15.0, -3.0, 0.4);
+        let uv = rig.intrinsics(2).project(&(rig.cam_from_velo(2) * p_velo)).unwrap();
+        let uv2 = big.intrinsics(2).project(&(big.cam_from_velo(2) * p_velo)).unwrap();
+        assert!((uv2.coords - uv.coords * 2.0).norm() < 1e-9, "{uv} {uv2}");
+    }
 
     #[test]
     fn camera_2_projection_equals_p2_times_tr() {

@@ -62,6 +62,11 @@ pub struct PairOptions {
     pub num_points: usize,
     /// Image resize factor (0.5) and crop size (160 x 512; nuScenes uses 160 x 320).
     pub resize_scale: f64,
+    /// When positive, the focal length (pixels of the resized image) each image is scaled to,
+    /// in place of `resize_scale`: a camera of another focal length then shows the network
+    /// objects at the sizes it was trained on ([`PairOptions::image_scale`]). 0 (the default):
+    /// every image is scaled by `resize_scale`.
+    pub focal_px: f64,
     pub crop_height: u32,
     pub crop_width: u32,
     /// Stride of the feature grid (4: 40 x 128 cells).
@@ -92,6 +97,7 @@ impl Default for PairOptions {
             normal_max_neighbors: 30,
             num_points: 40_960,
             resize_scale: 0.5,
+            focal_px: 0.0,
             crop_height: 160,
             crop_width: 512,
             grid_stride: 4,
@@ -107,6 +113,20 @@ impl Default for PairOptions {
 }
 
 impl PairOptions {
+    /// The factor an image of `intrinsics` is resized by: `resize_scale`, or with `focal_px`
+    /// the factor that takes its focal length `fx` to `focal_px`, raised where the image would
+    /// then be smaller than the crop (a narrow camera's image still fills the crop, its
+    /// objects larger than the training camera's by the factor of the raise).
+    pub fn image_scale(&self, intrinsics: &Intrinsics) -> f64 {
+        if !(self.focal_px > 0.0) {
+            return self.resize_scale;
+        }
+        // The smallest factor whose resized image holds the crop (rounding included).
+        let fits = ((self.crop_width as f64 + 0.5) / intrinsics.width() as f64)
+            .max((self.crop_height as f64 + 0.5) / intrinsics.height() as f64);
+        (self.focal_px / intrinsics.fx()).max(fits)
+    }
+
     /// Whether `self` and `other` make the same evaluation pairs: every option but the
     /// training-only ones (tilt, height, augmentation) equal.
     pub fn same_eval_pairs(&self, other: &PairOptions) -> bool {
@@ -331,7 +351,7 @@ pub struct PreparedImage {
     pub crop_offset: (u32, u32),
 }
 
-/// Step 5: the image resized by `resize_scale` (bilinear) and cropped to
+/// Step 5: the image resized by [`PairOptions::image_scale`] (bilinear) and cropped to
 /// `crop_width x crop_height`; the intrinsics follow, the grid's are K/`grid_stride`. An image
 /// too small for the crop is an error naming `image_path`.
 pub fn prepare_image(
@@ -352,18 +372,16 @@ pub fn prepare_image(
             ),
         ));
     }
-    if opts.grid_stride == 0 || !(opts.resize_scale.is_finite() && opts.resize_scale > 0.0) {
+    let scale = opts.image_scale(intrinsics);
+    if opts.grid_stride == 0 || !(scale.is_finite() && scale > 0.0) {
         return Err(Error::InvalidInput {
             what: format!(
-                "pair options: grid stride {} and resize scale {} must be positive",
-                opts.grid_stride, opts.resize_scale
+                "pair options: grid stride {} and resize scale {scale} must be positive",
+                opts.grid_stride
             ),
         });
     }
-    let (rw, rh) = (
-        (iw as f64 * opts.resize_scale).round() as u32,
-        (ih as f64 * opts.resize_scale).round() as u32,
-    );
+    let (rw, rh) = ((iw as f64 * scale).round() as u32, (ih as f64 * scale).round() as u32);
     if rw < opts.crop_width
         || rh < opts.crop_height
         || opts.crop_width < opts.grid_stride
@@ -372,8 +390,8 @@ pub fn prepare_image(
         return Err(Error::layout(
             image_path,
             format!(
-                "image {iw}x{ih} resized by {} is {rw}x{rh}, smaller than the {}x{} crop",
-                opts.resize_scale, opts.crop_width, opts.crop_height
+                "image {iw}x{ih} resized by {scale} is {rw}x{rh}, smaller than the {}x{} crop",
+                opts.crop_width, opts.crop_height
             ),
         ));
     }
@@ -458,11 +476,13 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
     let zoomed;
     let image_opts = if mode == PairMode::Train && opts.augment.zoom > 0.0 {
         let (iw, ih) = frame.image.dimensions();
+        let base = opts.image_scale(&frame.intrinsics);
         // The smallest factor whose resized image still holds the crop (rounding included).
-        let fits = ((opts.crop_width as f64 + 0.5) / (iw as f64 * opts.resize_scale))
-            .max((opts.crop_height as f64 + 0.5) / (ih as f64 * opts.resize_scale));
+        let fits = ((opts.crop_width as f64 + 0.5) / (iw as f64 * base))
+            .max((opts.crop_height as f64 + 0.5) / (ih as f64 * base));
         zoomed = PairOptions {
-            resize_scale: opts.resize_scale * opts.augment.draw_zoom(fits, |s| key.rng(s)),
+            resize_scale: base * opts.augment.draw_zoom(fits, |s| key.rng(s)),
+            focal_px: 0.0,
             ..opts.clone()
         };
         &zoomed
@@ -547,6 +567,36 @@ mod tests {
         b.augment.point_dropout = 0.3;
         assert!(a.same_eval_pairs(&b) && b.same_eval_pairs(&a));
         assert!(!a.same_eval_pairs(&PairOptions { num_points: 8192, ..a.clone() }));
+    }
+
+    #[test]
+    fn a_focal_length_scales_each_camera_to_it_and_the_crop_stays_filled() {
+        let k = |fx: f64, w: u32, h: u32| {
+            Intrinsics::new(fx, fx, w as f64 / 2.0, h as f64 / 2.0, w, h).unwrap()
+        };
+        let kitti = k(721.5377, 1242, 375);
+        let off = PairOptions::default();
+        assert_eq!(off.image_scale(&k(2000.0, 4000, 2000)), 0.5);
+        let on = PairOptions { focal_px: 721.5377 / 2.0, ..Default::default() };
+        assert!((on.image_scale(&kitti) - 0.5).abs() < 1e-12);
+        // Twice the focal length at twice the resolution: a quarter, the same view.
+        assert!((on.image_scale(&k(2.0 * 721.5377, 2484, 750)) - 0.25).abs() < 1e-12);
+        // A narrow camera (1920 x 1200, fx 2117): 0.170 would leave 327 px for a 512 px crop.
+        let narrow = on.image_scale(&k(2117.0, 1920, 1200));
+        assert!((narrow - 512.5 / 1920.0).abs() < 1e-12, "{narrow}");
+        // The prepared image of the doubled camera has the training focal length and fills
+        // the crop.
+        let image = RgbImage::new(2484, 750);
+        let p = prepare_image(
+            &image,
+            &k(2.0 * 721.5377, 2484, 750),
+            &on,
+            CropPlacement::Centred,
+            Path::new("x.png"),
+        )
+        .unwrap();
+        assert!((p.intrinsics.fx() - 721.5377 / 2.0).abs() < 1e-9, "{}", p.intrinsics.fx());
+        assert_eq!(p.image.dimensions(), (512, 160));
     }
 
     #[test]
