@@ -16,7 +16,7 @@ use vp2p_core::settings::InferenceSettings;
 use vp2p_core::{Model, RegisterOptions, RegisterOutcome, Registrar};
 
 fn frames(street: &str, count: usize) -> Vec<Frame> {
-    let params = vp2p_synth::SynthParams::default();
+    let params = vp2p_synth::SynthOptions::default();
     let s = vp2p_synth::Street::new(&params.scene, 1, street, count);
     (0..count).map(|i| vp2p_synth::generate_core_frame(&s, &params, i, 2)).collect()
 }

@@ -95,7 +95,7 @@ fn registrar(model_path: &std::path::Path, var: &Variant) -> Result<Registrar, v
 }
 
 fn street_frames(
-    params: &vp2p_synth::SynthParams,
+    params: &vp2p_synth::SynthOptions,
     seed: u64,
     name: &str,
     count: usize,
@@ -141,7 +141,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         std::path::PathBuf::from(args.first().map_or("models/vp2p-small.onnx", String::as_str));
     let (streets, per_street, seed, train_frames) =
         (arg(1, 6)? as usize, arg(2, 4)? as usize, arg(3, 31)?, arg(4, 16)? as usize);
-    let params = vp2p_synth::SynthParams::default();
+    let params = vp2p_synth::SynthOptions::default();
     let frames: Vec<Frame> = (0..streets)
         .flat_map(|s| street_frames(&params, seed, &format!("tune{s:02}"), per_street))
         .collect();

@@ -22,7 +22,7 @@ fn model_path() -> Option<PathBuf> {
 }
 
 fn synthetic_frames(seed: u64, frames: usize) -> Vec<Frame> {
-    let params = vp2p_synth::SynthParams::default();
+    let params = vp2p_synth::SynthOptions::default();
     let street = vp2p_synth::Street::new(&params.scene, seed, "e2e", frames);
     (0..frames).map(|i| vp2p_synth::generate_core_frame(&street, &params, i, 2)).collect()
 }
@@ -81,7 +81,7 @@ fn the_trained_model_recovers_synthetic_poses() {
     let Some(path) = model_path() else { return };
     // Synthetic frames level onto the synthetic rig's ground (the model records KITTI's).
     let opts = RegisterOptions {
-        ground_target: vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default()),
+        ground_target: vp2p_synth::rig_ground_plane(&vp2p_synth::SynthOptions::default()),
         ..Default::default()
     };
     assert!(opts.ground_target.is_some());

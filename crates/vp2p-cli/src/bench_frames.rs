@@ -66,7 +66,7 @@ pub enum FrameSource {
     Synthetic {
         spec: SyntheticSpec,
         streets: Vec<vp2p_synth::Street>,
-        params: vp2p_synth::SynthParams,
+        params: vp2p_synth::SynthOptions,
     },
 }
 
@@ -85,7 +85,7 @@ impl FrameSource {
             if let Some(c) = cameras.iter().find(|c| !matches!(c.as_str(), "2" | "3")) {
                 bail!("synthetic frames have cameras 2 and 3, not '{c}'");
             }
-            let params = vp2p_synth::SynthParams {
+            let params = vp2p_synth::SynthOptions {
                 image_3: cameras.iter().any(|c| c == "3"),
                 ..Default::default()
             };

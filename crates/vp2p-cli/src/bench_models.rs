@@ -1,10 +1,10 @@
-//! The models of `vp2p bench --models A,B`: each entry is `MODEL[@PIPELINE]`, MODEL an ONNX
+//! The models of `vp2p bench --models A,B`: each entry is `MODEL[@PRESET]`, MODEL an ONNX
 //! model file, `default` (the shipped model) or `oracle` (ground-truth matches into PnP-RANSAC:
-//! a check of the harness and the bound of PnP on the feature grid), PIPELINE `default` (the
-//! model's own inference settings) or `published` (the paper's); without `@`, `--pipeline`'s
+//! a check of the harness and the bound of PnP on the feature grid), PRESET `default` (the
+//! model's own inference settings) or `published` (the paper's); without `@`, `--preset`'s
 //! (or `default`). The settings flags of the command change each entry's settings field by
 //! field. So `--models default,default@published` runs the shipped model through both
-//! pipelines on the very same pairs.
+//! presets on the very same pairs.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -16,7 +16,7 @@ use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
 use vp2p_core::pairs::{Pair, PairOptions};
 use vp2p_core::pose::PnpRansacOptions;
 use vp2p_core::register::{RegisterOptions, RegisterOutcome, Registrar};
-use vp2p_core::settings::{InferenceSettings, Pipeline, PnpSettings, PnpSolver};
+use vp2p_core::settings::{InferenceSettings, PnpSettings, PnpSolver, Preset};
 
 use crate::settings_args::SettingsArgs;
 
@@ -27,7 +27,7 @@ pub struct Entry {
 }
 
 /// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`) and,
-/// for a pipeline other than `default`, `@` and the pipeline's name; labels that repeat get
+/// for a preset other than `default`, `@` and the preset's name; labels that repeat get
 /// `#2`, `#3`...
 pub fn resolve(
     entries: &[String],
@@ -38,20 +38,20 @@ pub fn resolve(
     let mut models: Vec<Entry> = Vec::new();
     for entry in entries {
         let entry = entry.trim();
-        let (name, pipeline) = match entry.rsplit_once('@') {
+        let (name, preset) = match entry.rsplit_once('@') {
             Some((name, p)) => {
-                (name, Some(p.parse::<Pipeline>().with_context(|| format!("--models {entry}"))?))
+                (name, Some(p.parse::<Preset>().with_context(|| format!("--models {entry}"))?))
             }
             None => (entry, None),
         };
-        let pipeline_name = pipeline.or(flags.pipeline).unwrap_or_default();
+        let preset_name = preset.or(flags.preset).unwrap_or_default();
         let mut resolved = match name {
             "" => bail!(
                 "--models: an empty entry{}",
                 if entry.is_empty() { String::new() } else { format!(" ({entry})") }
             ),
             "oracle" => {
-                let settings = flags.settings(&oracle_settings(), pipeline)?;
+                let settings = flags.settings(&oracle_settings(), preset)?;
                 let oracle = OracleRegistrar {
                     pnp: oracle_pnp(&settings.pnp),
                     ..OracleRegistrar::default()
@@ -65,10 +65,10 @@ pub fn resolve(
                     settings,
                 }
             }
-            _ => onnx_model(name, threads, seed, flags, pipeline)?,
+            _ => onnx_model(name, threads, seed, flags, preset)?,
         };
-        if pipeline_name != Pipeline::Default {
-            resolved.model.label = format!("{}@{pipeline_name}", resolved.model.label);
+        if preset_name != Preset::Default {
+            resolved.model.label = format!("{}@{preset_name}", resolved.model.label);
         }
         let base = resolved.model.label.clone();
         let mut k = 1;
@@ -109,7 +109,7 @@ fn onnx_model(
     threads: Option<usize>,
     seed: u64,
     flags: &SettingsArgs,
-    pipeline: Option<Pipeline>,
+    preset: Option<Preset>,
 ) -> Result<Entry> {
     // `default`: the model built into the binary (or `default` as a file name, if one exists).
     let path = (entry != "default" || Path::new(entry).is_file()).then(|| Path::new(entry));
@@ -120,7 +120,7 @@ fn onnx_model(
     }
     let model = crate::model_source::load_model(path, threads)?;
     let pair_options = model.contract().pair.clone();
-    let settings = flags.settings(&model.contract().inference, pipeline)?;
+    let settings = flags.settings(&model.contract().inference, preset)?;
     let label =
         path.and_then(|p| p.file_stem()).and_then(|s| s.to_str()).unwrap_or("default").to_string();
     let registrar = Registrar::new(

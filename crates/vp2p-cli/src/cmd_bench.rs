@@ -71,7 +71,7 @@ pub struct BenchArgs {
     /// Seed of the pair protocol (crop, points, mis-registration).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// The inference settings of every model (the oracle's PnP included): `--pipeline` for
+    /// The inference settings of every model (the oracle's PnP included): `--preset` for
     /// the entries of `--models` that name none, flags changing one field each.
     #[command(flatten)]
     pub settings: SettingsArgs,
@@ -92,9 +92,9 @@ pub struct BenchArgs {
     /// folder is refused).
     #[arg(long, conflicts_with = "resume")]
     pub force: bool,
-    /// Models to evaluate on the very same pairs, each `MODEL[@PIPELINE]`: MODEL an ONNX file,
+    /// Models to evaluate on the very same pairs, each `MODEL[@PRESET]`: MODEL an ONNX file,
     /// `default` (the shipped model) or `oracle` (ground-truth matches into PnP: a check of the
-    /// harness); PIPELINE `default` (the model's settings) or `published` (the paper's), e.g.
+    /// harness); PRESET `default` (the model's settings) or `published` (the paper's), e.g.
     /// `default,default@published`.
     #[arg(long, value_delimiter = ',', default_value = "default")]
     pub models: Vec<String>,

@@ -25,7 +25,7 @@ pub struct DemoArgs {
 
 /// Frame 0 of a synthetic street (camera 2), as the KITTI odometry reader would load it.
 fn synthetic_frame(seed: u64) -> Frame {
-    let params = vp2p_synth::SynthParams::default();
+    let params = vp2p_synth::SynthOptions::default();
     let street = vp2p_synth::Street::new(&params.scene, seed, "demo", 1);
     let (image_path, cloud_path) = (
         format!("synthetic street {seed}, image_2/000000"),
@@ -54,7 +54,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let mut registrar = args.pipeline.registrar(axes)?;
     if args.pipeline.ground_plane.is_none() && registrar.settings().ground.level {
         // A synthetic frame levels onto the synthetic rig's ground, whatever rig the model records.
-        let target = vp2p_synth::rig_ground_plane(&vp2p_synth::SynthParams::default());
+        let target = vp2p_synth::rig_ground_plane(&vp2p_synth::SynthOptions::default());
         let opts =
             vp2p_core::RegisterOptions { ground_target: target, ..registrar.options().clone() };
         registrar = registrar.with_options(opts);

@@ -1,5 +1,5 @@
 //! `vp2p model info [--model M] [--json]`: a model's inputs, outputs, inference settings
-//! (`vp2p.inference`, or those its older keys give) and metadata.
+//! (`vp2p.inference`) and metadata.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -39,16 +39,11 @@ fn info(args: &InfoArgs) -> Result<()> {
         ts.iter().map(|t| json!({ "name": t.name, "dtype": t.dtype.to_string(), "shape": t.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>() })).collect()
     };
     let c = model.contract();
-    let settings_from = if c.inference_recorded {
-        "vp2p.inference"
-    } else {
-        "the older keys (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px)"
-    };
     let text = if args.json {
         let v = json!({
             "source": path_json(&i.source), "runtime_library": path_json(&i.runtime_library),
             "inputs": tensors(&i.inputs), "outputs": tensors(&i.outputs),
-            "inference": c.inference.to_json(), "inference_from": settings_from, "metadata": i.metadata,
+            "inference": c.inference.to_json(), "metadata": i.metadata,
         });
         serde_json::to_string_pretty(&v)? + "\n"
     } else {
@@ -67,7 +62,7 @@ fn info(args: &InfoArgs) -> Result<()> {
                     writeln!(out, "  {:<22} {:<8} {}", t.name, t.dtype.to_string(), t.shape_text());
             }
         }
-        let _ = writeln!(out, "inference settings (from {settings_from}):");
+        let _ = writeln!(out, "inference settings (vp2p.inference):");
         for line in c.inference.describe() {
             let _ = writeln!(out, "  {line}");
         }

@@ -1,6 +1,6 @@
 //! `vp2p register --image I --cloud C --calib K [--camera 2|3] [--model M] [--json OUT]
-//! [--overlay OUT.png] [--pipeline default|published] [--refine] [--threads T]`: registers one
-//! image to one scan with the model's inference settings (or a named pipeline's, each flag
+//! [--overlay OUT.png] [--preset default|published] [--refine] [--threads T]`: registers one
+//! image to one scan with the model's inference settings (or a named preset's, each flag
 //! changing one field) and prints the pose (and RTE/RRE when the calibration holds the ground
 //! truth).
 
@@ -54,7 +54,7 @@ pub struct PipelineArgs {
     /// nuScenes' right-forward-up; forward-left-up, with a warning, where it has none).
     #[arg(long, value_enum)]
     pub lidar_axes: Option<Axes>,
-    /// The inference settings: the model's, a named pipeline's, flags changing one field each.
+    /// The inference settings: the model's, a named preset's, flags changing one field each.
     #[command(flatten)]
     pub settings: SettingsArgs,
     /// The plane to level the ground onto instead of the model's training plane, `NX,NY,NZ,D`

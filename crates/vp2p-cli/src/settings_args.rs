@@ -1,46 +1,46 @@
-//! The inference settings on the command line (`register`, `demo`, `bench`): a named pipeline
-//! (`--pipeline default|published`) and flags that each change one field of it
+//! The inference settings on the command line (`register`, `demo`, `bench`): a named preset
+//! (`--preset default|published`) and flags that each change one field of it
 //! (`vp2p_core::settings`).
 
 use anyhow::Result;
-use vp2p_core::settings::{InferenceSettings, MatcherKind, Pipeline, PnpSolver, SettingsOverrides};
+use vp2p_core::settings::{InferenceSettings, MatcherKind, PnpSolver, Preset, SettingsOverrides};
 
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct SettingsArgs {
     /// The inference settings to start from: `default` (the model's own, from its metadata) or
     /// `published` (the paper's: arg-max matcher, EPnP in RANSAC, 500 iterations, 1 px, no
     /// refinement). The flags below change one field each.
-    #[arg(long, value_parser = parse_pipeline)]
-    pub pipeline: Option<Pipeline>,
-    /// Matcher [default: the pipeline's].
+    #[arg(long, alias = "pipeline", value_parser = parse_preset)]
+    pub preset: Option<Preset>,
+    /// Matcher [default: the preset's].
     #[arg(long, value_enum)]
     pub matcher: Option<MatcherKind>,
-    /// Dual-softmax temperature [default: the pipeline's].
+    /// Dual-softmax temperature [default: the preset's].
     #[arg(long, allow_negative_numbers = true)]
     pub temperature: Option<f32>,
-    /// Overlap score a pixel or point must exceed, in [0, 1] [default: the pipeline's].
+    /// Overlap score a pixel or point must exceed, in [0, 1] [default: the preset's].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::score_threshold)]
     pub score_threshold: Option<f32>,
-    /// Most pixels kept [default: the pipeline's].
+    /// Most pixels kept [default: the preset's].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::cap)]
     pub max_pixels: Option<usize>,
-    /// Most points kept [default: the pipeline's].
+    /// Most points kept [default: the preset's].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::cap)]
     pub max_points: Option<usize>,
     /// When fewer pixels (points) pass the threshold, keep this many of the highest scores
-    /// [default: the pipeline's; 0: the threshold alone].
+    /// [default: the preset's; 0: the threshold alone].
     #[arg(long, allow_negative_numbers = true)]
     pub min_kept: Option<usize>,
-    /// Minimal solver of PnP-RANSAC [default: the pipeline's].
+    /// Minimal solver of PnP-RANSAC [default: the preset's].
     #[arg(long, value_enum)]
     pub solver: Option<PnpSolver>,
-    /// Most RANSAC iterations [default: the pipeline's].
+    /// Most RANSAC iterations [default: the preset's].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::ransac_iterations)]
     pub ransac_iterations: Option<usize>,
-    /// RANSAC inlier threshold, pixels of the feature grid [default: the pipeline's].
+    /// RANSAC inlier threshold, pixels of the feature grid [default: the preset's].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::ransac_threshold_px)]
     pub ransac_threshold_px: Option<f64>,
-    /// Local optimisation in RANSAC, `true` or `false` [default: the pipeline's].
+    /// Local optimisation in RANSAC, `true` or `false` [default: the preset's].
     #[arg(long, value_name = "BOOL")]
     pub local_optimization: Option<bool>,
     /// Refine the pose on the inliers (robust Levenberg-Marquardt) and report its covariance.
@@ -51,13 +51,13 @@ pub struct SettingsArgs {
     #[arg(long)]
     pub no_level_ground: bool,
     /// Half-width of the band around the ground plane that counts as ground when it is fitted,
-    /// metres, in (0, 1] [default: the pipeline's, 0.03 for the shipped model: about twice a
+    /// metres, in (0, 1] [default: the preset's, 0.03 for the shipped model: about twice a
     /// Velodyne's range noise; widen it for a noisier LiDAR].
     #[arg(long, allow_negative_numbers = true, value_parser = crate::option_ranges::ground_band_m)]
     pub ground_band_m: Option<f64>,
 }
 
-fn parse_pipeline(text: &str) -> std::result::Result<Pipeline, String> {
+fn parse_preset(text: &str) -> std::result::Result<Preset, String> {
     text.parse().map_err(|e: vp2p_core::Error| e.to_string())
 }
 
@@ -81,14 +81,14 @@ impl SettingsArgs {
         }
     }
 
-    /// The settings of `pipeline` (or `--pipeline`, or `default`) for a model whose own are
+    /// The settings of `preset` (or `--preset`, or `default`) for a model whose own are
     /// `model`, with the flags' changes.
     pub fn settings(
         &self,
         model: &InferenceSettings,
-        pipeline: Option<Pipeline>,
+        preset: Option<Preset>,
     ) -> Result<InferenceSettings> {
-        let base = pipeline.or(self.pipeline).unwrap_or_default().settings(model);
+        let base = preset.or(self.preset).unwrap_or_default().settings(model);
         Ok(self.overrides().apply(&base)?)
     }
 }

@@ -60,7 +60,7 @@ fn guess(truth: &Rigid3) -> Rigid3 {
 /// CameraInfo with its coefficients) and `ignored.mcap` (the lens's images, CameraInfo with
 /// none); returns the rig's true extrinsic.
 fn write_recordings(d: &Path) -> Rigid3 {
-    let twin_params = vp2p_synth::SynthParams::default();
+    let twin_params = vp2p_synth::SynthOptions::default();
     let mut lens_params = twin_params.clone();
     lens_params.camera.distortion = LENS;
     let street = vp2p_synth::Street::new(&twin_params.scene, 7, "lens", FRAMES);

@@ -7,10 +7,17 @@
 //! with into its metadata (`vp2p.inference`, the JSON of [`InferenceSettings::to_json`]); the
 //! model's contract reads them back ([`crate::network::ModelContract::inference`]), and
 //! `vp2p register`, `vp2p bench`, the embedding API and the trainer's validation all start from
-//! there. A model exported before the key existed gets [`InferenceSettings::legacy`] from its
-//! older keys: the pipeline it ran with then.
+//! there; a model without them is refused (`vp2p-train retune` writes them into it).
 //!
-//! Named pipelines ([`Pipeline`]) pick a whole set: `default` (the model's own) or `published`
+//! Names: `*Options` are one algorithm's parameters as its caller passes them
+//! ([`MatchOptions`], [`crate::pairs::PairOptions`], [`crate::plan::PlanOptions`],
+//! [`crate::pose::PnpRansacOptions`], [`crate::ground::GroundOptions`], the calibration's
+//! `FineOptions`, the registration's `RegisterOptions`, the generator's `SynthOptions`);
+//! `*Settings` are the recorded, serialisable choice that a model carries and the command line
+//! changes ([`InferenceSettings`], [`PnpSettings`], [`GroundSettings`]), resolved into the
+//! options of each stage ([`PnpSettings::ransac_options`]).
+//!
+//! Named presets ([`Preset`]) pick a whole set: `default` (the model's own) or `published`
 //! (the paper's inference: arg-max matcher on the first 2,800 pixels and 8,500 points above
 //! 0.95, EPnP in RANSAC, 500 iterations, 1 px, no refinement). [`SettingsOverrides`] then
 //! changes one field at a time (the command line's flags).
@@ -117,40 +124,19 @@ pub const MAX_GROUND_BAND_M: f64 = 1.0;
 pub const DEFAULT_TEMPERATURE: f32 = 0.1;
 
 impl Default for InferenceSettings {
-    /// This project's pipeline at the published threshold and caps: what a model without
-    /// recorded settings runs ([`InferenceSettings::legacy`]).
+    /// This project's pipeline at the published threshold and caps: the dual-softmax matcher
+    /// (temperature 0.1, the top scores, at least 256 kept), upright two-point RANSAC without
+    /// local optimisation (10,000 iterations, 1 px), no refinement, the ground levelled in a
+    /// 3 cm band. (Without local optimisation because over matches that are mostly wrong the
+    /// 6-DoF step drifts towards their structure: 40 held-out synthetic pairs,
+    /// `examples/match_quality.rs`, 24 within 2 m and 5 deg without it, 21 with it.)
     fn default() -> Self {
-        let m = MatchOptions::default();
-        Self::legacy(m.score_threshold, m.max_pixels, m.max_points, 1.0)
-    }
-}
-
-impl InferenceSettings {
-    /// The settings of a model exported before `vp2p.inference`, from its older keys
-    /// (`vp2p.score_threshold`, `vp2p.max_pixels`, `vp2p.max_points`,
-    /// `vp2p.ransac_threshold_px`): the dual-softmax matcher (temperature 0.1, the top scores,
-    /// at least 256 kept), upright two-point RANSAC without local optimisation (10,000
-    /// iterations), no refinement, the ground levelled in a 3 cm band. (Without local
-    /// optimisation because over matches that are mostly wrong the 6-DoF step drifts towards
-    /// their structure: 40 held-out synthetic pairs, `examples/match_quality.rs`, 24 within 2 m
-    /// and 5 deg without it, 21 with it.)
-    pub fn legacy(
-        score_threshold: f32,
-        max_pixels: usize,
-        max_points: usize,
-        ransac_threshold_px: f64,
-    ) -> Self {
         Self {
-            matcher: MatchOptions {
-                score_threshold,
-                max_pixels,
-                max_points,
-                ..MatchOptions::default()
-            },
+            matcher: MatchOptions::default(),
             pnp: PnpSettings {
                 solver: PnpSolver::Upright,
                 max_iterations: 10_000,
-                threshold_px: ransac_threshold_px,
+                threshold_px: 1.0,
                 local_optimization: false,
                 refine: false,
             },
@@ -160,7 +146,9 @@ impl InferenceSettings {
             },
         }
     }
+}
 
+impl InferenceSettings {
     /// The published inference (PROTOCOL.md): overlap scores above 0.95, the first 2,800
     /// pixels (raster order) and 8,500 points (in order), each pixel's point of highest cosine
     /// similarity, EPnP in RANSAC with 500 iterations at 1 px, no refinement. The ground
@@ -340,7 +328,7 @@ fn on_off(b: bool) -> &'static str {
 
 /// A named set of inference settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Pipeline {
+pub enum Preset {
     /// The model's own settings (its metadata).
     #[default]
     Default,
@@ -348,41 +336,40 @@ pub enum Pipeline {
     Published,
 }
 
-impl Pipeline {
+impl Preset {
     pub const NAMES: [&'static str; 2] = ["default", "published"];
 
-    /// The settings of this pipeline for a model whose own settings are `model`.
+    /// The settings of this preset for a model whose own settings are `model`.
     pub fn settings(self, model: &InferenceSettings) -> InferenceSettings {
         match self {
-            Pipeline::Default => model.clone(),
-            Pipeline::Published => InferenceSettings::published(model.ground.clone()),
+            Preset::Default => model.clone(),
+            Preset::Published => InferenceSettings::published(model.ground.clone()),
         }
     }
 
     pub fn name(self) -> &'static str {
         match self {
-            Pipeline::Default => "default",
-            Pipeline::Published => "published",
+            Preset::Default => "default",
+            Preset::Published => "published",
         }
     }
 }
 
-impl fmt::Display for Pipeline {
+impl fmt::Display for Preset {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
     }
 }
 
-impl FromStr for Pipeline {
+impl FromStr for Preset {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
         match s {
-            "default" => Ok(Pipeline::Default),
-            "published" => Ok(Pipeline::Published),
-            _ => Err(invalid(format!(
-                "unknown pipeline '{s}' (known: {})",
-                Pipeline::NAMES.join(", ")
-            ))),
+            "default" => Ok(Preset::Default),
+            "published" => Ok(Preset::Published),
+            _ => {
+                Err(invalid(format!("unknown preset '{s}' (known: {})", Preset::NAMES.join(", "))))
+            }
         }
     }
 }
@@ -487,9 +474,11 @@ mod tests {
 
     #[test]
     fn presets_and_overrides() {
-        let model = InferenceSettings::legacy(0.9, 1000, 4000, 1.5);
-        assert_eq!(Pipeline::Default.settings(&model), model);
-        let published = Pipeline::Published.settings(&model);
+        let mut model = InferenceSettings::default();
+        (model.matcher.score_threshold, model.matcher.max_pixels) = (0.9, 1000);
+        (model.matcher.max_points, model.pnp.threshold_px) = (4000, 1.5);
+        assert_eq!(Preset::Default.settings(&model), model);
+        let published = Preset::Published.settings(&model);
         assert_eq!(
             (published.matcher_kind(), published.matcher.selection, published.matcher.min_kept),
             (MatcherKind::ArgMax, Selection::FirstInOrder, 0)
@@ -504,12 +493,8 @@ mod tests {
             (PnpSolver::Epnp, 500, 1.0, false)
         );
         assert_eq!(published.ground, model.ground);
-        assert_eq!("published".parse::<Pipeline>().unwrap(), Pipeline::Published);
-        assert!("paper"
-            .parse::<Pipeline>()
-            .unwrap_err()
-            .to_string()
-            .contains("default, published"));
+        assert_eq!("published".parse::<Preset>().unwrap(), Preset::Published);
+        assert!("paper".parse::<Preset>().unwrap_err().to_string().contains("default, published"));
 
         // One field at a time; the rest as it was.
         let o = SettingsOverrides {
@@ -542,22 +527,13 @@ mod tests {
     fn published_settings_give_the_published_ransac() {
         let published = InferenceSettings::published(GroundSettings { level: true, band_m: 0.03 });
         assert_eq!(published.pnp.ransac_options(0), PnpRansacOptions::published_epnp());
-        let legacy = InferenceSettings::default().pnp.ransac_options(7);
+        let ours = InferenceSettings::default().pnp.ransac_options(7);
         assert_eq!(
-            (
-                legacy.solver,
-                legacy.ransac.local_optimization,
-                legacy.lo_max_iterations,
-                legacy.ransac.seed
-            ),
+            (ours.solver, ours.ransac.local_optimization, ours.lo_max_iterations, ours.ransac.seed),
             (PnpSolver::Upright, false, 0, 7)
         );
         assert_eq!(
-            (
-                legacy.ransac.max_iterations,
-                legacy.final_refinement.is_none(),
-                legacy.min_num_inliers
-            ),
+            (ours.ransac.max_iterations, ours.final_refinement.is_none(), ours.min_num_inliers),
             (10_000, true, 6)
         );
     }

@@ -4,7 +4,7 @@
 
 use image::Rgb;
 use nalgebra::Point3;
-use vp2p_synth::{generate_frame, Street, SynthParams};
+use vp2p_synth::{generate_frame, Street, SynthOptions};
 
 /// A perceptual-ish colour ramp from near (red) through yellow and green to far (blue).
 fn ramp(t: f64) -> [u8; 3] {
@@ -29,7 +29,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let out = args.get(1).map(String::as_str).unwrap_or("docs/synth-frame.png");
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let params = SynthParams::default();
+    let params = SynthOptions::default();
     let index: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
     let street = Street::new(&params.scene, seed, "00", index + 1);
     let frame = generate_frame(&street, &params, index);

@@ -5,14 +5,14 @@
 use std::time::Instant;
 
 use vp2p_synth::{
-    frame_seed, generate_frame, kitti, render_camera, scan_lidar, Street, SynthParams,
+    frame_seed, generate_frame, kitti, render_camera, scan_lidar, Street, SynthOptions,
 };
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let frames: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(10);
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let params = SynthParams::default();
+    let params = SynthOptions::default();
     let street = Street::new(&params.scene, seed, "00", frames);
     let mut secs = Vec::new();
     for f in 0..frames {

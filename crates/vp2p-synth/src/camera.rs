@@ -15,7 +15,7 @@ use crate::shapes::{Ray, V3};
 
 /// Options of the camera renderer.
 #[derive(Clone, Debug, PartialEq)]
-pub struct CameraParams {
+pub struct CameraOptions {
     /// Standard deviation of the sensor noise, in 8-bit levels.
     pub noise_sigma: f64,
     /// Cast shadows from the sun.
@@ -29,7 +29,7 @@ pub struct CameraParams {
     pub distortion: vp2p_core::io::distortion::Distortion,
 }
 
-impl Default for CameraParams {
+impl Default for CameraOptions {
     fn default() -> Self {
         Self {
             noise_sigma: 2.0,
@@ -106,7 +106,7 @@ pub fn render_camera(
     scene: &Scene,
     rig: &Rig,
     cam: usize,
-    params: &CameraParams,
+    params: &CameraOptions,
     noise_seed: u64,
 ) -> Rendered {
     let k = rig.intrinsics(cam);

@@ -21,7 +21,7 @@ pub enum SynthError {
         source: image::ImageError,
     },
     #[error("invalid synthesis parameters: {what}")]
-    InvalidParams { what: String },
+    InvalidOptions { what: String },
     #[error("cannot build a pool of {threads} threads: {source}")]
     ThreadPool {
         threads: usize,

@@ -20,7 +20,7 @@ use vp2p_core::{PointCloud, Rigid3};
 
 use crate::error::{Result, SynthError};
 use crate::street::{Street, FRAME_PERIOD_S};
-use crate::{generate_frame, SynthParams};
+use crate::{generate_frame, SynthOptions};
 
 /// A number in KITTI's notation: `digits` decimals, a signed two-digit exponent.
 pub fn kitti_sci(x: f64, digits: usize) -> String {
@@ -51,7 +51,7 @@ fn rigid_12(t: &Rigid3) -> [f64; 12] {
 }
 
 /// The text of `calib.txt`.
-pub fn calib_text(params: &SynthParams) -> String {
+pub fn calib_text(params: &SynthOptions) -> String {
     let mut s = String::new();
     for (i, p) in params.rig.p.iter().enumerate() {
         s += &line(&format!("P{i}"), p);
@@ -63,7 +63,7 @@ pub fn calib_text(params: &SynthParams) -> String {
 }
 
 /// The text of `poses/NN.txt` for frames `0..frames`.
-pub fn poses_text(street: &Street, params: &SynthParams, frames: usize) -> String {
+pub fn poses_text(street: &Street, params: &SynthOptions, frames: usize) -> String {
     let velo_from_cam0 = params.rig.cam0_from_velo.inverse();
     let world_from_cam0 =
         |f| street.world_from_velo(f, params.lidar.mount_height_m) * velo_from_cam0;
@@ -122,7 +122,7 @@ pub struct SequenceSummary {
 /// KITTI odometry layout, frames in parallel; `progress` is called with the number of frames
 /// done after each one. The output depends only on the parameters, `seed` and `sequence`.
 pub fn write_sequence_with(
-    params: &SynthParams,
+    params: &SynthOptions,
     out_dir: &Path,
     sequence: &str,
     frames: usize,
@@ -130,14 +130,14 @@ pub fn write_sequence_with(
     progress: impl Fn(usize) + Sync,
 ) -> Result<SequenceSummary> {
     if frames == 0 {
-        return Err(SynthError::InvalidParams {
+        return Err(SynthError::InvalidOptions {
             what: "the number of frames must be positive".into(),
         });
     }
     if sequence.is_empty()
         || !sequence.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
     {
-        return Err(SynthError::InvalidParams {
+        return Err(SynthError::InvalidOptions {
             what: format!("sequence name {sequence:?} must be letters, digits, '-' or '_'"),
         });
     }

@@ -40,17 +40,17 @@ use std::path::Path;
 use vp2p_core::rng::Rng;
 use vp2p_core::{PointCloud, Rigid3};
 
-pub use camera::{render_camera, CameraParams, Rendered};
+pub use camera::{render_camera, CameraOptions, Rendered};
 pub use error::{Result, SynthError};
 pub use kitti::{write_sequence_with, SequenceSummary};
-pub use lidar::{scan_lidar, LidarParams};
+pub use lidar::{scan_lidar, LidarOptions};
 pub use rig::Rig;
 pub use scene::Scene;
 pub use street::Street;
 
 /// Options of the scene layout.
 #[derive(Clone, Debug, PartialEq)]
-pub struct SceneParams {
+pub struct SceneOptions {
     /// Length of street one block of content covers (metres of arc length).
     pub block_m: f64,
     /// Blocks within this arc-length distance of the ego vehicle are in a frame's scene
@@ -72,7 +72,7 @@ pub struct SceneParams {
     pub max_speed_mps: f64,
 }
 
-impl Default for SceneParams {
+impl Default for SceneOptions {
     fn default() -> Self {
         Self {
             block_m: 20.0,
@@ -89,21 +89,21 @@ impl Default for SceneParams {
 
 /// Everything a synthetic sequence depends on besides its seed and name.
 #[derive(Clone, Debug, PartialEq)]
-pub struct SynthParams {
-    pub scene: SceneParams,
-    pub camera: CameraParams,
-    pub lidar: LidarParams,
+pub struct SynthOptions {
+    pub scene: SceneOptions,
+    pub camera: CameraOptions,
+    pub lidar: LidarOptions,
     pub rig: Rig,
     /// Render the right colour camera (`image_3`, P3) too.
     pub image_3: bool,
 }
 
-impl Default for SynthParams {
+impl Default for SynthOptions {
     fn default() -> Self {
         Self {
-            scene: SceneParams::default(),
-            camera: CameraParams::default(),
-            lidar: LidarParams::default(),
+            scene: SceneOptions::default(),
+            camera: CameraOptions::default(),
+            lidar: LidarOptions::default(),
             rig: Rig::kitti(),
             image_3: false,
         }
@@ -133,7 +133,7 @@ pub fn frame_seed(street: &Street, frame: usize, sensor: &str) -> u64 {
 }
 
 /// Generates frame `frame` of a street.
-pub fn generate_frame(street: &Street, params: &SynthParams, frame: usize) -> FrameData {
+pub fn generate_frame(street: &Street, params: &SynthOptions, frame: usize) -> FrameData {
     let scene = street.scene_with_height(frame, params.lidar.mount_height_m);
     let cams: &[usize] = if params.image_3 { &[2, 3] } else { &[2] };
     let images = cams
@@ -161,7 +161,7 @@ pub fn generate_frame(street: &Street, params: &SynthParams, frame: usize) -> Fr
 /// (`synthetic/sequences/SEQ/image_C/NNNNNN.png`, `.../velodyne/NNNNNN.bin`), which errors name.
 pub fn generate_core_frame(
     street: &Street,
-    params: &SynthParams,
+    params: &SynthOptions,
     frame: usize,
     camera: usize,
 ) -> vp2p_core::io::Frame {
@@ -189,7 +189,7 @@ pub fn generate_core_frame(
 /// model's training plane. A model whose `vp2p.ground_plane` is another rig's (the shipped one
 /// records KITTI's) registers synthetic frames levelled onto this one
 /// (`RegisterOptions::ground_target`); None when no frame has a ground.
-pub fn rig_ground_plane(params: &SynthParams) -> Option<vp2p_core::ground::GroundPlane> {
+pub fn rig_ground_plane(params: &SynthOptions) -> Option<vp2p_core::ground::GroundPlane> {
     let mut planes: Vec<[f64; 4]> = Vec::new();
     for seed in 0..2 {
         let street = Street::new(&params.scene, seed, "ground", 4);
@@ -233,7 +233,7 @@ pub fn write_sequence(
     seed: u64,
     progress: impl Fn(usize) + Sync,
 ) -> Result<SequenceSummary> {
-    write_sequence_with(&SynthParams::default(), out_dir, sequence, frames, seed, progress)
+    write_sequence_with(&SynthOptions::default(), out_dir, sequence, frames, seed, progress)
 }
 
 /// Runs `f` on a pool of `threads` threads (all cores when `None`), so one option sets the

@@ -13,7 +13,7 @@ use crate::shapes::{Ray, V3};
 
 /// Options of the LiDAR simulator.
 #[derive(Clone, Debug, PartialEq)]
-pub struct LidarParams {
+pub struct LidarOptions {
     pub beams: usize,
     pub elevation_max_deg: f64,
     pub elevation_min_deg: f64,
@@ -33,7 +33,7 @@ pub struct LidarParams {
     pub reflectance_noise: f64,
 }
 
-impl Default for LidarParams {
+impl Default for LidarOptions {
     fn default() -> Self {
         Self {
             beams: 64,
@@ -51,7 +51,7 @@ impl Default for LidarParams {
     }
 }
 
-impl LidarParams {
+impl LidarOptions {
     /// A noise- and dropout-free scanner (for tests of the geometry).
     pub fn exact() -> Self {
         Self { range_noise_m: 0.0, dropout: false, reflectance_noise: 0.0, ..Self::default() }
@@ -83,7 +83,7 @@ impl LidarParams {
 
 /// Scans the scene from its Velodyne pose; points in the Velodyne frame (x forward, y left,
 /// z up), beam by beam from the top, each beam in azimuth order.
-pub fn scan_lidar(scene: &Scene, params: &LidarParams, seed: u64) -> PointCloud {
+pub fn scan_lidar(scene: &Scene, params: &LidarOptions, seed: u64) -> PointCloud {
     let elev = params.elevations_deg();
     let steps = (360.0 / params.azimuth_step_deg).round() as usize;
     let origin = scene.world_from_velo.translation.vector.into();

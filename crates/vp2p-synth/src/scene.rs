@@ -9,10 +9,10 @@ use crate::material::{Material, Surface, TexCoord};
 use crate::objects::Objects;
 use crate::shapes::{Ray, Shape, P3, V3};
 use crate::street::{Lighting, Street, FRAME_PERIOD_S};
-use crate::SceneParams;
+use crate::SceneOptions;
 
 /// The Velodyne's height above the road when nothing else is said: KITTI's mounting, 1.73 m
-/// (`LidarParams::default`'s).
+/// (`LidarOptions::default`'s).
 pub const DEFAULT_LIDAR_HEIGHT_M: f64 = 1.73;
 
 /// Height of the open ground (grass, dirt) beyond the street: just below the road surface.
@@ -49,7 +49,7 @@ impl Scene {
     }
 
     /// The scene of `frame` of a sequence (see [`Street::scene`]).
-    pub fn generate(params: &SceneParams, seed: u64, sequence: &str, frame: usize) -> Scene {
+    pub fn generate(params: &SceneOptions, seed: u64, sequence: &str, frame: usize) -> Scene {
         Street::new(params, seed, sequence, frame + 1).scene(frame)
     }
 

@@ -12,7 +12,7 @@ use vp2p_core::Rigid3;
 
 use crate::material::Rgb;
 use crate::shapes::{P3, V3};
-use crate::SceneParams;
+use crate::SceneOptions;
 
 /// Frame period of the sequence (KITTI records at 10 Hz).
 pub const FRAME_PERIOD_S: f64 = 0.1;
@@ -54,7 +54,7 @@ pub struct Lighting {
     pub haze_m: f64,
 }
 
-/// What domain randomisation ([`crate::SceneParams::randomise`]) draws for a street; without
+/// What domain randomisation ([`crate::SceneOptions::randomise`]) draws for a street; without
 /// it, no greenery beyond the usual and the fixed parked-car probability.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Variety {
@@ -68,7 +68,7 @@ pub struct Variety {
 impl Variety {
     /// The variety of street `(seed, sequence)`: drawn from its own stream when `params`
     /// randomise, so that the street's other draws stay as they were.
-    pub fn of(params: &SceneParams, seed: u64, sequence: &str) -> Variety {
+    pub fn of(params: &SceneOptions, seed: u64, sequence: &str) -> Variety {
         if !params.randomise {
             return Variety { greenery: 0.0, parked_car_prob: params.parked_car_prob };
         }
@@ -103,7 +103,7 @@ struct Lane {
 pub struct Street {
     pub seed: u64,
     pub sequence: String,
-    pub params: SceneParams,
+    pub params: SceneOptions,
     pub cross: CrossSection,
     pub lighting: Lighting,
     pub variety: Variety,
@@ -124,7 +124,7 @@ fn seq_rng(seed: u64, sequence: &str, what: &str) -> Rng {
 
 impl Street {
     /// The street long enough for `frames` frames.
-    pub fn new(params: &SceneParams, seed: u64, sequence: &str, frames: usize) -> Street {
+    pub fn new(params: &SceneOptions, seed: u64, sequence: &str, frames: usize) -> Street {
         let mut rng = seq_rng(seed, sequence, "street");
         let lanes_per_dir = if rng.uniform() < 0.7 { 1 } else { 2 };
         let cross = CrossSection {
@@ -351,8 +351,8 @@ mod tests {
     #[test]
     fn randomised_streets_vary_in_greenery_and_parking_and_plain_ones_do_not() {
         use crate::material::Material;
-        let plain = SceneParams::default();
-        let randomised = SceneParams { randomise: true, ..plain.clone() };
+        let plain = SceneOptions::default();
+        let randomised = SceneOptions { randomise: true, ..plain.clone() };
         let foliage = |street: &Street| {
             street
                 .scene(0)
@@ -391,7 +391,7 @@ mod tests {
 
     #[test]
     fn street_prefix_does_not_depend_on_the_frame_count() {
-        let p = SceneParams::default();
+        let p = SceneOptions::default();
         let a = Street::new(&p, 3, "00", 10);
         let b = Street::new(&p, 3, "00", 2000);
         assert!(b.length() > a.length());
@@ -403,7 +403,7 @@ mod tests {
 
     #[test]
     fn centre_line_has_unit_speed() {
-        let s = Street::new(&SceneParams::default(), 11, "04", 3000);
+        let s = Street::new(&SceneOptions::default(), 11, "04", 3000);
         for i in 0..(s.length() as usize - 1) {
             let (a, _) = s.at(i as f64);
             let (b, _) = s.at(i as f64 + 1.0);

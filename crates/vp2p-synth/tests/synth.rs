@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3x4, Point3, Vector4};
 use vp2p_synth::{
-    generate_frame, scan_lidar, with_threads, write_sequence, LidarParams, SceneParams, Street,
-    SynthParams,
+    generate_frame, scan_lidar, with_threads, write_sequence, LidarOptions, SceneOptions, Street,
+    SynthOptions,
 };
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -57,10 +57,10 @@ fn read_bin(path: &Path) -> Vec<[f32; 4]> {
 #[test]
 fn every_lidar_point_lies_on_a_scene_surface() {
     for seed in [3u64, 8] {
-        let params = SynthParams::default();
+        let params = SynthOptions::default();
         let street = Street::new(&params.scene, seed, "00", 1);
         let scene = street.scene(0);
-        let cloud = scan_lidar(&scene, &LidarParams::exact(), 17);
+        let cloud = scan_lidar(&scene, &LidarOptions::exact(), 17);
         assert!(cloud.len() > 60_000, "a full sweep of a street scene: {} points", cloud.len());
         let mut worst: f64 = 0.0;
         for p in cloud.xyz.iter().step_by(37) {
@@ -86,7 +86,7 @@ fn projected_points_land_on_pixels_rendered_from_the_same_surface() {
     let (p2, tr) = (calib_matrix(&calib, "P2"), calib_matrix(&calib, "Tr"));
     let points = read_bin(&seq.join("velodyne/000000.bin"));
     // The written image is the rendered one.
-    let params = SynthParams::default();
+    let params = SynthOptions::default();
     let street = Street::new(&params.scene, seed, "03", 1);
     let frame = generate_frame(&street, &params, 0);
     let render = &frame.images[0].1;
@@ -164,7 +164,7 @@ fn same_seed_gives_byte_identical_files_on_any_thread_count() {
 
 #[test]
 fn scenes_of_different_seeds_differ() {
-    let p = SceneParams::default();
+    let p = SceneOptions::default();
     let scenes: Vec<_> = (0..6u64).map(|s| Street::new(&p, s, "00", 1)).collect();
     // Street layouts differ: cross-sections and the course of long streets...
     let long: Vec<_> = (0..6u64).map(|s| Street::new(&p, s, "00", 2000)).collect();
@@ -182,7 +182,7 @@ fn scenes_of_different_seeds_differ() {
     // ... and so do the objects around frame 0 and the images.
     let counts: Vec<usize> = scenes.iter().map(|s| s.scene(0).shapes.len()).collect();
     assert!(counts.iter().any(|&c| c != counts[0]), "{counts:?}");
-    let params = SynthParams::default();
+    let params = SynthOptions::default();
     let a = generate_frame(&scenes[0], &params, 0);
     let b = generate_frame(&scenes[1], &params, 0);
     let diff: f64 = a.images[0]
@@ -206,11 +206,11 @@ fn bad_arguments_are_typed_errors() {
     let dir = temp_dir("bad");
     assert!(matches!(
         write_sequence(&dir, "00", 0, 1, |_| {}),
-        Err(vp2p_synth::SynthError::InvalidParams { .. })
+        Err(vp2p_synth::SynthError::InvalidOptions { .. })
     ));
     assert!(matches!(
         write_sequence(&dir, "../x", 1, 1, |_| {}),
-        Err(vp2p_synth::SynthError::InvalidParams { .. })
+        Err(vp2p_synth::SynthError::InvalidOptions { .. })
     ));
     // A file where a folder must go.
     std::fs::create_dir_all(&dir).unwrap();
@@ -224,7 +224,7 @@ fn bad_arguments_are_typed_errors() {
 fn the_data_layer_reads_the_written_sequence_back_with_the_written_calibration() {
     use vp2p_core::io::{Dataset, DatasetKind};
     let dir = temp_dir("readback");
-    let params = SynthParams { image_3: true, ..Default::default() };
+    let params = SynthOptions { image_3: true, ..Default::default() };
     vp2p_synth::write_sequence_with(&params, &dir, "05", 2, 4, |_| {}).unwrap();
     let ds = Dataset::open(&dir).unwrap();
     assert_eq!(ds.kind, DatasetKind::KittiOdometry);

@@ -14,7 +14,7 @@ use crate::frames::PyFrame;
 #[pyclass(name = "SynthSequence", module = "vp2p_train._native", frozen)]
 pub(crate) struct PySynthSequence {
     street: vp2p_synth::Street,
-    params: vp2p_synth::SynthParams,
+    params: vp2p_synth::SynthOptions,
     seed: u64,
     sequence: String,
     frames: usize,
@@ -35,7 +35,7 @@ impl PySynthSequence {
                 "sequence name {sequence:?} must be letters, digits, '-' or '_'"
             )));
         }
-        let mut params = vp2p_synth::SynthParams::default();
+        let mut params = vp2p_synth::SynthOptions::default();
         params.scene.randomise = randomise;
         let street = vp2p_synth::Street::new(&params.scene, seed, &sequence, frames);
         Ok(Self { street, params, seed, sequence, frames })

@@ -171,13 +171,18 @@ def test_export_names_metadata_and_parity(exported):
     meta = {p.key: p.value for p in m.metadata_props}
     assert meta["vp2p.plan_version"] == str(bridge.PLAN_VERSION)
     assert json.loads(meta["vp2p.plan_options"]) == bridge.resolve_plan_options(cfg.data.plan)
-    assert meta["vp2p.image_height"] == "160" and meta["vp2p.image_width"] == "512"
-    assert json.loads(meta["vp2p.config"])["preset"] == "tiny"
-    assert float(meta["vp2p.score_threshold"]) == 0.95 and meta["vp2p.git_revision"]
+    pair = json.loads(meta["vp2p.pair_options"])
+    assert (pair["crop_height"], pair["crop_width"]) == (160, 512)
+    assert json.loads(meta["vp2p.config"])["preset"] == "tiny" and meta["vp2p.git_revision"]
+    # Nothing restates the options or the inference settings.
+    from vp2p_train.export import RESTATED_KEYS
+
+    assert not set(meta) & set(RESTATED_KEYS)
     # The inference settings validation used, in the form vp2p-core reads.
     from vp2p_train.config import inference_settings
 
     assert json.loads(meta["vp2p.inference"]) == inference_settings(cfg.eval)
+    assert json.loads(meta["vp2p.inference"])["matcher"]["score_threshold"] == 0.95
     assert json.loads(meta["vp2p.inference"])["pnp"] == {"solver": "upright", "max_iterations": 10000, "threshold_px": 1.0,
                                                          "local_optimization": False, "refine": False}
     assert max(rep["parity"]["max_abs_diff"].values()) < 1e-4
@@ -220,20 +225,27 @@ def test_retune_changes_only_the_inference_settings(exported, tmp_path, capsys):
     a, b = onnx.load(str(out)), onnx.load(str(new))
     assert a.graph == b.graph
     ma, mb = ({p.key: p.value for p in m.metadata_props} for m in (a, b))
-    assert (mb["vp2p.score_threshold"], mb["vp2p.max_points"]) == ("0.8", "9000")
     assert json.loads(mb["vp2p.config"])["eval"]["score_threshold"] == 0.8
-    assert {k for k in ma if ma[k] != mb[k]} == {"vp2p.score_threshold", "vp2p.max_points", "vp2p.inference", "vp2p.config"}
-    assert json.loads(mb["vp2p.inference"])["matcher"]["max_points"] == 9000
-    # Settings without an older key live in vp2p.inference alone; a model without it gains it.
+    assert {k for k in ma if ma[k] != mb[k]} == {"vp2p.inference", "vp2p.config"} and set(ma) == set(mb)
+    matcher = json.loads(mb["vp2p.inference"])["matcher"]
+    assert (matcher["score_threshold"], matcher["max_points"]) == (0.8, 9000)
+    # A model of an older export (no vp2p.inference, the options restated under keys of their
+    # own) gains the settings and loses the restated keys.
+    from vp2p_train.export import RESTATED_KEYS
+
     legacy = onnx.load(str(out))
     keep = [p for p in legacy.metadata_props if p.key != "vp2p.inference"]
     del legacy.metadata_props[:]
     legacy.metadata_props.extend(keep)
+    for key in RESTATED_KEYS:
+        e = legacy.metadata_props.add()
+        e.key, e.value = key, "1"
     onnx.save(legacy, str(tmp_path / "legacy.onnx"))
     assert cli_main(["retune", str(tmp_path / "legacy.onnx"), "--out", str(tmp_path / "p3p.onnx"), "--solver", "p3p", "--refine", "true"]) == 0
     assert json.loads(capsys.readouterr().out)["changed"] == {"solver": ["upright", "p3p"], "refine": [False, True]}
     mp = {p.key: p.value for p in onnx.load(str(tmp_path / "p3p.onnx")).metadata_props}
     assert (json.loads(mp["vp2p.inference"])["pnp"]["solver"], json.loads(mp["vp2p.inference"])["pnp"]["refine"]) == ("p3p", True)
+    assert not set(mp) & set(RESTATED_KEYS)
     # The ground plane fitted anew on the recorded config's training frames, as the export does.
     from vp2p_train.export import training_ground_plane
 

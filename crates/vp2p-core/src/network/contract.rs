@@ -8,16 +8,14 @@
 //! - outputs: `pixel_descriptors` f32 `[T x D]` (`T = H/stride * W/stride` cells, row-major),
 //!   `pixel_scores` f32 `[T]`, `point_descriptors` f32 `[N x D]`, `point_scores` f32 `[N]`;
 //! - metadata (strings): `vp2p.plan_version` (= [`PLAN_VERSION`]), `vp2p.pair_options` and
-//!   `vp2p.plan_options` (JSON objects, read by [`crate::options`]), `vp2p.descriptor_dim`,
-//!   `vp2p.score_threshold`, `vp2p.max_pixels`, `vp2p.max_points`, `vp2p.ransac_threshold_px`,
-//!   and the redundant sizes (`vp2p.image_height`, `vp2p.image_width`, `vp2p.grid_height`,
-//!   `vp2p.grid_width`, `vp2p.grid_stride`, `vp2p.num_points`, `vp2p.voxel_size_m`,
-//!   `vp2p.pair_voxel_size_m`, `vp2p.plan_inputs`), which must agree with the options;
-//!   optionally `vp2p.ground_plane` (`nx,ny,nz,d`: where the training pairs' camera sees the
-//!   ground, [`crate::ground::GroundPlane`]; models exported without it are not levelled) and
-//!   `vp2p.inference` (the [`InferenceSettings`] the model was validated with, JSON; the
-//!   threshold and caps above must agree with it; a model without it runs
-//!   [`InferenceSettings::legacy`] of those keys).
+//!   `vp2p.plan_options` (JSON objects, read by [`crate::options`]; every size above follows
+//!   from them), `vp2p.descriptor_dim`, `vp2p.inference` (the [`InferenceSettings`] the model
+//!   was validated with, JSON) and optionally `vp2p.ground_plane` (`nx,ny,nz,d`: where the
+//!   training pairs' camera sees the ground, [`crate::ground::GroundPlane`]; models exported
+//!   without it are not levelled). Other keys (the training config, the git revision, the keys
+//!   of older exports that restated the options) are not read. A model exported before
+//!   `vp2p.inference` existed is refused with the command that rewrites its metadata
+//!   (`vp2p-train retune MODEL --out NEW`).
 //!
 //! [`check_contract`] compares a model's signature and metadata with this and returns the
 //! [`ModelContract`] (the options the model was trained with) or one [`Error::Model`] that names
@@ -142,12 +140,8 @@ pub struct ModelContract {
     pub plan: PlanOptions,
     /// Descriptor size `D`.
     pub descriptor_dim: usize,
-    /// What runs after the network: matcher, PnP, ground levelling (`vp2p.inference`, or
-    /// [`InferenceSettings::legacy`] of the older keys).
+    /// What runs after the network: matcher, PnP, ground levelling (`vp2p.inference`).
     pub inference: InferenceSettings,
-    /// Whether the metadata records `vp2p.inference` (false: the settings come from the older
-    /// keys).
-    pub inference_recorded: bool,
     /// The ground plane of the training pairs in their camera frame, when the export recorded it.
     pub ground_plane: Option<GroundPlane>,
 }
@@ -252,36 +246,16 @@ pub fn check_contract(
     let plan = plan_options_from_json(&options("vp2p.plan_options", "plan options")?)
         .map_err(|e| fail(format!("metadata 'vp2p.plan_options': {e}")))?;
     let descriptor_dim = parse("vp2p.descriptor_dim")?;
-    let count = |key: &str| -> Result<usize> {
-        let v = parse(key)?;
-        if v >= 0.0 && v.fract() == 0.0 {
-            Ok(v as usize)
-        } else {
-            Err(fail(format!("metadata '{key}' = {v} is not a count")))
-        }
-    };
-    let (score_threshold, max_pixels, max_points) = (
-        parse("vp2p.score_threshold")? as f32,
-        count("vp2p.max_pixels")?,
-        count("vp2p.max_points")?,
-    );
-    let ransac_threshold_px = parse("vp2p.ransac_threshold_px")?;
-    if !(ransac_threshold_px.is_finite() && ransac_threshold_px > 0.0) {
-        return Err(fail(format!(
-            "metadata 'vp2p.ransac_threshold_px' = {ransac_threshold_px} must be positive"
-        )));
-    }
-    let legacy =
-        InferenceSettings::legacy(score_threshold, max_pixels, max_points, ransac_threshold_px);
-    let inference = match metadata.get("vp2p.inference") {
-        // The older keys, checked as a flag or `vp2p.inference` would be.
-        None => {
-            legacy.validate().map_err(|e| fail(format!("metadata (vp2p.score_threshold, vp2p.max_pixels, vp2p.max_points, vp2p.ransac_threshold_px): {e}")))?;
-            legacy.clone()
-        }
-        Some(text) => InferenceSettings::from_json(text)
-            .map_err(|e| fail(format!("metadata 'vp2p.inference': {e}")))?,
-    };
+    let inference =
+        match metadata.get("vp2p.inference") {
+            None => return Err(fail(
+                "metadata has no 'vp2p.inference' (the inference settings): exported by an older \
+                 trainer; `vp2p-train retune MODEL --out NEW` writes them from its recorded config"
+                    .into(),
+            )),
+            Some(text) => InferenceSettings::from_json(text)
+                .map_err(|e| fail(format!("metadata 'vp2p.inference': {e}")))?,
+        };
     let ground_plane = match metadata.get("vp2p.ground_plane") {
         None => None,
         Some(v) => Some(
@@ -289,52 +263,18 @@ pub fn check_contract(
                 .map_err(|e| fail(format!("metadata 'vp2p.ground_plane' = {v:?}: {e}")))?,
         ),
     };
-    let inference_recorded = metadata.contains_key("vp2p.inference");
     let contract = ModelContract {
         plan_version,
         pair,
         plan,
         descriptor_dim: descriptor_dim as usize,
         inference,
-        inference_recorded,
         ground_plane,
     };
 
     let mut diffs = Vec::new();
-    // The older keys restate the recorded settings' threshold and caps.
-    let (m, lm) = (&contract.inference.matcher, &legacy.matcher);
-    for (key, got, want) in [
-        ("vp2p.score_threshold", lm.score_threshold as f64, m.score_threshold as f64),
-        ("vp2p.max_pixels", lm.max_pixels as f64, m.max_pixels as f64),
-        ("vp2p.max_points", lm.max_points as f64, m.max_points as f64),
-        ("vp2p.ransac_threshold_px", ransac_threshold_px, contract.inference.pnp.threshold_px),
-    ] {
-        if (got - want).abs() > 1e-6 * want.abs().max(1.0) {
-            diffs
-                .push(format!("metadata '{key}' = {got} disagrees with 'vp2p.inference' ({want})"));
-        }
-    }
-    // The redundant sizes must agree with the options they restate.
     let (gw, gh) = contract.grid_size();
     let p = &contract.pair;
-    for (key, want) in [
-        ("vp2p.image_height", p.crop_height as f64),
-        ("vp2p.image_width", p.crop_width as f64),
-        ("vp2p.grid_height", gh as f64),
-        ("vp2p.grid_width", gw as f64),
-        ("vp2p.grid_stride", p.grid_stride as f64),
-        ("vp2p.num_points", p.num_points as f64),
-        ("vp2p.voxel_size_m", contract.plan.voxel_size_m as f64),
-        ("vp2p.pair_voxel_size_m", p.voxel_size_m as f64),
-    ] {
-        if let Some(v) = metadata.get(key) {
-            match v.trim().parse::<f64>() {
-                Ok(got) if (got - want).abs() <= 1e-6 * want.abs().max(1.0) => {}
-                _ => diffs
-                    .push(format!("metadata '{key}' = {v} disagrees with the options ({want})")),
-            }
-        }
-    }
     if contract.descriptor_dim == 0 || descriptor_dim.fract() != 0.0 {
         diffs.push(format!(
             "metadata 'vp2p.descriptor_dim' = {descriptor_dim} is not a positive count"
@@ -355,14 +295,6 @@ pub fn check_contract(
     let got_names: Vec<&str> = inputs.iter().map(|i| i.name.as_str()).collect();
     let want_names: Vec<&str> = want_inputs.iter().map(|i| i.name.as_str()).collect();
     list_difference(&mut diffs, "inputs", &got_names, &want_names);
-    if let Some(listed) = metadata.get("vp2p.plan_inputs") {
-        if listed.split(',').map(str::trim).ne(want_names[2..].iter().copied()) {
-            diffs.push(
-                "metadata 'vp2p.plan_inputs' differs from the plan arrays of 'vp2p.plan_options'"
-                    .into(),
-            );
-        }
-    }
     for w in &want_inputs {
         if let Some(g) = inputs.iter().find(|i| i.name == w.name) {
             check_tensor(&mut diffs, "input", g, &w.dtype, &w.dims);
@@ -442,12 +374,7 @@ mod tests {
             ("vp2p.pair_options", pair_options_to_json(pair).to_string()),
             ("vp2p.plan_options", serde_json::to_string(plan).unwrap()),
             ("vp2p.descriptor_dim", "32".into()),
-            ("vp2p.score_threshold", "0.95".into()),
-            ("vp2p.max_pixels", "2800".into()),
-            ("vp2p.max_points", "8500".into()),
-            ("vp2p.ransac_threshold_px", "1.0".into()),
-            ("vp2p.num_points", pair.num_points.to_string()),
-            ("vp2p.plan_inputs", GeometryPlan::array_names(plan).join(",")),
+            ("vp2p.inference", InferenceSettings::default().to_json().to_string()),
         ] {
             m.insert(k.to_string(), v);
         }
@@ -512,16 +439,27 @@ mod tests {
             let e = check_contract(Path::new("m.onnx"), &i, &o, &bad).unwrap_err().to_string();
             assert!(e.starts_with("m.onnx: metadata") && e.contains(what), "{key} = {value}: {e}");
         };
-        // The older keys (no 'vp2p.inference'): the same ranges as --score-threshold and the caps.
-        for t in ["9.95", "-0.95", "NaN"] {
-            refused("vp2p.score_threshold", t, "score_threshold");
+        // The recorded settings: the ranges of --score-threshold, the caps and the threshold.
+        let settings = |change: &dyn Fn(&mut InferenceSettings)| {
+            let mut s = InferenceSettings::default();
+            change(&mut s);
+            s.to_json().to_string()
+        };
+        refused("vp2p.inference", &settings(&|s| s.matcher.score_threshold = f32::NAN), "f64");
+        for t in [9.95, -0.95] {
+            refused(
+                "vp2p.inference",
+                &settings(&|s| s.matcher.score_threshold = t),
+                "score_threshold",
+            );
         }
-        refused("vp2p.max_pixels", "0", "caps 0 pixels");
-        refused("vp2p.ransac_threshold_px", "1e30", "threshold");
-        // The recorded settings: the same.
-        let mut s = InferenceSettings::legacy(0.95, 2800, 8500, 1.0);
-        s.pnp.max_iterations = usize::MAX;
-        refused("vp2p.inference", &s.to_json().to_string(), "pnp.max_iterations");
+        refused("vp2p.inference", &settings(&|s| s.matcher.max_pixels = 0), "caps 0 pixels");
+        refused("vp2p.inference", &settings(&|s| s.pnp.threshold_px = 1e30), "threshold");
+        refused(
+            "vp2p.inference",
+            &settings(&|s| s.pnp.max_iterations = usize::MAX),
+            "pnp.max_iterations",
+        );
         // A ground plane below the camera's origin (D < 0), or of no height.
         refused("vp2p.ground_plane", "0,1,0,-1.65", "vp2p.ground_plane");
         refused("vp2p.ground_plane", "0,1,0,0", "height D");
@@ -535,24 +473,24 @@ mod tests {
         assert_eq!(c.pair, pair);
         assert_eq!(c.plan, tiny_plan());
         assert_eq!((c.descriptor_dim, c.grid_size()), (32, (128, 40)));
-        // No 'vp2p.inference': the pipeline of the older keys.
-        assert_eq!(
-            (c.inference.clone(), c.inference_recorded),
-            (InferenceSettings::legacy(0.95, 2800, 8500, 1.0), false)
-        );
+        assert_eq!(c.inference, InferenceSettings::default());
         assert_eq!(c.ground_plane, None);
-        // Recorded settings are read; the older keys must restate their threshold and caps.
+        // The recorded settings are read as they are; keys that older exports wrote beside
+        // them (restating a part) are not read.
         let mut recorded = InferenceSettings::published(c.inference.ground.clone());
         recorded.pnp.refine = true;
+        recorded.matcher.max_points = 4000;
         let mut m3 = m.clone();
         m3.insert("vp2p.inference".into(), recorded.to_json().to_string());
+        m3.insert("vp2p.max_points".into(), "8500".into());
+        m3.insert("vp2p.num_points".into(), "1234".into());
         let c3 = check_contract(Path::new("m.onnx"), &i, &o, &m3).unwrap();
-        assert_eq!((c3.inference, c3.inference_recorded), (recorded.clone(), true));
-        recorded.matcher.max_points = 4000;
-        m3.insert("vp2p.inference".into(), recorded.to_json().to_string());
+        assert_eq!(c3.inference, recorded);
+        m3.remove("vp2p.inference");
         let e = check_contract(Path::new("m.onnx"), &i, &o, &m3).unwrap_err().to_string();
         assert!(
-            e.contains("'vp2p.max_points' = 8500 disagrees with 'vp2p.inference' (4000)"),
+            e.starts_with("m.onnx: metadata has no 'vp2p.inference'")
+                && e.contains("vp2p-train retune"),
             "{e}"
         );
         m3.insert("vp2p.inference".into(), r#"{"matcher": {}}"#.into());
@@ -608,11 +546,8 @@ mod tests {
         assert!(e.contains("unexpected inputs v3_point_index"), "{e}");
 
         let mut m5 = m.clone();
-        m5.insert("vp2p.num_points".into(), "1234".into());
-        m5.remove("vp2p.max_points");
-        assert!(check(&i, &o, &m5).contains("no 'vp2p.max_points'"));
-        m5.insert("vp2p.max_points".into(), "8500".into());
-        assert!(check(&i, &o, &m5).contains("'vp2p.num_points' = 1234 disagrees"));
+        m5.remove("vp2p.descriptor_dim");
+        assert!(check(&i, &o, &m5).contains("no 'vp2p.descriptor_dim'"));
 
         let mut o2 = o.clone();
         o2[0].shape[1] = Dim::Fixed(64);

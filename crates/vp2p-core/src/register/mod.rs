@@ -115,7 +115,7 @@ pub struct RegisterOptions {
     /// Seed of the point draw, the ground fit and RANSAC.
     pub seed: u64,
     /// The inference settings (matcher, PnP, ground levelling); `None`: the model's own
-    /// ([`crate::network::ModelContract::inference`]). [`crate::settings::Pipeline`] and
+    /// ([`crate::network::ModelContract::inference`]). [`crate::settings::Preset`] and
     /// [`crate::settings::SettingsOverrides`] derive others from those.
     pub inference: Option<InferenceSettings>,
     /// The plane to level the ground onto instead of the model's `vp2p.ground_plane`: where the

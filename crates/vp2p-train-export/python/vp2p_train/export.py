@@ -7,11 +7,10 @@ descriptors and overlap scores out.
   weights), with dynamic point, voxel, pair and centre counts;
 - outputs: ``pixel_descriptors`` [T x D], ``pixel_scores`` [T] (T = H/4 * W/4 cells,
   row-major), ``point_descriptors`` [N x D], ``point_scores`` [N]; descriptors L2-normalised;
-- metadata (``metadata_props``, all strings): ``vp2p.plan_version``, input sizes, grid size,
-  descriptor size, point count, voxel size, the pair and plan options (JSON), the inference
-  settings validation used (``vp2p.inference``, JSON: matcher, PnP, ground levelling; its
-  threshold and caps also under their older keys), the full config (JSON), the git revision,
-  and ``vp2p.ground_plane``
+- metadata (``metadata_props``, all strings): ``vp2p.plan_version``, the descriptor size, the
+  pair and plan options (JSON: every size the runtime needs follows from them), the inference
+  settings validation used (``vp2p.inference``, JSON: matcher, PnP, ground levelling), the
+  full config (JSON), the git revision, and ``vp2p.ground_plane``
   (``nx,ny,nz,d``: the median ground plane of the training frames seen from the camera, which
   the registration levels users' clouds onto);
 - checks: ``onnx.checker`` on the file, and a parity run of ONNX Runtime against PyTorch on a
@@ -132,24 +131,11 @@ def metadata(cfg: Config, names: list[str], ground: list[float] | None = None) -
     extra = {"vp2p.ground_plane": ground_plane_text(ground)} if ground is not None else {}
     return extra | {
         "vp2p.plan_version": str(bridge.PLAN_VERSION),
-        "vp2p.image_height": str(pair["crop_height"]),
-        "vp2p.image_width": str(pair["crop_width"]),
-        "vp2p.grid_height": str(pair["crop_height"] // pair["grid_stride"]),
-        "vp2p.grid_width": str(pair["crop_width"] // pair["grid_stride"]),
-        "vp2p.grid_stride": str(pair["grid_stride"]),
-        "vp2p.num_points": str(pair["num_points"]),
         "vp2p.point_features": "x,y,z,intensity,nx,ny,nz",
         "vp2p.image_format": "float32 [1 x 3 x H x W] RGB in [0, 1]",
         "vp2p.descriptor_dim": str(cfg.model.head.descriptor_dim),
-        "vp2p.voxel_size_m": str(plan["voxel_size_m"]),
-        "vp2p.pair_voxel_size_m": str(pair["voxel_size_m"]),
         "vp2p.pair_options": json.dumps(pair, sort_keys=True),
         "vp2p.plan_options": json.dumps(plan, sort_keys=True),
-        "vp2p.plan_inputs": ",".join(names),
-        "vp2p.score_threshold": str(cfg.eval.score_threshold),
-        "vp2p.max_pixels": str(cfg.eval.max_pixels),
-        "vp2p.max_points": str(cfg.eval.max_points),
-        "vp2p.ransac_threshold_px": str(cfg.eval.ransac_threshold_px),
         "vp2p.inference": json.dumps(inference_settings(cfg.eval), sort_keys=True),
         "vp2p.config": json.dumps(to_dict(cfg), sort_keys=True),
         "vp2p.git_revision": git_revision(),
@@ -243,31 +229,39 @@ def _config_overrides(d: dict) -> dict:
 
 
 # The inference settings (``EvalConfig`` fields) that `retune` may change without touching the
-# graph: type, valid range, and the older metadata key that restates it (None: only in
-# ``vp2p.inference``).
+# graph: type and valid range.
 EVAL_KEYS = {
-    "score_threshold": ("vp2p.score_threshold", float, lambda v: 0.0 <= v <= 1.0),
-    "max_pixels": ("vp2p.max_pixels", int, lambda v: v > 0),
-    "max_points": ("vp2p.max_points", int, lambda v: v > 0),
-    "ransac_threshold_px": ("vp2p.ransac_threshold_px", float, lambda v: v > 0.0),
-    "matcher": (None, str, lambda v: v in ("arg_max", "dual_softmax")),
-    "temperature": (None, float, lambda v: v > 0.0),
-    "selection": (None, str, lambda v: v in ("top_score", "first_in_order")),
-    "min_kept": (None, int, lambda v: v >= 0),
-    "solver": (None, str, lambda v: v in ("upright", "p3p", "epnp")),
-    "ransac_iterations": (None, int, lambda v: v > 0),
-    "local_optimization": (None, bool, lambda v: True),
-    "refine": (None, bool, lambda v: True),
-    "level_ground": (None, bool, lambda v: True),
-    "ground_band_m": (None, float, lambda v: 0.0 < v <= 1.0),
+    "score_threshold": (float, lambda v: 0.0 <= v <= 1.0),
+    "max_pixels": (int, lambda v: v > 0),
+    "max_points": (int, lambda v: v > 0),
+    "ransac_threshold_px": (float, lambda v: v > 0.0),
+    "matcher": (str, lambda v: v in ("arg_max", "dual_softmax")),
+    "temperature": (float, lambda v: v > 0.0),
+    "selection": (str, lambda v: v in ("top_score", "first_in_order")),
+    "min_kept": (int, lambda v: v >= 0),
+    "solver": (str, lambda v: v in ("upright", "p3p", "epnp")),
+    "ransac_iterations": (int, lambda v: v > 0),
+    "local_optimization": (bool, lambda v: True),
+    "refine": (bool, lambda v: True),
+    "level_ground": (bool, lambda v: True),
+    "ground_band_m": (float, lambda v: 0.0 < v <= 1.0),
 }
+
+# Keys that older exports wrote beside ``vp2p.pair_options``, ``vp2p.plan_options`` and
+# ``vp2p.inference``, restating parts of them; `retune` removes them.
+RESTATED_KEYS = (
+    "vp2p.image_height", "vp2p.image_width", "vp2p.grid_height", "vp2p.grid_width", "vp2p.grid_stride",
+    "vp2p.num_points", "vp2p.voxel_size_m", "vp2p.pair_voxel_size_m", "vp2p.plan_inputs",
+    "vp2p.score_threshold", "vp2p.max_pixels", "vp2p.max_points", "vp2p.ransac_threshold_px",
+)
 
 
 def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) -> dict:
     """Copies the ONNX model ``src`` to ``out`` with new inference settings (``EVAL_KEYS``;
     ``None`` keeps one) in its metadata (``vp2p.inference``, written anew from the recorded
-    config's ``eval`` section, which a model exported before it gains; and the older keys) and
-    in the ``eval`` section of its recorded config, and
+    config's ``eval`` section, which a model exported before it gains) and
+    in the ``eval`` section of its recorded config (the keys of older exports that restate the
+    options, ``RESTATED_KEYS``, are removed), and
     with ``refit_ground`` (``synthetic`` or a dataset folder: the model's training data) its
     ``vp2p.ground_plane`` fitted anew on the recorded config's training frames, as the export
     fits it (after a change to the ground fit); the graph and its weights are not touched.
@@ -289,14 +283,10 @@ def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) ->
     for name, value in settings.items():
         if value is None:
             continue
-        key, kind, valid = EVAL_KEYS[name]
+        kind, valid = EVAL_KEYS[name]
         value = kind(value)
         if not valid(value):
             raise ValueError(f"{name} = {value} is out of range")
-        if key is not None:
-            if key not in meta:
-                raise ValueError(f"{src}: no '{key}' metadata to change")
-            meta[key].value = str(value)
         changes[name] = [getattr(before, name), value]
         cfg.setdefault("eval", {})[name] = value
     _set_meta(model, meta, "vp2p.inference", json.dumps(inference_settings(make_config(_config_overrides(cfg)).eval), sort_keys=True))
@@ -309,6 +299,9 @@ def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) ->
         changes["ground_plane"] = [meta["vp2p.ground_plane"].value if "vp2p.ground_plane" in meta else None, value]
         _set_meta(model, meta, "vp2p.ground_plane", value)
     meta["vp2p.config"].value = json.dumps(cfg, sort_keys=True)
+    kept = [p for p in model.metadata_props if p.key not in RESTATED_KEYS]
+    del model.metadata_props[:]
+    model.metadata_props.extend(kept)
     out.parent.mkdir(parents=True, exist_ok=True)
     onnx.save(model, str(out))
     onnx.checker.check_model(str(out), full_check=True)
