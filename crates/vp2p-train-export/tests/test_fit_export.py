@@ -14,7 +14,9 @@ from vp2p_train.cli import main as cli_main
 from vp2p_train.config import make_config
 from vp2p_train.data import to_tensors
 from vp2p_train.export import OUTPUTS, export_run
-from vp2p_train.train import build_model, fit, revalidate
+from vp2p_train.fit import fit
+from vp2p_train.model import build_model
+from vp2p_train.validation import revalidate
 
 FIT = {"seed": 2, "preset": "tiny", "optim": {"epochs": 3, "pairs_per_epoch": 6, "batch_size": 1, "lr": 3e-3, "val_pairs": 1}}
 
@@ -130,7 +132,7 @@ def test_validate_rescores_a_checkpoint_as_the_run_did(tiny_run, capsys):
 
 
 def test_init_starts_from_another_runs_weights(tiny_run, tmp_path):
-    from vp2p_train.train import build_model
+    from vp2p_train.model import build_model
 
     src = torch.load(tiny_run / "checkpoint.pt", weights_only=False)["model"]
     # lr 1e-12: the new run's weights stay those it started from.
@@ -265,7 +267,7 @@ def test_cli_config_and_errors(tmp_path, capsys):
 
 
 def test_bench_breaks_a_step_down_and_runs_under_bf16_autocast(capsys):
-    from vp2p_train.train import step_time
+    from vp2p_train.step_bench import step_time
 
     row = step_time("tiny", steps=1, breakdown=True)
     parts = row["breakdown_cpu_seconds"]
@@ -281,7 +283,8 @@ def test_bench_breaks_a_step_down_and_runs_under_bf16_autocast(capsys):
 
 def test_bf16_autocast_trains_finite_losses():
     from vp2p_train.data import FrameSource, PairDataset
-    from vp2p_train.train import build_model, train_step
+    from vp2p_train.fit import train_step
+    from vp2p_train.model import build_model
 
     cfg = make_config({"seed": 3, "preset": "tiny", "optim": {"autocast": "bf16"}})
     model = build_model(cfg)
@@ -352,8 +355,8 @@ def test_init_from_an_exported_model_reproduces_it(exported, tmp_path):
     """--init MODEL.onnx: the weights read back from the ONNX file (folded convolutions and
     batch norms undone) give the exported function, and a run starts from them."""
     from vp2p_train.data import FrameSource, PairDataset
+    from vp2p_train.model import build_model
     from vp2p_train.onnx_weights import load_onnx_weights
-    from vp2p_train.train import build_model
 
     out, _, state = exported
     cfg = make_config(FIT)
@@ -400,9 +403,8 @@ def test_sample_norm_uses_each_pairs_own_statistics(exported, tmp_path):
     weights (checkpoint or ONNX) load into it."""
     from vp2p_train.data import FrameSource, PairDataset
     from vp2p_train.export import export_model
-    from vp2p_train.model import load_weights
+    from vp2p_train.model import build_model, load_weights
     from vp2p_train.onnx_weights import load_onnx_weights
-    from vp2p_train.train import build_model
 
     out, _, state = exported
     cfg = make_config({**FIT, "model": {"sample_norm": True}})
@@ -436,7 +438,8 @@ def test_validation_registers_as_vp2p_register_does(exported, tmp_path):
     the refinement) and validated with the same ``eval`` section."""
     from vp2p_train.data import FrameSource, PairDataset
     from vp2p_train.export import retune
-    from vp2p_train.train import build_model, match_and_register
+    from vp2p_train.model import build_model
+    from vp2p_train.validation import match_and_register
 
     out, _, state = exported
     other = {"matcher": "arg_max", "solver": "p3p", "local_optimization": True, "refine": True, "min_kept": 64}

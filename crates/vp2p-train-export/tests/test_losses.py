@@ -100,7 +100,7 @@ def test_pnp_loss_gradient_reaches_descriptors():
 
 def test_pair_loss_on_the_network(tiny_cfg, tiny_pair):
     from vp2p_train.data import to_tensors
-    from vp2p_train.train import build_model
+    from vp2p_train.model import build_model
 
     t = to_tensors(tiny_pair)
     net = build_model(tiny_cfg)
@@ -122,7 +122,8 @@ def test_pair_loss_on_the_network(tiny_cfg, tiny_pair):
 def test_ablations_train(ablation, tiny_pair):
     from vp2p_train.config import make_config
     from vp2p_train.data import to_tensors
-    from vp2p_train.train import build_model, train_step
+    from vp2p_train.fit import train_step
+    from vp2p_train.model import build_model
 
     cfg = make_config({"seed": 1, "preset": "tiny", **ablation})
     net = build_model(cfg)
@@ -135,8 +136,9 @@ def test_ablations_train(ablation, tiny_pair):
 def test_pnp_warm_up_schedule(tiny_pair):
     from vp2p_train.config import make_config
     from vp2p_train.data import to_tensors
+    from vp2p_train.fit import train_step
     from vp2p_train.losses import pnp_scale
-    from vp2p_train.train import build_model, train_step
+    from vp2p_train.model import build_model
 
     cfg = make_config({"seed": 1, "preset": "tiny", "loss": {"pnp_start_step": 10, "pnp_ramp_steps": 4}})
     assert [pnp_scale(cfg.loss, s) for s in (0, 9, 10, 11, 13, 100)] == [0.0, 0.0, 0.25, 0.5, 1.0, 1.0]
@@ -152,7 +154,7 @@ def test_pnp_warm_up_schedule(tiny_pair):
 
 
 def test_match_top1_counts_points_whose_nearest_pixel_is_at_their_projection():
-    from vp2p_train.train import match_top1
+    from vp2p_train.validation import match_top1
 
     w, h = 8, 4  # a grid of 32 cells, one descriptor each
     pix = F.normalize(torch.randn(w * h, 16, generator=torch.Generator().manual_seed(1)), dim=1)

@@ -10,8 +10,8 @@ from PIL import Image
 from vp2p_train import bridge
 from vp2p_train.cli import main as cli_main
 from vp2p_train.config import make_config
+from vp2p_train.fit import fit
 from vp2p_train.pack import pack, read_manifest, unpack, voxel_centroids
-from vp2p_train.train import fit
 
 BASELINE = np.array([-0.54, 0.0, 0.0])
 

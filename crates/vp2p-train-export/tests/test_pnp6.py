@@ -77,7 +77,8 @@ def test_pnp6_gradient_reaches_descriptors():
 def test_pair_loss_in_6dof(tiny_pair):
     from vp2p_train.config import make_config
     from vp2p_train.data import to_tensors
-    from vp2p_train.train import build_model, train_step
+    from vp2p_train.fit import train_step
+    from vp2p_train.model import build_model
 
     cfg = make_config({"seed": 1, "preset": "tiny", "loss": {"pnp_dof": 6}})
     net = build_model(cfg)

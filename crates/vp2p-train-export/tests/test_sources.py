@@ -12,7 +12,7 @@ from test_bridge import _write_kitti_odometry
 from vp2p_train import bridge
 from vp2p_train.config import make_config
 from vp2p_train.data import FrameKey, FrameSource, balance, parse_named_sources
-from vp2p_train.train import fit
+from vp2p_train.fit import fit
 
 
 def _keys(name, n):

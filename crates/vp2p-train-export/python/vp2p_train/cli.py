@@ -102,7 +102,7 @@ def _run(a) -> int:
         print(json.dumps(to_dict(make_config({"seed": a.seed, "preset": a.preset})), indent=2))
         return 0
     if a.cmd == "fit":
-        from .train import fit
+        from .fit import fit
 
         cfg = load_config(a.config)
         data = None if a.data == "synthetic" else a.data
@@ -112,7 +112,8 @@ def _run(a) -> int:
             init=Path(a.init) if a.init else None, val_data=a.val_data)
         return 0
     if a.cmd == "validate":
-        from .train import json_line, revalidate
+        from .run_log import json_line
+        from .validation import revalidate
 
         for row in revalidate(Path(a.run), [Path(c) for c in a.checkpoints], a.val_data, a.val_pairs):
             print(json_line(row), flush=True)
@@ -120,7 +121,7 @@ def _run(a) -> int:
     if a.cmd == "diagnose":
         from .diagnose import diagnose
         from .onnx_weights import model_config
-        from .train import json_line
+        from .run_log import json_line
 
         cfg = load_config(a.config) if a.config else model_config(Path(a.model))
         cfg = make_config({**to_dict(cfg), "seed": a.seed})
@@ -162,11 +163,11 @@ def _run(a) -> int:
     if a.cmd == "bench":
         import torch
 
-        from .train import step_time
+        from .fit import bf16_hardware
+        from .step_bench import step_time
 
         if a.threads:
             torch.set_num_threads(a.threads)
-        from .train import bf16_hardware
 
         if "bf16" in a.autocast and not bf16_hardware():
             print("note: this CPU has no bfloat16 arithmetic (AMX, AVX-512 BF16): autocast bf16 is emulated here", file=sys.stderr)

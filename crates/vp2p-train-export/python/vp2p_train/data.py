@@ -220,6 +220,19 @@ def to_tensors(pair: dict) -> dict:
     }
 
 
+def to_device(item: dict, device: torch.device) -> dict:
+    """A pair's tensors (and its plan's arrays) on ``device``; the rest as it is."""
+    out = {}
+    for k, v in item.items():
+        if isinstance(v, torch.Tensor):
+            out[k] = v.to(device)
+        elif k == "plan":
+            out[k] = {n: a.to(device) for n, a in v.items()}
+        else:
+            out[k] = v
+    return out
+
+
 class PairDataset(TorchDataset):
     """Training: item ``i`` of epoch ``e`` is draw ``g = e * length + i`` of the run, so that
     successive epochs walk on through the frames: pass ``g // len(keys)`` visits every key once,

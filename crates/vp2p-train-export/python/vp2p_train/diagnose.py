@@ -33,7 +33,8 @@ import torch
 from . import bridge
 from .config import Config, EvalConfig, inference_settings
 from .data import FrameSource, PairDataset, parse_named_sources
-from .train import build_model, forward_pair, match_top1
+from .model import build_model, forward_pair
+from .validation import match_top1
 
 
 def roc_auc(score: torch.Tensor, label: torch.Tensor) -> float:

@@ -15,7 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .config import ModelConfig
+from . import bridge
+from .config import Config, ModelConfig
 from .sparse import (
     DownConv3d,
     SubmanifoldConv3d,
@@ -410,3 +411,20 @@ class Vp2pNet(nn.Module):
 
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
+
+
+def build_model(cfg: Config) -> Vp2pNet:
+    """The network of ``cfg``, its initial weights drawn from the run seed."""
+    torch.manual_seed(cfg.seed)
+    return Vp2pNet(cfg.model, bridge.resolve_plan_options(cfg.data.plan))
+
+
+def forward_pair(model: Vp2pNet, item: dict, autocast: str = "off") -> dict:
+    """The network on one pair; ``autocast = "bf16"``: under bfloat16 autocast, the outputs
+    returned in float32 (the losses and the matcher always run in float32)."""
+    if autocast == "off":
+        return model(item["image"], item["point_features"], item["plan"])
+    device = item["image"].device.type
+    with torch.autocast(device, dtype=torch.bfloat16):
+        out = model(item["image"], item["point_features"], item["plan"])
+    return {k: v.float() for k, v in out.items()}

@@ -1,6 +1,7 @@
 """The training loop: AdamW, linear warm-up then cosine decay, gradient accumulation over the
-pairs of a batch, checkpoints and resume, validation with the Rust matcher settings, PnP and
-metrics (through the bridge), a CSV log per epoch and a PNG plot.
+pairs of a batch, checkpoints and resume, validation each epoch (``validation``: the Rust
+matcher settings, PnP and metrics through the bridge), a CSV log per epoch and a PNG plot
+(``run_log``).
 
 Run folder:
 - ``config.json``: the resolved, frozen config;
@@ -14,30 +15,30 @@ per GPU; ``optim.batch_size`` pairs per process and step; rank 0 validates and w
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from . import bridge
-from .config import Config, inference_settings, load_config, make_config, to_dict
+from .config import Config, make_config, to_dict
 from .data import (
     FrameSource,
     PairDataset,
     check_data,
     identity_collate,
     parse_named_sources,
+    to_device,
 )
 from .losses import pair_loss, pnp_scale
-from .model import Vp2pNet, count_parameters
+from .model import Vp2pNet, build_model, forward_pair
+from .run_log import append_csv, json_line, plot
+from .validation import selection_score, validate, validation_items
 
 
 def pick_device(name: str) -> torch.device:
@@ -134,15 +135,6 @@ class Distributed:
             dist.destroy_process_group()
 
 
-def unwrap(model) -> Vp2pNet:
-    return model.module if hasattr(model, "module") else model
-
-
-def build_model(cfg: Config) -> Vp2pNet:
-    torch.manual_seed(cfg.seed)
-    return Vp2pNet(cfg.model, bridge.resolve_plan_options(cfg.data.plan))
-
-
 def lr_factor(step: int, cfg: Config, total_steps: int) -> float:
     """Linear warm-up, then cosine from lr to min_lr."""
     o = cfg.optim
@@ -151,18 +143,6 @@ def lr_factor(step: int, cfg: Config, total_steps: int) -> float:
     p = min(1.0, (step - o.warmup_steps) / max(1, total_steps - o.warmup_steps))
     lo = o.min_lr / o.lr
     return lo + (1 - lo) * 0.5 * (1 + math.cos(math.pi * p))
-
-
-def to_device(item: dict, device: torch.device) -> dict:
-    out = {}
-    for k, v in item.items():
-        if isinstance(v, torch.Tensor):
-            out[k] = v.to(device)
-        elif k == "plan":
-            out[k] = {n: a.to(device) for n, a in v.items()}
-        else:
-            out[k] = v
-    return out
 
 
 HEADS = ("pixel_desc", "point_desc", "pixel_overlap", "point_overlap")
@@ -192,17 +172,6 @@ def trainable_parameters(net: Vp2pNet, freeze) -> list[torch.nn.Parameter]:
                 p.requires_grad_(False)
                 frozen.add(id(p))
     return [p for p in net.parameters() if id(p) not in frozen]
-
-
-def forward_pair(model: Vp2pNet, item: dict, autocast: str = "off") -> dict:
-    """The network on one pair; ``autocast = "bf16"``: under bfloat16 autocast, the outputs
-    returned in float32 (the losses and the matcher always run in float32)."""
-    if autocast == "off":
-        return model(item["image"], item["point_features"], item["plan"])
-    device = item["image"].device.type
-    with torch.autocast(device, dtype=torch.bfloat16):
-        out = model(item["image"], item["point_features"], item["plan"])
-    return {k: v.float() for k, v in out.items()}
 
 
 def bf16_hardware() -> bool:
@@ -245,116 +214,6 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
     opt.step()
     return sums
-
-
-def match_and_register(out: dict, item: dict, cfg: Config) -> dict:
-    """Inference on one pair as the ``vp2p`` pipeline does it after the network (vp2p-core's
-    ``register_network_output`` through the bridge: the matcher, PnP-RANSAC, the refinement) at
-    the inference settings the export records (``eval``, as ``vp2p.inference``), and the
-    errors: a checkpoint is judged by the pipeline its export will run."""
-    settings = inference_settings(cfg.eval)
-    res = bridge.register_outputs(
-        out["pixel_descriptors"].detach().cpu().numpy(), out["pixel_scores"].detach().cpu().numpy(),
-        out["point_descriptors"].detach().cpu().numpy(), out["point_scores"].detach().cpu().numpy(),
-        item["points"].cpu().numpy(), item["grid_K"].cpu().numpy(), (item["grid_width"], item["grid_height"]), settings,
-    )
-    found = bool(res["found"])
-    if found:
-        err = bridge.pose_error(res["cam_from_world"], item["cam_from_perturbed"])
-    else:
-        err = bridge.pose_error(np.eye(4), item["cam_from_perturbed"])
-        err["success"] = False
-    err["found"] = found
-    err["inliers"] = res["num_inliers"]
-    return err
-
-
-def match_top1(out: dict, item: dict, radius: float, cells_allowed: torch.Tensor | None = None) -> float:
-    """The share of a pair's points in the image (ground truth) whose most similar pixel
-    descriptor, over every cell of the grid (or the cells of the boolean ``cells_allowed``),
-    lies within ``radius`` cells (Chebyshev) of the point's projection: how well the
-    descriptors match, before any selection or RANSAC. A steadier figure than Acc on a few
-    dozen pairs (a pair counts by its many points, not as one success or failure). NaN for a
-    pair with no point in the image."""
-    cells = item["point_cell"]
-    inside = torch.nonzero(cells >= 0).squeeze(1)
-    if inside.numel() == 0:
-        return float("nan")
-    sim = out["point_descriptors"][inside] @ out["pixel_descriptors"].T
-    if cells_allowed is not None:
-        sim = sim.masked_fill(~cells_allowed, float("-inf"))
-    best = sim.argmax(1)
-    w = int(item["grid_width"])
-    true = cells[inside]
-    d = torch.maximum((best // w - true // w).abs(), (best % w - true % w).abs())
-    return float((d <= radius).float().mean())
-
-
-@torch.no_grad()
-def validate(model, items, cfg: Config, device, step: int | None = None) -> dict[str, float]:
-    """Validation rows' mean losses (the PnP losses weighted as at ``step``), pose figures and
-    descriptor matching (``match_top1``)."""
-    model.eval()
-    pnp_weight = 1.0 if step is None else pnp_scale(cfg.loss, step)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    rows = []
-    for item in items:
-        item = to_device(item, device)
-        out = forward_pair(model, item)
-        losses = pair_loss(out, item, cfg.loss, gen, pnp_weight)
-        r = match_and_register(out, item, cfg)
-        r.update({f"loss_{k}": float(v) for k, v in losses.items()})
-        r["match_top1"] = match_top1(out, item, cfg.loss.positive_radius_cells)
-        rows.append(r)
-    if not rows:
-        return {}
-    agg = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k.startswith("loss_")}
-    agg.update(_pose_stats(rows, ""))
-    sources = sorted({item.get("source", "") for item in items})
-    if len(sources) > 1:
-        for src in sources:
-            agg.update(_pose_stats([r for r, it in zip(rows, items) if it.get("source", "") == src], f"{src}_"))
-    return agg
-
-
-def _pose_stats(rows: list[dict], prefix: str) -> dict[str, float]:
-    """Mean and median RTE / RRE, Acc and the share of pairs with a pose, of validation rows."""
-    if not rows:
-        return {}
-    rte = [r["rte_m"] for r in rows]
-    rre = [r["rre_deg"] for r in rows]
-    return {f"{prefix}rte_m": float(np.mean(rte)), f"{prefix}rre_deg": float(np.mean(rre)),
-            f"{prefix}rte_median_m": float(np.median(rte)), f"{prefix}rre_median_deg": float(np.median(rre)),
-            f"{prefix}acc": float(np.mean([r["success"] for r in rows])), f"{prefix}found": float(np.mean([r["found"] for r in rows])),
-            f"{prefix}match_top1": float(np.nanmean([r["match_top1"] for r in rows])) if any(r["match_top1"] == r["match_top1"] for r in rows) else float("nan")}
-
-
-def plot(log_path: Path, png_path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with open(log_path) as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        return
-    ep = [int(r["epoch"]) for r in rows]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    for k in ("train_total", "train_descriptor", "train_detection", "val_loss_total"):
-        if k in rows[0] and rows[0][k] != "":
-            ax[0].plot(ep, [float(r[k]) for r in rows], marker="o", label=k)
-    ax[0].set_xlabel("epoch")
-    ax[0].set_ylabel("loss")
-    ax[0].legend()
-    for k in ("val_rte_m", "val_rre_deg"):
-        if k in rows[0] and rows[0][k] != "":
-            ax[1].plot(ep, [float(r[k]) for r in rows], marker="o", label=k)
-    ax[1].set_xlabel("epoch")
-    ax[1].legend()
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=100)
-    plt.close(fig)
 
 
 def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
@@ -500,7 +359,7 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
         if o.snapshot_every > 0 and (epoch + 1) % o.snapshot_every == 0:
             half = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in eval_net.state_dict().items()}
             torch.save({"model": half, "epoch": epoch, "config": to_dict(cfg)}, run / f"epoch_{epoch + 1:03d}.pt")
-        _append_csv(log_path, row)
+        append_csv(log_path, row)
         plot(log_path, run / "loss.png")
         if progress:
             print(json_line(row), flush=True)
@@ -509,166 +368,3 @@ def fit(cfg: Config, data: str | None, run: Path, resume: bool = False, progress
             break
     dist.close()
     return row
-
-
-def validation_items(cfg: Config, data: str | None, val_data: str | None) -> list[dict]:
-    """The validation pairs of a run: ``optim.val_pairs`` of ``val_data``'s frames, spread
-    over the whole drive, or the held-out frames of ``data``; seeded by the run seed alone."""
-    o = cfg.optim
-    _, val_keys = FrameSource(cfg, data).split(hold_out=True) if val_data is None else FrameSource(cfg, val_data).split(hold_out=False)
-    if val_data is not None and 0 < o.val_pairs < len(val_keys):
-        # A held-out drive: frames spread over the whole drive, not its first ones.
-        val_keys = [val_keys[(i * len(val_keys)) // o.val_pairs] for i in range(o.val_pairs)]
-    if o.val_pairs <= 0 or not val_keys:
-        return []
-    vds = PairDataset(cfg, val_data if val_data is not None else data, val_keys, min(o.val_pairs, max(o.val_pairs, len(val_keys))), "eval")
-    return [vds[i] for i in range(min(o.val_pairs, len(vds)))]
-
-
-def revalidate(run: Path, checkpoints: list[Path], val_data: str | None = None, val_pairs: int | None = None) -> list[dict]:
-    """Each checkpoint of ``run`` (its ``checkpoint.pt``, ``best.pt``, a kept epoch's or a
-    snapshot) on the run's own validation pairs (its config, ``data.txt`` and
-    ``val_data.txt``), as the run validated: the rows of ``validate`` with the checkpoint's
-    name and epoch. For choosing among checkpoints by a figure the run did not select by
-    (``match_top1``). ``val_data`` / ``val_pairs`` replace the run's validation sources and pair
-    count (a run made where the validation drive was not: a remote GPU host's)."""
-    for name in ("config.json", "data.txt"):
-        if not (run / name).is_file():
-            raise FileNotFoundError(f"{run / name}: not found (not a run folder)")
-    stored = json.loads((run / "config.json").read_text())
-    if val_pairs is not None and val_pairs < 1:
-        raise ValueError(f"--val-pairs {val_pairs}: at least 1")
-    if val_pairs is not None:
-        stored.setdefault("optim", {})["val_pairs"] = val_pairs
-    cfg = make_config(stored)
-    data = (run / "data.txt").read_text().strip()
-    data = None if data == "synthetic" else data
-    val_path = run / "val_data.txt"
-    if val_data is None and val_path.is_file():
-        val_data = val_path.read_text().strip()
-    if val_data is not None:
-        check_data(val_data)
-    from .onnx_weights import load_weights_file
-
-    items = validation_items(cfg, data, val_data)
-    if not items:
-        raise ValueError(f"{run}: the run has no validation pairs (optim.val_pairs = 0)")
-    if cfg.optim.threads > 0:
-        torch.set_num_threads(cfg.optim.threads)
-    net = build_model(cfg)
-    rows = []
-    for path in checkpoints:
-        if not path.is_file():
-            raise FileNotFoundError(f"{path} does not exist")
-        # An exported model too (the shipped one, as the reference on the same pairs).
-        ck = load_weights_file(net, path, cfg)
-        # An exported model carries no epoch: None (null), not a made-up 0.
-        row = {"checkpoint": str(path), "epoch": int(ck["epoch"]) + 1 if "epoch" in ck else None}
-        row.update({f"val_{k}": v for k, v in validate(net, items, cfg, torch.device("cpu")).items()})
-        rows.append(row)
-    return rows
-
-
-def json_line(row: dict) -> str:
-    """A log row as one JSON line, floats to 4 decimals."""
-    return json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()})
-
-
-def selection_score(row: dict, select_by: str) -> float:
-    """The figure best.pt minimises: the validation loss, for ``acc`` minus the validation
-    Acc with the loss as a tie-break (Acc moves in steps of 1 / pairs, the loss far less), for
-    ``match`` minus the validation ``match_top1`` (likewise)."""
-    loss = row.get("val_loss_total", row.get("train_total", float("inf")))
-    if select_by == "acc" and "val_acc" in row:
-        return -float(row["val_acc"]) + 1e-6 * float(loss)
-    if select_by == "match" and "val_match_top1" in row and row["val_match_top1"] == row["val_match_top1"]:
-        return -float(row["val_match_top1"]) + 1e-6 * float(loss)
-    return float(loss)
-
-
-def _append_csv(path: Path, row: dict) -> None:
-    rows = []
-    if path.is_file():
-        with open(path) as f:
-            rows = list(csv.DictReader(f))
-    rows.append({k: str(v) for k, v in row.items()})
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-
-
-def step_time(preset: str, steps: int = 3, seed: int = 0, overrides: dict | None = None, breakdown: bool = False) -> dict:
-    """Seconds per training step (forward + backward + AdamW, batch 1) of a preset on one
-    synthetic pair, wall and CPU (all threads), and the parameter count. ``overrides``: config
-    sections over the preset's (``{"optim": {"autocast": "bf16"}}``); ``breakdown``: also the
-    CPU seconds of each branch's forward and backward (each branch alone, under a random
-    output gradient), of the losses and of AdamW, medians of ``steps`` runs."""
-    cfg = make_config({"seed": seed, "preset": preset, **(overrides or {})})
-    model = build_model(cfg)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
-    keys, _ = FrameSource(cfg, None).split()
-    item = PairDataset(cfg, None, keys[:1], 1, "train")[0]
-    gen = torch.Generator().manual_seed(seed)
-    train_step(model, opt, [item], cfg, gen, torch.device("cpu"))  # warm-up
-    t, c = time.time(), time.process_time()
-    for _ in range(steps):
-        train_step(model, opt, [item], cfg, gen, torch.device("cpu"))
-    # CPU seconds too: on a shared (virtual) machine the wall time includes others' work.
-    row = {"preset": preset, "autocast": cfg.optim.autocast, "seconds_per_step": (time.time() - t) / steps,
-           "cpu_seconds_per_step": (time.process_time() - c) / steps, "parameters": count_parameters(model),
-           "points": int(item["point_features"].shape[0]), "voxels_level0": int(item["plan"]["v0_segment_offsets"].shape[0] - 1)}
-    if breakdown:
-        row["breakdown_cpu_seconds"] = step_breakdown(model, opt, item, cfg, gen, steps)
-    return row
-
-
-def step_breakdown(model, opt, item: dict, cfg: Config, gen: torch.Generator, runs: int) -> dict[str, float]:
-    """CPU seconds of the parts of a training step (see ``step_time``), medians of ``runs``."""
-    import statistics
-
-    model.train()
-    autocast = cfg.optim.autocast
-
-    def median_cpu(fn) -> float:
-        fn()
-        times = []
-        for _ in range(max(runs, 1)):
-            c = time.process_time()
-            fn()
-            times.append(time.process_time() - c)
-        return statistics.median(times)
-
-    def branch(module, *args):
-        def run(backward: bool):
-            with torch.set_grad_enabled(backward), torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast == "bf16"):
-                out = module(*args)
-            if backward:
-                outs = out if isinstance(out, tuple) else (out,)
-                sum((o.float() * torch.randn(o.shape, generator=gen)).sum() for o in outs).backward()
-        forward = median_cpu(lambda: run(False))
-        return forward, median_cpu(lambda: run(True)) - forward
-
-    parts: dict[str, float] = {}
-    inputs = {"pixel": (item["image"],), "point": (item["point_features"], item["plan"]), "voxel": (item["point_features"], item["plan"])}
-    for name, args in inputs.items():
-        module = getattr(model, name, None)
-        if module is not None:
-            parts[f"{name}_forward"], parts[f"{name}_backward"] = branch(module, *args)
-
-    with torch.no_grad():
-        network_out = forward_pair(model, item, autocast)
-
-    def losses():
-        out = {k: v.detach().requires_grad_(True) for k, v in network_out.items()}
-        pair_loss(out, item, cfg.loss, gen, 1.0)["total"].backward()
-
-    parts["losses_forward_backward"] = median_cpu(losses)
-    parts["adamw"] = median_cpu(opt.step)
-    return parts
-
-
-__all__ = ["build_model", "fit", "load_config", "make_config", "revalidate", "step_time"]
