@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from vp2p_train import pnp
+from vp2p_train import pnp4
 from vp2p_train.config import LossConfig
 from vp2p_train.losses import circle_loss, detection_loss, gumbel_correspondences, pair_loss, positives
 
@@ -54,7 +54,7 @@ def _scene(n=80, seed=0, yaw=0.7, t=(1.0, 0.2, 3.0)):
     cam = torch.stack([torch.rand(n, generator=g, dtype=torch.float64) * 16 - 8,
                        torch.rand(n, generator=g, dtype=torch.float64) * 3 - 1.5,
                        torch.rand(n, generator=g, dtype=torch.float64) * 20 + 5], 1)
-    R = pnp.rot_y(y_gt[:1])[0]
+    R = pnp4.rot_y(y_gt[:1])[0]
     x = (cam - y_gt[1:]) @ R  # perturbed-frame points: cam = R x + t
     uv = torch.stack([K[0, 0] * cam[:, 0] / cam[:, 2] + K[0, 2], K[1, 1] * cam[:, 1] / cam[:, 2] + K[1, 2]], 1)
     return x, uv, K, y_gt
@@ -63,18 +63,18 @@ def _scene(n=80, seed=0, yaw=0.7, t=(1.0, 0.2, 3.0)):
 def test_solver_recovers_the_pose():
     x, uv, K, y_gt = _scene()
     w = torch.full((x.shape[0],), 0.1, dtype=torch.float64)
-    y, H = pnp.solve_pose(x, uv, w, K)
+    y, H = pnp4.solve_pose(x, uv, w, K)
     assert torch.allclose(y, y_gt, atol=1e-6)
     assert torch.linalg.eigvalsh(H).min() > 0
-    assert float(pnp.gauss_newton_pose_loss(x, uv, w, K, y_gt)) < 1e-8
+    assert float(pnp4.gauss_newton_pose_loss(x, uv, w, K, y_gt)) < 1e-8
 
 
 def test_kl_loss_finite_and_lower_for_right_correspondences():
     x, uv, K, y_gt = _scene(seed=3)
     w = torch.full((x.shape[0],), 10.0 / x.shape[0], dtype=torch.float64)
-    right = pnp.pose_kl_loss(x, uv, w, K, y_gt)
+    right = pnp4.pose_kl_loss(x, uv, w, K, y_gt)
     g = torch.Generator().manual_seed(4)
-    wrong = pnp.pose_kl_loss(x[torch.randperm(x.shape[0], generator=g)], uv, w, K, y_gt)
+    wrong = pnp4.pose_kl_loss(x[torch.randperm(x.shape[0], generator=g)], uv, w, K, y_gt)
     assert math.isfinite(float(right)) and math.isfinite(float(wrong))
     assert right < wrong
 
@@ -91,7 +91,7 @@ def test_pnp_loss_gradient_reaches_descriptors():
     scores_pix, scores_pt = torch.full((n,), 0.9), torch.full((n,), 0.9)
     xs, w = gumbel_correspondences(pix, scores_pix, pt, scores_pt, x.float(), cells, cand, 0.1, gen)
     w = w / w.sum() * 10.0
-    loss = pnp.pose_kl_loss(xs, uv, w, K, y_gt) + pnp.gauss_newton_pose_loss(xs, uv, w, K, y_gt)
+    loss = pnp4.pose_kl_loss(xs, uv, w, K, y_gt) + pnp4.gauss_newton_pose_loss(xs, uv, w, K, y_gt)
     loss.backward()
     assert torch.isfinite(loss)
     assert pix.grad is not None and pix.grad.abs().sum() > 0

@@ -40,18 +40,18 @@ def test_exp_and_log_are_inverse():
 def test_solver_recovers_a_general_pose():
     x, uv, K, T = _scene6()
     w = torch.full((x.shape[0],), 0.1, dtype=torch.float64)
-    R, t, H = pnp6.solve_pose6(x, uv, w, K)
+    R, t, H = pnp6.solve_pose(x, uv, w, K)
     assert torch.allclose(R, T[:3, :3], atol=1e-6) and torch.allclose(t, T[:3, 3], atol=1e-5)
     assert torch.linalg.eigvalsh(H).min() > 0
-    assert float(pnp6.gauss_newton_pose_loss6(x, uv, w, K, T)) < 1e-8
+    assert float(pnp6.gauss_newton_pose_loss(x, uv, w, K, T)) < 1e-8
 
 
 def test_kl_loss6_finite_and_lower_for_right_correspondences():
     x, uv, K, T = _scene6(seed=3)
     w = torch.full((x.shape[0],), 10.0 / x.shape[0], dtype=torch.float64)
-    right = pnp6.pose_kl_loss6(x, uv, w, K, T)
+    right = pnp6.pose_kl_loss(x, uv, w, K, T)
     g = torch.Generator().manual_seed(4)
-    wrong = pnp6.pose_kl_loss6(x[torch.randperm(x.shape[0], generator=g)], uv, w, K, T)
+    wrong = pnp6.pose_kl_loss(x[torch.randperm(x.shape[0], generator=g)], uv, w, K, T)
     assert math.isfinite(float(right)) and math.isfinite(float(wrong))
     assert right < wrong
 
@@ -67,7 +67,7 @@ def test_pnp6_gradient_reaches_descriptors():
     xs, w = gumbel_correspondences(pix, torch.full((n,), 0.9), pt, torch.full((n,), 0.9), x.float(), idx, idx, 0.1,
                                    torch.Generator().manual_seed(0))
     w = w / w.sum() * 10.0
-    loss = pnp6.pose_kl_loss6(xs, uv, w, K, T) + pnp6.gauss_newton_pose_loss6(xs, uv, w, K, T)
+    loss = pnp6.pose_kl_loss(xs, uv, w, K, T) + pnp6.gauss_newton_pose_loss(xs, uv, w, K, T)
     loss.backward()
     assert torch.isfinite(loss)
     assert pix.grad is not None and pix.grad.abs().sum() > 0

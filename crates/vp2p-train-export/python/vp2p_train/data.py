@@ -23,7 +23,7 @@ from torch.utils.data import Dataset as TorchDataset
 
 from . import bridge
 from .config import Config
-from .pnp import pose_from_matrix
+from .pnp4 import pose_from_matrix
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,11 @@
   "without adaptive weighting" ablation);
 - detection loss: mean(1 - score) over in-samples + mean(score) over out-samples, pixels and
   points;
-- PnP losses (``pnp``): correspondences from a straight-through Gumbel-softmax over each
+- PnP losses (``pnp4``, ``pnp6``): correspondences from a straight-through Gumbel-softmax over each
   in-pixel's similarities to the sampled points (hard one-hot forward, softmax gradient), so
   the 3D point of a correspondence carries gradient to the descriptors; weights are the
   pixel's overlap score times the chosen point's (normalised); then EPro-PnP's KL loss and the
-  Gauss-Newton pose loss, in 4-DoF (``pnp``, the protocol's yaw + translation family) or 6-DoF
+  Gauss-Newton pose loss, in 4-DoF (``pnp4``, the protocol's yaw + translation family) or 6-DoF
   (``pnp6``) by ``loss.pnp_dof``.
 """
 
@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from . import pnp, pnp6
+from . import pnp4, pnp6
 from .config import LossConfig
 
 
@@ -148,14 +148,14 @@ def pair_loss(
         K = pair["grid_K"].double().cpu()
         if cfg.pnp_dof == 6:
             T_gt = torch.as_tensor(pair["cam_from_perturbed"], dtype=torch.float64)
-            sol6 = pnp6.solve_pose6(x, uv, w, K, cfg.huber_cells)
-            losses["pnp_kl"] = pnp6.pose_kl_loss6(x, uv, w, K, T_gt, cfg.huber_cells, cfg.is_rounds, cfg.is_samples, gen, sol6).to(dev)
-            losses["pose"] = pnp6.gauss_newton_pose_loss6(x, uv, w, K, T_gt, cfg.huber_cells, sol6).to(dev)
+            sol6 = pnp6.solve_pose(x, uv, w, K, cfg.huber_cells)
+            losses["pnp_kl"] = pnp6.pose_kl_loss(x, uv, w, K, T_gt, cfg.huber_cells, cfg.is_rounds, cfg.is_samples, gen, sol6).to(dev)
+            losses["pose"] = pnp6.gauss_newton_pose_loss(x, uv, w, K, T_gt, cfg.huber_cells, sol6).to(dev)
         else:
             y_gt = pair["y_gt"].cpu()
-            sol = pnp.solve_pose(x, uv, w, K, cfg.huber_cells)
-            losses["pnp_kl"] = pnp.pose_kl_loss(x, uv, w, K, y_gt, cfg.huber_cells, cfg.is_rounds, cfg.is_samples, gen, sol).to(dev)
-            losses["pose"] = pnp.gauss_newton_pose_loss(x, uv, w, K, y_gt, cfg.huber_cells, sol).to(dev)
+            sol = pnp4.solve_pose(x, uv, w, K, cfg.huber_cells)
+            losses["pnp_kl"] = pnp4.pose_kl_loss(x, uv, w, K, y_gt, cfg.huber_cells, cfg.is_rounds, cfg.is_samples, gen, sol).to(dev)
+            losses["pose"] = pnp4.gauss_newton_pose_loss(x, uv, w, K, y_gt, cfg.huber_cells, sol).to(dev)
         total = total + pnp_weight * (cfg.w_pnp_kl * losses["pnp_kl"] + cfg.w_pose * losses["pose"])
     losses["total"] = total
     return losses

@@ -1,21 +1,22 @@
-"""Differentiable 6-DoF PnP for the training losses (the general pose; ``pnp`` has the 4-DoF
-form that matches the protocol's yaw + planar perturbation).
+"""Differentiable 6-DoF PnP for the training losses (the general pose; ``pnp4`` has the 4-DoF
+form that matches the protocol's yaw + planar perturbation, ``pnp_common`` the pieces both
+share).
 
 A pose is parametrised around a reference ``(R_ref, t_ref)`` by ``y = (w, t)`` [6]:
 ``p_cam = exp([w]x) R_ref p + t`` (left perturbation, ``w`` an axis-angle vector, |w| < pi).
 
-- ``solve_pose6``: detached solver. Starts from the 4-DoF solution (``pnp.solve_pose``: yaw
+- ``solve_pose``: detached solver. Starts from the 4-DoF solution (``pnp4.solve_pose``: yaw
   grid + closed-form translation + Gauss-Newton), then Levenberg-Marquardt on all six degrees
   of freedom (IRLS Huber, the reference moved to the solution after every accepted step);
   returns ``(R, t, H)`` with ``H`` the Gauss-Newton Hessian in the (w, t) coordinates at the
   solution.
-- ``pose_kl_loss6``: EPro-PnP's KL divergence (Chen et al., CVPR 2022, eq. 7-9) in 6-DoF:
+- ``pose_kl_loss``: EPro-PnP's KL divergence (Chen et al., CVPR 2022, eq. 7-9) in 6-DoF:
   ``cost(y_gt) + log int exp(-cost(y)) dy`` over the (w, t) coordinates around the solution,
   by importance sampling (AMIS rounds, balance-heuristic weights) from a Gaussian with the
   inflated inverse Hessian as covariance, mixed with a wide proposal (w uniform in the ball of
   radius pi, translation Gaussian of 5 m). The measure is Lebesgue in (w, t), not the Haar
   measure of SO(3): they differ by a Jacobian that is ~1 near the solution, where the mass is.
-- ``gauss_newton_pose_loss6``: one differentiable Gauss-Newton step from the detached
+- ``gauss_newton_pose_loss``: one differentiable Gauss-Newton step from the detached
   solution, then ``(1 - cos angle(R' R_gt^T)) + huber(||t' - t_gt||^2)`` (the quaternion form
   ``2 - 2 <q', q_gt>^2`` of the same quantity).
 
@@ -29,7 +30,18 @@ import math
 import torch
 from torch import Tensor
 
-from . import pnp
+from . import pnp4
+from .pnp_common import (
+    MixtureProposal,
+    amis_log_evidence,
+    capped_step,
+    damped_step,
+    irls_system,
+    project,
+    projection_jacobian,
+    saturated_huber,
+    translation_term,
+)
 
 
 def skew(v: Tensor) -> Tensor:
@@ -68,44 +80,44 @@ def log_so3(R: Tensor) -> Tensor:
     return th / (2 * torch.sin(th)) * v
 
 
-def residuals6(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, K: Tensor) -> Tensor:
+def residuals(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, K: Tensor) -> Tensor:
     """y [S x 6] around R_ref [3 x 3], x [J x 3], uv [J x 2] -> [S x J x 2] grid pixels."""
     R = exp_so3(y[:, :3]) @ R_ref  # [S x 3 x 3]
-    return pnp.project(torch.einsum("sab,jb->sja", R, x) + y[:, None, 3:6], K) - uv
+    return project(torch.einsum("sab,jb->sja", R, x) + y[:, None, 3:6], K) - uv
 
 
-def robust_cost6(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> Tensor:
-    """Weighted Huber cost of the saturated residual norms (as ``pnp.robust_cost``): [S]."""
-    return pnp.saturated_huber(residuals6(y, R_ref, x, uv, K).norm(dim=-1), w, delta)
+def robust_cost(y: Tensor, R_ref: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> Tensor:
+    """Weighted Huber cost of the saturated residual norms (as ``pnp4.robust_cost``): [S]."""
+    return saturated_huber(residuals(y, R_ref, x, uv, K).norm(dim=-1), w, delta)
 
 
-def _normal_equations6(R: Tensor, t: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> tuple[Tensor, Tensor]:
+def _normal_equations(R: Tensor, t: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float) -> tuple[Tensor, Tensor]:
     """IRLS-Huber Gauss-Newton system at (R, t) in the (w, t) coordinates: H [6 x 6], g [6]."""
     q = x @ R.T  # [J x 3]
     p = q + t
-    dr_dp = pnp.projection_jacobian(p, K)  # [J x 2 x 3]
+    dr_dp = projection_jacobian(p, K)  # [J x 2 x 3]
     dp_dw = -skew(q)  # d(exp(w) q)/dw at 0
     Jm = torch.cat([dr_dp @ dp_dw, dr_dp], dim=-1)  # [J x 2 x 6]
-    return pnp.irls_system(pnp.project(p, K) - uv, Jm, w, delta)
+    return irls_system(project(p, K) - uv, Jm, w, delta)
 
 
 @torch.no_grad()
-def solve_pose6(x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0, iterations: int = 12) -> tuple[Tensor, Tensor, Tensor]:
+def solve_pose(x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0, iterations: int = 12) -> tuple[Tensor, Tensor, Tensor]:
     """Detached 6-DoF pose of weighted correspondences: (R [3 x 3], t [3], H [6 x 6])."""
     x, uv, w, K = (a.detach().double() for a in (x, uv, w, K))
-    y4, _ = pnp.solve_pose(x, uv, w, K, delta)
-    R, t = pnp.rot_y(y4[:1])[0], y4[1:].clone()
+    y4, _ = pnp4.solve_pose(x, uv, w, K, delta)
+    R, t = pnp4.rot_y(y4[:1])[0], y4[1:].clone()
     zero6 = torch.zeros(1, 6, dtype=torch.float64)
 
     def cost_at(R_: Tensor, t_: Tensor) -> Tensor:
         y = zero6.clone()
         y[0, 3:] = t_
-        return robust_cost6(y, R_, x, uv, w, K, delta)[0]
+        return robust_cost(y, R_, x, uv, w, K, delta)[0]
 
     cost, damping = cost_at(R, t), 1e-3
     for _ in range(iterations):
-        H, g = _normal_equations6(R, t, x, uv, w, K, delta)
-        s = pnp.damped_step(H, g, damping)
+        H, g = _normal_equations(R, t, x, uv, w, K, delta)
+        s = damped_step(H, g, damping)
         R_new = exp_so3(s[None, :3])[0] @ R
         t_new = t + s[3:]
         c_new = cost_at(R_new, t_new)
@@ -113,7 +125,7 @@ def solve_pose6(x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0,
             R, t, cost, damping = R_new, t_new, c_new, max(damping * 0.3, 1e-6)
         else:
             damping *= 10.0
-    H, _ = _normal_equations6(R, t, x, uv, w, K, delta)
+    H, _ = _normal_equations(R, t, x, uv, w, K, delta)
     return R, t, H
 
 
@@ -124,7 +136,7 @@ def _wrap_ball(w: Tensor) -> Tensor:
     return torch.where(over, w / th * (th - 2 * math.pi), w)
 
 
-class _Proposal6(pnp.MixtureProposal):
+class _Proposal(MixtureProposal):
     """Over (w, t): the wide component has w uniform in the ball of radius pi and a Gaussian
     translation of ``wide_sigma_m``."""
 
@@ -145,7 +157,7 @@ class _Proposal6(pnp.MixtureProposal):
         return torch.where(inside, torch.full_like(lt, log_ball), torch.full_like(lt, -1e30)) + lt
 
 
-def pose_kl_loss6(
+def pose_kl_loss(
     x: Tensor,
     uv: Tensor,
     w: Tensor,
@@ -160,7 +172,7 @@ def pose_kl_loss6(
     """EPro-PnP KL loss in 6-DoF (differentiable in ``x`` and ``w``); the ground truth as a
     4x4 ``cam_from_perturbed``: a scalar."""
     gen = generator if generator is not None else torch.Generator().manual_seed(0)
-    R_hat, t_hat, H = solution if solution is not None else solve_pose6(x, uv, w, K, delta)
+    R_hat, t_hat, H = solution if solution is not None else solve_pose(x, uv, w, K, delta)
     T = torch.as_tensor(cam_from_perturbed_gt, dtype=torch.float64)
     y_gt = torch.cat([log_so3(T[:3, :3] @ R_hat.T), T[:3, 3]])
     cov = torch.linalg.pinv(H + 1e-6 * torch.eye(6, dtype=H.dtype))
@@ -169,25 +181,25 @@ def pose_kl_loss6(
     xd, uvd, wd, Kd = x.double(), uv.double(), w.double(), K.double()
 
     def cost(ys: Tensor, detached: bool) -> Tensor:
-        return robust_cost6(ys, R_hat, xd.detach() if detached else xd, uvd, wd.detach() if detached else wd, Kd, delta)
+        return robust_cost(ys, R_hat, xd.detach() if detached else xd, uvd, wd.detach() if detached else wd, Kd, delta)
 
     floor = torch.diag(torch.tensor([0.01**2] * 3 + [0.1**2] * 3, dtype=torch.float64))
-    log_z = pnp.amis_log_evidence(_Proposal6(mean0, cov, wide=0.25, wide_sigma_m=5.0), cost, rounds, samples, gen, floor)
-    cost_gt = robust_cost6(y_gt[None], R_hat, xd, uvd, wd, Kd, delta)[0]
+    log_z = amis_log_evidence(_Proposal(mean0, cov, wide=0.25, wide_sigma_m=5.0), cost, rounds, samples, gen, floor)
+    cost_gt = robust_cost(y_gt[None], R_hat, xd, uvd, wd, Kd, delta)[0]
     return (cost_gt + log_z).float()
 
 
-def gauss_newton_pose_loss6(
+def gauss_newton_pose_loss(
     x: Tensor, uv: Tensor, w: Tensor, K: Tensor, cam_from_perturbed_gt: Tensor, delta: float = 1.0,
     solution: tuple[Tensor, Tensor, Tensor] | None = None,
 ) -> Tensor:
     """One differentiable Gauss-Newton step from the detached solution, then
     ``(1 - cos angle) + huber(||t' - t_gt||^2)``."""
-    R_hat, t_hat, _ = solution if solution is not None else solve_pose6(x, uv, w, K, delta)
-    H, g = _normal_equations6(R_hat, t_hat, x.double(), uv.double(), w.double(), K.double(), delta)
-    s = pnp.capped_step(pnp.damped_step(H, g, 1e-3), slice(3, 6))
+    R_hat, t_hat, _ = solution if solution is not None else solve_pose(x, uv, w, K, delta)
+    H, g = _normal_equations(R_hat, t_hat, x.double(), uv.double(), w.double(), K.double(), delta)
+    s = capped_step(damped_step(H, g, 1e-3), slice(3, 6))
     R = exp_so3(s[None, :3])[0] @ R_hat
     t = t_hat + s[3:]
     T = torch.as_tensor(cam_from_perturbed_gt, dtype=torch.float64)
     cos_angle = ((R @ T[:3, :3].T).trace() - 1) / 2
-    return ((1 - cos_angle) + pnp.translation_term(t - T[:3, 3])).float()
+    return ((1 - cos_angle) + translation_term(t - T[:3, 3])).float()
