@@ -1,5 +1,6 @@
 # vp2p: two commands on a fresh machine.
-#   make test   builds everything and runs every test suite (Rust, then the trainer's pytest)
+#   make test   builds everything and runs every test suite (the Python lint, Rust, then the
+#               trainer's pytest)
 #   make demo   runs the main job end to end on a generated frame
 # and `make install PREFIX=...` puts `vp2p` on PATH.
 # Everything here bootstraps itself (cargo builds; Python environments where a target needs one).
@@ -19,6 +20,7 @@ build:
 # One build profile (release) for the tests, the benches, the tool and the trainer's extension,
 # so each crate compiles once; the trainer's pip downloads run beside the Rust build.
 test: disk-check ort
+	$(MAKE) lint-python
 	$(MAKE) -j2 test-rust train-deps
 	$(MAKE) test-python
 
@@ -60,6 +62,21 @@ BAG_PIP := mcap==1.6.0 mcap-ros2-support==0.6.0 zstandard==0.26.0 lz4==4.4.5 num
 bag-venv:
 	@test -x $(BAG_VENV)/bin/python || python3 -m venv $(BAG_VENV)
 	@test -f $(BAG_VENV)/.bag-pinned || { $(BAG_VENV)/bin/pip install -q $(BAG_PIP) && touch $(BAG_VENV)/.bag-pinned; }
+
+# The project's Python linted by ruff (pinned, in a small environment under target/; the rules
+# and the line length in ruff.toml): the trainer's package and tests, the recording tests'
+# tools, the benches' reports and the scripts' Python, if any. Seconds, so `make test` runs it
+# first.
+LINT_VENV := target/lint-venv
+RUFF_VERSION := 0.17.5
+LINT_PATHS := crates/vp2p-train-export/python crates/vp2p-train-export/tests tests/bag benches \
+  $(wildcard scripts/*.py)
+
+.PHONY: lint-python
+lint-python:
+	@test -x $(LINT_VENV)/bin/python || python3 -m venv $(LINT_VENV)
+	@test -f $(LINT_VENV)/.ruff-$(RUFF_VERSION) || { $(LINT_VENV)/bin/pip install -q ruff==$(RUFF_VERSION) && touch $(LINT_VENV)/.ruff-$(RUFF_VERSION); }
+	$(LINT_VENV)/bin/ruff check --no-cache $(LINT_PATHS)
 
 demo: ort build
 	@echo "== a synthetic KITTI-like frame, registered with the default model =="

@@ -3,11 +3,12 @@ vp2p, and writes what each holds as JSON lines (one a message, in file order):
 
     decode_mcap.py IN.mcap OUT.jsonl
 
-Floating-point fields are written as their bit patterns. Pixels and points are summarised by CRC-32s of their bytes: an Image's data as stored; a
-CompressedImage's data and its pixels decoded to 8-bit RGB (Pillow); a PointCloud2's x, y, z
-and intensity read with NumPy through the message's own field list (any type, byte order,
-point_step and row_step), points with a non-finite coordinate dropped and counted, the rest
-as little-endian float32, x y z interleaved.
+Floating-point fields are written as their bit patterns. Pixels and points are summarised by
+CRC-32s of their bytes: an Image's data as stored; a CompressedImage's data and its pixels
+decoded to 8-bit RGB (Pillow); a PointCloud2's x, y, z and intensity read with NumPy through
+the message's own field list (any type, byte order, point_step and row_step), points with a
+non-finite coordinate dropped and counted, the rest as little-endian float32, x y z
+interleaved.
 """
 
 import io

@@ -131,7 +131,8 @@ def main(date_dir, drive_dir, out):
                "is_bigendian": 0, "step": rgb.shape[1] * 3, "data": rgb.tobytes()}
         writer.write_message("/kitti/camera_color_left/image_raw", schemas["sensor_msgs/msg/Image"], msg, log_time=t + 2_000_000)
         msg = {"header": header(t, CAM), "format": "png", "data": png.read_bytes()}
-        writer.write_message("/kitti/camera_color_left/image_raw/compressed", schemas["sensor_msgs/msg/CompressedImage"], msg, log_time=t + 2_000_000)
+        writer.write_message("/kitti/camera_color_left/image_raw/compressed", schemas["sensor_msgs/msg/CompressedImage"], msg,
+                             log_time=t + 2_000_000)
 
     write_image(T0 - 1_000_000_000, images[0])
     fields = [{"name": n, "offset": 4 * i, "datatype": 7, "count": 1} for i, n in enumerate("xyz")]

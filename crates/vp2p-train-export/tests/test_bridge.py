@@ -29,13 +29,13 @@ def test_plan_names_and_shapes(tiny_pair, tiny_cfg):
     plan = tiny_pair["plan"]
     assert list(plan) == bridge.plan_array_names(tiny_cfg.data.plan)
     n = tiny_cfg.data.pair["num_points"]
-    for l in range(3):
-        v = plan[f"v{l}_segment_offsets"].shape[0] - 1
-        assert plan[f"v{l}_neighbors"].shape == (v, 27)
-        assert plan[f"v{l}_kmap_offsets"].shape == (28,) and plan[f"v{l}_kmap_offsets"][-1] == plan[f"v{l}_kmap_in"].shape[0]
-        assert plan[f"v{l}_point_index"].shape == (n,) and plan[f"v{l}_point_index"].max() < v
-        assert plan[f"v{l}_trilinear_weight"].dtype == np.float32
-        np.testing.assert_allclose(plan[f"v{l}_trilinear_weight"].sum(1), 1.0, atol=1e-5)
+    for lv in range(3):
+        v = plan[f"v{lv}_segment_offsets"].shape[0] - 1
+        assert plan[f"v{lv}_neighbors"].shape == (v, 27)
+        assert plan[f"v{lv}_kmap_offsets"].shape == (28,) and plan[f"v{lv}_kmap_offsets"][-1] == plan[f"v{lv}_kmap_in"].shape[0]
+        assert plan[f"v{lv}_point_index"].shape == (n,) and plan[f"v{lv}_point_index"].max() < v
+        assert plan[f"v{lv}_trilinear_weight"].dtype == np.float32
+        np.testing.assert_allclose(plan[f"v{lv}_trilinear_weight"].sum(1), 1.0, atol=1e-5)
     assert plan["sa1_groups"].shape == (256, 16) and plan["fp1_weight"].shape == (n, 3)
 
 

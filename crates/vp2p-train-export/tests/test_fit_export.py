@@ -136,7 +136,8 @@ def test_init_starts_from_another_runs_weights(tiny_run, tmp_path):
 
     src = torch.load(tiny_run / "checkpoint.pt", weights_only=False)["model"]
     # lr 1e-12: the new run's weights stay those it started from.
-    cfg = make_config({**FIT, "optim": {**FIT["optim"], "epochs": 1, "pairs_per_epoch": 1, "lr": 1e-12, "min_lr": 1e-12, "weight_decay": 0.0}})
+    optim = {**FIT["optim"], "epochs": 1, "pairs_per_epoch": 1, "lr": 1e-12, "min_lr": 1e-12, "weight_decay": 0.0}
+    cfg = make_config({**FIT, "optim": optim})
     fit(cfg, None, tmp_path / "b", progress=False, init=tiny_run / "checkpoint.pt")
     got = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=False)["model"]
     # The learned weights (batch-norm statistics move with every forward pass in training mode).
@@ -232,7 +233,8 @@ def test_retune_changes_only_the_inference_settings(exported, tmp_path, capsys):
     del legacy.metadata_props[:]
     legacy.metadata_props.extend(keep)
     onnx.save(legacy, str(tmp_path / "legacy.onnx"))
-    assert cli_main(["retune", str(tmp_path / "legacy.onnx"), "--out", str(tmp_path / "p3p.onnx"), "--solver", "p3p", "--refine", "true"]) == 0
+    args = ["retune", str(tmp_path / "legacy.onnx"), "--out", str(tmp_path / "p3p.onnx"), "--solver", "p3p", "--refine", "true"]
+    assert cli_main(args) == 0
     assert json.loads(capsys.readouterr().out)["changed"] == {"solver": ["upright", "p3p"], "refine": [False, True]}
     mp = {p.key: p.value for p in onnx.load(str(tmp_path / "p3p.onnx")).metadata_props}
     assert (json.loads(mp["vp2p.inference"])["pnp"]["solver"], json.loads(mp["vp2p.inference"])["pnp"]["refine"]) == ("p3p", True)
@@ -271,7 +273,8 @@ def test_bench_breaks_a_step_down_and_runs_under_bf16_autocast(capsys):
 
     row = step_time("tiny", steps=1, breakdown=True)
     parts = row["breakdown_cpu_seconds"]
-    assert set(parts) == {f"{b}_{p}" for b in ("pixel", "point", "voxel") for p in ("forward", "backward")} | {"losses_forward_backward", "adamw"}
+    branches = {f"{b}_{p}" for b in ("pixel", "point", "voxel") for p in ("forward", "backward")}
+    assert set(parts) == branches | {"losses_forward_backward", "adamw"}
     assert all(v >= 0 for v in parts.values()) and row["autocast"] == "off"
     # The parts are those of one step: their sum is of the order of the step's CPU time.
     assert 0.3 * row["cpu_seconds_per_step"] < sum(parts.values()) < 3.0 * row["cpu_seconds_per_step"]
@@ -338,7 +341,8 @@ def test_torchrun_data_parallel_fit(tmp_path):
     import sys
 
     cfg = tmp_path / "ddp.json"
-    cfg.write_text(json.dumps({"seed": 4, "preset": "tiny", "optim": {"epochs": 1, "pairs_per_epoch": 4, "batch_size": 1, "val_pairs": 1, "threads": 1}}))
+    optim = {"epochs": 1, "pairs_per_epoch": 4, "batch_size": 1, "val_pairs": 1, "threads": 1}
+    cfg.write_text(json.dumps({"seed": 4, "preset": "tiny", "optim": optim}))
     run = tmp_path / "run"
     env = {**__import__("os").environ, "OMP_NUM_THREADS": "1"}
     r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
@@ -461,7 +465,8 @@ def test_validation_registers_as_vp2p_register_does(exported, tmp_path):
             if via_register["found"]:
                 found += 1
                 err = bridge.pose_error(via_register["cam_from_world"], item["cam_from_perturbed"])
-                assert abs(err["rte_m"] - via_trainer["rte_m"]) < 1e-3 and abs(err["rre_deg"] - via_trainer["rre_deg"]) < 1e-2, (model.name, i)
+                assert abs(err["rte_m"] - via_trainer["rte_m"]) < 1e-3, (model.name, i)
+                assert abs(err["rre_deg"] - via_trainer["rre_deg"]) < 1e-2, (model.name, i)
                 assert via_register["num_inliers"] == via_trainer["inliers"], (model.name, i)
             else:
                 assert via_register["reason"]
@@ -516,12 +521,13 @@ def test_match_inliers_scores_the_pipeline_matches_against_the_projections():
         return {"pixel_descriptors": pixel_desc, "pixel_scores": torch.ones(w * h), "point_descriptors": pts,
                 "point_scores": torch.ones(len(cells))}
 
+    keys = ("match_inliers", "match_pairs", "match_row_ok", "match_col_ok", "match_row_offset")
     f = match_inliers(out(pix), item, 1.0, e)
-    assert (f["match_inliers"], f["match_pairs"], f["match_row_ok"], f["match_col_ok"], f["match_row_offset"]) == (1.0, w * h, 1.0, 1.0, 0.0)
+    assert tuple(f[k] for k in keys) == (1.0, w * h, 1.0, 1.0, 0.0)
     # Each pixel's descriptor moved three columns along: every match lands 3 cells off, in its row.
     shifted = pix.view(h, w, c).roll(3, dims=1).reshape(w * h, c)
     f = match_inliers(out(shifted), item, 1.0, e)
-    assert (f["match_inliers"], f["match_pairs"], f["match_row_ok"], f["match_col_ok"], f["match_row_offset"]) == (0.0, w * h, 1.0, 0.0, 0.0)
+    assert tuple(f[k] for k in keys) == (0.0, w * h, 1.0, 0.0, 0.0)
     # Within a radius of 3 cells: the 5 columns of 8 where the roll did not wrap round (5 cells off).
     assert match_inliers(out(shifted), item, 3.0, e)["match_inliers"] == 5 / 8
     # Moved one row down: each pixel matches the point of the row above (row offset +1), but the

@@ -41,7 +41,8 @@ def test_circle_loss_prefers_matching_descriptors():
 
 
 def test_detection_loss_sign():
-    s = {"in_cells": torch.tensor([0, 1]), "out_cells": torch.tensor([2, 3]), "in_points": torch.tensor([0]), "out_points": torch.tensor([1])}
+    s = {"in_cells": torch.tensor([0, 1]), "out_cells": torch.tensor([2, 3]),
+         "in_points": torch.tensor([0]), "out_points": torch.tensor([1])}
     right = detection_loss(torch.tensor([1.0, 1.0, 0.0, 0.0]), torch.tensor([1.0, 0.0]), s)
     wrong = detection_loss(torch.tensor([0.0, 0.0, 1.0, 1.0]), torch.tensor([0.0, 1.0]), s)
     assert right == 0 and wrong == 4

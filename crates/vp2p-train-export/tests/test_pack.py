@@ -29,7 +29,10 @@ def _write_two_camera_sequence(root, frames, name="00", shift=0.0):
     K = frames[0].K
     P2 = np.hstack([K, np.zeros((3, 1))])
     P3 = np.hstack([K, (K @ BASELINE)[:, None]])
-    fmt = lambda m: " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))
+
+    def fmt(m) -> str:
+        return " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))
+
     tr = frames[0].cam_from_lidar[:3].copy()
     tr[0, 3] += shift
     text = f"P0: {fmt(P2)}\nP1: {fmt(P2)}\nP2: {fmt(P2)}\nP3: {fmt(P3)}\nTr: {fmt(tr)}\n"
@@ -77,12 +80,16 @@ def test_pack_unpack_gives_the_frames_back(drive, packed, tmp_path):
         # The scan: the 0.1 m voxels' centroids to 1 cm.
         v = voxel_centroids(a.cloud, 0.1)
         assert len(b.cloud) == len(v) < len(a.cloud)
-        key = lambda c: np.lexsort((c[:, 1], c[:, 0], c[:, 2]))
+
+        def key(c):
+            return np.lexsort((c[:, 1], c[:, 0], c[:, 2]))
+
         got, want = b.cloud[key(np.round(b.cloud * 100))], v[key(np.round(v * 100))]
         np.testing.assert_allclose(got[:, :3], want[:, :3], atol=0.0051)
         np.testing.assert_allclose(got[:, 3], want[:, 3], atol=0.5 / 255 + 1e-6)
         # What the pair protocol makes of it: as many points, the same pose to recover.
-        pa, pb = bridge.make_pair(orig.load(i, "2"), 3, "eval", cfg.data.pair), bridge.make_pair(back.load(i, "2"), 3, "eval", cfg.data.pair)
+        pa = bridge.make_pair(orig.load(i, "2"), 3, "eval", cfg.data.pair)
+        pb = bridge.make_pair(back.load(i, "2"), 3, "eval", cfg.data.pair)
         assert pa["points"].shape == pb["points"].shape
         np.testing.assert_allclose(pb["cam_from_perturbed"], pa["cam_from_perturbed"], atol=1e-9)
         overlap_a, overlap_b = (pa["point_cell"] >= 0).mean(), (pb["point_cell"] >= 0).mean()
@@ -110,7 +117,8 @@ def test_pack_and_unpack_refuse_what_they_cannot_do(drive, packed, tmp_path):
     with pytest.raises(ValueError, match="format"):
         unpack(bad, tmp_path / "f3")
     manifest = json.loads((out / "manifest.json").read_text())
-    for broken in ({k: v for k, v in manifest.items() if k != "sources"}, {**manifest, "sources": [{"name": "../x", "frames": 1, "cameras": ["2"]}]}):
+    no_sources = {k: v for k, v in manifest.items() if k != "sources"}
+    for broken in (no_sources, {**manifest, "sources": [{"name": "../x", "frames": 1, "cameras": ["2"]}]}):
         (bad / "manifest.json").write_text(json.dumps(broken))
         with pytest.raises(ValueError, match="'sources'"):
             unpack(bad, tmp_path / "f4")

@@ -6,7 +6,6 @@ from collections import Counter
 
 import numpy as np
 import pytest
-import torch
 
 from test_bridge import _write_kitti_odometry
 from vp2p_train import bridge

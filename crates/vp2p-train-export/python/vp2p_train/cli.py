@@ -25,12 +25,17 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="cmd", required=True)
     f = sub.add_parser("fit", help="train a config into a run folder")
     f.add_argument("--config", required=True, help="JSON config (needs 'seed'; 'preset' picks the base: tiny, small, paper)")
-    f.add_argument("--data", default="synthetic", help="dataset folder of any layout vp2p reads, 'synthetic' (default), NAME=FOLDER, or several joined by commas (drawn by data.source_weights, equally by default)")
-    f.add_argument("--val-data", default=None, help="validation sources of their own (a held-out drive; same syntax as --data); every frame of --data then trains")
+    f.add_argument("--data", default="synthetic",
+                   help="dataset folder of any layout vp2p reads, 'synthetic' (default), NAME=FOLDER, or several joined by commas "
+                        "(drawn by data.source_weights, equally by default)")
+    f.add_argument("--val-data", default=None,
+                   help="validation sources of their own (a held-out drive; same syntax as --data); every frame of --data then trains")
     f.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that passes this time (resume later)")
     f.add_argument("--out", required=True, help="run folder")
     f.add_argument("--resume", action="store_true", help="go on from the run folder's checkpoint")
-    f.add_argument("--init", default=None, help="start from the weights of another run's checkpoint or of an exported .onnx model (same architecture; new optimiser and schedule)")
+    f.add_argument("--init", default=None,
+                   help="start from the weights of another run's checkpoint or of an exported .onnx model "
+                        "(same architecture; new optimiser and schedule)")
     f.add_argument("--max-steps", type=int, default=None, help="at most this many optimiser steps an epoch (a smoke test of a config)")
     f.add_argument("--no-progress", action="store_true")
     e = sub.add_parser("export", help="export a run to ONNX (with checker and parity check)")
@@ -38,17 +43,20 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--out", required=True, help="ONNX file to write")
     e.add_argument("--checkpoint", default="checkpoint.pt", help="checkpoint in the run folder (checkpoint.pt or best.pt)")
     e.add_argument("--data", default=None, help="data for the trace and parity pairs (default: the run's)")
-    r = sub.add_parser("retune", help="copy an ONNX model with other inference settings in its metadata (the graph unchanged)")
+    r = sub.add_parser("retune",
+                       help="copy an ONNX model with other inference settings in its metadata (the graph unchanged)")
     r.add_argument("model", help="ONNX model file")
     r.add_argument("--out", required=True, help="ONNX file to write (may be the same file)")
     r.add_argument("--score-threshold", type=float, default=None, help="overlap score a pixel or point must exceed to be matched")
     r.add_argument("--max-pixels", type=int, default=None, help="most pixels kept")
     r.add_argument("--max-points", type=int, default=None, help="most points kept")
     r.add_argument("--ransac-threshold-px", type=float, default=None, help="PnP-RANSAC inlier threshold on the feature grid")
-    r.add_argument("--matcher", choices=["arg_max", "dual_softmax"], default=None, help="matcher: the published arg-max or the dual softmax")
+    r.add_argument("--matcher", choices=["arg_max", "dual_softmax"], default=None,
+                   help="matcher: the published arg-max or the dual softmax")
     r.add_argument("--temperature", type=float, default=None, help="dual-softmax temperature")
     r.add_argument("--selection", choices=["top_score", "first_in_order"], default=None, help="which pixels and points the caps keep")
-    r.add_argument("--min-kept", type=int, default=None, help="at least this many of the highest scores when fewer pass the threshold")
+    r.add_argument("--min-kept", type=int, default=None,
+                   help="at least this many of the highest scores when fewer pass the threshold")
     r.add_argument("--solver", choices=["upright", "p3p", "epnp"], default=None, help="minimal solver of PnP-RANSAC")
     r.add_argument("--ransac-iterations", type=int, default=None, help="most RANSAC iterations")
     for flag, what in (("local-optimization", "local optimisation in RANSAC"), ("refine", "the refinement after RANSAC"),
@@ -56,17 +64,21 @@ def main(argv: list[str] | None = None) -> int:
         r.add_argument(f"--{flag}", choices=["true", "false"], default=None, help=what)
     r.add_argument("--ground-band-m", type=float, default=None, help="half-width of the ground fit's band, metres")
     r.add_argument("--refit-ground", metavar="DATA", default=None,
-                   help="fit the training ground plane anew on the recorded config's frames of DATA (synthetic or the training dataset folder)")
+                   help="fit the training ground plane anew on the recorded config's frames of DATA "
+                        "(synthetic or the training dataset folder)")
     b = sub.add_parser("bench", help="seconds per training step and parameter counts of presets")
     b.add_argument("--preset", nargs="+", default=["tiny", "small", "paper"])
     b.add_argument("--steps", type=int, default=3)
     b.add_argument("--threads", type=int, default=0)
     b.add_argument("--autocast", nargs="+", choices=["off", "bf16"], default=["off"],
                    help="run the bench under each of these (optim.autocast), one after another in this run")
-    b.add_argument("--breakdown", action="store_true", help="also the CPU seconds of each branch's forward and backward, the losses and AdamW")
+    b.add_argument("--breakdown", action="store_true",
+                   help="also the CPU seconds of each branch's forward and backward, the losses and AdamW")
     v = sub.add_parser("validate", help="score checkpoints of a run on the run's own validation pairs (one JSON line each)")
     v.add_argument("run", help="run folder")
-    v.add_argument("checkpoints", nargs="+", help="checkpoint files (the run's checkpoint.pt, best.pt, kept epochs or snapshots) or exported .onnx models of the run's config")
+    v.add_argument("checkpoints", nargs="+",
+                   help="checkpoint files (the run's checkpoint.pt, best.pt, kept epochs or snapshots) "
+                        "or exported .onnx models of the run's config")
     v.add_argument("--val-data", default=None, help="validation sources instead of the run's val_data.txt (syntax of fit --data)")
     v.add_argument("--val-pairs", type=int, default=None, help="validation pairs instead of the run's optim.val_pairs")
     d = sub.add_parser("diagnose", help="overlap AUCs and descriptor matching of a model on each source (one JSON line each)")
@@ -132,7 +144,8 @@ def _run(a) -> int:
         from .export import export_run
 
         rep = export_run(Path(a.run), Path(a.out), a.checkpoint, a.data)
-        print(json.dumps({"path": rep["path"], "inputs": len(rep["inputs"]), "parity": rep.get("parity", {}).get("max_abs_diff")}, indent=2))
+        parity = rep.get("parity", {}).get("max_abs_diff")
+        print(json.dumps({"path": rep["path"], "inputs": len(rep["inputs"]), "parity": parity}, indent=2))
         return 0
     if a.cmd == "retune":
         from .export import retune

@@ -138,7 +138,8 @@ class FrameSource:
     def _split_source(self, source: str, name: str = "", hold_out: bool = True) -> tuple[list[FrameKey], list[FrameKey]]:
         d = self.cfg.data
         if source == SYNTHETIC:
-            train = [FrameKey(SYNTHETIC, f"t{s:02d}", i, "2", name) for s in range(d.synth_train_sequences) for i in range(d.synth_frames_per_sequence)]
+            train = [FrameKey(SYNTHETIC, f"t{s:02d}", i, "2", name)
+                     for s in range(d.synth_train_sequences) for i in range(d.synth_frames_per_sequence)]
             val = [FrameKey(SYNTHETIC, f"v{s:02d}", i, "2", name) for s in range(d.synth_val_sequences) for i in range(d.synth_val_frames)]
             if not hold_out:
                 return train + val, val

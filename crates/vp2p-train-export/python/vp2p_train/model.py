@@ -182,14 +182,14 @@ class VoxelBranch(nn.Module):
     def forward(self, feats: Tensor, plan: dict[str, Tensor]) -> Tensor:
         """feats [N x Cin] per point -> [N x out_channels] per point (devoxelised)."""
         L = self.levels
-        kmaps = [(plan[f"v{l}_neighbors"], (plan[f"v{l}_kmap_in"], plan[f"v{l}_kmap_out"], plan[f"v{l}_kmap_offsets"])) for l in range(L)]
+        kmaps = [(plan[f"v{i}_neighbors"], (plan[f"v{i}_kmap_in"], plan[f"v{i}_kmap_out"], plan[f"v{i}_kmap_offsets"])) for i in range(L)]
         x = segment_mean(feats, plan["v0_point_order"], plan["v0_segment_offsets"])  # [V0 x Cin]
         x = self.stem(x, kmaps[0])  # [V0 x stem]
         z = trilinear_devoxelize(x, plan["v0_trilinear_index"], plan["v0_trilinear_weight"]) + self.point_in(feats)
         skips = [x]
-        for l in range(L - 1):
-            x = self.downs[l](x, plan[f"down{l}_children"])
-            x = self.enc[l](x, kmaps[l + 1])  # [V_{l+1} x C]
+        for lv in range(L - 1):
+            x = self.downs[lv](x, plan[f"down{lv}_children"])
+            x = self.enc[lv](x, kmaps[lv + 1])  # [V_{lv+1} x C]
             skips.append(x)
         if L - 1 in self.fusion_levels and L - 1 > 0:
             x, z = self._fuse(x, z, L - 1, plan)

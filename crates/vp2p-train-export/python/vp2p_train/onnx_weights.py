@@ -81,7 +81,10 @@ def _check_config(model, path: Path, cfg: Config) -> Config:
     # Through make_config, so that keys added since the export read as their defaults.
     stored = to_dict(make_config(_stored_config(model, path)))
     now = to_dict(cfg)
-    arch = lambda d: {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}
+
+    def arch(d: dict) -> dict:
+        return {k: v for k, v in d.get("model", {}).items() if k != "sample_norm"}
+
     if arch(stored) != arch(now):
         raise ValueError(f"{path}: the model's 'model' config differs from this run's (another architecture)")
     for key in ("pair", "plan"):

@@ -109,7 +109,8 @@ def pack(cfg: Config, data: str, out: Path, voxel_m: float = 0.1, jpeg_quality: 
             if calib is None:
                 calib = text
             elif text != calib:
-                raise ValueError(f"{src}: frame {i} has another calibration than frame 0 (a packed source comes back as one sequence: pack such frames as sources of their own)")
+                raise ValueError(f"{src}: frame {i} has another calibration than frame 0 (a packed source comes back as one "
+                                 "sequence: pack such frames as sources of their own)")
             np.savez(buf, **arrays)
             (out / name / f"{i:06d}.npz.xz").write_bytes(lzma.compress(buf.getvalue()))
             if progress:
@@ -176,7 +177,10 @@ def _calib_text(cams: list[str], arrays) -> str:
             raise ValueError(f"cameras {first} and {c} are not rectified to one rotation: a KITTI odometry calib.txt cannot hold them")
         K = arrays[f"K_{c}"]
         rows[c] = np.hstack([K, (K @ (t[:3, 3] - tr[:3, 3]))[:, None]])
-    fmt = lambda m: " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))
+
+    def fmt(m) -> str:
+        return " ".join(f"{x:.12e}" for x in np.asarray(m).reshape(-1))
+
     return "".join(f"P{i}: {fmt(rows.get(str(i), rows[first]))}\n" for i in range(4)) + f"Tr: {fmt(tr[:3])}\n"
 
 

@@ -77,7 +77,9 @@ def _normal_equations(y: Tensor, x: Tensor, uv: Tensor, w: Tensor, K: Tensor, de
 
 
 @torch.no_grad()
-def solve_pose(x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0, yaw_steps: int = 36, iterations: int = 10) -> tuple[Tensor, Tensor]:
+def solve_pose(
+    x: Tensor, uv: Tensor, w: Tensor, K: Tensor, delta: float = 1.0, yaw_steps: int = 36, iterations: int = 10
+) -> tuple[Tensor, Tensor]:
     """Detached 4-DoF pose of weighted correspondences: (y [4], Hessian [4 x 4])."""
     x, uv, w, K = (t.detach().double() for t in (x, uv, w, K))
     yaws = torch.arange(yaw_steps, dtype=torch.float64) * (2 * math.pi / yaw_steps) - math.pi

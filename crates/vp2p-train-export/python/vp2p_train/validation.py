@@ -96,10 +96,11 @@ def _pose_stats(rows: list[dict], prefix: str) -> dict[str, float]:
         return {}
     rte = [r["rte_m"] for r in rows]
     rre = [r["rre_deg"] for r in rows]
+    top1 = [r["match_top1"] for r in rows]
     return {f"{prefix}rte_m": float(np.mean(rte)), f"{prefix}rre_deg": float(np.mean(rre)),
             f"{prefix}rte_median_m": float(np.median(rte)), f"{prefix}rre_median_deg": float(np.median(rre)),
             f"{prefix}acc": float(np.mean([r["success"] for r in rows])), f"{prefix}found": float(np.mean([r["found"] for r in rows])),
-            f"{prefix}match_top1": float(np.nanmean([r["match_top1"] for r in rows])) if any(r["match_top1"] == r["match_top1"] for r in rows) else float("nan")}
+            f"{prefix}match_top1": float(np.nanmean(top1)) if any(m == m for m in top1) else float("nan")}
 
 
 def validation_items(cfg: Config, data: str | None, val_data: str | None) -> list[dict]:
