@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from vp2p_train import pnp
+from vp2p_train import pnp4
 from vp2p_train.config import LossConfig
 from vp2p_train.losses import circle_loss, detection_loss, gumbel_correspondences, pair_loss, positives
 
@@ -41,7 +41,8 @@ def test_circle_loss_prefers_matching_descriptors():
 
 
 def test_detection_loss_sign():
-    s = {"in_cells": torch.tensor([0, 1]), "out_cells": torch.tensor([2, 3]), "in_points": torch.tensor([0]), "out_points": torch.tensor([1])}
+    s = {"in_cells": torch.tensor([0, 1]), "out_cells": torch.tensor([2, 3]),
+         "in_points": torch.tensor([0]), "out_points": torch.tensor([1])}
     right = detection_loss(torch.tensor([1.0, 1.0, 0.0, 0.0]), torch.tensor([1.0, 0.0]), s)
     wrong = detection_loss(torch.tensor([0.0, 0.0, 1.0, 1.0]), torch.tensor([0.0, 1.0]), s)
     assert right == 0 and wrong == 4
@@ -54,7 +55,7 @@ def _scene(n=80, seed=0, yaw=0.7, t=(1.0, 0.2, 3.0)):
     cam = torch.stack([torch.rand(n, generator=g, dtype=torch.float64) * 16 - 8,
                        torch.rand(n, generator=g, dtype=torch.float64) * 3 - 1.5,
                        torch.rand(n, generator=g, dtype=torch.float64) * 20 + 5], 1)
-    R = pnp.rot_y(y_gt[:1])[0]
+    R = pnp4.rot_y(y_gt[:1])[0]
     x = (cam - y_gt[1:]) @ R  # perturbed-frame points: cam = R x + t
     uv = torch.stack([K[0, 0] * cam[:, 0] / cam[:, 2] + K[0, 2], K[1, 1] * cam[:, 1] / cam[:, 2] + K[1, 2]], 1)
     return x, uv, K, y_gt
@@ -63,18 +64,18 @@ def _scene(n=80, seed=0, yaw=0.7, t=(1.0, 0.2, 3.0)):
 def test_solver_recovers_the_pose():
     x, uv, K, y_gt = _scene()
     w = torch.full((x.shape[0],), 0.1, dtype=torch.float64)
-    y, H = pnp.solve_pose(x, uv, w, K)
+    y, H = pnp4.solve_pose(x, uv, w, K)
     assert torch.allclose(y, y_gt, atol=1e-6)
     assert torch.linalg.eigvalsh(H).min() > 0
-    assert float(pnp.gauss_newton_pose_loss(x, uv, w, K, y_gt)) < 1e-8
+    assert float(pnp4.gauss_newton_pose_loss(x, uv, w, K, y_gt)) < 1e-8
 
 
 def test_kl_loss_finite_and_lower_for_right_correspondences():
     x, uv, K, y_gt = _scene(seed=3)
     w = torch.full((x.shape[0],), 10.0 / x.shape[0], dtype=torch.float64)
-    right = pnp.pose_kl_loss(x, uv, w, K, y_gt)
+    right = pnp4.pose_kl_loss(x, uv, w, K, y_gt)
     g = torch.Generator().manual_seed(4)
-    wrong = pnp.pose_kl_loss(x[torch.randperm(x.shape[0], generator=g)], uv, w, K, y_gt)
+    wrong = pnp4.pose_kl_loss(x[torch.randperm(x.shape[0], generator=g)], uv, w, K, y_gt)
     assert math.isfinite(float(right)) and math.isfinite(float(wrong))
     assert right < wrong
 
@@ -91,7 +92,7 @@ def test_pnp_loss_gradient_reaches_descriptors():
     scores_pix, scores_pt = torch.full((n,), 0.9), torch.full((n,), 0.9)
     xs, w = gumbel_correspondences(pix, scores_pix, pt, scores_pt, x.float(), cells, cand, 0.1, gen)
     w = w / w.sum() * 10.0
-    loss = pnp.pose_kl_loss(xs, uv, w, K, y_gt) + pnp.gauss_newton_pose_loss(xs, uv, w, K, y_gt)
+    loss = pnp4.pose_kl_loss(xs, uv, w, K, y_gt) + pnp4.gauss_newton_pose_loss(xs, uv, w, K, y_gt)
     loss.backward()
     assert torch.isfinite(loss)
     assert pix.grad is not None and pix.grad.abs().sum() > 0
@@ -100,7 +101,7 @@ def test_pnp_loss_gradient_reaches_descriptors():
 
 def test_pair_loss_on_the_network(tiny_cfg, tiny_pair):
     from vp2p_train.data import to_tensors
-    from vp2p_train.train import build_model
+    from vp2p_train.model import build_model
 
     t = to_tensors(tiny_pair)
     net = build_model(tiny_cfg)
@@ -122,7 +123,8 @@ def test_pair_loss_on_the_network(tiny_cfg, tiny_pair):
 def test_ablations_train(ablation, tiny_pair):
     from vp2p_train.config import make_config
     from vp2p_train.data import to_tensors
-    from vp2p_train.train import build_model, train_step
+    from vp2p_train.fit import train_step
+    from vp2p_train.model import build_model
 
     cfg = make_config({"seed": 1, "preset": "tiny", **ablation})
     net = build_model(cfg)
@@ -135,8 +137,9 @@ def test_ablations_train(ablation, tiny_pair):
 def test_pnp_warm_up_schedule(tiny_pair):
     from vp2p_train.config import make_config
     from vp2p_train.data import to_tensors
+    from vp2p_train.fit import train_step
     from vp2p_train.losses import pnp_scale
-    from vp2p_train.train import build_model, train_step
+    from vp2p_train.model import build_model
 
     cfg = make_config({"seed": 1, "preset": "tiny", "loss": {"pnp_start_step": 10, "pnp_ramp_steps": 4}})
     assert [pnp_scale(cfg.loss, s) for s in (0, 9, 10, 11, 13, 100)] == [0.0, 0.0, 0.25, 0.5, 1.0, 1.0]
@@ -152,7 +155,7 @@ def test_pnp_warm_up_schedule(tiny_pair):
 
 
 def test_match_top1_counts_points_whose_nearest_pixel_is_at_their_projection():
-    from vp2p_train.train import match_top1
+    from vp2p_train.validation import match_top1
 
     w, h = 8, 4  # a grid of 32 cells, one descriptor each
     pix = F.normalize(torch.randn(w * h, 16, generator=torch.Generator().manual_seed(1)), dim=1)

@@ -6,13 +6,12 @@ from collections import Counter
 
 import numpy as np
 import pytest
-import torch
 
 from test_bridge import _write_kitti_odometry
 from vp2p_train import bridge
 from vp2p_train.config import make_config
 from vp2p_train.data import FrameKey, FrameSource, balance, parse_named_sources
-from vp2p_train.train import fit
+from vp2p_train.fit import fit
 
 
 def _keys(name, n):

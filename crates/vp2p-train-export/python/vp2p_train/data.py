@@ -23,7 +23,7 @@ from torch.utils.data import Dataset as TorchDataset
 
 from . import bridge
 from .config import Config
-from .pnp import pose_from_matrix
+from .pnp4 import pose_from_matrix
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,8 @@ class FrameSource:
     def _split_source(self, source: str, name: str = "", hold_out: bool = True) -> tuple[list[FrameKey], list[FrameKey]]:
         d = self.cfg.data
         if source == SYNTHETIC:
-            train = [FrameKey(SYNTHETIC, f"t{s:02d}", i, "2", name) for s in range(d.synth_train_sequences) for i in range(d.synth_frames_per_sequence)]
+            train = [FrameKey(SYNTHETIC, f"t{s:02d}", i, "2", name)
+                     for s in range(d.synth_train_sequences) for i in range(d.synth_frames_per_sequence)]
             val = [FrameKey(SYNTHETIC, f"v{s:02d}", i, "2", name) for s in range(d.synth_val_sequences) for i in range(d.synth_val_frames)]
             if not hold_out:
                 return train + val, val
@@ -218,6 +219,19 @@ def to_tensors(pair: dict) -> dict:
         "cam_from_perturbed": pair["cam_from_perturbed"],
         "y_gt": pose_from_matrix(pair["cam_from_perturbed"]),
     }
+
+
+def to_device(item: dict, device: torch.device) -> dict:
+    """A pair's tensors (and its plan's arrays) on ``device``; the rest as it is."""
+    out = {}
+    for k, v in item.items():
+        if isinstance(v, torch.Tensor):
+            out[k] = v.to(device)
+        elif k == "plan":
+            out[k] = {n: a.to(device) for n, a in v.items()}
+        else:
+            out[k] = v
+    return out
 
 
 class PairDataset(TorchDataset):
