@@ -11,7 +11,8 @@ use vp2p_core::benchmark::csv;
 use vp2p_core::network::contract::{plan_input_specs, DType, Dim, TensorInfo};
 use vp2p_core::options::pair_options_to_json;
 use vp2p_core::pairs::PairOptions;
-use vp2p_core::plan::{GeometryPlan, PlanOptions, PLAN_VERSION};
+use vp2p_core::plan::{PlanOptions, PLAN_VERSION};
+use vp2p_core::settings::InferenceSettings;
 use vp2p_fuzz::{signature, tree};
 
 /// A small street-like cloud: x forward, y left, z up, intensity in [0, 1].
@@ -367,12 +368,7 @@ fn contracts() -> Vec<(String, Vec<u8>)> {
         ("vp2p.pair_options", pair_options_to_json(&pair).to_string()),
         ("vp2p.plan_options", serde_json::to_string(&plan).unwrap_or_default()),
         ("vp2p.descriptor_dim", "32".into()),
-        ("vp2p.score_threshold", "0.95".into()),
-        ("vp2p.max_pixels", "2800".into()),
-        ("vp2p.max_points", "8500".into()),
-        ("vp2p.ransac_threshold_px", "1.0".into()),
-        ("vp2p.num_points", pair.num_points.to_string()),
-        ("vp2p.plan_inputs", GeometryPlan::array_names(&plan).join(",")),
+        ("vp2p.inference", InferenceSettings::default().to_json().to_string()),
         ("vp2p.ground_plane", "0.0,0.99,0.1,1.65".into()),
     ]
     .into_iter()

@@ -156,15 +156,13 @@ fn bad_inputs_exit_2_with_one_line_naming_the_file() {
     run(vec!["model".into(), "info".into(), "--model".into(), w.into()], w, "not a vp2p model");
     let pair = vp2p_core::options::pair_options_to_json(&Default::default()).to_string();
     let plan = serde_json::to_string(&vp2p_core::plan::PlanOptions::default()).unwrap();
+    let inference = vp2p_core::settings::InferenceSettings::default().to_json().to_string();
     let md = [
         ("vp2p.plan_version", "1"),
         ("vp2p.pair_options", pair.as_str()),
         ("vp2p.plan_options", plan.as_str()),
         ("vp2p.descriptor_dim", "64"),
-        ("vp2p.score_threshold", "0.95"),
-        ("vp2p.max_pixels", "2800"),
-        ("vp2p.max_points", "8500"),
-        ("vp2p.ransac_threshold_px", "1"),
+        ("vp2p.inference", inference.as_str()),
     ];
     std::fs::write(
         &wrong,

@@ -27,10 +27,12 @@ fn metadata(pair: &PairOptions, plan: &PlanOptions, version: u32) -> Vec<(String
         ("vp2p.pair_options".into(), pair_options_to_json(pair).to_string()),
         ("vp2p.plan_options".into(), serde_json::to_string(plan).unwrap()),
         ("vp2p.descriptor_dim".into(), "16".into()),
-        ("vp2p.score_threshold".into(), "0.9".into()),
-        ("vp2p.max_pixels".into(), "100".into()),
-        ("vp2p.max_points".into(), "100".into()),
-        ("vp2p.ransac_threshold_px".into(), "1".into()),
+        ("vp2p.inference".into(), {
+            let mut s = vp2p_core::settings::InferenceSettings::default();
+            (s.matcher.score_threshold, s.matcher.max_pixels, s.matcher.max_points) =
+                (0.9, 100, 100);
+            s.to_json().to_string()
+        }),
     ]
 }
 
