@@ -46,6 +46,8 @@ TEST_TMP := $(abspath target/test-tmp)
 .PHONY: test-rust
 test-rust: bag-venv
 	$(CARGO) fmt --all --check
+	MAKEFLAGS= $(CARGO) clippy --release --workspace --all-targets -- -D warnings
+	MAKEFLAGS= $(CARGO) clippy --release -p vp2p-core --no-default-features --lib -- -D warnings
 	MAKEFLAGS= $(CARGO) build --release --workspace --all-targets
 	MAKEFLAGS= $(CARGO) build --release -p vp2p-core --no-default-features
 	rm -rf $(TEST_TMP) && mkdir -p $(TEST_TMP)

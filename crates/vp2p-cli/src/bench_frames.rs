@@ -61,6 +61,8 @@ impl SyntheticSpec {
     }
 }
 
+// One source a run: the dataset's index beside the generated streets.
+#[allow(clippy::large_enum_variant)]
 pub enum FrameSource {
     Dataset(Dataset),
     Synthetic {

@@ -93,7 +93,7 @@ pub fn failure_causes(models: &[String], selected: &[Vec<&PairRecord>]) -> Vec<F
                 )),
             }
         }
-        groups.sort_by(|a, b| b.1.pairs.cmp(&a.1.pairs));
+        groups.sort_by_key(|g| std::cmp::Reverse(g.1.pairs));
         causes.extend(groups.into_iter().map(|(_, g)| g));
     }
     causes
@@ -249,40 +249,6 @@ pub fn summary_json(
     Ok(top)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn failures_are_grouped_by_cause_whatever_their_numbers() {
-        let rec = |status, message: &str| PairRecord {
-            model: "m".into(),
-            sequence: "00".into(),
-            frame: "000001".into(),
-            camera: "2".into(),
-            status,
-            pose_error: None,
-            inliers: 0,
-            correspondences: 0,
-            times: Default::default(),
-            message: message.into(),
-        };
-        let recs = [
-            rec(Status::NoPose, "no pose found: 3 matches, at least 6 needed"),
-            rec(Status::Error, "seq/image_3/000001.png: not found"),
-            rec(Status::NoPose, "no pose found: 12 matches, at least 6 needed"),
-            rec(Status::Posed, ""),
-            rec(Status::Error, "seq/image_3/000002.png: not found"),
-            rec(Status::Error, "seq/image_3/000003.png: not found"),
-        ];
-        let causes = failure_causes(&["m".into()], &[recs.iter().collect()]);
-        let counts: Vec<(&str, usize)> = causes.iter().map(|c| (c.kind, c.pairs)).collect();
-        assert_eq!(counts, [("error", 3), ("no pose", 2)]);
-        assert_eq!(causes[0].example, "seq/image_3/000001.png: not found");
-        assert_eq!(cause_key("frame 000042: 3.5 m"), "frame N: N.N m");
-    }
-}
-
 fn file_label(label: &str) -> String {
     label
         .chars()
@@ -359,6 +325,8 @@ fn all_failed(selected: &[&PairRecord]) -> Option<String> {
 /// Writes `summary.json`, `summary.md` and (`plots`) the plots of a run's `records` over its
 /// `jobs` into `out`, prints the table and what was done (`ran`) and the files (`written`
 /// first); when every pair failed, the error saying why.
+// The run's and the merge's one call each, every argument named at the call.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn write_reports(
     out: &Path,
     info: &RunInfo,
@@ -396,4 +364,38 @@ pub(crate) fn write_reports(
         bail!("{why}");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failures_are_grouped_by_cause_whatever_their_numbers() {
+        let rec = |status, message: &str| PairRecord {
+            model: "m".into(),
+            sequence: "00".into(),
+            frame: "000001".into(),
+            camera: "2".into(),
+            status,
+            pose_error: None,
+            inliers: 0,
+            correspondences: 0,
+            times: Default::default(),
+            message: message.into(),
+        };
+        let recs = [
+            rec(Status::NoPose, "no pose found: 3 matches, at least 6 needed"),
+            rec(Status::Error, "seq/image_3/000001.png: not found"),
+            rec(Status::NoPose, "no pose found: 12 matches, at least 6 needed"),
+            rec(Status::Posed, ""),
+            rec(Status::Error, "seq/image_3/000002.png: not found"),
+            rec(Status::Error, "seq/image_3/000003.png: not found"),
+        ];
+        let causes = failure_causes(&["m".into()], &[recs.iter().collect()]);
+        let counts: Vec<(&str, usize)> = causes.iter().map(|c| (c.kind, c.pairs)).collect();
+        assert_eq!(counts, [("error", 3), ("no pose", 2)]);
+        assert_eq!(causes[0].example, "seq/image_3/000001.png: not found");
+        assert_eq!(cause_key("frame 000042: 3.5 m"), "frame N: N.N m");
+    }
 }

@@ -43,7 +43,7 @@ pub fn parse_levels(text: &str) -> Result<Vec<BenchLevel>> {
             a.trim().parse().with_context(|| format!("--levels {item}"))?,
             b.trim().parse().with_context(|| format!("--levels {item}"))?,
         );
-        if !(theta_deg >= 0.0 && theta_deg <= 30.0 && d_m >= 0.0 && d_m <= 3.0) {
+        if !((0.0..=30.0).contains(&theta_deg) && (0.0..=3.0).contains(&d_m)) {
             bail!("--levels {item}: theta in [0, 30] degrees and d in [0, 3] metres");
         }
         out.push(BenchLevel { theta_deg, d_m });

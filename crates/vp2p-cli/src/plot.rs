@@ -277,6 +277,8 @@ pub fn profile_figure(panels: &[Profile], columns: usize) -> Result<RgbImage, Pl
                 .map(|q| q.1)
                 .filter(|y| y.is_finite())
                 .fold(f64::NEG_INFINITY, f64::max);
+            // Also when a bound is NaN.
+            #[allow(clippy::nonminimal_bool)]
             if !(x_lo < x_hi) || !(y_lo.is_finite() && y_hi.is_finite()) {
                 continue;
             }

@@ -363,7 +363,7 @@ fn small_recording(path: &Path, spoil: Spoil) {
     let pixels: Vec<u8> = (0..64 * 48 * 3).map(|i| (i * 7 % 251) as u8).collect();
     let xyz: Vec<[f32; 3]> =
         (0..40).map(|i| [5.0 + i as f32 * 0.1, (i % 5) as f32 - 2.0, -1.0]).collect();
-    let bytes = xyzi_bytes(&xyz, &vec![0.5; 40]);
+    let bytes = xyzi_bytes(&xyz, &[0.5; 40]);
     for i in 0..3u64 {
         let t = t0 + i * 100_000_000;
         let img = ImageMsg {

@@ -33,9 +33,9 @@ impl PointCloud {
         let first = *self.xyz.first()?;
         let mut b = Bounds { min: first, max: first };
         for p in &self.xyz {
-            for a in 0..3 {
-                b.min[a] = b.min[a].min(p[a]);
-                b.max[a] = b.max[a].max(p[a]);
+            for ((lo, hi), v) in b.min.iter_mut().zip(b.max.iter_mut()).zip(p) {
+                *lo = lo.min(*v);
+                *hi = hi.max(*v);
             }
         }
         Some(b)

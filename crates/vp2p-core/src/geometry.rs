@@ -91,7 +91,7 @@ impl Intrinsics {
     pub fn pixel_of(&self, uv: &Point2<f64>) -> Option<(u32, u32)> {
         let (u, v) = (uv.x.floor(), uv.y.floor());
         (u >= 0.0 && v >= 0.0 && u < self.width as f64 && v < self.height as f64)
-            .then(|| (u as u32, v as u32))
+            .then_some((u as u32, v as u32))
     }
 
     /// Whether `uv` falls inside the image (`0 <= u < width`, `0 <= v < height`).

@@ -8,6 +8,7 @@
 //!   extrinsic is `T_i * Tr`, so `T_i^-1 = Tr_old * X_old^-1`);
 //! - raw: `calib_velo_to_cam.txt` with `R`, `T` replaced likewise (`X = T_i R_rect [R T]`),
 //!   and `calib_cam_to_cam.txt` as it was, so that the folder is a date folder.
+//!
 //! Every layout (and one without an extrinsic) also gets [`plain_file`]: the plain format's
 //! intrinsics and `cam_from_lidar`.
 

@@ -147,8 +147,8 @@ pub fn nelder_mead(
                 // Shrink towards the best.
                 let b = simplex[0].0;
                 for s in simplex.iter_mut().skip(1) {
-                    for a in 0..6 {
-                        s.0[a] = b[a] + 0.5 * (s.0[a] - b[a]);
+                    for (x, best) in s.0.iter_mut().zip(&b) {
+                        *x = best + 0.5 * (*x - best);
                     }
                     s.1 = eval(&s.0, &mut evals);
                 }

@@ -95,7 +95,7 @@ pub fn read_cloud_as_with(path: &Path, format: CloudFormat, limits: &Limits) -> 
 
 /// A file of `len` bytes must hold whole `record`-byte records, at most `max_points` of them.
 fn check_record_count(path: &Path, len: u64, record: usize, max_points: u64) -> Result<u64> {
-    if len % record as u64 != 0 {
+    if !len.is_multiple_of(record as u64) {
         return Err(Error::RecordSize { path: path.to_path_buf(), len, record });
     }
     let n = len / record as u64;

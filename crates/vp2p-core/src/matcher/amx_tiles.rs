@@ -107,7 +107,7 @@ impl Tiles {
         b: &[u16],
         out: &mut [f32; 1024],
     ) {
-        assert!(chunks > 0 && a_stride >= 64 * chunks && a_stride % 2 == 0);
+        assert!(chunks > 0 && a_stride >= 64 * chunks && a_stride.is_multiple_of(2));
         assert!(a.len() * 2 >= 31 * a_stride + 64 * chunks, "a: 32 rows");
         assert!(b.len() >= 2 * chunks * 512, "b: two groups of packed tiles");
         #[cfg(all(target_arch = "x86_64", target_os = "linux"))]

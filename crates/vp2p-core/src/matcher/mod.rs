@@ -21,6 +21,7 @@
 //!   points, at a fraction of an f32 GEMM's time;
 //! - elsewhere (or with `VP2P_NO_AMX=1` in the environment), [`gemm_argmax`]: faer's f32 GEMM
 //!   blockwise with a fused row arg-max, the value as the GEMM rounds it.
+//!
 //! Both run the pixel blocks in parallel (rayon).
 //!
 //! The pixel coordinate of a match is its cell's centre, `(col + 0.5, row + 0.5)`, on the

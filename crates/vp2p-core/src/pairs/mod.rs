@@ -521,8 +521,8 @@ pub fn make_pair(frame: &Frame, key: &PairKey, opts: &PairOptions, mode: PairMod
     let mut perturbed_from_cam =
         draw_perturbation(&mut key.rng("perturbation"), opts.max_yaw_rad, opts.max_translation_m);
     if mode == PairMode::Train && (opts.train_tilt_rad > 0.0 || opts.train_height_m > 0.0) {
-        perturbed_from_cam = perturbed_from_cam
-            * draw_tilt(&mut key.rng("tilt"), opts.train_tilt_rad, opts.train_height_m);
+        perturbed_from_cam *=
+            draw_tilt(&mut key.rng("tilt"), opts.train_tilt_rad, opts.train_height_m);
     }
     let rot = perturbed_from_cam.rotation;
     let points = cloud.points.iter().map(|p| to_f32(&(perturbed_from_cam * to_point(p)))).collect();

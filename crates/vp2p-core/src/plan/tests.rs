@@ -56,8 +56,8 @@ fn every_index_in_range_and_shapes_as_specified() {
                 v[lvl(name)] - 1
             } else if name.ends_with("_kmap_offsets") {
                 v[lvl(name)] * 27
-            } else if name.starts_with("down") {
-                let l: usize = name[4..].split('_').next().unwrap().parse().unwrap();
+            } else if let Some(rest) = name.strip_prefix("down") {
+                let l: usize = rest.split('_').next().unwrap().parse().unwrap();
                 if name.ends_with("_parent") {
                     v[l + 1] - 1
                 } else if name.ends_with("_slot") {

@@ -61,9 +61,10 @@ use crate::support;
 pub use crate::times::StageTimes;
 
 /// The LiDAR's axes, which fix the nominal rotation into the camera frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub enum LidarAxes {
     /// x forward, y left, z up (KITTI's Velodyne; most driving datasets).
+    #[default]
     ForwardLeftUp,
     /// x right, y forward, z up (nuScenes' LiDAR).
     RightForwardUp,
@@ -71,12 +72,6 @@ pub enum LidarAxes {
     Camera,
     /// Any other convention: the nominal `camera_from_lidar` to apply first.
     Custom(Rigid3),
-}
-
-impl Default for LidarAxes {
-    fn default() -> Self {
-        LidarAxes::ForwardLeftUp
-    }
 }
 
 impl LidarAxes {
@@ -195,6 +190,9 @@ impl Registration {
 /// model or the environment.
 #[derive(Clone, Debug, PartialEq)]
 #[must_use]
+// One outcome a frame: its size is nothing beside the registration's cost, and a box would
+// only make every match on it longer.
+#[allow(clippy::large_enum_variant)]
 pub enum RegisterOutcome {
     /// A pose was found; the registration holds its stage times.
     Registered(Registration),

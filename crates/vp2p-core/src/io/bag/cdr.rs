@@ -202,7 +202,7 @@ impl CdrWriter {
         Self { buf, big_endian: !little_endian }
     }
     fn align(&mut self, n: usize) {
-        while (self.buf.len() - HEADER_LEN) % n != 0 {
+        while !(self.buf.len() - HEADER_LEN).is_multiple_of(n) {
             self.buf.push(0);
         }
     }

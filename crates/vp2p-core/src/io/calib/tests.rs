@@ -184,7 +184,7 @@ fn a_utf8_bom_is_accepted_in_calibration_files() {
     let text = "fx: 500\nfy: 510\ncx: 320\ncy: 240\nwidth: 640\nheight: 480\n";
     let c = Calibration::read(&tmp("bom.txt", &format!("\u{FEFF}{text}"))).unwrap();
     assert_eq!(c.kind, CalibKind::Plain);
-    let dir = tmp_raw("bom-raw", &format!("\u{FEFF}R: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n"));
+    let dir = tmp_raw("bom-raw", "\u{FEFF}R: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n");
     assert_eq!(Calibration::read(&dir).unwrap().kind, CalibKind::KittiRaw);
 }
 
