@@ -1,12 +1,18 @@
 //! Where `vp2p bench` gets its frames: a dataset folder of the kind asked for, or synthetic
-//! sequences generated in memory by vp2p-synth (what `vp2p synth` would write, frame for frame).
+//! sequences generated in memory by vp2p-synth (what `vp2p synth` would write, frame for frame);
+//! and the rig they come from, for registering them whole (`--protocol frames`).
 
 use std::path::Path;
 use vp2p_core::names::Shown;
 
 use anyhow::{bail, Result};
 use vp2p_core::benchmark::FrameId;
+use vp2p_core::ground::GroundPlane;
+use vp2p_core::io::calib::CalibKind;
 use vp2p_core::io::{Dataset, DatasetKind, Frame};
+use vp2p_core::LidarAxes;
+
+use crate::cmd_register::Axes;
 
 /// The `--dataset` kinds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -58,6 +64,25 @@ pub struct SyntheticSpec {
 impl SyntheticSpec {
     pub fn names(&self) -> Vec<String> {
         (0..self.sequences).map(|i| format!("b{i:02}")).collect()
+    }
+}
+
+/// How a whole frame of the source is registered, as `vp2p register` (or, for synthetic frames,
+/// `vp2p demo`) registers it: the LiDAR axes the calibration's convention gives, and the plane
+/// the ground is levelled onto when not the model's own.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameRig {
+    pub lidar_axes: LidarAxes,
+    pub ground_target: Option<GroundPlane>,
+}
+
+/// The calibration a dataset of `kind` holds.
+fn calib_kind(kind: DatasetKind) -> CalibKind {
+    match kind {
+        DatasetKind::KittiOdometry => CalibKind::KittiOdometry,
+        DatasetKind::KittiRaw => CalibKind::KittiRaw,
+        DatasetKind::KittiObject => CalibKind::KittiObject,
+        DatasetKind::NuScenesSample => CalibKind::NuScenes,
     }
 }
 
@@ -148,6 +173,24 @@ impl FrameSource {
                 (absent && !paths.is_empty()).then(|| (c.clone(), paths[0].clone()))
             })
             .collect()
+    }
+
+    /// The rig of the frames: a dataset's LiDAR axes by its calibration's convention (what
+    /// `vp2p register --calib` assumes), the model's ground plane; synthetic frames with KITTI's
+    /// axes, levelled onto the synthetic rig's ground (what `vp2p demo` does).
+    pub fn rig(&self) -> FrameRig {
+        match self {
+            Self::Dataset(ds) => FrameRig {
+                lidar_axes: Axes::of_calibration(calib_kind(ds.kind))
+                    .unwrap_or(Axes::ForwardLeftUp)
+                    .into(),
+                ground_target: None,
+            },
+            Self::Synthetic { params, .. } => FrameRig {
+                lidar_axes: LidarAxes::ForwardLeftUp,
+                ground_target: vp2p_synth::rig_ground_plane(params),
+            },
+        }
     }
 
     /// What a resumed run must share: the dataset's folder, or the generator's settings.

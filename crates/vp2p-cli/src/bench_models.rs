@@ -4,7 +4,9 @@
 //! model's own inference settings) or `published` (the paper's); without `@`, `--preset`'s
 //! (or `default`). The settings flags of the command change each entry's settings field by
 //! field. So `--models default,default@published` runs the shipped model through both
-//! presets on the very same pairs.
+//! presets on the very same pairs. Each ONNX model registers the benchmark's prepared pairs
+//! and, as `vp2p register` does, whole frames (`--protocol frames`, with the frames' rig); the
+//! oracle registers pairs only.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -12,12 +14,14 @@ use vp2p_core::names::Shown;
 
 use anyhow::{bail, Context, Result};
 use vp2p_core::benchmark::oracle::OracleRegistrar;
-use vp2p_core::benchmark::{BenchModel, Estimate, PairRegistrar};
+use vp2p_core::benchmark::{BenchModel, Estimate, FrameRegistrar, PairRegistrar};
+use vp2p_core::io::Frame;
 use vp2p_core::pairs::{Pair, PairOptions};
 use vp2p_core::pose::PnpRansacOptions;
 use vp2p_core::register::{RegisterOptions, RegisterOutcome, Registrar};
 use vp2p_core::settings::{InferenceSettings, PnpSettings, PnpSolver, Preset};
 
+use crate::bench_frames::FrameRig;
 use crate::settings_args::SettingsArgs;
 
 /// A model of the run and the inference settings it runs with.
@@ -28,12 +32,13 @@ pub struct Entry {
 
 /// Resolves the `--models` entries, labelling each by its file stem (`oracle`, `default`) and,
 /// for a preset other than `default`, `@` and the preset's name; labels that repeat get
-/// `#2`, `#3`...
+/// `#2`, `#3`... An ONNX model registers whole frames of `rig`.
 pub fn resolve(
     entries: &[String],
     threads: Option<usize>,
     seed: u64,
     flags: &SettingsArgs,
+    rig: &FrameRig,
 ) -> Result<Vec<Entry>> {
     let mut models: Vec<Entry> = Vec::new();
     for entry in entries {
@@ -61,11 +66,12 @@ pub fn resolve(
                         label: "oracle".into(),
                         pair_options: PairOptions::default(),
                         registrar: Arc::new(oracle),
+                        frame_registrar: None,
                     },
                     settings,
                 }
             }
-            _ => onnx_model(name, threads, seed, flags, preset)?,
+            _ => onnx_model(name, threads, seed, flags, preset, rig)?,
         };
         if preset_name != Preset::Default {
             resolved.model.label = format!("{}@{preset_name}", resolved.model.label);
@@ -110,6 +116,7 @@ fn onnx_model(
     seed: u64,
     flags: &SettingsArgs,
     preset: Option<Preset>,
+    rig: &FrameRig,
 ) -> Result<Entry> {
     // `default`: the model built into the binary (or `default` as a file name, if one exists).
     let path = (entry != "default" || Path::new(entry).is_file()).then(|| Path::new(entry));
@@ -123,12 +130,22 @@ fn onnx_model(
     let settings = flags.settings(&model.contract().inference, preset)?;
     let label =
         path.and_then(|p| p.file_stem()).and_then(|s| s.to_str()).unwrap_or("default").to_string();
-    let registrar = Registrar::new(
-        model,
-        RegisterOptions { seed, inference: Some(settings.clone()), ..Default::default() },
-    );
+    // The axes and the ground target apply to whole frames only (a pair is prepared already).
+    let opts = RegisterOptions {
+        lidar_axes: rig.lidar_axes,
+        seed,
+        inference: Some(settings.clone()),
+        ground_target: rig.ground_target,
+        pnp: None,
+    };
+    let registrar = Arc::new(OnnxRegistrar(Registrar::new(model, opts)));
     Ok(Entry {
-        model: BenchModel { label, pair_options, registrar: Arc::new(OnnxRegistrar(registrar)) },
+        model: BenchModel {
+            label,
+            pair_options,
+            registrar: registrar.clone(),
+            frame_registrar: Some(registrar),
+        },
         settings,
     })
 }
@@ -147,30 +164,42 @@ pub fn solver_text(entries: &[Entry]) -> String {
     }
 }
 
-/// The registration pipeline from stage 2 on (the benchmark prepares the pair itself, so its
-/// preprocess time is the pair protocol's, charged by the benchmark).
+/// The registration pipeline: from stage 2 on for a pair (the benchmark prepares the pair
+/// itself, so its preprocess time is the pair protocol's, charged by the benchmark), whole for
+/// a frame (`Registrar::register_frame`, as `vp2p register`).
 struct OnnxRegistrar(Registrar);
 
 impl PairRegistrar for OnnxRegistrar {
     fn register(&self, pair: &Pair) -> vp2p_core::Result<Estimate> {
-        Ok(match self.0.register_pair(pair)? {
-            RegisterOutcome::Registered(reg) => Estimate {
-                cam_from_perturbed: Some(reg.cam_from_lidar),
-                inliers: reg.num_inliers,
-                correspondences: reg.correspondences.len(),
-                times: reg.times,
-                message: String::new(),
-            },
-            // Too few matches or inliers: a failed pair, not an error of the run; the stages
-            // that ran keep their times.
-            RegisterOutcome::NoPose { reason, times } => Estimate {
-                cam_from_perturbed: None,
-                inliers: 0,
-                correspondences: 0,
-                times,
-                message: format!("no pose found: {reason}"),
-            },
-        })
+        Ok(estimate_of(self.0.register_pair(pair)?))
+    }
+}
+
+impl FrameRegistrar for OnnxRegistrar {
+    fn register_frame(&self, frame: &Frame) -> vp2p_core::Result<Estimate> {
+        Ok(estimate_of(self.0.register_frame(frame)?))
+    }
+}
+
+/// What the pipeline found, as the benchmark records it.
+fn estimate_of(outcome: RegisterOutcome) -> Estimate {
+    match outcome {
+        RegisterOutcome::Registered(reg) => Estimate {
+            pose: Some(reg.cam_from_lidar),
+            inliers: reg.num_inliers,
+            correspondences: reg.correspondences.len(),
+            times: reg.times,
+            message: String::new(),
+        },
+        // Too few matches or inliers: a failed pair, not an error of the run; the stages
+        // that ran keep their times.
+        RegisterOutcome::NoPose { reason, times } => Estimate {
+            pose: None,
+            inliers: 0,
+            correspondences: 0,
+            times,
+            message: format!("no pose found: {reason}"),
+        },
     }
 }
 

@@ -14,6 +14,8 @@ use crate::plot::{self, Series};
 
 /// What the run was, for the reports' headings.
 pub struct RunInfo<'a> {
+    /// How the pairs were registered: the pair protocol, or whole frames.
+    pub protocol: benchmark::Protocol,
     pub dataset: &'a str,
     pub source: &'a str,
     pub seed: u64,
@@ -102,9 +104,13 @@ pub fn failure_causes(models: &[String], selected: &[Vec<&PairRecord>]) -> Vec<F
 /// The tables, as Markdown (which also reads well in a terminal).
 pub fn markdown(info: &RunInfo, summaries: &[ModelSummary], causes: &[FailureCause]) -> String {
     let mut s = format!(
-        "# vp2p bench: {}, seed {}\n\nFrames: {}; cameras {}; {} pairs{}; {} threads{}; PnP-RANSAC with {}.\n\n",
+        "# vp2p bench: {}, seed {}\n\n{}Frames: {}; cameras {}; {} pairs{}; {} threads{}; PnP-RANSAC with {}.\n\n",
         info.dataset,
         info.seed,
+        match info.protocol {
+            benchmark::Protocol::Pairs => "",
+            benchmark::Protocol::Frames => "Protocol: frames (each frame and camera registered whole, as `vp2p register` registers it, against its ground-truth extrinsic).\n\n",
+        },
         info.source,
         info.cameras.join(","),
         info.selected,
@@ -191,7 +197,10 @@ pub fn markdown(info: &RunInfo, summaries: &[ModelSummary], causes: &[FailureCau
             None => s += &format!("| {} | 0 | - | - | - |\n", m.model),
         }
     }
-    s += "\nMedian time per pair (ms, over the pairs with a pose; `total` = preprocess (the pair protocol) + the registrar's stages, without `load`):\n\n";
+    s += match info.protocol {
+        benchmark::Protocol::Pairs => "\nMedian time per pair (ms, over the pairs with a pose; `total` = preprocess (the pair protocol) + the registrar's stages, without `load`):\n\n",
+        benchmark::Protocol::Frames => "\nMedian time per pair (ms, over the pairs with a pose; `total` = the registrar's stages, its preprocess included, without `load`):\n\n",
+    };
     s += &format!(
         "| model | {} |\n|---|{}\n",
         StageTimes::NAMES.join(" | "),
@@ -221,6 +230,7 @@ pub fn summary_json(
         None => json!({}),
     };
     let obj = top.as_object_mut().context("a summary is a JSON object")?;
+    obj.insert("protocol".into(), json!(info.protocol.name()));
     obj.insert("dataset".into(), json!(info.dataset));
     obj.insert("source".into(), json!(info.source));
     obj.insert("seed".into(), json!(info.seed));

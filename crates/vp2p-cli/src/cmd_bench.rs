@@ -1,5 +1,5 @@
-//! `vp2p bench`: the protocol's seeded pairs of a dataset through one or more models, on all
-//! cores, with the published table, `summary.json`, `summary.md`, plots and a per-pair CSV that
+//! `vp2p bench`: the protocol's seeded pairs of a dataset (or, `--protocol frames`, its whole
+//! frames as `vp2p register` registers them) through one or more models, on all cores, with the published table, `summary.json`, `summary.md`, plots and a per-pair CSV that
 //! grows as pairs finish (`--resume` goes on from it). The work is in
 //! `vp2p_core::benchmark`; this is the glue: arguments, threads, progress, files.
 //!
@@ -24,8 +24,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use vp2p_core::benchmark::lock::RunLock;
 use vp2p_core::benchmark::{
-    self, csv, evaluate_frame, BenchModel, FrameRange, PairRecord, ResumeState, RunIdentity,
-    Selection, Shard, ShardPlan,
+    self, csv, BenchModel, FrameRange, PairRecord, Protocol, ResumeState, RunIdentity, Selection,
+    Shard, ShardPlan,
 };
 
 use crate::bench_frames::{BenchDataset, FrameSource, SyntheticSpec};
@@ -50,6 +50,26 @@ pub fn dispatch(cli: &BenchCli) -> Result<()> {
     }
 }
 
+/// The `--protocol` values ([`Protocol`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ProtocolArg {
+    /// The published pair protocol: each frame's seeded pair, with a random mis-registration.
+    Pairs,
+    /// Each frame registered whole as `vp2p register` registers it: the cloud in the LiDAR
+    /// frame, the calibration's axis convention, the ground levelling; scored against the
+    /// frame's ground-truth `cam_from_lidar`.
+    Frames,
+}
+
+impl From<ProtocolArg> for Protocol {
+    fn from(p: ProtocolArg) -> Self {
+        match p {
+            ProtocolArg::Pairs => Protocol::Pairs,
+            ProtocolArg::Frames => Protocol::Frames,
+        }
+    }
+}
+
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Dataset layout of `--root` (synthetic: generated frames, no root).
@@ -65,10 +85,14 @@ pub struct BenchArgs {
     /// Frame indices to keep within each sequence: `a..b` (half-open), `a..`, `..b` or `a`.
     #[arg(long)]
     pub frames: Option<String>,
+    /// How each (frame, camera) is registered: `pairs` (the published protocol) or `frames`
+    /// (whole frames, as `vp2p register`; the oracle cannot).
+    #[arg(long, value_enum, default_value = "pairs")]
+    pub protocol: ProtocolArg,
     /// Cameras of each frame [default: 2,3 for kitti-odometry (the protocol), 2 otherwise].
     #[arg(long, value_delimiter = ',')]
     pub cameras: Option<Vec<String>>,
-    /// Seed of the pair protocol (crop, points, mis-registration).
+    /// Seed of the pair protocol (crop, points, mis-registration) and of the registrars.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// The inference settings of every model (the oracle's PnP included): `--preset` for
@@ -238,6 +262,13 @@ fn selection_text(s: &Selection) -> String {
 pub fn run(args: &BenchArgs) -> Result<()> {
     // Required by clap unless `merge` is given.
     let dataset = args.dataset.context("--dataset is required")?;
+    let protocol = Protocol::from(args.protocol);
+    // Before any model is loaded: the oracle matches by a pair's ground truth.
+    if protocol == Protocol::Frames {
+        if let Some(m) = args.models.iter().find(|m| m.trim().split('@').next() == Some("oracle")) {
+            bail!("--models {}: the oracle cannot register whole frames (--protocol frames); drop it or use --protocol pairs", vp2p_core::names::shown_text(m.trim()));
+        }
+    }
     let cameras = args.cameras.clone().unwrap_or_else(|| dataset.default_cameras());
     // A camera named twice would count each of its pairs twice.
     if let Some((i, c)) = cameras.iter().enumerate().find(|(i, c)| cameras[..*i].contains(c)) {
@@ -281,16 +312,23 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let threads = requested_threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let entries =
-        bench_models::resolve(&args.models, requested_threads, args.seed, &args.settings)?;
+    let entries = bench_models::resolve(
+        &args.models,
+        requested_threads,
+        args.seed,
+        &args.settings,
+        &source.rig(),
+    )?;
     let solver = bench_models::solver_text(&entries);
     let settings = entries
         .iter()
         .map(|e| (e.model.label.clone(), e.settings.to_json()))
         .collect::<BTreeMap<_, _>>();
     let models: Vec<BenchModel> = entries.into_iter().map(|e| e.model).collect();
+    protocol.check_models(&models)?;
     let labels: Vec<String> = models.iter().map(|m| m.label.clone()).collect();
     let identity = RunIdentity {
+        protocol,
         dataset: dataset.name().into(),
         source: source.identity(),
         seed: args.seed,
@@ -341,13 +379,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     let start = Instant::now();
     drop(state);
-    run_pending(&pending, &source, &models, args.seed, threads, args.latency, &mut sink)?;
+    let spec = RunSpec { protocol, seed: args.seed, threads, latency: args.latency };
+    run_pending(&pending, &source, &models, &spec, &mut sink)?;
     let elapsed = start.elapsed().as_secs_f64();
     // The records were streamed to the CSV, not held (a long run's small records, kept among
     // each pair's large buffers, fragmented the heap: its memory grew with the pairs); read
     // back, exactly, for the summary.
     let records = ResumeState::read(&sink.path)?.records;
     let info = RunInfo {
+        protocol,
         dataset: dataset.name(),
         source: &identity.source,
         seed: args.seed,
@@ -371,6 +411,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     )
 }
 
+/// How the pending pairs run: their protocol and seed, on how many threads, one at a time or not.
+#[derive(Clone, Copy)]
+struct RunSpec {
+    protocol: Protocol,
+    seed: u64,
+    threads: usize,
+    latency: bool,
+}
+
 /// Runs the pending pairs on `threads` workers (one pair at a time on all of them when
 /// `latency`); each record is appended to the CSV (and flushed) as soon as its pair is done,
 /// on this thread, and dropped.
@@ -378,11 +427,10 @@ fn run_pending(
     pending: &[(&benchmark::PairJob, Vec<usize>)],
     source: &FrameSource,
     models: &[BenchModel],
-    seed: u64,
-    threads: usize,
-    latency: bool,
+    spec: &RunSpec,
     sink: &mut CsvSink,
 ) -> Result<()> {
+    let RunSpec { protocol, seed, threads, latency } = *spec;
     let bar = ProgressBar::new(pending.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(
@@ -404,7 +452,7 @@ fn run_pending(
                 let t = Instant::now();
                 let frame = source.load(&job.frame, &job.camera);
                 let load_ms = t.elapsed().as_secs_f64() * 1e3;
-                let _ = tx.send(evaluate_frame(job, seed, frame, load_ms, &chosen));
+                let _ = tx.send(protocol.evaluate(job, seed, frame, load_ms, &chosen));
             };
             pool.install(|| {
                 if latency {

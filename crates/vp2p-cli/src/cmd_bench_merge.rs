@@ -74,6 +74,7 @@ pub fn run(args: &MergeArgs) -> Result<()> {
     )?;
     let id = &merged.identity;
     let info = RunInfo {
+        protocol: id.protocol,
         dataset: &id.dataset,
         source: &id.source,
         seed: id.seed,

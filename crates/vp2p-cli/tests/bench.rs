@@ -706,3 +706,110 @@ fn sharded_runs_merge_into_the_unsharded_run() {
         std::fs::remove_dir_all(d).ok();
     }
 }
+
+#[test]
+fn the_frame_protocol_refuses_the_oracle() {
+    for models in ["oracle", "default,oracle@published"] {
+        let out = tmp_dir("frames-oracle");
+        assert_refused(
+            vp2p(&[
+                "bench",
+                "--dataset",
+                "synthetic",
+                "--protocol",
+                "frames",
+                "--models",
+                models,
+                "--out",
+                s(&out),
+            ]),
+            &["--models", "the oracle cannot register whole frames (--protocol frames)"],
+        );
+        assert!(!out.join("run.json").exists(), "refused before the folder is written");
+        std::fs::remove_dir_all(&out).ok();
+    }
+}
+
+#[test]
+fn the_frame_protocol_registers_whole_frames_resumes_and_merges_as_one_run() {
+    let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/vp2p-small.onnx");
+    if !model.is_file() {
+        eprintln!("skipping the frame protocol's bench: {} is absent", model.display());
+        return;
+    }
+    // Two models on the same frames, one thread (the records of shards and of the whole run
+    // are then the same to the digit).
+    let common = [
+        "bench",
+        "--dataset",
+        "synthetic",
+        "--synthetic-sequences",
+        "1",
+        "--synthetic-frames",
+        "3",
+        "--protocol",
+        "frames",
+        "--models",
+        "default,default@published",
+        "--threads",
+        "1",
+        "--no-plots",
+    ];
+    let with = |extra: &[&str]| vp2p(&[&common[..], extra].concat());
+    let whole = tmp_dir("frames-whole");
+    let (code, stdout, err) = with(&["--out", s(&whole)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("Protocol: frames"), "{stdout}");
+    let v = summary(&whole);
+    assert_eq!(v["protocol"], "frames", "{v}");
+    let counts = |m: &Value| (m["model"].clone(), m["pairs"].as_u64(), m["errors"].as_u64());
+    assert_eq!(
+        v["models"].as_array().unwrap().iter().map(counts).collect::<Vec<_>>(),
+        [("default".into(), Some(3), Some(0)), ("default@published".into(), Some(3), Some(0))],
+        "{v}"
+    );
+    // Each frame registered whole: the registrar's own preprocess (axes, levelling, pair steps).
+    assert!(v["time_ms"]["preprocess"].as_f64().unwrap() > 0.0, "{v}");
+    let run: Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["protocol"], "frames");
+    assert_eq!(std::fs::read_to_string(whole.join("pairs.csv")).unwrap().lines().count(), 7);
+
+    // Resumed under the frame protocol: nothing left to run. Under the pair protocol: refused.
+    let (code, stdout, err) = with(&["--out", s(&whole), "--resume"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("0 of 3 pairs to run"), "{stdout}");
+    let pairs: Vec<&str> =
+        common.iter().map(|a| if *a == "frames" { "pairs" } else { *a }).collect();
+    assert_refused(
+        vp2p(&[&pairs[..], &["--out", s(&whole), "--resume"]].concat()),
+        &["run.json: cannot resume: the run was made with --protocol frames, not pairs"],
+    );
+    // The default protocol is the pairs: refused too.
+    let no_protocol: Vec<&str> =
+        common.iter().filter(|a| **a != "frames" && **a != "--protocol").copied().collect();
+    assert_refused(
+        vp2p(&[&no_protocol[..], &["--out", s(&whole), "--resume"]].concat()),
+        &["--protocol frames, not pairs"],
+    );
+
+    // Two shards merged: the whole run's records and summary.
+    let shards: Vec<PathBuf> = (1..=2)
+        .map(|k| {
+            let d = tmp_dir(&format!("frames-shard-{k}"));
+            let (code, _, err) = with(&["--shard", &format!("{k}/2"), "--out", s(&d)]);
+            assert_eq!(code, 0, "{err}");
+            d
+        })
+        .collect();
+    let merged = tmp_dir("frames-merged");
+    std::fs::remove_dir_all(&merged).unwrap();
+    let (code, _, err) =
+        vp2p(&["bench", "merge", s(&shards[0]), s(&shards[1]), "--out", s(&merged)]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(without_timings(summary(&merged)), without_timings(summary(&whole)));
+    assert_eq!(records_without_times(&merged), records_without_times(&whole));
+    for d in [&whole, &shards[0], &shards[1], &merged] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

@@ -5,21 +5,25 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::error::Result;
+use crate::geometry::Rigid3;
 use crate::io::Frame;
 use crate::metrics::pose_error;
 use crate::pairs::{make_pair, Pair, PairKey, PairMode, PairOptions};
 
 use super::record::{PairRecord, Status};
 use super::select::PairJob;
-use super::{PairRegistrar, StageTimes};
+use super::{Estimate, FrameRegistrar, PairRegistrar, StageTimes};
 
 /// A model of a run: its label (the CSV's `model` column and the table's row), the pair
-/// options it was trained with (from its metadata), and its registrar.
+/// options it was trained with (from its metadata), and its registrars: of prepared pairs (the
+/// pair protocol) and, when it can register them, of whole frames (the frame protocol).
 #[derive(Clone)]
 pub struct BenchModel {
     pub label: String,
     pub pair_options: PairOptions,
     pub registrar: Arc<dyn PairRegistrar>,
+    /// `None` for a model that registers prepared pairs only (the oracle).
+    pub frame_registrar: Option<Arc<dyn FrameRegistrar>>,
 }
 
 impl std::fmt::Debug for BenchModel {
@@ -27,6 +31,7 @@ impl std::fmt::Debug for BenchModel {
         f.debug_struct("BenchModel")
             .field("label", &self.label)
             .field("pair_options", &self.pair_options)
+            .field("registers_frames", &self.frame_registrar.is_some())
             .finish_non_exhaustive()
     }
 }
@@ -57,18 +62,7 @@ pub fn evaluate_frame(
     models
         .iter()
         .map(|model| {
-            let mut record = PairRecord {
-                model: model.label.clone(),
-                sequence: job.frame.sequence.clone(),
-                frame: job.frame.name.clone(),
-                camera: job.camera.clone(),
-                status: Status::Error,
-                pose_error: None,
-                inliers: 0,
-                correspondences: 0,
-                times: StageTimes { load_ms, ..Default::default() },
-                message: String::new(),
-            };
+            let mut record = new_record(job, &model.label, load_ms);
             let frame = match &frame {
                 Ok(f) => f,
                 Err(e) => {
@@ -121,24 +115,52 @@ pub fn evaluate_frame(
                 let a = times.to_array();
                 a[1..7].iter().sum()
             };
-            record.times = times;
-            record.inliers = est.inliers;
-            record.correspondences = est.correspondences;
-            record.message = est.message.replace(['\n', '\r'], " ");
-            match est.cam_from_perturbed {
-                Some(pose) => {
-                    record.status = Status::Posed;
-                    record.pose_error = Some(pose_error(&pose, &pair.cam_from_perturbed));
-                }
-                None => record.status = Status::NoPose,
-            }
+            record_estimate(&mut record, times, est, &pair.cam_from_perturbed);
             record
         })
         .collect()
 }
 
+/// The record of `job` under the model `label` before it ran: an error without a message, the
+/// frame's load time.
+pub(super) fn new_record(job: &PairJob, label: &str, load_ms: f64) -> PairRecord {
+    PairRecord {
+        model: label.to_string(),
+        sequence: job.frame.sequence.clone(),
+        frame: job.frame.name.clone(),
+        camera: job.camera.clone(),
+        status: Status::Error,
+        pose_error: None,
+        inliers: 0,
+        correspondences: 0,
+        times: StageTimes { load_ms, ..Default::default() },
+        message: String::new(),
+    }
+}
+
+/// What the registrar found, into `record`: the stage times `times` (the estimate's, completed
+/// by the caller), the counts, the message on one line, and the pose's error against `truth`.
+pub(super) fn record_estimate(
+    record: &mut PairRecord,
+    times: StageTimes,
+    est: Estimate,
+    truth: &Rigid3,
+) {
+    record.times = times;
+    record.inliers = est.inliers;
+    record.correspondences = est.correspondences;
+    record.message = est.message.replace(['\n', '\r'], " ");
+    match est.pose {
+        Some(pose) => {
+            record.status = Status::Posed;
+            record.pose_error = Some(pose_error(&pose, truth));
+        }
+        None => record.status = Status::NoPose,
+    }
+}
+
 /// Runs `f`, turning its error or its panic into a message.
-fn guarded<T>(f: impl FnOnce() -> Result<T>) -> std::result::Result<T, String> {
+pub(super) fn guarded<T>(f: impl FnOnce() -> Result<T>) -> std::result::Result<T, String> {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(e.to_string()),
@@ -153,19 +175,18 @@ fn guarded<T>(f: impl FnOnce() -> Result<T>) -> std::result::Result<T, String> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use nalgebra::{Matrix3, Vector3};
 
     use super::super::oracle::OracleRegistrar;
     use super::super::select::FrameId;
-    use super::super::Estimate;
     use super::*;
     use crate::error::Error;
-    use crate::geometry::{rigid_from_parts, Intrinsics, Rigid3};
+    use crate::geometry::{rigid_from_parts, Intrinsics};
     use crate::PointCloud;
 
     /// A ground plane and two walls seen by a KITTI-sized camera (the crate doc's frame).
-    pub(crate) fn street_frame() -> Frame {
+    pub(in crate::benchmark) fn street_frame() -> Frame {
         let mut cloud = PointCloud::default();
         for i in 0..120 {
             for j in 0..60 {
@@ -193,7 +214,7 @@ mod tests {
         }
     }
 
-    fn job() -> PairJob {
+    pub(in crate::benchmark) fn job() -> PairJob {
         PairJob {
             pair: 0,
             frame: FrameId { sequence: "b00".into(), name: "000000".into(), index: 0, source: 0 },
@@ -206,6 +227,7 @@ mod tests {
             label: label.into(),
             pair_options: PairOptions { num_points: 4096, ..Default::default() },
             registrar: Arc::new(registrar),
+            frame_registrar: None,
         }
     }
 
@@ -214,9 +236,7 @@ mod tests {
         // The truth moved by 0.5 m, a registrar that finds nothing, one that fails, one that panics.
         let shifted = |pair: &Pair| -> Result<Estimate> {
             Ok(Estimate {
-                cam_from_perturbed: Some(
-                    Rigid3::translation(0.3, 0.0, 0.4) * pair.cam_from_perturbed,
-                ),
+                pose: Some(Rigid3::translation(0.3, 0.0, 0.4) * pair.cam_from_perturbed),
                 inliers: 5,
                 correspondences: 9,
                 times: StageTimes { network_ms: 2.0, pnp_ms: 1.0, ..Default::default() },
@@ -225,7 +245,7 @@ mod tests {
         };
         let nothing = |_: &Pair| -> Result<Estimate> {
             Ok(Estimate {
-                cam_from_perturbed: None,
+                pose: None,
                 inliers: 0,
                 correspondences: 0,
                 times: StageTimes::default(),

@@ -54,7 +54,8 @@ fn difference(a: &RunIdentity, pa: &ShardPlan, b: &RunIdentity, pb: &ShardPlan) 
     fn text(v: &impl serde::Serialize) -> String {
         serde_json::to_string(v).unwrap_or_default()
     }
-    let pairs: [(&str, String, String); 11] = [
+    let pairs: [(&str, String, String); 12] = [
+        ("the protocol", a.protocol.name().into(), b.protocol.name().into()),
         ("dataset", a.dataset.clone(), b.dataset.clone()),
         ("frames from", a.source.clone(), b.source.clone()),
         ("seed", a.seed.to_string(), b.seed.to_string()),
@@ -253,6 +254,7 @@ mod tests {
             jobs,
         };
         let identity = RunIdentity {
+            protocol: super::super::Protocol::Pairs,
             dataset: "synthetic".into(),
             source: "b00".into(),
             seed: 0,
@@ -290,6 +292,10 @@ mod tests {
             e.contains("out/shard-2: a shard of another run than out/shard-1: seed 0, not 4"),
             "{e}"
         );
+        let mut frames = shard(2, 2, 10);
+        frames.identity.protocol = super::super::Protocol::Frames;
+        let e = err(&[shard(1, 2, 10), frames]);
+        assert!(e.contains("the protocol pairs, not frames"), "{e}");
         let e = err(&[shard(1, 2, 10), shard(2, 2, 12)]);
         assert!(e.contains("pairs in the run 10, not 12"), "{e}");
         let e = err(&[shard(1, 2, 10), shard(2, 3, 10)]);

@@ -61,7 +61,7 @@ impl PairRegistrar for OracleRegistrar {
             } else {
                 String::new()
             },
-            cam_from_perturbed: pose.map(|p| p.cam_from_world),
+            pose: pose.map(|p| p.cam_from_world),
             correspondences,
             times: StageTimes { match_ms, pnp_ms, ..Default::default() },
         })

@@ -14,6 +14,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 
 use super::csv;
+use super::protocol::Protocol;
 use super::record::{PairRecord, RecordKey};
 use super::select::PairJob;
 use super::shard::ShardPlan;
@@ -128,6 +129,9 @@ pub fn key_of(job: &PairJob, model: &str) -> RecordKey {
 /// What a resumed run must share with the run it continues (`run.json` of the output folder).
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RunIdentity {
+    /// The protocol of the run's records (runs recorded before it was chosen: the pairs).
+    #[serde(default)]
+    pub protocol: Protocol,
     /// The dataset kind (`kitti-raw`, `synthetic`...).
     pub dataset: String,
     /// Where the frames come from: the dataset root, or the synthetic generator's settings.
@@ -166,6 +170,9 @@ impl RunIdentity {
                 ),
             })
         };
+        if self.protocol != recorded.protocol {
+            return differ("--protocol", recorded.protocol.name(), self.protocol.name());
+        }
         if self.dataset != recorded.dataset {
             return differ("dataset", &recorded.dataset, &self.dataset);
         }
@@ -325,6 +332,7 @@ mod tests {
     #[test]
     fn identity_checks_name_the_difference() {
         let id = |seed: u64, opts: &str| RunIdentity {
+            protocol: Protocol::Pairs,
             dataset: "synthetic".into(),
             source: "b00".into(),
             seed,
@@ -363,7 +371,17 @@ mod tests {
             r#"{"dataset": "synthetic", "source": "b00", "seed": 0, "models": {}}"#,
         )
         .unwrap();
-        assert_eq!(old.solver, "p3p");
+        assert_eq!((old.solver.as_str(), old.protocol), ("p3p", Protocol::Pairs));
+        // Records of one protocol are not continued under the other.
+        let frames = RunIdentity { protocol: Protocol::Frames, ..id(0, "x") };
+        let e = frames.check_continues(&id(0, "x"), p).unwrap_err().to_string();
+        assert!(
+            e.contains(
+                "out/run.json: cannot resume: the run was made with --protocol pairs, not frames"
+            ),
+            "{e}"
+        );
+        assert!(frames.check_continues(&frames, p).is_ok());
         // A shard continues only as the same shard of the same pairs.
         let plan = |k: usize| super::super::shard::ShardPlan {
             shard: super::super::shard::Shard::new(k, 3).unwrap(),
