@@ -62,6 +62,22 @@ fn info(args: &InfoArgs) -> Result<()> {
                     writeln!(out, "  {:<22} {:<8} {}", t.name, t.dtype.to_string(), t.shape_text());
             }
         }
+        let p = &c.pair;
+        let scaled = if p.focal_px > 0.0 {
+            format!(
+                "resized by {} or, for a camera more than {:.0} % off its focal length, to a focal length of {:.1} px",
+                p.resize_scale,
+                vp2p_core::pairs::FOCAL_TOLERANCE * 100.0,
+                p.focal_px
+            )
+        } else {
+            format!("resized by {}", p.resize_scale)
+        };
+        let _ = writeln!(
+            out,
+            "image: {scaled}, centre crop {} x {}; {} points a scan",
+            p.crop_width, p.crop_height, p.num_points
+        );
         let _ = writeln!(out, "inference settings (vp2p.inference):");
         for line in c.inference.describe() {
             let _ = writeln!(out, "  {line}");

@@ -257,6 +257,14 @@ def test_retune_changes_only_the_inference_settings(exported, tmp_path, capsys):
     want = ",".join(f"{v:.6f}" for v in training_ground_plane(make_config(FIT), None))
     assert json.loads(capsys.readouterr().out)["changed"] == {"ground_plane": [mb["vp2p.ground_plane"], want]}
     assert {p.key: p.value for p in onnx.load(str(new)).metadata_props}["vp2p.ground_plane"] == want
+    # The training camera's focal length, into the pair options and the recorded config.
+    assert cli_main(["retune", str(out), "--out", str(tmp_path / "focal.onnx"), "--focal-px", "180.5"]) == 0
+    assert json.loads(capsys.readouterr().out)["changed"] == {"focal_px": [0.0, 180.5]}
+    mf = {p.key: p.value for p in onnx.load(str(tmp_path / "focal.onnx")).metadata_props}
+    assert json.loads(mf["vp2p.pair_options"])["focal_px"] == 180.5
+    assert json.loads(mf["vp2p.config"])["data"]["pair"]["focal_px"] == 180.5
+    assert cli_main(["retune", str(out), "--out", str(new), "--focal-px", "-1"]) == 2
+    assert "focal_px" in capsys.readouterr().err
     # Out of range, unknown, or not a vp2p model: exit code 2 and the reason.
     assert cli_main(["retune", str(out), "--out", str(new), "--score-threshold", "1.5"]) == 2
     assert "out of range" in capsys.readouterr().err

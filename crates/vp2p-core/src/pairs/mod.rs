@@ -62,10 +62,11 @@ pub struct PairOptions {
     pub num_points: usize,
     /// Image resize factor (0.5) and crop size (160 x 512; nuScenes uses 160 x 320).
     pub resize_scale: f64,
-    /// When positive, the focal length (pixels of the resized image) each image is scaled to,
-    /// in place of `resize_scale`: a camera of another focal length then shows the network
-    /// objects at the sizes it was trained on ([`PairOptions::image_scale`]). 0 (the default):
-    /// every image is scaled by `resize_scale`.
+    /// When positive, the focal length (pixels of the resized image) of the training camera,
+    /// which the image of a camera of another focal length is scaled to in place of
+    /// `resize_scale`, so that the network sees objects at the sizes it was trained on
+    /// ([`PairOptions::image_scale`]). 0 (the default): every image is scaled by
+    /// `resize_scale`.
     pub focal_px: f64,
     pub crop_height: u32,
     pub crop_width: u32,
@@ -112,19 +113,28 @@ impl Default for PairOptions {
     }
 }
 
+/// How far (relative) a camera's focal length after `resize_scale` may lie from
+/// [`PairOptions::focal_px`] and still be resized by `resize_scale`: KITTI's cameras, whose
+/// days differ by 2 %, keep the published protocol's factor; another rig's camera (the
+/// shipped model's training camera has 361 px after halving; a 1920 x 1200 camera with
+/// fx = 2117 px, 1058 px) is scaled to the training focal length.
+pub const FOCAL_TOLERANCE: f64 = 0.15;
+
 impl PairOptions {
     /// The factor an image of `intrinsics` is resized by: `resize_scale`, or with `focal_px`
-    /// the factor that takes its focal length `fx` to `focal_px`, raised where the image would
-    /// then be smaller than the crop (a narrow camera's image still fills the crop, its
-    /// objects larger than the training camera's by the factor of the raise).
+    /// for a camera whose focal length after `resize_scale` differs from `focal_px` by more
+    /// than [`FOCAL_TOLERANCE`], the factor that takes its `fx` to `focal_px`, raised where the
+    /// image would then be smaller than the crop (a narrow camera's image still fills the
+    /// crop, its objects larger than the training camera's by the factor of the raise).
     pub fn image_scale(&self, intrinsics: &Intrinsics) -> f64 {
-        if !(self.focal_px > 0.0) {
+        let to_focal = self.focal_px / intrinsics.fx();
+        if !(self.focal_px > 0.0) || (self.resize_scale / to_focal - 1.0).abs() <= FOCAL_TOLERANCE {
             return self.resize_scale;
         }
         // The smallest factor whose resized image holds the crop (rounding included).
         let fits = ((self.crop_width as f64 + 0.5) / intrinsics.width() as f64)
             .max((self.crop_height as f64 + 0.5) / intrinsics.height() as f64);
-        (self.focal_px / intrinsics.fx()).max(fits)
+        to_focal.max(fits)
     }
 
     /// Whether `self` and `other` make the same evaluation pairs: every option but the
@@ -579,6 +589,10 @@ mod tests {
         assert_eq!(off.image_scale(&k(2000.0, 4000, 2000)), 0.5);
         let on = PairOptions { focal_px: 721.5377 / 2.0, ..Default::default() };
         assert!((on.image_scale(&kitti) - 0.5).abs() < 1e-12);
+        // Another day's KITTI camera (2 % off) keeps the published factor; 20 % off does not.
+        assert_eq!(on.image_scale(&k(707.0912, 1226, 370)), 0.5);
+        let off20 = on.image_scale(&k(1.2 * 721.5377, 1490, 450));
+        assert!((off20 - 0.5 / 1.2).abs() < 1e-12, "{off20}");
         // Twice the focal length at twice the resolution: a quarter, the same view.
         assert!((on.image_scale(&k(2.0 * 721.5377, 2484, 750)) - 0.25).abs() < 1e-12);
         // A narrow camera (1920 x 1200, fx 2117): 0.170 would leave 327 px for a 512 px crop.

@@ -63,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
                        ("level-ground", "the ground levelling of registered clouds")):
         r.add_argument(f"--{flag}", choices=["true", "false"], default=None, help=what)
     r.add_argument("--ground-band-m", type=float, default=None, help="half-width of the ground fit's band, metres")
+    r.add_argument("--focal-px", type=float, default=None,
+                   help="the training camera's focal length after the resize, pixels (0: off): images of cameras "
+                        "of other focal lengths are scaled to it")
     r.add_argument("--refit-ground", metavar="DATA", default=None,
                    help="fit the training ground plane anew on the recorded config's frames of DATA "
                         "(synthetic or the training dataset folder)")
@@ -154,7 +157,7 @@ def _run(a) -> int:
 
         given = {k: getattr(a, k) for k in EVAL_KEYS}
         given.update({k: given[k] == "true" for k in ("local_optimization", "refine", "level_ground") if given[k] is not None})
-        changes = retune(Path(a.model), Path(a.out), refit_ground=a.refit_ground, **given)
+        changes = retune(Path(a.model), Path(a.out), refit_ground=a.refit_ground, focal_px=a.focal_px, **given)
         print(json.dumps({"path": a.out, "changed": changes}, indent=2))
         return 0
     if a.cmd == "pack":

@@ -257,7 +257,7 @@ RESTATED_KEYS = (
 )
 
 
-def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) -> dict:
+def retune(src: Path, out: Path, refit_ground: str | None = None, focal_px: float | None = None, **settings) -> dict:
     """Copies the ONNX model ``src`` to ``out`` with new inference settings (``EVAL_KEYS``;
     ``None`` keeps one) in its metadata (``vp2p.inference``, written anew from the recorded
     config's ``eval`` section, which a model exported before it gains) and
@@ -266,7 +266,11 @@ def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) ->
     with ``refit_ground`` (``synthetic`` or a dataset folder: the model's training data) its
     ``vp2p.ground_plane`` fitted anew on the recorded config's training frames, as the export
     fits it (after a change to the ground fit); the graph and its weights are not touched.
-    Returns ``{setting: [old, new]}`` of the changes."""
+    ``focal_px`` (pixels; 0 off) records the training camera's focal length after the resize
+    in the pair options (``vp2p.pair_options`` and the recorded config's ``data.pair``), so
+    that the runtime scales the images of cameras of other focal lengths to it; the training
+    pairs it describes are those the model was trained on where every training camera had
+    that focal length. Returns ``{setting: [old, new]}`` of the changes."""
     import onnx
 
     unknown = sorted(set(settings) - set(EVAL_KEYS))
@@ -291,6 +295,21 @@ def retune(src: Path, out: Path, refit_ground: str | None = None, **settings) ->
         changes[name] = [getattr(before, name), value]
         cfg.setdefault("eval", {})[name] = value
     _set_meta(model, meta, "vp2p.inference", json.dumps(inference_settings(make_config(_config_overrides(cfg)).eval), sort_keys=True))
+    if focal_px is not None:
+        focal_px = float(focal_px)
+        if not (0.0 <= focal_px <= 1e6):
+            raise ValueError(f"focal_px = {focal_px} is out of range (0 off, else pixels)")
+        pair = json.loads(meta["vp2p.pair_options"].value)
+        old = pair.get("focal_px", 0.0)
+        if focal_px > 0.0:
+            pair["focal_px"] = focal_px
+            cfg.setdefault("data", {}).setdefault("pair", {})["focal_px"] = focal_px
+        else:
+            pair.pop("focal_px", None)
+            cfg.get("data", {}).get("pair", {}).pop("focal_px", None)
+        if old != focal_px:
+            changes["focal_px"] = [old, focal_px]
+        meta["vp2p.pair_options"].value = json.dumps(pair, sort_keys=True)
     if refit_ground is not None:
         data = None if refit_ground == SYNTHETIC else refit_ground
         plane = training_ground_plane(make_config(_config_overrides(cfg)), data)
