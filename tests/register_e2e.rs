@@ -149,3 +149,48 @@ fn the_trained_model_recovers_synthetic_poses() {
         "right registrations of held-out synthetic streets flagged low support"
     );
 }
+
+/// A camera of twice KITTI's focal length at twice its resolution (the same view): the model
+/// records its training camera's focal length, so the pair protocol scales these images by a
+/// quarter instead of a half and the network sees objects at their trained sizes. Without that
+/// (the model's `focal_px` cleared) the halved image is a 2x zoom and the poses are wrong.
+#[test]
+fn a_camera_of_twice_the_focal_length_registers_as_kittis_does() {
+    let Some(path) = model_path() else { return };
+    let registrar = Registrar::new(
+        Model::load_with(&path, &ModelOptions { threads: Some(2) }).unwrap(),
+        RegisterOptions::default(),
+    );
+    let with = registrar.model().contract().pair.clone();
+    assert!(with.focal_px > 0.0, "the shipped model records its training focal length");
+    let without = vp2p_core::pairs::PairOptions { focal_px: 0.0, ..with.clone() };
+    let mut params = vp2p_synth::SynthOptions::default();
+    params.rig = params.rig.with_focal_scale(2.0);
+    let frames: Vec<Frame> = (11..13)
+        .flat_map(|seed| {
+            let street = vp2p_synth::Street::new(&params.scene, seed, "e2e", 3);
+            (0..3)
+                .map(|i| vp2p_synth::generate_core_frame(&street, &params, i, 2))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let successes = |opts: &vp2p_core::pairs::PairOptions| {
+        frames
+            .iter()
+            .filter(|f| {
+                let key =
+                    PairKey { seed: 0, sequence: &f.sequence, frame: &f.name, camera: &f.camera };
+                let pair = make_pair(f, &key, opts, PairMode::Eval).unwrap();
+                match registrar.register_pair(&pair).unwrap() {
+                    RegisterOutcome::Registered(reg) => {
+                        pose_error(&reg.cam_from_lidar, &pair.cam_from_perturbed).success()
+                    }
+                    RegisterOutcome::NoPose { .. } => false,
+                }
+            })
+            .count()
+    };
+    let (ok_with, ok_without) = (successes(&with), successes(&without));
+    eprintln!("twice the focal length: {ok_with} of 6 with focal scaling, {ok_without} without");
+    assert!(ok_with >= 4 && ok_without <= 1, "{ok_with} with, {ok_without} without");
+}
