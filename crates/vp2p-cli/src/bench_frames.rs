@@ -21,6 +21,8 @@ pub enum BenchDataset {
     KittiRaw,
     KittiObject,
     Synthetic,
+    /// A recording (ROS 2 bag, MCAP): `--bag` and its topics, no root.
+    Bag,
 }
 
 impl BenchDataset {
@@ -30,6 +32,7 @@ impl BenchDataset {
             Self::KittiRaw => "kitti-raw",
             Self::KittiObject => "kitti-object",
             Self::Synthetic => "synthetic",
+            Self::Bag => "bag",
         }
     }
     fn kind(self) -> Option<DatasetKind> {
@@ -37,7 +40,7 @@ impl BenchDataset {
             Self::KittiOdometry => Some(DatasetKind::KittiOdometry),
             Self::KittiRaw => Some(DatasetKind::KittiRaw),
             Self::KittiObject => Some(DatasetKind::KittiObject),
-            Self::Synthetic => None,
+            Self::Synthetic | Self::Bag => None,
         }
     }
     /// The cameras of a pair when none are chosen: the protocol's two colour cameras for KITTI
@@ -46,6 +49,7 @@ impl BenchDataset {
     pub fn default_cameras(self) -> Vec<String> {
         match self {
             Self::KittiOdometry => vec!["2".into(), "3".into()],
+            Self::Bag => vec![crate::bench_bag::CAMERA.into()],
             _ => vec!["2".into()],
         }
     }
@@ -95,6 +99,7 @@ pub enum FrameSource {
         streets: Vec<vp2p_synth::Street>,
         params: vp2p_synth::SynthOptions,
     },
+    Bag(crate::bench_bag::BagSource),
 }
 
 impl FrameSource {
@@ -105,6 +110,9 @@ impl FrameSource {
         spec: &SyntheticSpec,
         cameras: &[String],
     ) -> Result<Self> {
+        if dataset == BenchDataset::Bag {
+            bail!("--dataset bag takes its frames from --bag, see `crate::bench_bag::open`");
+        }
         let Some(kind) = dataset.kind() else {
             if spec.sequences == 0 || spec.frames == 0 {
                 bail!("--synthetic-sequences and --synthetic-frames must be positive");
@@ -153,6 +161,7 @@ impl FrameSource {
                     source,
                 })
                 .collect(),
+            Self::Bag(b) => b.frame_ids(),
         }
     }
 
@@ -177,6 +186,14 @@ impl FrameSource {
             .collect()
     }
 
+    /// What to say of the source when the run starts (a recording's pairing), none for others.
+    pub fn notes(&self) -> Vec<String> {
+        match self {
+            Self::Bag(b) => vec![b.pairing().to_string()],
+            _ => Vec::new(),
+        }
+    }
+
     /// The rig of the frames: a dataset's LiDAR axes by its calibration's convention (what
     /// `vp2p register --calib` assumes), the model's ground plane; synthetic frames with KITTI's
     /// axes, levelled onto the synthetic rig's ground (what `vp2p demo` does).
@@ -192,6 +209,9 @@ impl FrameSource {
                 lidar_axes: LidarAxes::ForwardLeftUp,
                 ground_target: vp2p_synth::rig_ground_plane(params),
             },
+            // A recording's LiDAR frame follows ROS's convention (REP 103), as `register --bag`
+            // takes it.
+            Self::Bag(_) => FrameRig { lidar_axes: LidarAxes::ForwardLeftUp, ground_target: None },
         }
     }
 
@@ -208,6 +228,7 @@ impl FrameSource {
                 spec.names().join(","),
                 spec.frames
             ),
+            Self::Bag(b) => b.identity(),
         }
     }
 
@@ -224,6 +245,7 @@ impl FrameSource {
                     cam,
                 ))
             }
+            Self::Bag(b) => b.load(id),
         }
     }
 }

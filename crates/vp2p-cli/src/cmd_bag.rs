@@ -1,5 +1,5 @@
-//! Recordings (ROS 2 bags in MCAP) as the input of `vp2p register --bag` and
-//! `vp2p calibrate --bag`: the options naming the topics, the camera (a `CameraInfo` topic or
+//! Recordings (ROS 2 bags in MCAP) as the input of `vp2p register --bag`,
+//! `vp2p calibrate --bag` and `vp2p bench --dataset bag`: the options naming the topics, the camera (a `CameraInfo` topic or
 //! a calibration file) and the pairing tolerance; the pairs loaded as frames.
 
 use std::path::{Path, PathBuf};
@@ -167,19 +167,8 @@ impl BagFrames {
 
     /// The lines a text report adds: pairing, camera, dropped points.
     pub fn text(&self) -> String {
-        let r = self.pairs.report();
         let dropped: usize = self.loaded.iter().map(|l| l.dropped_points).sum();
-        let mut s = format!(
-            "recording {}: {} of {} images paired with '{}' within {:.1} ms (largest skew {:.1} ms, mean {:.1} ms); {} without a scan\n",
-            self.bag_path.shown(),
-            r.pairs,
-            r.pairs + r.unpaired_images,
-            r.cloud_topic,
-            r.max_skew_ms,
-            r.largest_skew_ms,
-            r.mean_abs_skew_ms,
-            r.unpaired_images,
-        );
+        let mut s = pairing_text(&self.bag_path, &self.pairs);
         if self.loaded.len() == 1 {
             let l = &self.loaded[0];
             s += &format!(
@@ -205,6 +194,22 @@ impl BagFrames {
         }
         s
     }
+}
+
+/// The line saying how the recording's images were paired (and how many found no scan).
+pub fn pairing_text(bag_path: &Path, pairs: &BagPairs) -> String {
+    let r = pairs.report();
+    format!(
+        "recording {}: {} of {} images paired with '{}' within {:.1} ms (largest skew {:.1} ms, mean {:.1} ms); {} without a scan\n",
+        bag_path.shown(),
+        r.pairs,
+        r.pairs + r.unpaired_images,
+        r.cloud_topic,
+        r.max_skew_ms,
+        r.largest_skew_ms,
+        r.mean_abs_skew_ms,
+        r.unpaired_images,
+    )
 }
 
 /// `register --bag`'s pair: by `--index` (of the image topic's messages) or `--time` (seconds

@@ -1,4 +1,5 @@
-//! `vp2p bench`: the protocol's seeded pairs of a dataset (or, `--protocol frames`, its whole
+//! `vp2p bench`: the protocol's seeded pairs of a dataset (or of a recording's time-paired
+//! frames, `--dataset bag`: `bench_bag`) (or, `--protocol frames`, its whole
 //! frames as `vp2p register` registers them) through one or more models, on all cores, with the published table, `summary.json`, `summary.md`, plots and a per-pair CSV that
 //! grows as pairs finish (`--resume` goes on from it). The work is in
 //! `vp2p_core::benchmark`; this is the glue: arguments, threads, progress, files.
@@ -72,7 +73,8 @@ impl From<ProtocolArg> for Protocol {
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// Dataset layout of `--root` (synthetic: generated frames, no root).
+    /// Dataset layout of `--root` (synthetic: generated frames, no root; bag: a recording's
+    /// time-paired frames, `--bag`).
     #[arg(long, value_enum, required = true)]
     pub dataset: Option<BenchDataset>,
     /// Dataset folder: holding `sequences/` (kitti-odometry), a date folder (kitti-raw),
@@ -143,6 +145,20 @@ pub struct BenchArgs {
     /// Do not write the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// `--dataset bag`: the recording and its topics, camera, pairing tolerance.
+    #[command(flatten)]
+    pub bag: crate::cmd_bag::BagArgs,
+    /// `--dataset bag`: the pairs whose image lies at or after this many seconds from the
+    /// recording's start.
+    #[arg(long, requires = "bag")]
+    pub start: Option<f64>,
+    /// `--dataset bag`: ... and at or before this many seconds from its start.
+    #[arg(long, requires = "bag")]
+    pub end: Option<f64>,
+    /// `--dataset bag`: the camera from this calibration file instead of the CameraInfo topic,
+    /// and, when it holds one, the ground-truth extrinsic instead of `/tf_static`'s.
+    #[arg(long, requires = "bag")]
+    pub calib: Option<PathBuf>,
 }
 
 /// The CSV of a run, opened for appending one whole line per record.
@@ -288,7 +304,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if dataset == BenchDataset::Synthetic && args.root.is_some() {
         bail!("--dataset synthetic generates its frames: drop --root");
     }
-    let source = FrameSource::open(dataset, args.root.as_deref(), &spec, &cameras)?;
+    let source = match dataset {
+        BenchDataset::Bag => crate::bench_bag::open(args, &cameras)?,
+        _ if args.bag.bag.is_some() => bail!("--bag: a recording is benched with --dataset bag"),
+        _ => FrameSource::open(dataset, args.root.as_deref(), &spec, &cameras)?,
+    };
     let (cameras, camera_notes) = usable_cameras(&source, cameras, args.cameras.is_some());
     let frames: Option<FrameRange> =
         args.frames.as_deref().map(str::parse).transpose().context("--frames")?;
@@ -374,7 +394,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         ))?;
     }
 
-    for note in &camera_notes {
+    for note in source.notes().iter().chain(&camera_notes) {
         eline!("{note}");
     }
     let start = Instant::now();

@@ -17,6 +17,7 @@ macro_rules! eline {
     }};
 }
 
+mod bench_bag;
 mod bench_folder;
 mod bench_frames;
 mod bench_models;

@@ -2,7 +2,8 @@
 //! the `mcap-ros2-support` writer (tests/bag/kitti_to_mcap.py), then: vp2p's reader agrees with
 //! the same package's decoder message for message (pixels and points by CRC-32,
 //! tests/bag/decode_mcap.py); the frames equal the KITTI layout's; `vp2p calibrate --bag`
-//! gives the same extrinsic as `vp2p calibrate --root`. Those cases skip when `../shared/data`
+//! gives the same extrinsic as `vp2p calibrate --root`; `vp2p bench --dataset bag` the same
+//! RTE and RRE as `vp2p bench --dataset kitti-raw`. Those cases skip when `../shared/data`
 //! is absent, or when the Python tools (target/bag-venv, made by `make bag-venv`, which
 //! `make test` runs) are, unless `VP2P_REQUIRE_BAG_TOOLS` is set (`make test` sets it).
 
@@ -321,7 +322,7 @@ fn calibrate_bag_gives_the_layouts_extrinsic() {
 
 // ---- Bad recordings: one line naming the file and the problem, exit code 2, nothing written.
 
-use vp2p_core::io::bag::messages::{CameraInfoMsg, Header, ImageMsg, PointCloud2Msg};
+use vp2p_core::io::bag::messages::{CameraInfoMsg, Header, ImageMsg, PointCloud2Msg, TransformMsg};
 use vp2p_core::io::bag::write::{xyzi_bytes, xyzi_fields, BagWriter, ChunkCompression};
 
 /// What to spoil in a small recording.
@@ -335,6 +336,11 @@ enum Spoil {
 
 /// A recording of 3 pairs of 64 x 48 rgb8 images and 40-point scans (5 ms apart), a CameraInfo.
 fn small_recording(path: &Path, spoil: Spoil) {
+    small_recording_with_tf(path, spoil, &[]);
+}
+
+/// [`small_recording`] with a `/tf_static` of `tf` (parent, child) identity transforms, if any.
+fn small_recording_with_tf(path: &Path, spoil: Spoil, tf: &[(&str, &str)]) {
     let f = std::fs::File::create(path).unwrap();
     let mut w = BagWriter::new(f, ChunkCompression::Lz4).unwrap();
     let h = |t: u64, f: &str| Header {
@@ -360,6 +366,18 @@ fn small_recording(path: &Path, spoil: Spoil) {
         binning_y: 0,
     };
     w.camera_info("/cam/camera_info", t0, &info).unwrap();
+    if !tf.is_empty() {
+        let ts: Vec<TransformMsg> = tf
+            .iter()
+            .map(|(parent, child)| TransformMsg {
+                header: h(t0, parent),
+                child_frame_id: child.to_string(),
+                translation: [0.0; 3],
+                rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            })
+            .collect();
+        w.tf_message("/tf_static", t0, &ts).unwrap();
+    }
     let pixels: Vec<u8> = (0..64 * 48 * 3).map(|i| (i * 7 % 251) as u8).collect();
     let xyz: Vec<[f32; 3]> =
         (0..40).map(|i| [5.0 + i as f32 * 0.1, (i % 5) as f32 - 2.0, -1.0]).collect();
@@ -458,5 +476,108 @@ fn bad_recordings_get_one_line_exit_2_and_nothing_written() {
         out.contains("pairs /cam/image_raw + /velo within 50 ms: 3 pairs, 0 images without a scan"),
         "{out}"
     );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+// ---- `vp2p bench --dataset bag`.
+
+/// The records of a bench folder's `pairs.csv` by frame: (status, RTE, RRE) as written.
+fn bench_errors(dir: &Path) -> Vec<(String, String, String, String)> {
+    let csv = std::fs::read_to_string(dir.join("pairs.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (frame, status, rte, rre) = (col("frame"), col("status"), col("rte_m"), col("rre_deg"));
+    let mut rows: Vec<_> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[frame].to_string(), f[status].to_string(), f[rte].to_string(), f[rre].to_string())
+        })
+        .collect();
+    rows.sort();
+    rows
+}
+
+#[test]
+fn bench_bag_gives_the_layouts_errors() {
+    let Some((bag, raw)) = kitti_bag() else { return };
+    let d = tmp_dir("bench");
+    let (raw_s, bag_s) = (raw.to_str().unwrap(), bag.to_str().unwrap());
+    let common = ["--protocol", "frames", "--frames", "0..2", "--no-plots", "--threads", "2"];
+    let run = |extra: &[&str], out: &Path| {
+        let mut a = vec!["bench"];
+        a.extend(extra);
+        a.extend(common);
+        a.extend(["--out", out.to_str().unwrap()]);
+        let (code, text, err) = vp2p(&a);
+        assert_eq!(code, 0, "{extra:?}: {text}{err}");
+        (text, err)
+    };
+    let out_k = d.join("layout");
+    run(&["--dataset", "kitti-raw", "--root", raw_s], &out_k);
+    let layout = bench_errors(&out_k);
+    assert_eq!(layout.len(), 2, "{layout:?}");
+    assert!(layout.iter().all(|r| r.1 == "posed"), "{layout:?}");
+    // The ground truth from the layout's calibration (--calib): the very same records.
+    let out_c = d.join("bag-calib");
+    let bag_args = ["--dataset", "bag", "--bag", bag_s, "--image-topic", IMAGE];
+    let mut a = bag_args.to_vec();
+    a.extend(["--calib", raw_s]);
+    let (_, err) = run(&a, &out_c);
+    assert!(err.contains("78 of 79 images paired"), "{err}");
+    assert_eq!(bench_errors(&out_c), layout);
+    // From the recording's /tf_static (the same extrinsic, as a quaternion): the same frames'
+    // errors, to the rounding of the quaternion.
+    let out_t = d.join("bag-tf");
+    run(&bag_args, &out_t);
+    let tf = bench_errors(&out_t);
+    assert_eq!(tf.len(), layout.len());
+    let mut largest = 0.0f64;
+    for (t, k) in tf.iter().zip(&layout) {
+        assert_eq!((&t.0, &t.1), (&k.0, &k.1));
+        for (x, y) in [(&t.2, &k.2), (&t.3, &k.3)] {
+            let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
+            assert!((x - y).abs() < 1e-6, "frame {}: {x} against {y}", t.0);
+            largest = largest.max((x - y).abs());
+        }
+    }
+    eprintln!("bench from /tf_static against the layout: largest RTE/RRE difference {largest:.2e}");
+    // A resume must be of the same recording and topics.
+    let mut a = vec!["bench", "--dataset", "bag", "--bag", bag_s, "--image-topic", COMPRESSED];
+    a.extend(common);
+    a.extend(["--out", out_t.to_str().unwrap(), "--resume"]);
+    let (code, _, err) = vp2p(&a);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("cannot resume") && err.contains(COMPRESSED), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn bench_bag_without_ground_truth_is_refused() {
+    let d = tmp_dir("bench-no-truth");
+    let none = d.join("none.mcap");
+    small_recording(&none, Spoil::Nothing);
+    let apart = d.join("apart.mcap");
+    small_recording_with_tf(&apart, Spoil::Nothing, &[("base_link", "imu")]);
+    for (bag, says) in [
+        (&none, "the recording has no /tf_static"),
+        (&apart, "/tf_static joins no chain from 'velo' (the scans' frame) to 'cam' (the images')"),
+    ] {
+        let out = d.join("out");
+        let (code, text, err) = vp2p(&[
+            "bench",
+            "--dataset",
+            "bag",
+            "--bag",
+            bag.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 2, "{text}{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(bag.to_str().unwrap()) && err.contains("no ground truth"), "{err}");
+        assert!(err.contains(says) && err.contains("--calib"), "{err}");
+        assert!(!out.exists(), "the run's folder was made");
+    }
     let _ = std::fs::remove_dir_all(&d);
 }
