@@ -581,3 +581,109 @@ fn bench_bag_without_ground_truth_is_refused() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `vp2p synth`'s drive written as a recording (its camera 2, scans, intrinsics and ground
+/// truth as CameraInfo and /tf_static): `bench --dataset bag --protocol frames` gives the
+/// layout's RTE and RRE, frame for frame. Needs neither the shared data nor the Python tools.
+#[test]
+fn bench_bag_of_a_synthetic_drive_gives_its_layouts_errors() {
+    let d = tmp_dir("bench-synth");
+    let root = d.join("drive");
+    let (code, _, err) = vp2p(&["synth", "--out", root.to_str().unwrap(), "--frames", "3"]);
+    assert_eq!(code, 0, "{err}");
+    let ds = Dataset::open(&root).unwrap();
+    let bag = d.join("synth.mcap");
+    let f = std::fs::File::create(&bag).unwrap();
+    let mut w = BagWriter::new(f, ChunkCompression::Zstd).unwrap();
+    let h = |t: u64, f: &str| Header {
+        sec: (t / 1_000_000_000) as i32,
+        nanosec: (t % 1_000_000_000) as u32,
+        frame_id: f.into(),
+    };
+    let t0 = 1_600_000_000_000_000_000u64;
+    let first = ds.load(&ds.frames()[0], "2").unwrap();
+    let k = &first.intrinsics;
+    let info = CameraInfoMsg {
+        header: h(t0, "cam"),
+        height: k.height(),
+        width: k.width(),
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [k.fx(), 0.0, k.cx(), 0.0, k.fy(), k.cy(), 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [k.fx(), 0.0, k.cx(), 0.0, 0.0, k.fy(), k.cy(), 0.0, 0.0, 0.0, 1.0, 0.0],
+        binning_x: 0,
+        binning_y: 0,
+    };
+    w.camera_info("/cam/camera_info", t0, &info).unwrap();
+    let truth = first.cam_from_lidar.unwrap();
+    let (q, t) = (truth.rotation, truth.translation.vector);
+    let tf = TransformMsg {
+        header: h(t0, "cam"),
+        child_frame_id: "velo".into(),
+        translation: [t.x, t.y, t.z],
+        rotation_xyzw: [q.i, q.j, q.k, q.w],
+    };
+    w.tf_message("/tf_static", t0, &[tf]).unwrap();
+    for (i, r) in ds.frames().iter().enumerate() {
+        let frame = ds.load(r, "2").unwrap();
+        let t = t0 + i as u64 * 100_000_000;
+        let img = &frame.image;
+        let m = ImageMsg {
+            header: h(t, "cam"),
+            height: img.height(),
+            width: img.width(),
+            encoding: "rgb8".into(),
+            is_bigendian: false,
+            step: img.width() * 3,
+            data: img.as_raw(),
+        };
+        w.image("/cam/image_raw", t, &m).unwrap();
+        let n = frame.cloud.xyz.len() as u32;
+        let bytes = xyzi_bytes(&frame.cloud.xyz, &frame.cloud.intensity);
+        let scan = PointCloud2Msg {
+            header: h(t + 3_000_000, "velo"),
+            height: 1,
+            width: n,
+            fields: xyzi_fields(),
+            is_bigendian: false,
+            point_step: 16,
+            row_step: 16 * n,
+            data: &bytes,
+            is_dense: true,
+        };
+        w.point_cloud2("/velo", t + 3_000_000, &scan).unwrap();
+    }
+    w.finish().unwrap();
+    let common = ["--protocol", "frames", "--no-plots", "--threads", "2"];
+    let run = |extra: &[&str], out: &Path| {
+        let mut a = vec!["bench"];
+        a.extend(extra);
+        a.extend(common);
+        a.extend(["--out", out.to_str().unwrap()]);
+        let (code, text, err) = vp2p(&a);
+        assert_eq!(code, 0, "{extra:?}: {text}{err}");
+        err
+    };
+    let (out_k, out_b) = (d.join("layout"), d.join("bag"));
+    run(
+        &["--dataset", "kitti-odometry", "--root", root.to_str().unwrap(), "--cameras", "2"],
+        &out_k,
+    );
+    let err = run(&["--dataset", "bag", "--bag", bag.to_str().unwrap()], &out_b);
+    assert!(err.contains("3 of 3 images paired"), "{err}");
+    let (layout, recording) = (bench_errors(&out_k), bench_errors(&out_b));
+    assert_eq!(layout.len(), 3, "{layout:?}");
+    assert_eq!(recording.len(), 3, "{recording:?}");
+    let mut largest = 0.0f64;
+    for (b, k) in recording.iter().zip(&layout) {
+        assert_eq!(b.1, k.1, "{b:?} against {k:?}");
+        for (x, y) in [(&b.2, &k.2), (&b.3, &k.3)] {
+            let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
+            assert!((x - y).abs() < 1e-6, "frame {}: {x} against {y}", b.0);
+            largest = largest.max((x - y).abs());
+        }
+    }
+    eprintln!("bench of a synthetic recording against its layout: largest RTE/RRE difference {largest:.2e}");
+    let _ = std::fs::remove_dir_all(&d);
+}
