@@ -16,9 +16,7 @@ use vp2p_core::io::{Calibration, Frame, Limits};
 use vp2p_core::names::Shown;
 use vp2p_core::Rigid3;
 
-use crate::bench_frames::FrameSource;
 use crate::cmd_bag::BagArgs;
-use crate::cmd_bench::BenchArgs;
 
 /// The name of a recording's one camera (as `register --bag` and `calibrate --bag` name it).
 pub const CAMERA: &str = "camera";
@@ -158,19 +156,4 @@ impl BagSource {
         };
         Ok(Frame { cam_from_lidar: Some(truth), ..l.frame })
     }
-}
-
-/// The source of `vp2p bench --dataset bag` (no `--root`, the one camera), or the error of the
-/// options that belong to another dataset or are missing.
-pub fn open(args: &BenchArgs, cameras: &[String]) -> Result<FrameSource> {
-    if args.root.is_some() {
-        bail!("--dataset bag takes its frames from --bag: drop --root");
-    }
-    if args.bag.bag.is_none() {
-        bail!("--dataset bag needs --bag (a recording, MCAP)");
-    }
-    if cameras != [CAMERA] {
-        bail!("--cameras {}: a recording has one camera, '{CAMERA}'", cameras.join(","));
-    }
-    Ok(FrameSource::Bag(BagSource::open(&args.bag, args.start, args.end, args.calib.as_deref())?))
 }

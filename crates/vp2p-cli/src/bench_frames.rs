@@ -111,7 +111,7 @@ impl FrameSource {
         cameras: &[String],
     ) -> Result<Self> {
         if dataset == BenchDataset::Bag {
-            bail!("--dataset bag takes its frames from --bag, see `crate::bench_bag::open`");
+            bail!("--dataset bag takes its frames from --bag, see `cmd_bench::bag_source`");
         }
         let Some(kind) = dataset.kind() else {
             if spec.sequences == 0 || spec.frames == 0 {

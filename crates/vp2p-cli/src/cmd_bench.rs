@@ -305,7 +305,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         bail!("--dataset synthetic generates its frames: drop --root");
     }
     let source = match dataset {
-        BenchDataset::Bag => crate::bench_bag::open(args, &cameras)?,
+        BenchDataset::Bag => bag_source(args, &cameras)?,
         _ if args.bag.bag.is_some() => bail!("--bag: a recording is benched with --dataset bag"),
         _ => FrameSource::open(dataset, args.root.as_deref(), &spec, &cameras)?,
     };
@@ -501,4 +501,20 @@ fn run_pending(
         Some(e) => Err(e),
         None => Ok(()),
     }
+}
+
+/// The source of `vp2p bench --dataset bag` (no `--root`, the one camera), or the error of the
+/// options that belong to another dataset or are missing.
+fn bag_source(args: &BenchArgs, cameras: &[String]) -> Result<FrameSource> {
+    use crate::bench_bag::{BagSource, CAMERA};
+    if args.root.is_some() {
+        bail!("--dataset bag takes its frames from --bag: drop --root");
+    }
+    if args.bag.bag.is_none() {
+        bail!("--dataset bag needs --bag (a recording, MCAP)");
+    }
+    if cameras != [CAMERA] {
+        bail!("--cameras {}: a recording has one camera, '{CAMERA}'", cameras.join(","));
+    }
+    Ok(FrameSource::Bag(BagSource::open(&args.bag, args.start, args.end, args.calib.as_deref())?))
 }
