@@ -221,14 +221,15 @@ def to_tensors(pair: dict) -> dict:
     }
 
 
-def to_device(item: dict, device: torch.device) -> dict:
-    """A pair's tensors (and its plan's arrays) on ``device``; the rest as it is."""
+def tensors_to(item: dict, where: torch.device) -> dict:
+    """A pair's tensors (and its plan's arrays) moved to ``where`` (the CPU or a GPU); the rest as
+    it is."""
     out = {}
     for k, v in item.items():
         if isinstance(v, torch.Tensor):
-            out[k] = v.to(device)
+            out[k] = v.to(where)
         elif k == "plan":
-            out[k] = {n: a.to(device) for n, a in v.items()}
+            out[k] = {n: a.to(where) for n, a in v.items()}
         else:
             out[k] = v
     return out

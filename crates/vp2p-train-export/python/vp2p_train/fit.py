@@ -33,7 +33,7 @@ from .data import (
     check_data,
     identity_collate,
     parse_named_sources,
-    to_device,
+    tensors_to,
 )
 from .losses import pair_loss, pnp_scale
 from .model import Vp2pNet, build_model, forward_pair
@@ -197,7 +197,7 @@ def train_step(model, opt, items: list[dict], cfg: Config, gen: torch.Generator,
     sums: dict[str, float] = {}
     pnp_weight = 1.0 if step is None else pnp_scale(cfg.loss, step)
     for n, item in enumerate(items):
-        item = to_device(item, device)
+        item = tensors_to(item, device)
         # Under DDP the gradients are all-reduced once per step, on the last pair's backward.
         sync = n + 1 == len(items) or not hasattr(model, "no_sync")
         with contextlib.nullcontext() if sync else model.no_sync():

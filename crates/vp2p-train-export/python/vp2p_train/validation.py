@@ -15,7 +15,7 @@ import torch
 
 from . import bridge
 from .config import Config, inference_settings, make_config
-from .data import FrameSource, PairDataset, check_data, to_device
+from .data import FrameSource, PairDataset, check_data, tensors_to
 from .losses import pair_loss, pnp_scale
 from .model import build_model, forward_pair
 
@@ -72,7 +72,7 @@ def validate(model, items, cfg: Config, device, step: int | None = None) -> dict
     gen = torch.Generator().manual_seed(cfg.seed)
     rows = []
     for item in items:
-        item = to_device(item, device)
+        item = tensors_to(item, device)
         out = forward_pair(model, item)
         losses = pair_loss(out, item, cfg.loss, gen, pnp_weight)
         r = match_and_register(out, item, cfg)
