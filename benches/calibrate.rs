@@ -2,6 +2,8 @@
 //! - `calibrate/prepare_frame`: one frame's image edges and scan depth edges;
 //! - `calibrate/score_51_frames`: one evaluation of the pooled score over 51 frames (the
 //!   search makes a few thousand);
+//! - `calibrate/kernel_51_frames/{dispatched,portable}`: the same sums on one thread, by the
+//!   kernel this CPU gets and by the portable one (their ratio is the intrinsics' gain);
 //! - `calibrate/blur_51_frames`: the 51 edge fields blurred for one level.
 //!
 //! The frames are the first 51 of `../shared/data/kitti-raw` (camera 2); without them the
@@ -55,6 +57,23 @@ fn bench(c: &mut Criterion) {
     c.bench_function("calibrate/score_51_frames", |b| {
         b.iter(|| black_box(score(&samples, &fields, &intr, &truth).0))
     });
+    use vp2p_core::calibrate::score_kernel::{moments, moments_portable_kernel};
+    let mut k = c.benchmark_group("calibrate/kernel_51_frames");
+    k.bench_function("dispatched", |b| {
+        b.iter(|| {
+            (0..data.len())
+                .map(|i| moments(&samples[i], &fields[i], &intr[i], &truth).ed)
+                .sum::<f64>()
+        })
+    });
+    k.bench_function("portable", |b| {
+        b.iter(|| {
+            (0..data.len())
+                .map(|i| moments_portable_kernel(&samples[i], &fields[i], &intr[i], &truth).ed)
+                .sum::<f64>()
+        })
+    });
+    k.finish();
     let mut g = c.benchmark_group("calibrate");
     g.sample_size(10);
     g.bench_function("blur_51_frames", |b| b.iter(|| black_box(blurred_fields(&data, 4.0))));

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use anyhow::Result;
+use rayon::prelude::*;
 use vp2p_core::calibrate::score::FrameData;
 use vp2p_core::calibrate::search::pose_at;
 use vp2p_core::calibrate::{blurred_fields, select_samples};
@@ -54,6 +55,7 @@ pub fn write_score_plot(path: &Path, data: &[FrameData], result: &Rigid3) -> Res
         ("translation along z (optical axis)", "offset, metres"),
     ];
     let panels: Vec<Profile> = (0..6)
+        .into_par_iter()
         .map(|a| {
             let span = if a < 3 { 3.0 } else { 0.3 };
             let points = (-30..=30)

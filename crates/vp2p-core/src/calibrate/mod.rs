@@ -24,6 +24,7 @@ pub mod image_edges;
 pub mod lidar_edges;
 pub mod perturb;
 pub mod score;
+pub mod score_kernel;
 pub mod search;
 pub mod uncertainty;
 
@@ -165,9 +166,13 @@ pub struct FrameScore {
 /// What one level did.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LevelReport {
+    /// `rotation grid`, `translation lattice` or `simplex`.
+    pub stage: &'static str,
     pub sigma_px: f64,
     pub score: f64,
     pub evaluations: usize,
+    /// Wall time of the level, seconds.
+    pub time_s: f64,
 }
 
 /// The fine stage's result.
@@ -208,7 +213,7 @@ pub fn blurred_fields(frames: &[FrameData], sigma_px: f64) -> Vec<EdgeField> {
 /// translation at the guess's, scored on far samples; the best `grid_keep` cells that are local
 /// maxima of the grid, best first, and the evaluations made.
 fn rotation_grid(
-    frames: &[FrameData],
+    fields: &[EdgeField],
     samples: &[Samples],
     intrinsics: &[Intrinsics],
     initial: &Rigid3,
@@ -217,8 +222,7 @@ fn rotation_grid(
     use rayon::prelude::*;
     let far: Vec<Samples> =
         samples.iter().map(|s| score::far_samples(s, opts.grid_min_range_m as f32)).collect();
-    let far_count: usize = far.iter().map(|s| s.xyz.len()).sum();
-    let fields = blurred_fields(frames, opts.grid_sigma_px);
+    let far_count: usize = far.iter().map(Samples::len).sum();
     let g = opts.grid_step_deg;
     // Cells up to half a step beyond the prior, so that a truth on its edge has a cell beside it.
     let reach = opts.max_rotation_deg + g / 2.0;
@@ -270,7 +274,7 @@ fn rotation_grid(
 /// The translation lattice (field doc of `translation_steps`) for each of `cells`: each cell's
 /// best translation, and the evaluations made.
 fn translation_grid(
-    frames: &[FrameData],
+    fields: &[EdgeField],
     samples: &[Samples],
     intrinsics: &[Intrinsics],
     initial: &Rigid3,
@@ -278,7 +282,6 @@ fn translation_grid(
     opts: &FineOptions,
 ) -> (Vec<([f64; 6], f64)>, usize) {
     use rayon::prelude::*;
-    let fields = blurred_fields(frames, opts.grid_sigma_px);
     let n = opts.translation_steps as i64;
     let step = opts.max_translation_m / n as f64;
     let offsets: Vec<[f64; 3]> = (-n..=n)
@@ -293,7 +296,7 @@ fn translation_grid(
                 .iter()
                 .map(|t| {
                     let y = [x[0], x[1], x[2], t[0], t[1], t[2]];
-                    let v = score::score(samples, &fields, intrinsics, &pose_at(initial, &y)).0;
+                    let v = score::score(samples, fields, intrinsics, &pose_at(initial, &y)).0;
                     (y, v)
                 })
                 .max_by(|a, b| a.1.total_cmp(&b.1))
@@ -317,6 +320,7 @@ struct Start {
 
 fn start_from(
     frames: &[FrameData],
+    grid_fields: &[EdgeField],
     intrinsics: &[Intrinsics],
     initial: &Rigid3,
     opts: &FineOptions,
@@ -342,21 +346,27 @@ fn start_from(
     let mut evaluations = 0;
     let mut best = f64::NEG_INFINITY;
     if opts.grid_step_deg > 0.0 {
-        let (cells, evals) = rotation_grid(frames, &samples, intrinsics, initial, opts);
+        let clock = std::time::Instant::now();
+        let (cells, evals) = rotation_grid(grid_fields, &samples, intrinsics, initial, opts);
         evaluations += evals;
         levels.push(LevelReport {
+            stage: "rotation grid",
             sigma_px: opts.grid_sigma_px,
             score: cells.first().map_or(f64::NAN, |c| c.1),
             evaluations: evals,
+            time_s: clock.elapsed().as_secs_f64(),
         });
         let cells = if opts.translation_steps > 0 {
+            let clock = std::time::Instant::now();
             let (moved, evals) =
-                translation_grid(frames, &samples, intrinsics, initial, &cells, opts);
+                translation_grid(grid_fields, &samples, intrinsics, initial, &cells, opts);
             evaluations += evals;
             levels.push(LevelReport {
+                stage: "translation lattice",
                 sigma_px: opts.grid_sigma_px,
                 score: moved.iter().map(|c| c.1).fold(f64::NEG_INFINITY, f64::max),
                 evaluations: evals,
+                time_s: clock.elapsed().as_secs_f64(),
             });
             moved
         } else {
@@ -366,8 +376,7 @@ fn start_from(
         candidates.extend(cells.iter().map(|c| c.0));
     }
     if !best.is_finite() {
-        let fields = blurred_fields(frames, opts.grid_sigma_px);
-        best = score::score(&samples, &fields, intrinsics, initial).0;
+        best = score::score(&samples, grid_fields, intrinsics, initial).0;
     }
     Ok(Start { initial: *initial, samples, candidates, score: best, levels, evaluations })
 }
@@ -412,8 +421,9 @@ pub fn refine_from(
     let mut tried: Vec<(usize, Start)> = Vec::new();
     let mut first_error = None;
     let mut start_scores = Vec::new();
+    let grid_fields = blurred_fields(frames, opts.grid_sigma_px);
     for (i, s) in starts.iter().enumerate() {
-        match start_from(frames, &intrinsics, s, opts) {
+        match start_from(frames, &grid_fields, &intrinsics, s, opts) {
             Ok(st) => {
                 start_scores.push(st.score);
                 tried.push((i, st));
@@ -434,9 +444,15 @@ pub fn refine_from(
     let initial = &initial;
     let mut evaluations = evaluations_before;
     for (li, level) in opts.levels.iter().enumerate() {
-        let fields = blurred_fields(frames, level.sigma_px);
-        let mut f =
-            |x: &[f64; 6]| score::score(&samples, &fields, &intrinsics, &pose_at(initial, x)).0;
+        let clock = std::time::Instant::now();
+        let blurred;
+        let fields: &[EdgeField] = if level.sigma_px == opts.grid_sigma_px {
+            &grid_fields
+        } else {
+            blurred = blurred_fields(frames, level.sigma_px);
+            &blurred
+        };
+        let f = |x: &[f64; 6]| score::score(&samples, fields, &intrinsics, &pose_at(initial, x)).0;
         let step = [
             level.step_deg,
             level.step_deg,
@@ -450,16 +466,23 @@ pub fn refine_from(
             f_tolerance: 1e-7,
             x_tolerance: 0.02,
         };
-        let mut results: Vec<SearchResult> =
-            candidates.iter().map(|c| nelder_mead(&mut f, *c, step, &bounds, &stop)).collect();
+        let mut results: Vec<SearchResult> = {
+            use rayon::prelude::*;
+            candidates
+                .par_iter()
+                .map(|c| nelder_mead(&mut { f }, *c, step, &bounds, &stop))
+                .collect()
+        };
         evaluations += results.iter().map(|r| r.evaluations).sum::<usize>();
         results.sort_by(|a, b| b.value.partial_cmp(&a.value).unwrap_or(std::cmp::Ordering::Equal));
         let keep = if li == 0 { opts.keep } else { 1 };
         candidates = results.iter().take(keep).map(|r| r.x).collect();
         levels.push(LevelReport {
+            stage: "simplex",
             sigma_px: level.sigma_px,
             score: results[0].value,
             evaluations: results.iter().map(|r| r.evaluations).sum(),
+            time_s: clock.elapsed().as_secs_f64(),
         });
     }
     let best = candidates[0];

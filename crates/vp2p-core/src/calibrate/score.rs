@@ -15,7 +15,6 @@
 
 use image::RgbImage;
 use nalgebra::Point3;
-use rayon::prelude::*;
 
 use super::image_edges::{edge_strength, EdgeField};
 use super::lidar_edges::{depth_edges, RangeImageOptions};
@@ -80,15 +79,39 @@ impl Default for SampleOptions {
     }
 }
 
-/// The samples of one frame for one guess.
+/// The samples of one frame for one guess, as a structure of arrays (the LiDAR frame's
+/// coordinates, the depth-edge weight, the sampling weight).
 #[derive(Clone, Debug, Default)]
 pub struct Samples {
-    pub xyz: Vec<[f32; 3]>,
+    pub x: Vec<f32>,
+    pub y: Vec<f32>,
+    pub z: Vec<f32>,
     pub edge: Vec<f32>,
     pub weight: Vec<f32>,
 }
 
 impl Samples {
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    pub fn push(&mut self, p: [f32; 3], edge: f32, weight: f32) {
+        self.x.push(p[0]);
+        self.y.push(p[1]);
+        self.z.push(p[2]);
+        self.edge.push(edge);
+        self.weight.push(weight);
+    }
+
+    /// Sample `i`'s point.
+    pub fn point(&self, i: usize) -> [f32; 3] {
+        [self.x[i], self.y[i], self.z[i]]
+    }
+
     /// Samples of `frame` around `guess` (module header), seeded.
     pub fn select(frame: &FrameData, guess: &Rigid3, opts: &SampleOptions, seed: u64) -> Self {
         let k = &frame.intrinsics;
@@ -121,14 +144,10 @@ impl Samples {
         let bg_weight = if keep > 0 { background.len() as f32 / keep as f32 } else { 0.0 };
         let mut s = Samples::default();
         for &i in &edges[..keep_edges] {
-            s.xyz.push(frame.points[i]);
-            s.edge.push(frame.edge_weight[i]);
-            s.weight.push(edge_weight);
+            s.push(frame.points[i], frame.edge_weight[i], edge_weight);
         }
         for &i in &background[..keep] {
-            s.xyz.push(frame.points[i]);
-            s.edge.push(0.0);
-            s.weight.push(bg_weight);
+            s.push(frame.points[i], 0.0, bg_weight);
         }
         s
     }
@@ -146,12 +165,10 @@ fn shuffle_prefix(v: &mut [usize], k: usize, rng: &mut Rng) {
 /// the translation).
 pub fn far_samples(s: &Samples, min_range_m: f32) -> Samples {
     let mut out = Samples::default();
-    for i in 0..s.xyz.len() {
-        let p = s.xyz[i];
+    for i in 0..s.len() {
+        let p = s.point(i);
         if p[0] * p[0] + p[1] * p[1] + p[2] * p[2] >= min_range_m * min_range_m {
-            out.xyz.push(p);
-            out.edge.push(s.edge[i]);
-            out.weight.push(s.weight[i]);
+            out.push(p, s.edge[i], s.weight[i]);
         }
     }
     out
@@ -196,54 +213,20 @@ impl Moments {
     }
 }
 
-/// One frame's moments at `cam_from_lidar` against `field` (the frame's blurred edge field).
-/// The projection runs in single precision (a pixel's thousandth at these ranges), the sums
-/// in double.
+/// One frame's moments at `cam_from_lidar` against `field` (the frame's blurred edge field;
+/// the loop is [`super::score_kernel::moments`]).
 pub fn frame_moments(
     samples: &Samples,
     field: &EdgeField,
     k: &Intrinsics,
     cam_from_lidar: &Rigid3,
 ) -> Moments {
-    let h = cam_from_lidar.to_homogeneous();
-    let m: [f32; 12] = std::array::from_fn(|i| h[(i / 4, i % 4)] as f32);
-    let (fx, fy, cx, cy) = (k.fx() as f32, k.fy() as f32, k.cx() as f32 - 0.5, k.cy() as f32 - 0.5);
-    let (w_max, h_max) = ((field.width - 1) as f32, (field.height - 1) as f32);
-    let mut acc = Moments::default();
-    for ((p, &e), &w) in samples.xyz.iter().zip(&samples.edge).zip(&samples.weight) {
-        let qz = m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11];
-        if qz <= 0.5 {
-            continue;
-        }
-        let qx = m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3];
-        let qy = m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7];
-        let inv = 1.0 / qz;
-        // Pixel centres at +0.5: (x, y) index the grid of centres.
-        let (x, y) = (fx * qx * inv + cx, fy * qy * inv + cy);
-        if !(x >= 0.0 && y >= 0.0 && x < w_max && y < h_max) {
-            continue;
-        }
-        let (x0, y0) = (x as usize, y as usize);
-        let (ax, ay) = (x - x0 as f32, y - y0 as f32);
-        let i = y0 * field.width + x0;
-        let f = &field.data;
-        let top = f[i] + ax * (f[i + 1] - f[i]);
-        let bottom = f[i + field.width] + ax * (f[i + field.width + 1] - f[i + field.width]);
-        let d = (top + ay * (bottom - top)) as f64;
-        let (w, e) = (w as f64, e as f64);
-        acc.w += w;
-        acc.e += w * e;
-        acc.d += w * d;
-        acc.ee += w * e * e;
-        acc.dd += w * d * d;
-        acc.ed += w * e * d;
-        acc.count += 1;
-    }
-    acc
+    super::score_kernel::moments(samples, field, k, cam_from_lidar)
 }
 
 /// The pooled score at `cam_from_lidar` and each frame's moments (module header). `fields[i]`
-/// is frame i's blurred edge field.
+/// is frame i's blurred edge field. One thread: one evaluation over 51 frames takes about a
+/// millisecond, so callers run evaluations side by side rather than splitting one.
 pub fn score(
     samples: &[Samples],
     fields: &[EdgeField],
@@ -251,14 +234,13 @@ pub fn score(
     cam_from_lidar: &Rigid3,
 ) -> (f64, Vec<Moments>) {
     let per: Vec<Moments> = (0..samples.len())
-        .into_par_iter()
         .map(|i| frame_moments(&samples[i], &fields[i], &intrinsics[i], cam_from_lidar))
         .collect();
     let mut total = Moments::default();
     for m in &per {
         total.add(m);
     }
-    let n: usize = samples.iter().map(|s| s.xyz.len()).sum();
+    let n: usize = samples.iter().map(Samples::len).sum();
     (total.correlation() * coverage(total.count, n), per)
 }
 

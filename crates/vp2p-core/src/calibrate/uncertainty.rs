@@ -89,22 +89,30 @@ pub fn bootstrap(
     let mut rng = Rng::from_parts(&[&seed.to_le_bytes(), b"calibrate", b"bootstrap"]);
     let bounds = Bounds { max_rotation_deg: 5.0, max_translation_m: 0.5 };
     let stop = StopRule { max_evaluations: 300, f_tolerance: 1e-7, x_tolerance: 0.02 };
-    let mut offsets = Vec::new();
-    for _ in 0..rounds {
-        let pick: Vec<usize> = (0..n).map(|_| rng.below(n as u64) as usize).collect();
-        let s: Vec<Samples> = pick.iter().map(|&i| samples[i].clone()).collect();
-        let f: Vec<EdgeField> = pick.iter().map(|&i| fields[i].clone()).collect();
-        let k: Vec<Intrinsics> = pick.iter().map(|&i| frames[i].intrinsics).collect();
-        let mut obj = |x: &[f64; 6]| score(&s, &f, &k, &pose_at(result, x)).0;
-        let r = nelder_mead(
-            &mut obj,
-            [0.0; 6],
-            [step_deg, step_deg, step_deg, step_m, step_m, step_m],
-            &bounds,
-            &stop,
-        );
-        offsets.push(r.x);
-    }
+    // The rounds' frames drawn in order (so the draws do not depend on threads), then the
+    // rounds run side by side.
+    let picks: Vec<Vec<usize>> =
+        (0..rounds).map(|_| (0..n).map(|_| rng.below(n as u64) as usize).collect()).collect();
+    let offsets: Vec<[f64; 6]> = {
+        use rayon::prelude::*;
+        picks
+            .par_iter()
+            .map(|pick| {
+                let s: Vec<Samples> = pick.iter().map(|&i| samples[i].clone()).collect();
+                let f: Vec<EdgeField> = pick.iter().map(|&i| fields[i].clone()).collect();
+                let k: Vec<Intrinsics> = pick.iter().map(|&i| frames[i].intrinsics).collect();
+                let mut obj = |x: &[f64; 6]| score(&s, &f, &k, &pose_at(result, x)).0;
+                nelder_mead(
+                    &mut obj,
+                    [0.0; 6],
+                    [step_deg, step_deg, step_deg, step_m, step_m, step_m],
+                    &bounds,
+                    &stop,
+                )
+                .x
+            })
+            .collect()
+    };
     let mut std = [0.0; 6];
     if offsets.len() >= 2 {
         for (a, s) in std.iter_mut().enumerate() {
