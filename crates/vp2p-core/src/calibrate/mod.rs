@@ -103,7 +103,7 @@ impl FineOptions {
             grid_step_deg,
             grid_sigma_px: 4.0,
             grid_min_range_m: 15.0,
-            grid_keep: 16,
+            grid_keep: 32,
             translation_steps: (max_translation_m / 0.25).round().clamp(2.0, 4.0) as usize,
             keep: 3,
             levels,
