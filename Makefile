@@ -153,6 +153,22 @@ bench-geometry:
 	$(CARGO) bench --bench geometry
 	$(GEOM_VENV)/bin/python benches/geometry_report.py --target target
 
+# `vp2p calibrate` on 51 frames from the network's start, timed by the command itself (its
+# calibration.json's time_s; the target is 60 s on a 2-core machine), then the score's criterion
+# benches. CALIBRATE_ROOT and CALIBRATE_ARGS pick the drive (default: the shared KITTI raw
+# drive's first 51 frames; sequence 04: CALIBRATE_ROOT=EXTRA/kitti-odometry
+# CALIBRATE_ARGS="--sequence 04"). Writes target/bench/calibrate/.
+CALIBRATE_ROOT ?= $(SHARED)/kitti-raw/2011_09_26
+CALIBRATE_ARGS ?= --frames 0..51
+
+.PHONY: bench-calibrate
+bench-calibrate: ort build
+	rm -rf target/bench/calibrate && mkdir -p target/bench
+	$(VP2P) calibrate --root $(CALIBRATE_ROOT) $(CALIBRATE_ARGS) --no-plots --out target/bench/calibrate
+	@python3 -c "import json; d = json.load(open('target/bench/calibrate/calibration.json')); t = d['time_s']; \
+	  print('calibrate: %d frames in %.1f s (' % (len(d['frames']), t['total']) + ', '.join('%s %.1f s' % (k, v) for k, v in t.items() if k != 'total') + ')')"
+	$(CARGO) bench --bench calibrate
+
 # The trainer (crates/vp2p-train-export): a virtual environment at .venv with the pinned
 # requirements and the extension module built by maturin (release), then its pytest suite.
 TRAIN_DIR := crates/vp2p-train-export

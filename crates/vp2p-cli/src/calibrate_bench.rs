@@ -1,7 +1,7 @@
 //! `vp2p calibrate --bench`: the calibration benchmark.
 //!
 //! Protocol (seeded): for each camera, each level `(theta, d)` of `--levels`, each seed
-//! `0..--seeds` and each frame count of `--frame-counts`, the starting guess is the layout's
+//! `--first-seed..--first-seed + --seeds` and each frame count of `--frame-counts`, the starting guess is the layout's
 //! own calibration turned by `theta` about a random axis (uniform on the sphere) and moved by
 //! `d` in a random direction (`vp2p_core::calibrate::perturb`); the frames are the drive's
 //! first N of a seeded shuffle (all of them for `all`); the prior is the level (the search box
@@ -10,10 +10,11 @@
 //! calibration are recorded, one CSV row per run, streamed; `--network` adds one row per camera
 //! started from the network's pooled matches (no guess). `summary.json` and `summary.md` give,
 //! per camera, level and frame count, the median RRE and RTE, the share within 1 deg and
-//! 20 cm, and the median time.
+//! 20 cm, and the median time; `errors.png` their distributions. `--shard K/N` runs the
+//! protocol's runs at positions K-1, K-1+N, ...; `--resume` goes on with an interrupted run
+//! (`calibrate_bench_log`).
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
@@ -24,6 +25,7 @@ use vp2p_core::metrics::pose_error;
 use vp2p_core::names::{path_json, Shown};
 use vp2p_core::rng::Rng;
 
+use crate::calibrate_bench_log::{BenchLog, RunKey};
 use crate::cmd_calibrate::{network_guess, CalibrateArgs, Drive};
 
 /// One level of the protocol.
@@ -124,6 +126,18 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
+/// The run's settings as `run.json` records them (what `--resume` must match).
+fn settings_json(args: &CalibrateArgs, root: &Path, cameras: &[String]) -> serde_json::Value {
+    let b = &args.bench;
+    json!({
+        "root": path_json(root), "sequence": args.sequence, "cameras": cameras,
+        "levels": b.levels, "seeds": b.seeds, "first_seed": b.first_seed, "frame_counts": b.frame_counts,
+        "frames": args.frames, "every": args.every, "network": b.network,
+        "network_prior": [args.prior_deg, args.prior_m], "seed": args.pipeline.seed,
+        "shard": b.shard.map(|s| s.to_string()),
+    })
+}
+
 pub fn run(args: &CalibrateArgs) -> Result<()> {
     let b = &args.bench;
     let root = args.root.as_deref().context("--bench needs --root (a dataset folder)")?;
@@ -142,15 +156,38 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     if let Some(c) = cameras.iter().find(|c| !seen.insert(c.as_str())) {
         bail!("--cameras: camera {c} is given twice");
     }
-    crate::cmd_calibrate::create_out(&args.out, args.force)?;
-    let csv_path = args.out.join("results.csv");
-    let mut csv = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&csv_path)
-        .with_context(|| format!("{}: cannot create", csv_path.shown()))?;
-    writeln!(csv, "camera,level_deg,level_m,seed,frames,start_rre_deg,start_rte_m,rre_deg,rte_m,score,seconds")?;
-    let mut rows = Vec::new();
+    let mut log =
+        BenchLog::open(&args.out, &settings_json(args, root, &cameras), b.resume, args.force)?;
+    let level_order = |deg: &str, m: &str| {
+        levels
+            .iter()
+            .position(|l| l.theta_deg.to_string() == deg && l.d_m.to_string() == m)
+            .unwrap_or(usize::MAX)
+    };
+    let mut rows: Vec<Row> = log
+        .previous
+        .iter()
+        .map(|r| Row {
+            camera: r.key.0.clone(),
+            order: level_order(&r.key.1, &r.key.2),
+            level: if r.key.1 == "network" {
+                "network".into()
+            } else {
+                format!("{} deg, {} m", r.key.1, r.key.2)
+            },
+            frames: r.key.4,
+            rre: r.rre,
+            rte: r.rte,
+            secs: r.secs,
+        })
+        .collect();
+    // Every run of the protocol has a position; a shard takes its share of them.
+    let mut position = 0usize;
+    let mine = |position: &mut usize| {
+        let p = *position;
+        *position += 1;
+        b.shard.is_none_or(|s| s.holds(p))
+    };
     for camera in &cameras {
         let drive = Drive::load(
             root,
@@ -165,67 +202,88 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
                 root.shown()
             )
         };
-        let data = drive.prepare();
-        let runs_of = |c: &Count| if *c == Count::Each { data.len() } else { b.seeds as usize };
-        let total: usize = counts.iter().map(|c| runs_of(c) * levels.len()).sum();
-        let bar =
-            crate::cmd_calibrate::progress(total, &format!("calibrate bench, camera {camera}"));
+        let n_frames = drive.frames.len();
+        // `each`: every frame, its index the seed; otherwise --seeds seeds from --first-seed.
+        let seeds_of = |c: &Count| {
+            if *c == Count::Each {
+                0..n_frames as u64
+            } else {
+                b.first_seed..b.first_seed + b.seeds
+            }
+        };
+        // This camera's runs still to do: (count, level order, seed, frame subset).
+        let mut todo = Vec::new();
         for &count in &counts {
             for (order, level) in levels.iter().enumerate() {
-                for seed in 0..runs_of(&count) as u64 {
+                for seed in seeds_of(&count) {
                     let subset = match count {
-                        Count::All => frame_subset(data.len(), None, seed),
-                        Count::First(n) => frame_subset(data.len(), Some(n), seed),
+                        Count::All => frame_subset(n_frames, None, seed),
+                        Count::First(n) => frame_subset(n_frames, Some(n), seed),
                         Count::Each => vec![seed as usize],
                     };
-                    let frames: Vec<_> = subset.iter().map(|&i| data[i].clone()).collect();
-                    let guess = perturb::perturbed_guess(&truth, level.theta_deg, level.d_m, seed);
-                    let opts = FineOptions {
+                    let key: RunKey = (
+                        camera.clone(),
+                        level.theta_deg.to_string(),
+                        level.d_m.to_string(),
                         seed,
-                        ..FineOptions::for_prior(level.theta_deg.max(1.0), level.d_m.max(0.05))
-                    };
-                    let t = Instant::now();
-                    let (pose, score) = match calibrate::refine(&frames, &guess, &opts) {
-                        Ok(r) => (r.cam_from_lidar, r.score),
-                        Err(e) => {
-                            bar.println(format!(
-                                "camera {camera}, level {}:{}, seed {seed}: {e}",
-                                level.theta_deg, level.d_m
-                            ));
-                            (guess, f64::NAN)
-                        }
-                    };
-                    let secs = t.elapsed().as_secs_f64();
-                    let (e0, e) = (pose_error(&guess, &truth), pose_error(&pose, &truth));
-                    writeln!(
-                        csv,
-                        "{camera},{},{},{seed},{},{:.4},{:.4},{:.4},{:.4},{:.5},{:.2}",
-                        level.theta_deg,
-                        level.d_m,
-                        frames.len(),
-                        e0.rre_geodesic_deg,
-                        e0.rte_m,
-                        e.rre_geodesic_deg,
-                        e.rte_m,
-                        score,
-                        secs
-                    )?;
-                    csv.flush()?;
-                    rows.push(Row {
-                        camera: camera.clone(),
-                        order,
-                        level: format!("{} deg, {} m", level.theta_deg, level.d_m),
-                        frames: frames.len(),
-                        rre: e.rre_geodesic_deg,
-                        rte: e.rte_m,
-                        secs,
-                    });
-                    bar.inc(1);
+                        subset.len(),
+                    );
+                    if mine(&mut position) && !log.has(&key) {
+                        todo.push((order, *level, seed, subset, key));
+                    }
                 }
             }
         }
+        let network_key: RunKey = (camera.clone(), "network".into(), "network".into(), 0, n_frames);
+        let network = b.network && mine(&mut position) && !log.has(&network_key);
+        if todo.is_empty() && !network {
+            continue;
+        }
+        let data = drive.prepare();
+        let bar = crate::cmd_calibrate::progress(
+            todo.len(),
+            &format!("calibrate bench, camera {camera}"),
+        );
+        for (order, level, seed, subset, key) in todo {
+            let frames: Vec<_> = subset.iter().map(|&i| data[i].clone()).collect();
+            let guess = perturb::perturbed_guess(&truth, level.theta_deg, level.d_m, seed);
+            let opts = FineOptions {
+                seed,
+                ..FineOptions::for_prior(level.theta_deg.max(1.0), level.d_m.max(0.05))
+            };
+            let t = Instant::now();
+            let (pose, score) = match calibrate::refine(&frames, &guess, &opts) {
+                Ok(r) => (r.cam_from_lidar, r.score),
+                Err(e) => {
+                    bar.println(format!(
+                        "camera {camera}, level {}:{}, seed {seed}: {e}",
+                        level.theta_deg, level.d_m
+                    ));
+                    (guess, f64::NAN)
+                }
+            };
+            let secs = t.elapsed().as_secs_f64();
+            let (e0, e) = (pose_error(&guess, &truth), pose_error(&pose, &truth));
+            log.write(
+                &key,
+                &format!(
+                    "{:.4},{:.4},{:.4},{:.4},{score:.5},{secs:.2}",
+                    e0.rre_geodesic_deg, e0.rte_m, e.rre_geodesic_deg, e.rte_m
+                ),
+            )?;
+            rows.push(Row {
+                camera: camera.clone(),
+                order,
+                level: format!("{} deg, {} m", level.theta_deg, level.d_m),
+                frames: frames.len(),
+                rre: e.rre_geodesic_deg,
+                rte: e.rte_m,
+                secs,
+            });
+            bar.inc(1);
+        }
         bar.finish_and_clear();
-        if b.network {
+        if network {
             let t = Instant::now();
             let (guess, _) = network_guess(&args.pipeline, &drive)?;
             let opts =
@@ -233,16 +291,12 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             let r = calibrate::refine_from(&data, &calibrate::network_starts(&guess), &opts)?;
             let secs = t.elapsed().as_secs_f64();
             let (e0, e) = (pose_error(&guess, &truth), pose_error(&r.cam_from_lidar, &truth));
-            writeln!(
-                csv,
-                "{camera},network,network,0,{},{:.4},{:.4},{:.4},{:.4},{:.5},{:.2}",
-                data.len(),
-                e0.rre_geodesic_deg,
-                e0.rte_m,
-                e.rre_geodesic_deg,
-                e.rte_m,
-                r.score,
-                secs
+            log.write(
+                &network_key,
+                &format!(
+                    "{:.4},{:.4},{:.4},{:.4},{:.5},{secs:.2}",
+                    e0.rre_geodesic_deg, e0.rte_m, e.rre_geodesic_deg, e.rte_m, r.score
+                ),
             )?;
             rows.push(Row {
                 camera: camera.clone(),
@@ -255,7 +309,51 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             });
         }
     }
-    write_summary(&args.out, root, &rows)
+    write_summary(&args.out, root, &rows)?;
+    write_error_plot(&args.out.join("errors.png"), &rows)
+}
+
+/// `errors.png`: the share of runs below each rotation and translation error, one curve per
+/// camera and level, the "within" thresholds dashed.
+fn write_error_plot(path: &Path, rows: &[Row]) -> Result<()> {
+    use crate::plot::{cdf_figure, x_range, Axis, Series};
+    let mut groups: BTreeMap<(usize, String, String), Vec<&Row>> = BTreeMap::new();
+    for r in rows {
+        groups.entry((r.order, r.level.clone(), r.camera.clone())).or_default().push(r);
+    }
+    if groups.is_empty() {
+        return Ok(());
+    }
+    let labels: Vec<String> =
+        groups.keys().map(|(_, level, camera)| format!("camera {camera}, {level}")).collect();
+    let series = |f: fn(&Row) -> f64| -> Vec<Series> {
+        groups
+            .values()
+            .zip(&labels)
+            .map(|(rs, label)| Series {
+                label,
+                values: rs.iter().map(|r| f(r)).filter(|v| v.is_finite()).collect(),
+                total: rs.len(),
+            })
+            .collect()
+    };
+    let (rre, rte) = (series(|r| r.rre), series(|r| r.rte));
+    let rre_axis = Axis {
+        name: "RRE",
+        unit: "deg",
+        label: "rotation error (deg)",
+        threshold: 1.0,
+        x_max: x_range(&rre, 1.0, 30.0),
+    };
+    let rte_axis = Axis {
+        name: "RTE",
+        unit: "m",
+        label: "translation error (m)",
+        threshold: 0.2,
+        x_max: x_range(&rte, 0.2, 3.0),
+    };
+    let img = cdf_figure(&[(&rre, rre_axis), (&rte, rte_axis)])?;
+    crate::output::write_image(path, &img)
 }
 
 fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {

@@ -95,6 +95,9 @@ pub struct BenchOptions {
     /// Seeds per level.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub seeds: u64,
+    /// The first seed (the seeds are FIRST..FIRST+SEEDS).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1_000_000_000))]
+    pub first_seed: u64,
     /// Frame counts, comma-separated whole numbers, `all`, or `each` (every frame alone, with
     /// its index as the seed: `vp2p register --initial` on each frame).
     #[arg(long, default_value = "all")]
@@ -105,6 +108,12 @@ pub struct BenchOptions {
     /// Add a row per camera started from the network's pooled matches.
     #[arg(long)]
     pub network: bool,
+    /// Run shard K of N (1 <= K <= N): the protocol's runs at positions K-1, K-1+N, ...
+    #[arg(long, requires = "bench")]
+    pub shard: Option<vp2p_core::benchmark::Shard>,
+    /// Go on with the run in --out (same settings), skipping the runs it recorded.
+    #[arg(long, requires = "bench", conflicts_with = "force")]
+    pub resume: bool,
 }
 
 /// The drive's frames for `camera`, loaded, checked to share one image size and one
@@ -381,7 +390,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         &source,
         &curv,
         &std,
-        [load_s, coarse_s, prepare_s, fine_s, uncertainty_s],
+        [load_s, coarse_s, prepare_s, fine_s, uncertainty_s, start.elapsed().as_secs_f64()],
     )?;
     crate::output::print(&summary_text(
         &drive,
@@ -464,7 +473,7 @@ fn write_outputs(
     source: &Start,
     curv: &[uncertainty::AxisCurvature],
     std: &[f64; 6],
-    times: [f64; 5],
+    times: [f64; 6],
 ) -> Result<()> {
     let out = &args.out;
     let gt = drive.layout_extrinsic();
@@ -493,7 +502,7 @@ fn write_outputs(
         "evaluations": result.evaluations,
         "settings": { "prior_deg": args.prior_deg, "prior_m": args.prior_m, "bootstrap": args.bootstrap, "seed": args.pipeline.seed, "frames": args.frames, "every": args.every },
         "accumulation": "none: each frame's own scan",
-        "time_s": { "load": times[0], "coarse": times[1], "prepare": times[2], "fine": times[3], "uncertainty": times[4] },
+        "time_s": { "load": times[0], "coarse": times[1], "prepare": times[2], "fine": times[3], "uncertainty": times[4], "total": times[5] },
     });
     if let Some((report, _)) = &drive.recording {
         v["recording"] = report.clone();

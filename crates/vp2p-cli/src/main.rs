@@ -24,6 +24,7 @@ mod bench_models;
 mod bench_report;
 mod calib_path;
 mod calibrate_bench;
+mod calibrate_bench_log;
 mod calibrate_plots;
 mod cmd_bag;
 mod cmd_bag_inspect;

@@ -181,6 +181,67 @@ fn the_bench_runs_seeded_guesses_and_summarises_them() {
     assert!(err.contains("given twice"), "{err}");
 }
 
+#[test]
+fn the_bench_resumes_where_it_stopped_and_shards_split_its_runs() {
+    let d = tmp_dir("bench-resume");
+    let root = synth(&d, 3);
+    let out = d.join("bench");
+    let run = |extra: &[&str], out: &std::path::Path| {
+        let mut a = vec![
+            "calibrate",
+            "--bench",
+            "--root",
+            root.to_str().unwrap(),
+            "--levels",
+            "1.5:0.05",
+            "--seeds",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        vp2p(&a)
+    };
+    let (code, _, err) = run(&[], &out);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.join("errors.png").is_file());
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 4, "{csv}");
+    // An interrupted run: its last row lost, the one before it cut short.
+    let cut = format!("{}\n{}\n{}", rows[0], rows[1], &rows[2][..rows[2].len() / 2]);
+    std::fs::write(out.join("results.csv"), cut).unwrap();
+    let (code, _, err) = run(&[], &out);
+    assert_eq!(code, 2, "a fresh run refuses the folder: {err}");
+    let (code, _, err) = run(&["--resume", "--seeds", "4"], &out);
+    assert_eq!(code, 2, "other settings are refused: {err}");
+    assert!(err.contains("other settings"), "{err}");
+    let (code, _, err) = run(&["--resume"], &out);
+    assert_eq!(code, 0, "{err}");
+    let again = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let mut a: Vec<&str> = again.lines().collect();
+    let mut b = rows.clone();
+    a.sort();
+    b.sort();
+    // The same runs, each once; the seeded results repeat to the digit (times aside).
+    let strip = |v: Vec<&str>| -> Vec<String> {
+        v.iter().map(|l| l.rsplit_once(',').map_or(l.to_string(), |(h, _)| h.to_string())).collect()
+    };
+    assert_eq!(strip(a), strip(b));
+    assert_eq!(json(&out.join("summary.json"))["groups"][0]["runs"], 3);
+    // Two shards hold the three runs between them.
+    let mut seeds = Vec::new();
+    for k in ["1/2", "2/2"] {
+        let o = d.join(format!("shard{}", &k[..1]));
+        let (code, _, err) = run(&["--shard", k], &o);
+        assert_eq!(code, 0, "{err}");
+        let csv = std::fs::read_to_string(o.join("results.csv")).unwrap();
+        seeds.extend(csv.lines().skip(1).map(|l| l.split(',').nth(3).unwrap().to_string()));
+    }
+    seeds.sort();
+    assert_eq!(seeds, ["0", "1", "2"]);
+}
+
 /// The start's rotation error, from `calibration.json`'s `initial` and `layout_calibration`.
 fn vp2p_core_free_angle(v: &serde_json::Value) -> f64 {
     let m = |k: &str| -> Vec<Vec<f64>> {
