@@ -24,7 +24,7 @@ use vp2p_core::metrics::pose_error;
 use vp2p_core::names::{path_json, Shown};
 use vp2p_core::rng::Rng;
 
-use crate::cmd_calibrate::{network_guess, CalibrateArgs, Drive};
+use crate::cmd_calibrate::{load_drive, network_guess, CalibrateArgs, Drive};
 
 /// One level of the protocol.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -126,7 +126,13 @@ fn median(v: &mut [f64]) -> f64 {
 
 pub fn run(args: &CalibrateArgs) -> Result<()> {
     let b = &args.bench;
-    let root = args.root.as_deref().context("--bench needs --root (a dataset folder)")?;
+    let root = match (&args.root, &args.pairs) {
+        (Some(root), _) => root.as_path(),
+        (None, Some(list)) => list.as_path(),
+        (None, None) => {
+            bail!("--bench needs --root (a dataset folder) or --pairs (a list of frames)")
+        }
+    };
     let levels = parse_levels(&b.levels)?;
     let counts = parse_counts(&b.frame_counts)?;
     let cameras: Vec<String> = match (&b.cameras, &args.camera) {
@@ -134,14 +140,36 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             c.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect()
         }
         (None, Some(c)) => vec![c.clone()],
-        (None, None) => {
+        (None, None) if args.root.is_some() => {
             vec![vp2p_core::io::Dataset::open(root)?.kind.default_camera().to_string()]
         }
+        // The calibration's colour camera, chosen by `Drive::from_pairs`.
+        (None, None) => vec![String::new()],
     };
     let mut seen = std::collections::BTreeSet::new();
     if let Some(c) = cameras.iter().find(|c| !seen.insert(c.as_str())) {
         bail!("--cameras: camera {c} is given twice");
     }
+    // Each camera's frames and the extrinsic to benchmark against; the first camera's before
+    // the output folder is made, so that a drive that cannot be benchmarked leaves nothing.
+    let load = |camera: &str| -> Result<(Drive, vp2p_core::Rigid3)> {
+        let drive = load_drive(args, Some(camera).filter(|c| !c.is_empty()))?;
+        let camera = &drive.camera;
+        let Some(truth) = drive.layout_extrinsic() else {
+            if drive.layout == "pair list" {
+                bail!(
+                    "{}: the calibration holds no extrinsic for camera {camera} to benchmark against (the benchmark starts from perturbations of a known one)",
+                    drive.calib.source.shown()
+                )
+            }
+            bail!(
+                "{}: the layout holds no single extrinsic for camera {camera} to benchmark against",
+                root.shown()
+            )
+        };
+        Ok((drive, truth))
+    };
+    let mut first = Some(load(&cameras[0])?);
     crate::cmd_calibrate::create_out(&args.out, args.force)?;
     let csv_path = args.out.join("results.csv");
     let mut csv = std::fs::OpenOptions::new()
@@ -152,19 +180,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     writeln!(csv, "camera,level_deg,level_m,seed,frames,start_rre_deg,start_rte_m,rre_deg,rte_m,score,seconds")?;
     let mut rows = Vec::new();
     for camera in &cameras {
-        let drive = Drive::load(
-            root,
-            args.sequence.as_deref(),
-            Some(camera),
-            args.frames.as_deref(),
-            args.every as usize,
-        )?;
-        let Some(truth) = drive.layout_extrinsic() else {
-            bail!(
-                "{}: the layout holds no single extrinsic for camera {camera} to benchmark against",
-                root.shown()
-            )
+        let (drive, truth) = match first.take() {
+            Some(loaded) => loaded,
+            None => load(camera)?,
         };
+        let camera = &drive.camera;
         let data = drive.prepare();
         let runs_of = |c: &Count| if *c == Count::Each { data.len() } else { b.seeds as usize };
         let total: usize = counts.iter().map(|c| runs_of(c) * levels.len()).sum();

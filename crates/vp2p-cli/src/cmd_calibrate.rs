@@ -2,6 +2,8 @@
 //! [--initial CALIB] --out DIR`: one `cam_from_lidar` for a whole drive (vp2p_core::calibrate:
 //! the network's matches pooled, or the given guess, then the training-free fine stage), with
 //! its uncertainty, the layout's calibration file, overlays and score plots.
+//! The drive may also be a recording (`--bag`) or a list of image and scan files with one
+//! calibration (`--pairs LIST.csv --calib FILE`, module `pair_list`).
 //! `--bench`: the calibration benchmark (seeded starting guesses around the layout's own
 //! calibration; `calibrate_bench`).
 
@@ -25,11 +27,18 @@ use vp2p_core::Rigid3;
 use crate::cmd_register::PipelineArgs;
 
 #[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("calib_drive").args(["bag", "pairs"])))]
 pub struct CalibrateArgs {
     /// The drive: any dataset folder `vp2p inspect` knows (KITTI odometry, raw date folder or
     /// drive folder, ...).
-    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    #[arg(long, required_unless_present_any = ["bag", "pairs"], conflicts_with_all = ["bag", "pairs"])]
     pub root: Option<PathBuf>,
+    /// A drive of no dataset layout instead: a CSV list of frames, a header naming the columns
+    /// `image` and `cloud` (and optionally `name`), one row per frame, paths relative to the
+    /// list's folder or absolute; the camera's calibration from `--calib`. `--frames` and
+    /// `--every` choose among its rows (counted from 0).
+    #[arg(long, requires = "calib", conflicts_with = "bag")]
+    pub pairs: Option<PathBuf>,
     /// A recording instead (`--bag`): its pairs whose image lies at or after this many seconds
     /// from its start.
     #[arg(long, requires = "bag")]
@@ -37,15 +46,19 @@ pub struct CalibrateArgs {
     /// ... and at or before this many seconds from its start.
     #[arg(long, requires = "bag")]
     pub end: Option<f64>,
-    /// The recording's camera from a calibration file instead of its CameraInfo topic.
-    #[arg(long, requires = "bag")]
+    /// With `--pairs`, the camera's calibration: any `vp2p register --calib` takes (KITTI
+    /// calib.txt, a raw date folder, nuScenes calib.json, a plain intrinsics file); its
+    /// extrinsic for the camera, when it holds one, is reported as the layout's calibration.
+    /// With `--bag`, the recording's camera from a calibration file instead of its CameraInfo
+    /// topic.
+    #[arg(long, requires = "calib_drive")]
     pub calib: Option<PathBuf>,
     #[command(flatten)]
     pub bag: crate::cmd_bag::BagArgs,
     /// The sequence (odometry `04`) or drive (raw `0009`) when the folder holds several.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "pairs")]
     pub sequence: Option<String>,
-    /// Camera (KITTI: 2 or 3; default: the layout's colour camera).
+    /// Camera (KITTI: 2 or 3; default: the layout's colour camera, or the `--calib` file's).
     #[arg(long)]
     pub camera: Option<String>,
     /// Frames by index within the sequence: `a..b`, `a..`, `..b` or `a`.
@@ -110,9 +123,9 @@ pub struct BenchOptions {
 /// The drive's frames for `camera`, loaded, checked to share one image size and one
 /// ground-truth extrinsic when they have one.
 pub struct Drive {
-    /// The dataset folder or the recording.
+    /// The dataset folder, the recording or the pair list.
     pub root: PathBuf,
-    /// The layout's name (`recording` for a bag).
+    /// The layout's name (`recording` for a bag, `pair list` for `--pairs`).
     pub layout: String,
     /// A recording's pairing and camera (for the report), and the `/tf_static` extrinsic.
     pub recording: Option<(Value, std::result::Result<Rigid3, String>)>,
@@ -187,23 +200,84 @@ impl Drive {
             .collect();
         bar.finish_and_clear();
         let frames: Vec<Frame> = loaded.into_iter().collect::<Result<_>>()?;
-        let first = &frames[0];
-        for f in &frames[1..] {
-            if f.intrinsics != first.intrinsics {
-                bail!(
-                    "{}: its image is {}x{} with other intrinsics than {}'s ({}x{}): one drive, one camera",
-                    f.image_path.shown(),
-                    f.image.width(),
-                    f.image.height(),
-                    first.image_path.shown(),
-                    first.image.width(),
-                    first.image.height()
-                );
-            }
-        }
+        one_camera(&frames)?;
         let calib = Calibration::read(&refs[0].calib_path)?;
         let (root, layout) = (dataset.root.clone(), dataset.kind.name().to_string());
         Ok(Self { root, layout, recording: None, sequence, camera, frames, calib })
+    }
+
+    /// `--pairs LIST --calib FILE`: the list's rows chosen by `frames` (row indices from 0)
+    /// and `every`, each loaded as `vp2p register` loads its image, scan and calibration; the
+    /// camera `camera` of the calibration (default: its colour camera). The drive's sequence is
+    /// the list's file stem.
+    pub fn from_pairs(
+        list: &Path,
+        calib: &Path,
+        camera: Option<&str>,
+        frames: Option<&str>,
+        every: usize,
+    ) -> Result<Self> {
+        let pairs = crate::pair_list::PairList::read(list)?;
+        let calib_path = crate::calib_path::calibration_path(calib);
+        let calibration = Calibration::read(&calib_path)?;
+        let camera = camera.unwrap_or(calibration.default_camera()).to_string();
+        calibration.camera(&camera)?;
+        let range: Option<FrameRange> = frames.map(|f| f.parse()).transpose()?;
+        let chosen: Vec<&crate::pair_list::PairRow> = pairs
+            .rows
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| range.as_ref().is_none_or(|r| r.contains(*i)))
+            .enumerate()
+            .filter(|(k, _)| k % every == 0)
+            .map(|(_, (_, r))| r)
+            .collect();
+        if chosen.is_empty() {
+            bail!(
+                "{}: no frames in the chosen range (the list has {} rows, which --frames counts from 0)",
+                list.shown(),
+                pairs.rows.len()
+            );
+        }
+        let at = |r: &crate::pair_list::PairRow| {
+            format!("{}: row {} (line {})", list.shown(), r.row, r.line)
+        };
+        for r in &chosen {
+            for (what, p) in [("image", &r.image), ("cloud", &r.cloud)] {
+                if !p.exists() {
+                    bail!("{}: {}: no such {what} file", at(r), p.shown());
+                }
+            }
+        }
+        let sequence = list.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into());
+        let bar = progress(chosen.len(), "loading");
+        let loaded: Vec<Result<Frame>> = chosen
+            .par_iter()
+            .map(|r| {
+                let f = vp2p_core::io::dataset::load_frame_files(
+                    &r.image,
+                    &r.cloud,
+                    &calib_path,
+                    Some(&camera),
+                )
+                .map(|f| Frame { name: r.name.clone(), sequence: sequence.clone(), ..f })
+                .with_context(|| at(r));
+                bar.inc(1);
+                f
+            })
+            .collect();
+        bar.finish_and_clear();
+        let frames: Vec<Frame> = loaded.into_iter().collect::<Result<_>>()?;
+        one_camera(&frames)?;
+        Ok(Self {
+            root: list.to_path_buf(),
+            layout: "pair list".into(),
+            recording: None,
+            sequence,
+            camera,
+            frames,
+            calib: calibration,
+        })
     }
 
     /// The layout's own extrinsic (the ground truth of the benchmark), when the frames share one.
@@ -238,6 +312,25 @@ impl Drive {
     }
 }
 
+/// Refuses frames whose images differ in size or intrinsics: one drive, one camera.
+fn one_camera(frames: &[Frame]) -> Result<()> {
+    let first = &frames[0];
+    for f in &frames[1..] {
+        if f.intrinsics != first.intrinsics {
+            bail!(
+                "{}: its image is {}x{} with other intrinsics than {}'s ({}x{}): one drive, one camera",
+                f.image_path.shown(),
+                f.image.width(),
+                f.image.height(),
+                first.image_path.shown(),
+                first.image.width(),
+                first.image.height()
+            );
+        }
+    }
+    Ok(())
+}
+
 pub fn progress(n: usize, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(n as u64);
     let template = format!(
@@ -263,6 +356,45 @@ pub fn create_out(out: &Path, force: bool) -> Result<()> {
     }
     std::fs::create_dir_all(out)
         .with_context(|| format!("{}: cannot create the folder", out.shown()))
+}
+
+/// Refuses an output folder that is, or holds, one of `inputs`.
+fn check_out_holds_none<'a>(out: &Path, inputs: impl IntoIterator<Item = &'a Path>) -> Result<()> {
+    let out_resolved = vp2p_core::io::file::resolved(out);
+    for p in inputs {
+        if vp2p_core::io::file::same_file(out, p)
+            || vp2p_core::io::file::resolved(p).starts_with(&out_resolved)
+        {
+            bail!(
+                "{}: the output folder holds an input ({}); choose another",
+                out.shown(),
+                p.shown()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The drive `args` name (`--root`, `--pairs` or `--bag`), for `camera` (default: the
+/// layout's or the calibration's colour camera).
+pub fn load_drive(args: &CalibrateArgs, camera: Option<&str>) -> Result<Drive> {
+    match (&args.root, &args.pairs) {
+        (Some(root), _) => Drive::load(
+            root,
+            args.sequence.as_deref(),
+            camera,
+            args.frames.as_deref(),
+            args.every as usize,
+        ),
+        (None, Some(list)) => Drive::from_pairs(
+            list,
+            args.calib.as_deref().context("--pairs needs --calib")?,
+            camera,
+            args.frames.as_deref(),
+            args.every as usize,
+        ),
+        (None, None) => bag_drive(args),
+    }
 }
 
 /// Where the starting guess came from.
@@ -305,29 +437,24 @@ fn axes_json(x: &[f64; 6]) -> Value {
 
 /// `vp2p calibrate` without `--bench` (main runs `calibrate_bench` with it).
 pub fn run(args: &CalibrateArgs) -> Result<()> {
-    let inputs: Vec<PathBuf> =
-        [args.root.clone(), args.bag.bag.clone(), args.calib.clone(), args.initial.clone()]
-            .into_iter()
-            .flatten()
-            .collect();
-    if inputs.iter().any(|p| {
-        vp2p_core::io::file::same_file(&args.out, p)
-            || vp2p_core::io::file::resolved(p)
-                .starts_with(vp2p_core::io::file::resolved(&args.out))
-    }) {
-        bail!("{}: the output folder holds an input; choose another", args.out.shown());
-    }
+    let inputs: Vec<PathBuf> = [
+        args.root.clone(),
+        args.bag.bag.clone(),
+        args.pairs.clone(),
+        args.calib.clone(),
+        args.initial.clone(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    check_out_holds_none(&args.out, inputs.iter().map(PathBuf::as_path))?;
     let start = Instant::now();
-    let drive = match &args.root {
-        Some(root) => Drive::load(
-            root,
-            args.sequence.as_deref(),
-            args.camera.as_deref(),
-            args.frames.as_deref(),
-            args.every as usize,
-        )?,
-        None => bag_drive(args)?,
-    };
+    let drive = load_drive(args, args.camera.as_deref())?;
+    if drive.layout == "pair list" {
+        let files =
+            drive.frames.iter().flat_map(|f| [f.image_path.as_path(), f.cloud_path.as_path()]);
+        check_out_holds_none(&args.out, files)?;
+    }
     let load_s = start.elapsed().as_secs_f64();
     let tf_start = drive.recording.as_ref().and_then(|(_, tf)| tf.as_ref().ok().copied());
     let (starts, source) = match (&args.initial, tf_start) {
@@ -497,6 +624,9 @@ fn write_outputs(
     });
     if let Some((report, _)) = &drive.recording {
         v["recording"] = report.clone();
+    }
+    if drive.layout == "pair list" {
+        v["calibration"] = path_json(&drive.calib.source);
     }
     if let Some(gt) = gt {
         let e = pose_error(&result.cam_from_lidar, &gt);

@@ -41,6 +41,7 @@ mod model_source;
 mod option_ranges;
 mod output;
 mod overlay_figure;
+mod pair_list;
 mod plot;
 mod registration_report;
 mod settings_args;
