@@ -42,7 +42,15 @@ impl PairList {
     /// Reads `path`: UTF-8, at most [`MAX_LIST_BYTES`], a header with `image` and `cloud`, at
     /// least one row, every row with as many fields as the header and both paths given.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = vp2p_core::io::file::read_text(path, MAX_LIST_BYTES, "a pair list")?;
+        let bytes = vp2p_core::io::file::read_file(path, MAX_LIST_BYTES, "a pair list")?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let at = e.utf8_error().valid_up_to();
+            let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+            anyhow::anyhow!(
+                "{}: line {line}: not UTF-8 text (at byte {at}); save the list as UTF-8",
+                path.shown()
+            )
+        })?;
         let rows = parse(path, &text)?;
         Ok(Self { rows })
     }
