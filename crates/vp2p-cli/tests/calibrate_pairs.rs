@@ -117,12 +117,9 @@ fn perturbed_guess(d: &Path, truth: &Pose) -> PathBuf {
             turn[i][j] = if i == j { 1.0 } else { 0.0 } + sn * m[i][j] + (1.0 - c) * mm;
         }
     }
-    let mut rot = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            rot[i][j] = (0..3).map(|l| turn[i][l] * truth.0[l][j]).sum();
-        }
-    }
+    let rot: Vec<Vec<f64>> = (0..3)
+        .map(|i| (0..3).map(|j| (0..3).map(|l| turn[i][l] * truth.0[l][j]).sum()).collect())
+        .collect();
     let t = [truth.1[0] + 0.04, truth.1[1] - 0.03, truth.1[2] + 0.03];
     let v = serde_json::json!({ "rotation": rot, "translation": t });
     let p = d.join("guess.json");
