@@ -26,7 +26,7 @@ use vp2p_core::names::{path_json, Shown};
 use vp2p_core::rng::Rng;
 
 use crate::calibrate_bench_log::{BenchLog, RunKey};
-use crate::cmd_calibrate::{network_guess, CalibrateArgs, Drive};
+use crate::cmd_calibrate::{load_drive, network_guess, CalibrateArgs, Drive};
 
 /// One level of the protocol.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -130,7 +130,7 @@ fn median(v: &mut [f64]) -> f64 {
 fn settings_json(args: &CalibrateArgs, root: &Path, cameras: &[String]) -> serde_json::Value {
     let b = &args.bench;
     json!({
-        "root": path_json(root), "sequence": args.sequence, "cameras": cameras,
+        "root": path_json(root), "calib": args.calib.as_deref().map(path_json), "sequence": args.sequence, "cameras": cameras,
         "levels": b.levels, "seeds": b.seeds, "first_seed": b.first_seed, "frame_counts": b.frame_counts,
         "frames": args.frames, "every": args.every, "network": b.network,
         "network_prior": [args.prior_deg, args.prior_m], "seed": args.pipeline.seed,
@@ -140,7 +140,13 @@ fn settings_json(args: &CalibrateArgs, root: &Path, cameras: &[String]) -> serde
 
 pub fn run(args: &CalibrateArgs) -> Result<()> {
     let b = &args.bench;
-    let root = args.root.as_deref().context("--bench needs --root (a dataset folder)")?;
+    let root = match (&args.root, &args.pairs) {
+        (Some(root), _) => root.as_path(),
+        (None, Some(list)) => list.as_path(),
+        (None, None) => {
+            bail!("--bench needs --root (a dataset folder) or --pairs (a list of frames)")
+        }
+    };
     let levels = parse_levels(&b.levels)?;
     let counts = parse_counts(&b.frame_counts)?;
     let cameras: Vec<String> = match (&b.cameras, &args.camera) {
@@ -148,14 +154,36 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             c.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect()
         }
         (None, Some(c)) => vec![c.clone()],
-        (None, None) => {
+        (None, None) if args.root.is_some() => {
             vec![vp2p_core::io::Dataset::open(root)?.kind.default_camera().to_string()]
         }
+        // The calibration's colour camera, chosen by `Drive::from_pairs`.
+        (None, None) => vec![String::new()],
     };
     let mut seen = std::collections::BTreeSet::new();
     if let Some(c) = cameras.iter().find(|c| !seen.insert(c.as_str())) {
         bail!("--cameras: camera {c} is given twice");
     }
+    // Each camera's frames and the extrinsic to benchmark against; the first camera's before
+    // the output folder is made, so that a drive that cannot be benchmarked leaves nothing.
+    let load = |camera: &str| -> Result<(Drive, vp2p_core::Rigid3)> {
+        let drive = load_drive(args, Some(camera).filter(|c| !c.is_empty()))?;
+        let camera = &drive.camera;
+        let Some(truth) = drive.layout_extrinsic() else {
+            if drive.layout == "pair list" {
+                bail!(
+                    "{}: the calibration holds no extrinsic for camera {camera} to benchmark against (the benchmark starts from perturbations of a known one)",
+                    drive.calib.source.shown()
+                )
+            }
+            bail!(
+                "{}: the layout holds no single extrinsic for camera {camera} to benchmark against",
+                root.shown()
+            )
+        };
+        Ok((drive, truth))
+    };
+    let mut first = Some(load(&cameras[0])?);
     let mut log =
         BenchLog::open(&args.out, &settings_json(args, root, &cameras), b.resume, args.force)?;
     let level_order = |deg: &str, m: &str| {
@@ -189,19 +217,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         b.shard.is_none_or(|s| s.holds(p))
     };
     for camera in &cameras {
-        let drive = Drive::load(
-            root,
-            args.sequence.as_deref(),
-            Some(camera),
-            args.frames.as_deref(),
-            args.every as usize,
-        )?;
-        let Some(truth) = drive.layout_extrinsic() else {
-            bail!(
-                "{}: the layout holds no single extrinsic for camera {camera} to benchmark against",
-                root.shown()
-            )
+        let (drive, truth) = match first.take() {
+            Some(loaded) => loaded,
+            None => load(camera)?,
         };
+        let camera = &drive.camera;
         let n_frames = drive.frames.len();
         // `each`: every frame, its index the seed; otherwise --seeds seeds from --first-seed.
         let seeds_of = |c: &Count| {
