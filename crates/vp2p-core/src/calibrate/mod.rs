@@ -71,6 +71,12 @@ pub struct FineOptions {
     pub translation_steps: usize,
     /// How many of the first level's best results go on to the next levels.
     pub keep: usize,
+    /// Before each level after the first, every candidate tries the rotations of a small grid
+    /// around its own (this half-width and step, degrees; the translation held) at the level's
+    /// blur, and starts from the best: a blur moves the score's peak by up to a degree or two,
+    /// more than a short simplex travels. A half-width of 0: none.
+    pub regrid_deg: f64,
+    pub regrid_step_deg: f64,
     pub levels: Vec<Level>,
     #[serde(skip)]
     pub samples: SampleOptions,
@@ -106,6 +112,8 @@ impl FineOptions {
             grid_keep: 32,
             translation_steps: (max_translation_m / 0.25).round().clamp(2.0, 4.0) as usize,
             keep: 3,
+            regrid_deg: 1.5,
+            regrid_step_deg: 0.5,
             levels,
             samples: SampleOptions::default(),
             seed: 0,
@@ -123,6 +131,8 @@ impl FineOptions {
             && self.box_margin <= 4.0
             && !self.levels.is_empty()
             && self.keep >= 1
+            && (0.0..=10.0).contains(&self.regrid_deg)
+            && (self.regrid_deg == 0.0 || self.regrid_step_deg >= 0.05)
             && self.levels.iter().all(|l| {
                 l.sigma_px >= 0.0
                     && l.sigma_px <= 200.0
@@ -306,6 +316,38 @@ fn translation_grid(
     (moved, cells.len() * offsets.len())
 }
 
+/// The local rotation grid of [`FineOptions::regrid_deg`] around each of `candidates`: each
+/// one's best cell inside `bounds` (itself included), and the evaluations made.
+fn local_rotation_grid(
+    f: &(dyn Fn(&[f64; 6]) -> f64 + Sync),
+    candidates: &[[f64; 6]],
+    bounds: &Bounds,
+    opts: &FineOptions,
+) -> (Vec<[f64; 6]>, usize) {
+    use rayon::prelude::*;
+    let g = opts.regrid_step_deg;
+    let n = (opts.regrid_deg / g).floor() as i64;
+    let cells: Vec<[f64; 3]> = (-n..=n)
+        .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
+        .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() <= n as f64 + 1e-9)
+        .map(|c| [c[0] as f64 * g, c[1] as f64 * g, c[2] as f64 * g])
+        .collect();
+    let moved = candidates
+        .iter()
+        .map(|x| {
+            cells
+                .par_iter()
+                .map(|r| {
+                    let y = [x[0] + r[0], x[1] + r[1], x[2] + r[2], x[3], x[4], x[5]];
+                    (y, if bounds.contains(&y) { f(&y) } else { f64::NEG_INFINITY })
+                })
+                .reduce_with(|a, b| if b.1 > a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a })
+                .map_or(*x, |(y, _)| y)
+        })
+        .collect();
+    (moved, candidates.len() * cells.len())
+}
+
 /// One starting guess, taken through the grids: its samples and the candidates that the
 /// levels then polish, with what the grids scored and cost.
 struct Start {
@@ -461,6 +503,11 @@ pub fn refine_from(
             level.step_m,
             level.step_m,
         ];
+        if li > 0 && opts.regrid_deg > 0.0 {
+            let (moved, evals) = local_rotation_grid(&f, &candidates, &bounds, opts);
+            evaluations += evals;
+            candidates = moved;
+        }
         let stop = StopRule {
             max_evaluations: level.max_evaluations,
             f_tolerance: 1e-7,
