@@ -213,7 +213,7 @@ fn the_bench_resumes_where_it_stopped_and_shards_split_its_runs() {
     std::fs::write(out.join("results.csv"), cut).unwrap();
     let (code, _, err) = run(&[], &out);
     assert_eq!(code, 2, "a fresh run refuses the folder: {err}");
-    let (code, _, err) = run(&["--resume", "--seeds", "4"], &out);
+    let (code, _, err) = run(&["--resume", "--first-seed", "1"], &out);
     assert_eq!(code, 2, "other settings are refused: {err}");
     assert!(err.contains("other settings"), "{err}");
     let (code, _, err) = run(&["--resume"], &out);
