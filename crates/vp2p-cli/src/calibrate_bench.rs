@@ -10,7 +10,9 @@
 //! calibration are recorded, one CSV row per run, streamed; `--network` adds one row per camera
 //! started from the network's pooled matches (no guess). `summary.json` and `summary.md` give,
 //! per camera, level and frame count, the median RRE and RTE, the share within 1 deg and
-//! 20 cm, and the median time.
+//! 20 cm, and the median time. `--accumulate K` merges K neighbouring scans on each side into
+//! each frame of the drive (`vp2p_core::calibrate::accumulate`) before the frames are drawn,
+//! so a frame alone (`each`) carries its neighbours too.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -151,6 +153,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         .with_context(|| format!("{}: cannot create", csv_path.shown()))?;
     writeln!(csv, "camera,level_deg,level_m,seed,frames,start_rre_deg,start_rte_m,rre_deg,rte_m,score,seconds")?;
     let mut rows = Vec::new();
+    let mut accumulations = Vec::new();
     for camera in &cameras {
         let drive = Drive::load(
             root,
@@ -165,7 +168,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
                 root.shown()
             )
         };
-        let data = drive.prepare();
+        let (data, accumulation, accumulate_s) =
+            crate::cmd_calibrate::accumulated(drive.prepare(), args.accumulate as usize);
+        eline!("camera {camera}: {} ({accumulate_s:.1} s)", accumulation.text());
+        accumulations
+            .push(json!({ "camera": camera, "seconds": accumulate_s, "report": accumulation }));
         let runs_of = |c: &Count| if *c == Count::Each { data.len() } else { b.seeds as usize };
         let total: usize = counts.iter().map(|c| runs_of(c) * levels.len()).sum();
         let bar =
@@ -255,15 +262,21 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             });
         }
     }
-    write_summary(&args.out, root, &rows)
+    write_summary(&args.out, root, &rows, args.accumulate, &accumulations)
 }
 
-fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
+fn write_summary(
+    out: &Path,
+    root: &Path,
+    rows: &[Row],
+    neighbours: u64,
+    accumulations: &[serde_json::Value],
+) -> Result<()> {
     let mut groups: BTreeMap<(String, usize, String, usize), Vec<&Row>> = BTreeMap::new();
     for r in rows {
         groups.entry((r.camera.clone(), r.order, r.level.clone(), r.frames)).or_default().push(r);
     }
-    let mut md = format!("# Calibration benchmark: {}\n\n| camera | start | frames | runs | median RRE (deg) | median RTE (m) | within 1 deg and 20 cm | median time (s) |\n|---|---|---|---|---|---|---|---|\n", root.shown());
+    let mut md = format!("# Calibration benchmark: {}\n\nScan accumulation: {}.\n\n| camera | start | frames | runs | median RRE (deg) | median RTE (m) | within 1 deg and 20 cm | median time (s) |\n|---|---|---|---|---|---|---|---|\n", root.shown(), if neighbours == 0 { "none".to_string() } else { format!("{neighbours} scans each side, scan-to-scan ICP") });
     let mut js = Vec::new();
     for ((camera, _, level, frames), rs) in &groups {
         let mut rre: Vec<f64> = rs.iter().map(|r| r.rre).collect();
@@ -282,7 +295,7 @@ fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
     crate::output::write_file(&out.join("summary.md"), md.as_bytes())?;
     crate::output::write_file(
         &out.join("summary.json"),
-        (serde_json::to_string_pretty(&json!({ "root": path_json(root), "groups": js }))? + "\n")
+        (serde_json::to_string_pretty(&json!({ "root": path_json(root), "accumulate": neighbours, "accumulation": accumulations, "groups": js }))? + "\n")
             .as_bytes(),
     )?;
     crate::output::print(&md)?;

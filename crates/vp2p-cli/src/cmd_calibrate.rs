@@ -13,6 +13,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::{json, Value};
 use vp2p_core::benchmark::FrameRange;
+use vp2p_core::calibrate::accumulate::{accumulate, AccumulateOptions, AccumulationReport};
 use vp2p_core::calibrate::lidar_edges::RangeImageOptions;
 use vp2p_core::calibrate::score::FrameData;
 use vp2p_core::calibrate::{self, calib_file, uncertainty, FineOptions, FineResult};
@@ -64,6 +65,11 @@ pub struct CalibrateArgs {
     pub prior_deg: f64,
     #[arg(long, default_value_t = 0.5, value_parser = crate::option_ranges::prior_m)]
     pub prior_m: f64,
+    /// Scan accumulation: each frame's scan joined by this many neighbouring scans on each side
+    /// (among the loaded frames), moved by the LiDAR's own scan-to-scan ICP (no calibration
+    /// used); 0: each frame's own scan.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=10))]
+    pub accumulate: u64,
     /// Bootstrap rounds for the uncertainty (0: curvature only).
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(0..=200))]
     pub bootstrap: u64,
@@ -238,6 +244,25 @@ impl Drive {
     }
 }
 
+/// The prepared frames with `neighbours` scans on each side merged into each
+/// (`vp2p_core::calibrate::accumulate`), the report, and the seconds it took.
+pub fn accumulated(
+    data: Vec<FrameData>,
+    neighbours: usize,
+) -> (Vec<FrameData>, AccumulationReport, f64) {
+    let t = Instant::now();
+    if neighbours == 0 {
+        let (out, report) = accumulate(data, &AccumulateOptions::new(0));
+        return (out, report, t.elapsed().as_secs_f64());
+    }
+    let spinner = ProgressBar::new_spinner();
+    spinner.set_message(format!("accumulating {neighbours} scans each side (ICP)"));
+    spinner.enable_steady_tick(std::time::Duration::from_millis(200));
+    let (out, report) = accumulate(data, &AccumulateOptions::new(neighbours));
+    spinner.finish_and_clear();
+    (out, report, t.elapsed().as_secs_f64())
+}
+
 pub fn progress(n: usize, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(n as u64);
     let template = format!(
@@ -345,6 +370,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let t = Instant::now();
     let data = drive.prepare();
     let prepare_s = t.elapsed().as_secs_f64();
+    let (data, accumulation, accumulate_s) = accumulated(data, args.accumulate as usize);
     let t = Instant::now();
     let opts = FineOptions {
         seed: args.pipeline.seed,
@@ -381,7 +407,8 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         &source,
         &curv,
         &std,
-        [load_s, coarse_s, prepare_s, fine_s, uncertainty_s],
+        &accumulation,
+        [load_s, coarse_s, prepare_s, accumulate_s, fine_s, uncertainty_s],
     )?;
     crate::output::print(&summary_text(
         &drive,
@@ -389,6 +416,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         &source,
         &curv,
         &std,
+        &accumulation,
         start.elapsed().as_secs_f64(),
     ))?;
     Ok(())
@@ -400,6 +428,7 @@ fn summary_text(
     source: &Start,
     curv: &[uncertainty::AxisCurvature],
     std: &[f64; 6],
+    accumulation: &AccumulationReport,
     secs: f64,
 ) -> String {
     use std::fmt::Write as _;
@@ -425,6 +454,7 @@ fn summary_text(
             result.start_scores.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(" / ")
         ),
     };
+    let _ = writeln!(s, "{}", accumulation.text());
     let _ = writeln!(
         s,
         "score (edge correlation): {:.4} at the start, {:.4} at the result",
@@ -464,7 +494,8 @@ fn write_outputs(
     source: &Start,
     curv: &[uncertainty::AxisCurvature],
     std: &[f64; 6],
-    times: [f64; 5],
+    accumulation: &AccumulationReport,
+    times: [f64; 6],
 ) -> Result<()> {
     let out = &args.out;
     let gt = drive.layout_extrinsic();
@@ -491,9 +522,9 @@ fn write_outputs(
         "frames": result.frames,
         "levels": result.levels,
         "evaluations": result.evaluations,
-        "settings": { "prior_deg": args.prior_deg, "prior_m": args.prior_m, "bootstrap": args.bootstrap, "seed": args.pipeline.seed, "frames": args.frames, "every": args.every },
-        "accumulation": "none: each frame's own scan",
-        "time_s": { "load": times[0], "coarse": times[1], "prepare": times[2], "fine": times[3], "uncertainty": times[4] },
+        "settings": { "prior_deg": args.prior_deg, "prior_m": args.prior_m, "bootstrap": args.bootstrap, "seed": args.pipeline.seed, "frames": args.frames, "every": args.every, "accumulate": args.accumulate },
+        "accumulation": accumulation,
+        "time_s": { "load": times[0], "coarse": times[1], "prepare": times[2], "accumulate": times[3], "fine": times[4], "uncertainty": times[5] },
     });
     if let Some((report, _)) = &drive.recording {
         v["recording"] = report.clone();

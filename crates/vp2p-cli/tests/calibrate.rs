@@ -353,3 +353,47 @@ fn register_initial_aligns_one_frame_from_a_guess_and_says_so() {
     );
     assert!(e < 0.7 * e0, "{e} deg from {e0}: {v}");
 }
+
+#[test]
+fn accumulation_merges_neighbouring_scans_and_says_how_many() {
+    let d = tmp_dir("accumulate");
+    let root = synth(&d, 4);
+    let guess = perturbed_guess(&d);
+    let out = d.join("out");
+    let (code, text, err) = vp2p(&[
+        "calibrate",
+        "--root",
+        root.to_str().unwrap(),
+        "--initial",
+        guess.to_str().unwrap(),
+        "--prior-deg",
+        "4",
+        "--prior-m",
+        "0.3",
+        "--accumulate",
+        "1",
+        "--bootstrap",
+        "0",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(text.contains("accumulation: 1 neighbours each side"), "{text}");
+    let v = json(&out.join("calibration.json"));
+    let a = &v["accumulation"];
+    assert_eq!(a["source"], "scan-to-scan ICP", "{a}");
+    assert_eq!(a["neighbours"], 1);
+    assert_eq!(a["pairs"], 3);
+    let frames = a["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 4);
+    // Each scan merges with its registered neighbours: the end frames have one, the others two.
+    let failed = a["failures"].as_array().unwrap().len();
+    let scans: Vec<u64> = frames.iter().map(|f| f["scans"].as_u64().unwrap()).collect();
+    if failed == 0 {
+        assert_eq!(scans, vec![2, 3, 3, 2], "{a}");
+    }
+    assert!(scans.iter().all(|s| (1..=3).contains(s)), "{a}");
+    assert!(v["time_s"]["accumulate"].as_f64().unwrap() >= 0.0, "{v}");
+    assert!(v["error_against_layout"]["rte_m"].as_f64().unwrap() < 0.15, "{v}");
+}

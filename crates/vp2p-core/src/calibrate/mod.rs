@@ -16,13 +16,17 @@
 //!
 //! The fine stage knows nothing of the network: it stands alone on any rig with a LiDAR whose
 //! depth edges the camera sees. [`perturb`] draws the calibration benchmark's starting guesses.
+//! [`accumulate`] optionally joins each frame's scan with its neighbours', moved by the
+//! LiDAR's own scan-to-scan motion ([`scan_motion`], no calibration used), before the search.
 
+pub mod accumulate;
 pub mod calib_file;
 #[cfg(feature = "onnx")]
 pub mod coarse;
 pub mod image_edges;
 pub mod lidar_edges;
 pub mod perturb;
+pub mod scan_motion;
 pub mod score;
 pub mod search;
 pub mod uncertainty;
