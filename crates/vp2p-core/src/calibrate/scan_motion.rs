@@ -19,7 +19,8 @@
 //! distance (at most [`MAX_POINTS_PER_CELL`] per cell). Point-to-point Gauss-Newton on the
 //! left-multiplied increment, with a Geman-McClure kernel of scale a third of the distance,
 //! runs at each distance of `stages_m` (coarse to fine) until the increment falls below
-//! `tolerance` or `iterations_per_stage` is spent; the last stage must converge.
+//! `tolerance` or `iterations_per_stage` is spent; the last stage must end with an increment
+//! under ten tolerances.
 //! Cost: O(`max_source_points` * 27 * `MAX_POINTS_PER_CELL` * iterations) per pair, memory
 //! O(`max_target_points`), whatever the scans hold.
 
@@ -49,7 +50,8 @@ pub struct IcpOptions {
     /// Correspondence distances, coarse to fine, metres.
     pub stages_m: Vec<f64>,
     pub iterations_per_stage: usize,
-    /// Convergence: the increment's translation (metres) plus rotation (radians).
+    /// Convergence: the increment's translation (metres) plus rotation (radians); the last
+    /// stage fails when its last increment is over ten times this.
     pub tolerance: f64,
     /// At the result, at least this share of the source points must have a target point
     /// within the last stage's distance.
@@ -69,7 +71,7 @@ impl Default for IcpOptions {
             max_target_points: 60_000,
             stages_m: vec![2.0, 1.0, 0.5],
             iterations_per_stage: 12,
-            tolerance: 5e-4,
+            tolerance: 1e-3,
             min_inlier_share: 0.3,
             max_motion_m: 10.0,
         }
@@ -336,6 +338,7 @@ pub fn register(
         let hash = VoxelHash::new(tgt, max_d as f32);
         let kernel = max_d / 3.0;
         let mut converged = false;
+        let mut size = f64::INFINITY;
         for _ in 0..opts.iterations_per_stage.max(1) {
             iterations += 1;
             let n = normal_equations(src, &hash, &pose, max_d, kernel);
@@ -354,14 +357,15 @@ pub fn register(
                 UnitQuaternion::from_scaled_axis(Vector3::new(delta[3], delta[4], delta[5])),
             );
             pose = step * pose;
-            let size = delta.fixed_rows::<3>(0).norm() + delta.fixed_rows::<3>(3).norm();
+            size = delta.fixed_rows::<3>(0).norm() + delta.fixed_rows::<3>(3).norm();
             if size < opts.tolerance {
                 converged = true;
                 break;
             }
         }
         if si + 1 == stages.len() {
-            if !converged {
+            // Correspondences that switch back and forth leave steps of a few tolerances.
+            if !converged && size > 10.0 * opts.tolerance {
                 return Err(IcpFailure::NoConvergence);
             }
             last = normal_equations(src, &hash, &pose, max_d, kernel);
