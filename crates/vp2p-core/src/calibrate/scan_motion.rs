@@ -518,7 +518,7 @@ mod tests {
                 // Poles, 0.3 m across, on both sides.
                 3 => {
                     let k = (u(0.0, 1.0) * POLES.len() as f64) as usize % POLES.len();
-                    let side = if k % 2 == 0 { 1.0 } else { -1.0 };
+                    let side = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
                     let a = u(0.0, std::f64::consts::TAU);
                     [POLES[k] + 0.15 * a.cos(), side * 5.5 + 0.15 * a.sin(), u(-1.7, 3.0)]
                 }
