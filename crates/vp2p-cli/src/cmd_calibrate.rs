@@ -67,9 +67,10 @@ pub struct CalibrateArgs {
     pub prior_m: f64,
     /// Scan accumulation: each frame's scan joined by this many neighbouring scans on each side
     /// (among the loaded frames), moved by the LiDAR's own scan-to-scan ICP (no calibration
-    /// used); 0: each frame's own scan. The default, 2, was chosen on KITTI raw drive 0009
+    /// used); 0: each frame's own scan. On KITTI raw drive 0009, 2 helps a frame alone and
+    /// neither helps nor harms all frames pooled, at more cost: the default stays 0
     /// (`docs/benchmarks.md`).
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=10))]
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=10))]
     pub accumulate: u64,
     /// Bootstrap rounds for the uncertainty (0: curvature only).
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(0..=200))]
