@@ -13,6 +13,9 @@
 //! 20 cm, and the median time; `errors.png` their distributions. `--shard K/N` runs the
 //! protocol's runs at positions K-1, K-1+N, ...; `--resume` goes on with an interrupted run
 //! (`calibrate_bench_log`).
+//! `--accumulate K` merges K neighbouring scans on each side into
+//! each frame of the drive (`vp2p_core::calibrate::accumulate`) before the frames are drawn,
+//! so a frame alone (`each`) carries its neighbours too.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -132,7 +135,7 @@ fn settings_json(args: &CalibrateArgs, root: &Path, cameras: &[String]) -> serde
     json!({
         "root": path_json(root), "calib": args.calib.as_deref().map(path_json), "sequence": args.sequence, "cameras": cameras,
         "levels": b.levels, "seeds": b.seeds, "first_seed": b.first_seed, "frame_counts": b.frame_counts,
-        "frames": args.frames, "every": args.every, "network": b.network,
+        "frames": args.frames, "every": args.every, "network": b.network, "accumulate": args.accumulate,
         "network_prior": [args.prior_deg, args.prior_m], "seed": args.pipeline.seed,
         "shard": b.shard.map(|s| s.to_string()),
     })
@@ -184,6 +187,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         Ok((drive, truth))
     };
     let mut first = Some(load(&cameras[0])?);
+    let mut accumulations = Vec::new();
     let mut log =
         BenchLog::open(&args.out, &settings_json(args, root, &cameras), b.resume, args.force)?;
     let level_order = |deg: &str, m: &str| {
@@ -259,7 +263,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         if todo.is_empty() && !network {
             continue;
         }
-        let data = drive.prepare();
+        let (data, accumulation, accumulate_s) =
+            crate::cmd_calibrate::accumulated(drive.prepare(), args.accumulate as usize);
+        eline!("camera {camera}: {} ({accumulate_s:.1} s)", accumulation.text());
+        accumulations
+            .push(json!({ "camera": camera, "seconds": accumulate_s, "report": accumulation }));
         let bar = crate::cmd_calibrate::progress(
             todo.len(),
             &format!("calibrate bench, camera {camera}"),
@@ -329,7 +337,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             });
         }
     }
-    write_summary(&args.out, root, &rows)?;
+    write_summary(&args.out, root, &rows, args.accumulate, &accumulations)?;
     write_error_plot(&args.out.join("errors.png"), &rows)
 }
 
@@ -376,12 +384,18 @@ fn write_error_plot(path: &Path, rows: &[Row]) -> Result<()> {
     crate::output::write_image(path, &img)
 }
 
-fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
+fn write_summary(
+    out: &Path,
+    root: &Path,
+    rows: &[Row],
+    neighbours: u64,
+    accumulations: &[serde_json::Value],
+) -> Result<()> {
     let mut groups: BTreeMap<(String, usize, String, usize), Vec<&Row>> = BTreeMap::new();
     for r in rows {
         groups.entry((r.camera.clone(), r.order, r.level.clone(), r.frames)).or_default().push(r);
     }
-    let mut md = format!("# Calibration benchmark: {}\n\n| camera | start | frames | runs | median RRE (deg) | median RTE (m) | within 1 deg and 20 cm | median time (s) |\n|---|---|---|---|---|---|---|---|\n", root.shown());
+    let mut md = format!("# Calibration benchmark: {}\n\nScan accumulation: {}.\n\n| camera | start | frames | runs | median RRE (deg) | median RTE (m) | within 1 deg and 20 cm | median time (s) |\n|---|---|---|---|---|---|---|---|\n", root.shown(), if neighbours == 0 { "none".to_string() } else { format!("{neighbours} scans each side, scan-to-scan ICP") });
     let mut js = Vec::new();
     for ((camera, _, level, frames), rs) in &groups {
         let mut rre: Vec<f64> = rs.iter().map(|r| r.rre).collect();
@@ -400,7 +414,7 @@ fn write_summary(out: &Path, root: &Path, rows: &[Row]) -> Result<()> {
     crate::output::write_file(&out.join("summary.md"), md.as_bytes())?;
     crate::output::write_file(
         &out.join("summary.json"),
-        (serde_json::to_string_pretty(&json!({ "root": path_json(root), "groups": js }))? + "\n")
+        (serde_json::to_string_pretty(&json!({ "root": path_json(root), "accumulate": neighbours, "accumulation": accumulations, "groups": js }))? + "\n")
             .as_bytes(),
     )?;
     crate::output::print(&md)?;
