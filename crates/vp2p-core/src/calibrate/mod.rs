@@ -25,6 +25,7 @@ pub mod calib_file;
 pub mod coarse;
 pub mod image_edges;
 pub mod lidar_edges;
+pub mod moments;
 pub mod perturb;
 pub mod scan_motion;
 pub mod score;

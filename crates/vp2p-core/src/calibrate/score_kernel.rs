@@ -15,7 +15,7 @@
 //! - **Cost:** O(n), no allocation.
 
 use super::image_edges::EdgeField;
-use super::score::{Moments, Samples};
+use super::moments::{Moments, Samples};
 use crate::geometry::{Intrinsics, Rigid3};
 
 /// Samples summed in single precision before the sums move to double.
