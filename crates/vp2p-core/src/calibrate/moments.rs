@@ -50,6 +50,17 @@ pub struct Moments {
 }
 
 impl Moments {
+    /// One in-view sample of weight `w`, depth-edge weight `e` and field value `d`.
+    pub fn add_sample(&mut self, w: f64, e: f64, d: f64) {
+        self.w += w;
+        self.e += w * e;
+        self.d += w * d;
+        self.ee += w * e * e;
+        self.dd += w * d * d;
+        self.ed += w * e * d;
+        self.count += 1;
+    }
+
     pub fn add(&mut self, o: &Moments) {
         self.w += o.w;
         self.e += o.e;

@@ -237,15 +237,7 @@ unsafe fn moments_avx2(samples: &Samples, field: &EdgeField, p: &Projection) -> 
     // The last samples, fewer than a lane's width, one at a time.
     for j in full..n {
         if let Some(d) = sample(p, field, samples.x[j], samples.y[j], samples.z[j]) {
-            let (w, e) = (samples.weight[j] as f64, samples.edge[j] as f64);
-            let d = d as f64;
-            acc.w += w;
-            acc.e += w * e;
-            acc.d += w * d;
-            acc.ee += w * e * e;
-            acc.dd += w * d * d;
-            acc.ed += w * e * d;
-            acc.count += 1;
+            acc.add_sample(samples.weight[j] as f64, samples.edge[j] as f64, d as f64);
         }
     }
     acc
@@ -261,14 +253,7 @@ mod tests {
         let mut acc = Moments::default();
         for i in 0..s.len() {
             if let Some(d) = sample(p, field, s.x[i], s.y[i], s.z[i]) {
-                let (w, e, d) = (s.weight[i] as f64, s.edge[i] as f64, d as f64);
-                acc.w += w;
-                acc.e += w * e;
-                acc.d += w * d;
-                acc.ee += w * e * e;
-                acc.dd += w * d * d;
-                acc.ed += w * e * d;
-                acc.count += 1;
+                acc.add_sample(s.weight[i] as f64, s.edge[i] as f64, d as f64);
             }
         }
         acc
