@@ -4,10 +4,15 @@
 //! 1. **coarse** ([`coarse`], feature `onnx`): every frame's network matches pooled into one
 //!    robust PnP, or a given guess;
 //! 2. **fine** ([`refine`], [`refine_from`]): a training-free score of the scans' depth edges
-//!    against the images' edges ([`score`]), summed over frames. A rotation grid over the
-//!    prior, scored on far points (which hardly feel the translation), keeps its best local
-//!    maxima; each then tries a lattice of translations over the prior; the best go through
-//!    bounded Nelder-Mead ([`search`]) at three blurs of the image edge field. The box that
+//!    against the images' edges ([`score`]), summed over frames. Two rotation grids over the
+//!    prior, scored on far points (which feel the translation least), propose starts: one at
+//!    the guess's translation, and a coarser one whose cells each try a few translations
+//!    across the prior on a thinned set of the far points (half a metre still moves a point
+//!    15 m away by two degrees, so that the first grid alone can miss the truth), its best
+//!    cells sharpened by a finer grid around each. Each start then tries a lattice of
+//!    translations over the prior; the best go through bounded Nelder-Mead ([`search`]) at
+//!    three blurs of the image edge field, several of them to the finest, which chooses.
+//!    The box that
 //!    bounds the search is the prior widened by half, so that a truth on the prior's edge is
 //!    inside it. From a network's estimate, two starts ([`network_starts`]) go through the
 //!    grids and the better one goes on;
@@ -63,19 +68,32 @@ pub struct FineOptions {
     pub box_margin: f64,
     /// Random starts inside the box at the first level, besides the guess and the grid's.
     pub starts: usize,
-    /// The rotation grid that comes first: its step (degrees), the blur it is scored at, the
-    /// least range of the samples it uses (far points hardly feel the translation), and how
-    /// many of its best cells start the search.
+    /// The rotation grid at the guess's translation: its step (degrees), the blur both grids
+    /// are scored at, the least range of the samples both use (far points feel the
+    /// translation least), and how many of its best local maxima become starts.
     pub grid_step_deg: f64,
     pub grid_sigma_px: f64,
     pub grid_min_range_m: f64,
     pub grid_keep: usize,
+    /// The joint grid: its rotation step (degrees), the translations each of its cells tries
+    /// (this many steps each way along each axis across the prior's translation, inside a
+    /// ball), the share of the far samples it uses (every `joint_thin`-th), and how many of
+    /// its best local maxima, each sharpened by a grid of `grid_step_deg` two steps each way
+    /// around it (its translation held, all far samples), become starts. A step of 0: none.
+    pub joint_step_deg: f64,
+    pub joint_translation_steps: usize,
+    pub joint_thin: usize,
+    pub joint_keep: usize,
     /// The translation lattice each kept rotation then tries (the rotation held): this many
     /// steps each way along each axis, spanning the prior's translation, scored on all samples
     /// at the grid's blur; 0 for none.
     pub translation_steps: usize,
-    /// How many of the first level's best results go on to the next levels.
+    /// The share of the samples the lattice uses: every `translation_thin`-th.
+    pub translation_thin: usize,
+    /// How many of the first level's best results go on to the second, and how many of each
+    /// later level's to the next; the finest level's best is the result.
     pub keep: usize,
+    pub keep_fine: usize,
     /// Before each level after the first, every candidate tries the rotations of a small grid
     /// around its own (this half-width and step, degrees; the translation held) at the level's
     /// blur, and starts from the best: a blur moves the score's peak by up to a degree or two,
@@ -115,8 +133,14 @@ impl FineOptions {
             grid_sigma_px: 4.0,
             grid_min_range_m: 15.0,
             grid_keep: 32,
+            joint_step_deg: 2.0 * grid_step_deg,
+            joint_translation_steps: 1,
+            joint_thin: 3,
+            joint_keep: 16,
             translation_steps: (max_translation_m / 0.25).round().clamp(2.0, 4.0) as usize,
-            keep: 3,
+            translation_thin: 3,
+            keep: 4,
+            keep_fine: 2,
             regrid_deg: 1.5,
             regrid_step_deg: 0.5,
             levels,
@@ -136,6 +160,13 @@ impl FineOptions {
             && self.box_margin <= 4.0
             && !self.levels.is_empty()
             && self.keep >= 1
+            && self.keep_fine >= 1
+            && self.translation_thin >= 1
+            && (self.grid_step_deg == 0.0
+                || self.joint_step_deg == 0.0
+                || (self.joint_step_deg >= self.grid_step_deg
+                    && self.joint_thin >= 1
+                    && (1..=3).contains(&self.joint_translation_steps)))
             && (0.0..=10.0).contains(&self.regrid_deg)
             && (self.regrid_deg == 0.0 || self.regrid_step_deg >= 0.05)
             && self.levels.iter().all(|l| {
@@ -224,66 +255,99 @@ pub fn blurred_fields(frames: &[FrameData], sigma_px: f64) -> Vec<EdgeField> {
     frames.par_iter().map(|f| f.edges.blurred(sigma_px)).collect()
 }
 
-/// The rotation grid (module header): every rotation offset of the grid inside the box, the
-/// translation at the guess's, scored on far samples; the best `grid_keep` cells that are local
-/// maxima of the grid, best first, and the evaluations made.
-fn rotation_grid(
-    fields: &[EdgeField],
+/// Offsets of a cube lattice inside a ball: `n` steps of `step` each way along each axis,
+/// those within `n + 0.5` steps of the origin (the origin included).
+fn ball_lattice(n: usize, step: f64) -> Vec<[f64; 3]> {
+    let n = n as i64;
+    (-n..=n)
+        .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
+        .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() <= n as f64 + 0.5)
+        .map(|c| [c[0] as f64 * step, c[1] as f64 * step, c[2] as f64 * step])
+        .collect()
+}
+
+/// The score of `samples` at offset `x` from `initial`, pooled over frames (grids use it on
+/// far samples, where [`score::score`] uses every sample).
+fn pooled(
     samples: &[Samples],
+    count: usize,
+    fields: &[EdgeField],
     intrinsics: &[Intrinsics],
     initial: &Rigid3,
-    opts: &FineOptions,
+    x: &[f64; 6],
+) -> f64 {
+    let pose = pose_at(initial, x);
+    let mut total = Moments::default();
+    for i in 0..samples.len() {
+        total.add(&score::frame_moments(&samples[i], &fields[i], &intrinsics[i], &pose));
+    }
+    total.correlation() * score::coverage(total.count, count)
+}
+
+/// A rotation grid (module header): every rotation offset of `step_deg` inside the prior,
+/// each at every offset of `translations`, scored on the far samples `far`; the best `keep`
+/// cells that are local maxima of the grid (by their best translation), best first, each
+/// with its best translation; and the evaluations made.
+#[allow(clippy::too_many_arguments)]
+fn rotation_grid(
+    fields: &[EdgeField],
+    far: &[Samples],
+    intrinsics: &[Intrinsics],
+    initial: &Rigid3,
+    max_rotation_deg: f64,
+    step_deg: f64,
+    translations: &[[f64; 3]],
+    keep: usize,
 ) -> (Vec<([f64; 6], f64)>, usize) {
     use rayon::prelude::*;
-    let far: Vec<Samples> =
-        samples.iter().map(|s| score::far_samples(s, opts.grid_min_range_m as f32)).collect();
     let far_count: usize = far.iter().map(Samples::len).sum();
-    let g = opts.grid_step_deg;
+    let g = step_deg;
     // Cells up to half a step beyond the prior, so that a truth on its edge has a cell beside it.
-    let reach = opts.max_rotation_deg + g / 2.0;
+    let reach = max_rotation_deg + g / 2.0;
     let n = (reach / g).floor() as i64;
     let side = (2 * n + 1) as usize;
     let cells: Vec<[i64; 3]> = (-n..=n)
         .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
         .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() * g <= reach)
         .collect();
-    let values: Vec<f64> = cells
+    let best: Vec<([f64; 6], f64)> = cells
         .par_iter()
         .map(|c| {
-            let x = [c[0] as f64 * g, c[1] as f64 * g, c[2] as f64 * g, 0.0, 0.0, 0.0];
-            let pose = search::pose_at(initial, &x);
-            let mut total = Moments::default();
-            for i in 0..far.len() {
-                total.add(&score::frame_moments(&far[i], &fields[i], &intrinsics[i], &pose));
-            }
-            total.correlation() * score::coverage(total.count, far_count)
+            translations
+                .iter()
+                .map(|t| {
+                    let x = [c[0] as f64 * g, c[1] as f64 * g, c[2] as f64 * g, t[0], t[1], t[2]];
+                    (x, pooled(far, far_count, fields, intrinsics, initial, &x))
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("the lattice holds the origin")
         })
         .collect();
     let mut grid = vec![f64::NEG_INFINITY; side * side * side];
     let at = |c: &[i64; 3]| {
         ((c[0] + n) as usize * side + (c[1] + n) as usize) * side + (c[2] + n) as usize
     };
-    for (c, v) in cells.iter().zip(&values) {
-        grid[at(c)] = *v;
+    for (c, b) in cells.iter().zip(&best) {
+        grid[at(c)] = b.1;
     }
     let mut maxima: Vec<([f64; 6], f64)> = cells
         .iter()
-        .zip(&values)
-        .filter(|(c, v)| {
+        .zip(&best)
+        .filter(|(c, b)| {
             (-1..=1).all(|di| {
                 (-1..=1).all(|dj| {
                     (-1..=1).all(|dk| {
                         let d = [c[0] + di, c[1] + dj, c[2] + dk];
-                        d.iter().any(|x| x.abs() > n) || grid[at(&d)] <= **v
+                        d.iter().any(|x| x.abs() > n) || grid[at(&d)] <= b.1
                     })
                 })
             })
         })
-        .map(|(c, v)| ([c[0] as f64 * g, c[1] as f64 * g, c[2] as f64 * g, 0.0, 0.0, 0.0], *v))
+        .map(|(_, b)| *b)
         .collect();
     maxima.sort_by(|a, b| b.1.total_cmp(&a.1));
-    maxima.truncate(opts.grid_keep);
-    (maxima, cells.len())
+    maxima.truncate(keep);
+    (maxima, cells.len() * translations.len())
 }
 
 /// The translation lattice (field doc of `translation_steps`) for each of `cells`: each cell's
@@ -297,13 +361,9 @@ fn translation_grid(
     opts: &FineOptions,
 ) -> (Vec<([f64; 6], f64)>, usize) {
     use rayon::prelude::*;
-    let n = opts.translation_steps as i64;
-    let step = opts.max_translation_m / n as f64;
-    let offsets: Vec<[f64; 3]> = (-n..=n)
-        .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
-        .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() <= n as f64 + 0.5)
-        .map(|c| [c[0] as f64 * step, c[1] as f64 * step, c[2] as f64 * step])
-        .collect();
+    let step = opts.max_translation_m / opts.translation_steps as f64;
+    let offsets = ball_lattice(opts.translation_steps, step);
+    let thinned: Vec<Samples> = samples.iter().map(|s| s.every(opts.translation_thin)).collect();
     let moved = cells
         .par_iter()
         .map(|(x, _)| {
@@ -311,7 +371,7 @@ fn translation_grid(
                 .iter()
                 .map(|t| {
                     let y = [x[0], x[1], x[2], t[0], t[1], t[2]];
-                    let v = score::score(samples, fields, intrinsics, &pose_at(initial, &y)).0;
+                    let v = score::score(&thinned, fields, intrinsics, &pose_at(initial, &y)).0;
                     (y, v)
                 })
                 .max_by(|a, b| a.1.total_cmp(&b.1))
@@ -321,17 +381,19 @@ fn translation_grid(
     (moved, cells.len() * offsets.len())
 }
 
-/// The local rotation grid of [`FineOptions::regrid_deg`] around each of `candidates`: each
-/// one's best cell inside `bounds` (itself included), and the evaluations made.
+/// The local rotation grid of half-width `half_width_deg` and step `step_deg` (a ball) around
+/// each of `candidates`, the translation held: each one's best cell inside `bounds` (itself
+/// included) with its score, and the evaluations made.
 fn local_rotation_grid(
     f: &(dyn Fn(&[f64; 6]) -> f64 + Sync),
     candidates: &[[f64; 6]],
     bounds: &Bounds,
-    opts: &FineOptions,
-) -> (Vec<[f64; 6]>, usize) {
+    half_width_deg: f64,
+    step_deg: f64,
+) -> (Vec<([f64; 6], f64)>, usize) {
     use rayon::prelude::*;
-    let g = opts.regrid_step_deg;
-    let n = (opts.regrid_deg / g).floor() as i64;
+    let g = step_deg;
+    let n = (half_width_deg / g).floor() as i64;
     let cells: Vec<[f64; 3]> = (-n..=n)
         .flat_map(|i| (-n..=n).flat_map(move |j| (-n..=n).map(move |k| [i, j, k])))
         .filter(|c| ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) as f64).sqrt() <= n as f64 + 1e-9)
@@ -347,10 +409,18 @@ fn local_rotation_grid(
                     (y, if bounds.contains(&y) { f(&y) } else { f64::NEG_INFINITY })
                 })
                 .reduce_with(|a, b| if b.1 > a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a })
-                .map_or(*x, |(y, _)| y)
+                .unwrap_or((*x, f64::NEG_INFINITY))
         })
         .collect();
     (moved, candidates.len() * cells.len())
+}
+
+/// The search box: the prior widened by [`FineOptions::box_margin`].
+fn search_bounds(opts: &FineOptions) -> Bounds {
+    Bounds {
+        max_rotation_deg: opts.max_rotation_deg * opts.box_margin,
+        max_translation_m: opts.max_translation_m * opts.box_margin,
+    }
 }
 
 /// One starting guess, taken through the grids: its samples and the candidates that the
@@ -394,7 +464,19 @@ fn start_from(
     let mut best = f64::NEG_INFINITY;
     if opts.grid_step_deg > 0.0 {
         let clock = std::time::Instant::now();
-        let (cells, evals) = rotation_grid(grid_fields, &samples, intrinsics, initial, opts);
+        let far: Vec<Samples> =
+            samples.iter().map(|s| score::far_samples(s, opts.grid_min_range_m as f32)).collect();
+        let g = opts.grid_step_deg;
+        let (mut cells, evals) = rotation_grid(
+            grid_fields,
+            &far,
+            intrinsics,
+            initial,
+            opts.max_rotation_deg,
+            g,
+            &[[0.0; 3]],
+            opts.grid_keep,
+        );
         evaluations += evals;
         levels.push(LevelReport {
             stage: "rotation grid",
@@ -403,6 +485,37 @@ fn start_from(
             evaluations: evals,
             time_s: clock.elapsed().as_secs_f64(),
         });
+        if opts.joint_step_deg > 0.0 {
+            let clock = std::time::Instant::now();
+            let thinned: Vec<Samples> = far.iter().map(|s| s.every(opts.joint_thin)).collect();
+            let n = opts.joint_translation_steps;
+            let translations = ball_lattice(n, opts.max_translation_m / n as f64);
+            let (joint, mut evals) = rotation_grid(
+                grid_fields,
+                &thinned,
+                intrinsics,
+                initial,
+                opts.max_rotation_deg,
+                opts.joint_step_deg,
+                &translations,
+                opts.joint_keep,
+            );
+            let far_count: usize = far.iter().map(Samples::len).sum();
+            let f = |x: &[f64; 6]| pooled(&far, far_count, grid_fields, intrinsics, initial, x);
+            let starts: Vec<[f64; 6]> = joint.iter().map(|c| c.0).collect();
+            let (sharpened, sharpen_evals) =
+                local_rotation_grid(&f, &starts, &search_bounds(opts), 2.0 * g, g);
+            evals += sharpen_evals;
+            evaluations += evals;
+            levels.push(LevelReport {
+                stage: "joint grid",
+                sigma_px: opts.grid_sigma_px,
+                score: sharpened.iter().map(|c| c.1).fold(f64::NEG_INFINITY, f64::max),
+                evaluations: evals,
+                time_s: clock.elapsed().as_secs_f64(),
+            });
+            cells.extend(sharpened);
+        }
         let cells = if opts.translation_steps > 0 {
             let clock = std::time::Instant::now();
             let (moved, evals) =
@@ -461,10 +574,7 @@ pub fn refine_from(
         return Err(Error::InvalidInput { what: "calibration: no starting guess".into() });
     }
     let intrinsics: Vec<Intrinsics> = frames.iter().map(|f| f.intrinsics).collect();
-    let bounds = Bounds {
-        max_rotation_deg: opts.max_rotation_deg * opts.box_margin,
-        max_translation_m: opts.max_translation_m * opts.box_margin,
-    };
+    let bounds = search_bounds(opts);
     let mut tried: Vec<(usize, Start)> = Vec::new();
     let mut first_error = None;
     let mut start_scores = Vec::new();
@@ -490,15 +600,17 @@ pub fn refine_from(
     let Start { initial, samples, mut candidates, mut levels, .. } = chosen;
     let initial = &initial;
     let mut evaluations = evaluations_before;
+    // Each level's edge fields (the grids' where the blur is the same).
+    let blurred: Vec<Option<Vec<EdgeField>>> = opts
+        .levels
+        .iter()
+        .map(|l| (l.sigma_px != opts.grid_sigma_px).then(|| blurred_fields(frames, l.sigma_px)))
+        .collect();
+    let fields_of = |li: usize| blurred[li].as_deref().unwrap_or(&grid_fields);
+    let fields_of_next = |li: usize| (li + 1 < opts.levels.len()).then(|| fields_of(li + 1));
     for (li, level) in opts.levels.iter().enumerate() {
         let clock = std::time::Instant::now();
-        let blurred;
-        let fields: &[EdgeField] = if level.sigma_px == opts.grid_sigma_px {
-            &grid_fields
-        } else {
-            blurred = blurred_fields(frames, level.sigma_px);
-            &blurred
-        };
+        let fields = fields_of(li);
         let f = |x: &[f64; 6]| score::score(&samples, fields, &intrinsics, &pose_at(initial, x)).0;
         let step = [
             level.step_deg,
@@ -509,9 +621,15 @@ pub fn refine_from(
             level.step_m,
         ];
         if li > 0 && opts.regrid_deg > 0.0 {
-            let (moved, evals) = local_rotation_grid(&f, &candidates, &bounds, opts);
+            let (moved, evals) = local_rotation_grid(
+                &f,
+                &candidates,
+                &bounds,
+                opts.regrid_deg,
+                opts.regrid_step_deg,
+            );
             evaluations += evals;
-            candidates = moved;
+            candidates = moved.into_iter().map(|m| m.0).collect();
         }
         let stop = StopRule {
             max_evaluations: level.max_evaluations,
@@ -527,8 +645,25 @@ pub fn refine_from(
         };
         evaluations += results.iter().map(|r| r.evaluations).sum::<usize>();
         results.sort_by(|a, b| b.value.partial_cmp(&a.value).unwrap_or(std::cmp::Ordering::Equal));
-        let keep = if li == 0 { opts.keep } else { 1 };
-        candidates = results.iter().take(keep).map(|r| r.x).collect();
+        let keep = match li {
+            0 => opts.keep,
+            _ if li + 1 < opts.levels.len() => opts.keep_fine,
+            _ => 1,
+        };
+        // Which go on is judged at the next level's blur: a blur's false maxima outscore the
+        // truth's basin at that blur more often than at the finer one (module header).
+        let mut ranked: Vec<([f64; 6], f64)> = match fields_of_next(li) {
+            Some(next) => results
+                .iter()
+                .map(|r| {
+                    let v = score::score(&samples, next, &intrinsics, &pose_at(initial, &r.x)).0;
+                    (r.x, v)
+                })
+                .collect(),
+            None => results.iter().map(|r| (r.x, r.value)).collect(),
+        };
+        ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
+        candidates = ranked.iter().take(keep).map(|r| r.0).collect();
         levels.push(LevelReport {
             stage: "simplex",
             sigma_px: level.sigma_px,
@@ -539,9 +674,9 @@ pub fn refine_from(
     }
     let best = candidates[0];
     let cam_from_lidar = pose_at(initial, &best);
-    let finest = blurred_fields(frames, opts.levels.last().map_or(0.0, |l| l.sigma_px));
-    let (initial_score, initial_per) = score::score(&samples, &finest, &intrinsics, initial);
-    let (final_score, final_per) = score::score(&samples, &finest, &intrinsics, &cam_from_lidar);
+    let finest = fields_of(opts.levels.len() - 1);
+    let (initial_score, initial_per) = score::score(&samples, finest, &intrinsics, initial);
+    let (final_score, final_per) = score::score(&samples, finest, &intrinsics, &cam_from_lidar);
     let frame_scores = frames
         .iter()
         .zip(&samples)

@@ -34,6 +34,15 @@ impl Samples {
     pub fn point(&self, i: usize) -> [f32; 3] {
         [self.x[i], self.y[i], self.z[i]]
     }
+
+    /// Every `k`-th sample, from the first (all of them for `k` of 0 or 1).
+    pub fn every(&self, k: usize) -> Self {
+        let mut out = Self::default();
+        for i in (0..self.len()).step_by(k.max(1)) {
+            out.push(self.point(i), self.edge[i], self.weight[i]);
+        }
+        out
+    }
 }
 
 /// Weighted sums of one frame's in-view samples, from which the correlation follows.
