@@ -591,7 +591,7 @@ fn summary_text(
         Start::TfStatic => writeln!(s, "start: the recording's /tf_static"),
         Start::Network(r) => writeln!(
             s,
-            "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree), searched from {} (grid scores {})",
+            "start: the network's matches pooled ({} frames with a pose, {} without; {} of {} matches agree), searched from {} (the two starts' results scored {})",
             r.frames_used,
             r.frames_without_pose,
             r.inliers,

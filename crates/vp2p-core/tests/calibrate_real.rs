@@ -69,7 +69,7 @@ fn of_two_starts_the_one_near_the_truth_is_chosen() {
     let estimate = pose_at(&truth, &[0.0, 0.0, 0.0, 0.0, 0.0, 1.2]);
     let starts = network_starts(&estimate);
     let r = refine_from(&data, &starts, &FineOptions::for_prior(2.0, 0.5)).unwrap();
-    assert_eq!(r.start_index, 1, "grid scores {:?}", r.start_scores);
+    assert_eq!(r.start_index, 1, "the starts' scores {:?}", r.start_scores);
     let e = pose_error(&r.cam_from_lidar, &truth);
     assert!(e.rre_deg < 0.5 && e.rte_m < 0.15, "{e:?}");
 }

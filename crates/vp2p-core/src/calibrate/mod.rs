@@ -14,8 +14,8 @@
 //!    three blurs of the image edge field, several of them to the finest, which chooses.
 //!    The box that
 //!    bounds the search is the prior widened by half, so that a truth on the prior's edge is
-//!    inside it. From a network's estimate, two starts ([`network_starts`]) go through the
-//!    grids and the better one goes on;
+//!    inside it. From a network's estimate, two starts ([`network_starts`]) each go through the
+//!    whole search and the one whose result scores higher at the finest blur wins;
 //! 3. **report** ([`uncertainty`]): per-axis spread over a bootstrap of the frames, the score's
 //!    curvature along each axis, and the axes along which it is too flat to be trusted.
 //!
@@ -226,7 +226,8 @@ pub struct LevelReport {
 pub struct FineResult {
     pub cam_from_lidar: Rigid3,
     /// The starting guess whose box the result lies in, its index among the starts given, and
-    /// each start's best grid score (NaN for one whose samples missed the images).
+    /// each start's result's score at the finest level (NaN for one whose samples missed the
+    /// images).
     pub initial: Rigid3,
     pub start_index: usize,
     pub start_scores: Vec<f64>,
@@ -424,13 +425,11 @@ fn search_bounds(opts: &FineOptions) -> Bounds {
 }
 
 /// One starting guess, taken through the grids: its samples and the candidates that the
-/// levels then polish, with what the grids scored and cost.
+/// levels then polish, with what the grids cost.
 struct Start {
     initial: Rigid3,
     samples: Vec<Samples>,
     candidates: Vec<[f64; 6]>,
-    /// The grids' best score (the guess's own where there is no grid).
-    score: f64,
     levels: Vec<LevelReport>,
     evaluations: usize,
 }
@@ -461,7 +460,6 @@ fn start_from(
     }
     let mut levels = Vec::new();
     let mut evaluations = 0;
-    let mut best = f64::NEG_INFINITY;
     if opts.grid_step_deg > 0.0 {
         let clock = std::time::Instant::now();
         let far: Vec<Samples> =
@@ -532,86 +530,39 @@ fn start_from(
         } else {
             cells
         };
-        best = cells.iter().map(|c| c.1).fold(best, f64::max);
         candidates.extend(cells.iter().map(|c| c.0));
     }
-    if !best.is_finite() {
-        best = score::score(&samples, grid_fields, intrinsics, initial).0;
-    }
-    Ok(Start { initial: *initial, samples, candidates, score: best, levels, evaluations })
+    Ok(Start { initial: *initial, samples, candidates, levels, evaluations })
 }
 
-/// The starts that a network's estimate gives the fine stage: the estimate itself, and its
-/// rotation with the LiDAR at the camera's centre. A network's translation is its weakest
-/// part (on a day it never saw, the pooled estimate of KITTI odometry 04 was 0.7 deg but
-/// 1.4 m off, along the optical axis), while a rig's sensors sit within a prior's reach of
-/// each other; the grids' scores choose between the two ([`refine_from`]).
-pub fn network_starts(estimate: &Rigid3) -> [Rigid3; 2] {
-    let mut together = *estimate;
-    together.translation.vector = nalgebra::Vector3::zeros();
-    [*estimate, together]
+/// One start's candidates, polished through the levels.
+struct Polished {
+    initial: Rigid3,
+    samples: Vec<Samples>,
+    /// The result's offset from `initial`, and its score at the finest level.
+    best: [f64; 6],
+    score: f64,
+    levels: Vec<LevelReport>,
+    evaluations: usize,
 }
 
-/// The fine stage: maximises the pooled score over `frames` from `initial` (module header).
-pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Result<FineResult> {
-    refine_from(frames, std::slice::from_ref(initial), opts)
-}
-
-/// The fine stage from several starting guesses: each goes through the grids, and the levels
-/// polish the candidates of the one whose grids scored best (its box, its samples); the result
-/// says which ([`FineResult::start_index`]). A start whose samples miss the images is skipped
-/// while another remains.
-pub fn refine_from(
-    frames: &[FrameData],
-    starts: &[Rigid3],
+/// The levels of the coarse-to-fine search (module header) from one start's candidates;
+/// `fields_of(li)` gives level `li`'s edge fields.
+fn polish<'a>(
+    start: Start,
+    fields_of: &dyn Fn(usize) -> &'a [EdgeField],
+    intrinsics: &[Intrinsics],
+    bounds: &Bounds,
     opts: &FineOptions,
-) -> Result<FineResult> {
-    opts.check()?;
-    if frames.is_empty() {
-        return Err(Error::InvalidInput { what: "calibration: no frames".into() });
-    }
-    if starts.is_empty() {
-        return Err(Error::InvalidInput { what: "calibration: no starting guess".into() });
-    }
-    let intrinsics: Vec<Intrinsics> = frames.iter().map(|f| f.intrinsics).collect();
-    let bounds = search_bounds(opts);
-    let mut tried: Vec<(usize, Start)> = Vec::new();
-    let mut first_error = None;
-    let mut start_scores = Vec::new();
-    let grid_fields = blurred_fields(frames, opts.grid_sigma_px);
-    for (i, s) in starts.iter().enumerate() {
-        match start_from(frames, &grid_fields, &intrinsics, s, opts) {
-            Ok(st) => {
-                start_scores.push(st.score);
-                tried.push((i, st));
-            }
-            Err(e) => {
-                start_scores.push(f64::NAN);
-                first_error.get_or_insert(e);
-            }
-        }
-    }
-    let evaluations_before: usize = tried.iter().map(|(_, s)| s.evaluations).sum();
-    let Some((start_index, chosen)) =
-        tried.into_iter().max_by(|a, b| a.1.score.total_cmp(&b.1.score))
-    else {
-        return Err(first_error.expect("every start failed with an error"));
-    };
-    let Start { initial, samples, mut candidates, mut levels, .. } = chosen;
+) -> Polished {
+    let Start { initial, samples, mut candidates, mut levels, mut evaluations, .. } = start;
+    let bounds = *bounds;
     let initial = &initial;
-    let mut evaluations = evaluations_before;
-    // Each level's edge fields (the grids' where the blur is the same).
-    let blurred: Vec<Option<Vec<EdgeField>>> = opts
-        .levels
-        .iter()
-        .map(|l| (l.sigma_px != opts.grid_sigma_px).then(|| blurred_fields(frames, l.sigma_px)))
-        .collect();
-    let fields_of = |li: usize| blurred[li].as_deref().unwrap_or(&grid_fields);
     let fields_of_next = |li: usize| (li + 1 < opts.levels.len()).then(|| fields_of(li + 1));
     for (li, level) in opts.levels.iter().enumerate() {
         let clock = std::time::Instant::now();
         let fields = fields_of(li);
-        let f = |x: &[f64; 6]| score::score(&samples, fields, &intrinsics, &pose_at(initial, x)).0;
+        let f = |x: &[f64; 6]| score::score(&samples, fields, intrinsics, &pose_at(initial, x)).0;
         let step = [
             level.step_deg,
             level.step_deg,
@@ -656,7 +607,7 @@ pub fn refine_from(
             Some(next) => results
                 .iter()
                 .map(|r| {
-                    let v = score::score(&samples, next, &intrinsics, &pose_at(initial, &r.x)).0;
+                    let v = score::score(&samples, next, intrinsics, &pose_at(initial, &r.x)).0;
                     (r.x, v)
                 })
                 .collect(),
@@ -673,6 +624,89 @@ pub fn refine_from(
         });
     }
     let best = candidates[0];
+    let score = score::score(
+        &samples,
+        fields_of(opts.levels.len() - 1),
+        intrinsics,
+        &pose_at(initial, &best),
+    )
+    .0;
+    Polished { initial: *initial, samples, best, score, levels, evaluations }
+}
+
+/// The starts that a network's estimate gives the fine stage: the estimate itself, and its
+/// rotation with the LiDAR at the camera's centre. A network's translation is its weakest
+/// part (on a day it never saw, the pooled estimate of KITTI odometry 04 was 0.7 deg but
+/// 1.4 m off, along the optical axis), while a rig's sensors sit within a prior's reach of
+/// each other; their results' scores choose between the two ([`refine_from`]).
+pub fn network_starts(estimate: &Rigid3) -> [Rigid3; 2] {
+    let mut together = *estimate;
+    together.translation.vector = nalgebra::Vector3::zeros();
+    [*estimate, together]
+}
+
+/// The fine stage: maximises the pooled score over `frames` from `initial` (module header).
+pub fn refine(frames: &[FrameData], initial: &Rigid3, opts: &FineOptions) -> Result<FineResult> {
+    refine_from(frames, std::slice::from_ref(initial), opts)
+}
+
+/// The fine stage from several starting guesses: each goes through the grids and the levels
+/// (its box, its samples), and the one whose result scores best at the finest level wins; the
+/// result says which ([`FineResult::start_index`]). A start whose samples miss the images is
+/// skipped while another remains.
+pub fn refine_from(
+    frames: &[FrameData],
+    starts: &[Rigid3],
+    opts: &FineOptions,
+) -> Result<FineResult> {
+    opts.check()?;
+    if frames.is_empty() {
+        return Err(Error::InvalidInput { what: "calibration: no frames".into() });
+    }
+    if starts.is_empty() {
+        return Err(Error::InvalidInput { what: "calibration: no starting guess".into() });
+    }
+    let intrinsics: Vec<Intrinsics> = frames.iter().map(|f| f.intrinsics).collect();
+    let bounds = search_bounds(opts);
+    let mut tried: Vec<(usize, Start)> = Vec::new();
+    let mut first_error = None;
+    let mut start_scores = Vec::new();
+    let grid_fields = blurred_fields(frames, opts.grid_sigma_px);
+    for (i, s) in starts.iter().enumerate() {
+        match start_from(frames, &grid_fields, &intrinsics, s, opts) {
+            Ok(st) => {
+                start_scores.push(f64::NAN);
+                tried.push((i, st));
+            }
+            Err(e) => {
+                start_scores.push(f64::NAN);
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    if tried.is_empty() {
+        return Err(first_error.expect("every start failed with an error"));
+    }
+    // Each level's edge fields (the grids' where the blur is the same).
+    let blurred: Vec<Option<Vec<EdgeField>>> = opts
+        .levels
+        .iter()
+        .map(|l| (l.sigma_px != opts.grid_sigma_px).then(|| blurred_fields(frames, l.sigma_px)))
+        .collect();
+    let fields_of = |li: usize| blurred[li].as_deref().unwrap_or(&grid_fields);
+    let mut polished: Vec<(usize, Polished)> = Vec::new();
+    for (i, st) in tried {
+        let p = polish(st, &fields_of, &intrinsics, &bounds, opts);
+        start_scores[i] = p.score;
+        polished.push((i, p));
+    }
+    let evaluations: usize = polished.iter().map(|(_, p)| p.evaluations).sum();
+    let (start_index, chosen) = polished
+        .into_iter()
+        .max_by(|a, b| a.1.score.total_cmp(&b.1.score))
+        .expect("at least one start was tried");
+    let Polished { initial, samples, best, levels, .. } = chosen;
+    let initial = &initial;
     let cam_from_lidar = pose_at(initial, &best);
     let finest = fields_of(opts.levels.len() - 1);
     let (initial_score, initial_per) = score::score(&samples, finest, &intrinsics, initial);
@@ -700,4 +734,35 @@ pub fn refine_from(
         levels,
         evaluations,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ball_lattice_holds_the_origin_and_its_ball_only() {
+        let one = ball_lattice(1, 0.5);
+        assert_eq!(one.len(), 19, "the cube's 27 less its 8 corners");
+        assert!(one.contains(&[0.0, 0.0, 0.0]));
+        let two = ball_lattice(2, 0.25);
+        assert_eq!(two.len(), 81);
+        for t in &two {
+            let r = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+            assert!(r <= 0.25 * 2.5 + 1e-12, "{t:?}");
+        }
+    }
+
+    #[test]
+    fn a_joint_grid_finer_than_the_grid_or_without_translations_is_refused() {
+        let mut o = FineOptions::for_prior(10.0, 0.5);
+        assert!(o.check().is_ok());
+        o.joint_step_deg = o.grid_step_deg / 2.0;
+        assert!(o.check().is_err());
+        o.joint_step_deg = 0.0;
+        assert!(o.check().is_ok(), "no joint grid");
+        o.joint_step_deg = 2.0 * o.grid_step_deg;
+        o.joint_translation_steps = 0;
+        assert!(o.check().is_err());
+    }
 }

@@ -94,3 +94,21 @@ impl Moments {
         cov / (ve * vd).sqrt()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kth_sample_keeps_the_first_and_each_kth_after_it() {
+        let mut s = Samples::default();
+        for i in 0..10 {
+            s.push([i as f32, 0.0, 1.0], i as f32 / 10.0, 1.0);
+        }
+        let t = s.every(3);
+        assert_eq!(t.x, vec![0.0, 3.0, 6.0, 9.0]);
+        assert_eq!(t.edge, vec![0.0, 0.3, 0.6, 0.9]);
+        assert_eq!(s.every(0).len(), 10);
+        assert_eq!(s.every(1).len(), 10);
+    }
+}
