@@ -267,24 +267,6 @@ fn ball_lattice(n: usize, step: f64) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// The score of `samples` at offset `x` from `initial`, pooled over frames (grids use it on
-/// far samples, where [`score::score`] uses every sample).
-fn pooled(
-    samples: &[Samples],
-    count: usize,
-    fields: &[EdgeField],
-    intrinsics: &[Intrinsics],
-    initial: &Rigid3,
-    x: &[f64; 6],
-) -> f64 {
-    let pose = pose_at(initial, x);
-    let mut total = Moments::default();
-    for i in 0..samples.len() {
-        total.add(&score::frame_moments(&samples[i], &fields[i], &intrinsics[i], &pose));
-    }
-    total.correlation() * score::coverage(total.count, count)
-}
-
 /// A rotation grid (module header): every rotation offset of `step_deg` inside the prior,
 /// each at every offset of `translations`, scored on the far samples `far`; the best `keep`
 /// cells that are local maxima of the grid (by their best translation), best first, each
@@ -301,7 +283,6 @@ fn rotation_grid(
     keep: usize,
 ) -> (Vec<([f64; 6], f64)>, usize) {
     use rayon::prelude::*;
-    let far_count: usize = far.iter().map(Samples::len).sum();
     let g = step_deg;
     // Cells up to half a step beyond the prior, so that a truth on its edge has a cell beside it.
     let reach = max_rotation_deg + g / 2.0;
@@ -318,7 +299,7 @@ fn rotation_grid(
                 .iter()
                 .map(|t| {
                     let x = [c[0] as f64 * g, c[1] as f64 * g, c[2] as f64 * g, t[0], t[1], t[2]];
-                    (x, pooled(far, far_count, fields, intrinsics, initial, &x))
+                    (x, score::score(far, fields, intrinsics, &pose_at(initial, &x)).0)
                 })
                 .max_by(|a, b| a.1.total_cmp(&b.1))
                 .expect("the lattice holds the origin")
@@ -498,8 +479,8 @@ fn start_from(
                 &translations,
                 opts.joint_keep,
             );
-            let far_count: usize = far.iter().map(Samples::len).sum();
-            let f = |x: &[f64; 6]| pooled(&far, far_count, grid_fields, intrinsics, initial, x);
+            let f =
+                |x: &[f64; 6]| score::score(&far, grid_fields, intrinsics, &pose_at(initial, x)).0;
             let starts: Vec<[f64; 6]> = joint.iter().map(|c| c.0).collect();
             let (sharpened, sharpen_evals) =
                 local_rotation_grid(&f, &starts, &search_bounds(opts), 2.0 * g, g);
